@@ -1,0 +1,373 @@
+//! The AMR hierarchy: levels of rectangular grid patches on a global integer
+//! lattice, and the lazy field source behind them.
+//!
+//! Invariants:
+//! * Every grid's edges lie on its level's cell planes. Positions are kept as
+//!   integers on each level's lattice (`start`, `dims`), so no kd-tree split or
+//!   cell plane is ever computed from accumulated floating-point sums.
+//! * Reading the hierarchy never reads field data. Field data comes from a
+//!   [`FieldSource`], one box of one grid at a time (an HDF5 hyperslab for the
+//!   file frontends), and every byte read is counted.
+//!
+//! This module knows nothing of rays, images or MPI.
+
+use crate::error::{Error, Result};
+use glam::DVec3;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Integer box `[lo, hi)` on some lattice, (x, y, z) order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct IBox {
+    pub lo: [i64; 3],
+    pub hi: [i64; 3],
+}
+
+impl IBox {
+    pub fn new(lo: [i64; 3], hi: [i64; 3]) -> Self {
+        IBox { lo, hi }
+    }
+    pub fn is_empty(&self) -> bool {
+        (0..3).any(|a| self.hi[a] <= self.lo[a])
+    }
+    pub fn extent(&self, axis: usize) -> i64 {
+        self.hi[axis] - self.lo[axis]
+    }
+    pub fn volume(&self) -> i64 {
+        if self.is_empty() {
+            0
+        } else {
+            self.extent(0) * self.extent(1) * self.extent(2)
+        }
+    }
+    pub fn intersect(&self, o: &IBox) -> IBox {
+        let mut r = *self;
+        for a in 0..3 {
+            r.lo[a] = r.lo[a].max(o.lo[a]);
+            r.hi[a] = r.hi[a].min(o.hi[a]);
+        }
+        r
+    }
+    pub fn intersects(&self, o: &IBox) -> bool {
+        !self.intersect(o).is_empty()
+    }
+    pub fn contains_box(&self, o: &IBox) -> bool {
+        (0..3).all(|a| self.lo[a] <= o.lo[a] && o.hi[a] <= self.hi[a])
+    }
+    pub fn contains(&self, p: [i64; 3]) -> bool {
+        (0..3).all(|a| self.lo[a] <= p[a] && p[a] < self.hi[a])
+    }
+    /// Scale every coordinate by `f` (to a finer lattice).
+    pub fn scaled(&self, f: i64) -> IBox {
+        IBox { lo: self.lo.map(|v| v * f), hi: self.hi.map(|v| v * f) }
+    }
+    /// Coarsen by `f`: the smallest coarse box that contains this one.
+    pub fn coarsened(&self, f: i64) -> IBox {
+        IBox { lo: self.lo.map(|v| v.div_euclid(f)), hi: self.hi.map(|v| (v + f - 1).div_euclid(f)) }
+    }
+}
+
+/// One grid patch (Enzo grid, Athena++ MeshBlock, FLASH block, Chombo box).
+#[derive(Clone, Debug)]
+pub struct GridMeta {
+    /// Index in [`Hierarchy::grids`].
+    pub id: usize,
+    /// The name the file gives it (for error messages).
+    pub name: String,
+    pub level: u32,
+    /// Cell box on the level's lattice.
+    pub cells: IBox,
+    pub left_edge: DVec3,
+    pub right_edge: DVec3,
+}
+
+impl GridMeta {
+    pub fn dims(&self) -> [usize; 3] {
+        [0, 1, 2].map(|a| self.cells.extent(a) as usize)
+    }
+    pub fn num_cells(&self) -> u64 {
+        self.cells.volume() as u64
+    }
+}
+
+/// The AMR hierarchy: domain, levels and grids; no field data.
+#[derive(Clone, Debug)]
+pub struct Hierarchy {
+    /// Human-readable dataset name (path or `demo`).
+    pub name: String,
+    pub domain_left: DVec3,
+    pub domain_right: DVec3,
+    /// Cells of level 0 across the domain.
+    pub root_dims: [i64; 3],
+    /// `ratios[l]` is the refinement ratio between level l and l+1.
+    pub ratios: Vec<i64>,
+    pub grids: Vec<GridMeta>,
+    pub fields: Vec<String>,
+    /// Notes the frontend wants `info` to show (units, code version...).
+    pub notes: Vec<(String, String)>,
+    index: Vec<LevelIndex>,
+}
+
+/// Bins of grids per level, for point location in O(grids per bin).
+#[derive(Clone, Debug, Default)]
+struct LevelIndex {
+    bin: i64,
+    bins: HashMap<[i64; 3], Vec<usize>>,
+}
+
+impl Hierarchy {
+    /// Build a hierarchy from grids given by float edges; each grid's cell box
+    /// is placed on its level's lattice and checked to lie on cell planes.
+    pub fn new(
+        name: impl Into<String>,
+        domain_left: DVec3,
+        domain_right: DVec3,
+        root_dims: [i64; 3],
+        ratios: Vec<i64>,
+        grids: Vec<(String, u32, DVec3, DVec3, [usize; 3])>,
+        fields: Vec<String>,
+    ) -> Result<Self> {
+        let name = name.into();
+        if (0..3).any(|a| root_dims[a] < 1 || !(domain_right[a] > domain_left[a])) {
+            return Err(Error::Format { path: name.clone().into(), message: "empty or inverted domain".into() });
+        }
+        let max_level = grids.iter().map(|g| g.1).max().unwrap_or(0);
+        let mut ratios = ratios;
+        if ratios.is_empty() {
+            ratios.push(2);
+        }
+        while ratios.len() < max_level as usize + 1 {
+            let last = *ratios.last().unwrap();
+            ratios.push(last);
+        }
+        if ratios.iter().any(|&r| r < 1) {
+            return Err(Error::Format { path: name.clone().into(), message: "refinement ratio < 1".into() });
+        }
+        let mut h = Hierarchy {
+            name: name.clone(),
+            domain_left,
+            domain_right,
+            root_dims,
+            ratios,
+            grids: Vec::with_capacity(grids.len()),
+            fields,
+            notes: Vec::new(),
+            index: Vec::new(),
+        };
+        for (id, (gname, level, le, re, dims)) in grids.into_iter().enumerate() {
+            let dx = h.cell_width(level);
+            let mut lo = [0i64; 3];
+            let mut hi = [0i64; 3];
+            for a in 0..3 {
+                let fl = (le[a] - domain_left[a]) / dx[a];
+                let fr = (re[a] - domain_left[a]) / dx[a];
+                lo[a] = fl.round() as i64;
+                hi[a] = fr.round() as i64;
+                let tol = 1e-6 * fr.abs().max(1.0);
+                if (fl - lo[a] as f64).abs() > tol || (fr - hi[a] as f64).abs() > tol {
+                    return Err(Error::Grid {
+                        path: name.clone().into(),
+                        grid: gname,
+                        message: format!(
+                            "edges {le:?}..{re:?} do not lie on the cell planes of level {level} (cell width {:?})",
+                            dx.to_array()
+                        ),
+                    });
+                }
+                if hi[a] - lo[a] != dims[a] as i64 {
+                    return Err(Error::Grid {
+                        path: name.clone().into(),
+                        grid: gname,
+                        message: format!(
+                            "dimensions {dims:?} do not match its edges {le:?}..{re:?} at level {level}"
+                        ),
+                    });
+                }
+            }
+            h.grids.push(GridMeta { id, name: gname, level, cells: IBox { lo, hi }, left_edge: le, right_edge: re });
+        }
+        h.build_index();
+        Ok(h)
+    }
+
+    fn build_index(&mut self) {
+        let levels = self.max_level() as usize + 1;
+        self.index = (0..levels).map(|_| LevelIndex::default()).collect();
+        for l in 0..levels {
+            let gs: Vec<&GridMeta> = self.grids.iter().filter(|g| g.level as usize == l).collect();
+            let mean = if gs.is_empty() {
+                16.0
+            } else {
+                gs.iter().map(|g| (g.num_cells() as f64).cbrt()).sum::<f64>() / gs.len() as f64
+            };
+            let bin = (mean.ceil() as i64).max(4);
+            let mut bins: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+            for g in gs {
+                let b = g.cells.coarsened(bin);
+                for k in b.lo[2]..b.hi[2] {
+                    for j in b.lo[1]..b.hi[1] {
+                        for i in b.lo[0]..b.hi[0] {
+                            bins.entry([i, j, k]).or_default().push(g.id);
+                        }
+                    }
+                }
+            }
+            self.index[l] = LevelIndex { bin, bins };
+        }
+    }
+
+    pub fn max_level(&self) -> u32 {
+        self.grids.iter().map(|g| g.level).max().unwrap_or(0)
+    }
+
+    pub fn num_levels(&self) -> usize {
+        self.max_level() as usize + 1
+    }
+
+    /// Product of the ratios from level 0 to `level`.
+    pub fn refinement(&self, level: u32) -> i64 {
+        self.ratios[..level as usize].iter().product()
+    }
+
+    /// Ratio between `level` and `level + 1`.
+    pub fn ratio(&self, level: u32) -> i64 {
+        self.ratios[level as usize]
+    }
+
+    /// Cell width of a level, per axis, in code length.
+    pub fn cell_width(&self, level: u32) -> DVec3 {
+        let r = self.refinement(level) as f64;
+        let n = DVec3::new(self.root_dims[0] as f64, self.root_dims[1] as f64, self.root_dims[2] as f64);
+        (self.domain_right - self.domain_left) / (n * r)
+    }
+
+    /// The domain as a cell box on `level`'s lattice.
+    pub fn domain_cells(&self, level: u32) -> IBox {
+        IBox { lo: [0; 3], hi: self.root_dims }.scaled(self.refinement(level))
+    }
+
+    /// The grid of `level` that holds cell `idx` of that level's lattice.
+    pub fn grid_at(&self, level: u32, idx: [i64; 3]) -> Option<usize> {
+        let li = self.index.get(level as usize)?;
+        let b = idx.map(|v| v.div_euclid(li.bin));
+        li.bins.get(&b)?.iter().copied().find(|&g| self.grids[g].cells.contains(idx))
+    }
+
+    /// Grids of exactly `level` whose cells intersect `cells` (on that level's lattice).
+    pub fn grids_in(&self, level: u32, cells: &IBox) -> Vec<usize> {
+        let Some(li) = self.index.get(level as usize) else { return Vec::new() };
+        let b = cells.coarsened(li.bin);
+        let mut out = Vec::new();
+        for k in b.lo[2]..b.hi[2] {
+            for j in b.lo[1]..b.hi[1] {
+                for i in b.lo[0]..b.hi[0] {
+                    if let Some(v) = li.bins.get(&[i, j, k]) {
+                        for &g in v {
+                            if self.grids[g].cells.intersects(cells) && !out.contains(&g) {
+                                out.push(g);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        out.sort_unstable();
+        out
+    }
+
+    /// Keep only levels `<= max_level` (fast previews).
+    pub fn truncate_levels(&mut self, max_level: u32) {
+        self.grids.retain(|g| g.level <= max_level);
+        for (i, g) in self.grids.iter_mut().enumerate() {
+            g.id = i;
+        }
+        self.build_index();
+    }
+
+    pub fn grids_per_level(&self) -> Vec<usize> {
+        let mut v = vec![0; self.num_levels()];
+        for g in &self.grids {
+            v[g.level as usize] += 1;
+        }
+        v
+    }
+
+    pub fn has_field(&self, field: &str) -> bool {
+        self.fields.iter().any(|f| f == field)
+    }
+
+    /// Resolve a user field name (exact, then case-insensitive).
+    pub fn resolve_field(&self, field: &str) -> Result<String> {
+        if self.has_field(field) {
+            return Ok(field.to_string());
+        }
+        if let Some(f) = self.fields.iter().find(|f| f.eq_ignore_ascii_case(field)) {
+            return Ok(f.clone());
+        }
+        Err(Error::UnknownField { dataset: self.name.clone(), field: field.into(), available: self.fields.join(", ") })
+    }
+}
+
+/// Where field data comes from: one box of one grid at a time.
+///
+/// Implementations must be callable from several threads and must count the
+/// bytes they read from storage in [`FieldSource::bytes_read`].
+pub trait FieldSource: Send + Sync {
+    /// Cell values of `field` over `cells` (a box on the grid's level lattice,
+    /// inside the grid), x fastest: index `i + nx*(j + ny*k)`.
+    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>>;
+    /// Bytes read from storage so far.
+    fn bytes_read(&self) -> u64;
+}
+
+/// A thread-safe byte counter for sources.
+#[derive(Default, Debug)]
+pub struct ByteCounter(AtomicU64);
+
+impl ByteCounter {
+    pub fn add(&self, n: u64) {
+        self.0.fetch_add(n, Ordering::Relaxed);
+    }
+    pub fn get(&self) -> u64 {
+        self.0.load(Ordering::Relaxed)
+    }
+}
+
+/// A hierarchy and its field source.
+pub struct Dataset {
+    pub hierarchy: Hierarchy,
+    pub source: Box<dyn FieldSource>,
+}
+
+impl Dataset {
+    /// Global min and max of `field` over all cells that no finer grid covers
+    /// (reads every grid: used by `info`).
+    pub fn field_extrema(&self, field: &str) -> Result<(f64, f64, f64)> {
+        let h = &self.hierarchy;
+        let mut lo = f64::INFINITY;
+        let mut hi = f64::NEG_INFINITY;
+        let mut min_pos = f64::INFINITY;
+        for g in &h.grids {
+            let data = self.source.read_box(g, field, &g.cells)?;
+            let d = g.dims();
+            let r = if g.level < h.max_level() { h.ratio(g.level) } else { 1 };
+            for k in 0..d[2] {
+                for j in 0..d[1] {
+                    for i in 0..d[0] {
+                        let idx = [g.cells.lo[0] + i as i64, g.cells.lo[1] + j as i64, g.cells.lo[2] + k as i64];
+                        if g.level < h.max_level() && h.grid_at(g.level + 1, idx.map(|v| v * r)).is_some() {
+                            continue;
+                        }
+                        let v = data[i + d[0] * (j + d[1] * k)];
+                        lo = lo.min(v);
+                        hi = hi.max(v);
+                        if v > 0.0 {
+                            min_pos = min_pos.min(v);
+                        }
+                    }
+                }
+            }
+        }
+        Ok((lo, hi, min_pos))
+    }
+}

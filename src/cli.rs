@@ -1,0 +1,283 @@
+//! Command-line interface: raw arguments are parsed once (clap) and turned
+//! into validated pipeline settings; nothing else reads the arguments.
+
+use crate::error::{Error, Result};
+use crate::pipeline::{CameraSettings, DataSettings, ProjectSettings, RenderSettings};
+use crate::raycast::PathUnit;
+use crate::volume::Scaling;
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use glam::DVec3;
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(name = "brickcast", version, about = "MPI-first volume renderer for AMR simulation data")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Volume-render a field (emission/absorption through a transfer function).
+    Render(RenderArgs),
+    /// Off-axis projection: the line integral of a field (optionally weighted).
+    Project(ProjectArgs),
+    /// Describe a dataset: levels, grids, cells, fields, domain, extrema.
+    Info(InfoArgs),
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct DataArgs {
+    /// `demo`, FILE.h5 or FILE.h5:/path/to/dataset.
+    pub dataset: String,
+    /// Field to use (default: the dataset's first field).
+    #[arg(long)]
+    pub field: Option<String>,
+    /// Use only levels <= L (fast previews).
+    #[arg(long)]
+    pub max_level: Option<u32>,
+    /// Vertex-centre each grid on its own (yt's default; seams at grid faces).
+    #[arg(long)]
+    pub no_ghost: bool,
+    /// Largest brick edge, in cells.
+    #[arg(long, default_value_t = 32)]
+    pub brick_size: i64,
+    /// Threads per rank (default: all cores given to this rank).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct CameraArgs {
+    /// Focus point X,Y,Z (default: domain centre).
+    #[arg(long, allow_hyphen_values = true)]
+    pub center: Option<String>,
+    /// View direction X,Y,Z (from the eye into the scene).
+    #[arg(long, default_value = "1,1,1", allow_hyphen_values = true)]
+    pub normal: String,
+    /// Up direction X,Y,Z.
+    #[arg(long, default_value = "0,0,1", allow_hyphen_values = true)]
+    pub north: String,
+    /// Image width W, or W,H (code length; default: the domain's largest extent).
+    #[arg(long)]
+    pub width: Option<String>,
+    /// Slab depth along the normal (default: the width).
+    #[arg(long)]
+    pub depth: Option<f64>,
+    /// N or WxH pixels.
+    #[arg(long, default_value = "512")]
+    pub resolution: String,
+}
+
+#[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
+pub enum PathUnitArg {
+    /// Code length.
+    Code,
+    /// Fractions of the slab depth (yt's convention).
+    Depth,
+}
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    #[command(flatten)]
+    pub data: DataArgs,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    /// Render log10 of the field (default when the field is positive).
+    #[arg(long, conflicts_with = "linear")]
+    pub log: bool,
+    /// Render the field itself.
+    #[arg(long)]
+    pub linear: bool,
+    /// Transfer-function bounds LO,HI (in log10 with --log).
+    #[arg(long, allow_hyphen_values = true)]
+    pub bounds: Option<String>,
+    /// Transfer function, e.g. "layers n=8 cmap=viridis; gaussian x=-1 w=0.01 rgba=1/1/1/5".
+    #[arg(long)]
+    pub tf: Option<String>,
+    /// Grey opacity: one absorption for all channels (occludes).
+    #[arg(long)]
+    pub grey_opacity: bool,
+    /// Samples per cell crossing.
+    #[arg(long, default_value_t = 5)]
+    pub samples_per_cell: usize,
+    /// Unit of the path length in the opacity update.
+    #[arg(long, value_enum, default_value_t = PathUnitArg::Code)]
+    pub path_unit: PathUnitArg,
+    /// Output PNG.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Raw float32 [H][W][4] RGBA .npy.
+    #[arg(long)]
+    pub raw: Option<PathBuf>,
+    /// Display scaling: mean + SIGMA std of non-zero values instead of the max.
+    #[arg(long)]
+    pub sigma_clip: Option<f64>,
+    /// Write a 16-bit PNG.
+    #[arg(long)]
+    pub png16: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ProjectArgs {
+    #[command(flatten)]
+    pub data: DataArgs,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    /// Weight field: the result is sum(f w dl) / sum(w dl).
+    #[arg(long)]
+    pub weight: Option<String>,
+    /// Output PNG (log colormap).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Raw float32 [H][W] .npy.
+    #[arg(long)]
+    pub raw: Option<PathBuf>,
+    /// Colormap of the PNG.
+    #[arg(long, default_value = "viridis")]
+    pub cmap: String,
+}
+
+#[derive(Args, Debug)]
+pub struct InfoArgs {
+    pub dataset: String,
+    /// Skip reading the data for field extrema.
+    #[arg(long)]
+    pub no_extrema: bool,
+}
+
+fn parse_vec(name: &str, s: &str) -> Result<DVec3> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| Error::invalid(format!("--{name} '{s}': expected X,Y,Z")))?;
+    if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
+        return Err(Error::invalid(format!("--{name} '{s}': expected three finite numbers X,Y,Z")));
+    }
+    Ok(DVec3::new(v[0], v[1], v[2]))
+}
+
+fn parse_pair(name: &str, s: &str) -> Result<(f64, f64)> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| Error::invalid(format!("--{name} '{s}': expected numbers")))?;
+    match v.as_slice() {
+        [a] => Ok((*a, *a)),
+        [a, b] => Ok((*a, *b)),
+        _ => Err(Error::invalid(format!("--{name} '{s}': expected one or two numbers"))),
+    }
+}
+
+fn parse_resolution(s: &str) -> Result<(usize, usize)> {
+    let bad = || Error::invalid(format!("--resolution '{s}': expected N or WxH with positive integers"));
+    let (w, h) = match s.split_once(['x', 'X']) {
+        Some((a, b)) => (a.trim().parse::<usize>().map_err(|_| bad())?, b.trim().parse::<usize>().map_err(|_| bad())?),
+        None => {
+            let n = s.trim().parse::<usize>().map_err(|_| bad())?;
+            (n, n)
+        }
+    };
+    if w == 0 || h == 0 {
+        return Err(Error::invalid(format!("--resolution '{s}': must be at least 1x1")));
+    }
+    Ok((w, h))
+}
+
+impl DataArgs {
+    pub fn settings(&self) -> Result<DataSettings> {
+        if self.brick_size < 1 {
+            return Err(Error::invalid("--brick-size must be at least 1"));
+        }
+        if self.threads == Some(0) {
+            return Err(Error::invalid("--threads must be at least 1"));
+        }
+        Ok(DataSettings {
+            dataset: self.dataset.clone(),
+            field: self.field.clone(),
+            max_level: self.max_level,
+            ghost_zones: !self.no_ghost,
+            brick_size: self.brick_size,
+        })
+    }
+}
+
+impl CameraArgs {
+    pub fn settings(&self) -> Result<CameraSettings> {
+        let width = self.width.as_deref().map(|w| parse_pair("width", w)).transpose()?;
+        if let Some((a, b)) = width {
+            if !(a > 0.0 && b > 0.0) {
+                return Err(Error::invalid(format!("--width must be positive, got {a},{b}")));
+            }
+        }
+        if let Some(d) = self.depth {
+            if !(d > 0.0) {
+                return Err(Error::invalid(format!("--depth must be positive, got {d}")));
+            }
+        }
+        let normal = parse_vec("normal", &self.normal)?;
+        if normal.length() == 0.0 {
+            return Err(Error::invalid("--normal must not be the zero vector"));
+        }
+        let north = parse_vec("north", &self.north)?;
+        let np = north - north.dot(normal.normalize()) * normal.normalize();
+        if np.length() <= 1e-9 * north.length() || north.length() == 0.0 {
+            return Err(Error::invalid(format!("--north {} is parallel to --normal {}: choose another north", self.north, self.normal)));
+        }
+        Ok(CameraSettings {
+            center: self.center.as_deref().map(|c| parse_vec("center", c)).transpose()?,
+            normal,
+            north,
+            width,
+            depth: self.depth,
+            resolution: parse_resolution(&self.resolution)?,
+        })
+    }
+}
+
+impl RenderArgs {
+    pub fn settings(&self) -> Result<RenderSettings> {
+        if self.samples_per_cell == 0 {
+            return Err(Error::invalid("--samples-per-cell must be at least 1"));
+        }
+        let bounds = self.bounds.as_deref().map(|b| parse_pair("bounds", b)).transpose()?;
+        if let Some((a, b)) = bounds {
+            if !(b > a) {
+                return Err(Error::invalid(format!("--bounds {a},{b}: LO must be below HI")));
+            }
+        }
+        Ok(RenderSettings {
+            data: self.data.settings()?,
+            camera: self.camera.settings()?,
+            scaling: if self.log { Some(Scaling::Log10) } else if self.linear { Some(Scaling::Linear) } else { None },
+            bounds,
+            tf: self.tf.clone(),
+            grey_opacity: self.grey_opacity,
+            samples_per_cell: self.samples_per_cell,
+            path_unit: match self.path_unit {
+                PathUnitArg::Code => PathUnit::Code,
+                PathUnitArg::Depth => PathUnit::Depth,
+            },
+            output: self.output.clone(),
+            raw: self.raw.clone(),
+            sigma_clip: self.sigma_clip,
+            png16: self.png16,
+        })
+    }
+}
+
+impl ProjectArgs {
+    pub fn settings(&self) -> Result<ProjectSettings> {
+        crate::transfer::Colormap::by_name(&self.cmap)?;
+        Ok(ProjectSettings {
+            data: self.data.settings()?,
+            camera: self.camera.settings()?,
+            weight: self.weight.clone(),
+            output: self.output.clone(),
+            raw: self.raw.clone(),
+            cmap: self.cmap.clone(),
+        })
+    }
+}

@@ -1,0 +1,273 @@
+//! Communication behind a small trait: the only module that imports `mpi`.
+//!
+//! Backends:
+//! * [`SingleComm`]: one process, no MPI;
+//! * [`LocalComm`]: P fake ranks as threads of one process, over channels, so
+//!   compositing and decomposition are tested without MPI;
+//! * [`MpiComm`]: rsmpi, initialised with `Threading::Funneled`: every MPI call
+//!   stays on the main thread while rayon threads render.
+//!
+//! Messages are byte vectors tagged by the caller; collectives have default
+//! implementations over point-to-point messages that backends may override.
+
+use crate::error::{Error, Result};
+use std::collections::HashMap;
+use std::sync::mpsc::{channel, Receiver, Sender};
+use std::sync::Mutex;
+
+/// Reduction operators.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReduceOp {
+    Min,
+    Max,
+    Sum,
+}
+
+impl ReduceOp {
+    fn apply(self, a: f64, b: f64) -> f64 {
+        match self {
+            ReduceOp::Min => a.min(b),
+            ReduceOp::Max => a.max(b),
+            ReduceOp::Sum => a + b,
+        }
+    }
+}
+
+const TAG_REDUCE: u32 = 0x7000_0001;
+const TAG_BCAST: u32 = 0x7000_0002;
+const TAG_GATHER: u32 = 0x7000_0003;
+
+/// What the pipeline needs from the transport.
+pub trait Comm {
+    fn rank(&self) -> usize;
+    fn size(&self) -> usize;
+    /// Send bytes to `to` (may buffer; never waits for the matching receive
+    /// in the in-process backend).
+    fn send(&self, to: usize, tag: u32, data: &[u8]) -> Result<()>;
+    /// Receive the next message with `tag` from `from`.
+    fn recv(&self, from: usize, tag: u32) -> Result<Vec<u8>>;
+    /// Exchange with a peer without deadlock.
+    fn sendrecv(&self, peer: usize, tag: u32, data: &[u8]) -> Result<Vec<u8>> {
+        if peer == self.rank() {
+            return Ok(data.to_vec());
+        }
+        self.send(peer, tag, data)?;
+        self.recv(peer, tag)
+    }
+    /// Element-wise reduction of `vals` over all ranks, result on every rank.
+    fn allreduce(&self, vals: &mut [f64], op: ReduceOp) -> Result<()> {
+        let n = self.size();
+        if n == 1 {
+            return Ok(());
+        }
+        if self.rank() == 0 {
+            for r in 1..n {
+                let v: Vec<f64> = bytemuck::pod_collect_to_vec(&self.recv(r, TAG_REDUCE)?);
+                for (a, b) in vals.iter_mut().zip(v) {
+                    *a = op.apply(*a, b);
+                }
+            }
+            for r in 1..n {
+                self.send(r, TAG_BCAST, bytemuck::cast_slice(vals))?;
+            }
+        } else {
+            self.send(0, TAG_REDUCE, bytemuck::cast_slice(vals))?;
+            let v: Vec<f64> = bytemuck::pod_collect_to_vec(&self.recv(0, TAG_BCAST)?);
+            vals.copy_from_slice(&v);
+        }
+        Ok(())
+    }
+    /// Gather one byte vector per rank on rank 0 (`None` elsewhere).
+    fn gather(&self, data: &[u8]) -> Result<Option<Vec<Vec<u8>>>> {
+        if self.rank() == 0 {
+            let mut out = vec![data.to_vec()];
+            for r in 1..self.size() {
+                out.push(self.recv(r, TAG_GATHER)?);
+            }
+            Ok(Some(out))
+        } else {
+            self.send(0, TAG_GATHER, data)?;
+            Ok(None)
+        }
+    }
+    fn barrier(&self) -> Result<()> {
+        let mut v = [0.0];
+        self.allreduce(&mut v, ReduceOp::Sum)
+    }
+    /// Stop every rank with `code` (MPI_Abort under MPI).
+    fn abort(&self, code: i32) -> ! {
+        std::process::exit(code)
+    }
+    /// A description of the transport for the run log.
+    fn describe(&self) -> String;
+}
+
+/// One process, no communication.
+pub struct SingleComm;
+
+impl Comm for SingleComm {
+    fn rank(&self) -> usize {
+        0
+    }
+    fn size(&self) -> usize {
+        1
+    }
+    fn send(&self, _to: usize, _tag: u32, _data: &[u8]) -> Result<()> {
+        Err(Error::Comm("send on a single-process communicator".into()))
+    }
+    fn recv(&self, _from: usize, _tag: u32) -> Result<Vec<u8>> {
+        Err(Error::Comm("recv on a single-process communicator".into()))
+    }
+    fn describe(&self) -> String {
+        "single process (no MPI)".into()
+    }
+}
+
+type Msg = (usize, u32, Vec<u8>);
+
+/// A fake rank of an in-process group (threads and channels).
+pub struct LocalComm {
+    rank: usize,
+    size: usize,
+    senders: Vec<Sender<Msg>>,
+    inbox: Mutex<(Receiver<Msg>, HashMap<(usize, u32), Vec<Vec<u8>>>)>,
+}
+
+impl LocalComm {
+    /// Run `f` on `size` fake ranks (threads); results in rank order.
+    pub fn run<T: Send>(size: usize, f: impl Fn(&LocalComm) -> T + Sync) -> Vec<T> {
+        let (senders, receivers): (Vec<_>, Vec<_>) = (0..size).map(|_| channel::<Msg>()).unzip();
+        let comms: Vec<LocalComm> = receivers
+            .into_iter()
+            .enumerate()
+            .map(|(rank, rx)| LocalComm { rank, size, senders: senders.clone(), inbox: Mutex::new((rx, HashMap::new())) })
+            .collect();
+        std::thread::scope(|s| {
+            let handles: Vec<_> = comms.iter().map(|c| s.spawn(|| f(c))).collect();
+            handles.into_iter().map(|h| h.join().expect("fake rank panicked")).collect()
+        })
+    }
+}
+
+impl Comm for LocalComm {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+    fn size(&self) -> usize {
+        self.size
+    }
+    fn send(&self, to: usize, tag: u32, data: &[u8]) -> Result<()> {
+        self.senders[to].send((self.rank, tag, data.to_vec())).map_err(|_| Error::Comm(format!("rank {to} is gone")))
+    }
+    fn recv(&self, from: usize, tag: u32) -> Result<Vec<u8>> {
+        let mut g = self.inbox.lock().unwrap();
+        let (rx, pending) = &mut *g;
+        if let Some(q) = pending.get_mut(&(from, tag)) {
+            if !q.is_empty() {
+                return Ok(q.remove(0));
+            }
+        }
+        loop {
+            let (src, t, data) = rx
+                .recv_timeout(std::time::Duration::from_secs(120))
+                .map_err(|_| Error::Comm(format!("rank {}: no message from rank {from} (tag {tag})", self.rank)))?;
+            if src == from && t == tag {
+                return Ok(data);
+            }
+            pending.entry((src, t)).or_default().push(data);
+        }
+    }
+    fn describe(&self) -> String {
+        format!("in-process group of {} fake ranks", self.size)
+    }
+}
+
+/// MPI through rsmpi. Create once, on the main thread.
+pub struct MpiComm {
+    _universe: mpi::environment::Universe,
+    world: mpi::topology::SimpleCommunicator,
+    threading: mpi::Threading,
+}
+
+impl MpiComm {
+    /// Initialise MPI with `Funneled` threading (rayon threads never call MPI).
+    pub fn init() -> Result<MpiComm> {
+        let (universe, threading) = mpi::initialize_with_threading(mpi::Threading::Funneled)
+            .ok_or_else(|| Error::Comm("MPI was already initialised".into()))?;
+        if threading < mpi::Threading::Funneled {
+            return Err(Error::Comm(format!("MPI granted thread level {threading:?}, brickcast needs Funneled")));
+        }
+        let world = universe.world();
+        Ok(MpiComm { _universe: universe, world, threading })
+    }
+
+    /// Is this process started by an MPI launcher (mpirun, mpiexec, srun)?
+    pub fn launched_by_mpi() -> bool {
+        let has = |k: &str| std::env::var_os(k).is_some();
+        if let Ok(v) = std::env::var("BRICKCAST_MPI") {
+            return v != "0";
+        }
+        has("OMPI_COMM_WORLD_SIZE") || has("PMI_SIZE") || has("PMI_RANK") || has("PMIX_RANK") || has("MPI_LOCALNRANKS")
+    }
+}
+
+impl Comm for MpiComm {
+    fn rank(&self) -> usize {
+        use mpi::traits::Communicator;
+        self.world.rank() as usize
+    }
+    fn size(&self) -> usize {
+        use mpi::traits::Communicator;
+        self.world.size() as usize
+    }
+    fn send(&self, to: usize, tag: u32, data: &[u8]) -> Result<()> {
+        use mpi::traits::{Communicator, Destination};
+        self.world.process_at_rank(to as i32).send_with_tag(data, tag as i32);
+        Ok(())
+    }
+    fn recv(&self, from: usize, tag: u32) -> Result<Vec<u8>> {
+        use mpi::traits::{Communicator, Source};
+        let (v, _) = self.world.process_at_rank(from as i32).receive_vec_with_tag::<u8>(tag as i32);
+        Ok(v)
+    }
+    fn sendrecv(&self, peer: usize, tag: u32, data: &[u8]) -> Result<Vec<u8>> {
+        use mpi::traits::{Communicator, Destination, Source};
+        if peer == self.rank() {
+            return Ok(data.to_vec());
+        }
+        let p = self.world.process_at_rank(peer as i32);
+        let out = mpi::request::scope(|scope| {
+            let req = p.immediate_send_with_tag(scope, data, tag as i32);
+            let (v, _) = p.receive_vec_with_tag::<u8>(tag as i32);
+            req.wait();
+            v
+        });
+        Ok(out)
+    }
+    fn allreduce(&self, vals: &mut [f64], op: ReduceOp) -> Result<()> {
+        use mpi::collective::SystemOperation;
+        use mpi::traits::CommunicatorCollectives;
+        let local = vals.to_vec();
+        match op {
+            ReduceOp::Min => self.world.all_reduce_into(&local[..], vals, SystemOperation::min()),
+            ReduceOp::Max => self.world.all_reduce_into(&local[..], vals, SystemOperation::max()),
+            ReduceOp::Sum => self.world.all_reduce_into(&local[..], vals, SystemOperation::sum()),
+        }
+        Ok(())
+    }
+    fn barrier(&self) -> Result<()> {
+        use mpi::traits::CommunicatorCollectives;
+        self.world.barrier();
+        Ok(())
+    }
+    fn abort(&self, code: i32) -> ! {
+        use mpi::traits::Communicator;
+        self.world.abort(code)
+    }
+    fn describe(&self) -> String {
+        let lib = mpi::environment::library_version().unwrap_or_default();
+        let lib = lib.lines().next().unwrap_or("").trim().trim_end_matches(',').to_string();
+        let (maj, min) = mpi::environment::version();
+        format!("MPI {maj}.{min}, {lib}, thread level {:?}", self.threading)
+    }
+}

@@ -1,0 +1,83 @@
+//! Small helpers over `hdf5` (hdf5-metno) shared by the file frontends:
+//! string attributes in any of the encodings codes write, numeric vector
+//! attributes, and hyperslab reads of one box of a 3D dataset.
+
+use crate::amr::IBox;
+use crate::error::{Error, Result};
+use hdf5::types::{FixedAscii, FixedUnicode, VarLenAscii, VarLenUnicode};
+use std::path::Path;
+
+/// Open an HDF5 file with a clear error for missing or non-HDF5 files.
+pub fn open(path: &Path) -> Result<hdf5::File> {
+    if !path.exists() {
+        return Err(Error::MissingFile { path: path.to_path_buf() });
+    }
+    hdf5::File::open(path)
+        .map_err(|e| Error::Format { path: path.to_path_buf(), message: format!("cannot open as HDF5: {e}") })
+}
+
+/// Read a string attribute, whatever its string type (fixed or variable, ASCII or UTF-8).
+pub fn string_attr(loc: &hdf5::Location, name: &str) -> Option<String> {
+    let a = loc.attr(name).ok()?;
+    if let Ok(s) = a.read_scalar::<FixedAscii<1024>>() {
+        return Some(s.as_str().trim_end_matches('\0').trim().to_string());
+    }
+    if let Ok(s) = a.read_scalar::<VarLenUnicode>() {
+        return Some(s.as_str().to_string());
+    }
+    if let Ok(s) = a.read_scalar::<VarLenAscii>() {
+        return Some(s.as_str().to_string());
+    }
+    if let Ok(s) = a.read_scalar::<FixedUnicode<1024>>() {
+        return Some(s.as_str().trim_end_matches('\0').trim().to_string());
+    }
+    // A one-element array of strings.
+    if let Ok(v) = a.read_raw::<FixedAscii<1024>>() {
+        return v.first().map(|s| s.as_str().trim_end_matches('\0').trim().to_string());
+    }
+    None
+}
+
+/// Read a numeric attribute as a vector of f64 (scalar -> one element).
+pub fn f64_attr(loc: &hdf5::Location, name: &str) -> Option<Vec<f64>> {
+    let a = loc.attr(name).ok()?;
+    a.read_raw::<f64>().ok()
+}
+
+/// Read a numeric attribute as a vector of i64.
+pub fn i64_attr(loc: &hdf5::Location, name: &str) -> Option<Vec<i64>> {
+    let a = loc.attr(name).ok()?;
+    a.read_raw::<i64>().ok()
+}
+
+/// Read the box `cells` (grid-local indices, x fastest) of a 3D dataset stored
+/// as (nz, ny, nx) in C order, as f64, with a hyperslab selection.
+pub fn read_box_zyx(ds: &hdf5::Dataset, cells: &IBox) -> hdf5::Result<Vec<f64>> {
+    use ndarray::s;
+    let (x0, x1) = (cells.lo[0] as usize, cells.hi[0] as usize);
+    let (y0, y1) = (cells.lo[1] as usize, cells.hi[1] as usize);
+    let (z0, z1) = (cells.lo[2] as usize, cells.hi[2] as usize);
+    let a: ndarray::Array3<f64> = ds.read_slice(s![z0..z1, y0..y1, x0..x1])?;
+    Ok(a.as_standard_layout().iter().copied().collect())
+}
+
+/// Read the box `cells` of a 4D or 5D dataset whose leading indices are fixed
+/// (`lead`), trailing three (k, j, i).
+pub fn read_box_lead_zyx(ds: &hdf5::Dataset, lead: &[usize], cells: &IBox) -> hdf5::Result<Vec<f64>> {
+    use ndarray::s;
+    let (x0, x1) = (cells.lo[0] as usize, cells.hi[0] as usize);
+    let (y0, y1) = (cells.lo[1] as usize, cells.hi[1] as usize);
+    let (z0, z1) = (cells.lo[2] as usize, cells.hi[2] as usize);
+    let v: Vec<f64> = match lead {
+        [a] => {
+            let arr: ndarray::Array3<f64> = ds.read_slice(s![*a, z0..z1, y0..y1, x0..x1])?;
+            arr.as_standard_layout().iter().copied().collect()
+        }
+        [a, b] => {
+            let arr: ndarray::Array3<f64> = ds.read_slice(s![*a, *b, z0..z1, y0..y1, x0..x1])?;
+            arr.as_standard_layout().iter().copied().collect()
+        }
+        _ => return Err(hdf5::Error::from("unsupported dataset rank")),
+    };
+    Ok(v)
+}

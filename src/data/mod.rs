@@ -1,0 +1,73 @@
+//! Data frontends: turn a dataset specification into a [`Dataset`]
+//! (hierarchy + lazy field source). Only this folder imports `hdf5`.
+//!
+//! Specifications:
+//! * `demo`: the embedded synthetic AMR galaxy ([`demo`]);
+//! * `FILE.h5`: a `ytpeer-grids-v1` grid-patch file, or a file holding exactly
+//!   one 3D dataset;
+//! * `FILE.h5:/path/to/dataset`: one 3D dataset as a uniform grid.
+//!
+//! Formats are detected by content, not by name.
+
+pub mod demo;
+pub mod h5util;
+pub mod plain;
+
+use crate::amr::Dataset;
+use crate::error::{Error, Result};
+use std::path::Path;
+
+/// Open a dataset from its specification (see the module doc).
+pub fn open(spec: &str) -> Result<Dataset> {
+    if spec == "demo" {
+        return demo::open();
+    }
+    let (file, inner) = split_spec(spec);
+    let path = Path::new(file);
+    if !path.exists() {
+        return Err(Error::MissingFile { path: path.to_path_buf() });
+    }
+    if let Some(ds) = inner {
+        if ds.is_empty() || !ds.starts_with('/') {
+            return Err(Error::invalid(format!(
+                "malformed dataset path '{spec}': expected FILE.h5:/path/to/dataset"
+            )));
+        }
+        return plain::open_plain_dataset(path, ds);
+    }
+    let f = h5util::open(path)?;
+    if plain::is_grid_layout(&f) {
+        drop(f);
+        return plain::open_grid_layout(path);
+    }
+    let sets = plain::datasets_3d(&f);
+    drop(f);
+    match sets.as_slice() {
+        [one] => plain::open_plain_dataset(path, one),
+        [] => Err(Error::Format {
+            path: path.to_path_buf(),
+            message: "not a recognised AMR format and holds no 3D dataset".into(),
+        }),
+        many => Err(Error::Format {
+            path: path.to_path_buf(),
+            message: format!(
+                "holds several 3D datasets; name one as {}:/path (found: {})",
+                path.display(),
+                many.join(", ")
+            ),
+        }),
+    }
+}
+
+/// Split `FILE:/inner` at the last ':' that is followed by '/' (so Windows-ish
+/// or odd file names with ':' elsewhere still work); `FILE:` alone is malformed.
+fn split_spec(spec: &str) -> (&str, Option<&str>) {
+    if let Some(pos) = spec.rfind(':') {
+        let (f, rest) = spec.split_at(pos);
+        let rest = &rest[1..];
+        if Path::new(f).exists() || rest.is_empty() || rest.starts_with('/') {
+            return (f, Some(rest));
+        }
+    }
+    (spec, None)
+}

@@ -1,0 +1,40 @@
+//! Typed errors of the brickcast library.
+//!
+//! Every error names what the user must look at: the file, the grid and the
+//! field where that applies. The binary prints the chain with `anyhow` and
+//! exits non-zero; under MPI the failing rank aborts the whole job.
+
+use std::path::PathBuf;
+
+/// Errors raised while opening, reading or rendering a dataset.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    #[error("{path}: no such file")]
+    MissingFile { path: PathBuf },
+    #[error("{path}: {message}")]
+    Format { path: PathBuf, message: String },
+    #[error("{path}: grid {grid}: {message}")]
+    Grid { path: PathBuf, grid: String, message: String },
+    #[error("unknown field '{field}' in {dataset} (available: {available})")]
+    UnknownField { dataset: String, field: String, available: String },
+    #[error("{path}: grid {grid}, field '{field}': {message}")]
+    Read { path: PathBuf, grid: String, field: String, message: String },
+    #[error("invalid setting: {0}")]
+    Invalid(String),
+    #[error("communication failure: {0}")]
+    Comm(String),
+    #[error("{0}")]
+    Message(String),
+    #[error("{path}: {message}")]
+    Io { path: PathBuf, message: String },
+}
+
+/// Library result type.
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+impl Error {
+    /// Shorthand for an invalid user setting.
+    pub fn invalid(msg: impl Into<String>) -> Self {
+        Error::Invalid(msg.into())
+    }
+}

@@ -1,0 +1,27 @@
+//! brickcast: an MPI-first volume renderer for adaptive-mesh-refinement data.
+//!
+//! Pipeline (see [`pipeline`]): a frontend ([`data`]) opens an AMR hierarchy
+//! ([`amr`]); the kd-tree ([`kdtree`]) partitions it into bricks of the finest
+//! data, which [`volume`] fills with vertex-centred values; a lens
+//! ([`camera`]) casts rays that [`raycast`] integrates through a transfer
+//! function ([`transfer`]) into partial images ([`image`]), which
+//! [`composite`] blends across ranks over [`comm`]; [`output`] writes them and
+//! [`telemetry`] times each phase.
+
+pub mod amr;
+pub mod camera;
+pub mod cli;
+pub mod comm;
+pub mod composite;
+pub mod data;
+pub mod error;
+pub mod image;
+pub mod kdtree;
+pub mod output;
+pub mod pipeline;
+pub mod raycast;
+pub mod telemetry;
+pub mod transfer;
+pub mod volume;
+
+pub use error::{Error, Result};

@@ -1,0 +1,117 @@
+//! The `brickcast` binary: parse arguments, pick the transport, run one
+//! command, report errors with their chain and exit non-zero (aborting the
+//! MPI job when running under MPI, so no rank is left waiting).
+
+use brickcast::cli::{Cli, Command};
+use brickcast::comm::{Comm, MpiComm, SingleComm};
+use brickcast::pipeline;
+use brickcast::telemetry::Telemetry;
+use clap::Parser;
+
+fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
+    if let Some(n) = requested {
+        return n;
+    }
+    for var in ["SLURM_CPUS_PER_TASK", "OMP_NUM_THREADS"] {
+        if let Some(n) = std::env::var(var).ok().and_then(|v| v.parse::<usize>().ok()).filter(|&n| n > 0) {
+            return n;
+        }
+    }
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    (cores / ranks_per_node.max(1)).max(1)
+}
+
+fn local_ranks() -> usize {
+    for var in ["OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS", "SLURM_NTASKS_PER_NODE"] {
+        if let Some(n) = std::env::var(var).ok().and_then(|v| v.parse::<usize>().ok()).filter(|&n| n > 0) {
+            return n;
+        }
+    }
+    1
+}
+
+fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
+    let threads_req = match &cli.command {
+        Command::Render(a) => a.data.threads,
+        Command::Project(a) => a.data.threads,
+        Command::Info(_) => None,
+    };
+    let threads = threads_per_rank(threads_req, local_ranks());
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build_global()?;
+    if comm.rank() == 0 {
+        tracing::info!("{} rank(s) x {} thread(s); {}", comm.size(), threads, comm.describe());
+    }
+    let report = |tel: &Telemetry| -> anyhow::Result<()> {
+        let mut v = tel.to_vec();
+        v.push(comm.rank() as f64);
+        let rows = comm.gather(bytemuck::cast_slice(&v))?;
+        if let Some(rows) = rows {
+            let rows: Vec<Vec<f64>> = rows.iter().map(|r| bytemuck::pod_collect_to_vec(r)).collect();
+            eprint!("{}", Telemetry::table(&rows));
+        }
+        Ok(())
+    };
+    match &cli.command {
+        Command::Info(a) => {
+            if comm.rank() == 0 {
+                print!("{}", pipeline::info(&a.dataset, !a.no_extrema)?);
+            }
+        }
+        Command::Render(a) => {
+            let s = a.settings()?;
+            if s.output.is_none() && s.raw.is_none() {
+                anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
+            }
+            let out = pipeline::render(comm, &s)?;
+            report(&out.telemetry)?;
+            if comm.rank() == 0 {
+                for p in [&s.output, &s.raw].into_iter().flatten() {
+                    eprintln!("wrote {}", p.display());
+                }
+            }
+        }
+        Command::Project(a) => {
+            let s = a.settings()?;
+            if s.output.is_none() && s.raw.is_none() {
+                anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
+            }
+            let out = pipeline::project(comm, &s)?;
+            report(&out.telemetry)?;
+            if comm.rank() == 0 {
+                for p in [&s.output, &s.raw].into_iter().flatten() {
+                    eprintln!("wrote {}", p.display());
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("BRICKCAST_LOG").unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .without_time()
+        .init();
+    let cli = Cli::parse();
+    let comm: Box<dyn Comm> = if MpiComm::launched_by_mpi() {
+        match MpiComm::init() {
+            Ok(c) => Box::new(c),
+            Err(e) => {
+                eprintln!("error: {e}");
+                std::process::exit(2);
+            }
+        }
+    } else {
+        Box::new(SingleComm)
+    };
+    if let Err(e) = run(&cli, comm.as_ref()) {
+        let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+        if comm.size() > 1 {
+            eprintln!("error on rank {} of {}: {}", comm.rank(), comm.size(), chain.join(": "));
+            comm.abort(1);
+        }
+        eprintln!("error: {}", chain.join(": "));
+        std::process::exit(1);
+    }
+}

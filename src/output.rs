@@ -1,0 +1,121 @@
+//! Output files: PNG (8 or 16 bit, normalised for display as yt does) and
+//! raw float32 `.npy` arrays for science.
+//!
+//! Every file is written to a temporary name beside its destination and
+//! renamed into place only when complete, so a failed run never leaves a
+//! partial file where a good one was expected.
+
+use crate::error::{Error, Result};
+use crate::image::{RgbaImage, ScalarImage};
+use crate::transfer::Colormap;
+use std::path::{Path, PathBuf};
+
+/// Write via a temporary file in the same directory, then rename.
+pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        return Err(Error::Io { path: path.to_path_buf(), message: format!("directory {} does not exist", dir.display()) });
+    }
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "out".into());
+    let tmp: PathBuf = dir.join(format!(".{name}.partial-{}", std::process::id()));
+    let r = write(&tmp).and_then(|_| {
+        std::fs::rename(&tmp, path).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })
+    });
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
+}
+
+/// Display scale of an RGBA render: yt's `max(rgb * alpha)`, or with a sigma
+/// clip `mean + sigma * std` of the non-zero values.
+pub fn display_scale(img: &RgbaImage, sigma_clip: Option<f64>) -> f64 {
+    let vals = img.data.chunks_exact(4).flat_map(|p| [p[0] * p[3], p[1] * p[3], p[2] * p[3]]);
+    match sigma_clip {
+        None => vals.fold(0.0f64, |m, v| m.max(v as f64)),
+        Some(s) => {
+            let nz: Vec<f64> = vals.filter(|&v| v > 0.0).map(|v| v as f64).collect();
+            if nz.is_empty() {
+                return 0.0;
+            }
+            let mean = nz.iter().sum::<f64>() / nz.len() as f64;
+            let var = nz.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / nz.len() as f64;
+            mean + s * var.sqrt()
+        }
+    }
+}
+
+/// Write an RGBA render as an opaque RGB PNG on black.
+pub fn write_png(path: &Path, img: &RgbaImage, sigma_clip: Option<f64>, bits16: bool) -> Result<()> {
+    let scale = display_scale(img, sigma_clip);
+    let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
+    let io = |e: image::ImageError| Error::Io { path: path.to_path_buf(), message: e.to_string() };
+    write_atomically(path, |tmp| {
+        let (w, h) = (img.width as u32, img.height as u32);
+        let norm = |p: &[f32], c: usize| ((p[c] * p[3]) as f64 * inv).clamp(0.0, 1.0);
+        if bits16 {
+            let buf: Vec<u16> =
+                img.data.chunks_exact(4).flat_map(|p| (0..3).map(move |c| (norm(p, c) * 65535.0).round() as u16)).collect();
+            let ib = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, buf).expect("buffer size");
+            ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
+        } else {
+            let buf: Vec<u8> =
+                img.data.chunks_exact(4).flat_map(|p| (0..3).map(move |c| (norm(p, c) * 255.0) as u8)).collect();
+            let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(w, h, buf).expect("buffer size");
+            ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
+        }
+    })
+}
+
+/// Write a projection as a PNG through a colormap, log-scaled when all
+/// positive values span more than a decade.
+pub fn write_scalar_png(path: &Path, img: &ScalarImage, cmap: &Colormap) -> Result<()> {
+    let pos: Vec<f64> = img.data.iter().copied().filter(|v| *v > 0.0 && v.is_finite()).collect();
+    let (lo, hi) = pos.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, &v| (a.0.min(v), a.1.max(v)));
+    let log = !pos.is_empty() && hi / lo > 10.0;
+    let map = |v: f64| -> f64 {
+        if !(v > 0.0) || pos.is_empty() {
+            return 0.0;
+        }
+        if log {
+            (v.log10() - lo.log10()) / (hi.log10() - lo.log10()).max(1e-300)
+        } else {
+            v / hi
+        }
+    };
+    let io = |e: image::ImageError| Error::Io { path: path.to_path_buf(), message: e.to_string() };
+    write_atomically(path, |tmp| {
+        let buf: Vec<u8> = img
+            .data
+            .iter()
+            .flat_map(|&v| {
+                let c = cmap.rgb(map(v));
+                [(c[0] * 255.0) as u8, (c[1] * 255.0) as u8, (c[2] * 255.0) as u8]
+            })
+            .collect();
+        let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(img.width as u32, img.height as u32, buf).expect("buffer size");
+        ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
+    })
+}
+
+fn write_npy<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(path: &Path, arr: &ndarray::Array<A, D>) -> Result<()> {
+    use ndarray_npy::WriteNpyExt;
+    write_atomically(path, |tmp| {
+        let f = std::fs::File::create(tmp).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let w = std::io::BufWriter::new(f);
+        arr.write_npy(w).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })
+    })
+}
+
+/// Raw render: float32 `[H][W][4]` (RGBA, unnormalised, row 0 at the top).
+pub fn write_rgba_npy(path: &Path, img: &RgbaImage) -> Result<()> {
+    let arr = ndarray::Array3::from_shape_vec((img.height, img.width, 4), img.data.clone()).expect("shape");
+    write_npy(path, &arr)
+}
+
+/// Raw projection: float32 `[H][W]`.
+pub fn write_scalar_npy(path: &Path, img: &ScalarImage) -> Result<()> {
+    let v: Vec<f32> = img.data.iter().map(|&x| x as f32).collect();
+    let arr = ndarray::Array2::from_shape_vec((img.height, img.width), v).expect("shape");
+    write_npy(path, &arr)
+}

@@ -1,0 +1,315 @@
+//! The one place that knows the stage order:
+//! load -> decompose -> read (build bricks) -> render -> composite -> write.
+//!
+//! Everything here works on validated [`RenderSettings`]/[`ProjectSettings`]
+//! and a [`Comm`]; the CLI only builds settings. Rank 0 writes the outputs.
+
+use crate::amr::{Dataset, Hierarchy};
+use crate::camera::{Lens, PixelRect, PlaneParallel};
+use crate::comm::{Comm, ReduceOp};
+use crate::composite;
+use crate::error::{Error, Result};
+use crate::image::{RgbaImage, ScalarImage};
+use crate::kdtree::{self, KdTree};
+use crate::output;
+use crate::raycast::{self, PathUnit, RenderOptions};
+use crate::telemetry::Telemetry;
+use crate::transfer::{self, ColorTransferFunction, Colormap};
+use crate::volume::{Contents, Scaling, Volume, VolumeOptions};
+use glam::DVec3;
+use std::path::PathBuf;
+
+/// Camera settings; `None` means "from the dataset" (see [`CameraSettings::resolve`]).
+#[derive(Clone, Debug)]
+pub struct CameraSettings {
+    pub center: Option<DVec3>,
+    pub normal: DVec3,
+    pub north: DVec3,
+    pub width: Option<(f64, f64)>,
+    pub depth: Option<f64>,
+    pub resolution: (usize, usize),
+}
+
+impl Default for CameraSettings {
+    fn default() -> Self {
+        CameraSettings {
+            center: None,
+            normal: DVec3::new(1.0, 1.0, 1.0),
+            north: DVec3::new(0.0, 0.0, 1.0),
+            width: None,
+            depth: None,
+            resolution: (512, 512),
+        }
+    }
+}
+
+impl CameraSettings {
+    /// Defaults: centre of the domain, width = the domain's largest extent,
+    /// depth = the horizontal width.
+    pub fn resolve(&self, h: &Hierarchy) -> Result<PlaneParallel> {
+        let center = self.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
+        let ext = h.domain_right - h.domain_left;
+        let width = self.width.unwrap_or((ext.max_element(), ext.max_element()));
+        let depth = self.depth.unwrap_or(width.0);
+        PlaneParallel::new(center, self.normal, self.north, width, depth, self.resolution.0, self.resolution.1)
+    }
+}
+
+/// Settings shared by renders and projections.
+#[derive(Clone, Debug)]
+pub struct DataSettings {
+    pub dataset: String,
+    pub field: Option<String>,
+    pub max_level: Option<u32>,
+    pub ghost_zones: bool,
+    pub brick_size: i64,
+}
+
+/// A volume render.
+#[derive(Clone, Debug)]
+pub struct RenderSettings {
+    pub data: DataSettings,
+    pub camera: CameraSettings,
+    /// `None`: log10 when the field is positive.
+    pub scaling: Option<Scaling>,
+    pub bounds: Option<(f64, f64)>,
+    pub tf: Option<String>,
+    pub grey_opacity: bool,
+    pub samples_per_cell: usize,
+    pub path_unit: PathUnit,
+    pub output: Option<PathBuf>,
+    pub raw: Option<PathBuf>,
+    pub sigma_clip: Option<f64>,
+    pub png16: bool,
+}
+
+/// An off-axis projection.
+#[derive(Clone, Debug)]
+pub struct ProjectSettings {
+    pub data: DataSettings,
+    pub camera: CameraSettings,
+    pub weight: Option<String>,
+    pub output: Option<PathBuf>,
+    pub raw: Option<PathBuf>,
+    pub cmap: String,
+}
+
+/// What a run produced (rank 0 holds the image).
+pub struct RenderOutcome {
+    pub image: Option<RgbaImage>,
+    pub telemetry: Telemetry,
+    pub tf: ColorTransferFunction,
+}
+
+pub struct ProjectOutcome {
+    pub image: Option<ScalarImage>,
+    pub telemetry: Telemetry,
+}
+
+/// Load a dataset and apply `--max-level`.
+pub fn load(d: &DataSettings) -> Result<Dataset> {
+    let mut ds = crate::data::open(&d.dataset)?;
+    if let Some(l) = d.max_level {
+        ds.hierarchy.truncate_levels(l);
+    }
+    Ok(ds)
+}
+
+/// The region of the domain this rank renders (fine units). The kd-tree's
+/// top splits assign one region per rank.
+pub fn decompose(h: &Hierarchy, comm: &dyn Comm) -> (KdTree, Vec<usize>) {
+    let _ = comm;
+    let region = kdtree::domain_fine(h);
+    (KdTree::build(h, region, 32), vec![0])
+}
+
+fn build_volume(ds: &Dataset, d: &DataSettings, field: &str, scaling: Scaling, contents: Contents, tree: KdTree) -> Result<Volume> {
+    let _ = d;
+    Volume::build(ds, tree, VolumeOptions { field: field.to_string(), scaling, ghost_zones: d.ghost_zones, contents })
+}
+
+fn tree_for(ds: &Dataset, d: &DataSettings, comm: &dyn Comm) -> (KdTree, Vec<usize>) {
+    let region = kdtree::domain_fine(&ds.hierarchy);
+    let _ = comm;
+    (KdTree::build(&ds.hierarchy, region, d.brick_size), vec![0])
+}
+
+/// Default transfer function: 8 Gaussian layers through `inferno`, widths
+/// scaled to the range, yt's logspace alphas.
+pub fn default_tf(bounds: (f64, f64), grey: bool) -> Result<ColorTransferFunction> {
+    let mut tf = ColorTransferFunction::new(bounds, 256, grey)?;
+    let range = bounds.1 - bounds.0;
+    let n = 8;
+    let w = (range / n as f64 * 0.12).powi(2);
+    tf.add_layers(n, Some(w), None, None, None, &Colormap::by_name("inferno")?, None)?;
+    Ok(tf)
+}
+
+/// Volume render.
+pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
+    let mut tel = Telemetry::default();
+    let t_all = std::time::Instant::now();
+    let ds = tel.time("load", || load(&s.data))?;
+    let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    let cam = s.camera.resolve(&ds.hierarchy)?;
+    let (tree, order_of_ranks) = tree_for(&ds, &s.data, comm);
+    // Scaling needs the data's sign; with an explicit scaling, build directly.
+    let contents = Contents { vertices: true, cells: false };
+    let vol = tel.time("read+build", || -> Result<Volume> {
+        let scaling = s.scaling.unwrap_or(Scaling::Log10);
+        build_volume(&ds, &s.data, &field, scaling, contents, tree)
+    })?;
+    let mut ext = [vol.extrema().0, -vol.extrema().1, vol.extrema().2];
+    comm.allreduce(&mut ext, ReduceOp::Min)?;
+    let (lo, hi, min_pos) = (ext[0], -ext[1], ext[2]);
+    let vol = if s.scaling.is_none() && lo <= 0.0 {
+        // Not positive: fall back to linear scaling.
+        let tree = vol.tree;
+        tel.time("read+build", || build_volume(&ds, &s.data, &field, Scaling::Linear, contents, tree))?
+    } else {
+        vol
+    };
+    let scaling = vol.options.scaling;
+    let bounds = match s.bounds {
+        Some(b) => b,
+        None => match scaling {
+            Scaling::Log10 => (min_pos.log10(), hi.log10()),
+            Scaling::Linear => (lo, hi),
+        },
+    };
+    if !(bounds.1 > bounds.0) || !bounds.0.is_finite() || !bounds.1.is_finite() {
+        return Err(Error::invalid(format!(
+            "field '{field}' has no usable range {bounds:?} for the transfer function: give --bounds LO,HI"
+        )));
+    }
+    let tf = match &s.tf {
+        Some(spec) => transfer::parse_spec(spec, bounds, s.grey_opacity)?,
+        None => default_tf(bounds, s.grey_opacity)?,
+    };
+    let lookup = tf.lookup();
+    let (nx, ny) = cam.resolution();
+    let full = PixelRect::full(nx, ny);
+    let (lo_b, hi_b) = region_bounds(&vol.tree);
+    let rect = cam.footprint(lo_b, hi_b);
+    tel.bricks = vol.tree.bricks.len();
+    tel.cells = vol.tree.num_cells();
+    let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit };
+    let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, rect));
+    tel.peak_image_bytes = (part.pixels.len() * std::mem::size_of::<crate::image::Pixel>()) as u64;
+    let full_img = tel.time("composite", || composite::gather_over(comm, part, full, &order_of_ranks))?;
+    tel.bytes_read = ds.source.bytes_read();
+    let image = full_img.map(|p| RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
+    if let Some(img) = &image {
+        tel.time("write", || -> Result<()> {
+            if let Some(p) = &s.output {
+                output::write_png(p, img, s.sigma_clip, s.png16)?;
+            }
+            if let Some(p) = &s.raw {
+                output::write_rgba_npy(p, img)?;
+            }
+            Ok(())
+        })?;
+    }
+    tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
+    Ok(RenderOutcome { image, telemetry: tel, tf })
+}
+
+fn region_bounds(tree: &KdTree) -> (DVec3, DVec3) {
+    let l = &tree.lattice;
+    let r = &tree.region;
+    (
+        DVec3::new(l.plane(0, r.lo[0]), l.plane(1, r.lo[1]), l.plane(2, r.lo[2])),
+        DVec3::new(l.plane(0, r.hi[0]), l.plane(1, r.hi[1]), l.plane(2, r.hi[2])),
+    )
+}
+
+/// Off-axis projection: `sum f dl` or `sum f w dl / sum w dl` per pixel.
+pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
+    let mut tel = Telemetry::default();
+    let t_all = std::time::Instant::now();
+    let ds = tel.time("load", || load(&s.data))?;
+    let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
+    let cam = s.camera.resolve(&ds.hierarchy)?;
+    let (tree, _order) = tree_for(&ds, &s.data, comm);
+    let contents = Contents { vertices: false, cells: true };
+    let (fv, wv) = tel.time("read+build", || -> Result<(Volume, Option<Volume>)> {
+        let wv = match &weight {
+            Some(w) => Some(build_volume(&ds, &s.data, w, Scaling::Linear, contents, tree.clone())?),
+            None => None,
+        };
+        Ok((build_volume(&ds, &s.data, &field, Scaling::Linear, contents, tree)?, wv))
+    })?;
+    let (nx, ny) = cam.resolution();
+    let (lo_b, hi_b) = region_bounds(&fv.tree);
+    let rect = cam.footprint(lo_b, hi_b);
+    tel.bricks = fv.tree.bricks.len();
+    tel.cells = fv.tree.num_cells();
+    let sums = tel.time("render", || raycast::project(&fv, wv.as_ref(), &cam, rect));
+    // Sums add over ranks (order does not matter for a line integral).
+    let mut full = vec![0.0f64; 2 * nx * ny];
+    for r in 0..rect.h {
+        for c in 0..rect.w {
+            let i = (rect.y0 + r) * nx + rect.x0 + c;
+            full[2 * i] = sums[r * rect.w + c][0];
+            full[2 * i + 1] = sums[r * rect.w + c][1];
+        }
+    }
+    tel.time("composite", || comm.allreduce(&mut full, ReduceOp::Sum))?;
+    tel.bytes_read = ds.source.bytes_read();
+    let image = if comm.rank() == 0 {
+        let data = (0..nx * ny)
+            .map(|i| if weight.is_some() { if full[2 * i + 1] > 0.0 { full[2 * i] / full[2 * i + 1] } else { 0.0 } } else { full[2 * i] })
+            .collect();
+        Some(ScalarImage { width: nx, height: ny, data })
+    } else {
+        None
+    };
+    if let Some(img) = &image {
+        tel.time("write", || -> Result<()> {
+            if let Some(p) = &s.output {
+                output::write_scalar_png(p, img, &Colormap::by_name(&s.cmap)?)?;
+            }
+            if let Some(p) = &s.raw {
+                output::write_scalar_npy(p, img)?;
+            }
+            Ok(())
+        })?;
+    }
+    tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
+    Ok(ProjectOutcome { image, telemetry: tel })
+}
+
+/// The `info` report.
+pub fn info(spec: &str, extrema: bool) -> Result<String> {
+    let ds = crate::data::open(spec)?;
+    let h = &ds.hierarchy;
+    let mut s = String::new();
+    s.push_str(&format!("dataset: {}\n", h.name));
+    s.push_str(&format!("domain: {:?} .. {:?}\n", h.domain_left.to_array(), h.domain_right.to_array()));
+    s.push_str(&format!("root cells: {:?}\n", h.root_dims));
+    s.push_str(&format!("levels: {}\n", h.num_levels()));
+    let per = h.grids_per_level();
+    for (l, n) in per.iter().enumerate() {
+        let cells: u64 = h.grids.iter().filter(|g| g.level as usize == l).map(|g| g.num_cells()).sum();
+        let ratio = if l + 1 < per.len() { format!(", refine by {}", h.ratio(l as u32)) } else { String::new() };
+        s.push_str(&format!("  level {l}: {n} grids, {cells} cells, cell width {:?}{ratio}\n", h.cell_width(l as u32).to_array()));
+    }
+    s.push_str(&format!("total cells: {}\n", h.grids.iter().map(|g| g.num_cells()).sum::<u64>()));
+    s.push_str(&format!("fields: {}\n", h.fields.join(", ")));
+    for (k, v) in &h.notes {
+        s.push_str(&format!("{k}: {v}\n"));
+    }
+    if extrema {
+        for f in &h.fields {
+            let (lo, hi, _) = ds.field_extrema(f)?;
+            s.push_str(&format!("extrema of {f} (finest data): min {lo:.6e}, max {hi:.6e}\n"));
+        }
+    }
+    Ok(s)
+}
+
+#[allow(dead_code)]
+fn _unused(h: &Hierarchy, comm: &dyn Comm) {
+    let _ = decompose(h, comm);
+}

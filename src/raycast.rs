@@ -1,0 +1,258 @@
+//! Ray casting: integrate the emission/absorption equation (volume render) or
+//! the line integral (projection) along each pixel's ray through the bricks.
+//!
+//! Each ray visits the bricks front to back through the kd-tree; inside a
+//! brick it steps cell by cell, each cell plane's crossing computed directly
+//! from the global lattice (never accumulated), so a ray crosses the same
+//! cells whatever bricks the cells were cut into. Every cell crossing
+//! `[t0, t1]` gets `samples_per_cell` samples at `t0 + (k + 1/2) dt`,
+//! `dt = (t1 - t0)/n`; each sample is the trilinear interpolation of the
+//! cell's 8 vertex values and updates, front to back,
+//! `C_c += T_c j_c ds`, `T_c *= max(1 - a_c ds, 0)` — the front-to-back form of
+//! `v <- j ds + (1 - a ds) v` — with `a_c = A` (grey opacity) or `a_c = j_c`
+//! (yt's per-channel default). `ds` is the path length between samples in
+//! code length, or in units of the slab depth (yt's convention).
+//!
+//! Threads (rayon) work over image rows; each ray is computed by one thread
+//! in a fixed order, so the image is bit-identical for any thread count.
+
+use crate::camera::{Lens, PixelRect};
+use crate::image::{PartialImage, Pixel};
+use crate::kdtree::{BrickInfo, KdTree};
+use crate::transfer::TfLookup;
+use crate::volume::{BrickData, Volume};
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Unit of the path length `ds` in the opacity update.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PathUnit {
+    /// Code length (physical: emission and absorption per unit length).
+    Code,
+    /// Fractions of the slab depth, as yt measures `dt`.
+    Depth,
+}
+
+/// Options of the volume render integrator.
+#[derive(Clone, Debug)]
+pub struct RenderOptions {
+    pub samples_per_cell: usize,
+    pub path_unit: PathUnit,
+}
+
+/// Render the volume's bricks into a partial image over `rect`.
+pub fn render(volume: &Volume, lens: &dyn Lens, tf: &TfLookup, opt: &RenderOptions, rect: PixelRect) -> PartialImage {
+    let mut img = PartialImage::clear(rect);
+    if rect.is_empty() || volume.tree.bricks.is_empty() {
+        return img;
+    }
+    let ns = opt.samples_per_cell.max(1);
+    img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
+        for (c, px) in row.iter_mut().enumerate() {
+            let ray = lens.ray(rect.y0 + r, rect.x0 + c);
+            let unit = match opt.path_unit {
+                PathUnit::Code => 1.0,
+                PathUnit::Depth => ray.t_max - ray.t_min,
+            };
+            let mut st = RayState { c: [0.0; 3], t: [1.0; 3] };
+            let inv_d = DVec3::ONE / ray.dir;
+            volume.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+                let info = &volume.tree.bricks[b];
+                let data = &volume.data[b];
+                march(&volume.tree, info, data, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                    sample_cell(&mut st, data, info, cell, ray.origin, ray.dir, ta, tb, ns, unit, tf, &volume.tree);
+                });
+            });
+            *px = Pixel {
+                c: [st.c[0] as f32, st.c[1] as f32, st.c[2] as f32],
+                t: [st.t[0] as f32, st.t[1] as f32, st.t[2] as f32],
+            };
+        }
+    });
+    img
+}
+
+/// Line integrals over `rect`: per pixel `(sum f w dl, sum w dl)` (`w = 1` without a weight).
+pub fn project(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect) -> Vec<[f64; 2]> {
+    let mut out = vec![[0.0f64; 2]; rect.area()];
+    if rect.is_empty() {
+        return out;
+    }
+    out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
+        for (c, px) in row.iter_mut().enumerate() {
+            let ray = lens.ray(rect.y0 + r, rect.x0 + c);
+            let inv_d = DVec3::ONE / ray.dir;
+            let (mut num, mut den) = (0.0f64, 0.0f64);
+            field.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+                let info = &field.tree.bricks[b];
+                let fd = &field.data[b];
+                let wd = weight.map(|w| &w.data[b]);
+                let n = [0, 1, 2].map(|a| info.cells.extent(a) as usize);
+                march(&field.tree, info, fd, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                    let i = cell[0] + n[0] * (cell[1] + n[1] * cell[2]);
+                    let dl = tb - ta;
+                    let f = fd.cells[i] as f64;
+                    match wd {
+                        Some(w) => {
+                            let w = w.cells[i] as f64;
+                            num += f * w * dl;
+                            den += w * dl;
+                        }
+                        None => {
+                            num += f * dl;
+                            den += dl;
+                        }
+                    }
+                });
+            });
+            *px = [num, den];
+        }
+    });
+    out
+}
+
+struct RayState {
+    c: [f64; 3],
+    t: [f64; 3],
+}
+
+/// Step through the cells of one brick for `t` in `[ta, tb]`, calling
+/// `visit(local cell index, t0, t1)` for every crossing, front to back.
+#[inline]
+#[allow(clippy::too_many_arguments)]
+fn march(
+    tree: &KdTree,
+    b: &BrickInfo,
+    _data: &BrickData,
+    o: DVec3,
+    d: DVec3,
+    inv_d: DVec3,
+    ta: f64,
+    tb: f64,
+    mut visit: impl FnMut([usize; 3], f64, f64),
+) {
+    let f = tree.fine_per_cell[b.level as usize];
+    let lat = &tree.lattice;
+    let n = [0, 1, 2].map(|a| b.cells.extent(a));
+    let mut idx = [0i64; 3];
+    let mut t_next = [f64::INFINITY; 3];
+    let mut step = [0i64; 3];
+    let plane = |a: usize, i: i64| lat.plane(a, (b.cells.lo[a] + i) * f);
+    for a in 0..3 {
+        let h = f as f64 * lat.fine_width[a];
+        let p = o[a] + ta * d[a];
+        let mut i = ((p - plane(a, 0)) / h).floor() as i64;
+        i = i.clamp(0, n[a] - 1);
+        if d[a] > 0.0 {
+            step[a] = 1;
+            let mut tn = (plane(a, i + 1) - o[a]) * inv_d[a];
+            while tn <= ta && i < n[a] - 1 {
+                i += 1;
+                tn = (plane(a, i + 1) - o[a]) * inv_d[a];
+            }
+            t_next[a] = tn;
+        } else if d[a] < 0.0 {
+            step[a] = -1;
+            let mut tn = (plane(a, i) - o[a]) * inv_d[a];
+            while tn <= ta && i > 0 {
+                i -= 1;
+                tn = (plane(a, i) - o[a]) * inv_d[a];
+            }
+            t_next[a] = tn;
+        }
+        idx[a] = i;
+    }
+    let mut t = ta;
+    loop {
+        let t1 = t_next[0].min(t_next[1]).min(t_next[2]).min(tb);
+        if t1 > t {
+            visit([idx[0] as usize, idx[1] as usize, idx[2] as usize], t, t1);
+        }
+        if t1 >= tb {
+            break;
+        }
+        for a in 0..3 {
+            if t_next[a] == t1 {
+                idx[a] += step[a];
+                if idx[a] < 0 || idx[a] >= n[a] {
+                    return;
+                }
+                t_next[a] = if step[a] > 0 {
+                    (plane(a, idx[a] + 1) - o[a]) * inv_d[a]
+                } else {
+                    (plane(a, idx[a]) - o[a]) * inv_d[a]
+                };
+            }
+        }
+        t = t1;
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn sample_cell(
+    st: &mut RayState,
+    data: &BrickData,
+    b: &BrickInfo,
+    cell: [usize; 3],
+    o: DVec3,
+    d: DVec3,
+    t0: f64,
+    t1: f64,
+    ns: usize,
+    unit: f64,
+    tf: &TfLookup,
+    tree: &KdTree,
+) {
+    let n = [0, 1, 2].map(|a| b.cells.extent(a) as usize);
+    let (sx, sy) = (n[0] + 1, (n[0] + 1) * (n[1] + 1));
+    let base = cell[0] + sx * cell[1] + sy * cell[2];
+    let v = &data.verts;
+    let c000 = v[base] as f64;
+    let c100 = v[base + 1] as f64;
+    let c010 = v[base + sx] as f64;
+    let c110 = v[base + sx + 1] as f64;
+    let c001 = v[base + sy] as f64;
+    let c101 = v[base + sy + 1] as f64;
+    let c011 = v[base + sy + sx] as f64;
+    let c111 = v[base + sy + sx + 1] as f64;
+    let f = tree.fine_per_cell[b.level as usize];
+    let lat = &tree.lattice;
+    let mut lo = DVec3::ZERO;
+    let mut ih = DVec3::ZERO;
+    for a in 0..3 {
+        lo[a] = lat.plane(a, (b.cells.lo[a] + cell[a] as i64) * f);
+        ih[a] = 1.0 / (f as f64 * lat.fine_width[a]);
+    }
+    let dt = (t1 - t0) / ns as f64;
+    let ds = dt / unit;
+    for k in 0..ns {
+        let t = t0 + (k as f64 + 0.5) * dt;
+        let x = o + t * d;
+        let fx = (x.x - lo.x) * ih.x;
+        let fy = (x.y - lo.y) * ih.y;
+        let fz = (x.z - lo.z) * ih.z;
+        let c00 = c000 + (c100 - c000) * fx;
+        let c10 = c010 + (c110 - c010) * fx;
+        let c01 = c001 + (c101 - c001) * fx;
+        let c11 = c011 + (c111 - c011) * fx;
+        let c0 = c00 + (c10 - c00) * fy;
+        let c1 = c01 + (c11 - c01) * fy;
+        let val = c0 + (c1 - c0) * fz;
+        let Some(s) = tf.eval(val) else { continue };
+        if tf.grey {
+            let tr = st.t[0];
+            for ch in 0..3 {
+                st.c[ch] += tr * s.emission[ch] * ds;
+            }
+            let a = (1.0 - s.alpha * ds).max(0.0);
+            st.t = [tr * a; 3];
+        } else {
+            for ch in 0..3 {
+                let j = s.emission[ch] * ds;
+                st.c[ch] += st.t[ch] * j;
+                st.t[ch] *= (1.0 - j).max(0.0);
+            }
+        }
+    }
+}

@@ -1,0 +1,57 @@
+//! Per-phase timings and counters of one rank (read, build, render,
+//! composite, write), reported by rank 0 for all ranks.
+
+use std::time::Instant;
+
+/// Timings of the pipeline's phases on one rank, in seconds.
+#[derive(Clone, Debug, Default)]
+pub struct Telemetry {
+    pub phases: Vec<(&'static str, f64)>,
+    pub bytes_read: u64,
+    pub bricks: usize,
+    pub cells: u64,
+    pub samples: u64,
+    pub bytes_sent: u64,
+    pub peak_image_bytes: u64,
+}
+
+impl Telemetry {
+    /// Time `f` as phase `name` (phases of the same name add up).
+    pub fn time<T>(&mut self, name: &'static str, f: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let r = f();
+        let dt = t.elapsed().as_secs_f64();
+        if let Some(p) = self.phases.iter_mut().find(|p| p.0 == name) {
+            p.1 += dt;
+        } else {
+            self.phases.push((name, dt));
+        }
+        r
+    }
+
+    pub fn get(&self, name: &str) -> f64 {
+        self.phases.iter().find(|p| p.0 == name).map(|p| p.1).unwrap_or(0.0)
+    }
+
+    /// Phase names in pipeline order.
+    pub const PHASES: [&'static str; 6] = ["load", "read+build", "render", "composite", "write", "total"];
+
+    /// Flatten to numbers for a gather: the phases in [`Self::PHASES`] order, then counters.
+    pub fn to_vec(&self) -> Vec<f64> {
+        let mut v: Vec<f64> = Self::PHASES.iter().map(|p| self.get(p)).collect();
+        v.extend([self.bytes_read as f64, self.bricks as f64, self.cells as f64, self.bytes_sent as f64, self.peak_image_bytes as f64]);
+        v
+    }
+
+    /// A table of all ranks' numbers (rows from [`Self::to_vec`]).
+    pub fn table(rows: &[Vec<f64>]) -> String {
+        let mut s = String::from("rank  load_s  build_s  render_s  comp_s  write_s  total_s   MB_read  bricks     cells  MB_sent  img_MB\n");
+        for (r, v) in rows.iter().enumerate() {
+            s.push_str(&format!(
+                "{r:>4} {:>7.3} {:>8.3} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>9.2} {:>7} {:>9} {:>8.2} {:>7.2}\n",
+                v[0], v[1], v[2], v[3], v[4], v[5], v[6] / 1e6, v[7] as u64, v[8] as u64, v[9] / 1e6, v[10] / 1e6
+            ));
+        }
+        s
+    }
+}

@@ -1,0 +1,284 @@
+//! Transfer functions: field value (scaled) -> emission and absorption.
+//!
+//! [`ColorTransferFunction`] follows yt's: four tables (R, G, B, A) of
+//! `nbins` values on `x = linspace(x0, x1, nbins)`, built with `add_layers`,
+//! `add_gaussian`, `add_step`, `sample_colormap` and `map_to_colormap`, and
+//! looked up with yt's exact rule (see [`ColorTransferFunction::eval`]).
+//!
+//! The emission of channel c is `table_c(x) * table_A(x)`; the absorption is
+//! `table_A(x)` with grey opacity, else each channel absorbs with its own
+//! emission (yt's default). [`parse_spec`] reads the `--tf` mini-language.
+
+pub mod colormap;
+
+use crate::error::{Error, Result};
+pub use colormap::Colormap;
+
+/// yt's `ColorTransferFunction`.
+#[derive(Clone, Debug)]
+pub struct ColorTransferFunction {
+    pub x_bounds: (f64, f64),
+    pub nbins: usize,
+    /// Tables R, G, B, A.
+    pub tables: [Vec<f64>; 4],
+    pub grey_opacity: bool,
+}
+
+/// What one sample contributes: emission per colour channel and absorption.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Sample {
+    pub emission: [f64; 3],
+    pub alpha: f64,
+}
+
+impl ColorTransferFunction {
+    pub fn new(x_bounds: (f64, f64), nbins: usize, grey_opacity: bool) -> Result<Self> {
+        if !(x_bounds.1 > x_bounds.0) || !x_bounds.0.is_finite() || !x_bounds.1.is_finite() {
+            return Err(Error::invalid(format!("transfer function bounds {x_bounds:?} must be finite with lo < hi")));
+        }
+        if nbins < 2 {
+            return Err(Error::invalid("transfer function needs at least 2 bins"));
+        }
+        Ok(ColorTransferFunction { x_bounds, nbins, tables: std::array::from_fn(|_| vec![0.0; nbins]), grey_opacity })
+    }
+
+    /// The bin centres `linspace(x0, x1, nbins)`.
+    pub fn x(&self) -> Vec<f64> {
+        let (a, b) = self.x_bounds;
+        let n = self.nbins;
+        (0..n).map(|i| a + (b - a) * i as f64 / (n - 1) as f64).collect()
+    }
+
+    /// `add_gaussian(location, width, height)`: each table becomes
+    /// `max(table, h_c * exp(-(x - location)^2 / width))`.
+    pub fn add_gaussian(&mut self, location: f64, width: f64, height: [f64; 4]) {
+        let x = self.x();
+        for c in 0..4 {
+            for (y, &xi) in self.tables[c].iter_mut().zip(&x) {
+                let v = height[c] * (-((xi - location).powi(2)) / width).exp();
+                *y = y.max(v).max(0.0);
+            }
+        }
+    }
+
+    /// `add_step(start, stop, value)`: `max(table, value_c)` where start <= x <= stop.
+    pub fn add_step(&mut self, start: f64, stop: f64, value: [f64; 4]) {
+        let x = self.x();
+        for c in 0..4 {
+            for (y, &xi) in self.tables[c].iter_mut().zip(&x) {
+                let v = if xi >= start && xi <= stop { value[c] } else { 0.0 };
+                *y = y.max(v).max(0.0);
+            }
+        }
+    }
+
+    /// `sample_colormap(v, w, alpha, colormap, col_bounds)`: a Gaussian of the
+    /// colormap's colour at `v` (relative to `col_bounds`, default the TF bounds).
+    pub fn sample_colormap(&mut self, v: f64, w: f64, alpha: f64, cmap: &Colormap, col_bounds: Option<(f64, f64)>) {
+        let (a, b) = col_bounds.unwrap_or(self.x_bounds);
+        let rgb = cmap.rgb((v - a) / (b - a));
+        self.add_gaussian(v, w, [rgb[0], rgb[1], rgb[2], alpha]);
+    }
+
+    /// `add_layers(N, w, mi, ma, alpha, colormap, col_bounds)` with yt's defaults:
+    /// `mi`/`ma` a tenth of a layer inside the bounds, `w = 0.001 (ma - mi) / N`,
+    /// alpha `logspace(-3, 0, N)` (ones with grey opacity).
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_layers(
+        &mut self,
+        n: usize,
+        w: Option<f64>,
+        mi: Option<f64>,
+        ma: Option<f64>,
+        alpha: Option<Vec<f64>>,
+        cmap: &Colormap,
+        col_bounds: Option<(f64, f64)>,
+    ) -> Result<()> {
+        if n == 0 {
+            return Err(Error::invalid("add_layers needs at least one layer"));
+        }
+        let dist = self.x_bounds.1 - self.x_bounds.0;
+        let mi = mi.unwrap_or(self.x_bounds.0 + dist / (10.0 * n as f64));
+        let ma = ma.unwrap_or(self.x_bounds.1 - dist / (10.0 * n as f64));
+        let w = w.unwrap_or(0.001 * (ma - mi) / n as f64);
+        let alpha = match alpha {
+            Some(a) => {
+                if a.len() != n {
+                    return Err(Error::invalid(format!("add_layers: {} alpha values for {n} layers", a.len())));
+                }
+                a
+            }
+            None if self.grey_opacity => vec![1.0; n],
+            None => logspace(-3.0, 0.0, n),
+        };
+        for (k, a) in alpha.iter().enumerate() {
+            let v = if n == 1 { mi } else { mi + (ma - mi) * k as f64 / (n - 1) as f64 };
+            self.sample_colormap(v, w, *a, cmap, col_bounds);
+        }
+        Ok(())
+    }
+
+    /// `map_to_colormap(mi, ma, scale, colormap)`: replace the bins between
+    /// `mi` and `ma` by the colormap, alpha = `scale` x the colormap's alpha (1).
+    pub fn map_to_colormap(&mut self, mi: f64, ma: f64, scale: f64, cmap: &Colormap) {
+        let (x0, x1) = self.x_bounds;
+        let nb = self.nbins as f64;
+        let rel0 = ((nb * (mi - x0) / (x1 - x0)) as i64).max(0) as usize;
+        let rel1 = ((nb * (ma - x0) / (x1 - x0)) as i64).min(self.nbins as i64 - 1) as usize + 1;
+        if rel1 <= rel0 {
+            return;
+        }
+        let n = rel1 - rel0;
+        for (k, i) in (rel0..rel1).enumerate() {
+            let t = if n == 1 { 0.0 } else { k as f64 / (n - 1) as f64 };
+            let c = cmap.rgb(t);
+            self.tables[0][i] = c[0];
+            self.tables[1][i] = c[1];
+            self.tables[2][i] = c[2];
+            self.tables[3][i] = scale;
+        }
+    }
+
+    /// One table at `x` with yt's rule: 0 unless `x0 < x < x1` strictly and `x`
+    /// is a normal float; `bin = int((x - x0) / dbin)` with `dbin = (x1 - x0)/(nbins - 1)`,
+    /// clipped to `[0, nbins - 2]`; linear within the bin.
+    #[inline]
+    pub fn eval_table(&self, c: usize, x: f64) -> f64 {
+        let (x0, x1) = self.x_bounds;
+        if !(x0 < x && x < x1) || !x.is_normal() {
+            return 0.0;
+        }
+        let dbin = (x1 - x0) / (self.nbins - 1) as f64;
+        let idbin = 1.0 / dbin;
+        let b = (((x - x0) * idbin) as i64).clamp(0, self.nbins as i64 - 2) as usize;
+        let t = &self.tables[c];
+        t[b] + (x - (x0 + b as f64 * dbin)) * ((t[b + 1] - t[b]) * idbin)
+    }
+
+    /// Emission and absorption at `x`.
+    pub fn eval(&self, x: f64) -> Sample {
+        let a = self.eval_table(3, x);
+        Sample { emission: [self.eval_table(0, x) * a, self.eval_table(1, x) * a, self.eval_table(2, x) * a], alpha: a }
+    }
+
+    /// A lookup table for the ray caster (see [`TfLookup`]).
+    pub fn lookup(&self) -> TfLookup {
+        let (x0, x1) = self.x_bounds;
+        let dbin = (x1 - x0) / (self.nbins - 1) as f64;
+        let mut bins = Vec::with_capacity(self.nbins);
+        for i in 0..self.nbins {
+            let y = |c: usize| self.tables[c][i];
+            let yn = |c: usize| self.tables[c][(i + 1).min(self.nbins - 1)];
+            bins.push([y(0), y(1), y(2), y(3), yn(0) - y(0), yn(1) - y(1), yn(2) - y(2), yn(3) - y(3)]);
+        }
+        TfLookup { x0, x1, dbin, idbin: 1.0 / dbin, nbins: self.nbins, bins, grey: self.grey_opacity }
+    }
+}
+
+/// A flattened copy of the tables for the inner loop: per bin the four values
+/// and their differences to the next bin, so one lookup touches one cache line.
+/// Computes exactly what [`ColorTransferFunction::eval`] does.
+#[derive(Clone, Debug)]
+pub struct TfLookup {
+    x0: f64,
+    x1: f64,
+    dbin: f64,
+    idbin: f64,
+    nbins: usize,
+    bins: Vec<[f64; 8]>,
+    pub grey: bool,
+}
+
+impl TfLookup {
+    #[inline(always)]
+    pub fn eval(&self, x: f64) -> Option<Sample> {
+        if !(self.x0 < x && x < self.x1) || !x.is_normal() {
+            return None;
+        }
+        let b = (((x - self.x0) * self.idbin) as i64).clamp(0, self.nbins as i64 - 2) as usize;
+        let e = &self.bins[b];
+        let dx = x - (self.x0 + b as f64 * self.dbin);
+        let f = |c: usize| e[c] + dx * (e[c + 4] * self.idbin);
+        let a = f(3);
+        Some(Sample { emission: [f(0) * a, f(1) * a, f(2) * a], alpha: a })
+    }
+}
+
+fn logspace(a: f64, b: f64, n: usize) -> Vec<f64> {
+    if n == 1 {
+        return vec![10f64.powf(a)];
+    }
+    (0..n).map(|k| 10f64.powf(a + (b - a) * k as f64 / (n - 1) as f64)).collect()
+}
+
+/// Parse a `--tf` specification into a transfer function over `bounds`.
+///
+/// Operations are separated by `;`, each `NAME key=value ...`:
+/// * `layers n=8 [w=0.01] [mi=..] [ma=..] [alpha=a1/a2/..] [cmap=viridis] [col_lo=.. col_hi=..]`
+/// * `gaussian x=.. w=.. rgba=r/g/b/a`
+/// * `step lo=.. hi=.. rgba=r/g/b/a`
+/// * `colormap lo=.. hi=.. [scale=1] [cmap=..]` (yt's `map_to_colormap`)
+/// * `nbins N` may appear first (default 256).
+pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<ColorTransferFunction> {
+    let mut nbins = 256;
+    let ops: Vec<&str> = spec.split(';').map(str::trim).filter(|s| !s.is_empty()).collect();
+    if ops.is_empty() {
+        return Err(Error::invalid("empty --tf specification"));
+    }
+    for op in &ops {
+        if let Some(n) = op.strip_prefix("nbins") {
+            nbins = n.trim().trim_start_matches('=').trim().parse().map_err(|_| Error::invalid(format!("--tf: bad nbins in '{op}'")))?;
+        }
+    }
+    let mut tf = ColorTransferFunction::new(bounds, nbins, grey_opacity)?;
+    for op in ops {
+        let mut words = op.split_whitespace();
+        let name = words.next().unwrap_or("");
+        if name.starts_with("nbins") {
+            continue;
+        }
+        let mut kv = std::collections::HashMap::new();
+        for w in words {
+            let (k, v) = w.split_once('=').ok_or_else(|| Error::invalid(format!("--tf: expected key=value, got '{w}' in '{op}'")))?;
+            kv.insert(k.to_string(), v.to_string());
+        }
+        let num = |k: &str| -> Result<Option<f64>> {
+            kv.get(k).map(|v| v.parse::<f64>().map_err(|_| Error::invalid(format!("--tf: {k}={v} is not a number in '{op}'")))).transpose()
+        };
+        let need = |k: &str| -> Result<f64> { num(k)?.ok_or_else(|| Error::invalid(format!("--tf: '{op}' needs {k}="))) };
+        let list = |k: &str| -> Result<Option<Vec<f64>>> {
+            kv.get(k)
+                .map(|v| {
+                    v.split('/').map(|x| x.parse::<f64>().map_err(|_| Error::invalid(format!("--tf: bad list {k}={v} in '{op}'")))).collect()
+                })
+                .transpose()
+        };
+        let rgba = |k: &str| -> Result<[f64; 4]> {
+            let v = list(k)?.ok_or_else(|| Error::invalid(format!("--tf: '{op}' needs {k}=r/g/b/a")))?;
+            if v.len() != 4 {
+                return Err(Error::invalid(format!("--tf: {k} needs 4 values in '{op}'")));
+            }
+            Ok([v[0], v[1], v[2], v[3]])
+        };
+        let cmap = Colormap::by_name(kv.get("cmap").map(String::as_str).unwrap_or("gist_stern"))?;
+        match name {
+            "layers" => {
+                let n = need("n")? as usize;
+                let col = match (num("col_lo")?, num("col_hi")?) {
+                    (Some(a), Some(b)) => Some((a, b)),
+                    _ => None,
+                };
+                tf.add_layers(n, num("w")?, num("mi")?, num("ma")?, list("alpha")?, &cmap, col)?;
+            }
+            "gaussian" => tf.add_gaussian(need("x")?, need("w")?, rgba("rgba")?),
+            "step" => tf.add_step(need("lo")?, need("hi")?, rgba("rgba")?),
+            "colormap" => tf.map_to_colormap(need("lo")?, need("hi")?, num("scale")?.unwrap_or(1.0), &cmap),
+            _ => {
+                return Err(Error::invalid(format!(
+                    "--tf: unknown operation '{name}' (layers, gaussian, step, colormap, nbins)"
+                )))
+            }
+        }
+    }
+    Ok(tf)
+}

@@ -1,0 +1,449 @@
+//! The homogenized volume: the kd-tree's bricks filled with vertex-centred
+//! values of one field (for trilinear sampling) and cell values (for exact
+//! projections).
+//!
+//! Two centrings:
+//! * **ghost zones** (default): a vertex value is a function of the vertex's
+//!   position only. Where the 2^3 cells around a vertex of level L all hold
+//!   level-L data (covered cells restricted from their children), it is their
+//!   mean; where some of them hold only coarser data (a "hanging" vertex on a
+//!   coarse-fine face), it is the trilinear interpolation of the coarser
+//!   level's vertex values. Bricks that share a face therefore agree on it
+//!   exactly and images have no seams at grid or level boundaries.
+//! * **no ghost** (`--no-ghost`, yt's default): each grid's own cells only,
+//!   linearly extrapolated at the grid's faces (`1.5 c0 - 0.5 c1`).
+//!
+//! With log scaling, log10 is taken after vertex-centring (as yt does); values
+//! <= 0 give NaN, which the transfer function maps to nothing.
+//!
+//! Field data is read through a chunk cache, one HDF5 hyperslab per chunk, so
+//! a process reads only the chunks its bricks (and their one-cell shells)
+//! touch.
+
+use crate::amr::{Dataset, Hierarchy, IBox};
+use crate::error::{Error, Result};
+use crate::kdtree::{BrickInfo, KdTree};
+use rayon::prelude::*;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// How field values are mapped before interpolation and transfer functions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Scaling {
+    Linear,
+    Log10,
+}
+
+impl Scaling {
+    #[inline]
+    pub fn apply(self, v: f64) -> f64 {
+        match self {
+            Scaling::Linear => v,
+            Scaling::Log10 => {
+                if v > 0.0 {
+                    v.log10()
+                } else {
+                    f64::NAN
+                }
+            }
+        }
+    }
+}
+
+/// What the bricks must carry.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Contents {
+    pub vertices: bool,
+    pub cells: bool,
+}
+
+/// Options of the homogenization.
+#[derive(Clone, Debug)]
+pub struct VolumeOptions {
+    pub field: String,
+    pub scaling: Scaling,
+    pub ghost_zones: bool,
+    pub contents: Contents,
+}
+
+/// Data of one brick.
+#[derive(Clone, Debug, Default)]
+pub struct BrickData {
+    /// Vertex values (scaled), `(n+1)` per axis, x fastest.
+    pub verts: Vec<f32>,
+    /// Cell values (unscaled), x fastest.
+    pub cells: Vec<f32>,
+    /// Extrema of the brick's own cell values: (min, max, min positive).
+    pub extrema: (f64, f64, f64),
+}
+
+/// The bricks of a tree with their data.
+pub struct Volume {
+    pub tree: KdTree,
+    pub data: Vec<BrickData>,
+    pub options: VolumeOptions,
+}
+
+const CHUNK: i64 = 32;
+
+type ChunkKey = (usize, [i64; 3]);
+type Chunk = Arc<OnceLock<std::result::Result<Arc<Vec<f64>>, String>>>;
+
+/// Chunked, thread-safe cache of one field's cell values.
+pub struct CellCache<'a> {
+    ds: &'a Dataset,
+    field: String,
+    chunks: Mutex<HashMap<ChunkKey, Chunk>>,
+}
+
+impl<'a> CellCache<'a> {
+    pub fn new(ds: &'a Dataset, field: &str) -> Self {
+        CellCache { ds, field: field.to_string(), chunks: Mutex::new(HashMap::new()) }
+    }
+
+    fn h(&self) -> &Hierarchy {
+        &self.ds.hierarchy
+    }
+
+    /// The chunk (grid-local chunk coordinates) holding grid-local cell `c`.
+    fn chunk(&self, g: usize, key: [i64; 3]) -> Result<(Arc<Vec<f64>>, IBox)> {
+        let gm = &self.h().grids[g];
+        let lo = [0, 1, 2].map(|a| gm.cells.lo[a] + key[a] * CHUNK);
+        let hi = [0, 1, 2].map(|a| (lo[a] + CHUNK).min(gm.cells.hi[a]));
+        let bx = IBox::new(lo, hi);
+        let cell = {
+            let mut m = self.chunks.lock().unwrap();
+            m.entry((g, key)).or_default().clone()
+        };
+        let r = cell.get_or_init(|| {
+            self.ds.source.read_box(gm, &self.field, &bx).map(Arc::new).map_err(|e| e.to_string())
+        });
+        match r {
+            Ok(v) => Ok((v.clone(), bx)),
+            Err(e) => Err(Error::Message(e.clone())),
+        }
+    }
+
+    /// Stored value of cell `idx` (level lattice) of grid `g`.
+    pub fn stored(&self, g: usize, idx: [i64; 3]) -> Result<f64> {
+        let gm = &self.h().grids[g];
+        let key = [0, 1, 2].map(|a| (idx[a] - gm.cells.lo[a]).div_euclid(CHUNK));
+        let (v, bx) = self.chunk(g, key)?;
+        let nx = bx.extent(0);
+        let ny = bx.extent(1);
+        let (i, j, k) = (idx[0] - bx.lo[0], idx[1] - bx.lo[1], idx[2] - bx.lo[2]);
+        Ok(v[(i + nx * (j + ny * k)) as usize])
+    }
+
+    /// Stored values of a box of grid `g` (level lattice, inside the grid), x fastest.
+    pub fn stored_box(&self, g: usize, bx: &IBox) -> Result<Vec<f64>> {
+        let gm = &self.h().grids[g];
+        let mut out = vec![0.0; bx.volume() as usize];
+        let (nx, ny) = (bx.extent(0), bx.extent(1));
+        let ck = IBox {
+            lo: [0, 1, 2].map(|a| (bx.lo[a] - gm.cells.lo[a]).div_euclid(CHUNK)),
+            hi: [0, 1, 2].map(|a| (bx.hi[a] - 1 - gm.cells.lo[a]).div_euclid(CHUNK) + 1),
+        };
+        for kz in ck.lo[2]..ck.hi[2] {
+            for ky in ck.lo[1]..ck.hi[1] {
+                for kx in ck.lo[0]..ck.hi[0] {
+                    let (v, cb) = self.chunk(g, [kx, ky, kz])?;
+                    let part = cb.intersect(bx);
+                    let (cnx, cny) = (cb.extent(0), cb.extent(1));
+                    for k in part.lo[2]..part.hi[2] {
+                        for j in part.lo[1]..part.hi[1] {
+                            let src = ((part.lo[0] - cb.lo[0]) + cnx * ((j - cb.lo[1]) + cny * (k - cb.lo[2]))) as usize;
+                            let dst = ((part.lo[0] - bx.lo[0]) + nx * ((j - bx.lo[1]) + ny * (k - bx.lo[2]))) as usize;
+                            let n = part.extent(0) as usize;
+                            out[dst..dst + n].copy_from_slice(&v[src..src + n]);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Is cell `idx` of `level` covered by a finer grid?
+    pub fn covered(&self, level: u32, idx: [i64; 3]) -> bool {
+        let h = self.h();
+        level < h.max_level() && h.grid_at(level + 1, idx.map(|v| v * h.ratio(level))).is_some()
+    }
+
+    /// The value of cell `idx` of `level` as the finest data sees it: the
+    /// stored value if no finer grid covers it, else the mean of its children.
+    /// `None` if no grid of that level holds the cell.
+    pub fn composite(&self, level: u32, idx: [i64; 3]) -> Result<Option<f64>> {
+        let h = self.h();
+        let Some(g) = h.grid_at(level, idx) else { return Ok(None) };
+        if self.covered(level, idx) {
+            let r = h.ratio(level);
+            let mut sum = 0.0;
+            let mut n = 0.0;
+            for k in 0..r {
+                for j in 0..r {
+                    for i in 0..r {
+                        let c = [idx[0] * r + i, idx[1] * r + j, idx[2] * r + k];
+                        let v = match self.composite(level + 1, c)? {
+                            Some(v) => v,
+                            None => self.stored(g, idx)?,
+                        };
+                        sum += v;
+                        n += 1.0;
+                    }
+                }
+            }
+            return Ok(Some(sum / n));
+        }
+        Ok(Some(self.stored(g, idx)?))
+    }
+
+    /// The finest level `<= level` with a grid holding the point of cell
+    /// `idx` of `level`.
+    pub fn data_level(&self, level: u32, idx: [i64; 3]) -> Option<u32> {
+        let h = self.h();
+        let mut l = level as i64;
+        let mut c = idx;
+        while l >= 0 {
+            if h.grid_at(l as u32, c).is_some() {
+                return Some(l as u32);
+            }
+            if l == 0 {
+                break;
+            }
+            let r = h.ratio(l as u32 - 1);
+            c = c.map(|v| v.div_euclid(r));
+            l -= 1;
+        }
+        None
+    }
+
+    /// Ghost-zone vertex value (scaled) at vertex `v` of `level` (see the module doc).
+    pub fn vertex(&self, level: u32, v: [i64; 3], scaling: Scaling, memo: &mut HashMap<(u32, [i64; 3]), f64>) -> Result<f64> {
+        if let Some(&x) = memo.get(&(level, v)) {
+            return Ok(x);
+        }
+        let h = self.h();
+        let dom = h.domain_cells(level);
+        let mut min_level = level;
+        let mut any = false;
+        let mut cells = [[0i64; 3]; 8];
+        let mut nc = 0;
+        for dz in 0..2 {
+            for dy in 0..2 {
+                for dx in 0..2 {
+                    let c = [v[0] - 1 + dx, v[1] - 1 + dy, v[2] - 1 + dz];
+                    if !dom.contains(c) {
+                        continue;
+                    }
+                    match self.data_level(level, c) {
+                        Some(l) => {
+                            any = true;
+                            min_level = min_level.min(l);
+                            cells[nc] = c;
+                            nc += 1;
+                        }
+                        None => {}
+                    }
+                }
+            }
+        }
+        let out = if !any {
+            f64::NAN
+        } else if min_level == level {
+            let mut s = 0.0;
+            for c in &cells[..nc] {
+                s += self.composite(level, *c)?.unwrap_or(f64::NAN);
+            }
+            scaling.apply(s / nc as f64)
+        } else {
+            // Hanging vertex: interpolate the coarser level's vertex lattice.
+            let s = h.refinement(level) / h.refinement(min_level);
+            let q = v.map(|x| x.div_euclid(s));
+            let rem = [0, 1, 2].map(|a| v[a] - q[a] * s);
+            let mut acc = 0.0;
+            for dz in 0..2i64 {
+                for dy in 0..2i64 {
+                    for dx in 0..2i64 {
+                        let d = [dx, dy, dz];
+                        let mut w = 1.0;
+                        for a in 0..3 {
+                            let f = rem[a] as f64 / s as f64;
+                            w *= if d[a] == 0 { 1.0 - f } else { f };
+                        }
+                        if w == 0.0 {
+                            continue;
+                        }
+                        let cv = [q[0] + dx, q[1] + dy, q[2] + dz];
+                        acc += w * self.vertex(min_level, cv, scaling, memo)?;
+                    }
+                }
+            }
+            acc
+        };
+        memo.insert((level, v), out);
+        Ok(out)
+    }
+}
+
+/// Vertex weights of yt's no-ghost centring along one axis: vertex `m` of a
+/// grid of `n` cells -> (first cell, weight of first, weight of second).
+#[inline]
+fn noghost_weights(m: i64, n: i64) -> (i64, f64, f64) {
+    if n == 1 {
+        return (0, 1.0, 0.0);
+    }
+    let i0 = (m - 1).clamp(0, n - 2);
+    let f = (m as f64 - 0.5) - i0 as f64;
+    (i0, 1.0 - f, f)
+}
+
+impl Volume {
+    /// Fill the bricks of `tree` from `ds` (parallel over bricks).
+    pub fn build(ds: &Dataset, tree: KdTree, options: VolumeOptions) -> Result<Volume> {
+        let cache = CellCache::new(ds, &options.field);
+        let data: Result<Vec<BrickData>> =
+            tree.bricks.par_iter().map(|b| fill_brick(&cache, b, &options)).collect();
+        Ok(Volume { tree, data: data?, options })
+    }
+
+    /// Extrema over all bricks: (min, max, min positive).
+    pub fn extrema(&self) -> (f64, f64, f64) {
+        self.data.iter().fold((f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY), |a, d| {
+            (a.0.min(d.extrema.0), a.1.max(d.extrema.1), a.2.min(d.extrema.2))
+        })
+    }
+}
+
+fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<BrickData> {
+    let h = cache.h();
+    let g = &h.grids[b.grid];
+    let n = [0, 1, 2].map(|a| b.cells.extent(a));
+    // The brick's cells and a one-cell shell, clipped to its grid.
+    let shell = IBox {
+        lo: [0, 1, 2].map(|a| (b.cells.lo[a] - 1).max(g.cells.lo[a])),
+        hi: [0, 1, 2].map(|a| (b.cells.hi[a] + 1).min(g.cells.hi[a])),
+    };
+    let own = cache.stored_box(b.grid, &shell)?;
+    let (sx, sy) = (shell.extent(0), shell.extent(1));
+    let at = |idx: [i64; 3]| -> f64 {
+        own[((idx[0] - shell.lo[0]) + sx * ((idx[1] - shell.lo[1]) + sy * (idx[2] - shell.lo[2]))) as usize]
+    };
+    let mut out = BrickData::default();
+    let mut ext = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY);
+    let want_cells = opt.contents.cells;
+    if want_cells {
+        out.cells.reserve((n[0] * n[1] * n[2]) as usize);
+    }
+    for k in b.cells.lo[2]..b.cells.hi[2] {
+        for j in b.cells.lo[1]..b.cells.hi[1] {
+            for i in b.cells.lo[0]..b.cells.hi[0] {
+                let v = at([i, j, k]);
+                ext.0 = ext.0.min(v);
+                ext.1 = ext.1.max(v);
+                if v > 0.0 {
+                    ext.2 = ext.2.min(v);
+                }
+                if want_cells {
+                    out.cells.push(v as f32);
+                }
+            }
+        }
+    }
+    out.extrema = ext;
+    if !opt.contents.vertices {
+        return Ok(out);
+    }
+    let nv = n.map(|x| (x + 1) as usize);
+    out.verts = Vec::with_capacity(nv[0] * nv[1] * nv[2]);
+    if !opt.ghost_zones {
+        let gd = [0, 1, 2].map(|a| g.cells.extent(a));
+        for vz in b.cells.lo[2]..=b.cells.hi[2] {
+            let (kz, wz0, wz1) = noghost_weights(vz - g.cells.lo[2], gd[2]);
+            for vy in b.cells.lo[1]..=b.cells.hi[1] {
+                let (ky, wy0, wy1) = noghost_weights(vy - g.cells.lo[1], gd[1]);
+                for vx in b.cells.lo[0]..=b.cells.hi[0] {
+                    let (kx, wx0, wx1) = noghost_weights(vx - g.cells.lo[0], gd[0]);
+                    let base = [g.cells.lo[0] + kx, g.cells.lo[1] + ky, g.cells.lo[2] + kz];
+                    let c = |dx: i64, dy: i64, dz: i64| {
+                        let idx = [
+                            (base[0] + dx).min(g.cells.hi[0] - 1),
+                            (base[1] + dy).min(g.cells.hi[1] - 1),
+                            (base[2] + dz).min(g.cells.hi[2] - 1),
+                        ];
+                        at(idx)
+                    };
+                    // Separable, x then y then z, as yt computes it.
+                    let x00 = c(0, 0, 0) * wx0 + c(1, 0, 0) * wx1;
+                    let x10 = c(0, 1, 0) * wx0 + c(1, 1, 0) * wx1;
+                    let x01 = c(0, 0, 1) * wx0 + c(1, 0, 1) * wx1;
+                    let x11 = c(0, 1, 1) * wx0 + c(1, 1, 1) * wx1;
+                    let y0 = x00 * wy0 + x10 * wy1;
+                    let y1 = x01 * wy0 + x11 * wy1;
+                    let v = y0 * wz0 + y1 * wz1;
+                    out.verts.push(opt.scaling.apply(v) as f32);
+                }
+            }
+        }
+        return Ok(out);
+    }
+    // Ghost zones: the fast path takes vertices whose 8 cells are all inside
+    // this grid and uncovered; the rest go through the position-only rule.
+    let level = b.level;
+    let mut memo = HashMap::new();
+    // Coverage of the shell cells (only cells of this grid can be read fast).
+    let covered: Vec<bool> = {
+        let mut v = Vec::with_capacity(shell.volume() as usize);
+        for k in shell.lo[2]..shell.hi[2] {
+            for j in shell.lo[1]..shell.hi[1] {
+                for i in shell.lo[0]..shell.hi[0] {
+                    v.push(cache.covered(level, [i, j, k]));
+                }
+            }
+        }
+        v
+    };
+    let cov = |idx: [i64; 3]| -> bool {
+        covered[((idx[0] - shell.lo[0]) + sx * ((idx[1] - shell.lo[1]) + sy * (idx[2] - shell.lo[2]))) as usize]
+    };
+    for vz in b.cells.lo[2]..=b.cells.hi[2] {
+        for vy in b.cells.lo[1]..=b.cells.hi[1] {
+            for vx in b.cells.lo[0]..=b.cells.hi[0] {
+                let inside = vx > g.cells.lo[0]
+                    && vx < g.cells.hi[0]
+                    && vy > g.cells.lo[1]
+                    && vy < g.cells.hi[1]
+                    && vz > g.cells.lo[2]
+                    && vz < g.cells.hi[2];
+                let mut fast = inside;
+                if fast {
+                    'c: for dz in 0..2 {
+                        for dy in 0..2 {
+                            for dx in 0..2 {
+                                if cov([vx - 1 + dx, vy - 1 + dy, vz - 1 + dz]) {
+                                    fast = false;
+                                    break 'c;
+                                }
+                            }
+                        }
+                    }
+                }
+                let v = if fast {
+                    let mut s = 0.0;
+                    for dz in 0..2 {
+                        for dy in 0..2 {
+                            for dx in 0..2 {
+                                s += at([vx - 1 + dx, vy - 1 + dy, vz - 1 + dz]);
+                            }
+                        }
+                    }
+                    opt.scaling.apply(s / 8.0)
+                } else {
+                    cache.vertex(level, [vx, vy, vz], opt.scaling, &mut memo)?
+                };
+                out.verts.push(v as f32);
+            }
+        }
+    }
+    Ok(out)
+}
