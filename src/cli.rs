@@ -116,6 +116,17 @@ pub struct RenderArgs {
     /// Write a 16-bit PNG.
     #[arg(long)]
     pub png16: bool,
+    /// Compositing across ranks.
+    #[arg(long, value_enum, default_value_t = CompositeArg::BinarySwap)]
+    pub composite: CompositeArg,
+}
+
+#[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
+pub enum CompositeArg {
+    /// Binary swap (radix-k for non-powers of two): each rank ends with 1/P of the image.
+    BinarySwap,
+    /// Tree reduction (yt's scheme): full images travel up a binary tree.
+    Tree,
 }
 
 #[derive(Args, Debug)]
@@ -264,6 +275,10 @@ impl RenderArgs {
             raw: self.raw.clone(),
             sigma_clip: self.sigma_clip,
             png16: self.png16,
+            composite: match self.composite {
+                CompositeArg::BinarySwap => crate::composite::Strategy::BinarySwap,
+                CompositeArg::Tree => crate::composite::Strategy::Tree,
+            },
         })
     }
 }

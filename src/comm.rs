@@ -54,6 +54,14 @@ pub trait Comm {
         self.send(peer, tag, data)?;
         self.recv(peer, tag)
     }
+    /// Send to `to` and receive from `from` at once (a ring step), without deadlock.
+    fn sendrecv_pair(&self, to: usize, from: usize, tag: u32, data: &[u8]) -> Result<Vec<u8>> {
+        if to == from {
+            return self.sendrecv(to, tag, data);
+        }
+        self.send(to, tag, data)?;
+        self.recv(from, tag)
+    }
     /// Element-wise reduction of `vals` over all ranks, result on every rank.
     fn allreduce(&self, vals: &mut [f64], op: ReduceOp) -> Result<()> {
         let n = self.size();
@@ -239,6 +247,16 @@ impl Comm for MpiComm {
         let out = mpi::request::scope(|scope| {
             let req = p.immediate_send_with_tag(scope, data, tag as i32);
             let (v, _) = p.receive_vec_with_tag::<u8>(tag as i32);
+            req.wait();
+            v
+        });
+        Ok(out)
+    }
+    fn sendrecv_pair(&self, to: usize, from: usize, tag: u32, data: &[u8]) -> Result<Vec<u8>> {
+        use mpi::traits::{Communicator, Destination, Source};
+        let out = mpi::request::scope(|scope| {
+            let req = self.world.process_at_rank(to as i32).immediate_send_with_tag(scope, data, tag as i32);
+            let (v, _) = self.world.process_at_rank(from as i32).receive_vec_with_tag::<u8>(tag as i32);
             req.wait();
             v
         });

@@ -1,15 +1,112 @@
-//! Compositing of partial images across ranks in visibility order.
+//! Compositing of the ranks' partial images in visibility order.
 //!
-//! `gather_over`: every rank sends its partial image to rank 0, which blends
-//! them front to back with the "over" operator. Correct for any rank count;
-//! the distributed schedules (binary swap, tree) build on the same operator.
+//! Pure schedules ([`Plan`]) are separate from the executor ([`composite`]),
+//! which runs a plan over any [`Comm`]. Strategies:
+//!
+//! * **Binary swap** (default), generalised to any rank count as radix-k:
+//!   P is factored into rounds `k_0 k_1 ...` (all 2s when P is a power of two:
+//!   classic binary swap; a prime P is a single direct-send round). In round r
+//!   the ranks whose visibility positions differ only in mixed-radix digit r
+//!   form a group; each holds the same piece of the image for adjacent blocks
+//!   of the visibility order, splits it into `k_r` row bands, and keeps band d
+//!   (its digit), receiving that band from the others and blending them in
+//!   digit order. After the last round every rank owns a disjoint band of
+//!   about 1/P of the image rows (image-plane decomposition).
+//! * **Tree** (yt's scheme): positions pair up in log2 P rounds, the front
+//!   one receiving the back one's whole image; the front-most rank ends with
+//!   everything.
+//!
+//! Both are exact: the same "over" operations as a sequential front-to-back
+//! blend, grouped differently (float rounding only).
 
 use crate::camera::PixelRect;
 use crate::comm::Comm;
 use crate::error::Result;
 use crate::image::{PartialImage, Pixel};
+use std::ops::Range;
 
-const TAG_GATHER_IMG: u32 = 0x100;
+/// Compositing strategy.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Strategy {
+    BinarySwap,
+    Tree,
+}
+
+/// Factor P into rounds: 2s first (binary swap), then odd primes ascending.
+pub fn factors(p: usize) -> Vec<usize> {
+    let mut out = Vec::new();
+    let mut n = p.max(1);
+    let mut f = 2;
+    while n > 1 {
+        while n % f == 0 {
+            out.push(f);
+            n /= f;
+        }
+        f += 1;
+        if f * f > n && n > 1 {
+            out.push(n);
+            break;
+        }
+    }
+    out
+}
+
+/// Band `d` of `k` of a row range.
+pub fn band(r: &Range<usize>, k: usize, d: usize) -> Range<usize> {
+    let len = r.end - r.start;
+    r.start + len * d / k..r.start + len * (d + 1) / k
+}
+
+/// The radix-k schedule for P ranks over an image of `height` rows.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// Rank at each visibility position (front first).
+    pub order: Vec<usize>,
+    pub factors: Vec<usize>,
+    pub height: usize,
+}
+
+impl Plan {
+    pub fn new(order: Vec<usize>, height: usize) -> Plan {
+        let factors = factors(order.len());
+        Plan { order, factors, height }
+    }
+
+    pub fn position_of(&self, rank: usize) -> usize {
+        self.order.iter().position(|&r| r == rank).expect("rank in the order")
+    }
+
+    /// Mixed-radix digit `r` of position `p`.
+    pub fn digit(&self, p: usize, r: usize) -> usize {
+        let stride: usize = self.factors[..r].iter().product();
+        (p / stride) % self.factors[r]
+    }
+
+    /// Positions of the group of position `p` in round `r`, by digit.
+    pub fn group(&self, p: usize, r: usize) -> Vec<usize> {
+        let stride: usize = self.factors[..r].iter().product();
+        let base = p - self.digit(p, r) * stride;
+        (0..self.factors[r]).map(|d| base + d * stride).collect()
+    }
+
+    /// Rows position `p` holds before round `r` (after `r` rounds).
+    pub fn piece(&self, p: usize, r: usize) -> Range<usize> {
+        let mut rows = 0..self.height;
+        for i in 0..r {
+            rows = band(&rows, self.factors[i], self.digit(p, i));
+        }
+        rows
+    }
+
+    /// Rows a rank owns at the end.
+    pub fn final_rows(&self, rank: usize) -> Range<usize> {
+        self.piece(self.position_of(rank), self.factors.len())
+    }
+}
+
+const TAG_ROUND: u32 = 0x200;
+const TAG_FINAL: u32 = 0x300;
+const TAG_TREE: u32 = 0x400;
 
 /// Serialise a partial image: rect as 4 u64, then pixels.
 pub fn encode(img: &PartialImage) -> Vec<u8> {
@@ -28,21 +125,145 @@ pub fn decode(b: &[u8]) -> PartialImage {
     PartialImage { rect, pixels }
 }
 
-/// Blend all ranks' partial images on rank 0; `order` lists ranks front to back.
-pub fn gather_over(comm: &dyn Comm, local: PartialImage, full: PixelRect, order: &[usize]) -> Result<Option<PartialImage>> {
-    if comm.size() == 1 {
-        return Ok(Some(local.crop(full)));
+fn rows_rect(full: &PixelRect, rows: &Range<usize>) -> PixelRect {
+    PixelRect { x0: full.x0, y0: rows.start, w: full.w, h: rows.end - rows.start }
+}
+
+/// The part of `img` inside `clip` (its rect shrunk to the overlap).
+pub fn clip(img: &PartialImage, clip: &PixelRect) -> PartialImage {
+    let r = img.rect.intersect(clip);
+    if r.is_empty() {
+        return PartialImage { rect: PixelRect::default(), pixels: Vec::new() };
     }
-    let parts = comm.gather(&encode(&local))?;
-    Ok(parts.map(|parts| {
-        let imgs: Vec<PartialImage> = parts.iter().map(|p| decode(p)).collect();
-        let mut acc = PartialImage::clear(full);
-        // Back to front: each nearer image goes over the accumulated one.
-        for &r in order.iter().rev() {
-            let mut front = imgs[r].crop(full);
-            front.blend_from(&acc, true);
-            acc = front;
+    img.crop(r)
+}
+
+/// `front` over `back`, on the bounding rectangle of both.
+pub fn over(front: &PartialImage, back: &PartialImage) -> PartialImage {
+    if back.rect.is_empty() {
+        return front.clone();
+    }
+    if front.rect.is_empty() {
+        return back.clone();
+    }
+    let x0 = front.rect.x0.min(back.rect.x0);
+    let y0 = front.rect.y0.min(back.rect.y0);
+    let x1 = (front.rect.x0 + front.rect.w).max(back.rect.x0 + back.rect.w);
+    let y1 = (front.rect.y0 + front.rect.h).max(back.rect.y0 + back.rect.h);
+    let rect = PixelRect { x0, y0, w: x1 - x0, h: y1 - y0 };
+    let mut out = front.crop(rect);
+    out.blend_from(back, true);
+    out
+}
+
+/// Statistics of one rank's compositing.
+#[derive(Clone, Debug, Default)]
+pub struct Stats {
+    pub bytes_sent: u64,
+    pub peak_pixels: usize,
+}
+
+/// Composite the ranks' partial images; returns each rank's final piece
+/// (rows it owns, and its pixels) — the whole image on the front rank for
+/// [`Strategy::Tree`], an empty piece elsewhere.
+pub fn composite(
+    comm: &dyn Comm,
+    local: PartialImage,
+    full: PixelRect,
+    order: &[usize],
+    strategy: Strategy,
+    stats: &mut Stats,
+) -> Result<(Range<usize>, PartialImage)> {
+    let me = comm.rank();
+    let mut img = clip(&local, &full);
+    stats.peak_pixels = stats.peak_pixels.max(local.pixels.len());
+    let rows_all = full.y0..full.y0 + full.h;
+    if comm.size() == 1 {
+        return Ok((rows_all, img));
+    }
+    match strategy {
+        Strategy::BinarySwap => {
+            let mut plan = Plan::new(order.to_vec(), full.h);
+            plan.height = full.h;
+            let p = plan.position_of(me);
+            for r in 0..plan.factors.len() {
+                let piece = offset(&plan.piece(p, r), full.y0);
+                let group = plan.group(p, r);
+                let k = group.len();
+                let d = plan.digit(p, r);
+                let mut parts: Vec<Option<PartialImage>> = vec![None; k];
+                parts[d] = Some(clip(&img, &rows_rect(&full, &band(&piece, k, d))));
+                for s in 1..k {
+                    let to = (d + s) % k;
+                    let from = (d + k - s) % k;
+                    let send = clip(&img, &rows_rect(&full, &band(&piece, k, to)));
+                    let bytes = encode(&send);
+                    stats.bytes_sent += bytes.len() as u64;
+                    let got = comm.sendrecv_pair(order[group[to]], order[group[from]], TAG_ROUND + r as u32, &bytes)?;
+                    parts[from] = Some(decode(&got));
+                }
+                let held: usize = parts.iter().flatten().map(|x| x.pixels.len()).sum::<usize>() + img.pixels.len();
+                stats.peak_pixels = stats.peak_pixels.max(held);
+                let mut acc = parts[0].take().unwrap();
+                for part in parts.into_iter().skip(1).flatten() {
+                    acc = over(&acc, &part);
+                }
+                img = acc;
+            }
+            Ok((offset(&plan.final_rows(me), full.y0), img))
         }
-        acc
-    }))
+        Strategy::Tree => {
+            let p = order.iter().position(|&r| r == me).unwrap();
+            let n = order.len();
+            let mut step = 1;
+            while step < n {
+                if p % (2 * step) == 0 {
+                    if p + step < n {
+                        let got = decode(&comm.recv(order[p + step], TAG_TREE)?);
+                        stats.peak_pixels = stats.peak_pixels.max(img.pixels.len() + got.pixels.len());
+                        img = over(&img, &got);
+                    }
+                } else if p % (2 * step) == step {
+                    let bytes = encode(&img);
+                    stats.bytes_sent += bytes.len() as u64;
+                    comm.send(order[p - step], TAG_TREE, &bytes)?;
+                    return Ok((0..0, PartialImage { rect: PixelRect::default(), pixels: Vec::new() }));
+                }
+                step *= 2;
+            }
+            Ok((rows_all, img))
+        }
+    }
+}
+
+fn offset(r: &Range<usize>, y0: usize) -> Range<usize> {
+    r.start + y0..r.end + y0
+}
+
+/// Assemble the final pieces on rank 0 (the whole image, CLEAR where no rank drew).
+pub fn gather_to_root(comm: &dyn Comm, piece: &PartialImage, full: PixelRect, stats: &mut Stats) -> Result<Option<PartialImage>> {
+    if comm.size() == 1 {
+        return Ok(Some(piece.crop(full)));
+    }
+    if comm.rank() == 0 {
+        let mut out = PartialImage::clear(full);
+        let mut place = |p: &PartialImage| {
+            for row in 0..p.rect.h {
+                for col in 0..p.rect.w {
+                    let (r, c) = (p.rect.y0 + row, p.rect.x0 + col);
+                    out.pixels[(r - full.y0) * full.w + (c - full.x0)] = p.pixels[row * p.rect.w + col];
+                }
+            }
+        };
+        place(piece);
+        for r in 1..comm.size() {
+            place(&decode(&comm.recv(r, TAG_FINAL)?));
+        }
+        Ok(Some(out))
+    } else {
+        let bytes = encode(piece);
+        stats.bytes_sent += bytes.len() as u64;
+        comm.send(0, TAG_FINAL, &bytes)?;
+        Ok(None)
+    }
 }

@@ -14,6 +14,7 @@ pub mod cli;
 pub mod comm;
 pub mod composite;
 pub mod data;
+pub mod decompose;
 pub mod error;
 pub mod image;
 pub mod kdtree;

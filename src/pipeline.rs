@@ -10,7 +10,9 @@ use crate::comm::{Comm, ReduceOp};
 use crate::composite;
 use crate::error::{Error, Result};
 use crate::image::{RgbaImage, ScalarImage};
-use crate::kdtree::{self, KdTree};
+use crate::composite::Strategy;
+use crate::decompose::Decomposition;
+use crate::kdtree::KdTree;
 use crate::output;
 use crate::raycast::{self, PathUnit, RenderOptions};
 use crate::telemetry::Telemetry;
@@ -81,6 +83,7 @@ pub struct RenderSettings {
     pub raw: Option<PathBuf>,
     pub sigma_clip: Option<f64>,
     pub png16: bool,
+    pub composite: Strategy,
 }
 
 /// An off-axis projection.
@@ -115,23 +118,24 @@ pub fn load(d: &DataSettings) -> Result<Dataset> {
     Ok(ds)
 }
 
-/// The region of the domain this rank renders (fine units). The kd-tree's
-/// top splits assign one region per rank.
-pub fn decompose(h: &Hierarchy, comm: &dyn Comm) -> (KdTree, Vec<usize>) {
-    let _ = comm;
-    let region = kdtree::domain_fine(h);
-    (KdTree::build(h, region, 32), vec![0])
-}
-
 fn build_volume(ds: &Dataset, d: &DataSettings, field: &str, scaling: Scaling, contents: Contents, tree: KdTree) -> Result<Volume> {
     let _ = d;
     Volume::build(ds, tree, VolumeOptions { field: field.to_string(), scaling, ghost_zones: d.ghost_zones, contents })
 }
 
-fn tree_for(ds: &Dataset, d: &DataSettings, comm: &dyn Comm) -> (KdTree, Vec<usize>) {
-    let region = kdtree::domain_fine(&ds.hierarchy);
-    let _ = comm;
-    (KdTree::build(&ds.hierarchy, region, d.brick_size), vec![0])
+/// This rank's kd-tree (the bricks of its region of the decomposition) and
+/// the decomposition itself.
+fn tree_for(ds: &Dataset, d: &DataSettings, comm: &dyn Comm) -> (KdTree, Decomposition) {
+    let dec = Decomposition::new(&ds.hierarchy, comm.size());
+    if comm.rank() == 0 && comm.size() > 1 {
+        tracing::info!(
+            "decomposition: {} ranks, estimated cost imbalance (max/mean) {:.3}",
+            comm.size(),
+            dec.imbalance()
+        );
+    }
+    let region = dec.boxes[comm.rank()];
+    (KdTree::build(&ds.hierarchy, region, d.brick_size), dec)
 }
 
 /// Default transfer function: 8 Gaussian layers through `inferno`, widths
@@ -152,7 +156,8 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let ds = tel.time("load", || load(&s.data))?;
     let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
-    let (tree, order_of_ranks) = tree_for(&ds, &s.data, comm);
+    let (tree, dec) = tree_for(&ds, &s.data, comm);
+    let order_of_ranks = dec.visibility_order(cam.normal);
     // Scaling needs the data's sign; with an explicit scaling, build directly.
     let contents = Contents { vertices: true, cells: false };
     let vol = tel.time("read+build", || -> Result<Volume> {
@@ -196,7 +201,13 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit };
     let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, rect));
     tel.peak_image_bytes = (part.pixels.len() * std::mem::size_of::<crate::image::Pixel>()) as u64;
-    let full_img = tel.time("composite", || composite::gather_over(comm, part, full, &order_of_ranks))?;
+    let mut stats = composite::Stats::default();
+    let full_img = tel.time("composite", || -> Result<_> {
+        let (_rows, piece) = composite::composite(comm, part, full, &order_of_ranks, s.composite, &mut stats)?;
+        composite::gather_to_root(comm, &piece, full, &mut stats)
+    })?;
+    tel.bytes_sent = stats.bytes_sent;
+    tel.peak_image_bytes = tel.peak_image_bytes.max((stats.peak_pixels * std::mem::size_of::<crate::image::Pixel>()) as u64);
     tel.bytes_read = ds.source.bytes_read();
     let image = full_img.map(|p| RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
     if let Some(img) = &image {
@@ -309,7 +320,3 @@ pub fn info(spec: &str, extrema: bool) -> Result<String> {
     Ok(s)
 }
 
-#[allow(dead_code)]
-fn _unused(h: &Hierarchy, comm: &dyn Comm) {
-    let _ = decompose(h, comm);
-}

@@ -42,6 +42,40 @@ impl ColorTransferFunction {
         Ok(ColorTransferFunction { x_bounds, nbins, tables: std::array::from_fn(|_| vec![0.0; nbins]), grey_opacity })
     }
 
+    /// Read tables from JSON: `{"x_bounds": [lo, hi], "tables": {"red": [..],
+    /// "green": [..], "blue": [..], "alpha": [..]}}`, optionally nested under
+    /// `"transfer_function"` (the layout of yt's reference params files; the
+    /// bounds may be named `x_bounds_log10`).
+    pub fn from_json(v: &serde_json::Value, grey_opacity: bool) -> Result<Self> {
+        let v = v.get("transfer_function").unwrap_or(v);
+        let bad = |m: &str| Error::invalid(format!("transfer-function table: {m}"));
+        let xb = v.get("x_bounds").or_else(|| v.get("x_bounds_log10")).and_then(|x| x.as_array()).ok_or_else(|| bad("missing x_bounds"))?;
+        let xb: Vec<f64> = xb.iter().filter_map(|x| x.as_f64()).collect();
+        if xb.len() != 2 {
+            return Err(bad("x_bounds needs two numbers"));
+        }
+        let t = v.get("tables").ok_or_else(|| bad("missing tables"))?;
+        let col = |k: &str| -> Result<Vec<f64>> {
+            let a = t.get(k).and_then(|x| x.as_array()).ok_or_else(|| bad(&format!("missing table '{k}'")))?;
+            a.iter().map(|x| x.as_f64().ok_or_else(|| bad(&format!("non-number in table '{k}'")))).collect()
+        };
+        let tables = [col("red")?, col("green")?, col("blue")?, col("alpha")?];
+        let n = tables[0].len();
+        if n < 2 || tables.iter().any(|t| t.len() != n) {
+            return Err(bad("tables must have the same length, at least 2"));
+        }
+        let mut tf = ColorTransferFunction::new((xb[0], xb[1]), n, grey_opacity)?;
+        tf.tables = tables;
+        Ok(tf)
+    }
+
+    /// [`Self::from_json`] from a file.
+    pub fn from_json_file(path: &std::path::Path, grey_opacity: bool) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Io { path: path.to_path_buf(), message: format!("not JSON: {e}") })?;
+        Self::from_json(&v, grey_opacity).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })
+    }
+
     /// The bin centres `linspace(x0, x1, nbins)`.
     pub fn x(&self) -> Vec<f64> {
         let (a, b) = self.x_bounds;
@@ -218,6 +252,7 @@ fn logspace(a: f64, b: f64, n: usize) -> Vec<f64> {
 /// * `gaussian x=.. w=.. rgba=r/g/b/a`
 /// * `step lo=.. hi=.. rgba=r/g/b/a`
 /// * `colormap lo=.. hi=.. [scale=1] [cmap=..]` (yt's `map_to_colormap`)
+/// * `table file=PATH.json`: tables and bounds from a file (see [`ColorTransferFunction::from_json`])
 /// * `nbins N` may appear first (default 256).
 pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<ColorTransferFunction> {
     let mut nbins = 256;
@@ -232,6 +267,11 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
     }
     let mut tf = ColorTransferFunction::new(bounds, nbins, grey_opacity)?;
     for op in ops {
+        if let Some(rest) = op.strip_prefix("table") {
+            let path = rest.trim().strip_prefix("file=").ok_or_else(|| Error::invalid(format!("--tf: expected 'table file=PATH', got '{op}'")))?;
+            tf = ColorTransferFunction::from_json_file(std::path::Path::new(path), grey_opacity)?;
+            continue;
+        }
         let mut words = op.split_whitespace();
         let name = words.next().unwrap_or("");
         if name.starts_with("nbins") {

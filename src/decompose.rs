@@ -1,0 +1,159 @@
+//! Decomposition of the domain across ranks: the top of the kd-tree.
+//!
+//! The domain is split recursively into P boxes on level-0 cell planes (which
+//! are cell planes of every level, so no brick ever cuts a cell), each split
+//! placed so the two sides' estimated costs are in the ratio of the ranks
+//! they get (`floor(n/2)` : `ceil(n/2)`). The cost of a region is the number
+//! of finest cells in it (the samples a ray spends there scale with it),
+//! refined levels included. Every rank computes the same decomposition from
+//! the hierarchy alone, and the visibility order of the ranks for a view
+//! direction from the split tree alone.
+
+use crate::amr::{Hierarchy, IBox};
+use crate::kdtree::{self, KdTree};
+use glam::DVec3;
+
+#[derive(Clone, Debug)]
+enum RankNode {
+    Split { axis: usize, left: Box<RankNode>, right: Box<RankNode> },
+    Leaf { rank: usize },
+}
+
+/// P rank boxes (fine units) and the split tree that orders them.
+#[derive(Clone, Debug)]
+pub struct Decomposition {
+    pub boxes: Vec<IBox>,
+    /// Estimated cost (finest cells) per rank.
+    pub costs: Vec<f64>,
+    root: RankNode,
+}
+
+/// Finest cells per fine unit of volume: brick cells spread uniformly over the brick.
+fn slab_costs(tree: &KdTree, bx: &IBox, axis: usize, step: i64) -> Vec<f64> {
+    let n = ((bx.extent(axis) + step - 1) / step).max(0) as usize;
+    let mut hist = vec![0.0; n];
+    for b in &tree.bricks {
+        let part = b.fine.intersect(bx);
+        if part.is_empty() {
+            continue;
+        }
+        let density = b.num_cells() as f64 / b.fine.volume() as f64;
+        let cross = (part.volume() / part.extent(axis)) as f64 * density;
+        let (mut x, end) = (part.lo[axis], part.hi[axis]);
+        while x < end {
+            let slab = ((x - bx.lo[axis]) / step) as usize;
+            let slab_end = bx.lo[axis] + (slab as i64 + 1) * step;
+            let y = slab_end.min(end);
+            hist[slab] += cross * (y - x) as f64;
+            x = y;
+        }
+    }
+    hist
+}
+
+impl Decomposition {
+    /// Split the domain of `h` for `ranks` ranks.
+    pub fn new(h: &Hierarchy, ranks: usize) -> Decomposition {
+        let domain = kdtree::domain_fine(h);
+        let step = h.refinement(h.max_level());
+        // Metadata-only tree of the whole domain: costs per brick.
+        let tree = KdTree::build(h, domain, 64);
+        let mut boxes = vec![IBox::new([0; 3], [0; 3]); ranks.max(1)];
+        let root = split(&tree, domain, 0, ranks.max(1), step, &mut boxes);
+        let costs = boxes
+            .iter()
+            .map(|bx| {
+                tree.bricks
+                    .iter()
+                    .map(|b| {
+                        let part = b.fine.intersect(bx);
+                        if part.is_empty() { 0.0 } else { b.num_cells() as f64 * part.volume() as f64 / b.fine.volume() as f64 }
+                    })
+                    .sum()
+            })
+            .collect();
+        Decomposition { boxes, costs, root }
+    }
+
+    /// Ranks front to back for rays travelling along `dir`.
+    pub fn visibility_order(&self, dir: DVec3) -> Vec<usize> {
+        fn walk(n: &RankNode, dir: DVec3, out: &mut Vec<usize>) {
+            match n {
+                RankNode::Leaf { rank } => out.push(*rank),
+                RankNode::Split { axis, left, right } => {
+                    if dir[*axis] >= 0.0 {
+                        walk(left, dir, out);
+                        walk(right, dir, out);
+                    } else {
+                        walk(right, dir, out);
+                        walk(left, dir, out);
+                    }
+                }
+            }
+        }
+        let mut out = Vec::with_capacity(self.boxes.len());
+        walk(&self.root, dir, &mut out);
+        out
+    }
+
+    /// max / mean of the per-rank costs (1 is perfect balance).
+    pub fn imbalance(&self) -> f64 {
+        let mean = self.costs.iter().sum::<f64>() / self.costs.len() as f64;
+        let max = self.costs.iter().cloned().fold(0.0, f64::max);
+        if mean > 0.0 { max / mean } else { 1.0 }
+    }
+}
+
+fn split(tree: &KdTree, bx: IBox, first: usize, n: usize, step: i64, boxes: &mut [IBox]) -> RankNode {
+    if n == 1 {
+        boxes[first] = bx;
+        return RankNode::Leaf { rank: first };
+    }
+    let nl = n / 2;
+    let target = nl as f64 / n as f64;
+    // Axes by extent, longest first; pick the plane closest to the target share.
+    let mut axes = [0usize, 1, 2];
+    axes.sort_by_key(|&a| std::cmp::Reverse(bx.extent(a)));
+    let mut best: Option<(usize, i64, f64)> = None;
+    for &a in &axes {
+        let slabs = bx.extent(a) / step;
+        if slabs < 2 {
+            continue;
+        }
+        let hist = slab_costs(tree, &bx, a, step);
+        let total: f64 = hist.iter().sum();
+        let mut acc = 0.0;
+        for (i, c) in hist.iter().enumerate().take(hist.len() - 1) {
+            acc += c;
+            let frac = if total > 0.0 { acc / total } else { (i + 1) as f64 / hist.len() as f64 };
+            let score = (frac - target).abs();
+            if best.map_or(true, |b| score < b.2 - 1e-12) {
+                best = Some((a, bx.lo[a] + (i as i64 + 1) * step, score));
+            }
+        }
+        // Prefer the longest axis unless another is clearly better balanced.
+        if best.map_or(false, |b| b.2 < 0.02) {
+            break;
+        }
+    }
+    match best {
+        Some((axis, pos, _)) => {
+            let (mut lb, mut rb) = (bx, bx);
+            lb.hi[axis] = pos;
+            rb.lo[axis] = pos;
+            let left = split(tree, lb, first, nl, step, boxes);
+            let right = split(tree, rb, first + nl, n - nl, step, boxes);
+            RankNode::Split { axis, left: Box::new(left), right: Box::new(right) }
+        }
+        None => {
+            // A single root cell cannot be split: the other ranks get nothing.
+            boxes[first] = bx;
+            let mut node = RankNode::Leaf { rank: first };
+            for r in first + 1..first + n {
+                boxes[r] = IBox::new(bx.lo, bx.lo);
+                node = RankNode::Split { axis: 0, left: Box::new(node), right: Box::new(RankNode::Leaf { rank: r }) };
+            }
+            node
+        }
+    }
+}
