@@ -1,4 +1,6 @@
 //! All integration tests in one binary (ripgrep's layout).
 
 mod common;
+mod analytic;
+mod invariance;
 mod yt_reference;

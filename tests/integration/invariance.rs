@@ -1,0 +1,119 @@
+//! Invariances: refined == unrefined for a smooth field, no seams at level
+//! boundaries with ghost zones, any thread count gives the same image.
+
+use crate::common::*;
+use glam::DVec3;
+
+/// Smooth, positive, asymmetric.
+fn smooth(x: f64, y: f64, z: f64) -> f64 {
+    let g = |cx: f64, cy: f64, cz: f64, s: f64| (-((x - cx).powi(2) + (y - cy).powi(2) + (z - cz).powi(2)) / (2.0 * s * s)).exp();
+    1e-2 * (1.0 + 0.5 * x + 0.3 * y) + g(0.5, 0.5, 0.5, 0.12) + 0.4 * g(0.6, 0.45, 0.52, 0.08)
+}
+
+fn tf() -> String {
+    "layers n=5 w=0.02 cmap=viridis".into()
+}
+
+/// (uniform render, AMR render with ghost zones, AMR render without) along +z.
+fn renders(res: usize) -> (Vec<f64>, Vec<f64>, Vec<f64>, usize) {
+    let dir = tempfile::tempdir().unwrap();
+    let (pu, pa) = (dir.path().join("u.h5"), dir.path().join("a.h5"));
+    // The uniform grid has the finest AMR resolution everywhere (1/128).
+    uniform_file(&pu, 128, &smooth);
+    nested_file(&pa, 32, &smooth);
+    let cam = camera(DVec3::Z, DVec3::Y, (0.9, 0.9), 1.0, res, res);
+    let mut s = render_settings(pu.to_str().unwrap(), cam.clone());
+    s.tf = Some(tf());
+    s.bounds = Some((-2.0, 0.2));
+    // Many samples per cell: the quadrature error of the first-order update
+    // changes where the cell size does (more samples per length in finer
+    // cells); at 32 samples it is far below the interpolation effects.
+    s.samples_per_cell = 32;
+    let to64 = |img: brickcast::image::RgbaImage| img.data.iter().map(|&v| v as f64).collect::<Vec<_>>();
+    let u = to64(render(&s));
+    s.data.dataset = pa.to_str().unwrap().to_string();
+    let g = to64(render(&s));
+    s.data.ghost_zones = false;
+    let ng = to64(render(&s));
+    (u, g, ng, res)
+}
+
+#[test]
+fn refined_equals_unrefined_for_smooth_field() {
+    let (u, g, _, _) = renders(96);
+    let errs = max_rel_to_peak(&g, &u, 4);
+    eprintln!("AMR vs uniform, ghost zones: max error per channel / channel peak {errs:?}");
+    // The coarse levels resolve the field at 1/32 and 1/64 instead of 1/128:
+    // a second-order interpolation error of ~h^2 f''/8, about 1% of the
+    // peak for this field. A wrong level, a covered cell used, or a missing
+    // brick shows as tens of percent.
+    for e in &errs[..3] {
+        assert!(*e < 0.03, "AMR and uniform renders differ by {e:.3e} of the peak");
+    }
+}
+
+/// A thin slice (one sample per pixel) through z = const: with a linear
+/// colormap ramp, pixel red is proportional to the interpolated field there.
+fn slice(dataset: &str, ghost: bool, res: usize) -> Vec<f64> {
+    let mut cam = camera(DVec3::Z, DVec3::Y, (0.9, 0.9), 2e-4, res, 1);
+    // Inside one finest cell in z (cells of 1/128 around z = 0.5).
+    cam.center = Some(DVec3::new(0.5, 0.45, 0.5 + 0.4 / 128.0));
+    let mut s = render_settings(dataset, cam);
+    s.scaling = Some(brickcast::volume::Scaling::Linear);
+    s.tf = Some("colormap lo=0 hi=1.2 scale=1 cmap=gray".into());
+    s.bounds = Some((0.0, 1.2));
+    s.samples_per_cell = 1;
+    s.data.ghost_zones = ghost;
+    render(&s).data.iter().step_by(4).map(|&v| v as f64).collect()
+}
+
+#[test]
+fn ghost_zones_leave_no_seam_at_level_boundaries() {
+    let dir = tempfile::tempdir().unwrap();
+    let (pu, pa) = (dir.path().join("u.h5"), dir.path().join("a.h5"));
+    // Waves resolved by 6+ cells on the coarsest level, curved at every face.
+    let wave = |x: f64, y: f64, z: f64| {
+        let tau = std::f64::consts::TAU;
+        0.6 + 0.4 * (tau * x / 0.18 + 0.3).sin() * (tau * y / 0.25).cos() + 0.1 * z
+    };
+    uniform_file(&pu, 128, &wave);
+    nested_file(&pa, 32, &wave);
+    let res = 2880;
+    let (g, ng) = (slice(pa.to_str().unwrap(), true, res), slice(pa.to_str().unwrap(), false, res));
+    let u = slice(pu.to_str().unwrap(), true, res);
+    // Right is -x looking along +z: column c is centred at x = 0.95 - (c + 1/2) 0.9/res.
+    let col_of = |x: f64| ((0.95 - x) * res as f64 / 0.9 - 0.5).floor() as usize;
+    let step = |v: &[f64], c: usize| (v[c + 1] - v[c]).abs();
+    let peak = u.iter().cloned().fold(0.0, f64::max);
+    let mut worst_no_ghost_ratio = 0.0f64;
+    for x in [0.25, 0.375, 0.625, 0.75] {
+        let c = col_of(x); // columns c and c+1 straddle the face
+        let near = |v: &[f64]| step(v, c - 1).max(step(v, c + 1));
+        let (sg, sn, su) = (step(&g, c), step(&ng, c), step(&u, c));
+        eprintln!(
+            "face x = {x}: step across it / peak: uniform {:.2e}, ghost {:.2e} (neighbours {:.2e}), no-ghost {:.2e} (neighbours {:.2e})",
+            su / peak, sg / peak, near(&g) / peak, sn / peak, near(&ng) / peak
+        );
+        // Continuous: the step across the face is like its neighbours' steps.
+        assert!(sg <= 1.5 * near(&g) + 1e-6 * peak, "seam at x = {x} with ghost zones: step {sg:.3e} vs neighbours {:.3e}", near(&g));
+        worst_no_ghost_ratio = worst_no_ghost_ratio.max(sn / near(&ng));
+    }
+    // yt's extrapolated faces jump where the field is curved (why ghost zones
+    // are the default): the same measure sees those seams.
+    assert!(worst_no_ghost_ratio > 5.0, "expected a no-ghost seam: worst step ratio {worst_no_ghost_ratio:.2}");
+}
+
+#[test]
+fn one_and_two_threads_give_bit_identical_images() {
+    let mut s = render_settings("demo", camera(DVec3::new(0.3, -1.0, 0.6), DVec3::Z, (0.8, 0.8), 0.8, 120, 96));
+    s.scaling = None;
+    let pool = |n: usize| rayon::ThreadPoolBuilder::new().num_threads(n).build().unwrap();
+    let a = pool(1).install(|| render(&s));
+    let b = pool(2).install(|| render(&s));
+    assert!(a.data.iter().any(|&v| v > 0.0));
+    assert!(a.data.iter().zip(&b.data).all(|(x, y)| x.to_bits() == y.to_bits()), "thread count changed the image");
+    s.grey_opacity = true;
+    let a = pool(1).install(|| render(&s));
+    let b = pool(3).install(|| render(&s));
+    assert!(a.data.iter().zip(&b.data).all(|(x, y)| x.to_bits() == y.to_bits()), "thread count changed the grey image");
+}
