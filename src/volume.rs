@@ -84,7 +84,7 @@ pub struct Volume {
     pub options: VolumeOptions,
 }
 
-const CHUNK: i64 = 16;
+const CHUNK: i64 = 8;
 
 type ChunkKey = (usize, [i64; 3]);
 type Chunk = Arc<OnceLock<std::result::Result<Arc<Vec<f64>>, String>>>;

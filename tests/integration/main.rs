@@ -1,6 +1,7 @@
 //! All integration tests in one binary (ripgrep's layout).
 
 mod common;
+mod distributed;
 mod analytic;
 mod invariance;
 mod yt_reference;

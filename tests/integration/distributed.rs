@@ -1,0 +1,198 @@
+//! Distribution: the pure compositing schedule for many P, in-process fake
+//! ranks against the single-process image, and real `mpirun` runs.
+
+use crate::common::*;
+use brickcast::comm::LocalComm;
+use brickcast::composite::{band, Plan, Strategy};
+use brickcast::pipeline;
+use glam::DVec3;
+use std::process::Command;
+
+/// Simulate the radix-k plan symbolically: every position starts with the
+/// sequence [p] on every row; "over" concatenates. At the end each row must
+/// be owned by exactly one position and hold 0..P in order.
+fn simulate(p: usize, height: usize) {
+    let order: Vec<usize> = (0..p).rev().collect(); // any rank order
+    let plan = Plan::new(order.clone(), height);
+    assert_eq!(plan.factors.iter().product::<usize>(), p);
+    // state[pos] = (rows held, per-row sequence of positions)
+    let mut state: Vec<(std::ops::Range<usize>, Vec<Vec<usize>>)> = (0..p).map(|q| (0..height, vec![vec![q]; height])).collect();
+    for r in 0..plan.factors.len() {
+        let mut next = state.clone();
+        for q in 0..p {
+            let group = plan.group(q, r);
+            let k = group.len();
+            let d = plan.digit(q, r);
+            assert_eq!(group[d], q);
+            let piece = plan.piece(q, r);
+            assert_eq!(state[q].0, piece);
+            let mine = band(&piece, k, d);
+            let mut rows = vec![Vec::new(); height];
+            for &m in &group {
+                assert_eq!(state[m].0, piece, "group members hold the same piece");
+                for row in mine.clone() {
+                    rows[row].extend(state[m].1[row].iter().copied());
+                }
+            }
+            next[q] = (mine, rows);
+        }
+        state = next;
+    }
+    let mut owner = vec![usize::MAX; height];
+    for (q, (rows, seqs)) in state.iter().enumerate() {
+        assert_eq!(*rows, plan.final_rows(order[q]));
+        for row in rows.clone() {
+            assert_eq!(owner[row], usize::MAX, "P={p}: row {row} owned twice");
+            owner[row] = q;
+            assert_eq!(seqs[row], (0..p).collect::<Vec<_>>(), "P={p}: row {row} blended out of order");
+        }
+    }
+    assert!(owner.iter().all(|&o| o != usize::MAX), "P={p}: a row has no owner");
+}
+
+#[test]
+fn schedule_is_exact_for_every_rank_count() {
+    for p in 1..=64 {
+        simulate(p, 211);
+    }
+    for p in [96, 127, 1000] {
+        simulate(p, 1013);
+    }
+    // Fewer rows than ranks: empty bands are fine, still one owner per row.
+    simulate(12, 5);
+}
+
+fn local_render(p: usize, s: &brickcast::pipeline::RenderSettings) -> Vec<f32> {
+    let out = LocalComm::run(p, |c| pipeline::render(c, s).unwrap().image);
+    out.into_iter().next().unwrap().expect("rank 0 has the image").data
+}
+
+#[test]
+fn fake_ranks_match_single_process() {
+    let views = [DVec3::new(1.0, 1.0, 1.0), DVec3::new(-0.4, 0.9, -1.0), DVec3::new(0.0, 0.0, -1.0)];
+    for (vi, n) in views.iter().enumerate() {
+        for grey in [false, true] {
+            let mut s = render_settings("demo", camera(*n, if vi == 2 { DVec3::Y } else { DVec3::Z }, (0.9, 0.9), 1.0, 64, 48));
+            s.scaling = None;
+            s.data.max_level = Some(2);
+            s.grey_opacity = grey;
+            if grey {
+                s.tf = Some("layers n=6 cmap=viridis alpha=2/4/8/16/32/64".into());
+            }
+            let reference = local_render(1, &s);
+            let peak = reference.iter().cloned().fold(0.0f32, f32::max);
+            assert!(peak > 0.0);
+            for p in 2..=9 {
+                for strat in [Strategy::BinarySwap, Strategy::Tree] {
+                    if strat == Strategy::Tree && p % 3 != 0 {
+                        continue;
+                    }
+                    s.composite = strat;
+                    let img = local_render(p, &s);
+                    let err = img.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+                    // Float rounding of regrouped "over" operations.
+                    assert!(err <= 1e-6 * peak, "view {vi} grey {grey} P={p} {strat:?}: differs by {err:e} (peak {peak})");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn bytes_read_per_rank_are_about_a_share() {
+    let Some(ds) = shared_path("reference/data/u128.h5") else { return };
+    let data = 128usize.pow(3) as f64 * 8.0;
+    let mut s = render_settings(ds.to_str().unwrap(), camera(DVec3::ONE, DVec3::Z, (1.0, 1.0), 1.0, 32, 32));
+    s.bounds = Some((-4.0, 0.0));
+    for p in [1usize, 2, 3, 4] {
+        let bytes = LocalComm::run(p, |c| pipeline::render(c, &s).unwrap().telemetry.bytes_read as f64);
+        let total: f64 = bytes.iter().sum();
+        eprintln!("P={p}: bytes read per rank {bytes:?} (data {data})");
+        // The one-cell ghost shell is read in chunks of 8 cells: at most one chunk
+        // layer per face between ranks (8/128 of the grid per face here).
+        assert!(total <= data * (1.0 + 0.13 * (p as f64 - 1.0)), "P={p}: {total} bytes read in all");
+        for b in &bytes {
+            assert!(*b <= data / p as f64 * 1.3 + 1.0, "P={p}: a rank read {b} bytes, share {}", data / p as f64);
+        }
+    }
+}
+
+pub fn mpirun(n: usize, args: &[&str]) -> std::process::Output {
+    let bin = env!("CARGO_BIN_EXE_brickcast");
+    let mut c = Command::new("timeout");
+    c.arg("300").arg("mpirun").arg("-np").arg(n.to_string()).arg("--oversubscribe");
+    if unsafe { libc_geteuid() } == 0 {
+        c.arg("--allow-run-as-root");
+    }
+    c.arg("--mca").arg("btl").arg("self,vader,tcp").arg("--mca").arg("btl_tcp_if_include").arg("lo");
+    c.arg("--mca").arg("oob_tcp_if_include").arg("lo");
+    c.arg(bin).args(args);
+    c.output().expect("mpirun runs (openmpi-bin installed by jobs/test.sh)")
+}
+
+extern "C" {
+    #[link_name = "geteuid"]
+    fn libc_geteuid() -> u32;
+}
+
+fn npy_f32(p: &std::path::Path) -> Vec<f64> {
+    read_npy(p).1
+}
+
+#[test]
+fn mpirun_1_to_5_ranks_match_single_process() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_brickcast");
+    let mut cases: Vec<(String, Vec<&str>)> = vec![("demo".into(), vec!["--resolution", "96x80"])];
+    if let Some(a) = shared_path("reference/data/amr3.h5") {
+        cases.push((a.to_str().unwrap().to_string(), vec!["--resolution", "80", "--grey-opacity", "--normal", "-1,0.5,0.3"]));
+    }
+    for (ds, extra) in &cases {
+        let single = dir.path().join("single.npy");
+        let st = Command::new(bin).args(["render", ds, "--raw", single.to_str().unwrap(), "--threads", "1"]).args(extra).output().unwrap();
+        assert!(st.status.success(), "single: {}", String::from_utf8_lossy(&st.stderr));
+        let reference = npy_f32(&single);
+        let peak = reference.iter().cloned().fold(0.0, f64::max);
+        for n in 1..=5 {
+            let out = dir.path().join(format!("mpi{n}.npy"));
+            let o = mpirun(n, &[&["render", ds, "--raw", out.to_str().unwrap(), "--threads", "1"][..], &extra[..]].concat());
+            assert!(o.status.success(), "mpirun -np {n}: {}", String::from_utf8_lossy(&o.stderr));
+            let img = npy_f32(&out);
+            let err = img.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(err <= 1e-6 * peak, "{ds}: -np {n} differs from one process by {err:e}");
+            if n > 1 {
+                let log = String::from_utf8_lossy(&o.stderr);
+                assert!(log.contains(&format!("{n} rank(s)")), "rank 0 logs the configuration: {log}");
+            }
+        }
+    }
+}
+
+#[test]
+fn failing_rank_aborts_the_whole_job() {
+    // Four grids side by side in x; the last one's data has the wrong shape.
+    // Without ghost zones only the rank that owns it reads it.
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("bad.h5");
+    let mut grids = Vec::new();
+    for i in 0..4 {
+        let (lo, hi) = (i as f64 * 0.25, (i + 1) as f64 * 0.25);
+        let dims = [8usize, 32, 32];
+        grids.push((0i64, [lo, 0.0, 0.0], [hi, 1.0, 1.0], dims, sample_grid([lo, 0.0, 0.0], [hi, 1.0, 1.0], dims, &|x, _, _| 1.0 + x)));
+    }
+    write_grid_file(&p, [32, 32, 32], &grids);
+    {
+        let f = hdf5::File::open_rw(&p).unwrap();
+        f.unlink("grids/grid_0003/density").unwrap();
+        let arr = ndarray::Array3::<f64>::zeros((4, 4, 4));
+        f.group("grids/grid_0003").unwrap().new_dataset_builder().with_data(&arr).create("density").unwrap();
+    }
+    let out = dir.path().join("never.png");
+    let t = std::time::Instant::now();
+    let o = mpirun(2, &["render", p.to_str().unwrap(), "--no-ghost", "--resolution", "32", "-o", out.to_str().unwrap()]);
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the job must fail: {log}");
+    assert!(t.elapsed().as_secs() < 120, "the job must not hang");
+    assert!(log.contains("grid_0003") && log.contains("rank"), "the message names the rank and grid: {log}");
+    assert!(!out.exists(), "no output file in place of a good one");
+}
