@@ -3,5 +3,7 @@
 mod common;
 mod distributed;
 mod analytic;
+mod cli;
+mod orientation;
 mod invariance;
 mod yt_reference;
