@@ -1,1 +1,66 @@
-fn main(){}
+//! Ray-caster throughput in samples per second per core on the u128
+//! reference scene (512^2, 10 samples per cell crossing, yt's `vr` transfer
+//! function, no ghost zones, depth-normalised path lengths: the yt peer's
+//! settings). Runs the same render on 1 thread and on all threads (the
+//! sequential twin), and prints the figures with the machine and revision.
+//!
+//! `cargo bench --bench raycast` (needs ../shared/reference).
+
+use brickcast::camera::{Lens, PixelRect};
+use brickcast::kdtree::{self, KdTree};
+use brickcast::pipeline::CameraSettings;
+use brickcast::raycast::{self, PathUnit, RenderOptions};
+use brickcast::transfer::ColorTransferFunction;
+use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
+use glam::DVec3;
+use std::time::Instant;
+
+fn main() {
+    let shared = std::env::var("BRICKCAST_SHARED").unwrap_or_else(|_| format!("{}/../shared", env!("CARGO_MANIFEST_DIR")));
+    let data = format!("{shared}/reference/data/u128.h5");
+    let params = format!("{shared}/reference/yt/u128_vr_rgba_params.json");
+    if !std::path::Path::new(&data).exists() {
+        eprintln!("SKIPPED: {data} not found");
+        return;
+    }
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&params).unwrap()).unwrap();
+    let tf = ColorTransferFunction::from_json(&v, false).unwrap();
+    let ds = brickcast::data::open(&data).unwrap();
+    let n = 512;
+    let w = n as f64 / (n - 1) as f64;
+    let cam = CameraSettings { center: Some(DVec3::splat(0.5)), normal: DVec3::ONE, north: DVec3::Z, width: Some((w, w)), depth: Some(1.0), resolution: (n, n) }
+        .resolve(&ds.hierarchy)
+        .unwrap();
+    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), 32);
+    let t = Instant::now();
+    let vol = Volume::build(
+        &ds,
+        tree,
+        VolumeOptions { field: "density".into(), scaling: Scaling::Log10, ghost_zones: false, contents: Contents { vertices: true, cells: false } },
+    )
+    .unwrap();
+    let build_s = t.elapsed().as_secs_f64();
+    let rect = PixelRect::full(n, n);
+    let ns = 10;
+    let samples = raycast::count_crossings(&vol, &cam, rect) * ns as u64;
+    let lookup = tf.lookup();
+    let opts = RenderOptions { samples_per_cell: ns, path_unit: PathUnit::Depth };
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let rev = std::process::Command::new("git").args(["rev-parse", "--short", "HEAD"]).output().ok().map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string()).unwrap_or_default();
+    println!("brickcast raycast bench: u128 512^2, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, brick build {build_s:.3} s");
+    let mut per_core = Vec::new();
+    for threads in [1, cores] {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let mut best = f64::INFINITY;
+        for _ in 0..3 {
+            let t = Instant::now();
+            let img = pool.install(|| raycast::render(&vol, &cam as &dyn Lens, &lookup, &opts, rect));
+            best = best.min(t.elapsed().as_secs_f64());
+            std::hint::black_box(img);
+        }
+        let rate = samples as f64 / best;
+        per_core.push(rate / threads as f64);
+        println!("threads {threads}: {best:.3} s, {:.1} M samples/s, {:.1} M samples/s per core", rate / 1e6, rate / 1e6 / threads as f64);
+    }
+    println!("yt 4.4.3 on this machine class: ~46 M samples/s per core (../shared/reference/yt-harness/TIMINGS.md); ratio (1 thread) {:.1}x", per_core[0] / 46e6);
+}

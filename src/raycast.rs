@@ -218,20 +218,22 @@ fn sample_cell(
     let c111 = v[base + sy + sx + 1] as f64;
     let f = tree.fine_per_cell[b.level as usize];
     let lat = &tree.lattice;
-    let mut lo = DVec3::ZERO;
-    let mut ih = DVec3::ZERO;
-    for a in 0..3 {
-        lo[a] = lat.plane(a, (b.cells.lo[a] + cell[a] as i64) * f);
-        ih[a] = 1.0 / (f as f64 * lat.fine_width[a]);
+    // Fractional cell coordinates are linear in t: frac(t) = a + t * bd.
+    let mut a = [0.0f64; 3];
+    let mut bd = [0.0f64; 3];
+    for ax in 0..3 {
+        let ih = 1.0 / (f as f64 * lat.fine_width[ax]);
+        let lo = lat.plane(ax, (b.cells.lo[ax] + cell[ax] as i64) * f);
+        a[ax] = (o[ax] - lo) * ih;
+        bd[ax] = d[ax] * ih;
     }
     let dt = (t1 - t0) / ns as f64;
     let ds = dt / unit;
     for k in 0..ns {
         let t = t0 + (k as f64 + 0.5) * dt;
-        let x = o + t * d;
-        let fx = (x.x - lo.x) * ih.x;
-        let fy = (x.y - lo.y) * ih.y;
-        let fz = (x.z - lo.z) * ih.z;
+        let fx = a[0] + t * bd[0];
+        let fy = a[1] + t * bd[1];
+        let fz = a[2] + t * bd[2];
         let c00 = c000 + (c100 - c000) * fx;
         let c10 = c010 + (c110 - c010) * fx;
         let c01 = c001 + (c101 - c001) * fx;
@@ -255,4 +257,23 @@ fn sample_cell(
             }
         }
     }
+}
+
+/// Cell crossings per pixel over `rect` (for sample counts in benchmarks:
+/// a render takes `samples_per_cell` samples per crossing).
+pub fn count_crossings(volume: &Volume, lens: &dyn Lens, rect: PixelRect) -> u64 {
+    (0..rect.h)
+        .into_par_iter()
+        .map(|r| {
+            let mut n = 0u64;
+            for c in 0..rect.w {
+                let ray = lens.ray(rect.y0 + r, rect.x0 + c);
+                let inv_d = DVec3::ONE / ray.dir;
+                volume.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+                    march(&volume.tree, &volume.tree.bricks[b], &volume.data[b], ray.origin, ray.dir, inv_d, t0, t1, |_, _, _| n += 1);
+                });
+            }
+            n
+        })
+        .sum()
 }
