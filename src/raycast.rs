@@ -164,7 +164,7 @@ fn march(
     }
     let mut t = ta;
     loop {
-        let t1 = t_next[0].min(t_next[1]).min(t_next[2]).min(tb);
+        let t1 = fmin(fmin(t_next[0], t_next[1]), fmin(t_next[2], tb));
         if t1 > t {
             visit([idx[0] as usize, idx[1] as usize, idx[2] as usize], t, t1);
         }
@@ -247,13 +247,13 @@ fn sample_cell(
             for ch in 0..3 {
                 st.c[ch] += tr * s.emission[ch] * ds;
             }
-            let a = (1.0 - s.alpha * ds).max(0.0);
+            let a = pos(1.0 - s.alpha * ds);
             st.t = [tr * a; 3];
         } else {
             for ch in 0..3 {
                 let j = s.emission[ch] * ds;
                 st.c[ch] += st.t[ch] * j;
-                st.t[ch] *= (1.0 - j).max(0.0);
+                st.t[ch] *= pos(1.0 - j);
             }
         }
     }
@@ -276,4 +276,15 @@ pub fn count_crossings(volume: &Volume, lens: &dyn Lens, rect: PixelRect) -> u64
             n
         })
         .sum()
+}
+
+/// `max(x, 0)` without NaN handling (x is never NaN here).
+#[inline(always)]
+fn pos(x: f64) -> f64 {
+    if x > 0.0 { x } else { 0.0 }
+}
+
+#[inline(always)]
+fn fmin(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
 }

@@ -229,7 +229,8 @@ impl TfLookup {
         if !(self.x0 < x && x < self.x1) || !x.is_normal() {
             return None;
         }
-        let b = (((x - self.x0) * self.idbin) as i64).clamp(0, self.nbins as i64 - 2) as usize;
+        let b = ((x - self.x0) * self.idbin) as usize; // x > x0: non-negative
+        let b = if b > self.nbins - 2 { self.nbins - 2 } else { b };
         let e = &self.bins[b];
         let dx = x - (self.x0 + b as f64 * self.dbin);
         let f = |c: usize| e[c] + dx * (e[c + 4] * self.idbin);
