@@ -10,6 +10,6 @@ DS="${1:-demo}"; RES="${2:-1024}"
 cargo build --release --bins
 for P in 1 2 4; do
   echo "git $(git rev-parse --short HEAD) P=$P threads=1 $(mpirun --version | head -1)" > "scaling-$P.log"
-  mpirun -np "$P" target/release/brickcast render "$DS" --resolution "$RES" --threads 1 --raw /dev/null -o "scaling-$P.png" 2>> "scaling-$P.log"
+  mpirun -np "$P" target/release/brickcast render "$DS" --resolution "$RES" --threads 1 -o "scaling-$P.png" 2>> "scaling-$P.log"
 done
 tail -n +1 scaling-*.log
