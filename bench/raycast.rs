@@ -42,17 +42,22 @@ fn main() {
     let build_s = t.elapsed().as_secs_f64();
     let rect = PixelRect::full(n, n);
     let ns = 10;
-    let samples = raycast::count_crossings(&vol, &cam, rect) * ns as u64;
+    let t = Instant::now();
+    let pool1 = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let samples = pool1.install(|| raycast::count_crossings(&vol, &cam, rect)) * ns as u64;
+    let march_s = t.elapsed().as_secs_f64();
     let lookup = tf.lookup();
     let opts = RenderOptions { samples_per_cell: ns, path_unit: PathUnit::Depth };
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let rev = std::process::Command::new("git").args(["rev-parse", "--short", "HEAD"]).output().ok().map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string()).unwrap_or_default();
-    println!("brickcast raycast bench: u128 512^2, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, brick build {build_s:.3} s");
+    println!("brickcast raycast bench: u128 512^2, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, brick build {build_s:.3} s, traversal alone (1 thread) {march_s:.3} s");
     let mut per_core = Vec::new();
+    let only1 = std::env::var("BENCH_ONE").is_ok();
     for threads in [1, cores] {
+        if only1 && threads > 1 { break; }
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let mut best = f64::INFINITY;
-        for _ in 0..3 {
+        for _ in 0..if only1 { 1 } else { 3 } {
             let t = Instant::now();
             let img = pool.install(|| raycast::render(&vol, &cam as &dyn Lens, &lookup, &opts, rect));
             best = best.min(t.elapsed().as_secs_f64());

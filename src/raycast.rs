@@ -47,20 +47,22 @@ pub fn render(volume: &Volume, lens: &dyn Lens, tf: &TfLookup, opt: &RenderOptio
         return img;
     }
     let ns = opt.samples_per_cell.max(1);
+    let inv_ns = 1.0 / ns as f64;
     img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
         for (c, px) in row.iter_mut().enumerate() {
             let ray = lens.ray(rect.y0 + r, rect.x0 + c);
-            let unit = match opt.path_unit {
+            let inv_unit = match opt.path_unit {
                 PathUnit::Code => 1.0,
-                PathUnit::Depth => ray.t_max - ray.t_min,
+                PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
             };
             let mut st = RayState { c: [0.0; 3], t: [1.0; 3] };
             let inv_d = DVec3::ONE / ray.dir;
             volume.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
                 let info = &volume.tree.bricks[b];
                 let data = &volume.data[b];
+                let geo = BrickGeometry::new(&volume.tree, info, ray.origin, ray.dir);
                 march(&volume.tree, info, data, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                    sample_cell(&mut st, data, info, cell, ray.origin, ray.dir, ta, tb, ns, unit, tf, &volume.tree);
+                    sample_cell(&mut st, data, &geo, cell, ta, tb, ns, inv_ns, inv_unit, tf);
                 });
             });
             *px = Pixel {
@@ -188,74 +190,131 @@ fn march(
     }
 }
 
+/// What one ray needs of one brick: vertex strides and the linear map from
+/// the ray parameter to fractional cell coordinates, `frac = a + t * bd`.
+struct BrickGeometry {
+    sx: usize,
+    sy: usize,
+    /// Lower corner of the brick's cell (0, 0, 0) mapped: (o - lo) / h.
+    a0: [f64; 3],
+    bd: [f64; 3],
+}
+
+impl BrickGeometry {
+    #[inline(always)]
+    fn new(tree: &KdTree, b: &BrickInfo, o: DVec3, d: DVec3) -> Self {
+        let f = tree.fine_per_cell[b.level as usize];
+        let lat = &tree.lattice;
+        let mut a0 = [0.0; 3];
+        let mut bd = [0.0; 3];
+        for ax in 0..3 {
+            let ih = 1.0 / (f as f64 * lat.fine_width[ax]);
+            a0[ax] = (o[ax] - lat.plane(ax, b.cells.lo[ax] * f)) * ih;
+            bd[ax] = d[ax] * ih;
+        }
+        let nx = b.cells.extent(0) as usize + 1;
+        let ny = b.cells.extent(1) as usize + 1;
+        BrickGeometry { sx: nx, sy: nx * ny, a0, bd }
+    }
+}
+
+/// Samples taken per batch: values first, then lookups, then the
+/// (sequential) accumulation, so independent work overlaps.
+const BATCH: usize = 16;
+
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn sample_cell(
     st: &mut RayState,
     data: &BrickData,
-    b: &BrickInfo,
+    g: &BrickGeometry,
     cell: [usize; 3],
-    o: DVec3,
-    d: DVec3,
     t0: f64,
     t1: f64,
     ns: usize,
-    unit: f64,
+    inv_ns: f64,
+    inv_unit: f64,
     tf: &TfLookup,
-    tree: &KdTree,
 ) {
-    let n = [0, 1, 2].map(|a| b.cells.extent(a) as usize);
-    let (sx, sy) = (n[0] + 1, (n[0] + 1) * (n[1] + 1));
-    let base = cell[0] + sx * cell[1] + sy * cell[2];
-    let v = &data.verts;
-    let c000 = v[base] as f64;
-    let c100 = v[base + 1] as f64;
-    let c010 = v[base + sx] as f64;
-    let c110 = v[base + sx + 1] as f64;
-    let c001 = v[base + sy] as f64;
-    let c101 = v[base + sy + 1] as f64;
-    let c011 = v[base + sy + sx] as f64;
-    let c111 = v[base + sy + sx + 1] as f64;
-    let f = tree.fine_per_cell[b.level as usize];
-    let lat = &tree.lattice;
-    // Fractional cell coordinates are linear in t: frac(t) = a + t * bd.
-    let mut a = [0.0f64; 3];
-    let mut bd = [0.0f64; 3];
-    for ax in 0..3 {
-        let ih = 1.0 / (f as f64 * lat.fine_width[ax]);
-        let lo = lat.plane(ax, (b.cells.lo[ax] + cell[ax] as i64) * f);
-        a[ax] = (o[ax] - lo) * ih;
-        bd[ax] = d[ax] * ih;
-    }
-    let dt = (t1 - t0) / ns as f64;
-    let ds = dt / unit;
-    for k in 0..ns {
-        let t = t0 + (k as f64 + 0.5) * dt;
-        let fx = a[0] + t * bd[0];
-        let fy = a[1] + t * bd[1];
-        let fz = a[2] + t * bd[2];
-        let c00 = c000 + (c100 - c000) * fx;
-        let c10 = c010 + (c110 - c010) * fx;
-        let c01 = c001 + (c101 - c001) * fx;
-        let c11 = c011 + (c111 - c011) * fx;
-        let c0 = c00 + (c10 - c00) * fy;
-        let c1 = c01 + (c11 - c01) * fy;
-        let val = c0 + (c1 - c0) * fz;
-        let Some(s) = tf.eval(val) else { continue };
-        if tf.grey {
-            let tr = st.t[0];
-            for ch in 0..3 {
-                st.c[ch] += tr * s.emission[ch] * ds;
-            }
-            let a = pos(1.0 - s.alpha * ds);
-            st.t = [tr * a; 3];
-        } else {
-            for ch in 0..3 {
-                let j = s.emission[ch] * ds;
-                st.c[ch] += st.t[ch] * j;
-                st.t[ch] *= pos(1.0 - j);
+    let base = cell[0] + g.sx * cell[1] + g.sy * cell[2];
+    let v = &data.verts[base..base + g.sy + g.sx + 2];
+    let (sx, sy) = (g.sx, g.sy);
+    let c000 = v[0] as f64;
+    let c100 = v[1] as f64;
+    let c010 = v[sx] as f64;
+    let c110 = v[sx + 1] as f64;
+    let c001 = v[sy] as f64;
+    let c101 = v[sy + 1] as f64;
+    let c011 = v[sy + sx] as f64;
+    let c111 = v[sy + sx + 1] as f64;
+    // Trilinear form k0 + k1 x + k2 y + k3 z + k4 xy + k5 xz + k6 yz + k7 xyz.
+    let k1 = c100 - c000;
+    let k2 = c010 - c000;
+    let k3 = c001 - c000;
+    let k4 = c110 - c100 - c010 + c000;
+    let k5 = c101 - c100 - c001 + c000;
+    let k6 = c011 - c010 - c001 + c000;
+    let k7 = c111 - c110 - c101 - c011 + c100 + c010 + c001 - c000;
+    let dt = (t1 - t0) * inv_ns;
+    let ds = dt * inv_unit;
+    // Fractional coordinates of sample u: p + q u (u = 0, 1, ...).
+    let tm = t0 + 0.5 * dt;
+    let p = [0, 1, 2].map(|a| g.a0[a] - cell[a] as f64 + tm * g.bd[a]);
+    let q = [0, 1, 2].map(|a| dt * g.bd[a]);
+    // Along the ray the interpolant is a cubic in u: a0 + a1 u + a2 u^2 + a3 u^3.
+    let (px, py, pz) = (p[0], p[1], p[2]);
+    let (qx, qy, qz) = (q[0], q[1], q[2]);
+    let a0 = c000 + k1 * px + k2 * py + k3 * pz + k4 * px * py + k5 * px * pz + k6 * py * pz + k7 * px * py * pz;
+    let a1 = k1 * qx + k2 * qy + k3 * qz
+        + k4 * (px * qy + qx * py)
+        + k5 * (px * qz + qx * pz)
+        + k6 * (py * qz + qy * pz)
+        + k7 * (qx * py * pz + px * qy * pz + px * py * qz);
+    let a2 = k4 * qx * qy + k5 * qx * qz + k6 * qy * qz + k7 * (qx * qy * pz + qx * py * qz + px * qy * qz);
+    let a3 = k7 * qx * qy * qz;
+    let mut start = 0;
+    while start < ns {
+        let n = (ns - start).min(BATCH);
+        let mut vals = [0.0f64; BATCH];
+        for (i, val) in vals.iter_mut().enumerate().take(n) {
+            let u = (start + i) as f64;
+            *val = a0 + u * (a1 + u * (a2 + u * a3));
+        }
+        let mut samples = [crate::transfer::Sample::default(); BATCH];
+        let mut live = [false; BATCH];
+        for i in 0..n {
+            if let Some(s) = tf.eval(vals[i]) {
+                samples[i] = s;
+                live[i] = true;
             }
         }
+        if tf.grey {
+            for i in 0..n {
+                if !live[i] {
+                    continue;
+                }
+                let s = &samples[i];
+                let tr = st.t[0];
+                for ch in 0..3 {
+                    st.c[ch] += tr * s.emission[ch] * ds;
+                }
+                let a = pos(1.0 - s.alpha * ds);
+                st.t = [tr * a; 3];
+            }
+        } else {
+            for i in 0..n {
+                if !live[i] {
+                    continue;
+                }
+                let s = &samples[i];
+                for ch in 0..3 {
+                    let j = s.emission[ch] * ds;
+                    st.c[ch] += st.t[ch] * j;
+                    st.t[ch] *= pos(1.0 - j);
+                }
+            }
+        }
+        start += n;
     }
 }
 

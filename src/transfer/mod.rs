@@ -199,13 +199,16 @@ impl ColorTransferFunction {
     pub fn lookup(&self) -> TfLookup {
         let (x0, x1) = self.x_bounds;
         let dbin = (x1 - x0) / (self.nbins - 1) as f64;
+        let idbin = 1.0 / dbin;
         let mut bins = Vec::with_capacity(self.nbins);
         for i in 0..self.nbins {
             let y = |c: usize| self.tables[c][i];
             let yn = |c: usize| self.tables[c][(i + 1).min(self.nbins - 1)];
-            bins.push([y(0), y(1), y(2), y(3), yn(0) - y(0), yn(1) - y(1), yn(2) - y(2), yn(3) - y(3)]);
+            // The same operations as `eval_table`: slope = (y1 - y0) * (1/dbin).
+            let s = |c: usize| (yn(c) - y(c)) * idbin;
+            bins.push([y(0), y(1), y(2), y(3), s(0), s(1), s(2), s(3), x0 + i as f64 * dbin]);
         }
-        TfLookup { x0, x1, dbin, idbin: 1.0 / dbin, nbins: self.nbins, bins, grey: self.grey_opacity }
+        TfLookup { x0, x1, idbin, nbins: self.nbins, bins, grey: self.grey_opacity }
     }
 }
 
@@ -216,10 +219,10 @@ impl ColorTransferFunction {
 pub struct TfLookup {
     x0: f64,
     x1: f64,
-    dbin: f64,
     idbin: f64,
     nbins: usize,
-    bins: Vec<[f64; 8]>,
+    /// Per bin: values R, G, B, A; slopes per unit x; the bin's left edge.
+    bins: Vec<[f64; 9]>,
     pub grey: bool,
 }
 
@@ -232,8 +235,8 @@ impl TfLookup {
         let b = ((x - self.x0) * self.idbin) as usize; // x > x0: non-negative
         let b = if b > self.nbins - 2 { self.nbins - 2 } else { b };
         let e = &self.bins[b];
-        let dx = x - (self.x0 + b as f64 * self.dbin);
-        let f = |c: usize| e[c] + dx * (e[c + 4] * self.idbin);
+        let dx = x - e[8];
+        let f = |c: usize| e[c] + dx * e[c + 4];
         let a = f(3);
         Some(Sample { emission: [f(0) * a, f(1) * a, f(2) * a], alpha: a })
     }
