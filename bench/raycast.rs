@@ -41,7 +41,7 @@ fn main() {
     .unwrap();
     let build_s = t.elapsed().as_secs_f64();
     let rect = PixelRect::full(n, n);
-    let ns = 10;
+    let ns: usize = std::env::var("BENCH_NS").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
     let t = Instant::now();
     let pool1 = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let samples = pool1.install(|| raycast::count_crossings(&vol, &cam, rect)) * ns as u64;

@@ -48,30 +48,138 @@ pub fn render(volume: &Volume, lens: &dyn Lens, tf: &TfLookup, opt: &RenderOptio
     }
     let ns = opt.samples_per_cell.max(1);
     let inv_ns = 1.0 / ns as f64;
+    let simd = simd_level();
     img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
-        for (c, px) in row.iter_mut().enumerate() {
-            let ray = lens.ray(rect.y0 + r, rect.x0 + c);
-            let inv_unit = match opt.path_unit {
-                PathUnit::Code => 1.0,
-                PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
-            };
-            let mut st = RayState { c: [0.0; 3], t: [1.0; 3] };
-            let inv_d = DVec3::ONE / ray.dir;
-            volume.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
-                let info = &volume.tree.bricks[b];
-                let data = &volume.data[b];
-                let geo = BrickGeometry::new(&volume.tree, info, ray.origin, ray.dir);
-                march(&volume.tree, info, data, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                    sample_cell(&mut st, data, &geo, cell, ta, tb, ns, inv_ns, inv_unit, tf);
-                });
-            });
-            *px = Pixel {
-                c: [st.c[0] as f32, st.c[1] as f32, st.c[2] as f32],
-                t: [st.t[0] as f32, st.t[1] as f32, st.t[2] as f32],
-            };
+        let job = RowJob { volume, lens, tf, opt, rect, ns, inv_ns };
+        match simd {
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2Fma => unsafe { render_row_avx2(&job, rect.y0 + r, row) },
+            _ => render_row(&job, rect.y0 + r, row),
         }
     });
     img
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Simd {
+    Baseline,
+    #[cfg(target_arch = "x86_64")]
+    Avx2Fma,
+}
+
+/// The widest instruction set this CPU has that the kernel is compiled for
+/// (checked at run time; `BRICKCAST_SIMD=baseline` forces the portable path).
+fn simd_level() -> Simd {
+    if std::env::var("BRICKCAST_SIMD").map(|v| v == "baseline").unwrap_or(false) {
+        return Simd::Baseline;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+        return Simd::Avx2Fma;
+    }
+    Simd::Baseline
+}
+
+struct RowJob<'a> {
+    volume: &'a Volume,
+    lens: &'a dyn Lens,
+    tf: &'a TfLookup,
+    opt: &'a RenderOptions,
+    rect: PixelRect,
+    ns: usize,
+    inv_ns: f64,
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn render_row_avx2(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
+    render_row(job, image_row, row)
+}
+
+/// One image row, ray by ray, in three passes per ray: walk the cells,
+/// evaluate every sample (independent work), accumulate (sequential).
+#[inline(always)]
+fn render_row(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
+    let RowJob { volume, lens, tf, opt, rect, ns, inv_ns } = *job;
+    let mut crossings: Vec<Crossing> = Vec::with_capacity(1024);
+    for (c, px) in row.iter_mut().enumerate() {
+        let ray = lens.ray(image_row, rect.x0 + c);
+        let inv_unit = match opt.path_unit {
+            PathUnit::Code => 1.0,
+            PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
+        };
+        // 1. Walk the bricks and cells; per crossing, the interpolant along
+        //    the ray as a cubic in the sample index.
+        crossings.clear();
+        let inv_d = DVec3::ONE / ray.dir;
+        volume.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+            let info = &volume.tree.bricks[b];
+            let data = &volume.data[b];
+            let geo = BrickGeometry::new(&volume.tree, info, ray.origin, ray.dir);
+            march(&volume.tree, info, data, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                crossings.push(crossing(data, &geo, cell, ta, tb, inv_ns, inv_unit));
+            });
+        });
+        // 2. Per crossing: evaluate its samples (independent work, forward
+        //    differences of the cubic), then accumulate them front to back.
+        let mut st = RayState { c: [0.0; 3], t: [1.0; 3] };
+        let mut vals = [0.0f64; MAX_BATCH];
+        for x in &crossings {
+            let mut done = 0;
+            while done < ns {
+                let n = (ns - done).min(MAX_BATCH);
+                // v(u) = a0 + a1 u + a2 u^2 + a3 u^3 at u = done, done+1, ...
+                let u0 = done as f64;
+                let mut v = x.a[0] + u0 * (x.a[1] + u0 * (x.a[2] + u0 * x.a[3]));
+                let mut d1 = x.a[1] + x.a[2] * (2.0 * u0 + 1.0) + x.a[3] * (3.0 * u0 * u0 + 3.0 * u0 + 1.0);
+                let mut d2 = 2.0 * x.a[2] + x.a[3] * (6.0 * u0 + 6.0);
+                let d3 = 6.0 * x.a[3];
+                for val in vals.iter_mut().take(n) {
+                    *val = v;
+                    v += d1;
+                    d1 += d2;
+                    d2 += d3;
+                }
+                if tf.grey {
+                    let mut t = st.t[0];
+                    for &val in &vals[..n] {
+                        let s = tf.eval_or_zero(val);
+                        let w = t * x.ds;
+                        for ch in 0..3 {
+                            st.c[ch] += w * s.emission[ch];
+                        }
+                        t *= pos(1.0 - s.alpha * x.ds);
+                    }
+                    st.t = [t; 3];
+                } else {
+                    for &val in &vals[..n] {
+                        let s = tf.eval_or_zero(val);
+                        for ch in 0..3 {
+                            let j = s.emission[ch] * x.ds;
+                            st.c[ch] += st.t[ch] * j;
+                            st.t[ch] *= pos(1.0 - j);
+                        }
+                    }
+                }
+                done += n;
+            }
+        }
+        *px = Pixel {
+            c: [st.c[0] as f32, st.c[1] as f32, st.c[2] as f32],
+            t: [st.t[0] as f32, st.t[1] as f32, st.t[2] as f32],
+        };
+    }
+}
+
+/// Samples evaluated together before they are accumulated.
+const MAX_BATCH: usize = 32;
+
+/// One cell crossing: the interpolated value at sample `u` is
+/// `a0 + a1 u + a2 u^2 + a3 u^3`; `ds` is the path length per sample.
+#[derive(Clone, Copy)]
+struct Crossing {
+    a: [f64; 4],
+    ds: f64,
 }
 
 /// Line integrals over `rect`: per pixel `(sum f w dl, sum w dl)` (`w = 1` without a weight).
@@ -218,24 +326,8 @@ impl BrickGeometry {
     }
 }
 
-/// Samples taken per batch: values first, then lookups, then the
-/// (sequential) accumulation, so independent work overlaps.
-const BATCH: usize = 16;
-
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn sample_cell(
-    st: &mut RayState,
-    data: &BrickData,
-    g: &BrickGeometry,
-    cell: [usize; 3],
-    t0: f64,
-    t1: f64,
-    ns: usize,
-    inv_ns: f64,
-    inv_unit: f64,
-    tf: &TfLookup,
-) {
+fn crossing(data: &BrickData, g: &BrickGeometry, cell: [usize; 3], t0: f64, t1: f64, inv_ns: f64, inv_unit: f64) -> Crossing {
     let base = cell[0] + g.sx * cell[1] + g.sy * cell[2];
     let v = &data.verts[base..base + g.sy + g.sx + 2];
     let (sx, sy) = (g.sx, g.sy);
@@ -256,14 +348,10 @@ fn sample_cell(
     let k6 = c011 - c010 - c001 + c000;
     let k7 = c111 - c110 - c101 - c011 + c100 + c010 + c001 - c000;
     let dt = (t1 - t0) * inv_ns;
-    let ds = dt * inv_unit;
-    // Fractional coordinates of sample u: p + q u (u = 0, 1, ...).
+    // Fractional coordinates of sample u: p + q u, sample u at t0 + (u + 1/2) dt.
     let tm = t0 + 0.5 * dt;
-    let p = [0, 1, 2].map(|a| g.a0[a] - cell[a] as f64 + tm * g.bd[a]);
-    let q = [0, 1, 2].map(|a| dt * g.bd[a]);
-    // Along the ray the interpolant is a cubic in u: a0 + a1 u + a2 u^2 + a3 u^3.
-    let (px, py, pz) = (p[0], p[1], p[2]);
-    let (qx, qy, qz) = (q[0], q[1], q[2]);
+    let (px, py, pz) = (g.a0[0] - cell[0] as f64 + tm * g.bd[0], g.a0[1] - cell[1] as f64 + tm * g.bd[1], g.a0[2] - cell[2] as f64 + tm * g.bd[2]);
+    let (qx, qy, qz) = (dt * g.bd[0], dt * g.bd[1], dt * g.bd[2]);
     let a0 = c000 + k1 * px + k2 * py + k3 * pz + k4 * px * py + k5 * px * pz + k6 * py * pz + k7 * px * py * pz;
     let a1 = k1 * qx + k2 * qy + k3 * qz
         + k4 * (px * qy + qx * py)
@@ -272,50 +360,7 @@ fn sample_cell(
         + k7 * (qx * py * pz + px * qy * pz + px * py * qz);
     let a2 = k4 * qx * qy + k5 * qx * qz + k6 * qy * qz + k7 * (qx * qy * pz + qx * py * qz + px * qy * qz);
     let a3 = k7 * qx * qy * qz;
-    let mut start = 0;
-    while start < ns {
-        let n = (ns - start).min(BATCH);
-        let mut vals = [0.0f64; BATCH];
-        for (i, val) in vals.iter_mut().enumerate().take(n) {
-            let u = (start + i) as f64;
-            *val = a0 + u * (a1 + u * (a2 + u * a3));
-        }
-        let mut samples = [crate::transfer::Sample::default(); BATCH];
-        let mut live = [false; BATCH];
-        for i in 0..n {
-            if let Some(s) = tf.eval(vals[i]) {
-                samples[i] = s;
-                live[i] = true;
-            }
-        }
-        if tf.grey {
-            for i in 0..n {
-                if !live[i] {
-                    continue;
-                }
-                let s = &samples[i];
-                let tr = st.t[0];
-                for ch in 0..3 {
-                    st.c[ch] += tr * s.emission[ch] * ds;
-                }
-                let a = pos(1.0 - s.alpha * ds);
-                st.t = [tr * a; 3];
-            }
-        } else {
-            for i in 0..n {
-                if !live[i] {
-                    continue;
-                }
-                let s = &samples[i];
-                for ch in 0..3 {
-                    let j = s.emission[ch] * ds;
-                    st.c[ch] += st.t[ch] * j;
-                    st.t[ch] *= pos(1.0 - j);
-                }
-            }
-        }
-        start += n;
-    }
+    Crossing { a: [a0, a1, a2, a3], ds: dt * inv_unit }
 }
 
 /// Cell crossings per pixel over `rect` (for sample counts in benchmarks:

@@ -227,6 +227,24 @@ pub struct TfLookup {
 }
 
 impl TfLookup {
+    /// [`Self::eval`] with zero emission and absorption outside the table
+    /// (such a sample leaves a ray exactly unchanged); branch-light for the
+    /// inner loop.
+    #[inline(always)]
+    pub fn eval_or_zero(&self, x: f64) -> Sample {
+        let inside = self.x0 < x && x < self.x1 && x.abs() >= f64::MIN_POSITIVE;
+        let xi = if inside { x } else { self.x0 };
+        // SAFETY: xi is finite and x0 <= xi < x1, so the product lies in
+        // [0, nbins - 1]: representable as usize.
+        let b: usize = unsafe { ((xi - self.x0) * self.idbin).to_int_unchecked() };
+        let b = if b > self.nbins - 2 { self.nbins - 2 } else { b };
+        let e = &self.bins[b];
+        let dx = xi - e[8];
+        let f = |c: usize| e[c] + dx * e[c + 4];
+        let a = if inside { f(3) } else { 0.0 };
+        Sample { emission: [f(0) * a, f(1) * a, f(2) * a], alpha: a }
+    }
+
     #[inline(always)]
     pub fn eval(&self, x: f64) -> Option<Sample> {
         if !(self.x0 < x && x < self.x1) || !x.is_normal() {
