@@ -152,14 +152,25 @@ fn render_row(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
                     }
                     st.t = [t; 3];
                 } else {
+                    // Four lanes (R, G, B, unused) so the compiler can keep
+                    // them in one vector register.
+                    let mut c4 = [st.c[0], st.c[1], st.c[2], 0.0];
+                    let mut t4 = [st.t[0], st.t[1], st.t[2], 1.0];
                     for &val in &vals[..n] {
-                        let s = tf.eval_or_zero(val);
-                        for ch in 0..3 {
-                            let j = s.emission[ch] * x.ds;
-                            st.c[ch] += st.t[ch] * j;
-                            st.t[ch] *= pos(1.0 - j);
+                        let e = tf.eval4(val);
+                        let mut j = [0.0; 4];
+                        for ch in 0..4 {
+                            j[ch] = e[ch] * x.ds;
+                        }
+                        for ch in 0..4 {
+                            c4[ch] += t4[ch] * j[ch];
+                        }
+                        for ch in 0..4 {
+                            t4[ch] *= pos(1.0 - j[ch]);
                         }
                     }
+                    st.c = [c4[0], c4[1], c4[2]];
+                    st.t = [t4[0], t4[1], t4[2]];
                 }
                 done += n;
             }

@@ -227,6 +227,25 @@ pub struct TfLookup {
 }
 
 impl TfLookup {
+    /// Emission (R, G, B) and absorption as four lanes, zero outside the
+    /// table; the same arithmetic as [`Self::eval`].
+    #[inline(always)]
+    pub fn eval4(&self, x: f64) -> [f64; 4] {
+        let inside = self.x0 < x && x < self.x1 && x.abs() >= f64::MIN_POSITIVE;
+        let xi = if inside { x } else { self.x0 };
+        // SAFETY: xi is finite and x0 <= xi < x1 (see eval_or_zero).
+        let b: usize = unsafe { ((xi - self.x0) * self.idbin).to_int_unchecked() };
+        let b = if b > self.nbins - 2 { self.nbins - 2 } else { b };
+        let e = &self.bins[b];
+        let dx = xi - e[8];
+        let mut f = [0.0; 4];
+        for c in 0..4 {
+            f[c] = e[c] + dx * e[c + 4];
+        }
+        let a = if inside { f[3] } else { 0.0 };
+        [f[0] * a, f[1] * a, f[2] * a, a]
+    }
+
     /// [`Self::eval`] with zero emission and absorption outside the table
     /// (such a sample leaves a ray exactly unchanged); branch-light for the
     /// inner loop.
