@@ -126,14 +126,15 @@ fn render_row(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
         let mut vals = [0.0f64; MAX_BATCH];
         for x in &crossings {
             let mut done = 0;
+            let (mut v, mut d1, mut d2) = (0.0, 0.0, 0.0);
             while done < ns {
                 let n = (ns - done).min(MAX_BATCH);
-                // v(u) = a0 + a1 u + a2 u^2 + a3 u^3 at u = done, done+1, ...
-                let u0 = done as f64;
-                let mut v = x.a[0] + u0 * (x.a[1] + u0 * (x.a[2] + u0 * x.a[3]));
-                let mut d1 = x.a[1] + x.a[2] * (2.0 * u0 + 1.0) + x.a[3] * (3.0 * u0 * u0 + 3.0 * u0 + 1.0);
-                let mut d2 = 2.0 * x.a[2] + x.a[3] * (6.0 * u0 + 6.0);
-                let d3 = 6.0 * x.a[3];
+                // Forward differences of the cubic (x.a: value at u = 0 and
+                // the first, second, third differences there).
+                if done == 0 {
+                    (v, d1, d2) = (x.a[0], x.a[1], x.a[2]);
+                }
+                let d3 = x.a[3];
                 for val in vals.iter_mut().take(n) {
                     *val = v;
                     v += d1;
@@ -185,8 +186,9 @@ fn render_row(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
 /// Samples evaluated together before they are accumulated.
 const MAX_BATCH: usize = 32;
 
-/// One cell crossing: the interpolated value at sample `u` is
-/// `a0 + a1 u + a2 u^2 + a3 u^3`; `ds` is the path length per sample.
+/// One cell crossing: the interpolated value at sample 0 and its first,
+/// second and third forward differences (the interpolant is a cubic along
+/// the ray); `ds` is the path length per sample.
 #[derive(Clone, Copy)]
 struct Crossing {
     a: [f64; 4],
@@ -350,28 +352,25 @@ fn crossing(data: &BrickData, g: &BrickGeometry, cell: [usize; 3], t0: f64, t1: 
     let c101 = v[sy + 1] as f64;
     let c011 = v[sy + sx] as f64;
     let c111 = v[sy + sx + 1] as f64;
-    // Trilinear form k0 + k1 x + k2 y + k3 z + k4 xy + k5 xz + k6 yz + k7 xyz.
-    let k1 = c100 - c000;
-    let k2 = c010 - c000;
-    let k3 = c001 - c000;
-    let k4 = c110 - c100 - c010 + c000;
-    let k5 = c101 - c100 - c001 + c000;
-    let k6 = c011 - c010 - c001 + c000;
-    let k7 = c111 - c110 - c101 - c011 + c100 + c010 + c001 - c000;
     let dt = (t1 - t0) * inv_ns;
     // Fractional coordinates of sample u: p + q u, sample u at t0 + (u + 1/2) dt.
     let tm = t0 + 0.5 * dt;
-    let (px, py, pz) = (g.a0[0] - cell[0] as f64 + tm * g.bd[0], g.a0[1] - cell[1] as f64 + tm * g.bd[1], g.a0[2] - cell[2] as f64 + tm * g.bd[2]);
-    let (qx, qy, qz) = (dt * g.bd[0], dt * g.bd[1], dt * g.bd[2]);
-    let a0 = c000 + k1 * px + k2 * py + k3 * pz + k4 * px * py + k5 * px * pz + k6 * py * pz + k7 * px * py * pz;
-    let a1 = k1 * qx + k2 * qy + k3 * qz
-        + k4 * (px * qy + qx * py)
-        + k5 * (px * qz + qx * pz)
-        + k6 * (py * qz + qy * pz)
-        + k7 * (qx * py * pz + px * qy * pz + px * py * qz);
-    let a2 = k4 * qx * qy + k5 * qx * qz + k6 * qy * qz + k7 * (qx * qy * pz + qx * py * qz + px * qy * qz);
-    let a3 = k7 * qx * qy * qz;
-    Crossing { a: [a0, a1, a2, a3], ds: dt * inv_unit }
+    let p = [0, 1, 2].map(|a| g.a0[a] - cell[a] as f64 + tm * g.bd[a]);
+    let q = [0, 1, 2].map(|a| dt * g.bd[a]);
+    let tri = |u: f64| {
+        let (fx, fy, fz) = (p[0] + u * q[0], p[1] + u * q[1], p[2] + u * q[2]);
+        let c00 = c000 + (c100 - c000) * fx;
+        let c10 = c010 + (c110 - c010) * fx;
+        let c01 = c001 + (c101 - c001) * fx;
+        let c11 = c011 + (c111 - c011) * fx;
+        let c0 = c00 + (c10 - c00) * fy;
+        let c1 = c01 + (c11 - c01) * fy;
+        c0 + (c1 - c0) * fz
+    };
+    // Along the ray the interpolant is a cubic in u: its value at u = 0 and
+    // forward differences from the values at u = 0..3.
+    let (v0, v1, v2, v3) = (tri(0.0), tri(1.0), tri(2.0), tri(3.0));
+    Crossing { a: [v0, v1 - v0, v2 - 2.0 * v1 + v0, v3 - 3.0 * v2 + 3.0 * v1 - v0], ds: dt * inv_unit }
 }
 
 /// Cell crossings per pixel over `rect` (for sample counts in benchmarks:
