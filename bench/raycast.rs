@@ -47,7 +47,7 @@ fn main() {
     let samples = pool1.install(|| raycast::count_crossings(&vol, &cam, rect)) * ns as u64;
     let march_s = t.elapsed().as_secs_f64();
     let lookup = tf.lookup();
-    let opts = RenderOptions { samples_per_cell: ns, path_unit: PathUnit::Depth };
+    let opts = RenderOptions { samples_per_cell: ns, path_unit: PathUnit::Depth, portable: std::env::var("BRICKCAST_SIMD").map(|v| v == "baseline").unwrap_or(false) };
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let rev = std::process::Command::new("git").args(["rev-parse", "--short", "HEAD"]).output().ok().map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string()).unwrap_or_default();
     println!("brickcast raycast bench: u128 512^2, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, brick build {build_s:.3} s, traversal alone (1 thread) {march_s:.3} s");

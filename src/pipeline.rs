@@ -198,7 +198,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let rect = cam.footprint(lo_b, hi_b);
     tel.bricks = vol.tree.bricks.len();
     tel.cells = vol.tree.num_cells();
-    let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit };
+    let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit, portable: false };
     let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, rect));
     tel.peak_image_bytes = (part.pixels.len() * std::mem::size_of::<crate::image::Pixel>()) as u64;
     let mut stats = composite::Stats::default();

@@ -38,6 +38,8 @@ pub enum PathUnit {
 pub struct RenderOptions {
     pub samples_per_cell: usize,
     pub path_unit: PathUnit,
+    /// Force the portable kernel (the SIMD one differs by rounding only).
+    pub portable: bool,
 }
 
 /// Render the volume's bricks into a partial image over `rect`.
@@ -48,13 +50,13 @@ pub fn render(volume: &Volume, lens: &dyn Lens, tf: &TfLookup, opt: &RenderOptio
     }
     let ns = opt.samples_per_cell.max(1);
     let inv_ns = 1.0 / ns as f64;
-    let simd = simd_level();
+    let simd = if opt.portable { Simd::Baseline } else { simd_level() };
     img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
         let job = RowJob { volume, lens, tf, opt, rect, ns, inv_ns };
         match simd {
             #[cfg(target_arch = "x86_64")]
             Simd::Avx2Fma => unsafe { render_row_avx2(&job, rect.y0 + r, row) },
-            _ => render_row(&job, rect.y0 + r, row),
+            _ => render_row::<false>(&job, rect.y0 + r, row),
         }
     });
     img
@@ -93,13 +95,13 @@ struct RowJob<'a> {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn render_row_avx2(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
-    render_row(job, image_row, row)
+    render_row::<true>(job, image_row, row)
 }
 
 /// One image row, ray by ray, in three passes per ray: walk the cells,
 /// evaluate every sample (independent work), accumulate (sequential).
 #[inline(always)]
-fn render_row(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
+fn render_row<const AVX: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
     let RowJob { volume, lens, tf, opt, rect, ns, inv_ns } = *job;
     let mut crossings: Vec<Crossing> = Vec::with_capacity(1024);
     for (c, px) in row.iter_mut().enumerate() {
@@ -120,71 +122,124 @@ fn render_row(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
                 crossings.push(crossing(data, &geo, cell, ta, tb, inv_ns, inv_unit));
             });
         });
-        // 2. Per crossing: evaluate its samples (independent work, forward
-        //    differences of the cubic), then accumulate them front to back.
-        let mut st = RayState { c: [0.0; 3], t: [1.0; 3] };
-        let mut vals = [0.0f64; MAX_BATCH];
+        // 2. Per crossing: evaluate its samples (forward differences of the
+        //    cubic), look them up and accumulate them front to back.
+        let mut acc = Acc::START;
         for x in &crossings {
-            let mut done = 0;
-            let (mut v, mut d1, mut d2) = (0.0, 0.0, 0.0);
-            while done < ns {
-                let n = (ns - done).min(MAX_BATCH);
-                // Forward differences of the cubic (x.a: value at u = 0 and
-                // the first, second, third differences there).
-                if done == 0 {
-                    (v, d1, d2) = (x.a[0], x.a[1], x.a[2]);
-                }
-                let d3 = x.a[3];
-                for val in vals.iter_mut().take(n) {
-                    *val = v;
-                    v += d1;
-                    d1 += d2;
-                    d2 += d3;
-                }
-                if tf.grey {
-                    let mut t = st.t[0];
-                    for &val in &vals[..n] {
-                        let s = tf.eval_or_zero(val);
-                        let w = t * x.ds;
-                        for ch in 0..3 {
-                            st.c[ch] += w * s.emission[ch];
-                        }
-                        t *= pos(1.0 - s.alpha * x.ds);
-                    }
-                    st.t = [t; 3];
-                } else {
-                    // Four lanes (R, G, B, unused) so the compiler can keep
-                    // them in one vector register.
-                    let mut c4 = [st.c[0], st.c[1], st.c[2], 0.0];
-                    let mut t4 = [st.t[0], st.t[1], st.t[2], 1.0];
-                    for &val in &vals[..n] {
-                        let e = tf.eval4(val);
-                        let mut j = [0.0; 4];
-                        for ch in 0..4 {
-                            j[ch] = e[ch] * x.ds;
-                        }
-                        for ch in 0..4 {
-                            c4[ch] += t4[ch] * j[ch];
-                        }
-                        for ch in 0..4 {
-                            t4[ch] *= pos(1.0 - j[ch]);
-                        }
-                    }
-                    st.c = [c4[0], c4[1], c4[2]];
-                    st.t = [t4[0], t4[1], t4[2]];
-                }
-                done += n;
+            #[cfg(target_arch = "x86_64")]
+            if AVX {
+                // SAFETY: AVX is true only in the AVX2+FMA instance, which
+                // runs after the CPU check in `simd_level`.
+                unsafe { avx::sample_crossing(&mut acc, x, ns, tf) };
+                continue;
             }
+            sample_crossing(&mut acc, x, ns, tf);
         }
-        *px = Pixel {
-            c: [st.c[0] as f32, st.c[1] as f32, st.c[2] as f32],
-            t: [st.t[0] as f32, st.t[1] as f32, st.t[2] as f32],
-        };
+        *px = acc.pixel();
     }
 }
 
-/// Samples evaluated together before they are accumulated.
-const MAX_BATCH: usize = 32;
+/// Accumulated colour and transmittance in four lanes (R, G, B, and alpha
+/// or unused), the layout the SIMD path keeps in one register.
+#[derive(Clone, Copy)]
+#[repr(C, align(32))]
+pub(crate) struct Acc {
+    c: [f64; 4],
+    t: [f64; 4],
+}
+
+impl Acc {
+    const START: Acc = Acc { c: [0.0; 4], t: [1.0; 4] };
+
+    fn pixel(&self) -> Pixel {
+        Pixel { c: [self.c[0] as f32, self.c[1] as f32, self.c[2] as f32], t: [self.t[0] as f32, self.t[1] as f32, self.t[2] as f32] }
+    }
+}
+
+/// The portable sampler of one crossing.
+#[inline(always)]
+fn sample_crossing(acc: &mut Acc, x: &Crossing, ns: usize, tf: &TfLookup) {
+    let (mut v, mut d1, mut d2, d3) = (x.a[0], x.a[1], x.a[2], x.a[3]);
+    for _ in 0..ns {
+        let e = tf.eval4(v);
+        v += d1;
+        d1 += d2;
+        d2 += d3;
+        if tf.grey {
+            let w = acc.t[0] * x.ds;
+            for ch in 0..3 {
+                acc.c[ch] += w * e[ch];
+            }
+            let a = pos(1.0 - e[3] * x.ds);
+            for ch in 0..4 {
+                acc.t[ch] *= a;
+            }
+        } else {
+            let mut j = [0.0; 4];
+            for ch in 0..4 {
+                j[ch] = e[ch] * x.ds;
+            }
+            for ch in 0..4 {
+                acc.c[ch] += acc.t[ch] * j[ch];
+            }
+            for ch in 0..4 {
+                acc.t[ch] *= pos(1.0 - j[ch]);
+            }
+        }
+    }
+}
+
+/// AVX2 + FMA sampler: the four lanes of a transfer-function bin and of the
+/// accumulator live in one 256-bit register. The same arithmetic as the
+/// portable path except that multiply-adds are fused (rounding only).
+#[cfg(target_arch = "x86_64")]
+mod avx {
+    use super::{Acc, Crossing};
+    use crate::transfer::TfLookup;
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn sample_crossing(acc: &mut Acc, x: &Crossing, ns: usize, tf: &TfLookup) {
+        let (x0, x1, idbin, last) = (tf.x0, tf.x1, tf.idbin, tf.nbins - 2);
+        let bins = tf.bins.as_ptr();
+        let mut c = _mm256_load_pd(acc.c.as_ptr());
+        let mut t = _mm256_load_pd(acc.t.as_ptr());
+        let ds = _mm256_set1_pd(x.ds);
+        let one = _mm256_set1_pd(1.0);
+        let zero = _mm256_setzero_pd();
+        let (mut v, mut d1, mut d2, d3) = (x.a[0], x.a[1], x.a[2], x.a[3]);
+        for _ in 0..ns {
+            let val = v;
+            v += d1;
+            d1 += d2;
+            d2 += d3;
+            let inside = x0 < val && val < x1 && val.abs() >= f64::MIN_POSITIVE;
+            if !inside {
+                continue; // zero emission and absorption: the ray is unchanged
+            }
+            // val is finite and x0 < val < x1: the bin index is in range.
+            let b: usize = ((val - x0) * idbin).to_int_unchecked();
+            let b = if b > last { last } else { b };
+            let row = bins.add(b) as *const f64;
+            let dx = _mm256_set1_pd(val - *row.add(8));
+            let f = _mm256_fmadd_pd(dx, _mm256_loadu_pd(row.add(4)), _mm256_loadu_pd(row));
+            let a = _mm256_permute4x64_pd(f, 0xFF);
+            // Lanes R, G, B: table * alpha; lane 3: alpha itself.
+            let e = _mm256_blend_pd(_mm256_mul_pd(f, a), a, 0b1000);
+            let j = _mm256_mul_pd(e, ds);
+            let m = _mm256_max_pd(_mm256_sub_pd(one, j), zero);
+            if tf.grey {
+                c = _mm256_fmadd_pd(t, j, c);
+                t = _mm256_mul_pd(t, _mm256_permute4x64_pd(m, 0xFF));
+            } else {
+                c = _mm256_fmadd_pd(t, j, c);
+                t = _mm256_mul_pd(t, m);
+            }
+        }
+        _mm256_store_pd(acc.c.as_mut_ptr(), c);
+        _mm256_store_pd(acc.t.as_mut_ptr(), t);
+    }
+}
 
 /// One cell crossing: the interpolated value at sample 0 and its first,
 /// second and third forward differences (the interpolant is a cubic along
@@ -232,11 +287,6 @@ pub fn project(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: P
         }
     });
     out
-}
-
-struct RayState {
-    c: [f64; 3],
-    t: [f64; 3],
 }
 
 /// Step through the cells of one brick for `t` in `[ta, tb]`, calling

@@ -217,12 +217,12 @@ impl ColorTransferFunction {
 /// Computes exactly what [`ColorTransferFunction::eval`] does.
 #[derive(Clone, Debug)]
 pub struct TfLookup {
-    x0: f64,
-    x1: f64,
-    idbin: f64,
-    nbins: usize,
+    pub(crate) x0: f64,
+    pub(crate) x1: f64,
+    pub(crate) idbin: f64,
+    pub(crate) nbins: usize,
     /// Per bin: values R, G, B, A; slopes per unit x; the bin's left edge.
-    bins: Vec<[f64; 9]>,
+    pub(crate) bins: Vec<[f64; 9]>,
     pub grey: bool,
 }
 

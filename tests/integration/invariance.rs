@@ -117,3 +117,30 @@ fn one_and_two_threads_give_bit_identical_images() {
     let b = pool(3).install(|| render(&s));
     assert!(a.data.iter().zip(&b.data).all(|(x, y)| x.to_bits() == y.to_bits()), "thread count changed the grey image");
 }
+
+#[test]
+fn simd_and_portable_kernels_agree() {
+    use brickcast::kdtree::{self, KdTree};
+    use brickcast::raycast::{self, PathUnit, RenderOptions};
+    use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
+    let ds = brickcast::data::open("demo").unwrap();
+    let cam = camera(DVec3::new(1.0, 0.4, 0.7), DVec3::Z, (0.7, 0.7), 0.7, 80, 64).resolve(&ds.hierarchy).unwrap();
+    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), 32);
+    let vol = Volume::build(&ds, tree, VolumeOptions { field: "density".into(), scaling: Scaling::Log10, ghost_zones: true, contents: Contents { vertices: true, cells: false } }).unwrap();
+    for grey in [false, true] {
+        let tf = brickcast::pipeline::default_tf((-3.5, 2.1), grey).unwrap().lookup();
+        let rect = brickcast::camera::PixelRect::full(80, 64);
+        let mut opt = RenderOptions { samples_per_cell: 5, path_unit: PathUnit::Code, portable: false };
+        let fast = raycast::render(&vol, &cam, &tf, &opt, rect);
+        opt.portable = true;
+        let port = raycast::render(&vol, &cam, &tf, &opt, rect);
+        let peak = port.pixels.iter().flat_map(|p| p.c).fold(0.0f32, f32::max);
+        assert!(peak > 0.0);
+        for (a, b) in fast.pixels.iter().zip(&port.pixels) {
+            for ch in 0..3 {
+                assert!((a.c[ch] - b.c[ch]).abs() <= 1e-6 * peak, "grey {grey}: {} vs {}", a.c[ch], b.c[ch]);
+                assert!((a.t[ch] - b.t[ch]).abs() <= 1e-6, "grey {grey}: {} vs {}", a.t[ch], b.t[ch]);
+            }
+        }
+    }
+}
