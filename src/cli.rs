@@ -110,9 +110,12 @@ pub struct RenderArgs {
     /// Raw float32 [H][W][4] RGBA .npy.
     #[arg(long)]
     pub raw: Option<PathBuf>,
-    /// Display scaling: mean + SIGMA std of non-zero values instead of the max.
+    /// PNG display scaling: mean + SIGMA std of the non-zero values (yt's sigma_clip).
+    #[arg(long, default_value_t = 4.0, conflicts_with = "display_max")]
+    pub sigma_clip: f64,
+    /// PNG display scaling by the maximum (yt's default when no sigma_clip is given).
     #[arg(long)]
-    pub sigma_clip: Option<f64>,
+    pub display_max: bool,
     /// Write a 16-bit PNG.
     #[arg(long)]
     pub png16: bool,
@@ -250,6 +253,9 @@ impl CameraArgs {
 
 impl RenderArgs {
     pub fn settings(&self) -> Result<RenderSettings> {
+        if !(self.sigma_clip > 0.0) {
+            return Err(Error::invalid("--sigma-clip must be positive"));
+        }
         if self.samples_per_cell == 0 {
             return Err(Error::invalid("--samples-per-cell must be at least 1"));
         }
@@ -273,7 +279,7 @@ impl RenderArgs {
             },
             output: self.output.clone(),
             raw: self.raw.clone(),
-            sigma_clip: self.sigma_clip,
+            sigma_clip: if self.display_max { None } else { Some(self.sigma_clip) },
             png16: self.png16,
             composite: match self.composite {
                 CompositeArg::BinarySwap => crate::composite::Strategy::BinarySwap,
