@@ -119,6 +119,9 @@ pub struct RenderArgs {
     /// Write a 16-bit PNG.
     #[arg(long)]
     pub png16: bool,
+    /// Images larger than N x N pixels are rendered, composited and written in N x N tiles.
+    #[arg(long, default_value_t = 2048)]
+    pub tile_size: usize,
     /// Compositing across ranks.
     #[arg(long, value_enum, default_value_t = CompositeArg::BinarySwap)]
     pub composite: CompositeArg,
@@ -256,6 +259,9 @@ impl RenderArgs {
         if !(self.sigma_clip > 0.0) {
             return Err(Error::invalid("--sigma-clip must be positive"));
         }
+        if self.tile_size == 0 {
+            return Err(Error::invalid("--tile-size must be at least 1"));
+        }
         if self.samples_per_cell == 0 {
             return Err(Error::invalid("--samples-per-cell must be at least 1"));
         }
@@ -281,6 +287,7 @@ impl RenderArgs {
             raw: self.raw.clone(),
             sigma_clip: if self.display_max { None } else { Some(self.sigma_clip) },
             png16: self.png16,
+            tile_size: self.tile_size,
             composite: match self.composite {
                 CompositeArg::BinarySwap => crate::composite::Strategy::BinarySwap,
                 CompositeArg::Tree => crate::composite::Strategy::Tree,

@@ -84,6 +84,9 @@ pub struct RenderSettings {
     pub sigma_clip: Option<f64>,
     pub png16: bool,
     pub composite: Strategy,
+    /// Images of more than `tile_size^2` pixels are rendered and composited
+    /// in tiles of `tile_size^2`, and written without a gather.
+    pub tile_size: usize,
 }
 
 /// An off-axis projection.
@@ -199,28 +202,65 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tel.bricks = vol.tree.bricks.len();
     tel.cells = vol.tree.num_cells();
     let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit, portable: false };
-    let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, rect));
-    tel.peak_image_bytes = (part.pixels.len() * std::mem::size_of::<crate::image::Pixel>()) as u64;
+    let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
     let mut stats = composite::Stats::default();
-    let full_img = tel.time("composite", || -> Result<_> {
-        let (_rows, piece) = composite::composite(comm, part, full, &order_of_ranks, s.composite, &mut stats)?;
-        composite::gather_to_root(comm, &piece, full, &mut stats)
-    })?;
-    tel.bytes_sent = stats.bytes_sent;
-    tel.peak_image_bytes = tel.peak_image_bytes.max((stats.peak_pixels * std::mem::size_of::<crate::image::Pixel>()) as u64);
-    tel.bytes_read = ds.source.bytes_read();
-    let image = full_img.map(|p| RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
-    if let Some(img) = &image {
+    let tile = s.tile_size.max(1);
+    let image = if nx * ny <= tile * tile {
+        let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, rect));
+        tel.peak_image_bytes = part.pixels.len() as u64 * pixel_bytes;
+        let full_img = tel.time("composite", || -> Result<_> {
+            let (_rows, piece) = composite::composite(comm, part, full, &order_of_ranks, s.composite, &mut stats)?;
+            composite::gather_to_root(comm, &piece, full, &mut stats)
+        })?;
+        let image = full_img.map(|p| RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
+        if let Some(img) = &image {
+            tel.time("write", || -> Result<()> {
+                if let Some(p) = &s.output {
+                    output::write_png(p, img, s.sigma_clip, s.png16)?;
+                }
+                if let Some(p) = &s.raw {
+                    output::write_rgba_npy(p, img)?;
+                }
+                Ok(())
+            })?;
+        }
+        image
+    } else {
+        // Tiles: render and composite one tile at a time; keep this rank's
+        // bands of each; write in parallel (no rank holds the image).
+        let mut pieces = Vec::new();
+        let mut owned = 0u64;
+        for ty in (0..ny).step_by(tile) {
+            for tx in (0..nx).step_by(tile) {
+                let trect = PixelRect { x0: tx, y0: ty, w: tile.min(nx - tx), h: tile.min(ny - ty) };
+                let r = rect.intersect(&trect);
+                let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, r));
+                let mut tstats = composite::Stats::default();
+                let (_rows, piece) = tel.time("composite", || {
+                    composite::composite(comm, part, trect, &order_of_ranks, s.composite, &mut tstats)
+                })?;
+                stats.bytes_sent += tstats.bytes_sent;
+                owned += piece.pixels.len() as u64 * pixel_bytes;
+                tel.peak_image_bytes = tel.peak_image_bytes.max(tstats.peak_pixels as u64 * pixel_bytes + owned);
+                pieces.push(piece);
+            }
+        }
+        let share = output::distributed::Share { pieces: &pieces, width: nx, height: ny, grey: s.grey_opacity };
         tel.time("write", || -> Result<()> {
             if let Some(p) = &s.output {
-                output::write_png(p, img, s.sigma_clip, s.png16)?;
+                let scale = share.display_scale(comm, s.sigma_clip)?;
+                output::distributed::write_png(comm, p, &share, scale, s.png16, tile)?;
             }
             if let Some(p) = &s.raw {
-                output::write_rgba_npy(p, img)?;
+                output::distributed::write_rgba_npy(comm, p, &share)?;
             }
             Ok(())
         })?;
-    }
+        None
+    };
+    tel.bytes_sent = stats.bytes_sent;
+    tel.peak_image_bytes = tel.peak_image_bytes.max(stats.peak_pixels as u64 * pixel_bytes);
+    tel.bytes_read = ds.source.bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(RenderOutcome { image, telemetry: tel, tf })
 }

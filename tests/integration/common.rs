@@ -69,6 +69,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         sigma_clip: None,
         png16: false,
         composite: brickcast::composite::Strategy::BinarySwap,
+        tile_size: 2048,
     }
 }
 

@@ -196,3 +196,54 @@ fn failing_rank_aborts_the_whole_job() {
     assert!(log.contains("grid_0003") && log.contains("rank"), "the message names the rank and grid: {log}");
     assert!(!out.exists(), "no output file in place of a good one");
 }
+
+#[test]
+fn tiled_rendering_with_parallel_writes_matches_untiled() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = render_settings("demo", camera(DVec3::new(0.2, 1.0, 0.5), DVec3::Z, (0.8, 0.7), 0.8, 150, 110));
+    s.scaling = None;
+    s.data.max_level = Some(2);
+    let (raw1, png1) = (dir.path().join("one.npy"), dir.path().join("one.png"));
+    s.raw = Some(raw1.clone());
+    s.output = Some(png1.clone());
+    pipeline::render(&brickcast::comm::SingleComm, &s).unwrap();
+    for (p, tile) in [(1usize, 40usize), (3, 40), (4, 64)] {
+        let (raw, png) = (dir.path().join(format!("t{p}.npy")), dir.path().join(format!("t{p}.png")));
+        s.raw = Some(raw.clone());
+        s.output = Some(png.clone());
+        s.tile_size = tile;
+        let peaks = LocalComm::run(p, |c| pipeline::render(c, &s).unwrap().telemetry.peak_image_bytes);
+        let (a, b) = (read_npy(&raw1), read_npy(&raw));
+        assert_eq!(a.0, b.0);
+        let peak = a.1.iter().cloned().fold(0.0, f64::max);
+        let err = a.1.iter().zip(&b.1).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        assert!(err <= 1e-6 * peak, "P={p} tile {tile}: raw differs by {err:e}");
+        let (ia, ib) = (image::open(&png1).unwrap().to_rgb8(), image::open(&png).unwrap().to_rgb8());
+        let worst = ia.as_raw().iter().zip(ib.as_raw()).map(|(x, y)| (*x as i32 - *y as i32).abs()).max().unwrap();
+        assert!(worst <= 1, "P={p} tile {tile}: PNG differs by {worst} levels");
+        // No rank held more than one tile's partial image plus its share.
+        let bound = ((tile * tile) as f64 * 2.0 + 150.0 * 110.0 / p as f64 * 1.5) * 24.0;
+        for pk in &peaks {
+            assert!((*pk as f64) <= bound, "P={p}: peak image memory {pk} B over {bound} B");
+        }
+    }
+}
+
+#[test]
+fn mpirun_tiled_parallel_write_matches_single() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_brickcast");
+    let single = dir.path().join("single.npy");
+    let args = ["--resolution", "130x90", "--max-level", "2", "--threads", "1"];
+    let st = Command::new(bin).args(["render", "demo", "--raw", single.to_str().unwrap()]).args(args).output().unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let tiled = dir.path().join("tiled.npy");
+    let png = dir.path().join("tiled.png");
+    let o = mpirun(3, &[&["render", "demo", "--tile-size", "48", "--raw", tiled.to_str().unwrap(), "-o", png.to_str().unwrap()][..], &args[..]].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (a, b) = (npy_f32(&single), npy_f32(&tiled));
+    let peak = a.iter().cloned().fold(0.0, f64::max);
+    let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(err <= 1e-6 * peak, "tiled -np 3 differs by {err:e}");
+    assert_eq!(image::open(&png).unwrap().width(), 130);
+}

@@ -5,6 +5,8 @@
 //! renamed into place only when complete, so a failed run never leaves a
 //! partial file where a good one was expected.
 
+pub mod distributed;
+
 use crate::error::{Error, Result};
 use crate::image::{RgbaImage, ScalarImage};
 use crate::transfer::Colormap;

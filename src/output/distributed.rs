@@ -1,0 +1,215 @@
+//! Writing an image that no rank holds whole: after tiled compositing each
+//! rank owns row bands of every tile (about 1/P of the image).
+//!
+//! * Raw `.npy`: rank 0 creates the file (header, full length) under a
+//!   temporary name; every rank writes its own pixels at their offsets
+//!   (positioned writes into one shared file); rank 0 renames it into place
+//!   when all ranks are done. No rank ever holds more than its share.
+//! * PNG: one strip of tile height at a time, each rank sends its pixels of
+//!   the strip already quantised (3 or 6 bytes a pixel) to rank 0, which
+//!   streams the rows into the encoder. Rank 0 holds one strip.
+//! * The display scale (yt's max, or mean + S std) is reduced over ranks.
+
+use crate::camera::PixelRect;
+use crate::comm::{Comm, ReduceOp};
+use crate::error::{Error, Result};
+use crate::image::PartialImage;
+use std::path::Path;
+
+/// A rank's share: its pieces of every tile (full-image coordinates).
+pub struct Share<'a> {
+    pub pieces: &'a [PartialImage],
+    pub width: usize,
+    pub height: usize,
+    pub grey: bool,
+}
+
+impl Share<'_> {
+    fn alpha(&self, t: f32) -> f32 {
+        if self.grey { 1.0 - t } else { 1.0 }
+    }
+
+    /// The display scale over all ranks (see [`crate::output::display_scale`]).
+    pub fn display_scale(&self, comm: &dyn Comm, sigma_clip: Option<f64>) -> Result<f64> {
+        let (mut mx, mut n, mut sum, mut sum2) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        for p in self.pieces {
+            for px in &p.pixels {
+                let a = self.alpha(px.t[0]);
+                for ch in 0..3 {
+                    let v = (px.c[ch] * a) as f64;
+                    mx = mx.max(v);
+                    if v > 0.0 {
+                        n += 1.0;
+                        sum += v;
+                        sum2 += v * v;
+                    }
+                }
+            }
+        }
+        let mut m = [mx];
+        comm.allreduce(&mut m, ReduceOp::Max)?;
+        let mut s = [n, sum, sum2];
+        comm.allreduce(&mut s, ReduceOp::Sum)?;
+        Ok(match sigma_clip {
+            None => m[0],
+            Some(k) => {
+                if s[0] == 0.0 {
+                    0.0
+                } else {
+                    let mean = s[1] / s[0];
+                    let var = (s[2] / s[0] - mean * mean).max(0.0);
+                    mean + k * var.sqrt()
+                }
+            }
+        })
+    }
+}
+
+const NPY_HEADER: usize = 128;
+
+fn npy_header(h: usize, w: usize) -> Vec<u8> {
+    let dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({h}, {w}, 4), }}");
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    let len = NPY_HEADER - 10;
+    out.extend_from_slice(&(len as u16).to_le_bytes());
+    let mut d = dict.into_bytes();
+    while d.len() < len - 1 {
+        d.push(b' ');
+    }
+    d.push(b'\n');
+    out.extend_from_slice(&d);
+    out
+}
+
+/// Every rank writes its pixels of a float32 `[H][W][4]` `.npy` in parallel.
+pub fn write_rgba_npy(comm: &dyn Comm, path: &Path, share: &Share) -> Result<()> {
+    use std::os::unix::fs::FileExt;
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    // The same temporary name on every rank: pid of rank 0, shared by broadcast.
+    let mut id = [if comm.rank() == 0 { std::process::id() as f64 } else { 0.0 }];
+    comm.allreduce(&mut id, ReduceOp::Max)?;
+    let tmp = dir.join(format!(".{name}.partial-{}", id[0] as u64));
+    let io = |e: std::io::Error| Error::Io { path: path.to_path_buf(), message: e.to_string() };
+    let mut ok = [1.0];
+    if comm.rank() == 0 {
+        let r = (|| -> std::io::Result<()> {
+            let f = std::fs::File::create(&tmp)?;
+            f.write_all_at(&npy_header(share.height, share.width), 0)?;
+            f.set_len((NPY_HEADER + share.height * share.width * 16) as u64)?;
+            Ok(())
+        })();
+        if r.is_err() {
+            ok[0] = 0.0;
+        }
+    }
+    comm.allreduce(&mut ok, ReduceOp::Min)?;
+    if ok[0] == 0.0 {
+        return Err(Error::Io { path: path.to_path_buf(), message: "cannot create the output file".into() });
+    }
+    let result = (|| -> std::io::Result<()> {
+        let f = std::fs::OpenOptions::new().write(true).open(&tmp)?;
+        let mut row_buf: Vec<f32> = Vec::new();
+        for p in share.pieces {
+            for r in 0..p.rect.h {
+                row_buf.clear();
+                for px in &p.pixels[r * p.rect.w..(r + 1) * p.rect.w] {
+                    row_buf.extend_from_slice(&[px.c[0], px.c[1], px.c[2], share.alpha(px.t[0])]);
+                }
+                let off = NPY_HEADER + ((p.rect.y0 + r) * share.width + p.rect.x0) * 16;
+                f.write_all_at(bytemuck::cast_slice(&row_buf), off as u64)?;
+            }
+        }
+        f.sync_data()
+    })();
+    let mut ok = [if result.is_ok() { 1.0 } else { 0.0 }];
+    comm.allreduce(&mut ok, ReduceOp::Min)?;
+    if ok[0] == 0.0 {
+        if comm.rank() == 0 {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        return Err(result.err().map(io).unwrap_or_else(|| Error::Io { path: path.to_path_buf(), message: "another rank failed to write".into() }));
+    }
+    if comm.rank() == 0 {
+        std::fs::rename(&tmp, path).map_err(io)?;
+    }
+    Ok(())
+}
+
+const TAG_STRIP: u32 = 0x500;
+
+/// Stream a PNG to rank 0 one strip (rows `strip_h` high) at a time.
+pub fn write_png(comm: &dyn Comm, path: &Path, share: &Share, scale: f64, bits16: bool, strip_h: usize) -> Result<()> {
+    let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
+    let bpp = if bits16 { 6 } else { 3 };
+    let (w, h) = (share.width, share.height);
+    let quant = |v: f32| -> [u8; 2] {
+        let x = (v as f64 * inv).clamp(0.0, 1.0);
+        if bits16 { ((x * 65535.0).round() as u16).to_be_bytes() } else { [(x * 255.0) as u8, 0] }
+    };
+    // Per strip: (rect, bytes) of each of this rank's pieces inside it.
+    let encode_strip = |y0: usize, y1: usize| -> Vec<u8> {
+        let mut out = Vec::new();
+        let strip = PixelRect { x0: 0, y0, w, h: y1 - y0 };
+        for p in share.pieces {
+            let r = p.rect.intersect(&strip);
+            if r.is_empty() {
+                continue;
+            }
+            for v in [r.x0, r.y0, r.w, r.h] {
+                out.extend_from_slice(&(v as u64).to_le_bytes());
+            }
+            for row in r.y0..r.y0 + r.h {
+                for col in r.x0..r.x0 + r.w {
+                    let px = p.pixels[(row - p.rect.y0) * p.rect.w + (col - p.rect.x0)];
+                    let a = share.alpha(px.t[0]);
+                    for ch in 0..3 {
+                        let q = quant(px.c[ch] * a);
+                        out.extend_from_slice(&q[..bpp / 3]);
+                    }
+                }
+            }
+        }
+        out
+    };
+    let strips: Vec<(usize, usize)> = (0..h).step_by(strip_h.max(1)).map(|y| (y, (y + strip_h).min(h))).collect();
+    if comm.rank() != 0 {
+        for &(y0, y1) in &strips {
+            comm.send(0, TAG_STRIP, &encode_strip(y0, y1))?;
+        }
+        return Ok(());
+    }
+    crate::output::write_atomically(path, |tmp| {
+        let err = |e: String| Error::Io { path: path.to_path_buf(), message: e };
+        let f = std::io::BufWriter::new(std::fs::File::create(tmp).map_err(|e| err(e.to_string()))?);
+        let mut enc = png::Encoder::new(f, w as u32, h as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(if bits16 { png::BitDepth::Sixteen } else { png::BitDepth::Eight });
+        let mut writer = enc.write_header().map_err(|e| err(e.to_string()))?;
+        let mut stream = writer.stream_writer().map_err(|e| err(e.to_string()))?;
+        for &(y0, y1) in &strips {
+            let mut strip = vec![0u8; (y1 - y0) * w * bpp];
+            let mut place = |bytes: &[u8]| {
+                let mut i = 0;
+                while i < bytes.len() {
+                    let u = |k: usize| u64::from_le_bytes(bytes[i + 8 * k..i + 8 * k + 8].try_into().unwrap()) as usize;
+                    let (x0, ry0, rw, rh) = (u(0), u(1), u(2), u(3));
+                    i += 32;
+                    for row in 0..rh {
+                        let dst = ((ry0 + row - y0) * w + x0) * bpp;
+                        strip[dst..dst + rw * bpp].copy_from_slice(&bytes[i..i + rw * bpp]);
+                        i += rw * bpp;
+                    }
+                }
+            };
+            place(&encode_strip(y0, y1));
+            for r in 1..comm.size() {
+                place(&comm.recv(r, TAG_STRIP)?);
+            }
+            use std::io::Write;
+            stream.write_all(&strip).map_err(|e| err(e.to_string()))?;
+        }
+        stream.finish().map_err(|e| err(e.to_string()))?;
+        Ok(())
+    })
+}
