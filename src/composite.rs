@@ -108,6 +108,21 @@ const TAG_ROUND: u32 = 0x200;
 const TAG_FINAL: u32 = 0x300;
 const TAG_TREE: u32 = 0x400;
 
+/// Serialise the part of `img` inside `clip` without an intermediate copy.
+pub fn encode_clip(img: &PartialImage, clip: &PixelRect) -> Vec<u8> {
+    let r = img.rect.intersect(clip);
+    let r = if r.is_empty() { PixelRect::default() } else { r };
+    let mut out = Vec::with_capacity(32 + r.area() * std::mem::size_of::<Pixel>());
+    for v in [r.x0, r.y0, r.w, r.h] {
+        out.extend_from_slice(&(v as u64).to_le_bytes());
+    }
+    for row in r.y0..r.y0 + r.h {
+        let a = (row - img.rect.y0) * img.rect.w + (r.x0 - img.rect.x0);
+        out.extend_from_slice(bytemuck::cast_slice(&img.pixels[a..a + r.w]));
+    }
+    out
+}
+
 /// Serialise a partial image: rect as 4 u64, then pixels.
 pub fn encode(img: &PartialImage) -> Vec<u8> {
     let mut out = Vec::with_capacity(32 + img.pixels.len() * std::mem::size_of::<Pixel>());
@@ -139,12 +154,18 @@ pub fn clip(img: &PartialImage, clip: &PixelRect) -> PartialImage {
 }
 
 /// `front` over `back`, on the bounding rectangle of both.
-pub fn over(front: &PartialImage, back: &PartialImage) -> PartialImage {
+pub fn over(front: PartialImage, back: &PartialImage) -> PartialImage {
     if back.rect.is_empty() {
-        return front.clone();
+        return front;
     }
     if front.rect.is_empty() {
         return back.clone();
+    }
+    if front.rect.intersect(&back.rect) == back.rect {
+        // The back image lies inside the front one: blend in place.
+        let mut out = front;
+        out.blend_from(back, true);
+        return out;
     }
     let x0 = front.rect.x0.min(back.rect.x0);
     let y0 = front.rect.y0.min(back.rect.y0);
@@ -175,8 +196,8 @@ pub fn composite(
     stats: &mut Stats,
 ) -> Result<(Range<usize>, PartialImage)> {
     let me = comm.rank();
-    let mut img = clip(&local, &full);
-    stats.peak_pixels = stats.peak_pixels.max(local.pixels.len());
+    let mut img = if full.intersect(&local.rect) == local.rect { local } else { clip(&local, &full) };
+    stats.peak_pixels = stats.peak_pixels.max(img.pixels.len());
     let rows_all = full.y0..full.y0 + full.h;
     if comm.size() == 1 {
         return Ok((rows_all, img));
@@ -192,21 +213,26 @@ pub fn composite(
                 let k = group.len();
                 let d = plan.digit(p, r);
                 let mut parts: Vec<Option<PartialImage>> = vec![None; k];
-                parts[d] = Some(clip(&img, &rows_rect(&full, &band(&piece, k, d))));
-                for s in 1..k {
-                    let to = (d + s) % k;
-                    let from = (d + k - s) % k;
-                    let send = clip(&img, &rows_rect(&full, &band(&piece, k, to)));
-                    let bytes = encode(&send);
+                for step in 1..k {
+                    let to = (d + step) % k;
+                    let from = (d + k - step) % k;
+                    let bytes = encode_clip(&img, &rows_rect(&full, &band(&piece, k, to)));
                     stats.bytes_sent += bytes.len() as u64;
                     let got = comm.sendrecv_pair(order[group[to]], order[group[from]], TAG_ROUND + r as u32, &bytes)?;
                     parts[from] = Some(decode(&got));
                 }
                 let held: usize = parts.iter().flatten().map(|x| x.pixels.len()).sum::<usize>() + img.pixels.len();
                 stats.peak_pixels = stats.peak_pixels.max(held);
-                let mut acc = parts[0].take().unwrap();
-                for part in parts.into_iter().skip(1).flatten() {
-                    acc = over(&acc, &part);
+                // Own band, then the others in digit order: nearer ones over
+                // it, farther ones under it.
+                let mut acc = clip(&img, &rows_rect(&full, &band(&piece, k, d)));
+                drop(img);
+                for e in (0..d).rev() {
+                    let front = parts[e].take().unwrap();
+                    acc = over(front, &acc);
+                }
+                for part in parts.into_iter().skip(d + 1).flatten() {
+                    acc = over(acc, &part);
                 }
                 img = acc;
             }
@@ -221,7 +247,7 @@ pub fn composite(
                     if p + step < n {
                         let got = decode(&comm.recv(order[p + step], TAG_TREE)?);
                         stats.peak_pixels = stats.peak_pixels.max(img.pixels.len() + got.pixels.len());
-                        img = over(&img, &got);
+                        img = over(img, &got);
                     }
                 } else if p % (2 * step) == step {
                     let bytes = encode(&img);

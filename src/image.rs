@@ -55,16 +55,27 @@ impl PartialImage {
         self.pixels[(row - r.y0) * r.w + (col - r.x0)]
     }
 
-    /// Composite `self` over `back`, or `back` over `self`, into `self` on
-    /// the rectangle `region` (full-image coordinates), which must lie inside
-    /// `self.rect`.
+    /// Composite `other` into `self` where they overlap: `self` over
+    /// `other` if `self_in_front`, else `other` over `self`. Only the part of
+    /// `other` inside `self.rect` is used.
     pub fn blend_from(&mut self, other: &PartialImage, self_in_front: bool) {
         let o = self.rect.intersect(&other.rect);
+        if o.is_empty() {
+            return;
+        }
         for row in o.y0..o.y0 + o.h {
-            for col in o.x0..o.x0 + o.w {
-                let i = (row - self.rect.y0) * self.rect.w + (col - self.rect.x0);
-                let b = other.get(row, col);
-                self.pixels[i] = if self_in_front { self.pixels[i].over(&b) } else { b.over(&self.pixels[i]) };
+            let a0 = (row - self.rect.y0) * self.rect.w + (o.x0 - self.rect.x0);
+            let b0 = (row - other.rect.y0) * other.rect.w + (o.x0 - other.rect.x0);
+            let dst = &mut self.pixels[a0..a0 + o.w];
+            let src = &other.pixels[b0..b0 + o.w];
+            if self_in_front {
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d = d.over(s);
+                }
+            } else {
+                for (d, s) in dst.iter_mut().zip(src) {
+                    *d = s.over(d);
+                }
             }
         }
     }
@@ -72,10 +83,14 @@ impl PartialImage {
     /// A copy restricted to `rect` (CLEAR where outside `self.rect`).
     pub fn crop(&self, rect: PixelRect) -> PartialImage {
         let mut out = PartialImage::clear(rect);
-        for row in 0..rect.h {
-            for col in 0..rect.w {
-                out.pixels[row * rect.w + col] = self.get(rect.y0 + row, rect.x0 + col);
-            }
+        let o = self.rect.intersect(&rect);
+        if o.is_empty() {
+            return out;
+        }
+        for row in o.y0..o.y0 + o.h {
+            let a0 = (row - rect.y0) * rect.w + (o.x0 - rect.x0);
+            let b0 = (row - self.rect.y0) * self.rect.w + (o.x0 - self.rect.x0);
+            out.pixels[a0..a0 + o.w].copy_from_slice(&self.pixels[b0..b0 + o.w]);
         }
         out
     }

@@ -1,0 +1,71 @@
+//! Compositing benchmark, run under MPI (`bash jobs/bench-composite.sh`):
+//! for 1024^2, 2048^2 and 4096^2 images where every rank's partial image
+//! covers the whole screen (the worst case), times binary swap and the tree
+//! reduction, counts bytes sent per rank, and compares with the bandwidth
+//! lower bound `2 N b (1 - 1/P) / B` (N pixels, b bytes per pixel, B the
+//! point-to-point bandwidth measured by a ping-pong in the same run).
+
+use brickcast::camera::PixelRect;
+use brickcast::comm::{Comm, MpiComm, ReduceOp};
+use brickcast::composite::{self, Strategy};
+use brickcast::image::{PartialImage, Pixel};
+use std::time::Instant;
+
+fn main() {
+    let comm = MpiComm::init().expect("run under mpirun");
+    let (rank, p) = (comm.rank(), comm.size());
+    // Ping-pong bandwidth between ranks 0 and 1 (16 MiB messages).
+    let msg = vec![1u8; 16 << 20];
+    let mut bw = [0.0];
+    if p > 1 {
+        comm.barrier().unwrap();
+        let iters = 10;
+        let t = Instant::now();
+        for _ in 0..iters {
+            if rank == 0 {
+                comm.send(1, 9, &msg).unwrap();
+                comm.recv(1, 9).unwrap();
+            } else if rank == 1 {
+                let m = comm.recv(0, 9).unwrap();
+                comm.send(0, 9, &m).unwrap();
+            }
+        }
+        if rank == 0 {
+            bw[0] = (2 * iters * msg.len()) as f64 / t.elapsed().as_secs_f64();
+        }
+        comm.allreduce(&mut bw, ReduceOp::Max).unwrap();
+    }
+    let b = std::mem::size_of::<Pixel>() as f64;
+    if rank == 0 {
+        println!("# brickcast compositing benchmark: P = {p}, {}", comm.describe());
+        println!("# ping-pong bandwidth {:.2} GB/s; pixel = {b} bytes; every partial image covers the screen", bw[0] / 1e9);
+        println!("{:>6} {:>4} {:>12} {:>10} {:>12} {:>12} {:>8}", "N", "P", "strategy", "time_s", "MB_sent/rank", "bound_s", "t/bound");
+    }
+    let order: Vec<usize> = (0..p).collect();
+    for n in [1024usize, 2048, 4096] {
+        let full = PixelRect::full(n, n);
+        let v = 0.01 * (rank + 1) as f32;
+        let local = PartialImage { rect: full, pixels: vec![Pixel { c: [v, v, v], t: [0.9, 0.9, 0.9] }; n * n] };
+        for strat in [Strategy::BinarySwap, Strategy::Tree] {
+            let mut stats = composite::Stats::default();
+            comm.barrier().unwrap();
+            let t = Instant::now();
+            let _piece = composite::composite(&comm, local.clone(), full, &order, strat, &mut stats).unwrap();
+            let mut el = [t.elapsed().as_secs_f64()];
+            comm.allreduce(&mut el, ReduceOp::Max).unwrap();
+            let mut sent = [stats.bytes_sent as f64];
+            comm.allreduce(&mut sent, ReduceOp::Max).unwrap();
+            let bound = if bw[0] > 0.0 { 2.0 * (n * n) as f64 * b * (1.0 - 1.0 / p as f64) / bw[0] } else { 0.0 };
+            if rank == 0 {
+                println!(
+                    "{n:>6} {p:>4} {:>12} {:>10.4} {:>12.1} {:>12.4} {:>8.2}",
+                    format!("{strat:?}"),
+                    el[0],
+                    sent[0] / 1e6,
+                    bound,
+                    if bound > 0.0 { el[0] / bound } else { 0.0 }
+                );
+            }
+        }
+    }
+}
