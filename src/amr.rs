@@ -190,6 +190,40 @@ impl Hierarchy {
         Ok(h)
     }
 
+    /// Build a hierarchy from grids given as cell boxes on their level's
+    /// lattice (exact, for codes that record integer positions).
+    pub fn from_cells(
+        name: impl Into<String>,
+        domain_left: DVec3,
+        domain_right: DVec3,
+        root_dims: [i64; 3],
+        ratios: Vec<i64>,
+        grids: Vec<(String, u32, IBox)>,
+        fields: Vec<String>,
+    ) -> Result<Self> {
+        let mut h = Hierarchy::new(name, domain_left, domain_right, root_dims, ratios, Vec::new(), fields)?;
+        let max_level = grids.iter().map(|g| g.1).max().unwrap_or(0);
+        while h.ratios.len() < max_level as usize + 1 {
+            let last = *h.ratios.last().unwrap();
+            h.ratios.push(last);
+        }
+        for (id, (gname, level, cells)) in grids.into_iter().enumerate() {
+            let dx = h.cell_width(level);
+            let f = |v: [i64; 3]| h.domain_left + DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64) * dx;
+            if cells.is_empty() || !h.domain_cells(level).contains_box(&cells) {
+                return Err(Error::Grid {
+                    path: h.name.clone().into(),
+                    grid: gname,
+                    message: format!("cells {cells:?} of level {level} are empty or outside the domain"),
+                });
+            }
+            let (le, re) = (f(cells.lo), f(cells.hi));
+            h.grids.push(GridMeta { id, name: gname, level, cells, left_edge: le, right_edge: re });
+        }
+        h.build_index();
+        Ok(h)
+    }
+
     fn build_index(&mut self) {
         let levels = self.max_level() as usize + 1;
         self.index = (0..levels).map(|_| LevelIndex::default()).collect();

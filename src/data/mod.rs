@@ -10,6 +10,7 @@
 //! Formats are detected by content, not by name.
 
 pub mod demo;
+pub mod enzo;
 pub mod h5util;
 pub mod plain;
 
@@ -34,6 +35,9 @@ pub fn open(spec: &str) -> Result<Dataset> {
             )));
         }
         return plain::open_plain_dataset(path, ds);
+    }
+    if enzo::is_enzo(path) {
+        return enzo::open(path);
     }
     let f = h5util::open(path)?;
     if plain::is_grid_layout(&f) {

@@ -184,3 +184,47 @@ fn render_amr3_grey_nonsquare_w06_matches_yt() {
     check_render("amr3_vrgrey_w06_64x48_rgba", "reference/data/amr3.h5", Mapping::SceneMirror, 10, true, 2e-6);
     check_render("amr3_oldgrey_w06_64x48_rgba", "reference/data/amr3.h5", Mapping::Old, 5, true, 2e-6);
 }
+
+const ENZO: &str = "data/enzo_tiny_cosmology_DD0018/DD0018/DD0018";
+
+#[test]
+fn projection_enzo_dd0018_matches_yt() {
+    check_projection("enzo_DD0018_proj", ENZO);
+}
+
+#[test]
+fn render_enzo_dd0018_matches_yt() {
+    check_render("enzo_DD0018_vr_rgba", ENZO, Mapping::Scene, 10, false, 1e-6);
+}
+
+/// `ds.proj('Density', 2)` + FRB: z columns of the finest data, pixel-area
+/// averages. Level-4 cells are half a pixel wide, so a 512^2 projection
+/// averaged 2x2 is exact (CONVENTIONS.md section 7).
+#[test]
+fn on_axis_projection_frb_enzo_matches_yt() {
+    let Some(npy) = shared_path("reference/yt/enzo_DD0018_projz_frb.npy") else { return };
+    let Some(ds) = shared_path(ENZO) else { return };
+    let (shape, f) = read_npy(&npy);
+    let n = shape[0];
+    // S = F[::-1, :]: standard view with normal (0,0,-1), north (0,1,0).
+    let s = ProjectSettings {
+        data: data_settings(ds.to_str().unwrap()),
+        camera: camera(DVec3::NEG_Z, DVec3::Y, (1.0, 1.0), 1.0, 2 * n, 2 * n),
+        weight: None,
+        output: None,
+        raw: None,
+        cmap: "viridis".into(),
+    };
+    let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
+    let mut worst = 0.0f64;
+    for r in 0..n {
+        for c in 0..n {
+            let q = |dr: usize, dc: usize| img.data[(2 * r + dr) * 2 * n + 2 * c + dc];
+            let ours = 0.25 * (q(0, 0) + q(0, 1) + q(1, 0) + q(1, 1));
+            let yt = f[(n - 1 - r) * n + c];
+            worst = worst.max((ours - yt).abs() / yt.abs().max(1e-30));
+        }
+    }
+    eprintln!("enzo_DD0018_projz_frb: max relative error {worst:.3e}");
+    assert!(worst < 1e-6, "on-axis projection differs from yt's FRB by {worst:.3e}");
+}
