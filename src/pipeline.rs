@@ -147,7 +147,7 @@ pub fn default_tf(bounds: (f64, f64), grey: bool) -> Result<ColorTransferFunctio
     let mut tf = ColorTransferFunction::new(bounds, 256, grey)?;
     let range = bounds.1 - bounds.0;
     let n = 8;
-    let w = (range / n as f64 * 0.12).powi(2);
+    let w = (range / n as f64 * 0.2).powi(2);
     tf.add_layers(n, Some(w), None, None, None, &Colormap::by_name("inferno")?, None)?;
     Ok(tf)
 }
@@ -170,8 +170,8 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let mut ext = [vol.extrema().0, -vol.extrema().1, vol.extrema().2];
     comm.allreduce(&mut ext, ReduceOp::Min)?;
     let (lo, hi, min_pos) = (ext[0], -ext[1], ext[2]);
-    let vol = if s.scaling.is_none() && lo <= 0.0 {
-        // Not positive: fall back to linear scaling.
+    // Default scaling: log10 when the field is positive and spans two decades or more.
+    let vol = if s.scaling.is_none() && !(lo > 0.0 && hi / lo >= 100.0) {
         let tree = vol.tree;
         tel.time("read+build", || build_volume(&ds, &s.data, &field, Scaling::Linear, contents, tree))?
     } else {

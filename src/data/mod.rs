@@ -9,6 +9,7 @@
 //!
 //! Formats are detected by content, not by name.
 
+pub mod athena;
 pub mod demo;
 pub mod enzo;
 pub mod h5util;
@@ -40,6 +41,10 @@ pub fn open(spec: &str) -> Result<Dataset> {
         return enzo::open(path);
     }
     let f = h5util::open(path)?;
+    if athena::is_athena(&f) {
+        drop(f);
+        return athena::open(path);
+    }
     if plain::is_grid_layout(&f) {
         drop(f);
         return plain::open_grid_layout(path);
