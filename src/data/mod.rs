@@ -10,8 +10,10 @@
 //! Formats are detected by content, not by name.
 
 pub mod athena;
+pub mod chombo;
 pub mod demo;
 pub mod enzo;
+pub mod flash;
 pub mod h5util;
 pub mod plain;
 
@@ -44,6 +46,14 @@ pub fn open(spec: &str) -> Result<Dataset> {
     if athena::is_athena(&f) {
         drop(f);
         return athena::open(path);
+    }
+    if flash::is_flash(&f) {
+        drop(f);
+        return flash::open(path);
+    }
+    if chombo::is_chombo(&f) {
+        drop(f);
+        return chombo::open(path);
     }
     if plain::is_grid_layout(&f) {
         drop(f);

@@ -1,0 +1,184 @@
+//! Chombo plotfiles: `/level_N` groups with `boxes` (cell index boxes of
+//! level N, ghosts not included), `data:datatype=0` (all boxes
+//! concatenated; per box component-major, each component over the box grown
+//! by `outputGhost`, i fastest) and `data:offsets=0`. Root attributes give
+//! the component names; `prob_domain` and `dx` of level 0 the domain. The
+//! ghost layer is stripped on reading. One box component is read (one
+//! contiguous hyperslab) the first time any part of it is needed.
+
+use super::h5util;
+use crate::amr::{ByteCounter, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::error::{Error, Result};
+use glam::DVec3;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+#[derive(hdf5::H5Type, Clone, Copy, Debug)]
+#[repr(C)]
+struct Box3 {
+    lo_i: i32,
+    lo_j: i32,
+    lo_k: i32,
+    hi_i: i32,
+    hi_j: i32,
+    hi_k: i32,
+}
+
+/// Chombo's IntVect as HDF5 writes it.
+#[derive(hdf5::H5Type, Clone, Copy, Debug)]
+#[repr(C)]
+struct IntVect3 {
+    intvecti: i32,
+    intvectj: i32,
+    intvectk: i32,
+}
+
+pub fn is_chombo(file: &hdf5::File) -> bool {
+    file.group("level_0").is_ok() && file.attr("num_components").is_ok()
+}
+
+struct BoxInfo {
+    level: usize,
+    offset: u64,
+    ghost: [i64; 3],
+    cells: IBox,
+}
+
+struct ChomboSource {
+    path: PathBuf,
+    file: Mutex<hdf5::File>,
+    comps: Vec<String>,
+    boxes: Vec<BoxInfo>,
+    cache: Mutex<HashMap<(usize, usize), Arc<Vec<f64>>>>,
+    bytes: ByteCounter,
+}
+
+impl ChomboSource {
+    /// Interior values of one component of one box, x fastest.
+    fn component(&self, grid: &GridMeta, field: &str) -> Result<Arc<Vec<f64>>> {
+        let err = |m: String| Error::Read { path: self.path.clone(), grid: grid.name.clone(), field: field.to_string(), message: m };
+        let c = self.comps.iter().position(|n| n == field).ok_or_else(|| err("no such component".into()))?;
+        if let Some(v) = self.cache.lock().unwrap().get(&(grid.id, c)) {
+            return Ok(v.clone());
+        }
+        let b = &self.boxes[grid.id];
+        let g = b.ghost;
+        let n = [0, 1, 2].map(|a| b.cells.extent(a) + 2 * g[a]);
+        let per = (n[0] * n[1] * n[2]) as u64;
+        let start = b.offset + c as u64 * per;
+        let raw: Vec<f64> = {
+            let f = self.file.lock().unwrap();
+            let ds = f.dataset(&format!("level_{}/data:datatype=0", b.level)).map_err(|e| err(e.to_string()))?;
+            if (ds.size() as u64) < start + per {
+                return Err(err(format!("data:datatype=0 of level {} is too short ({} values, need {})", b.level, ds.size(), start + per)));
+            }
+            use ndarray::s;
+            let a: ndarray::Array1<f64> = ds.read_slice_1d(s![start as usize..(start + per) as usize]).map_err(|e| err(e.to_string()))?;
+            self.bytes.add(per * 8);
+            a.to_vec()
+        };
+        let d = grid.dims();
+        let mut out = Vec::with_capacity(d[0] * d[1] * d[2]);
+        for k in 0..d[2] as i64 {
+            for j in 0..d[1] as i64 {
+                let row = ((k + g[2]) * n[1] + (j + g[1])) * n[0] + g[0];
+                out.extend_from_slice(&raw[row as usize..row as usize + d[0]]);
+            }
+        }
+        let out = Arc::new(out);
+        self.cache.lock().unwrap().insert((grid.id, c), out.clone());
+        Ok(out)
+    }
+}
+
+impl FieldSource for ChomboSource {
+    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
+        let all = self.component(grid, field)?;
+        let d = grid.dims();
+        let mut out = Vec::with_capacity(cells.volume() as usize);
+        for k in cells.lo[2]..cells.hi[2] {
+            for j in cells.lo[1]..cells.hi[1] {
+                let (lj, lk) = ((j - grid.cells.lo[1]) as usize, (k - grid.cells.lo[2]) as usize);
+                let r0 = (lk * d[1] + lj) * d[0];
+                let (a, b) = ((cells.lo[0] - grid.cells.lo[0]) as usize, (cells.hi[0] - grid.cells.lo[0]) as usize);
+                out.extend_from_slice(&all[r0 + a..r0 + b]);
+            }
+        }
+        Ok(out)
+    }
+    fn bytes_read(&self) -> u64 {
+        self.bytes.get()
+    }
+}
+
+pub fn open(path: &Path) -> Result<Dataset> {
+    let file = h5util::open(path)?;
+    let ferr = |m: String| Error::Format { path: path.to_path_buf(), message: m };
+    if let Ok(g) = file.group("Chombo_global") {
+        if let Some(d) = h5util::i64_attr(&g, "SpaceDim").and_then(|v| v.first().copied()) {
+            if d != 3 {
+                return Err(ferr(format!("{d}D Chombo data is not supported (brickcast renders 3D volumes)")));
+            }
+        }
+    }
+    let ncomp = h5util::i64_attr(&file, "num_components").and_then(|v| v.first().copied()).ok_or_else(|| ferr("num_components missing".into()))?;
+    let comps: Vec<String> = (0..ncomp)
+        .map(|i| h5util::string_attr(&file, &format!("component_{i}")).ok_or_else(|| ferr(format!("component_{i} missing"))))
+        .collect::<Result<_>>()?;
+    let nlev = h5util::i64_attr(&file, "num_levels").and_then(|v| v.first().copied()).unwrap_or(1);
+    let l0 = file.group("level_0").map_err(|_| ferr("level_0 missing".into()))?;
+    let dom: Box3 = l0.attr("prob_domain").and_then(|a| a.read_scalar::<Box3>()).map_err(|e| ferr(format!("level_0 prob_domain: {e}")))?;
+    let dx0 = h5util::f64_attr(&l0, "dx").and_then(|v| v.first().copied()).ok_or_else(|| ferr("level_0 dx missing".into()))?;
+    let root = [(dom.hi_i - dom.lo_i + 1) as i64, (dom.hi_j - dom.lo_j + 1) as i64, (dom.hi_k - dom.lo_k + 1) as i64];
+    let dl = DVec3::new(dom.lo_i as f64, dom.lo_j as f64, dom.lo_k as f64) * dx0;
+    let dr = dl + DVec3::new(root[0] as f64, root[1] as f64, root[2] as f64) * dx0;
+    let mut ratios = Vec::new();
+    let mut grids = Vec::new();
+    let mut infos = Vec::new();
+    for l in 0..nlev as usize {
+        let g = file.group(&format!("level_{l}")).map_err(|_| ferr(format!("level_{l} missing")))?;
+        let r = h5util::i64_attr(&g, "ref_ratio").and_then(|v| v.first().copied()).unwrap_or(2);
+        ratios.push(r);
+        let boxes: Vec<Box3> = g.dataset("boxes").and_then(|d| d.read_raw::<Box3>()).map_err(|e| ferr(format!("level_{l}/boxes: {e}")))?;
+        let offsets: Vec<i64> = g.dataset("data:offsets=0").and_then(|d| d.read_raw::<i64>()).map_err(|e| ferr(format!("level_{l}/data:offsets=0: {e}")))?;
+        if offsets.len() < boxes.len() {
+            return Err(ferr(format!("level_{l}: {} offsets for {} boxes", offsets.len(), boxes.len())));
+        }
+        let ghost = g
+            .group("data_attributes")
+            .ok()
+            .and_then(|a| a.attr("outputGhost").ok())
+            .and_then(|a| {
+                a.read_scalar::<IntVect3>()
+                    .map(|v| [v.intvecti as i64, v.intvectj as i64, v.intvectk as i64])
+                    .ok()
+                    .or_else(|| a.read_raw::<i32>().ok().filter(|v| v.len() == 3).map(|v| [v[0] as i64, v[1] as i64, v[2] as i64]))
+            })
+            .unwrap_or([0; 3]);
+        for (i, b) in boxes.iter().enumerate() {
+            let cells = IBox::new([b.lo_i as i64, b.lo_j as i64, b.lo_k as i64], [b.hi_i as i64 + 1, b.hi_j as i64 + 1, b.hi_k as i64 + 1]);
+            let n = [0, 1, 2].map(|a| cells.extent(a) + 2 * ghost[a]);
+            let expect = n[0] * n[1] * n[2] * ncomp;
+            if i + 1 < offsets.len() && offsets[i + 1] - offsets[i] != expect {
+                return Err(Error::Grid {
+                    path: path.to_path_buf(),
+                    grid: format!("level_{l} box {i}"),
+                    message: format!("holds {} values, its box and {ncomp} components with ghost {ghost:?} need {expect}", offsets[i + 1] - offsets[i]),
+                });
+            }
+            grids.push((format!("level_{l}/box{i}"), l as u32, cells));
+            infos.push(BoxInfo { level: l, offset: offsets[i] as u64, ghost, cells });
+        }
+    }
+    let mut fields = comps.clone();
+    fields.sort_by_key(|f| (f != "density", f.clone()));
+    let mut h = Hierarchy::from_cells(path.display().to_string(), dl, dr, root, ratios, grids, fields)?;
+    h.notes.push(("format".into(), "Chombo HDF5 plotfile (boxes with ghost layer stripped)".into()));
+    if let Some(t) = h5util::f64_attr(&file, "time") {
+        h.notes.push(("time".into(), format!("{}", t[0])));
+    }
+    drop(l0);
+    let source = ChomboSource { path: path.to_path_buf(), file: Mutex::new(file), comps, boxes: infos, cache: Mutex::new(HashMap::new()), bytes: ByteCounter::default() };
+    Ok(Dataset { hierarchy: h, source: Box::new(source) })
+}

@@ -1,0 +1,109 @@
+//! FLASH / Flash-X plotfiles and checkpoints (PARAMESH, file format 8-9):
+//! every block of the oct-tree is stored (parents hold the restriction of
+//! their children; the kd-tree lets the finest win). Per block: `refine
+//! level` (1-based), `bounding box` [block][axis][min,max], and one dataset
+//! per field `[block][k][j][i]` named in `unknown names`. Block cells are
+//! placed on their level's lattice from the bounding boxes; the root grid is
+//! the level-1 blocks' extent.
+
+use super::h5util;
+use crate::amr::{ByteCounter, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::error::{Error, Result};
+use glam::DVec3;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+pub fn is_flash(file: &hdf5::File) -> bool {
+    file.dataset("bounding box").is_ok() && file.dataset("refine level").is_ok() && file.dataset("unknown names").is_ok()
+}
+
+struct FlashSource {
+    path: PathBuf,
+    file: Mutex<hdf5::File>,
+    bytes: ByteCounter,
+}
+
+impl FieldSource for FlashSource {
+    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
+        let err = |m: String| Error::Read { path: self.path.clone(), grid: grid.name.clone(), field: field.to_string(), message: m };
+        let f = self.file.lock().unwrap();
+        let ds = f.dataset(field).map_err(|_| err(format!("no dataset '{field}'")))?;
+        let local = IBox {
+            lo: [0, 1, 2].map(|a| cells.lo[a] - grid.cells.lo[a]),
+            hi: [0, 1, 2].map(|a| cells.hi[a] - grid.cells.lo[a]),
+        };
+        let d = grid.dims();
+        let shape = ds.shape();
+        if shape.len() != 4 || shape[1] != d[2] || shape[2] != d[1] || shape[3] != d[0] {
+            return Err(err(format!("dataset '{field}' has shape {shape:?}, expected [blocks, {}, {}, {}]", d[2], d[1], d[0])));
+        }
+        let v = h5util::read_box_lead_zyx(&ds, &[grid.id], &local).map_err(|e| err(format!("read failed: {e}")))?;
+        self.bytes.add((v.len() * ds.dtype().map(|t| t.size()).unwrap_or(4)) as u64);
+        Ok(v)
+    }
+    fn bytes_read(&self) -> u64 {
+        self.bytes.get()
+    }
+}
+
+pub fn open(path: &Path) -> Result<Dataset> {
+    let file = h5util::open(path)?;
+    let ferr = |m: String| Error::Format { path: path.to_path_buf(), message: m };
+    let names: Vec<String> = file
+        .dataset("unknown names")
+        .and_then(|d| d.read_raw::<hdf5::types::FixedAscii<64>>())
+        .map_err(|e| ferr(format!("unknown names: {e}")))?
+        .iter()
+        .map(|s| s.as_str().trim().to_string())
+        .collect();
+    let levels: Vec<i64> = file.dataset("refine level").and_then(|d| d.read_raw::<i64>()).map_err(|e| ferr(format!("refine level: {e}")))?;
+    let bbox: Vec<f64> = file.dataset("bounding box").and_then(|d| d.read_raw::<f64>()).map_err(|e| ferr(format!("bounding box: {e}")))?;
+    let nb = levels.len();
+    if bbox.len() != nb * 6 {
+        return Err(ferr(format!("bounding box holds {} values for {nb} blocks (2D data is not supported)", bbox.len())));
+    }
+    let first = names.first().ok_or_else(|| ferr("no fields".into()))?;
+    let shape = file.dataset(first).map(|d| d.shape()).map_err(|e| ferr(format!("field {first}: {e}")))?;
+    if shape.len() != 4 || shape[0] != nb {
+        return Err(ferr(format!("field {first} has shape {shape:?}, expected [{nb}, nzb, nyb, nxb]")));
+    }
+    let (nzb, nyb, nxb) = (shape[1], shape[2], shape[3]);
+    if nzb == 1 {
+        return Err(ferr("2D FLASH data is not supported (brickcast renders 3D volumes)".into()));
+    }
+    let bb = |b: usize, a: usize, m: usize| bbox[b * 6 + a * 2 + m];
+    let mut dl = DVec3::splat(f64::INFINITY);
+    let mut dr = DVec3::splat(f64::NEG_INFINITY);
+    let mut root_block = DVec3::ZERO;
+    for b in 0..nb {
+        if levels[b] == 1 {
+            for a in 0..3 {
+                dl[a] = dl[a].min(bb(b, a, 0));
+                dr[a] = dr[a].max(bb(b, a, 1));
+                root_block[a] = bb(b, a, 1) - bb(b, a, 0);
+            }
+        }
+    }
+    if !dl.is_finite() {
+        return Err(ferr("no level-1 blocks".into()));
+    }
+    let nblk = [0, 1, 2].map(|a| ((dr[a] - dl[a]) / root_block[a]).round() as i64);
+    let root = [nblk[0] * nxb as i64, nblk[1] * nyb as i64, nblk[2] * nzb as i64];
+    let dims = [nxb, nyb, nzb];
+    let mut grids = Vec::with_capacity(nb);
+    for b in 0..nb {
+        if levels[b] < 1 {
+            return Err(ferr(format!("block {b}: refine level {}", levels[b])));
+        }
+        let le = DVec3::new(bb(b, 0, 0), bb(b, 1, 0), bb(b, 2, 0));
+        let re = DVec3::new(bb(b, 0, 1), bb(b, 1, 1), bb(b, 2, 1));
+        grids.push((format!("block{}", b + 1), (levels[b] - 1) as u32, le, re, dims));
+    }
+    let mut fields = names.clone();
+    fields.sort_by_key(|f| (f != "dens", f.clone()));
+    let mut h = Hierarchy::new(path.display().to_string(), dl, dr, root, vec![2], grids, fields)?;
+    h.notes.push(("format".into(), "FLASH/Flash-X PARAMESH plotfile (all tree blocks)".into()));
+    h.notes.push(("units".into(), "as written by the code (FLASH runs in CGS unless set otherwise)".into()));
+    let source = FlashSource { path: path.to_path_buf(), file: Mutex::new(file), bytes: ByteCounter::default() };
+    Ok(Dataset { hierarchy: h, source: Box::new(source) })
+}
