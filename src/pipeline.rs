@@ -161,22 +161,23 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let cam = s.camera.resolve(&ds.hierarchy)?;
     let (tree, dec) = tree_for(&ds, &s.data, comm);
     let order_of_ranks = dec.visibility_order(cam.normal);
-    // Scaling needs the data's sign; with an explicit scaling, build directly.
-    let contents = Contents { vertices: true, cells: false };
-    let vol = tel.time("read+build", || -> Result<Volume> {
-        let scaling = s.scaling.unwrap_or(Scaling::Log10);
-        build_volume(&ds, &s.data, &field, scaling, contents, tree)
+    // First the extrema of the rank's cells (reads the data once, through
+    // the cache), reduced over ranks; they decide the default scaling and
+    // bounds. Then the vertex values, from the cached cells.
+    let cache = crate::volume::CellCache::new(&ds, &field);
+    let probe = tel.time("read+build", || {
+        let opts = VolumeOptions { field: field.clone(), scaling: Scaling::Linear, ghost_zones: s.data.ghost_zones, contents: Contents { vertices: false, cells: false } };
+        Volume::build_with_cache(&cache, tree, opts)
     })?;
-    let mut ext = [vol.extrema().0, -vol.extrema().1, vol.extrema().2];
+    let mut ext = [probe.extrema().0, -probe.extrema().1, probe.extrema().2];
     comm.allreduce(&mut ext, ReduceOp::Min)?;
     let (lo, hi, min_pos) = (ext[0], -ext[1], ext[2]);
     // Default scaling: log10 when the field is positive and spans two decades or more.
-    let vol = if s.scaling.is_none() && !(lo > 0.0 && hi / lo >= 100.0) {
-        let tree = vol.tree;
-        tel.time("read+build", || build_volume(&ds, &s.data, &field, Scaling::Linear, contents, tree))?
-    } else {
-        vol
-    };
+    let scaling = s.scaling.unwrap_or(if lo > 0.0 && hi / lo >= 100.0 { Scaling::Log10 } else { Scaling::Linear });
+    let vol = tel.time("read+build", || {
+        let opts = VolumeOptions { field: field.clone(), scaling, ghost_zones: s.data.ghost_zones, contents: Contents { vertices: true, cells: false } };
+        Volume::build_with_cache(&cache, probe.tree, opts)
+    })?;
     let scaling = vol.options.scaling;
     let bounds = match s.bounds {
         Some(b) => b,

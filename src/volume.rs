@@ -302,8 +302,16 @@ impl Volume {
     /// Fill the bricks of `tree` from `ds` (parallel over bricks).
     pub fn build(ds: &Dataset, tree: KdTree, options: VolumeOptions) -> Result<Volume> {
         let cache = CellCache::new(ds, &options.field);
-        let data: Result<Vec<BrickData>> =
-            tree.bricks.par_iter().map(|b| fill_brick(&cache, b, &options)).collect();
+        Self::build_with_cache(&cache, tree, options)
+    }
+
+    /// [`Volume::build`] reading through `cache` (so a second build of the
+    /// same field, e.g. with another scaling, reads nothing again).
+    pub fn build_with_cache(cache: &CellCache, tree: KdTree, options: VolumeOptions) -> Result<Volume> {
+        if cache.field != options.field {
+            return Err(Error::invalid(format!("cache of '{}' used for '{}'", cache.field, options.field)));
+        }
+        let data: Result<Vec<BrickData>> = tree.bricks.par_iter().map(|b| fill_brick(cache, b, &options)).collect();
         Ok(Volume { tree, data: data?, options })
     }
 

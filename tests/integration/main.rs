@@ -4,6 +4,7 @@ mod common;
 mod distributed;
 mod analytic;
 mod cli;
+mod datasets;
 mod orientation;
 mod invariance;
 mod yt_reference;
