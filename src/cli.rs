@@ -39,6 +39,9 @@ pub struct DataArgs {
     /// Vertex-centre each grid on its own (yt's default; seams at grid faces).
     #[arg(long)]
     pub no_ghost: bool,
+    /// Input format, instead of detecting it: demo, enzo, athena, flash, chombo, grids, plain.
+    #[arg(long)]
+    pub format: Option<String>,
     /// Largest brick edge, in cells.
     #[arg(long, default_value_t = 32)]
     pub brick_size: i64,
@@ -158,6 +161,9 @@ pub struct ProjectArgs {
 #[derive(Args, Debug)]
 pub struct InfoArgs {
     pub dataset: String,
+    /// Input format, instead of detecting it.
+    #[arg(long)]
+    pub format: Option<String>,
     /// Skip reading the data for field extrema.
     #[arg(long)]
     pub no_extrema: bool,
@@ -217,6 +223,7 @@ impl DataArgs {
             max_level: self.max_level,
             ghost_zones: !self.no_ghost,
             brick_size: self.brick_size,
+            format: self.format.as_deref().map(str::parse).transpose()?,
         })
     }
 }

@@ -54,7 +54,8 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
     match &cli.command {
         Command::Info(a) => {
             if comm.rank() == 0 {
-                print!("{}", pipeline::info(&a.dataset, !a.no_extrema)?);
+                let format = a.format.as_deref().map(str::parse).transpose()?;
+                print!("{}", pipeline::info(&a.dataset, format, !a.no_extrema)?);
             }
         }
         Command::Render(a) => {

@@ -65,6 +65,8 @@ pub struct DataSettings {
     pub max_level: Option<u32>,
     pub ghost_zones: bool,
     pub brick_size: i64,
+    /// Force an input format instead of detecting it.
+    pub format: Option<crate::data::Format>,
 }
 
 /// A volume render.
@@ -114,7 +116,10 @@ pub struct ProjectOutcome {
 
 /// Load a dataset and apply `--max-level`.
 pub fn load(d: &DataSettings) -> Result<Dataset> {
-    let mut ds = crate::data::open(&d.dataset)?;
+    let mut ds = match d.format {
+        Some(f) => crate::data::open_as(&d.dataset, f)?,
+        None => crate::data::open(&d.dataset)?,
+    };
     if let Some(l) = d.max_level {
         ds.hierarchy.truncate_levels(l);
     }
@@ -333,8 +338,11 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
 }
 
 /// The `info` report.
-pub fn info(spec: &str, extrema: bool) -> Result<String> {
-    let ds = crate::data::open(spec)?;
+pub fn info(spec: &str, format: Option<crate::data::Format>, extrema: bool) -> Result<String> {
+    let ds = match format {
+        Some(f) => crate::data::open_as(spec, f)?,
+        None => crate::data::open(spec)?,
+    };
     let h = &ds.hierarchy;
     let mut s = String::new();
     s.push_str(&format!("dataset: {}\n", h.name));

@@ -5,9 +5,12 @@
 //! * `demo`: the embedded synthetic AMR galaxy ([`demo`]);
 //! * `FILE.h5`: a `ytpeer-grids-v1` grid-patch file, or a file holding exactly
 //!   one 3D dataset;
-//! * `FILE.h5:/path/to/dataset`: one 3D dataset as a uniform grid.
+//! * `FILE.h5:/path/to/dataset`: one 3D dataset as a uniform grid;
+//! * an Enzo parameter file (`DD0018/DD0018`), an Athena++ `.athdf`, a FLASH
+//!   plotfile or checkpoint, a Chombo plotfile.
 //!
-//! Formats are detected by content, not by name.
+//! Formats are detected by content, not by name ([`open`]); [`open_as`]
+//! forces one (`--format`).
 
 pub mod athena;
 pub mod chombo;
@@ -20,6 +23,66 @@ pub mod plain;
 use crate::amr::Dataset;
 use crate::error::{Error, Result};
 use std::path::Path;
+
+/// Input formats (`--format` forces one instead of detecting by content).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Format {
+    Demo,
+    Enzo,
+    Athena,
+    Flash,
+    Chombo,
+    Grids,
+    Plain,
+}
+
+impl std::str::FromStr for Format {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Format> {
+        Ok(match s {
+            "demo" => Format::Demo,
+            "enzo" => Format::Enzo,
+            "athena" | "athena++" | "athdf" => Format::Athena,
+            "flash" => Format::Flash,
+            "chombo" => Format::Chombo,
+            "grids" | "ytpeer" => Format::Grids,
+            "plain" | "hdf5" => Format::Plain,
+            _ => return Err(Error::invalid(format!("unknown format '{s}' (demo, enzo, athena, flash, chombo, grids, plain)"))),
+        })
+    }
+}
+
+/// Open a dataset as the given format, skipping detection.
+pub fn open_as(spec: &str, format: Format) -> Result<Dataset> {
+    if format == Format::Demo {
+        return demo::open();
+    }
+    let (file, inner) = split_spec(spec);
+    let path = Path::new(file);
+    if !path.exists() {
+        return Err(Error::MissingFile { path: path.to_path_buf() });
+    }
+    match format {
+        Format::Enzo => enzo::open(path),
+        Format::Athena => athena::open(path),
+        Format::Flash => flash::open(path),
+        Format::Chombo => chombo::open(path),
+        Format::Grids => plain::open_grid_layout(path),
+        Format::Plain => match inner {
+            Some(ds) => plain::open_plain_dataset(path, ds),
+            None => {
+                let f = h5util::open(path)?;
+                let sets = plain::datasets_3d(&f);
+                drop(f);
+                match sets.as_slice() {
+                    [one] => plain::open_plain_dataset(path, one),
+                    _ => Err(Error::Format { path: path.to_path_buf(), message: format!("name one 3D dataset as FILE:/path (found: {})", sets.join(", ")) }),
+                }
+            }
+        },
+        Format::Demo => unreachable!(),
+    }
+}
 
 /// Open a dataset from its specification (see the module doc).
 pub fn open(spec: &str) -> Result<Dataset> {

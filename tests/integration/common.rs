@@ -47,7 +47,7 @@ pub fn read_json(p: &std::path::Path) -> serde_json::Value {
 }
 
 pub fn data_settings(dataset: &str) -> DataSettings {
-    DataSettings { dataset: dataset.to_string(), field: None, max_level: None, ghost_zones: true, brick_size: 32 }
+    DataSettings { dataset: dataset.to_string(), field: None, max_level: None, ghost_zones: true, brick_size: 32, format: None }
 }
 
 pub fn camera(normal: DVec3, north: DVec3, width: (f64, f64), depth: f64, nx: usize, ny: usize) -> CameraSettings {
