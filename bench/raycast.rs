@@ -59,7 +59,7 @@ fn main() {
         let mut best = f64::INFINITY;
         for _ in 0..if only1 { 1 } else { 3 } {
             let t = Instant::now();
-            let img = pool.install(|| raycast::render(&vol, &cam as &dyn Lens, &lookup, &opts, rect));
+            let img = pool.install(|| raycast::render(&vol, &cam as &dyn Lens, &lookup, &opts, rect).unwrap());
             best = best.min(t.elapsed().as_secs_f64());
             std::hint::black_box(img);
         }

@@ -272,7 +272,7 @@ pub fn gather_to_root(comm: &dyn Comm, piece: &PartialImage, full: PixelRect, st
         return Ok(Some(piece.crop(full)));
     }
     if comm.rank() == 0 {
-        let mut out = PartialImage::clear(full);
+        let mut out = PartialImage::try_clear(full)?;
         let mut place = |p: &PartialImage| {
             for row in 0..p.rect.h {
                 for col in 0..p.rect.w {

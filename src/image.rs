@@ -46,6 +46,22 @@ impl PartialImage {
         PartialImage { rect, pixels: vec![Pixel::CLEAR; rect.area()] }
     }
 
+    /// [`PartialImage::clear`] that reports an allocation failure as an error
+    /// (for the large buffers: a rank's render footprint, rank 0's image).
+    pub fn try_clear(rect: PixelRect) -> crate::error::Result<Self> {
+        let mut pixels = Vec::new();
+        pixels.try_reserve_exact(rect.area()).map_err(|_| {
+            crate::error::Error::Message(format!(
+                "out of memory for a {}x{} image buffer ({} MB): use more ranks or a smaller --tile-size",
+                rect.w,
+                rect.h,
+                rect.area() * std::mem::size_of::<Pixel>() / 1_000_000
+            ))
+        })?;
+        pixels.resize(rect.area(), Pixel::CLEAR);
+        Ok(PartialImage { rect, pixels })
+    }
+
     /// The pixel at full-image (row, col), CLEAR outside the rectangle.
     pub fn get(&self, row: usize, col: usize) -> Pixel {
         let r = &self.rect;

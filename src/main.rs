@@ -89,6 +89,7 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
 }
 
 fn main() {
+    brickcast::data::h5util::disable_file_locking();
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("BRICKCAST_LOG").unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)

@@ -212,7 +212,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let mut stats = composite::Stats::default();
     let tile = s.tile_size.max(1);
     let image = if nx * ny <= tile * tile {
-        let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, rect));
+        let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, rect))?;
         tel.peak_image_bytes = part.pixels.len() as u64 * pixel_bytes;
         let full_img = tel.time("composite", || -> Result<_> {
             let (_rows, piece) = composite::composite(comm, part, full, &order_of_ranks, s.composite, &mut stats)?;
@@ -240,7 +240,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             for tx in (0..nx).step_by(tile) {
                 let trect = PixelRect { x0: tx, y0: ty, w: tile.min(nx - tx), h: tile.min(ny - ty) };
                 let r = rect.intersect(&trect);
-                let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, r));
+                let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, r))?;
                 let mut tstats = composite::Stats::default();
                 let (_rows, piece) = tel.time("composite", || {
                     composite::composite(comm, part, trect, &order_of_ranks, s.composite, &mut tstats)

@@ -43,10 +43,10 @@ pub struct RenderOptions {
 }
 
 /// Render the volume's bricks into a partial image over `rect`.
-pub fn render(volume: &Volume, lens: &dyn Lens, tf: &TfLookup, opt: &RenderOptions, rect: PixelRect) -> PartialImage {
-    let mut img = PartialImage::clear(rect);
+pub fn render(volume: &Volume, lens: &dyn Lens, tf: &TfLookup, opt: &RenderOptions, rect: PixelRect) -> crate::error::Result<PartialImage> {
+    let mut img = PartialImage::try_clear(rect)?;
     if rect.is_empty() || volume.tree.bricks.is_empty() {
-        return img;
+        return Ok(img);
     }
     let ns = opt.samples_per_cell.max(1);
     let inv_ns = 1.0 / ns as f64;
@@ -59,7 +59,7 @@ pub fn render(volume: &Volume, lens: &dyn Lens, tf: &TfLookup, opt: &RenderOptio
             _ => render_row::<false>(&job, rect.y0 + r, row),
         }
     });
-    img
+    Ok(img)
 }
 
 #[derive(Clone, Copy, PartialEq, Eq)]

@@ -7,8 +7,22 @@ use crate::error::{Error, Result};
 use hdf5::types::{FixedAscii, FixedUnicode, VarLenAscii, VarLenUnicode};
 use std::path::Path;
 
+/// brickcast only reads simulation outputs: HDF5's advisory file locks add
+/// nothing for readers, fail on some parallel file systems, and make a
+/// reader collide with a writer's handle that is still closing. Unless the
+/// user set `HDF5_USE_FILE_LOCKING`, turn them off before the first open.
+pub fn disable_file_locking() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        if std::env::var_os("HDF5_USE_FILE_LOCKING").is_none() {
+            std::env::set_var("HDF5_USE_FILE_LOCKING", "FALSE");
+        }
+    });
+}
+
 /// Open an HDF5 file with a clear error for missing or non-HDF5 files.
 pub fn open(path: &Path) -> Result<hdf5::File> {
+    disable_file_locking();
     if !path.exists() {
         return Err(Error::MissingFile { path: path.to_path_buf() });
     }

@@ -91,6 +91,7 @@ pub fn max_rel_to_peak(a: &[f64], b: &[f64], channels: usize) -> Vec<f64> {
 
 /// Write a `ytpeer-grids-v1` file: grids as (level, left, right, dims, values x-fastest).
 pub fn write_grid_file(path: &std::path::Path, root_dims: [i64; 3], grids: &[(i64, [f64; 3], [f64; 3], [usize; 3], Vec<f64>)]) {
+    brickcast::data::h5util::disable_file_locking();
     let f = hdf5::File::create(path).unwrap();
     let s = |v: &str| v.parse::<hdf5::types::VarLenUnicode>().unwrap();
     f.new_attr::<hdf5::types::VarLenUnicode>().create("format").unwrap().write_scalar(&s("ytpeer-grids-v1")).unwrap();

@@ -131,9 +131,9 @@ fn simd_and_portable_kernels_agree() {
         let tf = brickcast::pipeline::default_tf((-3.5, 2.1), grey).unwrap().lookup();
         let rect = brickcast::camera::PixelRect::full(80, 64);
         let mut opt = RenderOptions { samples_per_cell: 5, path_unit: PathUnit::Code, portable: false };
-        let fast = raycast::render(&vol, &cam, &tf, &opt, rect);
+        let fast = raycast::render(&vol, &cam, &tf, &opt, rect).unwrap();
         opt.portable = true;
-        let port = raycast::render(&vol, &cam, &tf, &opt, rect);
+        let port = raycast::render(&vol, &cam, &tf, &opt, rect).unwrap();
         let peak = port.pixels.iter().flat_map(|p| p.c).fold(0.0f32, f32::max);
         assert!(peak > 0.0);
         for (a, b) in fast.pixels.iter().zip(&port.pixels) {
