@@ -6,5 +6,6 @@ mod analytic;
 mod cli;
 mod datasets;
 mod orientation;
+mod transfer;
 mod invariance;
 mod yt_reference;
