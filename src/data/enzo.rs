@@ -21,7 +21,8 @@ use std::sync::Mutex;
 /// Does `path` look like an Enzo parameter file?
 pub fn is_enzo(path: &Path) -> bool {
     let h = PathBuf::from(format!("{}.hierarchy", path.display()));
-    if !h.exists() {
+    let h5 = PathBuf::from(format!("{}.hierarchy.hdf5", path.display()));
+    if !h.exists() && !h5.exists() {
         return false;
     }
     std::fs::read_to_string(path).map(|t| t.contains("TopGridDimensions")).unwrap_or(false)
@@ -106,7 +107,13 @@ pub fn open(path: &Path) -> Result<Dataset> {
     let refine: i64 = p.get("RefineBy").and_then(|v| v.parse().ok()).unwrap_or(2);
     let (dl, dr) = (DVec3::new(dl[0], dl[1], dl[2]), DVec3::new(dr[0], dr[1], dr[2]));
     let hpath = PathBuf::from(format!("{}.hierarchy", path.display()));
-    let htext = std::fs::read_to_string(&hpath).map_err(|e| Error::Format { path: hpath.clone(), message: e.to_string() })?;
+    let h5path = PathBuf::from(format!("{}.hierarchy.hdf5", path.display()));
+    // The text hierarchy, or else one rebuilt from `.hierarchy.hdf5`.
+    let htext = if hpath.exists() {
+        std::fs::read_to_string(&hpath).map_err(|e| Error::Format { path: hpath.clone(), message: e.to_string() })?
+    } else {
+        hierarchy_text_from_hdf5(&h5path)?
+    };
     let herr = |g: &str, m: String| Error::Grid { path: hpath.clone(), grid: g.to_string(), message: m };
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut egrids: Vec<EnzoGrid> = Vec::new();
@@ -198,4 +205,35 @@ pub fn open(path: &Path) -> Result<Dataset> {
         bytes: ByteCounter::default(),
     };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
+}
+
+/// The grids of `DDNNNN.hierarchy.hdf5` (`/Level<L>/Grid<N>` groups with
+/// `GridLeftEdge`, `GridRightEdge`, `GridStartIndex`, `GridEndIndex`
+/// datasets and a `BaryonFileName` attribute) as text-hierarchy blocks.
+fn hierarchy_text_from_hdf5(path: &Path) -> Result<String> {
+    let f = h5util::open(path)?;
+    let ferr = |m: String| Error::Format { path: path.to_path_buf(), message: m };
+    let mut out = String::new();
+    let mut levels: Vec<String> = f.member_names().map_err(|e| ferr(e.to_string()))?.into_iter().filter(|n| n.starts_with("Level")).collect();
+    levels.sort_by_key(|l| l[5..].parse::<u32>().unwrap_or(u32::MAX));
+    for l in levels {
+        let Ok(lg) = f.group(&l) else { continue };
+        for g in lg.member_names().unwrap_or_default() {
+            let Some(id) = g.strip_prefix("Grid").and_then(|n| n.parse::<u64>().ok()) else { continue };
+            let Ok(gg) = lg.group(&g) else { continue };
+            let v = |k: &str| -> Result<String> {
+                let d: Vec<f64> = gg.dataset(k).and_then(|d| d.read_raw::<f64>()).map_err(|e| ferr(format!("{l}/{g}/{k}: {e}")))?;
+                Ok(d.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(" "))
+            };
+            let bf = h5util::string_attr(&gg, "BaryonFileName").ok_or_else(|| ferr(format!("{l}/{g}: BaryonFileName missing")))?;
+            out.push_str(&format!(
+                "Grid = {id}\nGridStartIndex = {}\nGridEndIndex = {}\nGridLeftEdge = {}\nGridRightEdge = {}\nNumberOfBaryonFields = 1\nBaryonFileName = {bf}\n\n",
+                v("GridStartIndex")?,
+                v("GridEndIndex")?,
+                v("GridLeftEdge")?,
+                v("GridRightEdge")?
+            ));
+        }
+    }
+    Ok(out)
 }

@@ -357,3 +357,17 @@ fn bad_simulation_inputs_fail_clearly() {
     }
     assert!(!out.exists());
 }
+
+#[test]
+fn enzo_hierarchy_hdf5_alone_gives_the_same_data() {
+    let Some(p) = shared_path("data/enzo_tiny_cosmology_DD0018/DD0018/DD0018") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("DD0018");
+    copy_dir(p.parent().unwrap(), &d);
+    std::fs::remove_file(d.join("DD0018.hierarchy")).unwrap();
+    let a = brickcast::data::open(p.to_str().unwrap()).unwrap();
+    let b = brickcast::data::open(d.join("DD0018").to_str().unwrap()).unwrap();
+    assert_eq!(a.hierarchy.grids_per_level(), b.hierarchy.grids_per_level());
+    let (pa, pb) = (projection(&a, "Density"), projection(&b, "Density"));
+    assert!(pa.iter().zip(&pb).all(|(x, y)| x[0] == y[0]), "text and HDF5 hierarchies differ");
+}
