@@ -171,12 +171,18 @@ impl<'a> CellCache<'a> {
     }
 
     /// The value of cell `idx` of `level` as the finest data sees it: the
-    /// stored value if no finer grid covers it, else the mean of its children.
-    /// `None` if no grid of that level holds the cell.
+    /// stored value if no finer grid covers it, else the mean of its children
+    /// (whether or not a grid of this level stores the cell). `None` if there
+    /// is no data at this level or finer.
     pub fn composite(&self, level: u32, idx: [i64; 3]) -> Result<Option<f64>> {
         let h = self.h();
-        let Some(g) = h.grid_at(level, idx) else { return Ok(None) };
+        let g = h.grid_at(level, idx);
+        if g.is_none() && !self.covered(level, idx) {
+            return Ok(None);
+        }
         if self.covered(level, idx) {
+            // The mean of the children (leaf-only codes such as Athena++
+            // store no coarse cell there at all).
             let r = h.ratio(level);
             let mut sum = 0.0;
             let mut n = 0.0;
@@ -184,18 +190,19 @@ impl<'a> CellCache<'a> {
                 for j in 0..r {
                     for i in 0..r {
                         let c = [idx[0] * r + i, idx[1] * r + j, idx[2] * r + k];
-                        let v = match self.composite(level + 1, c)? {
-                            Some(v) => v,
-                            None => self.stored(g, idx)?,
+                        let v = match (self.composite(level + 1, c)?, g) {
+                            (Some(v), _) => v,
+                            (None, Some(g)) => self.stored(g, idx)?,
+                            (None, None) => continue,
                         };
                         sum += v;
                         n += 1.0;
                     }
                 }
             }
-            return Ok(Some(sum / n));
+            return Ok(if n > 0.0 { Some(sum / n) } else { None });
         }
-        Ok(Some(self.stored(g, idx)?))
+        Ok(Some(self.stored(g.unwrap(), idx)?))
     }
 
     /// The finest level `<= level` with a grid holding the point of cell
@@ -205,7 +212,9 @@ impl<'a> CellCache<'a> {
         let mut l = level as i64;
         let mut c = idx;
         while l >= 0 {
-            if h.grid_at(l as u32, c).is_some() {
+            // Data at this level: a grid holds the cell, or (for the asked
+            // level) finer grids cover it and restrict to it.
+            if h.grid_at(l as u32, c).is_some() || (l == level as i64 && self.covered(level, c)) {
                 return Some(l as u32);
             }
             if l == 0 {

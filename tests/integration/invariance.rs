@@ -144,3 +144,28 @@ fn simd_and_portable_kernels_agree() {
         }
     }
 }
+
+#[test]
+fn leaf_only_hierarchy_has_no_seam_either() {
+    // Athena++-style: no coarse cells under the fine ones. x < 0.5 is level
+    // 0 (1/32), x > 0.5 only level 1 (1/64).
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("leaf.h5");
+    let wave = |x: f64, y: f64, z: f64| {
+        let tau = std::f64::consts::TAU;
+        0.6 + 0.4 * (tau * x / 0.18 + 0.3).sin() * (tau * y / 0.25).cos() + 0.1 * z
+    };
+    let g0 = (0i64, [0.0, 0.0, 0.0], [0.5, 1.0, 1.0], [16usize, 32, 32], sample_grid([0.0; 3], [0.5, 1.0, 1.0], [16, 32, 32], &wave));
+    let g1 = (1i64, [0.5, 0.0, 0.0], [1.0, 1.0, 1.0], [32usize, 64, 64], sample_grid([0.5, 0.0, 0.0], [1.0; 3], [32, 64, 64], &wave));
+    write_grid_file(&p, [32, 32, 32], &[g0, g1]);
+    let res = 2880;
+    let v = slice(p.to_str().unwrap(), true, res);
+    let c = ((0.95 - 0.5) * res as f64 / 0.9 - 0.5).floor() as usize;
+    let step = |k: usize| (v[k + 1] - v[k]).abs();
+    let near = step(c - 1).max(step(c + 1));
+    eprintln!("leaf-only face x = 0.5: step {:.3e}, neighbours {near:.3e}", step(c));
+    assert!(step(c) <= 1.5 * near + 1e-9, "seam at a leaf-only level face: {:.3e} vs {near:.3e}", step(c));
+    let vn = slice(p.to_str().unwrap(), false, res);
+    let stepn = |k: usize| (vn[k + 1] - vn[k]).abs();
+    assert!(stepn(c) > 3.0 * stepn(c - 1).max(stepn(c + 1)), "no-ghost should show the face");
+}
