@@ -13,7 +13,7 @@
 
 use crate::error::{Error, Result};
 use glam::DVec3;
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Integer box `[lo, hi)` on some lattice, (x, y, z) order.
@@ -114,6 +114,7 @@ struct LevelIndex {
     bin: i64,
     bins: HashMap<[i64; 3], Vec<usize>>,
 }
+
 
 impl Hierarchy {
     /// Build a hierarchy from grids given by float edges; each grid's cell box
@@ -235,7 +236,7 @@ impl Hierarchy {
                 gs.iter().map(|g| (g.num_cells() as f64).cbrt()).sum::<f64>() / gs.len() as f64
             };
             let bin = (mean.ceil() as i64).max(4);
-            let mut bins: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+            let mut bins: HashMap<[i64; 3], Vec<usize>> = HashMap::default();
             for g in gs {
                 let b = g.cells.coarsened(bin);
                 for k in b.lo[2]..b.hi[2] {

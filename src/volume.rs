@@ -24,7 +24,8 @@ use crate::amr::{Dataset, Hierarchy, IBox};
 use crate::error::{Error, Result};
 use crate::kdtree::{BrickInfo, KdTree};
 use rayon::prelude::*;
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
+use std::cell::RefCell;
 use std::sync::{Arc, Mutex, OnceLock};
 
 /// How field values are mapped before interpolation and transfer functions.
@@ -94,11 +95,21 @@ pub struct CellCache<'a> {
     ds: &'a Dataset,
     field: String,
     chunks: Mutex<HashMap<ChunkKey, Chunk>>,
+    /// Distinguishes caches in the per-thread last-chunk memo.
+    id: u64,
+}
+
+static NEXT_CACHE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+thread_local! {
+    /// The chunk this thread read last: (cache id, key, data, box). Lookups
+    /// are local, so most skip the shared map and its lock.
+    static LAST_CHUNK: RefCell<Option<(u64, ChunkKey, Arc<Vec<f64>>, IBox)>> = const { RefCell::new(None) };
 }
 
 impl<'a> CellCache<'a> {
     pub fn new(ds: &'a Dataset, field: &str) -> Self {
-        CellCache { ds, field: field.to_string(), chunks: Mutex::new(HashMap::new()) }
+        CellCache { ds, field: field.to_string(), chunks: Mutex::new(HashMap::default()), id: NEXT_CACHE.fetch_add(1, std::sync::atomic::Ordering::Relaxed) }
     }
 
     fn h(&self) -> &Hierarchy {
@@ -128,7 +139,17 @@ impl<'a> CellCache<'a> {
     pub fn stored(&self, g: usize, idx: [i64; 3]) -> Result<f64> {
         let gm = &self.h().grids[g];
         let key = [0, 1, 2].map(|a| (idx[a] - gm.cells.lo[a]).div_euclid(CHUNK));
-        let (v, bx) = self.chunk(g, key)?;
+        let hit = LAST_CHUNK.with(|l| {
+            l.borrow().as_ref().and_then(|(id, k, v, b)| if *id == self.id && *k == (g, key) { Some((v.clone(), *b)) } else { None })
+        });
+        let (v, bx) = match hit {
+            Some(x) => x,
+            None => {
+                let (v, b) = self.chunk(g, key)?;
+                LAST_CHUNK.with(|l| *l.borrow_mut() = Some((self.id, (g, key), v.clone(), b)));
+                (v, b)
+            }
+        };
         let nx = bx.extent(0);
         let ny = bx.extent(1);
         let (i, j, k) = (idx[0] - bx.lo[0], idx[1] - bx.lo[1], idx[2] - bx.lo[2]);
@@ -177,10 +198,11 @@ impl<'a> CellCache<'a> {
     pub fn composite(&self, level: u32, idx: [i64; 3]) -> Result<Option<f64>> {
         let h = self.h();
         let g = h.grid_at(level, idx);
-        if g.is_none() && !self.covered(level, idx) {
+        let covered = self.covered(level, idx);
+        if g.is_none() && !covered {
             return Ok(None);
         }
-        if self.covered(level, idx) {
+        if covered {
             // The mean of the children (leaf-only codes such as Athena++
             // store no coarse cell there at all).
             let r = h.ratio(level);
@@ -404,59 +426,63 @@ fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<B
         }
         return Ok(out);
     }
-    // Ghost zones: the fast path takes vertices whose 8 cells are all inside
-    // this grid and uncovered; the rest go through the position-only rule.
+    // Ghost zones: the level-L value of every cell of the brick and its
+    // one-cell shell (own grid's stored value, or another grid's, or the
+    // mean of finer children), computed once; a vertex whose 8 cells all
+    // have level-L data is their mean, any other is a hanging vertex.
     let level = b.level;
-    let mut memo = HashMap::new();
-    // Coverage of the shell cells (only cells of this grid can be read fast).
-    let covered: Vec<bool> = {
-        let mut v = Vec::with_capacity(shell.volume() as usize);
-        for k in shell.lo[2]..shell.hi[2] {
-            for j in shell.lo[1]..shell.hi[1] {
-                for i in shell.lo[0]..shell.hi[0] {
-                    v.push(cache.covered(level, [i, j, k]));
-                }
+    let dom = h.domain_cells(level);
+    let ext = IBox {
+        lo: [0, 1, 2].map(|a| (b.cells.lo[a] - 1).max(dom.lo[a])),
+        hi: [0, 1, 2].map(|a| (b.cells.hi[a] + 1).min(dom.hi[a])),
+    };
+    let finer_near = level < h.max_level() && !h.grids_in(level + 1, &ext.scaled(h.ratio(level))).is_empty();
+    let (ex, ey) = (ext.extent(0), ext.extent(1));
+    let mut local: Vec<Option<f64>> = Vec::with_capacity(ext.volume() as usize);
+    for k in ext.lo[2]..ext.hi[2] {
+        for j in ext.lo[1]..ext.hi[1] {
+            for i in ext.lo[0]..ext.hi[0] {
+                let c = [i, j, k];
+                let v = if g.cells.contains(c) && !(finer_near && cache.covered(level, c)) {
+                    Some(at(c))
+                } else {
+                    cache.composite(level, c)?
+                };
+                local.push(v);
             }
         }
-        v
+    }
+    let cell = |c: [i64; 3]| -> Option<Option<f64>> {
+        if !dom.contains(c) {
+            return None; // outside the domain: not part of the mean
+        }
+        Some(local[((c[0] - ext.lo[0]) + ex * ((c[1] - ext.lo[1]) + ey * (c[2] - ext.lo[2]))) as usize])
     };
-    let cov = |idx: [i64; 3]| -> bool {
-        covered[((idx[0] - shell.lo[0]) + sx * ((idx[1] - shell.lo[1]) + sy * (idx[2] - shell.lo[2]))) as usize]
-    };
+    let mut memo = HashMap::default();
     for vz in b.cells.lo[2]..=b.cells.hi[2] {
         for vy in b.cells.lo[1]..=b.cells.hi[1] {
             for vx in b.cells.lo[0]..=b.cells.hi[0] {
-                let inside = vx > g.cells.lo[0]
-                    && vx < g.cells.hi[0]
-                    && vy > g.cells.lo[1]
-                    && vy < g.cells.hi[1]
-                    && vz > g.cells.lo[2]
-                    && vz < g.cells.hi[2];
-                let mut fast = inside;
-                if fast {
-                    'c: for dz in 0..2 {
-                        for dy in 0..2 {
-                            for dx in 0..2 {
-                                if cov([vx - 1 + dx, vy - 1 + dy, vz - 1 + dz]) {
-                                    fast = false;
-                                    break 'c;
+                let mut s = 0.0;
+                let mut n = 0u32;
+                let mut hanging = false;
+                for dz in 0..2 {
+                    for dy in 0..2 {
+                        for dx in 0..2 {
+                            match cell([vx - 1 + dx, vy - 1 + dy, vz - 1 + dz]) {
+                                None => {}
+                                Some(Some(v)) => {
+                                    s += v;
+                                    n += 1;
                                 }
+                                Some(None) => hanging = true,
                             }
                         }
                     }
                 }
-                let v = if fast {
-                    let mut s = 0.0;
-                    for dz in 0..2 {
-                        for dy in 0..2 {
-                            for dx in 0..2 {
-                                s += at([vx - 1 + dx, vy - 1 + dy, vz - 1 + dz]);
-                            }
-                        }
-                    }
-                    opt.scaling.apply(s / 8.0)
-                } else {
+                let v = if hanging || n == 0 {
                     cache.vertex(level, [vx, vy, vz], opt.scaling, &mut memo)?
+                } else {
+                    opt.scaling.apply(s / n as f64)
                 };
                 out.verts.push(v as f32);
             }
