@@ -13,4 +13,4 @@ CORES=$(nproc)
 THREADS=$(( CORES / RANKS )); [ "$THREADS" -ge 1 ] || THREADS=1
 echo "git $(git rev-parse --short HEAD 2>/dev/null || echo unknown), $RANKS ranks x $THREADS threads" >&2
 mpirun -np "$RANKS" target/release/brickcast render demo --threads "$THREADS" \
-  --width 0.75 --resolution 1024 -o demo.png --raw demo.npy "$@"
+  --resolution 1024 -o demo.png --raw demo.npy "$@"

@@ -105,6 +105,10 @@ pub struct Hierarchy {
     pub fields: Vec<String>,
     /// Notes the frontend wants `info` to show (units, code version...).
     pub notes: Vec<(String, String)>,
+    /// A region the dataset suggests viewing by default (centre, width),
+    /// e.g. the demo's galaxy; otherwise the default view takes in the
+    /// whole domain.
+    pub focus: Option<(DVec3, f64)>,
     index: Vec<LevelIndex>,
 }
 
@@ -153,6 +157,7 @@ impl Hierarchy {
             grids: Vec::with_capacity(grids.len()),
             fields,
             notes: Vec::new(),
+            focus: None,
             index: Vec::new(),
         };
         for (id, (gname, level, le, re, dims)) in grids.into_iter().enumerate() {

@@ -46,14 +46,26 @@ impl Default for CameraSettings {
 }
 
 impl CameraSettings {
-    /// Defaults: centre of the domain, width = the domain's largest extent,
-    /// depth = the horizontal width.
+    /// Defaults: the centre of the domain, and a width, height and depth that
+    /// take in the whole domain from this direction (its projection onto the
+    /// image plane, widened to square pixels; its extent along the normal).
     pub fn resolve(&self, h: &Hierarchy) -> Result<PlaneParallel> {
+        let (nx, ny) = self.resolution;
+        if let (Some((fc, fw)), None, None) = (h.focus, self.center, self.width) {
+            let aspect = nx.max(1) as f64 / ny.max(1) as f64;
+            return PlaneParallel::new(fc, self.normal, self.north, (fw, fw / aspect), self.depth.unwrap_or(fw), nx, ny);
+        }
         let center = self.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
-        let ext = h.domain_right - h.domain_left;
-        let width = self.width.unwrap_or((ext.max_element(), ext.max_element()));
-        let depth = self.depth.unwrap_or(width.0);
-        PlaneParallel::new(center, self.normal, self.north, width, depth, self.resolution.0, self.resolution.1)
+        // The basis of this view (also validates normal and north).
+        let probe = PlaneParallel::new(center, self.normal, self.north, (1.0, 1.0), 1.0, nx.max(1), ny.max(1))?;
+        let half = 0.5 * (h.domain_right - h.domain_left);
+        let reach = |v: DVec3| half.x * v.x.abs() + half.y * v.y.abs() + half.z * v.z.abs();
+        let (wh, wv) = (2.0 * reach(probe.right), 2.0 * reach(probe.up));
+        let aspect = nx.max(1) as f64 / ny.max(1) as f64;
+        let w = wh.max(wv * aspect);
+        let width = self.width.unwrap_or((w, w / aspect));
+        let depth = self.depth.unwrap_or(if self.width.is_some() { width.0 } else { 2.0 * reach(probe.normal) });
+        PlaneParallel::new(center, self.normal, self.north, width, depth, nx, ny)
     }
 }
 

@@ -198,6 +198,8 @@ pub fn open() -> Result<Dataset> {
         vec!["density".into(), "temperature".into()],
     )?;
     h.notes.push(("format".into(), "embedded synthetic disk galaxy (no file)".into()));
+    // The galaxy (disk radius ~0.3) rather than the whole box.
+    h.focus = Some((DVec3::splat(0.5), 0.75));
     h.notes.push(("units".into(), "code units (density ~1e-4..1e2, length: domain = unit cube)".into()));
     let source = DemoSource { galaxy, hierarchy: h.clone(), bytes: ByteCounter::default() };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
