@@ -62,7 +62,8 @@ impl CameraSettings {
         let reach = |v: DVec3| half.x * v.x.abs() + half.y * v.y.abs() + half.z * v.z.abs();
         let (wh, wv) = (2.0 * reach(probe.right), 2.0 * reach(probe.up));
         let aspect = nx.max(1) as f64 / ny.max(1) as f64;
-        let w = wh.max(wv * aspect);
+        // A small margin so the silhouette does not touch the frame.
+        let w = 1.04 * wh.max(wv * aspect);
         let width = self.width.unwrap_or((w, w / aspect));
         let depth = self.depth.unwrap_or(if self.width.is_some() { width.0 } else { 2.0 * reach(probe.normal) });
         PlaneParallel::new(center, self.normal, self.north, width, depth, nx, ny)

@@ -126,3 +126,23 @@ fn projection_of_constant_is_value_times_chord() {
         assert!((v - 2.5).abs() < 1e-12, "weighted projection {v}");
     }
 }
+
+#[test]
+fn default_view_takes_in_the_whole_domain() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("c.h5");
+    uniform_file(&p, 8, &|_, _, _| 2.5);
+    let mut cam = camera(DVec3::ONE, DVec3::Z, (1.0, 1.0), 1.0, 101, 101);
+    (cam.center, cam.width, cam.depth) = (None, None, None);
+    let s = ProjectSettings { data: data_settings(p.to_str().unwrap()), camera: cam, weight: None, output: None, raw: None, cmap: "viridis".into() };
+    let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
+    // The centre ray runs along the body diagonal, end to end.
+    let centre = img.data[50 * 101 + 50];
+    assert!((centre - 2.5 * 3f64.sqrt()).abs() < 1e-9, "centre pixel {centre}");
+    // The cube's silhouette fits inside the frame: the border is empty.
+    for k in 0..101 {
+        for v in [img.data[k], img.data[100 * 101 + k], img.data[k * 101], img.data[k * 101 + 100]] {
+            assert_eq!(v, 0.0, "the border of the default view must be empty");
+        }
+    }
+}
