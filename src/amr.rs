@@ -57,6 +57,11 @@ impl IBox {
     pub fn contains(&self, p: [i64; 3]) -> bool {
         (0..3).all(|a| self.lo[a] <= p[a] && p[a] < self.hi[a])
     }
+    /// This box in coordinates relative to `origin.lo` (e.g. grid-local cells).
+    pub fn local_to(&self, origin: &IBox) -> IBox {
+        IBox { lo: [0, 1, 2].map(|a| self.lo[a] - origin.lo[a]), hi: [0, 1, 2].map(|a| self.hi[a] - origin.lo[a]) }
+    }
+
     /// Scale every coordinate by `f` (to a finer lattice).
     pub fn scaled(&self, f: i64) -> IBox {
         IBox { lo: self.lo.map(|v| v * f), hi: self.hi.map(|v| v * f) }
@@ -367,6 +372,11 @@ pub struct ByteCounter(AtomicU64);
 impl ByteCounter {
     pub fn add(&self, n: u64) {
         self.0.fetch_add(n, Ordering::Relaxed);
+    }
+    /// Count `values` elements of `element_size` bytes and pass them on.
+    pub fn counted(&self, values: Vec<f64>, element_size: usize) -> Vec<f64> {
+        self.add((values.len() * element_size) as u64);
+        values
     }
     pub fn get(&self) -> u64 {
         self.0.load(Ordering::Relaxed)

@@ -44,18 +44,14 @@ impl FieldSource for AthenaSource {
         let (_, dname, vi) = self.vars.iter().find(|v| v.0 == field).ok_or_else(|| err("no such variable".into()))?;
         let f = self.file.lock().unwrap();
         let ds = f.dataset(dname).map_err(|e| err(format!("no dataset {dname}: {e}")))?;
-        let local = IBox {
-            lo: [0, 1, 2].map(|a| cells.lo[a] - grid.cells.lo[a]),
-            hi: [0, 1, 2].map(|a| cells.hi[a] - grid.cells.lo[a]),
-        };
+        let local = cells.local_to(&grid.cells);
         let shape = ds.shape();
         let d = grid.dims();
         if shape.len() != 5 || shape[2] != d[2] || shape[3] != d[1] || shape[4] != d[0] || self.blocks[grid.id] >= shape[1] || *vi >= shape[0] {
             return Err(err(format!("dataset {dname} has shape {shape:?}, expected [vars, blocks, {}, {}, {}]", d[2], d[1], d[0])));
         }
         let v = h5util::read_box_lead_zyx(&ds, &[*vi, self.blocks[grid.id]], &local).map_err(|e| err(format!("read failed: {e}")))?;
-        self.bytes.add((v.len() * ds.dtype().map(|t| t.size()).unwrap_or(4)) as u64);
-        Ok(v)
+        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

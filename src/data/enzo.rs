@@ -78,13 +78,9 @@ impl FieldSource for EnzoSource {
         if shape != [d[2], d[1], d[0]] {
             return Err(err(format!("dataset {dpath} has shape {shape:?}, the hierarchy says ({}, {}, {})", d[2], d[1], d[0])));
         }
-        let local = IBox {
-            lo: [0, 1, 2].map(|a| cells.lo[a] - grid.cells.lo[a]),
-            hi: [0, 1, 2].map(|a| cells.hi[a] - grid.cells.lo[a]),
-        };
+        let local = cells.local_to(&grid.cells);
         let v = h5util::read_box_zyx(&ds, &local).map_err(|e| err(format!("read failed: {e}")))?;
-        self.bytes.add((v.len() * ds.dtype().map(|t| t.size()).unwrap_or(4)) as u64);
-        Ok(v)
+        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

@@ -28,18 +28,14 @@ impl FieldSource for FlashSource {
         let err = |m: String| Error::Read { path: self.path.clone(), grid: grid.name.clone(), field: field.to_string(), message: m };
         let f = self.file.lock().unwrap();
         let ds = f.dataset(field).map_err(|_| err(format!("no dataset '{field}'")))?;
-        let local = IBox {
-            lo: [0, 1, 2].map(|a| cells.lo[a] - grid.cells.lo[a]),
-            hi: [0, 1, 2].map(|a| cells.hi[a] - grid.cells.lo[a]),
-        };
+        let local = cells.local_to(&grid.cells);
         let d = grid.dims();
         let shape = ds.shape();
         if shape.len() != 4 || shape[1] != d[2] || shape[2] != d[1] || shape[3] != d[0] {
             return Err(err(format!("dataset '{field}' has shape {shape:?}, expected [blocks, {}, {}, {}]", d[2], d[1], d[0])));
         }
         let v = h5util::read_box_lead_zyx(&ds, &[grid.id], &local).map_err(|e| err(format!("read failed: {e}")))?;
-        self.bytes.add((v.len() * ds.dtype().map(|t| t.size()).unwrap_or(4)) as u64);
-        Ok(v)
+        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

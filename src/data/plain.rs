@@ -23,10 +23,7 @@ struct H5Source {
 
 impl FieldSource for H5Source {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
-        let local = IBox {
-            lo: [0, 1, 2].map(|a| cells.lo[a] - grid.cells.lo[a]),
-            hi: [0, 1, 2].map(|a| cells.hi[a] - grid.cells.lo[a]),
-        };
+        let local = cells.local_to(&grid.cells);
         let dpath = (self.dataset_of)(grid.id, field);
         let err = |m: String| Error::Read {
             path: self.path.clone(),
@@ -45,8 +42,7 @@ impl FieldSource for H5Source {
             )));
         }
         let v = h5util::read_box_zyx(&ds, &local).map_err(|e| err(format!("read of {dpath} failed: {e}")))?;
-        self.bytes.add((v.len() * ds.dtype().map(|t| t.size()).unwrap_or(8)) as u64);
-        Ok(v)
+        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(8)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

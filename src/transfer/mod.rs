@@ -228,12 +228,14 @@ pub struct TfLookup {
 
 impl TfLookup {
     /// Emission (R, G, B) and absorption as four lanes, zero outside the
-    /// table; the same arithmetic as [`Self::eval`].
+    /// table (such a sample leaves a ray exactly unchanged); the same
+    /// arithmetic as [`Self::eval`].
     #[inline(always)]
     pub fn eval4(&self, x: f64) -> [f64; 4] {
         let inside = self.x0 < x && x < self.x1 && x.abs() >= f64::MIN_POSITIVE;
         let xi = if inside { x } else { self.x0 };
-        // SAFETY: xi is finite and x0 <= xi < x1 (see eval_or_zero).
+        // SAFETY: xi is finite and x0 <= xi < x1, so the product lies in
+        // [0, nbins - 1]: representable as usize.
         let b: usize = unsafe { ((xi - self.x0) * self.idbin).to_int_unchecked() };
         let b = if b > self.nbins - 2 { self.nbins - 2 } else { b };
         let e = &self.bins[b];
@@ -244,24 +246,6 @@ impl TfLookup {
         }
         let a = if inside { f[3] } else { 0.0 };
         [f[0] * a, f[1] * a, f[2] * a, a]
-    }
-
-    /// [`Self::eval`] with zero emission and absorption outside the table
-    /// (such a sample leaves a ray exactly unchanged); branch-light for the
-    /// inner loop.
-    #[inline(always)]
-    pub fn eval_or_zero(&self, x: f64) -> Sample {
-        let inside = self.x0 < x && x < self.x1 && x.abs() >= f64::MIN_POSITIVE;
-        let xi = if inside { x } else { self.x0 };
-        // SAFETY: xi is finite and x0 <= xi < x1, so the product lies in
-        // [0, nbins - 1]: representable as usize.
-        let b: usize = unsafe { ((xi - self.x0) * self.idbin).to_int_unchecked() };
-        let b = if b > self.nbins - 2 { self.nbins - 2 } else { b };
-        let e = &self.bins[b];
-        let dx = xi - e[8];
-        let f = |c: usize| e[c] + dx * e[c + 4];
-        let a = if inside { f(3) } else { 0.0 };
-        Sample { emission: [f(0) * a, f(1) * a, f(2) * a], alpha: a }
     }
 
     #[inline(always)]
