@@ -38,8 +38,14 @@ fn main() {
     let b = std::mem::size_of::<Pixel>() as f64;
     if rank == 0 {
         println!("# brickcast compositing benchmark: P = {p}, {}", comm.describe());
-        println!("# ping-pong bandwidth {:.2} GB/s; pixel = {b} bytes; every partial image covers the screen", bw[0] / 1e9);
-        println!("{:>6} {:>4} {:>12} {:>10} {:>12} {:>12} {:>8}", "N", "P", "strategy", "time_s", "MB_sent/rank", "bound_s", "t/bound");
+        println!(
+            "# ping-pong bandwidth {:.2} GB/s; pixel = {b} bytes; every partial image covers the screen",
+            bw[0] / 1e9
+        );
+        println!(
+            "{:>6} {:>4} {:>12} {:>10} {:>12} {:>12} {:>8}",
+            "N", "P", "strategy", "time_s", "MB_sent/rank", "bound_s", "t/bound"
+        );
     }
     let order: Vec<usize> = (0..p).collect();
     for n in [1024usize, 2048, 4096] {

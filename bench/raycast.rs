@@ -16,7 +16,8 @@ use glam::DVec3;
 use std::time::Instant;
 
 fn main() {
-    let shared = std::env::var("BRICKCAST_SHARED").unwrap_or_else(|_| format!("{}/../shared", env!("CARGO_MANIFEST_DIR")));
+    let shared =
+        std::env::var("BRICKCAST_SHARED").unwrap_or_else(|_| format!("{}/../shared", env!("CARGO_MANIFEST_DIR")));
     let data = format!("{shared}/reference/data/u128.h5");
     let params = format!("{shared}/reference/yt/u128_vr_rgba_params.json");
     if !std::path::Path::new(&data).exists() {
@@ -28,15 +29,27 @@ fn main() {
     let ds = brickcast::data::open(&data).unwrap();
     let n = 512;
     let w = n as f64 / (n - 1) as f64;
-    let cam = CameraSettings { center: Some(DVec3::splat(0.5)), normal: DVec3::ONE, north: DVec3::Z, width: Some((w, w)), depth: Some(1.0), resolution: (n, n) }
-        .resolve(&ds.hierarchy)
-        .unwrap();
+    let cam = CameraSettings {
+        center: Some(DVec3::splat(0.5)),
+        normal: DVec3::ONE,
+        north: DVec3::Z,
+        width: Some((w, w)),
+        depth: Some(1.0),
+        resolution: (n, n),
+    }
+    .resolve(&ds.hierarchy)
+    .unwrap();
     let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), 32);
     let t = Instant::now();
     let vol = Volume::build(
         &ds,
         tree,
-        VolumeOptions { field: "density".into(), scaling: Scaling::Log10, ghost_zones: false, contents: Contents { vertices: true, cells: false } },
+        VolumeOptions {
+            field: "density".into(),
+            scaling: Scaling::Log10,
+            ghost_zones: false,
+            contents: Contents { vertices: true, cells: false },
+        },
     )
     .unwrap();
     let build_s = t.elapsed().as_secs_f64();
@@ -47,14 +60,25 @@ fn main() {
     let samples = pool1.install(|| raycast::count_crossings(&vol, &cam, rect)) * ns as u64;
     let march_s = t.elapsed().as_secs_f64();
     let lookup = tf.lookup();
-    let opts = RenderOptions { samples_per_cell: ns, path_unit: PathUnit::Depth, portable: std::env::var("BRICKCAST_SIMD").map(|v| v == "baseline").unwrap_or(false) };
+    let opts = RenderOptions {
+        samples_per_cell: ns,
+        path_unit: PathUnit::Depth,
+        portable: std::env::var("BRICKCAST_SIMD").map(|v| v == "baseline").unwrap_or(false),
+    };
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let rev = std::process::Command::new("git").args(["rev-parse", "--short", "HEAD"]).output().ok().map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string()).unwrap_or_default();
+    let rev = std::process::Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .output()
+        .ok()
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+        .unwrap_or_default();
     println!("brickcast raycast bench: u128 512^2, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, brick build {build_s:.3} s, traversal alone (1 thread) {march_s:.3} s");
     let mut per_core = Vec::new();
     let only1 = std::env::var("BENCH_ONE").is_ok();
     for threads in [1, cores] {
-        if only1 && threads > 1 { break; }
+        if only1 && threads > 1 {
+            break;
+        }
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let mut best = f64::INFINITY;
         for _ in 0..if only1 { 1 } else { 3 } {
@@ -65,7 +89,11 @@ fn main() {
         }
         let rate = samples as f64 / best;
         per_core.push(rate / threads as f64);
-        println!("threads {threads}: {best:.3} s, {:.1} M samples/s, {:.1} M samples/s per core", rate / 1e6, rate / 1e6 / threads as f64);
+        println!(
+            "threads {threads}: {best:.3} s, {:.1} M samples/s, {:.1} M samples/s per core",
+            rate / 1e6,
+            rate / 1e6 / threads as f64
+        );
     }
     println!("yt 4.4.3 on this machine class: ~46 M samples/s per core (../shared/reference/yt-harness/TIMINGS.md); ratio (1 thread) {:.1}x", per_core[0] / 46e6);
 }

@@ -124,7 +124,6 @@ struct LevelIndex {
     bins: HashMap<[i64; 3], Vec<usize>>,
 }
 
-
 impl Hierarchy {
     /// Build a hierarchy from grids given by float edges; each grid's cell box
     /// is placed on its level's lattice and checked to lie on cell planes.
@@ -189,9 +188,7 @@ impl Hierarchy {
                     return Err(Error::Grid {
                         path: name.clone().into(),
                         grid: gname,
-                        message: format!(
-                            "dimensions {dims:?} do not match its edges {le:?}..{re:?} at level {level}"
-                        ),
+                        message: format!("dimensions {dims:?} do not match its edges {le:?}..{re:?} at level {level}"),
                     });
                 }
             }

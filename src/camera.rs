@@ -83,7 +83,15 @@ pub struct PlaneParallel {
 }
 
 impl PlaneParallel {
-    pub fn new(center: DVec3, normal: DVec3, north: DVec3, width: (f64, f64), depth: f64, nx: usize, ny: usize) -> Result<Self> {
+    pub fn new(
+        center: DVec3,
+        normal: DVec3,
+        north: DVec3,
+        width: (f64, f64),
+        depth: f64,
+        nx: usize,
+        ny: usize,
+    ) -> Result<Self> {
         if !(normal.length() > 0.0) || !normal.is_finite() {
             return Err(Error::invalid("the view normal must be a non-zero vector"));
         }
@@ -132,7 +140,8 @@ impl Lens for PlaneParallel {
     }
 
     fn footprint(&self, lo: DVec3, hi: DVec3) -> PixelRect {
-        let (mut xmin, mut xmax, mut ymin, mut ymax) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        let (mut xmin, mut xmax, mut ymin, mut ymax) =
+            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         for k in 0..8 {
             let c = DVec3::new(
                 if k & 1 == 0 { lo.x } else { hi.x },

@@ -248,7 +248,10 @@ impl CameraArgs {
         let north = parse_vec("north", &self.north)?;
         let np = north - north.dot(normal.normalize()) * normal.normalize();
         if np.length() <= 1e-9 * north.length() || north.length() == 0.0 {
-            return Err(Error::invalid(format!("--north {} is parallel to --normal {}: choose another north", self.north, self.normal)));
+            return Err(Error::invalid(format!(
+                "--north {} is parallel to --normal {}: choose another north",
+                self.north, self.normal
+            )));
         }
         Ok(CameraSettings {
             center: self.center.as_deref().map(|c| parse_vec("center", c)).transpose()?,
@@ -281,7 +284,13 @@ impl RenderArgs {
         Ok(RenderSettings {
             data: self.data.settings()?,
             camera: self.camera.settings()?,
-            scaling: if self.log { Some(Scaling::Log10) } else if self.linear { Some(Scaling::Linear) } else { None },
+            scaling: if self.log {
+                Some(Scaling::Log10)
+            } else if self.linear {
+                Some(Scaling::Linear)
+            } else {
+                None
+            },
             bounds,
             tf: self.tf.clone(),
             grey_opacity: self.grey_opacity,

@@ -148,7 +148,12 @@ impl LocalComm {
         let comms: Vec<LocalComm> = receivers
             .into_iter()
             .enumerate()
-            .map(|(rank, rx)| LocalComm { rank, size, senders: senders.clone(), inbox: Mutex::new((rx, HashMap::new())) })
+            .map(|(rank, rx)| LocalComm {
+                rank,
+                size,
+                senders: senders.clone(),
+                inbox: Mutex::new((rx, HashMap::new())),
+            })
             .collect();
         std::thread::scope(|s| {
             let handles: Vec<_> = comms.iter().map(|c| s.spawn(|| f(c))).collect();

@@ -267,7 +267,12 @@ fn offset(r: &Range<usize>, y0: usize) -> Range<usize> {
 }
 
 /// Assemble the final pieces on rank 0 (the whole image, CLEAR where no rank drew).
-pub fn gather_to_root(comm: &dyn Comm, piece: &PartialImage, full: PixelRect, stats: &mut Stats) -> Result<Option<PartialImage>> {
+pub fn gather_to_root(
+    comm: &dyn Comm,
+    piece: &PartialImage,
+    full: PixelRect,
+    stats: &mut Stats,
+) -> Result<Option<PartialImage>> {
     if comm.size() == 1 {
         return Ok(Some(piece.crop(full)));
     }

@@ -67,7 +67,11 @@ impl Decomposition {
                     .iter()
                     .map(|b| {
                         let part = b.fine.intersect(bx);
-                        if part.is_empty() { 0.0 } else { b.num_cells() as f64 * part.volume() as f64 / b.fine.volume() as f64 }
+                        if part.is_empty() {
+                            0.0
+                        } else {
+                            b.num_cells() as f64 * part.volume() as f64 / b.fine.volume() as f64
+                        }
                     })
                     .sum()
             })
@@ -100,7 +104,11 @@ impl Decomposition {
     pub fn imbalance(&self) -> f64 {
         let mean = self.costs.iter().sum::<f64>() / self.costs.len() as f64;
         let max = self.costs.iter().cloned().fold(0.0, f64::max);
-        if mean > 0.0 { max / mean } else { 1.0 }
+        if mean > 0.0 {
+            max / mean
+        } else {
+            1.0
+        }
     }
 }
 

@@ -126,7 +126,8 @@ impl<'a> Builder<'a> {
                         }
                     }
                 }
-                let (axis, pos, _) = best.expect("a grid that overlaps a leaf without covering it has a face inside it");
+                let (axis, pos, _) =
+                    best.expect("a grid that overlaps a leaf without covering it has a face inside it");
                 let owner = self.owner[node];
                 let left = self.new_leaf(owner);
                 let right = self.new_leaf(owner);
@@ -153,11 +154,7 @@ impl KdTree {
                 b.insert(root, region, g, &gb);
             }
         }
-        let lattice = Lattice {
-            domain_left: h.domain_left,
-            fine_width: h.cell_width(max_level),
-            max_level,
-        };
+        let lattice = Lattice { domain_left: h.domain_left, fine_width: h.cell_width(max_level), max_level };
         let mut tree = KdTree { nodes: b.nodes, bricks: Vec::new(), root, region, lattice, fine_per_cell };
         // Turn owned leaves into bricks, halving the large ones on their lattice.
         let owners = b.owner;
@@ -291,8 +288,16 @@ impl KdTree {
 
     /// The region of a brick in code-length coordinates.
     pub fn brick_bounds(&self, b: &BrickInfo) -> (DVec3, DVec3) {
-        let lo = DVec3::new(self.lattice.plane(0, b.fine.lo[0]), self.lattice.plane(1, b.fine.lo[1]), self.lattice.plane(2, b.fine.lo[2]));
-        let hi = DVec3::new(self.lattice.plane(0, b.fine.hi[0]), self.lattice.plane(1, b.fine.hi[1]), self.lattice.plane(2, b.fine.hi[2]));
+        let lo = DVec3::new(
+            self.lattice.plane(0, b.fine.lo[0]),
+            self.lattice.plane(1, b.fine.lo[1]),
+            self.lattice.plane(2, b.fine.lo[2]),
+        );
+        let hi = DVec3::new(
+            self.lattice.plane(0, b.fine.hi[0]),
+            self.lattice.plane(1, b.fine.hi[1]),
+            self.lattice.plane(2, b.fine.hi[2]),
+        );
         (lo, hi)
     }
 }

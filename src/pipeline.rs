@@ -8,10 +8,10 @@ use crate::amr::{Dataset, Hierarchy};
 use crate::camera::{Lens, PixelRect, PlaneParallel};
 use crate::comm::{Comm, ReduceOp};
 use crate::composite;
-use crate::error::{Error, Result};
-use crate::image::{RgbaImage, ScalarImage};
 use crate::composite::Strategy;
 use crate::decompose::Decomposition;
+use crate::error::{Error, Result};
+use crate::image::{RgbaImage, ScalarImage};
 use crate::kdtree::KdTree;
 use crate::output;
 use crate::raycast::{self, PathUnit, RenderOptions};
@@ -53,7 +53,15 @@ impl CameraSettings {
         let (nx, ny) = self.resolution;
         if let (Some((fc, fw)), None, None) = (h.focus, self.center, self.width) {
             let aspect = nx.max(1) as f64 / ny.max(1) as f64;
-            return PlaneParallel::new(fc, self.normal, self.north, (fw, fw / aspect), self.depth.unwrap_or(fw), nx, ny);
+            return PlaneParallel::new(
+                fc,
+                self.normal,
+                self.north,
+                (fw, fw / aspect),
+                self.depth.unwrap_or(fw),
+                nx,
+                ny,
+            );
         }
         let center = self.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
         // The basis of this view (also validates normal and north).
@@ -139,7 +147,14 @@ pub fn load(d: &DataSettings) -> Result<Dataset> {
     Ok(ds)
 }
 
-fn build_volume(ds: &Dataset, d: &DataSettings, field: &str, scaling: Scaling, contents: Contents, tree: KdTree) -> Result<Volume> {
+fn build_volume(
+    ds: &Dataset,
+    d: &DataSettings,
+    field: &str,
+    scaling: Scaling,
+    contents: Contents,
+    tree: KdTree,
+) -> Result<Volume> {
     let _ = d;
     Volume::build(ds, tree, VolumeOptions { field: field.to_string(), scaling, ghost_zones: d.ghost_zones, contents })
 }
@@ -184,7 +199,12 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     // bounds. Then the vertex values, from the cached cells.
     let cache = crate::volume::CellCache::new(&ds, &field);
     let probe = tel.time("read+build", || {
-        let opts = VolumeOptions { field: field.clone(), scaling: Scaling::Linear, ghost_zones: s.data.ghost_zones, contents: Contents { vertices: false, cells: false } };
+        let opts = VolumeOptions {
+            field: field.clone(),
+            scaling: Scaling::Linear,
+            ghost_zones: s.data.ghost_zones,
+            contents: Contents { vertices: false, cells: false },
+        };
         Volume::build_with_cache(&cache, tree, opts)
     })?;
     let mut ext = [probe.extrema().0, -probe.extrema().1, probe.extrema().2];
@@ -193,7 +213,12 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     // Default scaling: log10 when the field is positive and spans two decades or more.
     let scaling = s.scaling.unwrap_or(if lo > 0.0 && hi / lo >= 100.0 { Scaling::Log10 } else { Scaling::Linear });
     let vol = tel.time("read+build", || {
-        let opts = VolumeOptions { field: field.clone(), scaling, ghost_zones: s.data.ghost_zones, contents: Contents { vertices: true, cells: false } };
+        let opts = VolumeOptions {
+            field: field.clone(),
+            scaling,
+            ghost_zones: s.data.ghost_zones,
+            contents: Contents { vertices: true, cells: false },
+        };
         Volume::build_with_cache(&cache, probe.tree, opts)
     })?;
     let scaling = vol.options.scaling;
@@ -329,7 +354,17 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     tel.bytes_read = ds.source.bytes_read();
     let image = if comm.rank() == 0 {
         let data = (0..nx * ny)
-            .map(|i| if weight.is_some() { if full[2 * i + 1] > 0.0 { full[2 * i] / full[2 * i + 1] } else { 0.0 } } else { full[2 * i] })
+            .map(|i| {
+                if weight.is_some() {
+                    if full[2 * i + 1] > 0.0 {
+                        full[2 * i] / full[2 * i + 1]
+                    } else {
+                        0.0
+                    }
+                } else {
+                    full[2 * i]
+                }
+            })
             .collect();
         Some(ScalarImage { width: nx, height: ny, data })
     } else {
@@ -366,7 +401,10 @@ pub fn info(spec: &str, format: Option<crate::data::Format>, extrema: bool) -> R
     for (l, n) in per.iter().enumerate() {
         let cells: u64 = h.grids.iter().filter(|g| g.level as usize == l).map(|g| g.num_cells()).sum();
         let ratio = if l + 1 < per.len() { format!(", refine by {}", h.ratio(l as u32)) } else { String::new() };
-        s.push_str(&format!("  level {l}: {n} grids, {cells} cells, cell width {:?}{ratio}\n", h.cell_width(l as u32).to_array()));
+        s.push_str(&format!(
+            "  level {l}: {n} grids, {cells} cells, cell width {:?}{ratio}\n",
+            h.cell_width(l as u32).to_array()
+        ));
     }
     s.push_str(&format!("total cells: {}\n", h.grids.iter().map(|g| g.num_cells()).sum::<u64>()));
     s.push_str(&format!("fields: {}\n", h.fields.join(", ")));
@@ -381,4 +419,3 @@ pub fn info(spec: &str, format: Option<crate::data::Format>, extrema: bool) -> R
     }
     Ok(s)
 }
-

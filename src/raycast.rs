@@ -43,7 +43,13 @@ pub struct RenderOptions {
 }
 
 /// Render the volume's bricks into a partial image over `rect`.
-pub fn render(volume: &Volume, lens: &dyn Lens, tf: &TfLookup, opt: &RenderOptions, rect: PixelRect) -> crate::error::Result<PartialImage> {
+pub fn render(
+    volume: &Volume,
+    lens: &dyn Lens,
+    tf: &TfLookup,
+    opt: &RenderOptions,
+    rect: PixelRect,
+) -> crate::error::Result<PartialImage> {
     let mut img = PartialImage::try_clear(rect)?;
     if rect.is_empty() || volume.tree.bricks.is_empty() {
         return Ok(img);
@@ -152,7 +158,10 @@ impl Acc {
     const START: Acc = Acc { c: [0.0; 4], t: [1.0; 4] };
 
     fn pixel(&self) -> Pixel {
-        Pixel { c: [self.c[0] as f32, self.c[1] as f32, self.c[2] as f32], t: [self.t[0] as f32, self.t[1] as f32, self.t[2] as f32] }
+        Pixel {
+            c: [self.c[0] as f32, self.c[1] as f32, self.c[2] as f32],
+            t: [self.t[0] as f32, self.t[1] as f32, self.t[2] as f32],
+        }
     }
 }
 
@@ -390,7 +399,15 @@ impl BrickGeometry {
 }
 
 #[inline(always)]
-fn crossing(data: &BrickData, g: &BrickGeometry, cell: [usize; 3], t0: f64, t1: f64, inv_ns: f64, inv_unit: f64) -> Crossing {
+fn crossing(
+    data: &BrickData,
+    g: &BrickGeometry,
+    cell: [usize; 3],
+    t0: f64,
+    t1: f64,
+    inv_ns: f64,
+    inv_unit: f64,
+) -> Crossing {
     let base = cell[0] + g.sx * cell[1] + g.sy * cell[2];
     let v = &data.verts[base..base + g.sy + g.sx + 2];
     let (sx, sy) = (g.sx, g.sy);
@@ -434,7 +451,17 @@ pub fn count_crossings(volume: &Volume, lens: &dyn Lens, rect: PixelRect) -> u64
                 let ray = lens.ray(rect.y0 + r, rect.x0 + c);
                 let inv_d = DVec3::ONE / ray.dir;
                 volume.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
-                    march(&volume.tree, &volume.tree.bricks[b], &volume.data[b], ray.origin, ray.dir, inv_d, t0, t1, |_, _, _| n += 1);
+                    march(
+                        &volume.tree,
+                        &volume.tree.bricks[b],
+                        &volume.data[b],
+                        ray.origin,
+                        ray.dir,
+                        inv_d,
+                        t0,
+                        t1,
+                        |_, _, _| n += 1,
+                    );
                 });
             }
             n
@@ -445,10 +472,18 @@ pub fn count_crossings(volume: &Volume, lens: &dyn Lens, rect: PixelRect) -> u64
 /// `max(x, 0)` without NaN handling (x is never NaN here).
 #[inline(always)]
 fn pos(x: f64) -> f64 {
-    if x > 0.0 { x } else { 0.0 }
+    if x > 0.0 {
+        x
+    } else {
+        0.0
+    }
 }
 
 #[inline(always)]
 fn fmin(a: f64, b: f64) -> f64 {
-    if a < b { a } else { b }
+    if a < b {
+        a
+    } else {
+        b
+    }
 }

@@ -39,17 +39,35 @@ impl Telemetry {
     /// Flatten to numbers for a gather: the phases in [`Self::PHASES`] order, then counters.
     pub fn to_vec(&self) -> Vec<f64> {
         let mut v: Vec<f64> = Self::PHASES.iter().map(|p| self.get(p)).collect();
-        v.extend([self.bytes_read as f64, self.bricks as f64, self.cells as f64, self.bytes_sent as f64, self.peak_image_bytes as f64]);
+        v.extend([
+            self.bytes_read as f64,
+            self.bricks as f64,
+            self.cells as f64,
+            self.bytes_sent as f64,
+            self.peak_image_bytes as f64,
+        ]);
         v
     }
 
     /// A table of all ranks' numbers (rows from [`Self::to_vec`]).
     pub fn table(rows: &[Vec<f64>]) -> String {
-        let mut s = String::from("rank  load_s  build_s  render_s  comp_s  write_s  total_s   MB_read  bricks     cells  MB_sent  img_MB\n");
+        let mut s = String::from(
+            "rank  load_s  build_s  render_s  comp_s  write_s  total_s   MB_read  bricks     cells  MB_sent  img_MB\n",
+        );
         for (r, v) in rows.iter().enumerate() {
             s.push_str(&format!(
                 "{r:>4} {:>7.3} {:>8.3} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>9.2} {:>7} {:>9} {:>8.2} {:>7.2}\n",
-                v[0], v[1], v[2], v[3], v[4], v[5], v[6] / 1e6, v[7] as u64, v[8] as u64, v[9] / 1e6, v[10] / 1e6
+                v[0],
+                v[1],
+                v[2],
+                v[3],
+                v[4],
+                v[5],
+                v[6] / 1e6,
+                v[7] as u64,
+                v[8] as u64,
+                v[9] / 1e6,
+                v[10] / 1e6
             ));
         }
         s

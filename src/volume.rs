@@ -109,7 +109,12 @@ thread_local! {
 
 impl<'a> CellCache<'a> {
     pub fn new(ds: &'a Dataset, field: &str) -> Self {
-        CellCache { ds, field: field.to_string(), chunks: Mutex::new(HashMap::default()), id: NEXT_CACHE.fetch_add(1, std::sync::atomic::Ordering::Relaxed) }
+        CellCache {
+            ds,
+            field: field.to_string(),
+            chunks: Mutex::new(HashMap::default()),
+            id: NEXT_CACHE.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
+        }
     }
 
     fn h(&self) -> &Hierarchy {
@@ -126,9 +131,8 @@ impl<'a> CellCache<'a> {
             let mut m = self.chunks.lock().unwrap();
             m.entry((g, key)).or_default().clone()
         };
-        let r = cell.get_or_init(|| {
-            self.ds.source.read_box(gm, &self.field, &bx).map(Arc::new).map_err(|e| e.to_string())
-        });
+        let r =
+            cell.get_or_init(|| self.ds.source.read_box(gm, &self.field, &bx).map(Arc::new).map_err(|e| e.to_string()));
         match r {
             Ok(v) => Ok((v.clone(), bx)),
             Err(e) => Err(Error::Message(e.clone())),
@@ -140,7 +144,9 @@ impl<'a> CellCache<'a> {
         let gm = &self.h().grids[g];
         let key = [0, 1, 2].map(|a| (idx[a] - gm.cells.lo[a]).div_euclid(CHUNK));
         let hit = LAST_CHUNK.with(|l| {
-            l.borrow().as_ref().and_then(|(id, k, v, b)| if *id == self.id && *k == (g, key) { Some((v.clone(), *b)) } else { None })
+            l.borrow()
+                .as_ref()
+                .and_then(|(id, k, v, b)| if *id == self.id && *k == (g, key) { Some((v.clone(), *b)) } else { None })
         });
         let (v, bx) = match hit {
             Some(x) => x,
@@ -173,7 +179,8 @@ impl<'a> CellCache<'a> {
                     let (cnx, cny) = (cb.extent(0), cb.extent(1));
                     for k in part.lo[2]..part.hi[2] {
                         for j in part.lo[1]..part.hi[1] {
-                            let src = ((part.lo[0] - cb.lo[0]) + cnx * ((j - cb.lo[1]) + cny * (k - cb.lo[2]))) as usize;
+                            let src =
+                                ((part.lo[0] - cb.lo[0]) + cnx * ((j - cb.lo[1]) + cny * (k - cb.lo[2]))) as usize;
                             let dst = ((part.lo[0] - bx.lo[0]) + nx * ((j - bx.lo[1]) + ny * (k - bx.lo[2]))) as usize;
                             let n = part.extent(0) as usize;
                             out[dst..dst + n].copy_from_slice(&v[src..src + n]);
@@ -250,7 +257,13 @@ impl<'a> CellCache<'a> {
     }
 
     /// Ghost-zone vertex value (scaled) at vertex `v` of `level` (see the module doc).
-    pub fn vertex(&self, level: u32, v: [i64; 3], scaling: Scaling, memo: &mut HashMap<(u32, [i64; 3]), f64>) -> Result<f64> {
+    pub fn vertex(
+        &self,
+        level: u32,
+        v: [i64; 3],
+        scaling: Scaling,
+        memo: &mut HashMap<(u32, [i64; 3]), f64>,
+    ) -> Result<f64> {
         if let Some(&x) = memo.get(&(level, v)) {
             return Ok(x);
         }

@@ -40,17 +40,32 @@ struct AthenaSource {
 
 impl FieldSource for AthenaSource {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
-        let err = |m: String| Error::Read { path: self.path.clone(), grid: grid.name.clone(), field: field.to_string(), message: m };
+        let err = |m: String| Error::Read {
+            path: self.path.clone(),
+            grid: grid.name.clone(),
+            field: field.to_string(),
+            message: m,
+        };
         let (_, dname, vi) = self.vars.iter().find(|v| v.0 == field).ok_or_else(|| err("no such variable".into()))?;
         let f = self.file.lock().unwrap();
         let ds = f.dataset(dname).map_err(|e| err(format!("no dataset {dname}: {e}")))?;
         let local = cells.local_to(&grid.cells);
         let shape = ds.shape();
         let d = grid.dims();
-        if shape.len() != 5 || shape[2] != d[2] || shape[3] != d[1] || shape[4] != d[0] || self.blocks[grid.id] >= shape[1] || *vi >= shape[0] {
-            return Err(err(format!("dataset {dname} has shape {shape:?}, expected [vars, blocks, {}, {}, {}]", d[2], d[1], d[0])));
+        if shape.len() != 5
+            || shape[2] != d[2]
+            || shape[3] != d[1]
+            || shape[4] != d[0]
+            || self.blocks[grid.id] >= shape[1]
+            || *vi >= shape[0]
+        {
+            return Err(err(format!(
+                "dataset {dname} has shape {shape:?}, expected [vars, blocks, {}, {}, {}]",
+                d[2], d[1], d[0]
+            )));
         }
-        let v = h5util::read_box_lead_zyx(&ds, &[*vi, self.blocks[grid.id]], &local).map_err(|e| err(format!("read failed: {e}")))?;
+        let v = h5util::read_box_lead_zyx(&ds, &[*vi, self.blocks[grid.id]], &local)
+            .map_err(|e| err(format!("read failed: {e}")))?;
         Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
@@ -66,8 +81,12 @@ pub fn open(path: &Path) -> Result<Dataset> {
             return Err(ferr(format!("{c} coordinates are not supported (only cartesian)")));
         }
     }
-    let mbs = h5util::i64_attr(&file, "MeshBlockSize").filter(|v| v.len() == 3).ok_or_else(|| ferr("bad MeshBlockSize".into()))?;
-    let root = h5util::i64_attr(&file, "RootGridSize").filter(|v| v.len() == 3).ok_or_else(|| ferr("bad RootGridSize".into()))?;
+    let mbs = h5util::i64_attr(&file, "MeshBlockSize")
+        .filter(|v| v.len() == 3)
+        .ok_or_else(|| ferr("bad MeshBlockSize".into()))?;
+    let root = h5util::i64_attr(&file, "RootGridSize")
+        .filter(|v| v.len() == 3)
+        .ok_or_else(|| ferr("bad RootGridSize".into()))?;
     if mbs[2] == 1 || root[2] == 1 {
         return Err(ferr("2D Athena++ data is not supported (brickcast renders 3D volumes)".into()));
     }
@@ -95,8 +114,12 @@ pub fn open(path: &Path) -> Result<Dataset> {
             k += 1;
         }
     }
-    let levels: Vec<i64> = file.dataset("Levels").and_then(|d| d.read_raw::<i64>()).map_err(|e| ferr(format!("Levels: {e}")))?;
-    let locs: Vec<i64> = file.dataset("LogicalLocations").and_then(|d| d.read_raw::<i64>()).map_err(|e| ferr(format!("LogicalLocations: {e}")))?;
+    let levels: Vec<i64> =
+        file.dataset("Levels").and_then(|d| d.read_raw::<i64>()).map_err(|e| ferr(format!("Levels: {e}")))?;
+    let locs: Vec<i64> = file
+        .dataset("LogicalLocations")
+        .and_then(|d| d.read_raw::<i64>())
+        .map_err(|e| ferr(format!("LogicalLocations: {e}")))?;
     if locs.len() != 3 * levels.len() {
         return Err(ferr("LogicalLocations does not match Levels".into()));
     }
@@ -111,7 +134,8 @@ pub fn open(path: &Path) -> Result<Dataset> {
     }
     let mut fields: Vec<String> = vars.iter().map(|v| v.0.clone()).collect();
     fields.sort_by_key(|f| (f != "rho", f.clone()));
-    let mut h = Hierarchy::from_cells(path.display().to_string(), dl, dr, [root[0], root[1], root[2]], vec![2], grids, fields)?;
+    let mut h =
+        Hierarchy::from_cells(path.display().to_string(), dl, dr, [root[0], root[1], root[2]], vec![2], grids, fields)?;
     h.notes.push(("format".into(), "Athena++ athdf (leaf MeshBlocks)".into()));
     for a in ["Time", "NumCycles", "MaxLevel"] {
         if let Some(v) = h5util::f64_attr(&file, a) {
@@ -120,6 +144,12 @@ pub fn open(path: &Path) -> Result<Dataset> {
     }
     h.notes.push(("units".into(), "code units (Athena++ files record none)".into()));
     let n = levels.len();
-    let source = AthenaSource { path: path.to_path_buf(), file: Mutex::new(file), vars, blocks: (0..n).collect(), bytes: ByteCounter::default() };
+    let source = AthenaSource {
+        path: path.to_path_buf(),
+        file: Mutex::new(file),
+        vars,
+        blocks: (0..n).collect(),
+        bytes: ByteCounter::default(),
+    };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
 }

@@ -57,7 +57,12 @@ struct ChomboSource {
 impl ChomboSource {
     /// Interior values of one component of one box, x fastest.
     fn component(&self, grid: &GridMeta, field: &str) -> Result<Arc<Vec<f64>>> {
-        let err = |m: String| Error::Read { path: self.path.clone(), grid: grid.name.clone(), field: field.to_string(), message: m };
+        let err = |m: String| Error::Read {
+            path: self.path.clone(),
+            grid: grid.name.clone(),
+            field: field.to_string(),
+            message: m,
+        };
         let c = self.comps.iter().position(|n| n == field).ok_or_else(|| err("no such component".into()))?;
         if let Some(v) = self.cache.lock().unwrap().get(&(grid.id, c)) {
             return Ok(v.clone());
@@ -71,10 +76,16 @@ impl ChomboSource {
             let f = self.file.lock().unwrap();
             let ds = f.dataset(&format!("level_{}/data:datatype=0", b.level)).map_err(|e| err(e.to_string()))?;
             if (ds.size() as u64) < start + per {
-                return Err(err(format!("data:datatype=0 of level {} is too short ({} values, need {})", b.level, ds.size(), start + per)));
+                return Err(err(format!(
+                    "data:datatype=0 of level {} is too short ({} values, need {})",
+                    b.level,
+                    ds.size(),
+                    start + per
+                )));
             }
             use ndarray::s;
-            let a: ndarray::Array1<f64> = ds.read_slice_1d(s![start as usize..(start + per) as usize]).map_err(|e| err(e.to_string()))?;
+            let a: ndarray::Array1<f64> =
+                ds.read_slice_1d(s![start as usize..(start + per) as usize]).map_err(|e| err(e.to_string()))?;
             self.bytes.add(per * 8);
             a.to_vec()
         };
@@ -122,14 +133,23 @@ pub fn open(path: &Path) -> Result<Dataset> {
             }
         }
     }
-    let ncomp = h5util::i64_attr(&file, "num_components").and_then(|v| v.first().copied()).ok_or_else(|| ferr("num_components missing".into()))?;
+    let ncomp = h5util::i64_attr(&file, "num_components")
+        .and_then(|v| v.first().copied())
+        .ok_or_else(|| ferr("num_components missing".into()))?;
     let comps: Vec<String> = (0..ncomp)
-        .map(|i| h5util::string_attr(&file, &format!("component_{i}")).ok_or_else(|| ferr(format!("component_{i} missing"))))
+        .map(|i| {
+            h5util::string_attr(&file, &format!("component_{i}")).ok_or_else(|| ferr(format!("component_{i} missing")))
+        })
         .collect::<Result<_>>()?;
     let nlev = h5util::i64_attr(&file, "num_levels").and_then(|v| v.first().copied()).unwrap_or(1);
     let l0 = file.group("level_0").map_err(|_| ferr("level_0 missing".into()))?;
-    let dom: Box3 = l0.attr("prob_domain").and_then(|a| a.read_scalar::<Box3>()).map_err(|e| ferr(format!("level_0 prob_domain: {e}")))?;
-    let dx0 = h5util::f64_attr(&l0, "dx").and_then(|v| v.first().copied()).ok_or_else(|| ferr("level_0 dx missing".into()))?;
+    let dom: Box3 = l0
+        .attr("prob_domain")
+        .and_then(|a| a.read_scalar::<Box3>())
+        .map_err(|e| ferr(format!("level_0 prob_domain: {e}")))?;
+    let dx0 = h5util::f64_attr(&l0, "dx")
+        .and_then(|v| v.first().copied())
+        .ok_or_else(|| ferr("level_0 dx missing".into()))?;
     let root = [(dom.hi_i - dom.lo_i + 1) as i64, (dom.hi_j - dom.lo_j + 1) as i64, (dom.hi_k - dom.lo_k + 1) as i64];
     let dl = DVec3::new(dom.lo_i as f64, dom.lo_j as f64, dom.lo_k as f64) * dx0;
     let dr = dl + DVec3::new(root[0] as f64, root[1] as f64, root[2] as f64) * dx0;
@@ -140,8 +160,12 @@ pub fn open(path: &Path) -> Result<Dataset> {
         let g = file.group(&format!("level_{l}")).map_err(|_| ferr(format!("level_{l} missing")))?;
         let r = h5util::i64_attr(&g, "ref_ratio").and_then(|v| v.first().copied()).unwrap_or(2);
         ratios.push(r);
-        let boxes: Vec<Box3> = g.dataset("boxes").and_then(|d| d.read_raw::<Box3>()).map_err(|e| ferr(format!("level_{l}/boxes: {e}")))?;
-        let offsets: Vec<i64> = g.dataset("data:offsets=0").and_then(|d| d.read_raw::<i64>()).map_err(|e| ferr(format!("level_{l}/data:offsets=0: {e}")))?;
+        let boxes: Vec<Box3> =
+            g.dataset("boxes").and_then(|d| d.read_raw::<Box3>()).map_err(|e| ferr(format!("level_{l}/boxes: {e}")))?;
+        let offsets: Vec<i64> = g
+            .dataset("data:offsets=0")
+            .and_then(|d| d.read_raw::<i64>())
+            .map_err(|e| ferr(format!("level_{l}/data:offsets=0: {e}")))?;
         if offsets.len() < boxes.len() {
             return Err(ferr(format!("level_{l}: {} offsets for {} boxes", offsets.len(), boxes.len())));
         }
@@ -153,18 +177,29 @@ pub fn open(path: &Path) -> Result<Dataset> {
                 a.read_scalar::<IntVect3>()
                     .map(|v| [v.intvecti as i64, v.intvectj as i64, v.intvectk as i64])
                     .ok()
-                    .or_else(|| a.read_raw::<i32>().ok().filter(|v| v.len() == 3).map(|v| [v[0] as i64, v[1] as i64, v[2] as i64]))
+                    .or_else(|| {
+                        a.read_raw::<i32>()
+                            .ok()
+                            .filter(|v| v.len() == 3)
+                            .map(|v| [v[0] as i64, v[1] as i64, v[2] as i64])
+                    })
             })
             .unwrap_or([0; 3]);
         for (i, b) in boxes.iter().enumerate() {
-            let cells = IBox::new([b.lo_i as i64, b.lo_j as i64, b.lo_k as i64], [b.hi_i as i64 + 1, b.hi_j as i64 + 1, b.hi_k as i64 + 1]);
+            let cells = IBox::new(
+                [b.lo_i as i64, b.lo_j as i64, b.lo_k as i64],
+                [b.hi_i as i64 + 1, b.hi_j as i64 + 1, b.hi_k as i64 + 1],
+            );
             let n = [0, 1, 2].map(|a| cells.extent(a) + 2 * ghost[a]);
             let expect = n[0] * n[1] * n[2] * ncomp;
             if i + 1 < offsets.len() && offsets[i + 1] - offsets[i] != expect {
                 return Err(Error::Grid {
                     path: path.to_path_buf(),
                     grid: format!("level_{l} box {i}"),
-                    message: format!("holds {} values, its box and {ncomp} components with ghost {ghost:?} need {expect}", offsets[i + 1] - offsets[i]),
+                    message: format!(
+                        "holds {} values, its box and {ncomp} components with ghost {ghost:?} need {expect}",
+                        offsets[i + 1] - offsets[i]
+                    ),
                 });
             }
             grids.push((format!("level_{l}/box{i}"), l as u32, cells));
@@ -179,6 +214,13 @@ pub fn open(path: &Path) -> Result<Dataset> {
         h.notes.push(("time".into(), format!("{}", t[0])));
     }
     drop(l0);
-    let source = ChomboSource { path: path.to_path_buf(), file: Mutex::new(file), comps, boxes: infos, cache: Mutex::new(HashMap::new()), bytes: ByteCounter::default() };
+    let source = ChomboSource {
+        path: path.to_path_buf(),
+        file: Mutex::new(file),
+        comps,
+        boxes: infos,
+        cache: Mutex::new(HashMap::new()),
+        bytes: ByteCounter::default(),
+    };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
 }

@@ -115,8 +115,8 @@ impl FieldSource for DemoSource {
         for k in cells.lo[2]..cells.hi[2] {
             for j in cells.lo[1]..cells.hi[1] {
                 for i in cells.lo[0]..cells.hi[0] {
-                    let x = self.hierarchy.domain_left
-                        + DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * dx;
+                    let x =
+                        self.hierarchy.domain_left + DVec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * dx;
                     out.push(f(&self.galaxy, x));
                 }
             }
@@ -140,7 +140,10 @@ pub fn open() -> Result<Dataset> {
     for k in 0..ROOT / BLOCK {
         for j in 0..ROOT / BLOCK {
             for i in 0..ROOT / BLOCK {
-                l0.push(IBox::new([i * BLOCK, j * BLOCK, k * BLOCK], [(i + 1) * BLOCK, (j + 1) * BLOCK, (k + 1) * BLOCK]));
+                l0.push(IBox::new(
+                    [i * BLOCK, j * BLOCK, k * BLOCK],
+                    [(i + 1) * BLOCK, (j + 1) * BLOCK, (k + 1) * BLOCK],
+                ));
             }
         }
     }
@@ -153,10 +156,14 @@ pub fn open() -> Result<Dataset> {
         for k in 0..nb {
             for j in 0..nb {
                 for i in 0..nb {
-                    let fine = IBox::new([i * BLOCK, j * BLOCK, k * BLOCK], [(i + 1) * BLOCK, (j + 1) * BLOCK, (k + 1) * BLOCK]);
+                    let fine = IBox::new(
+                        [i * BLOCK, j * BLOCK, k * BLOCK],
+                        [(i + 1) * BLOCK, (j + 1) * BLOCK, (k + 1) * BLOCK],
+                    );
                     let coarse = fine.coarsened(2);
                     // Proper nesting: the parent region lies inside level-l grids.
-                    let nested = level_boxes[l].iter().map(|b| b.intersect(&coarse).volume()).sum::<i64>() == coarse.volume();
+                    let nested =
+                        level_boxes[l].iter().map(|b| b.intersect(&coarse).volume()).sum::<i64>() == coarse.volume();
                     if !nested {
                         continue;
                     }

@@ -60,7 +60,12 @@ struct EnzoSource {
 impl FieldSource for EnzoSource {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
         let (gid, file) = &self.grids[grid.id];
-        let err = |m: String| Error::Read { path: file.clone(), grid: grid.name.clone(), field: field.to_string(), message: m };
+        let err = |m: String| Error::Read {
+            path: file.clone(),
+            grid: grid.name.clone(),
+            field: field.to_string(),
+            message: m,
+        };
         let mut files = self.files.lock().unwrap();
         if !files.contains_key(file) {
             if !file.exists() {
@@ -76,7 +81,10 @@ impl FieldSource for EnzoSource {
         let d = grid.dims();
         let shape = ds.shape();
         if shape != [d[2], d[1], d[0]] {
-            return Err(err(format!("dataset {dpath} has shape {shape:?}, the hierarchy says ({}, {}, {})", d[2], d[1], d[0])));
+            return Err(err(format!(
+                "dataset {dpath} has shape {shape:?}, the hierarchy says ({}, {}, {})",
+                d[2], d[1], d[0]
+            )));
         }
         let local = cells.local_to(&grid.cells);
         let v = h5util::read_box_zyx(&ds, &local).map_err(|e| err(format!("read failed: {e}")))?;
@@ -97,9 +105,15 @@ pub fn open(path: &Path) -> Result<Dataset> {
     if rank != 3 {
         return Err(ferr(format!("{rank}D Enzo data is not supported (brickcast renders 3D volumes)")));
     }
-    let root: Vec<i64> = nums(get("TopGridDimensions")?).filter(|v: &Vec<i64>| v.len() == 3).ok_or_else(|| ferr("bad TopGridDimensions".into()))?;
-    let dl: Vec<f64> = nums(get("DomainLeftEdge")?).filter(|v: &Vec<f64>| v.len() == 3).ok_or_else(|| ferr("bad DomainLeftEdge".into()))?;
-    let dr: Vec<f64> = nums(get("DomainRightEdge")?).filter(|v: &Vec<f64>| v.len() == 3).ok_or_else(|| ferr("bad DomainRightEdge".into()))?;
+    let root: Vec<i64> = nums(get("TopGridDimensions")?)
+        .filter(|v: &Vec<i64>| v.len() == 3)
+        .ok_or_else(|| ferr("bad TopGridDimensions".into()))?;
+    let dl: Vec<f64> = nums(get("DomainLeftEdge")?)
+        .filter(|v: &Vec<f64>| v.len() == 3)
+        .ok_or_else(|| ferr("bad DomainLeftEdge".into()))?;
+    let dr: Vec<f64> = nums(get("DomainRightEdge")?)
+        .filter(|v: &Vec<f64>| v.len() == 3)
+        .ok_or_else(|| ferr("bad DomainRightEdge".into()))?;
     let refine: i64 = p.get("RefineBy").and_then(|v| v.parse().ok()).unwrap_or(2);
     let (dl, dr) = (DVec3::new(dl[0], dl[1], dl[2]), DVec3::new(dr[0], dr[1], dr[2]));
     let hpath = PathBuf::from(format!("{}.hierarchy", path.display()));
@@ -118,7 +132,10 @@ pub fn open(path: &Path) -> Result<Dataset> {
         if let Some((id, kv)) = cur.take() {
             let name = format!("Grid{id:08}");
             let v3 = |k: &str| -> Result<Vec<f64>> {
-                kv.get(k).and_then(|v| nums(v)).filter(|v: &Vec<f64>| v.len() == 3).ok_or_else(|| herr(&name, format!("{k} missing or malformed")))
+                kv.get(k)
+                    .and_then(|v| nums(v))
+                    .filter(|v: &Vec<f64>| v.len() == 3)
+                    .ok_or_else(|| herr(&name, format!("{k} missing or malformed")))
             };
             let (s, e) = (v3("GridStartIndex")?, v3("GridEndIndex")?);
             let (le, re) = (v3("GridLeftEdge")?, v3("GridRightEdge")?);
@@ -165,7 +182,10 @@ pub fn open(path: &Path) -> Result<Dataset> {
         let lf = (root_dx / dx).ln() / (refine as f64).ln();
         let level = lf.round();
         if (lf - level).abs() > 1e-3 || level < 0.0 {
-            return Err(herr(&name, format!("cell width {dx} is not the root width {root_dx} over a power of {refine}")));
+            return Err(herr(
+                &name,
+                format!("cell width {dx} is not the root width {root_dx} over a power of {refine}"),
+            ));
         }
         grids.push((name, level as u32, g.le, g.re, g.active.map(|n| n as usize)));
     }
@@ -175,7 +195,9 @@ pub fn open(path: &Path) -> Result<Dataset> {
         return Err(herr(&format!("Grid{:08}", first.id), format!("data file {} is missing", first.file.display())));
     }
     let f0 = h5util::open(&first.file)?;
-    let g0 = f0.group(&format!("Grid{:08}", first.id)).map_err(|_| herr(&format!("Grid{:08}", first.id), format!("no group in {}", first.file.display())))?;
+    let g0 = f0
+        .group(&format!("Grid{:08}", first.id))
+        .map_err(|_| herr(&format!("Grid{:08}", first.id), format!("no group in {}", first.file.display())))?;
     let mut fields: Vec<String> = g0
         .member_names()
         .unwrap_or_default()
@@ -185,11 +207,15 @@ pub fn open(path: &Path) -> Result<Dataset> {
     fields.sort_by_key(|f| (f != "Density", f.clone()));
     drop(g0);
     drop(f0);
-    let mut h = Hierarchy::new(path.display().to_string(), dl, dr, [root[0], root[1], root[2]], vec![refine], grids, fields)?;
+    let mut h =
+        Hierarchy::new(path.display().to_string(), dl, dr, [root[0], root[1], root[2]], vec![refine], grids, fields)?;
     h.notes.push(("format".into(), "Enzo packed AMR (text hierarchy + HDF5 .cpu files)".into()));
     let periodic = p.get("LeftFaceBoundaryCondition").map(|v| v.split_whitespace().all(|x| x == "3")).unwrap_or(false);
     h.notes.push(("periodic".into(), periodic.to_string()));
-    let mut keys: Vec<&String> = p.keys().filter(|k| !k.contains('[') && (k.ends_with("Units") || k.starts_with("Cosmology") || *k == "InitialTime")).collect();
+    let mut keys: Vec<&String> = p
+        .keys()
+        .filter(|k| !k.contains('[') && (k.ends_with("Units") || k.starts_with("Cosmology") || *k == "InitialTime"))
+        .collect();
     keys.sort();
     for k in keys {
         h.notes.push((k.clone(), p[k].clone()));
@@ -210,7 +236,8 @@ fn hierarchy_text_from_hdf5(path: &Path) -> Result<String> {
     let f = h5util::open(path)?;
     let ferr = |m: String| Error::Format { path: path.to_path_buf(), message: m };
     let mut out = String::new();
-    let mut levels: Vec<String> = f.member_names().map_err(|e| ferr(e.to_string()))?.into_iter().filter(|n| n.starts_with("Level")).collect();
+    let mut levels: Vec<String> =
+        f.member_names().map_err(|e| ferr(e.to_string()))?.into_iter().filter(|n| n.starts_with("Level")).collect();
     levels.sort_by_key(|l| l[5..].parse::<u32>().unwrap_or(u32::MAX));
     for l in levels {
         let Ok(lg) = f.group(&l) else { continue };
@@ -218,10 +245,12 @@ fn hierarchy_text_from_hdf5(path: &Path) -> Result<String> {
             let Some(id) = g.strip_prefix("Grid").and_then(|n| n.parse::<u64>().ok()) else { continue };
             let Ok(gg) = lg.group(&g) else { continue };
             let v = |k: &str| -> Result<String> {
-                let d: Vec<f64> = gg.dataset(k).and_then(|d| d.read_raw::<f64>()).map_err(|e| ferr(format!("{l}/{g}/{k}: {e}")))?;
+                let d: Vec<f64> =
+                    gg.dataset(k).and_then(|d| d.read_raw::<f64>()).map_err(|e| ferr(format!("{l}/{g}/{k}: {e}")))?;
                 Ok(d.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(" "))
             };
-            let bf = h5util::string_attr(&gg, "BaryonFileName").ok_or_else(|| ferr(format!("{l}/{g}: BaryonFileName missing")))?;
+            let bf = h5util::string_attr(&gg, "BaryonFileName")
+                .ok_or_else(|| ferr(format!("{l}/{g}: BaryonFileName missing")))?;
             out.push_str(&format!(
                 "Grid = {id}\nGridStartIndex = {}\nGridEndIndex = {}\nGridLeftEdge = {}\nGridRightEdge = {}\nNumberOfBaryonFields = 1\nBaryonFileName = {bf}\n\n",
                 v("GridStartIndex")?,

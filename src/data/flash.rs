@@ -14,7 +14,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 pub fn is_flash(file: &hdf5::File) -> bool {
-    file.dataset("bounding box").is_ok() && file.dataset("refine level").is_ok() && file.dataset("unknown names").is_ok()
+    file.dataset("bounding box").is_ok()
+        && file.dataset("refine level").is_ok()
+        && file.dataset("unknown names").is_ok()
 }
 
 struct FlashSource {
@@ -25,14 +27,22 @@ struct FlashSource {
 
 impl FieldSource for FlashSource {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
-        let err = |m: String| Error::Read { path: self.path.clone(), grid: grid.name.clone(), field: field.to_string(), message: m };
+        let err = |m: String| Error::Read {
+            path: self.path.clone(),
+            grid: grid.name.clone(),
+            field: field.to_string(),
+            message: m,
+        };
         let f = self.file.lock().unwrap();
         let ds = f.dataset(field).map_err(|_| err(format!("no dataset '{field}'")))?;
         let local = cells.local_to(&grid.cells);
         let d = grid.dims();
         let shape = ds.shape();
         if shape.len() != 4 || shape[1] != d[2] || shape[2] != d[1] || shape[3] != d[0] {
-            return Err(err(format!("dataset '{field}' has shape {shape:?}, expected [blocks, {}, {}, {}]", d[2], d[1], d[0])));
+            return Err(err(format!(
+                "dataset '{field}' has shape {shape:?}, expected [blocks, {}, {}, {}]",
+                d[2], d[1], d[0]
+            )));
         }
         let v = h5util::read_box_lead_zyx(&ds, &[grid.id], &local).map_err(|e| err(format!("read failed: {e}")))?;
         Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
@@ -52,11 +62,20 @@ pub fn open(path: &Path) -> Result<Dataset> {
         .iter()
         .map(|s| s.as_str().trim().to_string())
         .collect();
-    let levels: Vec<i64> = file.dataset("refine level").and_then(|d| d.read_raw::<i64>()).map_err(|e| ferr(format!("refine level: {e}")))?;
-    let bbox: Vec<f64> = file.dataset("bounding box").and_then(|d| d.read_raw::<f64>()).map_err(|e| ferr(format!("bounding box: {e}")))?;
+    let levels: Vec<i64> = file
+        .dataset("refine level")
+        .and_then(|d| d.read_raw::<i64>())
+        .map_err(|e| ferr(format!("refine level: {e}")))?;
+    let bbox: Vec<f64> = file
+        .dataset("bounding box")
+        .and_then(|d| d.read_raw::<f64>())
+        .map_err(|e| ferr(format!("bounding box: {e}")))?;
     let nb = levels.len();
     if bbox.len() != nb * 6 {
-        return Err(ferr(format!("bounding box holds {} values for {nb} blocks (2D data is not supported)", bbox.len())));
+        return Err(ferr(format!(
+            "bounding box holds {} values for {nb} blocks (2D data is not supported)",
+            bbox.len()
+        )));
     }
     let first = names.first().ok_or_else(|| ferr("no fields".into()))?;
     let shape = file.dataset(first).map(|d| d.shape()).map_err(|e| ferr(format!("field {first}: {e}")))?;

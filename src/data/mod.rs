@@ -47,7 +47,11 @@ impl std::str::FromStr for Format {
             "chombo" => Format::Chombo,
             "grids" | "ytpeer" => Format::Grids,
             "plain" | "hdf5" => Format::Plain,
-            _ => return Err(Error::invalid(format!("unknown format '{s}' (demo, enzo, athena, flash, chombo, grids, plain)"))),
+            _ => {
+                return Err(Error::invalid(format!(
+                    "unknown format '{s}' (demo, enzo, athena, flash, chombo, grids, plain)"
+                )))
+            }
         })
     }
 }
@@ -76,7 +80,10 @@ pub fn open_as(spec: &str, format: Format) -> Result<Dataset> {
                 drop(f);
                 match sets.as_slice() {
                     [one] => plain::open_plain_dataset(path, one),
-                    _ => Err(Error::Format { path: path.to_path_buf(), message: format!("name one 3D dataset as FILE:/path (found: {})", sets.join(", ")) }),
+                    _ => Err(Error::Format {
+                        path: path.to_path_buf(),
+                        message: format!("name one 3D dataset as FILE:/path (found: {})", sets.join(", ")),
+                    }),
                 }
             }
         },
@@ -96,9 +103,7 @@ pub fn open(spec: &str) -> Result<Dataset> {
     }
     if let Some(ds) = inner {
         if ds.is_empty() || !ds.starts_with('/') {
-            return Err(Error::invalid(format!(
-                "malformed dataset path '{spec}': expected FILE.h5:/path/to/dataset"
-            )));
+            return Err(Error::invalid(format!("malformed dataset path '{spec}': expected FILE.h5:/path/to/dataset")));
         }
         return plain::open_plain_dataset(path, ds);
     }

@@ -82,10 +82,14 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
     for n in &names {
         let g = grids_group.group(n).map_err(|e| fmt_err(format!("grid {n}: {e}")))?;
         let gerr = |m: &str| Error::Grid { path: path.to_path_buf(), grid: n.clone(), message: m.to_string() };
-        let level = h5util::i64_attr(&g, "level").and_then(|v| v.first().copied()).ok_or_else(|| gerr("missing attribute level"))?;
+        let level = h5util::i64_attr(&g, "level")
+            .and_then(|v| v.first().copied())
+            .ok_or_else(|| gerr("missing attribute level"))?;
         let le = vec3(h5util::f64_attr(&g, "left_edge")).ok_or_else(|| gerr("missing attribute left_edge"))?;
         let re = vec3(h5util::f64_attr(&g, "right_edge")).ok_or_else(|| gerr("missing attribute right_edge"))?;
-        let dims = h5util::i64_attr(&g, "dimensions").filter(|v| v.len() == 3).ok_or_else(|| gerr("missing attribute dimensions"))?;
+        let dims = h5util::i64_attr(&g, "dimensions")
+            .filter(|v| v.len() == 3)
+            .ok_or_else(|| gerr("missing attribute dimensions"))?;
         if level < 0 || dims.iter().any(|&d| d < 1) {
             return Err(gerr("negative level or empty dimensions"));
         }
@@ -146,10 +150,7 @@ pub fn open_plain_dataset(path: &Path, dataset: &str) -> Result<Dataset> {
     let file = h5util::open(path)?;
     let ds = file.dataset(dataset).map_err(|_| Error::Format {
         path: path.to_path_buf(),
-        message: format!(
-            "no dataset '{dataset}' (3D datasets in the file: {})",
-            datasets_3d(&file).join(", ")
-        ),
+        message: format!("no dataset '{dataset}' (3D datasets in the file: {})", datasets_3d(&file).join(", ")),
     })?;
     let shape = ds.shape();
     if shape.len() != 3 {

@@ -26,7 +26,11 @@ pub struct Share<'a> {
 
 impl Share<'_> {
     fn alpha(&self, t: f32) -> f32 {
-        if self.grey { 1.0 - t } else { 1.0 }
+        if self.grey {
+            1.0 - t
+        } else {
+            1.0
+        }
     }
 
     /// The display scale over all ranks (see [`crate::output::display_scale`]).
@@ -128,7 +132,10 @@ pub fn write_rgba_npy(comm: &dyn Comm, path: &Path, share: &Share) -> Result<()>
         if comm.rank() == 0 {
             let _ = std::fs::remove_file(&tmp);
         }
-        return Err(result.err().map(io).unwrap_or_else(|| Error::Io { path: path.to_path_buf(), message: "another rank failed to write".into() }));
+        return Err(result.err().map(io).unwrap_or_else(|| Error::Io {
+            path: path.to_path_buf(),
+            message: "another rank failed to write".into(),
+        }));
     }
     if comm.rank() == 0 {
         std::fs::rename(&tmp, path).map_err(io)?;
@@ -145,7 +152,11 @@ pub fn write_png(comm: &dyn Comm, path: &Path, share: &Share, scale: f64, bits16
     let (w, h) = (share.width, share.height);
     let quant = |v: f32| -> [u8; 2] {
         let x = (v as f64 * inv).clamp(0.0, 1.0);
-        if bits16 { ((x * 65535.0).round() as u16).to_be_bytes() } else { [(x * 255.0) as u8, 0] }
+        if bits16 {
+            ((x * 65535.0).round() as u16).to_be_bytes()
+        } else {
+            [(x * 255.0) as u8, 0]
+        }
     };
     // Per strip: (rect, bytes) of each of this rank's pieces inside it.
     let encode_strip = |y0: usize, y1: usize| -> Vec<u8> {

@@ -16,7 +16,10 @@ use std::path::{Path, PathBuf};
 pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     if !dir.is_dir() {
-        return Err(Error::Io { path: path.to_path_buf(), message: format!("directory {} does not exist", dir.display()) });
+        return Err(Error::Io {
+            path: path.to_path_buf(),
+            message: format!("directory {} does not exist", dir.display()),
+        });
     }
     let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "out".into());
     let tmp: PathBuf = dir.join(format!(".{name}.partial-{}", std::process::id()));
@@ -56,8 +59,11 @@ pub fn write_png(path: &Path, img: &RgbaImage, sigma_clip: Option<f64>, bits16: 
         let (w, h) = (img.width as u32, img.height as u32);
         let norm = |p: &[f32], c: usize| ((p[c] * p[3]) as f64 * inv).clamp(0.0, 1.0);
         if bits16 {
-            let buf: Vec<u16> =
-                img.data.chunks_exact(4).flat_map(|p| (0..3).map(move |c| (norm(p, c) * 65535.0).round() as u16)).collect();
+            let buf: Vec<u16> = img
+                .data
+                .chunks_exact(4)
+                .flat_map(|p| (0..3).map(move |c| (norm(p, c) * 65535.0).round() as u16))
+                .collect();
             let ib = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, buf).expect("buffer size");
             ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
         } else {
@@ -95,15 +101,20 @@ pub fn write_scalar_png(path: &Path, img: &ScalarImage, cmap: &Colormap) -> Resu
                 [(c[0] * 255.0) as u8, (c[1] * 255.0) as u8, (c[2] * 255.0) as u8]
             })
             .collect();
-        let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(img.width as u32, img.height as u32, buf).expect("buffer size");
+        let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(img.width as u32, img.height as u32, buf)
+            .expect("buffer size");
         ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
     })
 }
 
-fn write_npy<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(path: &Path, arr: &ndarray::Array<A, D>) -> Result<()> {
+fn write_npy<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(
+    path: &Path,
+    arr: &ndarray::Array<A, D>,
+) -> Result<()> {
     use ndarray_npy::WriteNpyExt;
     write_atomically(path, |tmp| {
-        let f = std::fs::File::create(tmp).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let f =
+            std::fs::File::create(tmp).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })?;
         let w = std::io::BufWriter::new(f);
         arr.write_npy(w).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })
     })

@@ -24,15 +24,16 @@ const GIST_STERN: [&[(f64, f64, f64)]; 3] = [
 
 // nipy_spectral: 21 equally spaced breakpoints (matplotlib `_nipy_spectral_data`).
 const NIPY_R: [f64; 21] = [
-    0.0, 0.4667, 0.5333, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.7333, 0.9333, 1.0, 1.0, 1.0, 0.8667, 0.80, 0.80,
+    0.0, 0.4667, 0.5333, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.7333, 0.9333, 1.0, 1.0, 1.0, 0.8667, 0.80,
+    0.80,
 ];
 const NIPY_G: [f64; 21] = [
-    0.0, 0.0, 0.0, 0.0, 0.0, 0.4667, 0.6000, 0.6667, 0.6667, 0.6000, 0.7333, 0.8667, 1.0, 1.0, 0.9333, 0.8000, 0.6000, 0.0,
-    0.0, 0.0, 0.80,
+    0.0, 0.0, 0.0, 0.0, 0.0, 0.4667, 0.6000, 0.6667, 0.6667, 0.6000, 0.7333, 0.8667, 1.0, 1.0, 0.9333, 0.8000, 0.6000,
+    0.0, 0.0, 0.0, 0.80,
 ];
 const NIPY_B: [f64; 21] = [
-    0.0, 0.5333, 0.6000, 0.6667, 0.8667, 0.8667, 0.8667, 0.6667, 0.5333, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-    0.0, 0.80,
+    0.0, 0.5333, 0.6000, 0.6667, 0.8667, 0.8667, 0.8667, 0.6667, 0.5333, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+    0.0, 0.0, 0.80,
 ];
 
 macro_rules! equal_segments {
@@ -85,8 +86,20 @@ fn segment(data: &[(f64, f64, f64)], x: f64) -> f64 {
 
 /// All names [`Colormap::by_name`] accepts (a `_r` suffix reverses any of them).
 pub const NAMES: &[&str] = &[
-    "viridis", "magma", "inferno", "plasma", "cividis", "turbo", "RdBu", "Spectral", "RdYlBu", "gist_stern",
-    "nipy_spectral", "gray", "hot", "jet",
+    "viridis",
+    "magma",
+    "inferno",
+    "plasma",
+    "cividis",
+    "turbo",
+    "RdBu",
+    "Spectral",
+    "RdYlBu",
+    "gist_stern",
+    "nipy_spectral",
+    "gray",
+    "hot",
+    "jet",
 ];
 
 impl Colormap {

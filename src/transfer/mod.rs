@@ -49,7 +49,11 @@ impl ColorTransferFunction {
     pub fn from_json(v: &serde_json::Value, grey_opacity: bool) -> Result<Self> {
         let v = v.get("transfer_function").unwrap_or(v);
         let bad = |m: &str| Error::invalid(format!("transfer-function table: {m}"));
-        let xb = v.get("x_bounds").or_else(|| v.get("x_bounds_log10")).and_then(|x| x.as_array()).ok_or_else(|| bad("missing x_bounds"))?;
+        let xb = v
+            .get("x_bounds")
+            .or_else(|| v.get("x_bounds_log10"))
+            .and_then(|x| x.as_array())
+            .ok_or_else(|| bad("missing x_bounds"))?;
         let xb: Vec<f64> = xb.iter().filter_map(|x| x.as_f64()).collect();
         if xb.len() != 2 {
             return Err(bad("x_bounds needs two numbers"));
@@ -71,8 +75,10 @@ impl ColorTransferFunction {
 
     /// [`Self::from_json`] from a file.
     pub fn from_json_file(path: &std::path::Path, grey_opacity: bool) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })?;
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| Error::Io { path: path.to_path_buf(), message: format!("not JSON: {e}") })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| Error::Io { path: path.to_path_buf(), message: format!("not JSON: {e}") })?;
         Self::from_json(&v, grey_opacity).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })
     }
 
@@ -287,13 +293,21 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
     }
     for op in &ops {
         if let Some(n) = op.strip_prefix("nbins") {
-            nbins = n.trim().trim_start_matches('=').trim().parse().map_err(|_| Error::invalid(format!("--tf: bad nbins in '{op}'")))?;
+            nbins = n
+                .trim()
+                .trim_start_matches('=')
+                .trim()
+                .parse()
+                .map_err(|_| Error::invalid(format!("--tf: bad nbins in '{op}'")))?;
         }
     }
     let mut tf = ColorTransferFunction::new(bounds, nbins, grey_opacity)?;
     for op in ops {
         if let Some(rest) = op.strip_prefix("table") {
-            let path = rest.trim().strip_prefix("file=").ok_or_else(|| Error::invalid(format!("--tf: expected 'table file=PATH', got '{op}'")))?;
+            let path = rest
+                .trim()
+                .strip_prefix("file=")
+                .ok_or_else(|| Error::invalid(format!("--tf: expected 'table file=PATH', got '{op}'")))?;
             tf = ColorTransferFunction::from_json_file(std::path::Path::new(path), grey_opacity)?;
             continue;
         }
@@ -304,17 +318,28 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
         }
         let mut kv = std::collections::HashMap::new();
         for w in words {
-            let (k, v) = w.split_once('=').ok_or_else(|| Error::invalid(format!("--tf: expected key=value, got '{w}' in '{op}'")))?;
+            let (k, v) = w
+                .split_once('=')
+                .ok_or_else(|| Error::invalid(format!("--tf: expected key=value, got '{w}' in '{op}'")))?;
             kv.insert(k.to_string(), v.to_string());
         }
         let num = |k: &str| -> Result<Option<f64>> {
-            kv.get(k).map(|v| v.parse::<f64>().map_err(|_| Error::invalid(format!("--tf: {k}={v} is not a number in '{op}'")))).transpose()
+            kv.get(k)
+                .map(|v| {
+                    v.parse::<f64>().map_err(|_| Error::invalid(format!("--tf: {k}={v} is not a number in '{op}'")))
+                })
+                .transpose()
         };
-        let need = |k: &str| -> Result<f64> { num(k)?.ok_or_else(|| Error::invalid(format!("--tf: '{op}' needs {k}="))) };
+        let need =
+            |k: &str| -> Result<f64> { num(k)?.ok_or_else(|| Error::invalid(format!("--tf: '{op}' needs {k}="))) };
         let list = |k: &str| -> Result<Option<Vec<f64>>> {
             kv.get(k)
                 .map(|v| {
-                    v.split('/').map(|x| x.parse::<f64>().map_err(|_| Error::invalid(format!("--tf: bad list {k}={v} in '{op}'")))).collect()
+                    v.split('/')
+                        .map(|x| {
+                            x.parse::<f64>().map_err(|_| Error::invalid(format!("--tf: bad list {k}={v} in '{op}'")))
+                        })
+                        .collect()
                 })
                 .transpose()
         };

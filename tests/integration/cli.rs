@@ -55,7 +55,8 @@ fn render_project_and_info_work_on_amr3() {
     assert!(text.contains("fields: density"), "{text}");
     let png = dir.path().join("r.png");
     let raw = dir.path().join("r.npy");
-    let (ok, err) = run(&["render", a, "--resolution", "64x48", "-o", png.to_str().unwrap(), "--raw", raw.to_str().unwrap()]);
+    let (ok, err) =
+        run(&["render", a, "--resolution", "64x48", "-o", png.to_str().unwrap(), "--raw", raw.to_str().unwrap()]);
     assert!(ok, "{err}");
     let (shape, v) = read_npy(&raw);
     assert_eq!(shape, vec![48, 64, 4]);
@@ -63,7 +64,18 @@ fn render_project_and_info_work_on_amr3() {
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (64, 48));
     let praw = dir.path().join("p.npy");
-    let (ok, err) = run(&["project", a, "--resolution", "40", "--weight", "density", "--raw", praw.to_str().unwrap(), "-o", dir.path().join("p.png").to_str().unwrap()]);
+    let (ok, err) = run(&[
+        "project",
+        a,
+        "--resolution",
+        "40",
+        "--weight",
+        "density",
+        "--raw",
+        praw.to_str().unwrap(),
+        "-o",
+        dir.path().join("p.png").to_str().unwrap(),
+    ]);
     assert!(ok, "{err}");
     assert_eq!(read_npy(&praw).0, vec![40, 40]);
     // A plain dataset path works too.

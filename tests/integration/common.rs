@@ -47,11 +47,25 @@ pub fn read_json(p: &std::path::Path) -> serde_json::Value {
 }
 
 pub fn data_settings(dataset: &str) -> DataSettings {
-    DataSettings { dataset: dataset.to_string(), field: None, max_level: None, ghost_zones: true, brick_size: 32, format: None }
+    DataSettings {
+        dataset: dataset.to_string(),
+        field: None,
+        max_level: None,
+        ghost_zones: true,
+        brick_size: 32,
+        format: None,
+    }
 }
 
 pub fn camera(normal: DVec3, north: DVec3, width: (f64, f64), depth: f64, nx: usize, ny: usize) -> CameraSettings {
-    CameraSettings { center: Some(DVec3::splat(0.5)), normal, north, width: Some(width), depth: Some(depth), resolution: (nx, ny) }
+    CameraSettings {
+        center: Some(DVec3::splat(0.5)),
+        normal,
+        north,
+        width: Some(width),
+        depth: Some(depth),
+        resolution: (nx, ny),
+    }
 }
 
 pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
@@ -84,13 +98,21 @@ pub fn max_rel_to_peak(a: &[f64], b: &[f64], channels: usize) -> Vec<f64> {
         .map(|c| {
             let peak = b.iter().skip(c).step_by(channels).fold(0.0f64, |m, &v| m.max(v.abs()));
             let err = a.iter().zip(b).skip(c).step_by(channels).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-            if peak > 0.0 { err / peak } else { err }
+            if peak > 0.0 {
+                err / peak
+            } else {
+                err
+            }
         })
         .collect()
 }
 
 /// Write a `ytpeer-grids-v1` file: grids as (level, left, right, dims, values x-fastest).
-pub fn write_grid_file(path: &std::path::Path, root_dims: [i64; 3], grids: &[(i64, [f64; 3], [f64; 3], [usize; 3], Vec<f64>)]) {
+pub fn write_grid_file(
+    path: &std::path::Path,
+    root_dims: [i64; 3],
+    grids: &[(i64, [f64; 3], [f64; 3], [usize; 3], Vec<f64>)],
+) {
     brickcast::data::h5util::disable_file_locking();
     let f = hdf5::File::create(path).unwrap();
     let s = |v: &str| v.parse::<hdf5::types::VarLenUnicode>().unwrap();

@@ -25,7 +25,16 @@ const DATASETS: &[Expect] = &[
         grids_per_level: &[2, 63, 28, 15, 3],
         root: [32; 3],
         domain: ([0.0; 3], [1.0; 3]),
-        fields: &["Density", "Dark_Matter_Density", "Metal_Density", "Temperature", "TotalEnergy", "x-velocity", "y-velocity", "z-velocity"],
+        fields: &[
+            "Density",
+            "Dark_Matter_Density",
+            "Metal_Density",
+            "Temperature",
+            "TotalEnergy",
+            "x-velocity",
+            "y-velocity",
+            "z-velocity",
+        ],
         density: "Density",
         range: (0.0, 0.0), // checked against the file below
     },
@@ -222,7 +231,17 @@ fn projection(ds: &Dataset, field: &str) -> Vec<[f64; 2]> {
     cam.center = Some(0.5 * (ds.hierarchy.domain_left + ds.hierarchy.domain_right));
     let lens = cam.resolve(&ds.hierarchy).unwrap();
     let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), 32);
-    let vol = Volume::build(ds, tree, VolumeOptions { field: field.into(), scaling: Scaling::Linear, ghost_zones: true, contents: Contents { vertices: true, cells: true } }).unwrap();
+    let vol = Volume::build(
+        ds,
+        tree,
+        VolumeOptions {
+            field: field.into(),
+            scaling: Scaling::Linear,
+            ghost_zones: true,
+            contents: Contents { vertices: true, cells: true },
+        },
+    )
+    .unwrap();
     assert!(vol.data.iter().all(|d| d.verts.iter().all(|v| v.is_finite())), "a covered cell reached a vertex value");
     brickcast::raycast::project(&vol, None, &lens, brickcast::camera::PixelRect::full(64, 64))
 }
@@ -260,7 +279,9 @@ fn mb_read(log: &str) -> Vec<f64> {
 #[test]
 fn mpirun_enzo_and_athena_1_2_3_ranks_identical_with_rank_local_reads() {
     let dir = tempfile::tempdir().unwrap();
-    for path in ["data/enzo_tiny_cosmology_DD0018/DD0018/DD0018", "data/athenapp_blast3d_amr_mb16/Blast.out2.00001.athdf"] {
+    for path in
+        ["data/enzo_tiny_cosmology_DD0018/DD0018/DD0018", "data/athenapp_blast3d_amr_mb16/Blast.out2.00001.athdf"]
+    {
         let Some(p) = shared_path(path) else { continue };
         let ps = p.to_str().unwrap();
         let mut reference: Option<Vec<f64>> = None;
@@ -278,9 +299,15 @@ fn mpirun_enzo_and_athena_1_2_3_ranks_identical_with_rank_local_reads() {
                 single_mb = total;
             } else {
                 eprintln!("{path}: -np {n} MB read per rank {mb:?} (one rank: {single_mb})");
-                assert!(total <= single_mb * 1.35, "{path} -np {n}: {total} MB read in all, one rank reads {single_mb}");
+                assert!(
+                    total <= single_mb * 1.35,
+                    "{path} -np {n}: {total} MB read in all, one rank reads {single_mb}"
+                );
                 for m in &mb {
-                    assert!(*m <= single_mb / n as f64 * 1.6 + 0.05, "{path} -np {n}: a rank read {m} MB of {single_mb}");
+                    assert!(
+                        *m <= single_mb / n as f64 * 1.6 + 0.05,
+                        "{path} -np {n}: a rank read {m} MB of {single_mb}"
+                    );
                 }
             }
             match &reference {
@@ -343,7 +370,10 @@ fn bad_simulation_inputs_fail_clearly() {
         copy_dir(p.parent().unwrap(), &d);
         std::fs::remove_file(d.join("DD0018.cpu0001")).unwrap();
         let (ok, err) = brickcast(&["render", d.join("DD0018").to_str().unwrap(), "--resolution", "32", "-o", o]);
-        assert!(!ok && err.contains("DD0018.cpu0001") && err.contains("Grid0000000") && err.contains("missing"), "{err}");
+        assert!(
+            !ok && err.contains("DD0018.cpu0001") && err.contains("Grid0000000") && err.contains("missing"),
+            "{err}"
+        );
         // Inconsistent grid edges: grid 3's right edge no longer matches its cells.
         let d2 = dir.path().join("edges/DD0018");
         copy_dir(p.parent().unwrap(), &d2);

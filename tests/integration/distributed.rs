@@ -16,7 +16,8 @@ fn simulate(p: usize, height: usize) {
     let plan = Plan::new(order.clone(), height);
     assert_eq!(plan.factors.iter().product::<usize>(), p);
     // state[pos] = (rows held, per-row sequence of positions)
-    let mut state: Vec<(std::ops::Range<usize>, Vec<Vec<usize>>)> = (0..p).map(|q| (0..height, vec![vec![q]; height])).collect();
+    let mut state: Vec<(std::ops::Range<usize>, Vec<Vec<usize>>)> =
+        (0..p).map(|q| (0..height, vec![vec![q]; height])).collect();
     for r in 0..plan.factors.len() {
         let mut next = state.clone();
         for q in 0..p {
@@ -72,7 +73,8 @@ fn fake_ranks_match_single_process() {
     let views = [DVec3::new(1.0, 1.0, 1.0), DVec3::new(-0.4, 0.9, -1.0), DVec3::new(0.0, 0.0, -1.0)];
     for (vi, n) in views.iter().enumerate() {
         for grey in [false, true] {
-            let mut s = render_settings("demo", camera(*n, if vi == 2 { DVec3::Y } else { DVec3::Z }, (0.9, 0.9), 1.0, 64, 48));
+            let mut s =
+                render_settings("demo", camera(*n, if vi == 2 { DVec3::Y } else { DVec3::Z }, (0.9, 0.9), 1.0, 64, 48));
             s.scaling = None;
             s.data.max_level = Some(2);
             s.grey_opacity = grey;
@@ -91,7 +93,10 @@ fn fake_ranks_match_single_process() {
                     let img = local_render(p, &s);
                     let err = img.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
                     // Float rounding of regrouped "over" operations.
-                    assert!(err <= 1e-6 * peak, "view {vi} grey {grey} P={p} {strat:?}: differs by {err:e} (peak {peak})");
+                    assert!(
+                        err <= 1e-6 * peak,
+                        "view {vi} grey {grey} P={p} {strat:?}: differs by {err:e} (peak {peak})"
+                    );
                 }
             }
         }
@@ -145,17 +150,27 @@ fn mpirun_1_to_5_ranks_match_single_process() {
     let bin = env!("CARGO_BIN_EXE_brickcast");
     let mut cases: Vec<(String, Vec<&str>)> = vec![("demo".into(), vec!["--resolution", "96x80"])];
     if let Some(a) = shared_path("reference/data/amr3.h5") {
-        cases.push((a.to_str().unwrap().to_string(), vec!["--resolution", "80", "--grey-opacity", "--normal", "-1,0.5,0.3"]));
+        cases.push((
+            a.to_str().unwrap().to_string(),
+            vec!["--resolution", "80", "--grey-opacity", "--normal", "-1,0.5,0.3"],
+        ));
     }
     for (ds, extra) in &cases {
         let single = dir.path().join("single.npy");
-        let st = Command::new(bin).args(["render", ds, "--raw", single.to_str().unwrap(), "--threads", "1"]).args(extra).output().unwrap();
+        let st = Command::new(bin)
+            .args(["render", ds, "--raw", single.to_str().unwrap(), "--threads", "1"])
+            .args(extra)
+            .output()
+            .unwrap();
         assert!(st.status.success(), "single: {}", String::from_utf8_lossy(&st.stderr));
         let reference = npy_f32(&single);
         let peak = reference.iter().cloned().fold(0.0, f64::max);
         for n in 1..=5 {
             let out = dir.path().join(format!("mpi{n}.npy"));
-            let o = mpirun(n, &[&["render", ds, "--raw", out.to_str().unwrap(), "--threads", "1"][..], &extra[..]].concat());
+            let o = mpirun(
+                n,
+                &[&["render", ds, "--raw", out.to_str().unwrap(), "--threads", "1"][..], &extra[..]].concat(),
+            );
             assert!(o.status.success(), "mpirun -np {n}: {}", String::from_utf8_lossy(&o.stderr));
             let img = npy_f32(&out);
             let err = img.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
@@ -178,7 +193,13 @@ fn failing_rank_aborts_the_whole_job() {
     for i in 0..4 {
         let (lo, hi) = (i as f64 * 0.25, (i + 1) as f64 * 0.25);
         let dims = [8usize, 32, 32];
-        grids.push((0i64, [lo, 0.0, 0.0], [hi, 1.0, 1.0], dims, sample_grid([lo, 0.0, 0.0], [hi, 1.0, 1.0], dims, &|x, _, _| 1.0 + x)));
+        grids.push((
+            0i64,
+            [lo, 0.0, 0.0],
+            [hi, 1.0, 1.0],
+            dims,
+            sample_grid([lo, 0.0, 0.0], [hi, 1.0, 1.0], dims, &|x, _, _| 1.0 + x),
+        ));
     }
     write_grid_file(&p, [32, 32, 32], &grids);
     {
@@ -189,7 +210,8 @@ fn failing_rank_aborts_the_whole_job() {
     }
     let out = dir.path().join("never.png");
     let t = std::time::Instant::now();
-    let o = mpirun(2, &["render", p.to_str().unwrap(), "--no-ghost", "--resolution", "32", "-o", out.to_str().unwrap()]);
+    let o =
+        mpirun(2, &["render", p.to_str().unwrap(), "--no-ghost", "--resolution", "32", "-o", out.to_str().unwrap()]);
     let log = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "the job must fail: {log}");
     assert!(t.elapsed().as_secs() < 120, "the job must not hang");
@@ -239,7 +261,14 @@ fn mpirun_tiled_parallel_write_matches_single() {
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let tiled = dir.path().join("tiled.npy");
     let png = dir.path().join("tiled.png");
-    let o = mpirun(3, &[&["render", "demo", "--tile-size", "48", "--raw", tiled.to_str().unwrap(), "-o", png.to_str().unwrap()][..], &args[..]].concat());
+    let o = mpirun(
+        3,
+        &[
+            &["render", "demo", "--tile-size", "48", "--raw", tiled.to_str().unwrap(), "-o", png.to_str().unwrap()][..],
+            &args[..],
+        ]
+        .concat(),
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (a, b) = (npy_f32(&single), npy_f32(&tiled));
     let peak = a.iter().cloned().fold(0.0, f64::max);

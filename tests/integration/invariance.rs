@@ -6,7 +6,9 @@ use glam::DVec3;
 
 /// Smooth, positive, asymmetric.
 fn smooth(x: f64, y: f64, z: f64) -> f64 {
-    let g = |cx: f64, cy: f64, cz: f64, s: f64| (-((x - cx).powi(2) + (y - cy).powi(2) + (z - cz).powi(2)) / (2.0 * s * s)).exp();
+    let g = |cx: f64, cy: f64, cz: f64, s: f64| {
+        (-((x - cx).powi(2) + (y - cy).powi(2) + (z - cz).powi(2)) / (2.0 * s * s)).exp()
+    };
     1e-2 * (1.0 + 0.5 * x + 0.3 * y) + g(0.5, 0.5, 0.5, 0.12) + 0.4 * g(0.6, 0.45, 0.52, 0.08)
 }
 
@@ -95,7 +97,11 @@ fn ghost_zones_leave_no_seam_at_level_boundaries() {
             su / peak, sg / peak, near(&g) / peak, sn / peak, near(&ng) / peak
         );
         // Continuous: the step across the face is like its neighbours' steps.
-        assert!(sg <= 1.5 * near(&g) + 1e-6 * peak, "seam at x = {x} with ghost zones: step {sg:.3e} vs neighbours {:.3e}", near(&g));
+        assert!(
+            sg <= 1.5 * near(&g) + 1e-6 * peak,
+            "seam at x = {x} with ghost zones: step {sg:.3e} vs neighbours {:.3e}",
+            near(&g)
+        );
         worst_no_ghost_ratio = worst_no_ghost_ratio.max(sn / near(&ng));
     }
     // yt's extrapolated faces jump where the field is curved (why ghost zones
@@ -126,7 +132,17 @@ fn simd_and_portable_kernels_agree() {
     let ds = brickcast::data::open("demo").unwrap();
     let cam = camera(DVec3::new(1.0, 0.4, 0.7), DVec3::Z, (0.7, 0.7), 0.7, 80, 64).resolve(&ds.hierarchy).unwrap();
     let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), 32);
-    let vol = Volume::build(&ds, tree, VolumeOptions { field: "density".into(), scaling: Scaling::Log10, ghost_zones: true, contents: Contents { vertices: true, cells: false } }).unwrap();
+    let vol = Volume::build(
+        &ds,
+        tree,
+        VolumeOptions {
+            field: "density".into(),
+            scaling: Scaling::Log10,
+            ghost_zones: true,
+            contents: Contents { vertices: true, cells: false },
+        },
+    )
+    .unwrap();
     for grey in [false, true] {
         let tf = brickcast::pipeline::default_tf((-3.5, 2.1), grey).unwrap().lookup();
         let rect = brickcast::camera::PixelRect::full(80, 64);
@@ -155,8 +171,20 @@ fn leaf_only_hierarchy_has_no_seam_either() {
         let tau = std::f64::consts::TAU;
         0.6 + 0.4 * (tau * x / 0.18 + 0.3).sin() * (tau * y / 0.25).cos() + 0.1 * z
     };
-    let g0 = (0i64, [0.0, 0.0, 0.0], [0.5, 1.0, 1.0], [16usize, 32, 32], sample_grid([0.0; 3], [0.5, 1.0, 1.0], [16, 32, 32], &wave));
-    let g1 = (1i64, [0.5, 0.0, 0.0], [1.0, 1.0, 1.0], [32usize, 64, 64], sample_grid([0.5, 0.0, 0.0], [1.0; 3], [32, 64, 64], &wave));
+    let g0 = (
+        0i64,
+        [0.0, 0.0, 0.0],
+        [0.5, 1.0, 1.0],
+        [16usize, 32, 32],
+        sample_grid([0.0; 3], [0.5, 1.0, 1.0], [16, 32, 32], &wave),
+    );
+    let g1 = (
+        1i64,
+        [0.5, 0.0, 0.0],
+        [1.0, 1.0, 1.0],
+        [32usize, 64, 64],
+        sample_grid([0.5, 0.0, 0.0], [1.0; 3], [32, 64, 64], &wave),
+    );
     write_grid_file(&p, [32, 32, 32], &[g0, g1]);
     let res = 2880;
     let v = slice(p.to_str().unwrap(), true, res);

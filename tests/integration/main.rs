@@ -1,11 +1,11 @@
 //! All integration tests in one binary (ripgrep's layout).
 
-mod common;
-mod distributed;
 mod analytic;
 mod cli;
+mod common;
 mod datasets;
+mod distributed;
+mod invariance;
 mod orientation;
 mod transfer;
-mod invariance;
 mod yt_reference;

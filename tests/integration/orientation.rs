@@ -9,7 +9,9 @@ use brickcast::pipeline::{self, ProjectSettings};
 use glam::DVec3;
 
 fn blobs(x: f64, y: f64, z: f64) -> f64 {
-    let g = |cx: f64, cy: f64, cz: f64, s: f64| (-((x - cx).powi(2) + (y - cy).powi(2) + (z - cz).powi(2)) / (2.0 * s * s)).exp();
+    let g = |cx: f64, cy: f64, cz: f64, s: f64| {
+        (-((x - cx).powi(2) + (y - cy).powi(2) + (z - cz).powi(2)) / (2.0 * s * s)).exp()
+    };
     1e-3 + g(0.8, 0.5, 0.5, 0.07) + g(0.5, 0.8, 0.5, 0.045) + g(0.5, 0.5, 0.8, 0.025)
 }
 
@@ -45,7 +47,14 @@ fn asymmetric_scene_lands_where_the_convention_says() {
     ];
     for (normal, north, expect) in cases {
         let cam = camera(normal, north, (1.0, 1.0), 1.0, n, n);
-        let s = ProjectSettings { data: data_settings(p.to_str().unwrap()), camera: cam, weight: None, output: None, raw: None, cmap: "viridis".into() };
+        let s = ProjectSettings {
+            data: data_settings(p.to_str().unwrap()),
+            camera: cam,
+            weight: None,
+            output: None,
+            raw: None,
+            cmap: "viridis".into(),
+        };
         let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap().data;
         let mut heights = Vec::new();
         for (k, (r, c)) in expect.iter().enumerate() {
@@ -53,7 +62,10 @@ fn asymmetric_scene_lands_where_the_convention_says() {
                 continue; // along the line of sight
             }
             let (pr, pc, v) = peak_near(&img, n, *r, *c);
-            assert!(pr.abs_diff(*r) <= 1 && pc.abs_diff(*c) <= 1, "normal {normal:?}: blob {k} at ({pr},{pc}), expected ({r},{c})");
+            assert!(
+                pr.abs_diff(*r) <= 1 && pc.abs_diff(*c) <= 1,
+                "normal {normal:?}: blob {k} at ({pr},{pc}), expected ({r},{c})"
+            );
             heights.push((k, v));
         }
         // Sizes differ: the projected peak grows with the blob's sigma.

@@ -14,7 +14,11 @@ fn tables(p: &serde_json::Value) -> Vec<Vec<f64>> {
 fn add_layers_reproduces_yt_tables() {
     for (name, grey, spec) in [
         ("u128_vr_rgba", false, "layers n=8 w=0.01 mi=-3.75 ma=-0.25 cmap=viridis"),
-        ("u128_vrgrey_rgba", true, "layers n=8 w=0.01 mi=-3.0 ma=-0.25 cmap=viridis alpha=100/100/100/100/100/100/100/100"),
+        (
+            "u128_vrgrey_rgba",
+            true,
+            "layers n=8 w=0.01 mi=-3.0 ma=-0.25 cmap=viridis alpha=100/100/100/100/100/100/100/100",
+        ),
         ("enzo_DD0018_vr_rgba", false, "layers n=6 w=0.02 mi=-1 ma=2.5 cmap=inferno"),
     ] {
         let Some(pp) = shared_path(&format!("reference/yt/{name}_params.json")) else { return };
