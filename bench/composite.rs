@@ -54,9 +54,10 @@ fn main() {
         let local = PartialImage { rect: full, pixels: vec![Pixel { c: [v, v, v], t: [0.9, 0.9, 0.9] }; n * n] };
         for strat in [Strategy::BinarySwap, Strategy::Tree] {
             let mut stats = composite::Stats::default();
+            let input = local.clone();
             comm.barrier().unwrap();
             let t = Instant::now();
-            let _piece = composite::composite(&comm, local.clone(), full, &order, strat, &mut stats).unwrap();
+            let _piece = composite::composite(&comm, input, full, &order, strat, &mut stats).unwrap();
             let mut el = [t.elapsed().as_secs_f64()];
             comm.allreduce(&mut el, ReduceOp::Max).unwrap();
             let mut sent = [stats.bytes_sent as f64];

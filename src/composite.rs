@@ -134,10 +134,16 @@ pub fn encode(img: &PartialImage) -> Vec<u8> {
 }
 
 pub fn decode(b: &[u8]) -> PartialImage {
+    let (rect, pixels) = view(b);
+    PartialImage { rect, pixels: pixels.map(|p| p.to_vec()).unwrap_or_else(|| bytemuck::pod_collect_to_vec(&b[32..])) }
+}
+
+/// The rect of an encoded image and, when the buffer is aligned for
+/// pixels, its pixels in place (no copy).
+pub fn view(b: &[u8]) -> (PixelRect, Option<&[Pixel]>) {
     let u = |i: usize| u64::from_le_bytes(b[i * 8..i * 8 + 8].try_into().unwrap()) as usize;
     let rect = PixelRect { x0: u(0), y0: u(1), w: u(2), h: u(3) };
-    let pixels: Vec<Pixel> = bytemuck::pod_collect_to_vec(&b[32..]);
-    PartialImage { rect, pixels }
+    (rect, bytemuck::try_cast_slice(&b[32..]).ok())
 }
 
 fn rows_rect(full: &PixelRect, rows: &Range<usize>) -> PixelRect {
