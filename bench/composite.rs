@@ -48,7 +48,8 @@ fn main() {
         );
     }
     let order: Vec<usize> = (0..p).collect();
-    for n in [1024usize, 2048, 4096] {
+    let sizes: Vec<usize> = std::env::var("BENCH_N").ok().map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect()).unwrap_or(vec![1024, 2048, 4096]);
+    for n in sizes {
         let full = PixelRect::full(n, n);
         let v = 0.01 * (rank + 1) as f32;
         let local = PartialImage { rect: full, pixels: vec![Pixel { c: [v, v, v], t: [0.9, 0.9, 0.9] }; n * n] };
