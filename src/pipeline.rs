@@ -341,18 +341,33 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     tel.bricks = fv.tree.bricks.len();
     tel.cells = fv.tree.num_cells();
     let sums = tel.time("render", || raycast::project(&fv, wv.as_ref(), &cam, rect));
-    // Sums add over ranks (order does not matter for a line integral).
-    let mut full = vec![0.0f64; 2 * nx * ny];
-    for r in 0..rect.h {
-        for c in 0..rect.w {
-            let i = (rect.y0 + r) * nx + rect.x0 + c;
-            full[2 * i] = sums[r * rect.w + c][0];
-            full[2 * i + 1] = sums[r * rect.w + c][1];
-        }
+    // Sums add over ranks (order does not matter for a line integral): each
+    // rank sends only its footprint's sums; rank 0 adds them into the image.
+    let full = tel.time("composite", || -> Result<Option<Vec<f64>>> {
+        let mut msg: Vec<f64> = vec![rect.x0 as f64, rect.y0 as f64, rect.w as f64, rect.h as f64];
+        msg.extend(sums.iter().flatten());
+        let parts = if comm.size() == 1 { Some(vec![bytemuck::cast_slice(&msg).to_vec()]) } else { comm.gather(bytemuck::cast_slice(&msg))? };
+        Ok(parts.map(|parts| {
+            let mut full = vec![0.0f64; 2 * nx * ny];
+            for p in parts {
+                let v: Vec<f64> = bytemuck::pod_collect_to_vec(&p);
+                let (x0, y0, w, h) = (v[0] as usize, v[1] as usize, v[2] as usize, v[3] as usize);
+                for r in 0..h {
+                    for c in 0..w {
+                        let i = (y0 + r) * nx + x0 + c;
+                        full[2 * i] += v[4 + 2 * (r * w + c)];
+                        full[2 * i + 1] += v[4 + 2 * (r * w + c) + 1];
+                    }
+                }
+            }
+            full
+        }))
+    })?;
+    if comm.rank() != 0 {
+        tel.bytes_sent = (8 * (4 + 2 * rect.area())) as u64;
     }
-    tel.time("composite", || comm.allreduce(&mut full, ReduceOp::Sum))?;
     tel.bytes_read = ds.source.bytes_read();
-    let image = if comm.rank() == 0 {
+    let image = if let Some(full) = full {
         let data = (0..nx * ny)
             .map(|i| {
                 if weight.is_some() {
