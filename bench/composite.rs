@@ -48,7 +48,10 @@ fn main() {
         );
     }
     let order: Vec<usize> = (0..p).collect();
-    let sizes: Vec<usize> = std::env::var("BENCH_N").ok().map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect()).unwrap_or(vec![1024, 2048, 4096]);
+    let sizes: Vec<usize> = std::env::var("BENCH_N")
+        .ok()
+        .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
+        .unwrap_or(vec![1024, 2048, 4096]);
     for n in sizes {
         let full = PixelRect::full(n, n);
         let v = 0.01 * (rank + 1) as f32;

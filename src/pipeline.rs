@@ -346,7 +346,11 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let full = tel.time("composite", || -> Result<Option<Vec<f64>>> {
         let mut msg: Vec<f64> = vec![rect.x0 as f64, rect.y0 as f64, rect.w as f64, rect.h as f64];
         msg.extend(sums.iter().flatten());
-        let parts = if comm.size() == 1 { Some(vec![bytemuck::cast_slice(&msg).to_vec()]) } else { comm.gather(bytemuck::cast_slice(&msg))? };
+        let parts = if comm.size() == 1 {
+            Some(vec![bytemuck::cast_slice(&msg).to_vec()])
+        } else {
+            comm.gather(bytemuck::cast_slice(&msg))?
+        };
         Ok(parts.map(|parts| {
             let mut full = vec![0.0f64; 2 * nx * ny];
             for p in parts {

@@ -3,7 +3,7 @@
 
 use crate::common::*;
 use brickcast::comm::SingleComm;
-use brickcast::pipeline::{self, ProjectSettings};
+use brickcast::pipeline;
 use glam::DVec3;
 
 const RHO: f64 = 10.0; // log10 = 1
@@ -106,14 +106,7 @@ fn projection_of_constant_is_value_times_chord() {
     nested_file(&p, 8, &|_, _, _| 2.5);
     let n = DVec3::new(1.0, 2.0, 3.0);
     let cam = camera(n, DVec3::Z, (1.6, 1.4), 1.9, 37, 29);
-    let s = ProjectSettings {
-        data: data_settings(p.to_str().unwrap()),
-        camera: cam.clone(),
-        weight: None,
-        output: None,
-        raw: None,
-        cmap: "viridis".into(),
-    };
+    let s = project_settings(p.to_str().unwrap(), cam.clone());
     let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
     let lens = cam.resolve(&brickcast::data::open(p.to_str().unwrap()).unwrap().hierarchy).unwrap();
     use brickcast::camera::Lens;
@@ -146,14 +139,7 @@ fn default_view_takes_in_the_whole_domain() {
     uniform_file(&p, 8, &|_, _, _| 2.5);
     let mut cam = camera(DVec3::ONE, DVec3::Z, (1.0, 1.0), 1.0, 101, 101);
     (cam.center, cam.width, cam.depth) = (None, None, None);
-    let s = ProjectSettings {
-        data: data_settings(p.to_str().unwrap()),
-        camera: cam,
-        weight: None,
-        output: None,
-        raw: None,
-        cmap: "viridis".into(),
-    };
+    let s = project_settings(p.to_str().unwrap(), cam);
     let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
     // The centre ray runs along the body diagonal, end to end.
     let centre = img.data[50 * 101 + 50];

@@ -68,6 +68,17 @@ pub fn camera(normal: DVec3, north: DVec3, width: (f64, f64), depth: f64, nx: us
     }
 }
 
+pub fn project_settings(dataset: &str, cam: CameraSettings) -> brickcast::pipeline::ProjectSettings {
+    brickcast::pipeline::ProjectSettings {
+        data: data_settings(dataset),
+        camera: cam,
+        weight: None,
+        output: None,
+        raw: None,
+        cmap: "viridis".into(),
+    }
+}
+
 pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
     RenderSettings {
         data: data_settings(dataset),

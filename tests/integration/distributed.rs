@@ -280,19 +280,18 @@ fn mpirun_tiled_parallel_write_matches_single() {
 #[test]
 fn distributed_projections_match_single_process() {
     let Some(amr3) = shared_path("reference/data/amr3.h5") else { return };
-    let mut s = brickcast::pipeline::ProjectSettings {
-        data: data_settings(amr3.to_str().unwrap()),
-        camera: camera(DVec3::new(1.0, 0.3, 0.5), DVec3::Z, (0.9, 0.8), 0.9, 70, 60),
-        weight: None,
-        output: None,
-        raw: None,
-        cmap: "viridis".into(),
-    };
+    let mut s =
+        project_settings(amr3.to_str().unwrap(), camera(DVec3::new(1.0, 0.3, 0.5), DVec3::Z, (0.9, 0.8), 0.9, 70, 60));
     for weighted in [false, true] {
         s.weight = weighted.then(|| "density".to_string());
         let one = pipeline::project(&brickcast::comm::SingleComm, &s).unwrap().image.unwrap().data;
         for p in 2..=4 {
-            let img = LocalComm::run(p, |c| pipeline::project(c, &s).unwrap().image).into_iter().next().unwrap().unwrap().data;
+            let img = LocalComm::run(p, |c| pipeline::project(c, &s).unwrap().image)
+                .into_iter()
+                .next()
+                .unwrap()
+                .unwrap()
+                .data;
             for (a, b) in one.iter().zip(&img) {
                 assert!((a - b).abs() <= 1e-12 * a.abs().max(1e-30), "P={p} weighted {weighted}: {a} vs {b}");
             }

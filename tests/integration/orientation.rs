@@ -5,7 +5,7 @@
 
 use crate::common::*;
 use brickcast::comm::SingleComm;
-use brickcast::pipeline::{self, ProjectSettings};
+use brickcast::pipeline;
 use glam::DVec3;
 
 fn blobs(x: f64, y: f64, z: f64) -> f64 {
@@ -47,14 +47,7 @@ fn asymmetric_scene_lands_where_the_convention_says() {
     ];
     for (normal, north, expect) in cases {
         let cam = camera(normal, north, (1.0, 1.0), 1.0, n, n);
-        let s = ProjectSettings {
-            data: data_settings(p.to_str().unwrap()),
-            camera: cam,
-            weight: None,
-            output: None,
-            raw: None,
-            cmap: "viridis".into(),
-        };
+        let s = project_settings(p.to_str().unwrap(), cam);
         let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap().data;
         let mut heights = Vec::new();
         for (k, (r, c)) in expect.iter().enumerate() {

@@ -6,7 +6,7 @@
 
 use crate::common::*;
 use brickcast::comm::SingleComm;
-use brickcast::pipeline::{self, ProjectSettings};
+use brickcast::pipeline;
 use brickcast::raycast::PathUnit;
 use brickcast::transfer::ColorTransferFunction;
 use glam::DVec3;
@@ -84,14 +84,7 @@ fn check_projection(name: &str, data: &str) {
     let Some(r) = load_ref(name, Mapping::Offaxis) else { return };
     let Some(ds) = shared_path(data) else { return };
     let (nx, ny) = (r.shape[0], r.shape[1]);
-    let s = ProjectSettings {
-        data: data_settings(ds.to_str().unwrap()),
-        camera: yt_camera(&r.params, nx, ny, false),
-        weight: None,
-        output: None,
-        raw: None,
-        cmap: "viridis".into(),
-    };
+    let s = project_settings(ds.to_str().unwrap(), yt_camera(&r.params, nx, ny, false));
     let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
     let peak = r.std.iter().fold(0.0f64, |m, v| m.max(*v));
     let mut worst = 0.0f64;
@@ -207,14 +200,7 @@ fn on_axis_projection_frb_enzo_matches_yt() {
     let (shape, f) = read_npy(&npy);
     let n = shape[0];
     // S = F[::-1, :]: standard view with normal (0,0,-1), north (0,1,0).
-    let s = ProjectSettings {
-        data: data_settings(ds.to_str().unwrap()),
-        camera: camera(DVec3::NEG_Z, DVec3::Y, (1.0, 1.0), 1.0, 2 * n, 2 * n),
-        weight: None,
-        output: None,
-        raw: None,
-        cmap: "viridis".into(),
-    };
+    let s = project_settings(ds.to_str().unwrap(), camera(DVec3::NEG_Z, DVec3::Y, (1.0, 1.0), 1.0, 2 * n, 2 * n));
     let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
     let mut worst = 0.0f64;
     for r in 0..n {
