@@ -145,10 +145,7 @@ impl Hierarchy {
         if ratios.is_empty() {
             ratios.push(2);
         }
-        while ratios.len() < max_level as usize + 1 {
-            let last = *ratios.last().unwrap();
-            ratios.push(last);
-        }
+        extend_ratios(&mut ratios, max_level);
         if ratios.iter().any(|&r| r < 1) {
             return Err(Error::Format { path: name.clone().into(), message: "refinement ratio < 1".into() });
         }
@@ -210,11 +207,7 @@ impl Hierarchy {
         fields: Vec<String>,
     ) -> Result<Self> {
         let mut h = Hierarchy::new(name, domain_left, domain_right, root_dims, ratios, Vec::new(), fields)?;
-        let max_level = grids.iter().map(|g| g.1).max().unwrap_or(0);
-        while h.ratios.len() < max_level as usize + 1 {
-            let last = *h.ratios.last().unwrap();
-            h.ratios.push(last);
-        }
+        extend_ratios(&mut h.ratios, grids.iter().map(|g| g.1).max().unwrap_or(0));
         for (id, (gname, level, cells)) in grids.into_iter().enumerate() {
             let dx = h.cell_width(level);
             let f = |v: [i64; 3]| h.domain_left + DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64) * dx;
@@ -347,6 +340,15 @@ impl Hierarchy {
             return Ok(f.clone());
         }
         Err(Error::UnknownField { dataset: self.name.clone(), field: field.into(), available: self.fields.join(", ") })
+    }
+}
+
+/// Repeat the last refinement ratio up to `max_level` (codes record one
+/// ratio, or fewer than there are levels).
+fn extend_ratios(ratios: &mut Vec<i64>, max_level: u32) {
+    while ratios.len() < max_level as usize + 1 {
+        let last = *ratios.last().unwrap();
+        ratios.push(last);
     }
 }
 

@@ -210,8 +210,7 @@ pub fn composite(
     }
     match strategy {
         Strategy::BinarySwap => {
-            let mut plan = Plan::new(order.to_vec(), full.h);
-            plan.height = full.h;
+            let plan = Plan::new(order.to_vec(), full.h);
             let p = plan.position_of(me);
             for r in 0..plan.factors.len() {
                 let piece = offset(&plan.piece(p, r), full.y0);

@@ -37,4 +37,9 @@ impl Error {
     pub fn invalid(msg: impl Into<String>) -> Self {
         Error::Invalid(msg.into())
     }
+
+    /// A read of one field of one grid failed (what every frontend reports).
+    pub fn read(path: &std::path::Path, grid: &str, field: &str, message: String) -> Self {
+        Error::Read { path: path.to_path_buf(), grid: grid.to_string(), field: field.to_string(), message }
+    }
 }

@@ -155,7 +155,6 @@ fn build_volume(
     contents: Contents,
     tree: KdTree,
 ) -> Result<Volume> {
-    let _ = d;
     Volume::build(ds, tree, VolumeOptions { field: field.to_string(), scaling, ghost_zones: d.ghost_zones, contents })
 }
 

@@ -124,7 +124,7 @@ fn render_row<const AVX: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel]
             let info = &volume.tree.bricks[b];
             let data = &volume.data[b];
             let geo = BrickGeometry::new(&volume.tree, info, ray.origin, ray.dir);
-            march(&volume.tree, info, data, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+            march(&volume.tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
                 crossings.push(crossing(data, &geo, cell, ta, tb, inv_ns, inv_unit));
             });
         });
@@ -275,7 +275,7 @@ pub fn project(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: P
                 let fd = &field.data[b];
                 let wd = weight.map(|w| &w.data[b]);
                 let n = [0, 1, 2].map(|a| info.cells.extent(a) as usize);
-                march(&field.tree, info, fd, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                march(&field.tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
                     let i = cell[0] + n[0] * (cell[1] + n[1] * cell[2]);
                     let dl = tb - ta;
                     let f = fd.cells[i] as f64;
@@ -305,7 +305,6 @@ pub fn project(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: P
 fn march(
     tree: &KdTree,
     b: &BrickInfo,
-    _data: &BrickData,
     o: DVec3,
     d: DVec3,
     inv_d: DVec3,
@@ -451,17 +450,7 @@ pub fn count_crossings(volume: &Volume, lens: &dyn Lens, rect: PixelRect) -> u64
                 let ray = lens.ray(rect.y0 + r, rect.x0 + c);
                 let inv_d = DVec3::ONE / ray.dir;
                 volume.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
-                    march(
-                        &volume.tree,
-                        &volume.tree.bricks[b],
-                        &volume.data[b],
-                        ray.origin,
-                        ray.dir,
-                        inv_d,
-                        t0,
-                        t1,
-                        |_, _, _| n += 1,
-                    );
+                    march(&volume.tree, &volume.tree.bricks[b], ray.origin, ray.dir, inv_d, t0, t1, |_, _, _| n += 1);
                 });
             }
             n

@@ -40,12 +40,7 @@ struct AthenaSource {
 
 impl FieldSource for AthenaSource {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
-        let err = |m: String| Error::Read {
-            path: self.path.clone(),
-            grid: grid.name.clone(),
-            field: field.to_string(),
-            message: m,
-        };
+        let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let (_, dname, vi) = self.vars.iter().find(|v| v.0 == field).ok_or_else(|| err("no such variable".into()))?;
         let f = self.file.lock().unwrap();
         let ds = f.dataset(dname).map_err(|e| err(format!("no dataset {dname}: {e}")))?;

@@ -57,12 +57,7 @@ struct ChomboSource {
 impl ChomboSource {
     /// Interior values of one component of one box, x fastest.
     fn component(&self, grid: &GridMeta, field: &str) -> Result<Arc<Vec<f64>>> {
-        let err = |m: String| Error::Read {
-            path: self.path.clone(),
-            grid: grid.name.clone(),
-            field: field.to_string(),
-            message: m,
-        };
+        let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let c = self.comps.iter().position(|n| n == field).ok_or_else(|| err("no such component".into()))?;
         if let Some(v) = self.cache.lock().unwrap().get(&(grid.id, c)) {
             return Ok(v.clone());

@@ -60,12 +60,7 @@ struct EnzoSource {
 impl FieldSource for EnzoSource {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
         let (gid, file) = &self.grids[grid.id];
-        let err = |m: String| Error::Read {
-            path: file.clone(),
-            grid: grid.name.clone(),
-            field: field.to_string(),
-            message: m,
-        };
+        let err = |m: String| Error::read(&file, &grid.name, field, m);
         let mut files = self.files.lock().unwrap();
         if !files.contains_key(file) {
             if !file.exists() {

@@ -27,12 +27,7 @@ struct FlashSource {
 
 impl FieldSource for FlashSource {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
-        let err = |m: String| Error::Read {
-            path: self.path.clone(),
-            grid: grid.name.clone(),
-            field: field.to_string(),
-            message: m,
-        };
+        let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let f = self.file.lock().unwrap();
         let ds = f.dataset(field).map_err(|_| err(format!("no dataset '{field}'")))?;
         let local = cells.local_to(&grid.cells);

@@ -25,12 +25,7 @@ impl FieldSource for H5Source {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
         let local = cells.local_to(&grid.cells);
         let dpath = (self.dataset_of)(grid.id, field);
-        let err = |m: String| Error::Read {
-            path: self.path.clone(),
-            grid: grid.name.clone(),
-            field: field.to_string(),
-            message: m,
-        };
+        let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let file = self.file.lock().unwrap();
         let ds = file.dataset(&dpath).map_err(|e| err(format!("no dataset {dpath}: {e}")))?;
         let shape = ds.shape();

@@ -235,7 +235,7 @@ pub struct TfLookup {
 impl TfLookup {
     /// Emission (R, G, B) and absorption as four lanes, zero outside the
     /// table (such a sample leaves a ray exactly unchanged); the same
-    /// arithmetic as [`Self::eval`].
+    /// arithmetic as [`ColorTransferFunction::eval`].
     #[inline(always)]
     pub fn eval4(&self, x: f64) -> [f64; 4] {
         let inside = self.x0 < x && x < self.x1 && x.abs() >= f64::MIN_POSITIVE;
@@ -252,20 +252,6 @@ impl TfLookup {
         }
         let a = if inside { f[3] } else { 0.0 };
         [f[0] * a, f[1] * a, f[2] * a, a]
-    }
-
-    #[inline(always)]
-    pub fn eval(&self, x: f64) -> Option<Sample> {
-        if !(self.x0 < x && x < self.x1) || !x.is_normal() {
-            return None;
-        }
-        let b = ((x - self.x0) * self.idbin) as usize; // x > x0: non-negative
-        let b = if b > self.nbins - 2 { self.nbins - 2 } else { b };
-        let e = &self.bins[b];
-        let dx = x - e[8];
-        let f = |c: usize| e[c] + dx * e[c + 4];
-        let a = f(3);
-        Some(Sample { emission: [f(0) * a, f(1) * a, f(2) * a], alpha: a })
     }
 }
 

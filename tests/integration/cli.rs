@@ -33,7 +33,7 @@ fn bad_inputs_fail_with_a_clear_message() {
     let h5 = dir.path().join("u.h5");
     uniform_file(&h5, 4, &|_, _, _| 1.0);
     let bad_path = format!("{}:nodataset", h5.display());
-    fails_with(&["render", &bad_path, "-o", o], "");
+    fails_with(&["render", &bad_path, "-o", o], "malformed dataset path");
     let missing_ds = format!("{}:/nothing/here", h5.display());
     fails_with(&["render", &missing_ds, "-o", o], "no dataset '/nothing/here'");
     let not_h5 = dir.path().join("x.h5");
