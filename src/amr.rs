@@ -362,6 +362,10 @@ pub trait FieldSource: Send + Sync {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>>;
     /// Bytes read from storage so far.
     fn bytes_read(&self) -> u64;
+    /// Every file this source reads (outputs must never replace one).
+    fn files(&self) -> Vec<std::path::PathBuf> {
+        Vec::new()
+    }
 }
 
 /// A thread-safe byte counter for sources.

@@ -181,16 +181,21 @@ fn parse_vec(name: &str, s: &str) -> Result<DVec3> {
     Ok(DVec3::new(v[0], v[1], v[2]))
 }
 
-fn parse_pair(name: &str, s: &str) -> Result<(f64, f64)> {
+/// `A` or `A,B` (`single` allows the one-number form, meaning `A,A`), finite.
+fn parse_pair(name: &str, s: &str, single: bool) -> Result<(f64, f64)> {
+    let form = if single { "W or W,H" } else { "LO,HI" };
     let v: Vec<f64> = s
         .split(',')
         .map(|x| x.trim().parse::<f64>())
         .collect::<std::result::Result<_, _>>()
-        .map_err(|_| Error::invalid(format!("--{name} '{s}': expected numbers")))?;
+        .map_err(|_| Error::invalid(format!("--{name} '{s}': expected {form} (numbers)")))?;
+    if let Some(x) = v.iter().find(|x| !x.is_finite()) {
+        return Err(Error::invalid(format!("--{name} '{s}': {x} is not a finite number")));
+    }
     match v.as_slice() {
-        [a] => Ok((*a, *a)),
+        [a] if single => Ok((*a, *a)),
         [a, b] => Ok((*a, *b)),
-        _ => Err(Error::invalid(format!("--{name} '{s}': expected one or two numbers"))),
+        _ => Err(Error::invalid(format!("--{name} '{s}': expected {form}"))),
     }
 }
 
@@ -206,16 +211,26 @@ fn parse_resolution(s: &str) -> Result<(usize, usize)> {
     if w == 0 || h == 0 {
         return Err(Error::invalid(format!("--resolution '{s}': must be at least 1x1")));
     }
+    let max = crate::budget::MAX_IMAGE_SIDE;
+    if w > max || h > max {
+        return Err(Error::invalid(format!("--resolution '{s}': each side must be at most {max} pixels")));
+    }
     Ok((w, h))
 }
 
 impl DataArgs {
     pub fn settings(&self) -> Result<DataSettings> {
-        if self.brick_size < 1 {
-            return Err(Error::invalid("--brick-size must be at least 1"));
+        use crate::budget::{MAX_BRICK_SIZE, MAX_THREADS};
+        if !(1..=MAX_BRICK_SIZE).contains(&self.brick_size) {
+            return Err(Error::invalid(format!(
+                "--brick-size {}: must be from 1 to {MAX_BRICK_SIZE} cells",
+                self.brick_size
+            )));
         }
-        if self.threads == Some(0) {
-            return Err(Error::invalid("--threads must be at least 1"));
+        if let Some(t) = self.threads {
+            if !(1..=MAX_THREADS).contains(&t) {
+                return Err(Error::invalid(format!("--threads {t}: must be from 1 to {MAX_THREADS}")));
+            }
         }
         Ok(DataSettings {
             dataset: self.dataset.clone(),
@@ -230,22 +245,25 @@ impl DataArgs {
 
 impl CameraArgs {
     pub fn settings(&self) -> Result<CameraSettings> {
-        let width = self.width.as_deref().map(|w| parse_pair("width", w)).transpose()?;
+        let width = self.width.as_deref().map(|w| parse_pair("width", w, true)).transpose()?;
         if let Some((a, b)) = width {
             if !(a > 0.0 && b > 0.0) {
-                return Err(Error::invalid(format!("--width must be positive, got {a},{b}")));
+                return Err(Error::invalid(format!("--width {a},{b}: must be positive lengths")));
             }
         }
         if let Some(d) = self.depth {
-            if !(d > 0.0) {
-                return Err(Error::invalid(format!("--depth must be positive, got {d}")));
+            if !(d > 0.0 && d.is_finite()) {
+                return Err(Error::invalid(format!("--depth {d}: must be a finite positive length")));
             }
         }
         let normal = parse_vec("normal", &self.normal)?;
-        if normal.length() == 0.0 {
-            return Err(Error::invalid("--normal must not be the zero vector"));
+        if !(normal.length() > 0.0 && normal.length().is_finite()) {
+            return Err(Error::invalid(format!("--normal {}: must be a non-zero finite vector", self.normal)));
         }
         let north = parse_vec("north", &self.north)?;
+        if !(north.length() > 0.0 && north.length().is_finite()) {
+            return Err(Error::invalid(format!("--north {}: must be a non-zero finite vector", self.north)));
+        }
         let np = north - north.dot(normal.normalize()) * normal.normalize();
         if np.length() <= 1e-9 * north.length() || north.length() == 0.0 {
             return Err(Error::invalid(format!(
@@ -266,20 +284,32 @@ impl CameraArgs {
 
 impl RenderArgs {
     pub fn settings(&self) -> Result<RenderSettings> {
-        if !(self.sigma_clip > 0.0) {
-            return Err(Error::invalid("--sigma-clip must be positive"));
+        use crate::budget::{MAX_IMAGE_SIDE, MAX_SAMPLES_PER_CELL};
+        if !(self.sigma_clip > 0.0 && self.sigma_clip.is_finite()) {
+            return Err(Error::invalid(format!("--sigma-clip {}: must be a finite positive number", self.sigma_clip)));
         }
-        if self.tile_size == 0 {
-            return Err(Error::invalid("--tile-size must be at least 1"));
+        if !(1..=MAX_IMAGE_SIDE).contains(&self.tile_size) {
+            return Err(Error::invalid(format!("--tile-size {}: must be from 1 to {MAX_IMAGE_SIDE}", self.tile_size)));
         }
-        if self.samples_per_cell == 0 {
-            return Err(Error::invalid("--samples-per-cell must be at least 1"));
+        if !(1..=MAX_SAMPLES_PER_CELL).contains(&self.samples_per_cell) {
+            return Err(Error::invalid(format!(
+                "--samples-per-cell {}: must be from 1 to {MAX_SAMPLES_PER_CELL}",
+                self.samples_per_cell
+            )));
         }
-        let bounds = self.bounds.as_deref().map(|b| parse_pair("bounds", b)).transpose()?;
+        let bounds = self.bounds.as_deref().map(|b| parse_pair("bounds", b, false)).transpose()?;
         if let Some((a, b)) = bounds {
             if !(b > a) {
                 return Err(Error::invalid(format!("--bounds {a},{b}: LO must be below HI")));
             }
+            if !(b - a).is_finite() {
+                return Err(Error::invalid(format!("--bounds {a},{b}: HI - LO overflows; give a narrower range")));
+            }
+        }
+        // The transfer function's syntax and tables, before any data is read
+        // (its final bounds come from the data).
+        if let Some(spec) = &self.tf {
+            crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
         }
         Ok(RenderSettings {
             data: self.data.settings()?,

@@ -213,6 +213,7 @@ pub fn composite(
             let plan = Plan::new(order.to_vec(), full.h);
             let p = plan.position_of(me);
             for r in 0..plan.factors.len() {
+                crate::fault::enter(&format!("composite.{r}"), me)?;
                 let piece = offset(&plan.piece(p, r), full.y0);
                 let group = plan.group(p, r);
                 let k = group.len();
@@ -247,7 +248,10 @@ pub fn composite(
             let p = order.iter().position(|&r| r == me).unwrap();
             let n = order.len();
             let mut step = 1;
+            let mut round = 0;
             while step < n {
+                crate::fault::enter(&format!("composite.{round}"), me)?;
+                round += 1;
                 if p % (2 * step) == 0 {
                     if p + step < n {
                         let got = decode(&comm.recv(order[p + step], TAG_TREE)?);

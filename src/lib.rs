@@ -9,6 +9,7 @@
 //! [`telemetry`] times each phase.
 
 pub mod amr;
+pub mod budget;
 pub mod camera;
 pub mod cli;
 pub mod comm;
@@ -16,6 +17,7 @@ pub mod composite;
 pub mod data;
 pub mod decompose;
 pub mod error;
+pub mod fault;
 pub mod image;
 pub mod kdtree;
 pub mod output;

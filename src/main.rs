@@ -21,22 +21,13 @@ fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
     (cores / ranks_per_node.max(1)).max(1)
 }
 
-fn local_ranks() -> usize {
-    for var in ["OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS", "SLURM_NTASKS_PER_NODE"] {
-        if let Some(n) = std::env::var(var).ok().and_then(|v| v.parse::<usize>().ok()).filter(|&n| n > 0) {
-            return n;
-        }
-    }
-    1
-}
-
 fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
     let threads_req = match &cli.command {
         Command::Render(a) => a.data.threads,
         Command::Project(a) => a.data.threads,
         Command::Info(_) => None,
     };
-    let threads = threads_per_rank(threads_req, local_ranks());
+    let threads = threads_per_rank(threads_req, brickcast::budget::local_ranks());
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global()?;
     if comm.rank() == 0 {
         tracing::info!("{} rank(s) x {} thread(s); {}", comm.size(), threads, comm.describe());
@@ -96,6 +87,7 @@ fn main() {
         .without_time()
         .init();
     let cli = Cli::parse();
+    brickcast::output::plan::temps::install_signal_handlers();
     let comm: Box<dyn Comm> = if MpiComm::launched_by_mpi() {
         match MpiComm::init() {
             Ok(c) => Box::new(c),
@@ -108,12 +100,22 @@ fn main() {
         Box::new(SingleComm)
     };
     if let Err(e) = run(&cli, comm.as_ref()) {
+        // Partial outputs go first (whichever rank fails), then one line,
+        // in one write so ranks' lines do not interleave.
+        brickcast::output::plan::temps::remove_all();
         let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+        let phase = brickcast::fault::current();
+        let phase = if phase.is_empty() { String::new() } else { format!(" (phase {phase})") };
+        let line = if comm.size() > 1 {
+            format!("error on rank {} of {}{phase}: {}\n", comm.rank(), comm.size(), chain.join(": "))
+        } else {
+            format!("error{phase}: {}\n", chain.join(": "))
+        };
+        use std::io::Write;
+        let _ = std::io::stderr().lock().write_all(line.as_bytes());
         if comm.size() > 1 {
-            eprintln!("error on rank {} of {}: {}", comm.rank(), comm.size(), chain.join(": "));
             comm.abort(1);
         }
-        eprintln!("error: {}", chain.join(": "));
         std::process::exit(1);
     }
 }

@@ -11,15 +11,17 @@ use crate::composite;
 use crate::composite::Strategy;
 use crate::decompose::Decomposition;
 use crate::error::{Error, Result};
+use crate::fault;
 use crate::image::{RgbaImage, ScalarImage};
 use crate::kdtree::KdTree;
 use crate::output;
+use crate::output::plan::{Kind, OutputPlan};
 use crate::raycast::{self, PathUnit, RenderOptions};
 use crate::telemetry::Telemetry;
 use crate::transfer::{self, ColorTransferFunction, Colormap};
 use crate::volume::{Contents, Scaling, Volume, VolumeOptions};
 use glam::DVec3;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Camera settings; `None` means "from the dataset" (see [`CameraSettings::resolve`]).
 #[derive(Clone, Debug)]
@@ -158,9 +160,8 @@ fn build_volume(
     Volume::build(ds, tree, VolumeOptions { field: field.to_string(), scaling, ghost_zones: d.ghost_zones, contents })
 }
 
-/// This rank's kd-tree (the bricks of its region of the decomposition) and
-/// the decomposition itself.
-fn tree_for(ds: &Dataset, d: &DataSettings, comm: &dyn Comm) -> (KdTree, Decomposition) {
+/// The decomposition over the ranks of `comm` (logged on rank 0).
+fn decompose(ds: &Dataset, comm: &dyn Comm) -> Decomposition {
     let dec = Decomposition::new(&ds.hierarchy, comm.size());
     if comm.rank() == 0 && comm.size() > 1 {
         tracing::info!(
@@ -169,8 +170,67 @@ fn tree_for(ds: &Dataset, d: &DataSettings, comm: &dyn Comm) -> (KdTree, Decompo
             dec.imbalance()
         );
     }
-    let region = dec.boxes[comm.rank()];
-    (KdTree::build(&ds.hierarchy, region, d.brick_size), dec)
+    dec
+}
+
+/// This rank's kd-tree: the bricks of its region of the decomposition.
+fn tree_for(ds: &Dataset, d: &DataSettings, dec: &Decomposition, comm: &dyn Comm) -> KdTree {
+    KdTree::build(&ds.hierarchy, dec.boxes[comm.rank()], d.brick_size)
+}
+
+/// Every file a run reads: the dataset's files and the transfer-function tables.
+fn input_files(ds: &Dataset, d: &DataSettings, tf: Option<&str>) -> Vec<PathBuf> {
+    let mut v = ds.source.files();
+    let (file, _) = crate::data::split_spec(&d.dataset);
+    if d.dataset != "demo" {
+        v.push(PathBuf::from(file));
+    }
+    if let Some(spec) = tf {
+        v.extend(transfer::spec_files(spec));
+    }
+    v
+}
+
+/// The outputs of a run, validated (see [`crate::output::plan`]); the
+/// temporary files are removed on drop unless committed.
+struct Outputs {
+    plan: OutputPlan,
+    committed: bool,
+}
+
+impl Outputs {
+    fn new(comm: &dyn Comm, png: Option<&Path>, raw: Option<&Path>, inputs: &[PathBuf]) -> Result<Outputs> {
+        let mut list: Vec<(&'static str, &Path, Kind)> = Vec::new();
+        if let Some(p) = png {
+            list.push(("-o", p, Kind::Png));
+        }
+        if let Some(p) = raw {
+            list.push(("--raw", p, Kind::Npy));
+        }
+        Ok(Outputs { plan: OutputPlan::agreed(comm, &list, inputs)?, committed: false })
+    }
+    fn tmp(&self, flag: &str) -> &Path {
+        self.plan.tmp(flag).expect("validated output")
+    }
+    /// Every rank enters the write phase's end; once all have, rank 0 moves
+    /// every finished file into place.
+    fn commit(&mut self, comm: &dyn Comm) -> Result<()> {
+        fault::enter("write", comm.rank())?;
+        comm.barrier()?;
+        if comm.rank() == 0 {
+            self.plan.commit()?;
+        }
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for Outputs {
+    fn drop(&mut self) {
+        if !self.committed {
+            self.plan.discard();
+        }
+    }
 }
 
 /// Default transfer function: 8 Gaussian layers through `inferno`, widths
@@ -185,18 +245,40 @@ pub fn default_tf(bounds: (f64, f64), grey: bool) -> Result<ColorTransferFunctio
 }
 
 /// Volume render.
+///
+/// Phases (as [`fault::enter`] names them): open, metadata, read, build,
+/// render, composite.R, gather, write. Outputs and resources are checked
+/// after `metadata`, before any field data is read.
 pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let mut tel = Telemetry::default();
     let t_all = std::time::Instant::now();
+    let me = comm.rank();
+    fault::enter("open", me)?;
     let ds = tel.time("load", || load(&s.data))?;
+    fault::enter("metadata", me)?;
     let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
-    let (tree, dec) = tree_for(&ds, &s.data, comm);
+    let mut outputs =
+        Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, s.tf.as_deref()))?;
+    let dec = decompose(&ds, comm);
+    let (nx, ny) = cam.resolution();
+    let tile = s.tile_size.max(1);
+    crate::budget::check(
+        "this render",
+        crate::budget::cells_in_region(&ds.hierarchy, &dec.boxes[me]) * crate::budget::VOLUME_BYTES_PER_CELL,
+        crate::budget::image_bytes(nx, ny, tile, comm.size(), me == 0),
+        nx,
+        ny,
+        tile,
+        comm.size(),
+    )?;
+    let tree = tree_for(&ds, &s.data, &dec, comm);
     let order_of_ranks = dec.visibility_order(cam.normal);
     // First the extrema of the rank's cells (reads the data once, through
     // the cache), reduced over ranks; they decide the default scaling and
     // bounds. Then the vertex values, from the cached cells.
     let cache = crate::volume::CellCache::new(&ds, &field);
+    fault::enter("read", me)?;
     let probe = tel.time("read+build", || {
         let opts = VolumeOptions {
             field: field.clone(),
@@ -206,11 +288,20 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         };
         Volume::build_with_cache(&cache, tree, opts)
     })?;
-    let mut ext = [probe.extrema().0, -probe.extrema().1, probe.extrema().2];
-    comm.allreduce(&mut ext, ReduceOp::Min)?;
+    let (plo, phi, ppos) = probe.extrema();
+    let mut ext = [plo, -phi, ppos, probe.nonfinite() as f64];
+    comm.allreduce(&mut ext[..3], ReduceOp::Min)?;
+    comm.allreduce(&mut ext[3..], ReduceOp::Sum)?;
     let (lo, hi, min_pos) = (ext[0], -ext[1], ext[2]);
+    if me == 0 && ext[3] > 0.0 {
+        tracing::warn!(
+            "field '{field}' holds {} non-finite cell values (NaN or infinite): they are rendered as empty",
+            ext[3]
+        );
+    }
     // Default scaling: log10 when the field is positive and spans two decades or more.
     let scaling = s.scaling.unwrap_or(if lo > 0.0 && hi / lo >= 100.0 { Scaling::Log10 } else { Scaling::Linear });
+    fault::enter("build", me)?;
     let vol = tel.time("read+build", || {
         let opts = VolumeOptions {
             field: field.clone(),
@@ -233,12 +324,16 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             "field '{field}' has no usable range {bounds:?} for the transfer function: give --bounds LO,HI"
         )));
     }
+    if !(bounds.1 - bounds.0).is_finite() {
+        return Err(Error::invalid(format!(
+            "field '{field}': the range {bounds:?} overflows (HI - LO is not a finite number): give narrower --bounds LO,HI"
+        )));
+    }
     let tf = match &s.tf {
         Some(spec) => transfer::parse_spec(spec, bounds, s.grey_opacity)?,
         None => default_tf(bounds, s.grey_opacity)?,
     };
     let lookup = tf.lookup();
-    let (nx, ny) = cam.resolution();
     let full = PixelRect::full(nx, ny);
     let (lo_b, hi_b) = region_bounds(&vol.tree);
     let rect = cam.footprint(lo_b, hi_b);
@@ -247,57 +342,85 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit, portable: false };
     let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
     let mut stats = composite::Stats::default();
-    let tile = s.tile_size.max(1);
     let image = if nx * ny <= tile * tile {
+        fault::enter("render", me)?;
         let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, rect))?;
         tel.peak_image_bytes = part.pixels.len() as u64 * pixel_bytes;
         let full_img = tel.time("composite", || -> Result<_> {
             let (_rows, piece) = composite::composite(comm, part, full, &order_of_ranks, s.composite, &mut stats)?;
+            fault::enter("gather", me)?;
             composite::gather_to_root(comm, &piece, full, &mut stats)
         })?;
+        if full_img.is_some() {
+            // The gathered image, its RGBA copy and the writers' buffers.
+            tel.peak_image_bytes = tel.peak_image_bytes.max(nx as u64 * ny as u64 * (pixel_bytes + 16 + 16 + 3));
+        }
         let image = full_img.map(|p| RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
-        if let Some(img) = &image {
-            tel.time("write", || -> Result<()> {
+        tel.time("write", || -> Result<()> {
+            if let Some(img) = &image {
                 if let Some(p) = &s.output {
-                    output::write_png(p, img, s.sigma_clip, s.png16)?;
+                    output::write_png_file(outputs.tmp("-o"), p, img, s.sigma_clip, s.png16)?;
                 }
                 if let Some(p) = &s.raw {
-                    output::write_rgba_npy(p, img)?;
+                    output::write_rgba_npy_file(outputs.tmp("--raw"), p, img)?;
                 }
-                Ok(())
-            })?;
-        }
+            }
+            outputs.commit(comm)
+        })?;
         image
     } else {
         // Tiles: render and composite one tile at a time; keep this rank's
         // bands of each; write in parallel (no rank holds the image).
         let mut pieces = Vec::new();
         let mut owned = 0u64;
-        for ty in (0..ny).step_by(tile) {
-            for tx in (0..nx).step_by(tile) {
-                let trect = PixelRect { x0: tx, y0: ty, w: tile.min(nx - tx), h: tile.min(ny - ty) };
-                let r = rect.intersect(&trect);
-                let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, r))?;
-                let mut tstats = composite::Stats::default();
-                let (_rows, piece) = tel.time("composite", || {
-                    composite::composite(comm, part, trect, &order_of_ranks, s.composite, &mut tstats)
-                })?;
-                stats.bytes_sent += tstats.bytes_sent;
-                owned += piece.pixels.len() as u64 * pixel_bytes;
-                tel.peak_image_bytes = tel.peak_image_bytes.max(tstats.peak_pixels as u64 * pixel_bytes + owned);
-                pieces.push(piece);
+        let tiles: Vec<PixelRect> = (0..ny)
+            .step_by(tile)
+            .flat_map(|ty| {
+                (0..nx).step_by(tile).map(move |tx| PixelRect {
+                    x0: tx,
+                    y0: ty,
+                    w: tile.min(nx - tx),
+                    h: tile.min(ny - ty),
+                })
+            })
+            .collect();
+        let mut last_note = std::time::Instant::now();
+        for (i, trect) in tiles.iter().enumerate() {
+            let r = rect.intersect(trect);
+            fault::enter("render", me)?;
+            let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, r))?;
+            let mut tstats = composite::Stats::default();
+            let (rows, piece) = tel.time("composite", || {
+                composite::composite(comm, part, *trect, &order_of_ranks, s.composite, &mut tstats)
+            })?;
+            // This rank owns every pixel of its rows of the tile, drawn or
+            // not, so the written image has no holes (tiled == untiled).
+            let band = PixelRect { x0: trect.x0, y0: rows.start, w: trect.w, h: rows.len() };
+            let piece = if band.is_empty() { piece } else { piece.crop(band) };
+            stats.bytes_sent += tstats.bytes_sent;
+            owned += piece.pixels.len() as u64 * pixel_bytes;
+            tel.peak_image_bytes = tel.peak_image_bytes.max(tstats.peak_pixels as u64 * pixel_bytes + owned);
+            pieces.push(piece);
+            if me == 0 && last_note.elapsed().as_secs_f64() > 5.0 {
+                tracing::info!("tile {} of {} rendered and composited", i + 1, tiles.len());
+                last_note = std::time::Instant::now();
             }
         }
         let share = output::distributed::Share { pieces: &pieces, width: nx, height: ny, grey: s.grey_opacity };
+        if me == 0 && s.output.is_some() {
+            // Rank 0's PNG strip and the strip it receives.
+            tel.peak_image_bytes += (nx * tile * if s.png16 { 6 } else { 3 } * 2) as u64;
+        }
+        fault::enter("gather", me)?;
         tel.time("write", || -> Result<()> {
             if let Some(p) = &s.output {
                 let scale = share.display_scale(comm, s.sigma_clip)?;
-                output::distributed::write_png(comm, p, &share, scale, s.png16, tile)?;
+                output::distributed::write_png(comm, outputs.tmp("-o"), p, &share, scale, s.png16, tile)?;
             }
             if let Some(p) = &s.raw {
-                output::distributed::write_rgba_npy(comm, p, &share)?;
+                output::distributed::write_rgba_npy(comm, outputs.tmp("--raw"), p, &share)?;
             }
-            Ok(())
+            outputs.commit(comm)
         })?;
         None
     };
@@ -321,12 +444,37 @@ fn region_bounds(tree: &KdTree) -> (DVec3, DVec3) {
 pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let mut tel = Telemetry::default();
     let t_all = std::time::Instant::now();
+    let me = comm.rank();
+    fault::enter("open", me)?;
     let ds = tel.time("load", || load(&s.data))?;
+    fault::enter("metadata", me)?;
     let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
-    let (tree, _order) = tree_for(&ds, &s.data, comm);
+    let mut outputs = Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, None))?;
+    let dec = decompose(&ds, comm);
+    {
+        let (nx, ny) = cam.resolution();
+        let fields = if weight.is_some() { 2 } else { 1 };
+        let px = nx as u64 * ny as u64;
+        // This rank's sums (16 B/pixel of its footprint, at most the image),
+        // and on rank 0 the image of sums, the result and the writers' copies.
+        let image = 16 * px + if me == 0 { (16 + 8 + 4 + 3) * px } else { 0 };
+        crate::budget::check(
+            "this projection",
+            fields
+                * crate::budget::cells_in_region(&ds.hierarchy, &dec.boxes[me])
+                * crate::budget::VOLUME_BYTES_PER_CELL,
+            image,
+            nx,
+            ny,
+            usize::MAX >> 33,
+            comm.size(),
+        )?;
+    }
+    let tree = tree_for(&ds, &s.data, &dec, comm);
     let contents = Contents { vertices: false, cells: true };
+    fault::enter("read", me)?;
     let (fv, wv) = tel.time("read+build", || -> Result<(Volume, Option<Volume>)> {
         let wv = match &weight {
             Some(w) => Some(build_volume(&ds, &s.data, w, Scaling::Linear, contents, tree.clone())?),
@@ -334,12 +482,24 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
         };
         Ok((build_volume(&ds, &s.data, &field, Scaling::Linear, contents, tree)?, wv))
     })?;
+    let mut bad = [fv.nonfinite() as f64 + wv.as_ref().map(|w| w.nonfinite() as f64).unwrap_or(0.0)];
+    comm.allreduce(&mut bad, ReduceOp::Sum)?;
+    if me == 0 && bad[0] > 0.0 {
+        tracing::warn!(
+            "{} non-finite cell values (NaN or infinite) in '{field}'{}: those cells are left out of the line integrals",
+            bad[0],
+            weight.as_ref().map(|w| format!(" or '{w}'")).unwrap_or_default()
+        );
+    }
+    fault::enter("build", me)?;
     let (nx, ny) = cam.resolution();
     let (lo_b, hi_b) = region_bounds(&fv.tree);
     let rect = cam.footprint(lo_b, hi_b);
     tel.bricks = fv.tree.bricks.len();
     tel.cells = fv.tree.num_cells();
+    fault::enter("render", me)?;
     let sums = tel.time("render", || raycast::project(&fv, wv.as_ref(), &cam, rect));
+    fault::enter("gather", me)?;
     // Sums add over ranks (order does not matter for a line integral): each
     // rank sends only its footprint's sums; rank 0 adds them into the image.
     let full = tel.time("composite", || -> Result<Option<Vec<f64>>> {
@@ -388,23 +548,24 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     } else {
         None
     };
-    if let Some(img) = &image {
-        tel.time("write", || -> Result<()> {
+    tel.time("write", || -> Result<()> {
+        if let Some(img) = &image {
             if let Some(p) = &s.output {
-                output::write_scalar_png(p, img, &Colormap::by_name(&s.cmap)?)?;
+                output::write_scalar_png_file(outputs.tmp("-o"), p, img, &Colormap::by_name(&s.cmap)?)?;
             }
             if let Some(p) = &s.raw {
-                output::write_scalar_npy(p, img)?;
+                output::write_scalar_npy_file(outputs.tmp("--raw"), p, img)?;
             }
-            Ok(())
-        })?;
-    }
+        }
+        outputs.commit(comm)
+    })?;
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(ProjectOutcome { image, telemetry: tel })
 }
 
 /// The `info` report.
 pub fn info(spec: &str, format: Option<crate::data::Format>, extrema: bool) -> Result<String> {
+    fault::enter("open", 0)?;
     let ds = match format {
         Some(f) => crate::data::open_as(spec, f)?,
         None => crate::data::open(spec)?,

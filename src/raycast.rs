@@ -279,9 +279,17 @@ pub fn project(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: P
                     let i = cell[0] + n[0] * (cell[1] + n[1] * cell[2]);
                     let dl = tb - ta;
                     let f = fd.cells[i] as f64;
+                    // Non-finite cells (NaN, infinities, values beyond
+                    // float32) are left out of both sums.
+                    if !f.is_finite() {
+                        return;
+                    }
                     match wd {
                         Some(w) => {
                             let w = w.cells[i] as f64;
+                            if !w.is_finite() {
+                                return;
+                            }
                             num += f * w * dl;
                             den += w * dl;
                         }

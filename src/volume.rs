@@ -74,8 +74,10 @@ pub struct BrickData {
     pub verts: Vec<f32>,
     /// Cell values (unscaled), x fastest.
     pub cells: Vec<f32>,
-    /// Extrema of the brick's own cell values: (min, max, min positive).
+    /// Extrema of the brick's own finite cell values: (min, max, min positive).
     pub extrema: (f64, f64, f64),
+    /// How many of the brick's own cells hold NaN or an infinity.
+    pub nonfinite: u64,
 }
 
 /// The bricks of a tree with their data.
@@ -359,6 +361,11 @@ impl Volume {
         Ok(Volume { tree, data: data?, options })
     }
 
+    /// Cells holding NaN or an infinity (rendered as empty, left out of projections).
+    pub fn nonfinite(&self) -> u64 {
+        self.data.iter().map(|d| d.nonfinite).sum()
+    }
+
     /// Extrema over all bricks: (min, max, min positive).
     pub fn extrema(&self) -> (f64, f64, f64) {
         self.data.iter().fold((f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY), |a, d| {
@@ -391,10 +398,14 @@ fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<B
         for j in b.cells.lo[1]..b.cells.hi[1] {
             for i in b.cells.lo[0]..b.cells.hi[0] {
                 let v = at([i, j, k]);
-                ext.0 = ext.0.min(v);
-                ext.1 = ext.1.max(v);
-                if v > 0.0 {
-                    ext.2 = ext.2.min(v);
+                if v.is_finite() {
+                    ext.0 = ext.0.min(v);
+                    ext.1 = ext.1.max(v);
+                    if v > 0.0 {
+                        ext.2 = ext.2.min(v);
+                    }
+                } else {
+                    out.nonfinite += 1;
                 }
                 if want_cells {
                     out.cells.push(v as f32);

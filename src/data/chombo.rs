@@ -116,6 +116,9 @@ impl FieldSource for ChomboSource {
     fn bytes_read(&self) -> u64 {
         self.bytes.get()
     }
+    fn files(&self) -> Vec<PathBuf> {
+        vec![self.path.clone()]
+    }
 }
 
 pub fn open(path: &Path) -> Result<Dataset> {

@@ -88,6 +88,21 @@ impl FieldSource for EnzoSource {
     fn bytes_read(&self) -> u64 {
         self.bytes.get()
     }
+    fn files(&self) -> Vec<PathBuf> {
+        let mut v = vec![
+            self.path.clone(),
+            PathBuf::from(format!("{}.hierarchy", self.path.display())),
+            PathBuf::from(format!("{}.hierarchy.hdf5", self.path.display())),
+            PathBuf::from(format!("{}.boundary", self.path.display())),
+            PathBuf::from(format!("{}.boundary.hdf", self.path.display())),
+        ];
+        for (_, f) in &self.grids {
+            if !v.contains(f) {
+                v.push(f.clone());
+            }
+        }
+        v
+    }
 }
 
 /// Open an Enzo output from its parameter file.

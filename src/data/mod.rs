@@ -148,7 +148,7 @@ pub fn open(spec: &str) -> Result<Dataset> {
 
 /// Split `FILE:/inner` at the last ':' that is followed by '/' (so Windows-ish
 /// or odd file names with ':' elsewhere still work); `FILE:` alone is malformed.
-fn split_spec(spec: &str) -> (&str, Option<&str>) {
+pub fn split_spec(spec: &str) -> (&str, Option<&str>) {
     if let Some(pos) = spec.rfind(':') {
         let (f, rest) = spec.split_at(pos);
         let rest = &rest[1..];

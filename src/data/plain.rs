@@ -42,6 +42,9 @@ impl FieldSource for H5Source {
     fn bytes_read(&self) -> u64 {
         self.bytes.get()
     }
+    fn files(&self) -> Vec<PathBuf> {
+        vec![self.path.clone()]
+    }
 }
 
 fn vec3(v: Option<Vec<f64>>) -> Option<DVec3> {

@@ -85,17 +85,15 @@ fn npy_header(h: usize, w: usize) -> Vec<u8> {
     out
 }
 
-/// Every rank writes its pixels of a float32 `[H][W][4]` `.npy` in parallel.
-pub fn write_rgba_npy(comm: &dyn Comm, path: &Path, share: &Share) -> Result<()> {
+/// Every rank writes its pixels of a float32 `[H][W][4]` `.npy` in parallel
+/// into `file` (the run's agreed temporary name; `path` names the
+/// destination in messages). The caller renames it into place.
+pub fn write_rgba_npy(comm: &dyn Comm, file: &Path, path: &Path, share: &Share) -> Result<()> {
     use std::os::unix::fs::FileExt;
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
-    // The same temporary name on every rank: pid of rank 0, shared by broadcast.
-    let mut id = [if comm.rank() == 0 { std::process::id() as f64 } else { 0.0 }];
-    comm.allreduce(&mut id, ReduceOp::Max)?;
-    let tmp = dir.join(format!(".{name}.partial-{}", id[0] as u64));
+    let tmp = file.to_path_buf();
     let io = |e: std::io::Error| Error::Io { path: path.to_path_buf(), message: e.to_string() };
     let mut ok = [1.0];
+    let mut create_err = None;
     if comm.rank() == 0 {
         let r = (|| -> std::io::Result<()> {
             let f = std::fs::File::create(&tmp)?;
@@ -103,13 +101,15 @@ pub fn write_rgba_npy(comm: &dyn Comm, path: &Path, share: &Share) -> Result<()>
             f.set_len((NPY_HEADER + share.height * share.width * 16) as u64)?;
             Ok(())
         })();
-        if r.is_err() {
+        if let Err(e) = r {
             ok[0] = 0.0;
+            create_err = Some(e);
         }
     }
     comm.allreduce(&mut ok, ReduceOp::Min)?;
     if ok[0] == 0.0 {
-        return Err(Error::Io { path: path.to_path_buf(), message: "cannot create the output file".into() });
+        let why = create_err.map(|e| e.to_string()).unwrap_or_else(|| "rank 0 could not create it".into());
+        return Err(Error::Io { path: path.to_path_buf(), message: format!("cannot create the output file: {why}") });
     }
     let result = (|| -> std::io::Result<()> {
         let f = std::fs::OpenOptions::new().write(true).open(&tmp)?;
@@ -134,19 +134,25 @@ pub fn write_rgba_npy(comm: &dyn Comm, path: &Path, share: &Share) -> Result<()>
         }
         return Err(result.err().map(io).unwrap_or_else(|| Error::Io {
             path: path.to_path_buf(),
-            message: "another rank failed to write".into(),
+            message: "another rank failed to write its part".into(),
         }));
-    }
-    if comm.rank() == 0 {
-        std::fs::rename(&tmp, path).map_err(io)?;
     }
     Ok(())
 }
 
 const TAG_STRIP: u32 = 0x500;
 
-/// Stream a PNG to rank 0 one strip (rows `strip_h` high) at a time.
-pub fn write_png(comm: &dyn Comm, path: &Path, share: &Share, scale: f64, bits16: bool, strip_h: usize) -> Result<()> {
+/// Stream a PNG to rank 0 one strip (rows `strip_h` high) at a time; rank 0
+/// writes `file` (the caller renames it into place).
+pub fn write_png(
+    comm: &dyn Comm,
+    file: &Path,
+    path: &Path,
+    share: &Share,
+    scale: f64,
+    bits16: bool,
+    strip_h: usize,
+) -> Result<()> {
     let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
     let bpp = if bits16 { 6 } else { 3 };
     let (w, h) = (share.width, share.height);
@@ -190,7 +196,8 @@ pub fn write_png(comm: &dyn Comm, path: &Path, share: &Share, scale: f64, bits16
         }
         return Ok(());
     }
-    crate::output::write_atomically(path, |tmp| {
+    let tmp = file;
+    {
         let err = |e: String| Error::Io { path: path.to_path_buf(), message: e };
         let f = std::io::BufWriter::new(std::fs::File::create(tmp).map_err(|e| err(e.to_string()))?);
         let mut enc = png::Encoder::new(f, w as u32, h as u32);
@@ -222,5 +229,5 @@ pub fn write_png(comm: &dyn Comm, path: &Path, share: &Share, scale: f64, bits16
         }
         stream.finish().map_err(|e| err(e.to_string()))?;
         Ok(())
-    })
+    }
 }

@@ -6,6 +6,7 @@
 //! partial file where a good one was expected.
 
 pub mod distributed;
+pub mod plan;
 
 use crate::error::{Error, Result};
 use crate::image::{RgbaImage, ScalarImage};
@@ -23,12 +24,14 @@ pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) ->
     }
     let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "out".into());
     let tmp: PathBuf = dir.join(format!(".{name}.partial-{}", std::process::id()));
+    plan::temps::register(&tmp);
     let r = write(&tmp).and_then(|_| {
         std::fs::rename(&tmp, path).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })
     });
     if r.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
+    plan::temps::unregister(&tmp);
     r
 }
 
@@ -50,12 +53,18 @@ pub fn display_scale(img: &RgbaImage, sigma_clip: Option<f64>) -> f64 {
     }
 }
 
-/// Write an RGBA render as an opaque RGB PNG on black.
+/// Write an RGBA render as an opaque RGB PNG on black (via a temporary file).
 pub fn write_png(path: &Path, img: &RgbaImage, sigma_clip: Option<f64>, bits16: bool) -> Result<()> {
+    write_atomically(path, |tmp| write_png_file(tmp, path, img, sigma_clip, bits16))
+}
+
+/// [`write_png`] straight to `file` (`path` names the destination in messages).
+pub fn write_png_file(file: &Path, path: &Path, img: &RgbaImage, sigma_clip: Option<f64>, bits16: bool) -> Result<()> {
     let scale = display_scale(img, sigma_clip);
     let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
     let io = |e: image::ImageError| Error::Io { path: path.to_path_buf(), message: e.to_string() };
-    write_atomically(path, |tmp| {
+    let tmp = file;
+    {
         let (w, h) = (img.width as u32, img.height as u32);
         let norm = |p: &[f32], c: usize| ((p[c] * p[3]) as f64 * inv).clamp(0.0, 1.0);
         if bits16 {
@@ -72,12 +81,17 @@ pub fn write_png(path: &Path, img: &RgbaImage, sigma_clip: Option<f64>, bits16: 
             let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(w, h, buf).expect("buffer size");
             ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
         }
-    })
+    }
 }
 
 /// Write a projection as a PNG through a colormap, log-scaled when all
-/// positive values span more than a decade.
+/// positive values span more than a decade (via a temporary file).
 pub fn write_scalar_png(path: &Path, img: &ScalarImage, cmap: &Colormap) -> Result<()> {
+    write_atomically(path, |tmp| write_scalar_png_file(tmp, path, img, cmap))
+}
+
+/// [`write_scalar_png`] straight to `file`.
+pub fn write_scalar_png_file(file: &Path, path: &Path, img: &ScalarImage, cmap: &Colormap) -> Result<()> {
     let pos: Vec<f64> = img.data.iter().copied().filter(|v| *v > 0.0 && v.is_finite()).collect();
     let (lo, hi) = pos.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, &v| (a.0.min(v), a.1.max(v)));
     let log = !pos.is_empty() && hi / lo > 10.0;
@@ -92,7 +106,8 @@ pub fn write_scalar_png(path: &Path, img: &ScalarImage, cmap: &Colormap) -> Resu
         }
     };
     let io = |e: image::ImageError| Error::Io { path: path.to_path_buf(), message: e.to_string() };
-    write_atomically(path, |tmp| {
+    let tmp = file;
+    {
         let buf: Vec<u8> = img
             .data
             .iter()
@@ -104,31 +119,43 @@ pub fn write_scalar_png(path: &Path, img: &ScalarImage, cmap: &Colormap) -> Resu
         let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(img.width as u32, img.height as u32, buf)
             .expect("buffer size");
         ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
-    })
+    }
 }
 
 fn write_npy<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(
+    file: &Path,
     path: &Path,
-    arr: &ndarray::Array<A, D>,
+    arr: ndarray::ArrayView<A, D>,
 ) -> Result<()> {
     use ndarray_npy::WriteNpyExt;
-    write_atomically(path, |tmp| {
-        let f =
-            std::fs::File::create(tmp).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })?;
-        let w = std::io::BufWriter::new(f);
-        arr.write_npy(w).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })
-    })
+    let io = |e: String| Error::Io { path: path.to_path_buf(), message: e };
+    let f = std::fs::File::create(file).map_err(|e| io(e.to_string()))?;
+    let mut w = std::io::BufWriter::new(f);
+    arr.write_npy(&mut w).map_err(|e| io(e.to_string()))?;
+    use std::io::Write;
+    w.flush().map_err(|e| io(e.to_string()))?;
+    w.get_ref().sync_data().map_err(|e| io(e.to_string()))
 }
 
-/// Raw render: float32 `[H][W][4]` (RGBA, unnormalised, row 0 at the top).
+/// Raw render: float32 `[H][W][4]` (RGBA, unnormalised, row 0 at the top), via a temporary file.
 pub fn write_rgba_npy(path: &Path, img: &RgbaImage) -> Result<()> {
-    let arr = ndarray::Array3::from_shape_vec((img.height, img.width, 4), img.data.clone()).expect("shape");
-    write_npy(path, &arr)
+    write_atomically(path, |tmp| write_rgba_npy_file(tmp, path, img))
 }
 
-/// Raw projection: float32 `[H][W]`.
+/// [`write_rgba_npy`] straight to `file`.
+pub fn write_rgba_npy_file(file: &Path, path: &Path, img: &RgbaImage) -> Result<()> {
+    let arr = ndarray::ArrayView3::from_shape((img.height, img.width, 4), &img.data).expect("shape");
+    write_npy(file, path, arr)
+}
+
+/// Raw projection: float32 `[H][W]`, via a temporary file.
 pub fn write_scalar_npy(path: &Path, img: &ScalarImage) -> Result<()> {
+    write_atomically(path, |tmp| write_scalar_npy_file(tmp, path, img))
+}
+
+/// [`write_scalar_npy`] straight to `file`.
+pub fn write_scalar_npy_file(file: &Path, path: &Path, img: &ScalarImage) -> Result<()> {
     let v: Vec<f32> = img.data.iter().map(|&x| x as f32).collect();
-    let arr = ndarray::Array2::from_shape_vec((img.height, img.width), v).expect("shape");
-    write_npy(path, &arr)
+    let arr = ndarray::ArrayView2::from_shape((img.height, img.width), &v).expect("shape");
+    write_npy(file, path, arr)
 }

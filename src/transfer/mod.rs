@@ -272,19 +272,28 @@ fn logspace(a: f64, b: f64, n: usize) -> Vec<f64> {
 /// * `table file=PATH.json`: tables and bounds from a file (see [`ColorTransferFunction::from_json`])
 /// * `nbins N` may appear first (default 256).
 pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<ColorTransferFunction> {
+    use crate::budget::{MAX_TF_BINS, MAX_TF_LAYERS};
     let mut nbins = 256;
     let ops: Vec<&str> = spec.split(';').map(str::trim).filter(|s| !s.is_empty()).collect();
     if ops.is_empty() {
         return Err(Error::invalid("empty --tf specification"));
     }
+    let count = |op: &str, v: &str, lo: usize, hi: usize, what: &str| -> Result<usize> {
+        let n: f64 = v.parse().map_err(|_| Error::invalid(format!("--tf: {what}={v} is not a number in '{op}'")))?;
+        if !(n.fract() == 0.0 && n >= lo as f64 && n <= hi as f64) {
+            return Err(Error::invalid(format!("--tf: {what}={v} in '{op}' must be a whole number from {lo} to {hi}")));
+        }
+        Ok(n as usize)
+    };
+    let mut seen_nbins = false;
     for op in &ops {
         if let Some(n) = op.strip_prefix("nbins") {
-            nbins = n
-                .trim()
-                .trim_start_matches('=')
-                .trim()
-                .parse()
-                .map_err(|_| Error::invalid(format!("--tf: bad nbins in '{op}'")))?;
+            if seen_nbins {
+                return Err(Error::invalid(format!("--tf: nbins given twice ('{op}')")));
+            }
+            seen_nbins = true;
+            let v = n.trim().trim_start_matches('=').trim();
+            nbins = count(op, v, 2, MAX_TF_BINS, "nbins")?;
         }
     }
     let mut tf = ColorTransferFunction::new(bounds, nbins, grey_opacity)?;
@@ -302,28 +311,58 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
         if name.starts_with("nbins") {
             continue;
         }
+        let allowed: &[&str] = match name {
+            "layers" => &["n", "w", "mi", "ma", "alpha", "cmap", "col_lo", "col_hi"],
+            "gaussian" => &["x", "w", "rgba"],
+            "step" => &["lo", "hi", "rgba"],
+            "colormap" => &["lo", "hi", "scale", "cmap"],
+            _ => {
+                return Err(Error::invalid(format!(
+                    "--tf: unknown operation '{name}' (layers, gaussian, step, colormap, table, nbins)"
+                )))
+            }
+        };
         let mut kv = std::collections::HashMap::new();
         for w in words {
             let (k, v) = w
                 .split_once('=')
                 .ok_or_else(|| Error::invalid(format!("--tf: expected key=value, got '{w}' in '{op}'")))?;
-            kv.insert(k.to_string(), v.to_string());
+            if !allowed.contains(&k) {
+                return Err(Error::invalid(format!(
+                    "--tf: unknown key '{k}' for {name} in '{op}' (keys: {})",
+                    allowed.join(", ")
+                )));
+            }
+            if kv.insert(k.to_string(), v.to_string()).is_some() {
+                return Err(Error::invalid(format!("--tf: key '{k}' given twice in '{op}'")));
+            }
         }
-        let num = |k: &str| -> Result<Option<f64>> {
-            kv.get(k)
-                .map(|v| {
-                    v.parse::<f64>().map_err(|_| Error::invalid(format!("--tf: {k}={v} is not a number in '{op}'")))
-                })
-                .transpose()
+        let finite = |k: &str, v: &str| -> Result<f64> {
+            let x = v.parse::<f64>().map_err(|_| Error::invalid(format!("--tf: {k}={v} is not a number in '{op}'")))?;
+            if !x.is_finite() {
+                return Err(Error::invalid(format!("--tf: {k}={v} in '{op}' must be a finite number")));
+            }
+            Ok(x)
         };
+        let num = |k: &str| -> Result<Option<f64>> { kv.get(k).map(|v| finite(k, v)).transpose() };
         let need =
             |k: &str| -> Result<f64> { num(k)?.ok_or_else(|| Error::invalid(format!("--tf: '{op}' needs {k}="))) };
+        let positive = |k: &str, x: Option<f64>| -> Result<Option<f64>> {
+            match x {
+                Some(v) if !(v > 0.0) => Err(Error::invalid(format!("--tf: {k}={v} in '{op}' must be positive"))),
+                _ => Ok(x),
+            }
+        };
         let list = |k: &str| -> Result<Option<Vec<f64>>> {
             kv.get(k)
                 .map(|v| {
                     v.split('/')
                         .map(|x| {
-                            x.parse::<f64>().map_err(|_| Error::invalid(format!("--tf: bad list {k}={v} in '{op}'")))
+                            let y = finite(k, x)?;
+                            if y < 0.0 {
+                                return Err(Error::invalid(format!("--tf: {k}={v} in '{op}' must not be negative")));
+                            }
+                            Ok(y)
                         })
                         .collect()
                 })
@@ -336,25 +375,61 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
             }
             Ok([v[0], v[1], v[2], v[3]])
         };
+        let ordered = |lo: f64, hi: f64| -> Result<()> {
+            if !(hi > lo) {
+                return Err(Error::invalid(format!("--tf: lo={lo} must be below hi={hi} in '{op}'")));
+            }
+            Ok(())
+        };
         let cmap = Colormap::by_name(kv.get("cmap").map(String::as_str).unwrap_or("gist_stern"))?;
         match name {
             "layers" => {
-                let n = need("n")? as usize;
+                let n = count(
+                    op,
+                    kv.get("n").ok_or_else(|| Error::invalid(format!("--tf: '{op}' needs n=")))?,
+                    1,
+                    MAX_TF_LAYERS,
+                    "n",
+                )?;
                 let col = match (num("col_lo")?, num("col_hi")?) {
                     (Some(a), Some(b)) => Some((a, b)),
                     _ => None,
                 };
-                tf.add_layers(n, num("w")?, num("mi")?, num("ma")?, list("alpha")?, &cmap, col)?;
+                let alpha = list("alpha")?;
+                if let Some(a) = &alpha {
+                    if a.len() != n {
+                        return Err(Error::invalid(format!("--tf: alpha has {} values for n={n} in '{op}'", a.len())));
+                    }
+                }
+                tf.add_layers(n, positive("w", num("w")?)?, num("mi")?, num("ma")?, alpha, &cmap, col)?;
             }
-            "gaussian" => tf.add_gaussian(need("x")?, need("w")?, rgba("rgba")?),
-            "step" => tf.add_step(need("lo")?, need("hi")?, rgba("rgba")?),
-            "colormap" => tf.map_to_colormap(need("lo")?, need("hi")?, num("scale")?.unwrap_or(1.0), &cmap),
-            _ => {
-                return Err(Error::invalid(format!(
-                    "--tf: unknown operation '{name}' (layers, gaussian, step, colormap, nbins)"
-                )))
+            "gaussian" => tf.add_gaussian(need("x")?, positive("w", Some(need("w")?))?.unwrap(), rgba("rgba")?),
+            "step" => {
+                let (lo, hi) = (need("lo")?, need("hi")?);
+                ordered(lo, hi)?;
+                tf.add_step(lo, hi, rgba("rgba")?)
             }
+            "colormap" => {
+                let (lo, hi) = (need("lo")?, need("hi")?);
+                ordered(lo, hi)?;
+                tf.map_to_colormap(lo, hi, num("scale")?.unwrap_or(1.0), &cmap)
+            }
+            _ => unreachable!(),
+        }
+    }
+    for (c, t) in tf.tables.iter().enumerate() {
+        if let Some(v) = t.iter().find(|v| !v.is_finite() || v.abs() > 1e30) {
+            return Err(Error::invalid(format!(
+                "transfer function: channel {c} holds {v}, beyond the supported range of +-1e30"
+            )));
         }
     }
     Ok(tf)
+}
+
+/// The files a `--tf` specification reads (`table file=PATH`).
+pub fn spec_files(spec: &str) -> Vec<std::path::PathBuf> {
+    spec.split(';')
+        .filter_map(|op| op.trim().strip_prefix("table")?.trim().strip_prefix("file=").map(|p| p.trim().into()))
+        .collect()
 }

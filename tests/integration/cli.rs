@@ -23,7 +23,7 @@ fn bad_inputs_fail_with_a_clear_message() {
     let o = out.to_str().unwrap();
     fails_with(&["render", "/nonexistent/file.h5", "-o", o], "/nonexistent/file.h5: no such file");
     fails_with(&["render", "demo", "--field", "pressure", "-o", o], "unknown field 'pressure'");
-    fails_with(&["render", "demo", "--width", "0", "-o", o], "--width must be positive");
+    fails_with(&["render", "demo", "--width", "0", "-o", o], "--width 0,0: must be positive");
     fails_with(&["render", "demo", "--normal", "0,0,1", "--north", "0,0,2", "-o", o], "parallel");
     fails_with(&["render", "demo", "--resolution", "0", "-o", o], "--resolution '0'");
     fails_with(&["render", "demo", "--resolution", "12xabc", "-o", o], "--resolution");

@@ -1,0 +1,151 @@
+//! Resource guards: what a run will need, estimated from metadata before
+//! anything large is allocated, against what the machine has.
+//!
+//! The memory limit per rank is `BRICKCAST_MEMORY_LIMIT` (bytes, or with a
+//! `K`, `M`, `G` suffix) when set, else the node's `MemAvailable` divided by
+//! the ranks on the node. Estimates (bytes):
+//! * volume: 16 per cell of the rank's region (the f64 cell cache, the f32
+//!   vertices with their shell, transient memos) per field;
+//! * image, untiled: 24 per pixel of the rank's partial image and 24 for the
+//!   pieces received while compositing; rank 0 adds the gathered image (24),
+//!   the RGBA copy (16), the raw copy (16) and the 8-bit PNG (3);
+//! * image, tiled: 3 x 24 per tile pixel, the rank's share of the image
+//!   (24 per pixel / P) and on rank 0 a PNG strip (6 per pixel of a row
+//!   times the tile height).
+
+use crate::amr::{Hierarchy, IBox};
+use crate::error::{Error, Result};
+
+/// Hard limits on flags whose cost grows with their value.
+pub const MAX_SAMPLES_PER_CELL: usize = 1000;
+pub const MAX_TF_BINS: usize = 1 << 20;
+pub const MAX_TF_LAYERS: usize = 4096;
+pub const MAX_IMAGE_SIDE: usize = 1 << 20;
+pub const MAX_THREADS: usize = 4096;
+pub const MAX_BRICK_SIZE: i64 = 1024;
+
+/// Bytes per cell of a render's or projection's volume, per field.
+pub const VOLUME_BYTES_PER_CELL: u64 = 16;
+const PIXEL: u64 = 24;
+
+/// Ranks sharing this node (from the launcher's environment).
+pub fn local_ranks() -> usize {
+    for var in ["OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS", "SLURM_NTASKS_PER_NODE"] {
+        if let Some(n) = std::env::var(var).ok().and_then(|v| v.parse::<usize>().ok()).filter(|&n| n > 0) {
+            return n;
+        }
+    }
+    1
+}
+
+fn parse_bytes(s: &str) -> Option<u64> {
+    let s = s.trim();
+    let (num, mul) = match s.chars().last()? {
+        'k' | 'K' => (&s[..s.len() - 1], 1u64 << 10),
+        'm' | 'M' => (&s[..s.len() - 1], 1 << 20),
+        'g' | 'G' => (&s[..s.len() - 1], 1 << 30),
+        _ => (s, 1),
+    };
+    let v: f64 = num.trim().parse().ok()?;
+    (v.is_finite() && v > 0.0).then(|| (v * mul as f64) as u64)
+}
+
+/// The node's available memory (`MemAvailable`), if known.
+pub fn mem_available() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// The memory one rank may use (see the module doc).
+pub fn memory_limit() -> u64 {
+    if let Some(v) = std::env::var("BRICKCAST_MEMORY_LIMIT").ok().and_then(|v| parse_bytes(&v)) {
+        return v;
+    }
+    mem_available().unwrap_or(8 << 30) / local_ranks().max(1) as u64
+}
+
+/// Cells of the hierarchy's grids inside `region` (level-0 lattice), all levels.
+pub fn cells_in_region(h: &Hierarchy, region: &IBox) -> u64 {
+    h.grids
+        .iter()
+        .map(|g| {
+            let r = region.scaled(h.refinement(g.level));
+            g.cells.intersect(&r).volume().max(0) as u64
+        })
+        .sum()
+}
+
+/// Image bytes one rank holds for an `nx x ny` image over `ranks` ranks.
+pub fn image_bytes(nx: usize, ny: usize, tile: usize, ranks: usize, rank0: bool) -> u64 {
+    let (nx, ny, tile) = (nx as u64, ny as u64, tile as u64);
+    let px = nx * ny;
+    if px <= tile * tile {
+        PIXEL * 2 * px + if rank0 { (24 + 16 + 16 + 3) * px } else { 0 }
+    } else {
+        3 * PIXEL * tile * tile + PIXEL * px.div_ceil(ranks as u64) + if rank0 { 6 * nx * tile } else { 0 }
+    }
+}
+
+fn gb(b: u64) -> String {
+    format!("{:.2} GB", b as f64 / 1e9)
+}
+
+/// Refuse a run whose estimate exceeds the limit, naming both and the way out.
+pub fn check(what: &str, volume: u64, image: u64, nx: usize, ny: usize, tile: usize, ranks: usize) -> Result<()> {
+    let limit = memory_limit();
+    let need = volume + image;
+    if need <= limit {
+        return Ok(());
+    }
+    let tiled = (nx as u64) * (ny as u64) > (tile as u64) * (tile as u64);
+    let advice = if image > volume {
+        if tiled {
+            // The share falls with P; the tile buffers do not.
+            let share = PIXEL * nx as u64 * ny as u64;
+            let room = limit.saturating_sub(volume + 3 * PIXEL * (tile as u64).pow(2) + 6 * nx as u64 * tile as u64);
+            let p = if room == 0 { u64::MAX } else { share.div_ceil(room) };
+            if p == u64::MAX || p > 1_000_000 {
+                "a smaller --resolution".to_string()
+            } else {
+                format!("at least {p} ranks, or a smaller --resolution")
+            }
+        } else {
+            "a smaller --resolution, or a --tile-size below the image size (tiled images are spread over ranks)"
+                .to_string()
+        }
+    } else {
+        let p = (ranks as u64 * volume).div_ceil(limit.max(1)).max(ranks as u64 + 1);
+        format!("about {p} ranks, or --max-level to render coarser levels")
+    };
+    Err(Error::invalid(format!(
+        "{what} needs about {} per rank ({} volume + {} image for {nx}x{ny} over {ranks} rank(s)), above the limit of {} per rank: use {advice}",
+        gb(need),
+        gb(volume),
+        gb(image),
+        gb(limit)
+    )))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_sizes() {
+        assert_eq!(parse_bytes("100"), Some(100));
+        assert_eq!(parse_bytes("2K"), Some(2048));
+        assert_eq!(parse_bytes("1.5G"), Some(3 << 29));
+        assert_eq!(parse_bytes("-1"), None);
+        assert_eq!(parse_bytes("x"), None);
+    }
+
+    #[test]
+    fn tiled_images_fall_with_ranks() {
+        let one = image_bytes(20000, 20000, 2048, 1, true);
+        let four = image_bytes(20000, 20000, 2048, 4, true);
+        assert!(one > 9_600_000_000 && one < 11_000_000_000, "{one}");
+        assert!(four < one / 3, "{four}");
+    }
+}
