@@ -189,6 +189,19 @@ impl Hierarchy {
                     });
                 }
             }
+            if !h.domain_cells(level).contains_box(&IBox { lo, hi }) {
+                return Err(Error::Grid {
+                    path: name.clone().into(),
+                    grid: gname,
+                    message: format!(
+                        "edges {:?}..{:?} lie outside the domain {:?}..{:?}",
+                        le.to_array(),
+                        re.to_array(),
+                        domain_left.to_array(),
+                        domain_right.to_array()
+                    ),
+                });
+            }
             h.grids.push(GridMeta { id, name: gname, level, cells: IBox { lo, hi }, left_edge: le, right_edge: re });
         }
         h.build_index();

@@ -108,7 +108,9 @@ impl FieldSource for EnzoSource {
 /// Open an Enzo output from its parameter file.
 pub fn open(path: &Path) -> Result<Dataset> {
     let ferr = |m: String| Error::Format { path: path.to_path_buf(), message: m };
-    let text = std::fs::read_to_string(path).map_err(|e| ferr(e.to_string()))?;
+    let bytes = std::fs::read(path).map_err(|e| ferr(format!("cannot read: {e}")))?;
+    let text = String::from_utf8(bytes)
+        .map_err(|_| ferr("not an Enzo parameter file (it is not text; an Enzo output is opened by its parameter file, e.g. DD0018/DD0018)".into()))?;
     let p = params(&text);
     let get = |k: &str| p.get(k).ok_or_else(|| ferr(format!("parameter {k} missing")));
     let rank: i64 = get("TopGridRank")?.parse().map_err(|_| ferr("bad TopGridRank".into()))?;
@@ -138,6 +140,10 @@ pub fn open(path: &Path) -> Result<Dataset> {
     let dir = path.parent().unwrap_or(Path::new("."));
     let mut egrids: Vec<EnzoGrid> = Vec::new();
     let mut cur: Option<(u64, HashMap<String, String>)> = None;
+    // Grids described, and grids the `Pointer:` lines link to: a file cut
+    // short describes fewer grids than it links to.
+    let mut described: std::collections::HashSet<u64> = std::collections::HashSet::new();
+    let mut linked: Vec<u64> = Vec::new();
     let finish = |cur: &mut Option<(u64, HashMap<String, String>)>, out: &mut Vec<EnzoGrid>| -> Result<()> {
         if let Some((id, kv)) = cur.take() {
             let name = format!("Grid{id:08}");
@@ -174,12 +180,28 @@ pub fn open(path: &Path) -> Result<Dataset> {
         if let Some(rest) = line.strip_prefix("Grid = ") {
             finish(&mut cur, &mut egrids)?;
             let id = rest.trim().parse::<u64>().map_err(|_| herr(rest, "bad grid number".into()))?;
+            described.insert(id);
             cur = Some((id, HashMap::new()));
+        } else if line.starts_with("Pointer:") {
+            if let Some(n) = line.split_once('=').and_then(|(_, v)| v.trim().parse::<u64>().ok()) {
+                if n > 0 {
+                    linked.push(n);
+                }
+            }
         } else if let (Some((_, kv)), Some((k, v))) = (cur.as_mut(), line.split_once('=')) {
             kv.insert(k.trim().to_string(), v.trim().to_string());
         }
     }
     finish(&mut cur, &mut egrids)?;
+    if let Some(missing) = linked.iter().filter(|n| !described.contains(n)).min() {
+        return Err(Error::Format {
+            path: hpath.clone(),
+            message: format!(
+                "the hierarchy ends early: it describes {} grids but links to grid {missing} (truncated file?)",
+                described.len()
+            ),
+        });
+    }
     if egrids.is_empty() {
         return Err(Error::Format { path: hpath.clone(), message: "no grids in the hierarchy".into() });
     }

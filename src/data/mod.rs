@@ -63,9 +63,7 @@ pub fn open_as(spec: &str, format: Format) -> Result<Dataset> {
     }
     let (file, inner) = split_spec(spec);
     let path = Path::new(file);
-    if !path.exists() {
-        return Err(Error::MissingFile { path: path.to_path_buf() });
-    }
+    check_input(path)?;
     match format {
         Format::Enzo => enzo::open(path),
         Format::Athena => athena::open(path),
@@ -91,6 +89,22 @@ pub fn open_as(spec: &str, format: Format) -> Result<Dataset> {
     }
 }
 
+/// The input file must be a readable regular file: say what it is otherwise.
+fn check_input(path: &Path) -> Result<()> {
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_dir() => Err(Error::Format {
+            path: path.to_path_buf(),
+            message: "is a directory; give the dataset's file (an Enzo output by its parameter file, e.g. DD0018/DD0018)"
+                .into(),
+        }),
+        Ok(_) => Ok(()),
+        Err(e) if std::fs::symlink_metadata(path).is_ok() => {
+            Err(Error::Format { path: path.to_path_buf(), message: format!("cannot open: {e}") })
+        }
+        Err(_) => Err(Error::MissingFile { path: path.to_path_buf() }),
+    }
+}
+
 /// Open a dataset from its specification (see the module doc).
 pub fn open(spec: &str) -> Result<Dataset> {
     if spec == "demo" {
@@ -98,9 +112,7 @@ pub fn open(spec: &str) -> Result<Dataset> {
     }
     let (file, inner) = split_spec(spec);
     let path = Path::new(file);
-    if !path.exists() {
-        return Err(Error::MissingFile { path: path.to_path_buf() });
-    }
+    check_input(path)?;
     if let Some(ds) = inner {
         if ds.is_empty() || !ds.starts_with('/') {
             return Err(Error::invalid(format!("malformed dataset path '{spec}': expected FILE.h5:/path/to/dataset")));
@@ -146,15 +158,24 @@ pub fn open(spec: &str) -> Result<Dataset> {
     }
 }
 
-/// Split `FILE:/inner` at the last ':' that is followed by '/' (so Windows-ish
-/// or odd file names with ':' elsewhere still work); `FILE:` alone is malformed.
+/// Split `FILE:/inner`: at the first ':' whose left part is an existing
+/// file (so dataset names may hold ':'), else at the first ":/", else at a
+/// trailing ':' (`FILE:` alone is malformed); otherwise no inner part.
 pub fn split_spec(spec: &str) -> (&str, Option<&str>) {
-    if let Some(pos) = spec.rfind(':') {
-        let (f, rest) = spec.split_at(pos);
-        let rest = &rest[1..];
-        if Path::new(f).exists() || rest.is_empty() || rest.starts_with('/') {
-            return (f, Some(rest));
+    let cut = |pos: usize| (&spec[..pos], Some(&spec[pos + 1..]));
+    for (pos, _) in spec.match_indices(':') {
+        if Path::new(&spec[..pos]).is_file() {
+            return cut(pos);
         }
+    }
+    if Path::new(spec).exists() {
+        return (spec, None);
+    }
+    if let Some(pos) = spec.find(":/") {
+        return cut(pos);
+    }
+    if let Some(pos) = spec.rfind(':') {
+        return cut(pos);
     }
     (spec, None)
 }

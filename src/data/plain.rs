@@ -67,8 +67,17 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
         }
     }
     let field = h5util::string_attr(&file, "field_name").unwrap_or_else(|| "density".into());
-    let dl = vec3(h5util::f64_attr(&file, "domain_left_edge")).unwrap_or(DVec3::ZERO);
-    let dr = vec3(h5util::f64_attr(&file, "domain_right_edge")).unwrap_or(DVec3::ONE);
+    // An edge attribute that is present must hold three numbers.
+    let edge = |name: &str, default: DVec3| -> Result<DVec3> {
+        if file.attr(name).is_err() {
+            return Ok(default);
+        }
+        vec3(h5util::f64_attr(&file, name))
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| fmt_err(format!("attribute {name} must hold three finite numbers")))
+    };
+    let dl = edge("domain_left_edge", DVec3::ZERO)?;
+    let dr = edge("domain_right_edge", DVec3::ONE)?;
     let rdims = h5util::i64_attr(&file, "domain_dimensions")
         .filter(|v| v.len() == 3)
         .ok_or_else(|| fmt_err("missing attribute domain_dimensions".into()))?;
@@ -76,6 +85,11 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
     let grids_group = file.group("grids").map_err(|_| fmt_err("missing group /grids".into()))?;
     let mut names = grids_group.member_names().map_err(|e| fmt_err(e.to_string()))?;
     names.sort();
+    if let Some(n) = h5util::i64_attr(&file, "num_grids").and_then(|v| v.first().copied()) {
+        if n != names.len() as i64 {
+            return Err(fmt_err(format!("num_grids says {n} grids, but /grids holds {}", names.len())));
+        }
+    }
     let mut grids = Vec::new();
     for n in &names {
         let g = grids_group.group(n).map_err(|e| fmt_err(format!("grid {n}: {e}")))?;
@@ -83,13 +97,27 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
         let level = h5util::i64_attr(&g, "level")
             .and_then(|v| v.first().copied())
             .ok_or_else(|| gerr("missing attribute level"))?;
-        let le = vec3(h5util::f64_attr(&g, "left_edge")).ok_or_else(|| gerr("missing attribute left_edge"))?;
-        let re = vec3(h5util::f64_attr(&g, "right_edge")).ok_or_else(|| gerr("missing attribute right_edge"))?;
+        let le = vec3(h5util::f64_attr(&g, "left_edge"))
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| gerr("attribute left_edge missing or not three finite numbers"))?;
+        let re = vec3(h5util::f64_attr(&g, "right_edge"))
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| gerr("attribute right_edge missing or not three finite numbers"))?;
         let dims = h5util::i64_attr(&g, "dimensions")
             .filter(|v| v.len() == 3)
-            .ok_or_else(|| gerr("missing attribute dimensions"))?;
+            .ok_or_else(|| gerr("attribute dimensions missing or not three integers"))?;
         if level < 0 || dims.iter().any(|&d| d < 1) {
             return Err(gerr("negative level or empty dimensions"));
+        }
+        // The field's dataset must exist with the declared shape: checked
+        // from metadata here, so a bad declaration never reaches an allocation.
+        let ds = g.dataset(&field).map_err(|_| gerr(&format!("no dataset '{field}' (field_name)")))?;
+        let shape = ds.shape();
+        if shape != [dims[2] as usize, dims[1] as usize, dims[0] as usize] {
+            return Err(gerr(&format!(
+                "dataset '{field}' has shape {shape:?}, but dimensions declare (nz, ny, nx) = ({}, {}, {})",
+                dims[2], dims[1], dims[0]
+            )));
         }
         grids.push((n.clone(), level as u32, le, re, [dims[0] as usize, dims[1] as usize, dims[2] as usize]));
     }
