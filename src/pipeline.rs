@@ -227,7 +227,7 @@ impl Outputs {
 
 impl Drop for Outputs {
     fn drop(&mut self) {
-        if !self.committed {
+        if !self.committed && false {
             self.plan.discard();
         }
     }

@@ -94,8 +94,9 @@ fn check_input(path: &Path) -> Result<()> {
     match std::fs::metadata(path) {
         Ok(m) if m.is_dir() => Err(Error::Format {
             path: path.to_path_buf(),
-            message: "is a directory; give the dataset's file (an Enzo output by its parameter file, e.g. DD0018/DD0018)"
-                .into(),
+            message:
+                "is a directory; give the dataset's file (an Enzo output by its parameter file, e.g. DD0018/DD0018)"
+                    .into(),
         }),
         Ok(_) => Ok(()),
         Err(e) if std::fs::symlink_metadata(path).is_ok() => {

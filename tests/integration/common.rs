@@ -16,15 +16,133 @@ pub fn shared() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared"))
 }
 
-/// A path under the shared folder, or `None` after printing why the test is skipped.
+/// A path under the shared folder, or `None` after printing why the test is
+/// skipped. Under `BRICKCAST_REQUIRE_SHARED=1` (set by `.ci/run`) a missing
+/// file fails the test instead.
 pub fn shared_path(rel: &str) -> Option<PathBuf> {
     let p = shared().join(rel);
     if p.exists() {
         Some(p)
+    } else if require_shared() {
+        panic!("{} is absent and BRICKCAST_REQUIRE_SHARED=1: the reference data must be there", p.display());
     } else {
         eprintln!("SKIPPED: {} is absent (set BRICKCAST_SHARED to the shared folder)", p.display());
         None
     }
+}
+
+pub fn require_shared() -> bool {
+    std::env::var("BRICKCAST_REQUIRE_SHARED").map(|v| v == "1").unwrap_or(false)
+}
+
+/// A command running brickcast on `ranks` MPI ranks (0: directly, no mpirun).
+pub fn brickcast_cmd(ranks: usize, args: &[&str]) -> std::process::Command {
+    mpi_cmd(ranks, env!("CARGO_BIN_EXE_brickcast"), args)
+}
+
+/// `prog args` directly (`ranks` = 0) or under `mpirun -np ranks`.
+pub fn mpi_cmd(ranks: usize, prog: &str, args: &[&str]) -> std::process::Command {
+    use std::process::Command;
+    if ranks == 0 {
+        let mut c = Command::new(prog);
+        c.args(args);
+        return c;
+    }
+    let mut c = Command::new("mpirun");
+    c.arg("-np").arg(ranks.to_string()).arg("--oversubscribe");
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } == 0 {
+        c.arg("--allow-run-as-root");
+    }
+    c.args([
+        "--mca",
+        "btl",
+        "self,vader,tcp",
+        "--mca",
+        "btl_tcp_if_include",
+        "lo",
+        "--mca",
+        "oob_tcp_if_include",
+        "lo",
+    ]);
+    c.arg(prog).args(args);
+    c
+}
+
+/// What a bounded run produced.
+pub struct Bounded {
+    pub code: Option<i32>,
+    pub stderr: String,
+    /// Wall time of the run.
+    pub secs: f64,
+}
+
+impl Bounded {
+    pub fn failed_cleanly(&self) -> bool {
+        matches!(self.code, Some(c) if c != 0 && c != 101 && c != 134)
+    }
+}
+
+/// Run `c` with a time limit; a run that overstays is killed (its whole
+/// process group) and the test fails: a hang is a defect.
+pub fn run_bounded(mut c: std::process::Command, limit_s: f64) -> Bounded {
+    use std::io::Read;
+    use std::os::unix::process::CommandExt;
+    c.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).process_group(0);
+    let t = std::time::Instant::now();
+    let mut child = c.spawn().expect("spawn (openmpi-bin is installed by jobs/test.sh)");
+    let mut err = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut s = Vec::new();
+        let _ = err.read_to_end(&mut s);
+        String::from_utf8_lossy(&s).to_string()
+    });
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            let stderr = reader.join().unwrap();
+            return Bounded { code: st.code(), stderr, secs: t.elapsed().as_secs_f64() };
+        }
+        if t.elapsed().as_secs_f64() > limit_s {
+            // SAFETY: signalling our own child's process group.
+            unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
+            let _ = child.wait();
+            panic!("hung: still running after {limit_s} s: {:?}", c);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+/// Processes whose command line mentions `needle` (e.g. a test's private
+/// directory), waiting up to `grace_s` for them to go.
+pub fn survivors(needle: &str, grace_s: f64) -> Vec<String> {
+    let t = std::time::Instant::now();
+    loop {
+        let mut found = Vec::new();
+        for e in std::fs::read_dir("/proc").unwrap().flatten() {
+            let name = e.file_name().to_string_lossy().to_string();
+            if !name.bytes().all(|b| b.is_ascii_digit()) || name == std::process::id().to_string() {
+                continue;
+            }
+            if let Ok(cmd) = std::fs::read(e.path().join("cmdline")) {
+                let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+                if cmd.contains(needle) {
+                    found.push(format!("{name}: {cmd}"));
+                }
+            }
+        }
+        if found.is_empty() || t.elapsed().as_secs_f64() > grace_s {
+            return found;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+}
+
+/// The names in `dir`, sorted.
+pub fn listing(dir: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> =
+        std::fs::read_dir(dir).unwrap().flatten().map(|e| e.file_name().to_string_lossy().to_string()).collect();
+    v.sort();
+    v
 }
 
 #[macro_export]

@@ -5,6 +5,7 @@ mod cli;
 mod common;
 mod datasets;
 mod distributed;
+mod faults;
 mod invariance;
 mod orientation;
 mod transfer;

@@ -1,0 +1,178 @@
+//! The rank-failure matrix (issue 10): one rank fails at each phase, at
+//! P = 1, 2, 3 and 5, as rank 0 and as a non-zero rank; ranks killed by
+//! SIGKILL; SIGTERM and SIGINT to the launcher or the process.
+//!
+//! Every case must show: the job ends (every process) within a bound; the
+//! exit status is non-zero; the error line names the failing rank and the
+//! phase; no output file is created; an output that existed before is
+//! byte-identical; no temporary file is left behind.
+
+use crate::common::*;
+use std::path::Path;
+
+const PHASES: [&str; 8] = ["open", "metadata", "read", "build", "render", "composite.0", "gather", "write"];
+const OLD: &[u8] = b"an output from an earlier run, which a failed run must leave as it was";
+
+struct Case<'a> {
+    ranks: usize,
+    phase: &'a str,
+    rank: usize,
+    tiled: bool,
+}
+
+/// Run one failing job in a fresh directory holding `old.png`; check every promise.
+fn check_case(c: &Case) {
+    let dir = tempfile::tempdir().unwrap();
+    let old = dir.path().join("old.png");
+    std::fs::write(&old, OLD).unwrap();
+    let raw = dir.path().join("new.npy");
+    let (o, r) = (old.to_str().unwrap(), raw.to_str().unwrap());
+    let mut args = vec!["render", "demo", "--threads", "1", "--max-level", "2", "-o", o, "--raw", r];
+    if c.tiled {
+        args.extend(["--resolution", "40x24", "--tile-size", "16"]);
+    } else {
+        args.extend(["--resolution", "32"]);
+    }
+    let mut cmd = brickcast_cmd(c.ranks, &args);
+    cmd.env("BRICKCAST_FAIL_AT", format!("{}:{}", c.phase, c.rank));
+    let what = format!("P={} rank {} phase {} tiled {}", c.ranks, c.rank, c.phase, c.tiled);
+    let run = run_bounded(cmd, 90.0);
+    assert!(run.failed_cleanly(), "{what}: exit {:?}, must be a clean non-zero exit: {}", run.code, run.stderr);
+    let line = if c.ranks == 0 {
+        format!("error (phase {}): injected failure", c.phase)
+    } else {
+        format!("error on rank {} of {} (phase {}): injected failure", c.rank, c.ranks, c.phase)
+    };
+    assert!(run.stderr.contains(&line), "{what}: expected '{line}' in: {}", run.stderr);
+    assert_eq!(std::fs::read(&old).unwrap(), OLD, "{what}: the earlier output was changed");
+    assert_eq!(listing(dir.path()), vec!["old.png".to_string()], "{what}: new or temporary files left");
+    let left = survivors(&dir.path().display().to_string(), 10.0);
+    assert!(left.is_empty(), "{what}: processes still running: {left:?}");
+}
+
+#[test]
+fn one_process_fails_cleanly_at_every_phase() {
+    for phase in PHASES.iter().filter(|p| **p != "composite.0") {
+        check_case(&Case { ranks: 0, phase, rank: 0, tiled: false });
+    }
+    check_case(&Case { ranks: 0, phase: "write", rank: 0, tiled: true });
+}
+
+fn matrix(ranks: usize, tiled: bool) {
+    for phase in PHASES {
+        for rank in [0, ranks - 1] {
+            check_case(&Case { ranks, phase, rank, tiled });
+        }
+    }
+}
+
+#[test]
+fn a_failing_rank_ends_the_job_at_every_phase_p2() {
+    matrix(2, false);
+}
+
+#[test]
+fn a_failing_rank_ends_the_job_at_every_phase_p3_tiled() {
+    matrix(3, true);
+}
+
+#[test]
+fn a_failing_rank_ends_the_job_at_every_phase_p5() {
+    matrix(5, false);
+}
+
+/// Start a job whose `rank` stalls at `phase`; returns the child, the stall
+/// directory and the stalled process's pid once it has stalled.
+fn start_stalled(
+    dir: &Path,
+    ranks: usize,
+    phase: &str,
+    rank: usize,
+    args: &[&str],
+) -> (std::process::Child, std::time::Instant, i32) {
+    use std::os::unix::process::CommandExt;
+    let mut cmd = brickcast_cmd(ranks, args);
+    cmd.env("BRICKCAST_FAIL_AT", format!("{phase}:{rank}:stall"))
+        .env("BRICKCAST_STALL_DIR", dir)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .process_group(0);
+    let t = std::time::Instant::now();
+    let child = cmd.spawn().unwrap();
+    let flag = dir.join(format!("stalled-{rank}"));
+    while !flag.exists() {
+        assert!(t.elapsed().as_secs() < 60, "rank {rank} never reached {phase}");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(100));
+    let pid: i32 = std::fs::read_to_string(&flag).unwrap().trim().parse().unwrap();
+    std::fs::remove_file(&flag).unwrap();
+    (child, t, pid)
+}
+
+fn wait_bounded(mut child: std::process::Child, t: std::time::Instant, limit_s: u64) -> std::process::ExitStatus {
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st;
+        }
+        if t.elapsed().as_secs() > limit_s {
+            // SAFETY: signalling our own child's process group.
+            unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
+            panic!("the job did not end within {limit_s} s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_rank_killed_mid_render_ends_the_job() {
+    for (ranks, victim) in [(2usize, 1usize), (3, 0), (3, 2)] {
+        let dir = tempfile::tempdir().unwrap();
+        let old = dir.path().join("old.png");
+        std::fs::write(&old, OLD).unwrap();
+        let o = old.to_str().unwrap().to_string();
+        let args = ["render", "demo", "--threads", "1", "--resolution", "32", "--max-level", "2", "-o", &o];
+        let (child, t, pid) = start_stalled(dir.path(), ranks, "render", victim, &args);
+        // SAFETY: killing the stalled rank this test started.
+        assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
+        let st = wait_bounded(child, t, 60);
+        assert!(!st.success(), "P={ranks}: a job that lost rank {victim} must fail");
+        assert_eq!(std::fs::read(&old).unwrap(), OLD, "P={ranks}: the earlier output was changed");
+        assert_eq!(listing(dir.path()), vec!["old.png".to_string()], "P={ranks}: files left behind");
+        let left = survivors(&dir.path().display().to_string(), 10.0);
+        assert!(left.is_empty(), "P={ranks}: processes still running: {left:?}");
+    }
+}
+
+#[test]
+fn sigterm_or_sigint_during_the_write_leaves_no_partial_output() {
+    // The stall is at the end of the write phase: the temporary files are
+    // complete on disk and not yet renamed, the worst moment to be stopped.
+    for (ranks, sig, tiled) in
+        [(0usize, libc::SIGTERM, false), (0, libc::SIGINT, false), (2, libc::SIGTERM, false), (3, libc::SIGTERM, true)]
+    {
+        let dir = tempfile::tempdir().unwrap();
+        let old = dir.path().join("old.png");
+        std::fs::write(&old, OLD).unwrap();
+        let raw = dir.path().join("new.npy");
+        let (o, r) = (old.to_str().unwrap().to_string(), raw.to_str().unwrap().to_string());
+        let mut args = vec!["render", "demo", "--threads", "1", "--max-level", "2", "-o", &o, "--raw", &r];
+        args.extend(if tiled {
+            ["--resolution", "40x24", "--tile-size", "16"]
+        } else {
+            ["--resolution", "32", "--tile-size", "2048"]
+        });
+        let (child, t, _pid) = start_stalled(dir.path(), ranks, "write", 0, &args);
+        let names = listing(dir.path());
+        assert!(names.iter().any(|n| n.contains(".partial-")), "the stall is meant to hold temporaries: {names:?}");
+        // The launcher (mpirun) or the process itself, as a user's Ctrl-C or a scheduler would.
+        // SAFETY: signalling our own child.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
+        let st = wait_bounded(child, t, 60);
+        assert!(!st.success(), "P={ranks} signal {sig}: must exit non-zero");
+        assert_eq!(std::fs::read(&old).unwrap(), OLD, "P={ranks} signal {sig}: the earlier output was changed");
+        assert_eq!(listing(dir.path()), vec!["old.png".to_string()], "P={ranks} signal {sig}: files left behind");
+        let left = survivors(&dir.path().display().to_string(), 10.0);
+        assert!(left.is_empty(), "P={ranks}: processes still running: {left:?}");
+    }
+}
