@@ -264,6 +264,11 @@ impl Hierarchy {
         }
     }
 
+    /// Cells of all grids, all levels (covered ones included).
+    pub fn total_cells(&self) -> u64 {
+        self.grids.iter().map(|g| g.num_cells()).sum()
+    }
+
     pub fn max_level(&self) -> u32 {
         self.grids.iter().map(|g| g.level).max().unwrap_or(0)
     }

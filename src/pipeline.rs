@@ -260,18 +260,18 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let cam = s.camera.resolve(&ds.hierarchy)?;
     let mut outputs =
         Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, s.tf.as_deref()))?;
-    let dec = decompose(&ds, comm);
     let (nx, ny) = cam.resolution();
     let tile = s.tile_size.max(1);
-    crate::budget::check(
-        "this render",
-        crate::budget::cells_in_region(&ds.hierarchy, &dec.boxes[me]) * crate::budget::VOLUME_BYTES_PER_CELL,
-        crate::budget::image_bytes(nx, ny, tile, comm.size(), me == 0),
-        nx,
-        ny,
-        tile,
-        comm.size(),
-    )?;
+    let image_bytes = crate::budget::image_bytes(nx, ny, tile, comm.size(), me == 0);
+    let check = |cells: u64| {
+        let volume = cells * crate::budget::VOLUME_BYTES_PER_CELL;
+        crate::budget::check("this render", volume, image_bytes, nx, ny, tile, comm.size())
+    };
+    // An even share first (the decomposition itself costs memory in
+    // proportion to the data), then this rank's actual region.
+    check(ds.hierarchy.total_cells() / comm.size() as u64)?;
+    let dec = decompose(&ds, comm);
+    check(crate::budget::cells_in_region(&ds.hierarchy, &dec.boxes[me]))?;
     let tree = tree_for(&ds, &s.data, &dec, comm);
     let order_of_ranks = dec.visibility_order(cam.normal);
     // First the extrema of the rank's cells (reads the data once, through
@@ -452,26 +452,19 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
     let mut outputs = Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, None))?;
-    let dec = decompose(&ds, comm);
-    {
+    let check = |cells: u64| {
         let (nx, ny) = cam.resolution();
         let fields = if weight.is_some() { 2 } else { 1 };
         let px = nx as u64 * ny as u64;
         // This rank's sums (16 B/pixel of its footprint, at most the image),
         // and on rank 0 the image of sums, the result and the writers' copies.
         let image = 16 * px + if me == 0 { (16 + 8 + 4 + 3) * px } else { 0 };
-        crate::budget::check(
-            "this projection",
-            fields
-                * crate::budget::cells_in_region(&ds.hierarchy, &dec.boxes[me])
-                * crate::budget::VOLUME_BYTES_PER_CELL,
-            image,
-            nx,
-            ny,
-            usize::MAX >> 33,
-            comm.size(),
-        )?;
-    }
+        let volume = fields * cells * crate::budget::VOLUME_BYTES_PER_CELL;
+        crate::budget::check("this projection", volume, image, nx, ny, usize::MAX >> 33, comm.size())
+    };
+    check(ds.hierarchy.total_cells() / comm.size() as u64)?;
+    let dec = decompose(&ds, comm);
+    check(crate::budget::cells_in_region(&ds.hierarchy, &dec.boxes[me]))?;
     let tree = tree_for(&ds, &s.data, &dec, comm);
     let contents = Contents { vertices: false, cells: true };
     fault::enter("read", me)?;

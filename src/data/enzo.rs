@@ -144,6 +144,9 @@ pub fn open(path: &Path) -> Result<Dataset> {
     // short describes fewer grids than it links to.
     let mut described: std::collections::HashSet<u64> = std::collections::HashSet::new();
     let mut linked: Vec<u64> = Vec::new();
+    // Per grid: its NextGridThisLevel and NextGridNextLevel records (every
+    // grid's record ends with both).
+    let mut pointers: HashMap<u64, [bool; 2]> = HashMap::new();
     let finish = |cur: &mut Option<(u64, HashMap<String, String>)>, out: &mut Vec<EnzoGrid>| -> Result<()> {
         if let Some((id, kv)) = cur.take() {
             let name = format!("Grid{id:08}");
@@ -182,10 +185,18 @@ pub fn open(path: &Path) -> Result<Dataset> {
             let id = rest.trim().parse::<u64>().map_err(|_| herr(rest, "bad grid number".into()))?;
             described.insert(id);
             cur = Some((id, HashMap::new()));
-        } else if line.starts_with("Pointer:") {
-            if let Some(n) = line.split_once('=').and_then(|(_, v)| v.trim().parse::<u64>().ok()) {
+        } else if let Some(rest) = line.strip_prefix("Pointer: Grid[") {
+            let target = line.split_once('=').and_then(|(_, v)| v.trim().parse::<u64>().ok());
+            let owner = rest.split(']').next().and_then(|g| g.parse::<u64>().ok());
+            if let (Some(n), Some(g)) = (target, owner) {
                 if n > 0 {
                     linked.push(n);
+                }
+                let slot = pointers.entry(g).or_default();
+                if rest.contains("->NextGridThisLevel") {
+                    slot[0] = true;
+                } else if rest.contains("->NextGridNextLevel") {
+                    slot[1] = true;
                 }
             }
         } else if let (Some((_, kv)), Some((k, v))) = (cur.as_mut(), line.split_once('=')) {
@@ -193,6 +204,17 @@ pub fn open(path: &Path) -> Result<Dataset> {
         }
     }
     finish(&mut cur, &mut egrids)?;
+    if !pointers.is_empty() {
+        if let Some(g) = described.iter().filter(|g| pointers.get(g) != Some(&[true, true])).min() {
+            return Err(Error::Format {
+                path: hpath.clone(),
+                message: format!(
+                    "the hierarchy ends early: it describes {} grids but the record of grid {g} is incomplete (truncated file?)",
+                    described.len()
+                ),
+            });
+        }
+    }
     if let Some(missing) = linked.iter().filter(|n| !described.contains(n)).min() {
         return Err(Error::Format {
             path: hpath.clone(),

@@ -295,3 +295,17 @@ pub fn nested_file(path: &std::path::Path, n: usize, f: &dyn Fn(f64, f64, f64) -
     }
     write_grid_file(path, [n as i64; 3], &grids);
 }
+
+/// Copy a flat directory (read-only shared files become writable copies).
+pub fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let dst = to.join(e.file_name());
+        std::fs::copy(e.path(), &dst).unwrap();
+        let mut perm = std::fs::metadata(&dst).unwrap().permissions();
+        #[allow(clippy::permissions_set_readonly_false)]
+        perm.set_readonly(false);
+        std::fs::set_permissions(&dst, perm).unwrap();
+    }
+}

@@ -327,19 +327,6 @@ fn brickcast(args: &[&str]) -> (bool, String) {
     (o.status.success(), String::from_utf8_lossy(&o.stderr).to_string())
 }
 
-fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
-    std::fs::create_dir_all(to).unwrap();
-    for e in std::fs::read_dir(from).unwrap() {
-        let e = e.unwrap();
-        let dst = to.join(e.file_name());
-        std::fs::copy(e.path(), &dst).unwrap();
-        let mut perm = std::fs::metadata(&dst).unwrap().permissions();
-        #[allow(clippy::permissions_set_readonly_false)]
-        perm.set_readonly(false);
-        std::fs::set_permissions(&dst, perm).unwrap();
-    }
-}
-
 #[test]
 fn bad_simulation_inputs_fail_clearly() {
     let dir = tempfile::tempdir().unwrap();

@@ -1,6 +1,7 @@
 //! All integration tests in one binary (ripgrep's layout).
 
 mod analytic;
+mod bad_input;
 mod cli;
 mod common;
 mod datasets;
