@@ -102,7 +102,7 @@ fn main() {
     if let Err(e) = run(&cli, comm.as_ref()) {
         // Partial outputs go first (whichever rank fails), then one line,
         // in one write so ranks' lines do not interleave.
-        //MUT
+        brickcast::output::plan::temps::remove_all();
         let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
         let phase = brickcast::fault::current();
         let phase = if phase.is_empty() { String::new() } else { format!(" (phase {phase})") };

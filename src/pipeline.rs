@@ -227,7 +227,7 @@ impl Outputs {
 
 impl Drop for Outputs {
     fn drop(&mut self) {
-        if !self.committed && false {
+        if !self.committed {
             self.plan.discard();
         }
     }
@@ -340,6 +340,9 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tel.bricks = vol.tree.bricks.len();
     tel.cells = vol.tree.num_cells();
     let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit, portable: false };
+    if me == 0 {
+        tracing::debug!("sampling kernel: {}", raycast::kernel_name(&opts));
+    }
     let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
     let mut stats = composite::Stats::default();
     let image = if nx * ny <= tile * tile {

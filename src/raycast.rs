@@ -50,6 +50,19 @@ pub fn render(
     opt: &RenderOptions,
     rect: PixelRect,
 ) -> crate::error::Result<PartialImage> {
+    render_counted(volume, lens, tf, opt, rect, None)
+}
+
+/// [`render`], also reporting how many rows each kernel rendered
+/// (`[avx2+fma, portable]`): what the kernel tests assert.
+pub fn render_counted(
+    volume: &Volume,
+    lens: &dyn Lens,
+    tf: &TfLookup,
+    opt: &RenderOptions,
+    rect: PixelRect,
+    kernel_rows: Option<&mut [usize; 2]>,
+) -> crate::error::Result<PartialImage> {
     let mut img = PartialImage::try_clear(rect)?;
     if rect.is_empty() || volume.tree.bricks.is_empty() {
         return Ok(img);
@@ -57,22 +70,43 @@ pub fn render(
     let ns = opt.samples_per_cell.max(1);
     let inv_ns = 1.0 / ns as f64;
     let simd = if opt.portable { Simd::Baseline } else { simd_level() };
+    let simd_rows = std::sync::atomic::AtomicUsize::new(0);
+    let portable_rows = std::sync::atomic::AtomicUsize::new(0);
     img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
         let job = RowJob { volume, lens, tf, opt, rect, ns, inv_ns };
         match simd {
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx2Fma => unsafe { render_row_avx2(&job, rect.y0 + r, row) },
-            _ => render_row::<false>(&job, rect.y0 + r, row),
+            Simd::Avx2Fma => {
+                simd_rows.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                unsafe { render_row_avx2(&job, rect.y0 + r, row) }
+            }
+            _ => {
+                portable_rows.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                render_row::<false>(&job, rect.y0 + r, row)
+            }
         }
     });
+    if let Some(k) = kernel_rows {
+        *k = [simd_rows.into_inner(), portable_rows.into_inner()];
+    }
     Ok(img)
 }
 
-#[derive(Clone, Copy, PartialEq, Eq)]
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
 enum Simd {
     Baseline,
     #[cfg(target_arch = "x86_64")]
     Avx2Fma,
+}
+
+/// The name of the sampling kernel [`render`] runs with `opt` on this CPU:
+/// `"avx2+fma"` or `"portable"`.
+pub fn kernel_name(opt: &RenderOptions) -> &'static str {
+    match if opt.portable { Simd::Baseline } else { simd_level() } {
+        Simd::Baseline => "portable",
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2Fma => "avx2+fma",
+    }
 }
 
 /// The widest instruction set this CPU has that the kernel is compiled for

@@ -143,13 +143,31 @@ fn simd_and_portable_kernels_agree() {
         },
     )
     .unwrap();
+    // The SIMD kernel must be the one that runs where the CPU has it; a
+    // machine without AVX2+FMA fails here unless BRICKCAST_ALLOW_PORTABLE=1
+    // says the portable kernel is expected.
+    let cpu_has = std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+    let allow_portable = std::env::var("BRICKCAST_ALLOW_PORTABLE").map(|v| v == "1").unwrap_or(false);
+    assert!(
+        cpu_has || allow_portable,
+        "this CPU lacks AVX2+FMA, so the SIMD kernel cannot be tested (set BRICKCAST_ALLOW_PORTABLE=1 to accept)"
+    );
+    let fast_opt = RenderOptions { samples_per_cell: 5, path_unit: PathUnit::Code, portable: false };
+    let port_opt = RenderOptions { portable: true, ..fast_opt };
+    if cpu_has && std::env::var("BRICKCAST_SIMD").is_err() {
+        assert_eq!(raycast::kernel_name(&fast_opt), "avx2+fma");
+    }
+    assert_eq!(raycast::kernel_name(&port_opt), "portable");
     for grey in [false, true] {
         let tf = brickcast::pipeline::default_tf((-3.5, 2.1), grey).unwrap().lookup();
         let rect = brickcast::camera::PixelRect::full(80, 64);
-        let mut opt = RenderOptions { samples_per_cell: 5, path_unit: PathUnit::Code, portable: false };
-        let fast = raycast::render(&vol, &cam, &tf, &opt, rect).unwrap();
-        opt.portable = true;
-        let port = raycast::render(&vol, &cam, &tf, &opt, rect).unwrap();
+        let (mut fast_rows, mut port_rows) = ([0usize; 2], [0usize; 2]);
+        let fast = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, Some(&mut fast_rows)).unwrap();
+        let port = raycast::render_counted(&vol, &cam, &tf, &port_opt, rect, Some(&mut port_rows)).unwrap();
+        assert_eq!(port_rows, [0, 64], "the portable render ran the portable kernel on every row");
+        if raycast::kernel_name(&fast_opt) == "avx2+fma" {
+            assert_eq!(fast_rows, [64, 0], "the default render ran the AVX2+FMA kernel on every row");
+        }
         let peak = port.pixels.iter().flat_map(|p| p.c).fold(0.0f32, f32::max);
         assert!(peak > 0.0);
         for (a, b) in fast.pixels.iter().zip(&port.pixels) {

@@ -8,6 +8,7 @@ mod datasets;
 mod distributed;
 mod faults;
 mod invariance;
+mod measures;
 mod orientation;
 mod transfer;
 mod yt_reference;

@@ -1,0 +1,142 @@
+//! Operational promises measured independently of brickcast's own counters
+//! (issue 10): bytes read, against the data's size on disk and the kernel's
+//! count of bytes delivered (`rchar`), and peak resident memory per rank
+//! (`wait4` rusage), both taken by `brickcast-measure` around each rank.
+
+use crate::common::*;
+use std::path::Path;
+
+/// One rank's measures: (peak RSS bytes, bytes delivered by read calls).
+#[derive(Debug, Clone, Copy)]
+struct Measured {
+    rss: f64,
+    rchar: f64,
+}
+
+/// Run brickcast on `ranks` (0: one process) wrapped by brickcast-measure;
+/// returns the per-rank measures and the rank-0 log.
+fn measured(dir: &Path, ranks: usize, args: &[&str]) -> (Vec<Measured>, String) {
+    let prefix = dir.join("m").display().to_string();
+    let bin = env!("CARGO_BIN_EXE_brickcast");
+    let mut wrapped = vec![prefix.as_str(), "--", bin];
+    wrapped.extend_from_slice(args);
+    let run = run_bounded(mpi_cmd(ranks, env!("CARGO_BIN_EXE_brickcast-measure"), &wrapped), 300.0);
+    assert_eq!(run.code, Some(0), "{args:?} on {ranks} ranks: {}", run.stderr);
+    let n = ranks.max(1);
+    let rows = (0..n)
+        .map(|r| {
+            let text = std::fs::read_to_string(format!("{prefix}.{r}")).expect("a report per rank");
+            let get = |k: &str| -> f64 {
+                text.lines().find_map(|l| l.strip_prefix(k).map(|v| v.trim().parse().unwrap())).unwrap()
+            };
+            assert_eq!(get("status"), 0.0);
+            Measured { rss: get("maxrss_kb") * 1024.0, rchar: get("rchar") }
+        })
+        .collect();
+    (rows, run.stderr)
+}
+
+/// Column `col` of the per-rank table in a log (header `rank  load_s ...`).
+fn table_column(log: &str, col: &str) -> Vec<f64> {
+    let mut lines = log.lines().skip_while(|l| !l.starts_with("rank "));
+    let header: Vec<&str> = lines.next().expect("the per-rank table").split_whitespace().collect();
+    let i = header.iter().position(|h| *h == col).unwrap();
+    lines
+        .take_while(|l| l.split_whitespace().next().map(|w| w.parse::<usize>().is_ok()).unwrap_or(false))
+        .map(|l| l.split_whitespace().nth(i).unwrap().parse().unwrap())
+        .collect()
+}
+
+/// Bytes of a dataset's elements, from its shape and type (the test's own reading).
+fn dataset_bytes(file: &Path, name: &str) -> f64 {
+    brickcast::data::h5util::disable_file_locking();
+    let f = hdf5::File::open(file).unwrap();
+    let ds = f.dataset(name).unwrap();
+    (ds.size() * ds.dtype().unwrap().size()) as f64
+}
+
+#[test]
+fn bytes_read_are_bounded_on_both_sides_by_independent_measures() {
+    let Some(u) = shared_path("reference/data/u128.h5") else { return };
+    let field = dataset_bytes(&u, "/grids/grid_0000/density");
+    assert_eq!(field, 128f64.powi(3) * 8.0);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("u.png").display().to_string();
+    let us = u.display().to_string();
+    for ranks in [0usize, 2, 3] {
+        let args = ["render", &us, "--resolution", "32", "--threads", "1", "--bounds=-4,0", "-o", &out];
+        let (m, log) = measured(dir.path(), ranks, &args);
+        let ours: Vec<f64> = table_column(&log, "MB_read").iter().map(|mb| mb * 1e6).collect();
+        let p = ranks.max(1) as f64;
+        assert_eq!(ours.len(), m.len());
+        let total: f64 = ours.iter().sum();
+        eprintln!(
+            "P={p}: counter {ours:?}, OS rchar {:?}, field {field}",
+            m.iter().map(|x| x.rchar).collect::<Vec<_>>()
+        );
+        if ranks == 0 {
+            assert!(
+                (total - field).abs() <= 0.001 * field,
+                "one process reads the field exactly once: {total} vs {field}"
+            );
+        }
+        // Nothing skipped; each rank a share (plus the ghost shell's chunk layer: 8 cells of 128 per face).
+        assert!(total >= field * 0.999, "P={p}: {total} bytes read in all, the field is {field}");
+        for (r, (&c, os)) in ours.iter().zip(&m).enumerate() {
+            assert!(c >= 0.9 * field / p, "P={p} rank {r}: read {c}, below its share {}", field / p);
+            assert!(c <= 1.35 * field / p, "P={p} rank {r}: read {c}, above 1.35 x its share {}", field / p);
+            // The kernel delivered at least what the counter says was decoded.
+            assert!(os.rchar >= 0.999 * c, "P={p} rank {r}: the OS delivered {} bytes, the counter says {c}", os.rchar);
+            // Read amplification (HDF5's sieve buffer refilled per small
+            // hyperslab row) is the subject of issue 11; this bounds today's.
+            assert!(os.rchar <= 200.0 * c + 1e6, "P={p} rank {r}: {} bytes delivered for {c}", os.rchar);
+        }
+    }
+}
+
+#[test]
+fn peak_memory_of_tiled_renders_is_bounded_per_rank() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("big.png").display().to_string();
+    let raw = dir.path().join("big.npy").display().to_string();
+    let (w, tile) = (1536usize, 256usize);
+    let res = format!("{w}x{w}");
+    let common = ["render", "demo", "--max-level", "2", "--threads", "1", "--tile-size", "256"];
+    let mut image_parts = Vec::new();
+    for ranks in [2usize, 4] {
+        let small = [&common[..], &["--resolution", "64", "-o", &out, "--raw", &raw]].concat();
+        let (base, _) = measured(dir.path(), ranks, &small);
+        let big = [&common[..], &["--resolution", &res, "-o", &out, "--raw", &raw]].concat();
+        let (m, log) = measured(dir.path(), ranks, &big);
+        let reported: Vec<f64> = table_column(&log, "img_MB").iter().map(|mb| mb * 1e6).collect();
+        let share = (w * w * 24) as f64 / ranks as f64;
+        let mut worst: f64 = 0.0;
+        for r in 0..ranks {
+            let part = m[r].rss - base[r].rss;
+            let estimate = brickcast::budget::image_bytes(w, w, tile, ranks, r == 0) as f64;
+            eprintln!(
+                "P={ranks} rank {r}: peak RSS {:.1} MB (small image {:.1} MB): image part {:.1} MB; share {:.1} MB; estimate {:.1} MB; self-reported {:.1} MB",
+                m[r].rss / 1e6,
+                base[r].rss / 1e6,
+                part / 1e6,
+                share / 1e6,
+                estimate / 1e6,
+                reported[r] / 1e6
+            );
+            // It must hold its share (every pixel of it is written), and
+            // no more than the budget's estimate, which counts the tile,
+            // compositing, gather and writer buffers.
+            assert!(part >= 0.6 * share, "P={ranks} rank {r}: image part {part} below its share {share}");
+            assert!(part <= 1.2 * estimate + 4e6, "P={ranks} rank {r}: image part {part} over the estimate {estimate}");
+            // The self-report counts the same buffers, within a factor.
+            assert!(
+                reported[r] >= 0.5 * part && reported[r] <= 2.0 * part + 4e6,
+                "P={ranks} rank {r}: reported {} vs measured {part}",
+                reported[r]
+            );
+            worst = worst.max(part);
+        }
+        image_parts.push(worst);
+    }
+    assert!(image_parts[1] < 0.75 * image_parts[0], "per-rank image memory must fall with P: {image_parts:?}");
+}
