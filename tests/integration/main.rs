@@ -7,6 +7,7 @@ mod common;
 mod datasets;
 mod distributed;
 mod faults;
+mod fuzz;
 mod invariance;
 mod measures;
 mod orientation;

@@ -1,0 +1,394 @@
+//! Property-based fuzzing of every parser (issue 10), with a fixed seed and
+//! a bounded number of cases so CI stays fast. `BRICKCAST_FUZZ_CASES=N`
+//! runs N cases per target instead (docs/validation.md records a long run).
+//!
+//! * `--tf` specifications and the vector/size flags, through the CLI's own
+//!   settings conversion: never a panic; an accepted transfer function has
+//!   finite tables.
+//! * The Enzo parameter file and text hierarchy: lines dropped, duplicated,
+//!   cut, or given random values; opening gives a clean error or a
+//!   consistent hierarchy.
+//! * HDF5 inputs (grid patches, Athena++, FLASH, Chombo): one numeric
+//!   attribute of a small copy mutated (dimensions, edges, levels, ratios,
+//!   block counts...); the binary exits cleanly (0 or 1, never a panic or an
+//!   abort, never a hang) and an image it writes is finite.
+
+use crate::common::*;
+use brickcast::cli::{Cli, Command};
+use clap::Parser;
+use proptest::prelude::*;
+use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
+
+fn cases(default: u32) -> u32 {
+    std::env::var("BRICKCAST_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
+fn runner(default_cases: u32, seed: u8) -> TestRunner {
+    let config = Config { cases: cases(default_cases), failure_persistence: None, ..Config::default() };
+    TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &[seed; 32]))
+}
+
+fn number() -> impl Strategy<Value = String> {
+    prop_oneof![
+        any::<f64>().prop_map(|x| x.to_string()),
+        (-5.0f64..5.0).prop_map(|x| format!("{x:.3}")),
+        (0u64..2_000_000_000).prop_map(|n| n.to_string()),
+        Just("NaN".to_string()),
+        Just("inf".to_string()),
+        Just("-inf".to_string()),
+        Just("1e308".to_string()),
+        Just("-0".to_string()),
+        Just("".to_string()),
+        "[a-z/]{0,4}",
+    ]
+}
+
+fn tf_spec() -> impl Strategy<Value = String> {
+    let key = prop_oneof![
+        Just("n"),
+        Just("w"),
+        Just("x"),
+        Just("rgba"),
+        Just("alpha"),
+        Just("mi"),
+        Just("ma"),
+        Just("lo"),
+        Just("hi"),
+        Just("cmap"),
+        Just("col_lo"),
+        Just("col_hi"),
+        Just("scale"),
+        Just("bogus"),
+    ];
+    let value = prop_oneof![
+        number(),
+        prop::collection::vec(number(), 1..6).prop_map(|v| v.join("/")),
+        Just("viridis".to_string()),
+    ];
+    let name = prop_oneof![
+        Just("layers"),
+        Just("gaussian"),
+        Just("step"),
+        Just("colormap"),
+        Just("nbins"),
+        Just("blob"),
+        Just("table"),
+    ];
+    let op = (name, prop::collection::vec((key, value), 0..5)).prop_map(|(n, kv)| {
+        let kv: Vec<String> = kv.into_iter().map(|(k, v)| format!("{k}={v}")).collect();
+        format!("{n} {}", kv.join(" "))
+    });
+    prop::collection::vec(op, 1..4).prop_map(|ops| ops.join("; "))
+}
+
+#[test]
+fn tf_specs_never_panic_and_accepted_ones_are_finite() {
+    let mut r = runner(512, 1);
+    r.run(&(tf_spec(), any::<bool>()), |(spec, grey)| {
+        match brickcast::transfer::parse_spec(&spec, (-2.0, 3.0), grey) {
+            Ok(tf) => {
+                let lk = tf.lookup();
+                for i in 0..=40 {
+                    let v = lk.eval4(-2.5 + i as f64 * 0.15);
+                    prop_assert!(v.iter().all(|x| x.is_finite()), "'{spec}' evaluates to {v:?}");
+                }
+            }
+            Err(e) => prop_assert!(
+                e.to_string().contains("--tf")
+                    || e.to_string().contains("transfer function")
+                    || e.to_string().contains("colormap")
+                    || e.to_string().contains("add_layers")
+                    || e.to_string().contains("no such file")
+                    || e.to_string().contains("table"),
+                "'{spec}': unhelpful error {e}"
+            ),
+        }
+        Ok(())
+    })
+    .unwrap();
+}
+
+#[test]
+fn vector_and_size_flags_never_panic() {
+    let flag = prop_oneof![
+        Just("--normal"),
+        Just("--north"),
+        Just("--center"),
+        Just("--width"),
+        Just("--resolution"),
+        Just("--bounds"),
+        Just("--depth"),
+        Just("--samples-per-cell"),
+        Just("--tile-size"),
+        Just("--sigma-clip"),
+    ];
+    let value = prop_oneof![
+        prop::collection::vec(number(), 1..5).prop_map(|v| v.join(",")),
+        (0u64..3_000_000, 0u64..3_000_000).prop_map(|(a, b)| format!("{a}x{b}")),
+        number(),
+    ];
+    let mut r = runner(512, 2);
+    r.run(&prop::collection::vec((flag, value), 1..4), |flags| {
+        let mut argv = vec!["brickcast".to_string(), "render".into(), "demo".into(), "-o".into(), "x.png".into()];
+        for (f, v) in &flags {
+            argv.push(format!("{f}={v}"));
+        }
+        // Parsing and validation only (no render): both must return, never panic.
+        if let Ok(cli) = Cli::try_parse_from(&argv) {
+            if let Command::Render(a) = cli.command {
+                if let Ok(s) = a.settings() {
+                    prop_assert!(s.samples_per_cell >= 1 && s.tile_size >= 1);
+                    let (w, h) = s.camera.resolution;
+                    prop_assert!(w >= 1 && h >= 1 && w <= 1 << 20 && h <= 1 << 20);
+                    if let Some((a, b)) = s.camera.width {
+                        prop_assert!(a.is_finite() && b.is_finite() && a > 0.0 && b > 0.0);
+                    }
+                    if let Some((lo, hi)) = s.bounds {
+                        prop_assert!(lo.is_finite() && hi.is_finite() && hi > lo && (hi - lo).is_finite());
+                    }
+                    prop_assert!(s.camera.normal.is_finite() && s.camera.normal.length() > 0.0);
+                }
+            }
+        }
+        Ok(())
+    })
+    .unwrap();
+}
+
+/// A line-level mutation of a text file.
+#[derive(Debug, Clone)]
+enum Edit {
+    Drop(usize),
+    Dup(usize),
+    Cut(usize),
+    Value(usize, String),
+}
+
+fn edits() -> impl Strategy<Value = Vec<Edit>> {
+    let e = prop_oneof![
+        any::<usize>().prop_map(Edit::Drop),
+        any::<usize>().prop_map(Edit::Dup),
+        any::<usize>().prop_map(Edit::Cut),
+        (any::<usize>(), prop::collection::vec(number(), 1..4)).prop_map(|(i, v)| Edit::Value(i, v.join(" "))),
+    ];
+    prop::collection::vec(e, 1..4)
+}
+
+fn apply(text: &str, edits: &[Edit]) -> String {
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    for e in edits {
+        if lines.is_empty() {
+            break;
+        }
+        match e {
+            Edit::Drop(i) => {
+                lines.remove(i % lines.len());
+            }
+            Edit::Dup(i) => {
+                let l = lines[i % lines.len()].clone();
+                lines.insert(i % lines.len(), l);
+            }
+            Edit::Cut(i) => lines.truncate(i % lines.len()),
+            Edit::Value(i, v) => {
+                let k = i % lines.len();
+                if let Some((key, _)) = lines[k].split_once('=') {
+                    lines[k] = format!("{key}= {v}");
+                }
+            }
+        }
+    }
+    lines.join("\n") + "\n"
+}
+
+#[test]
+fn enzo_text_files_fuzzed_give_a_clean_error_or_a_consistent_hierarchy() {
+    let Some(src) = shared_path("data/enzo_tiny_cosmology_DD0018/DD0018") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().join("DD0018");
+    copy_dir(&src, &d);
+    let (param, hier) = (d.join("DD0018"), d.join("DD0018.hierarchy"));
+    let (ptext, htext) = (std::fs::read_to_string(&param).unwrap(), std::fs::read_to_string(&hier).unwrap());
+    let mut r = runner(48, 3);
+    r.run(&(edits(), any::<bool>()), |(e, which)| {
+        let (target, text, other, otext) =
+            if which { (&param, &ptext, &hier, &htext) } else { (&hier, &htext, &param, &ptext) };
+        std::fs::write(target, apply(text, &e)).unwrap();
+        std::fs::write(other, otext).unwrap();
+        let got = std::panic::catch_unwind(|| brickcast::data::open(param.to_str().unwrap()));
+        prop_assert!(got.is_ok(), "opening panicked after {e:?}");
+        if let Ok(ds) = got.unwrap() {
+            let h = &ds.hierarchy;
+            for g in &h.grids {
+                prop_assert!(h.domain_cells(g.level).contains_box(&g.cells), "grid {} outside the domain", g.name);
+            }
+        }
+        Ok(())
+    })
+    .unwrap();
+}
+
+/// A numeric attribute or small numeric dataset to mutate.
+#[derive(Debug, Clone)]
+struct Target {
+    loc: String,
+    name: String,
+    float: bool,
+    dataset: bool,
+}
+
+/// Numeric attributes of the root and first-level groups, and small numeric
+/// datasets at the root (FLASH keeps its block metadata there).
+fn numeric_attrs(file: &std::path::Path) -> Vec<Target> {
+    use hdf5::types::TypeDescriptor;
+    brickcast::data::h5util::disable_file_locking();
+    let f = hdf5::File::open(file).unwrap();
+    let mut out = Vec::new();
+    let mut locs: Vec<String> = vec!["/".into()];
+    for n in f.member_names().unwrap_or_default() {
+        if let Ok(g) = f.group(&n) {
+            locs.push(format!("/{n}"));
+            // A few second-level groups too (grid patches, Chombo boxes).
+            for m in g.member_names().unwrap_or_default().into_iter().take(3) {
+                if g.group(&m).is_ok() {
+                    locs.push(format!("/{n}/{m}"));
+                }
+            }
+        }
+    }
+    for loc in locs.iter().take(12) {
+        let g = f.group(loc).unwrap();
+        for a in g.attr_names().unwrap_or_default() {
+            let Ok(at) = g.attr(&a) else { continue };
+            let float = match at.dtype().and_then(|t| t.to_descriptor()) {
+                Ok(TypeDescriptor::Integer(_)) | Ok(TypeDescriptor::Unsigned(_)) => false,
+                Ok(TypeDescriptor::Float(_)) => true,
+                _ => continue,
+            };
+            out.push(Target { loc: loc.clone(), name: a, float, dataset: false });
+        }
+    }
+    for n in f.member_names().unwrap_or_default() {
+        let Ok(ds) = f.dataset(&n) else { continue };
+        if ds.size() > 100_000 || ds.ndim() > 3 {
+            continue;
+        }
+        let float = match ds.dtype().and_then(|t| t.to_descriptor()) {
+            Ok(TypeDescriptor::Integer(_)) | Ok(TypeDescriptor::Unsigned(_)) => false,
+            Ok(TypeDescriptor::Float(_)) => true,
+            _ => continue,
+        };
+        out.push(Target { loc: "/".into(), name: n, float, dataset: true });
+    }
+    out
+}
+
+fn mutate(file: &std::path::Path, t: &Target, elem: usize, kind: u8) {
+    let (loc, name, float) = (t.loc.as_str(), t.name.as_str(), t.float);
+    let f = hdf5::File::open_rw(file).unwrap();
+    let g = f.group(loc).unwrap();
+    let (shape, mut v) = if t.dataset {
+        let d = g.dataset(name).unwrap();
+        (d.shape(), d.read_raw::<f64>().unwrap())
+    } else {
+        let a = g.attr(name).unwrap();
+        (a.shape(), a.read_raw::<f64>().unwrap())
+    };
+    if v.is_empty() {
+        return;
+    }
+    let i = elem % v.len();
+    v[i] = match kind % 7 {
+        0 => 0.0,
+        1 => -1.0,
+        2 => v[i] * 2.0,
+        3 => v[i] + 1.0,
+        4 => 1e9,
+        5 => {
+            if float {
+                f64::NAN
+            } else {
+                2147483647.0
+            }
+        }
+        _ => v[i] * 0.5,
+    };
+    let iv: Vec<i64> = v.iter().map(|&x| x as i64).collect();
+    if t.dataset {
+        g.unlink(name).unwrap();
+        if float {
+            g.new_dataset::<f64>().shape(shape).create(name).unwrap().write_raw(&v).unwrap();
+        } else {
+            g.new_dataset::<i64>().shape(shape).create(name).unwrap().write_raw(&iv).unwrap();
+        }
+    } else {
+        g.delete_attr(name).unwrap();
+        if float {
+            g.new_attr::<f64>().shape(shape).create(name).unwrap().write_raw(&v).unwrap();
+        } else {
+            g.new_attr::<i64>().shape(shape).create(name).unwrap().write_raw(&iv).unwrap();
+        }
+    }
+}
+
+fn fuzz_hdf5(rel: &str, seed: u8, default_cases: u32) {
+    let Some(src) = shared_path(rel) else { return };
+    let attrs = numeric_attrs(&src);
+    assert!(!attrs.is_empty(), "{rel}: no numeric attributes to mutate");
+    let dir = tempfile::tempdir().unwrap();
+    let name = src.file_name().unwrap().to_string_lossy().to_string();
+    let copy = dir.path().join(&name);
+    let out = dir.path().join("fuzz.npy");
+    let mut r = runner(default_cases, seed);
+    let outcomes = std::sync::Mutex::new([0usize; 2]);
+    r.run(&(any::<usize>(), any::<usize>(), any::<u8>()), |(which, elem, kind)| {
+        std::fs::copy(&src, &copy).unwrap();
+        let mut p = std::fs::metadata(&copy).unwrap().permissions();
+        #[allow(clippy::permissions_set_readonly_false)]
+        p.set_readonly(false);
+        std::fs::set_permissions(&copy, p).unwrap();
+        let t = &attrs[which % attrs.len()];
+        mutate(&copy, t, elem, kind);
+        let (loc, attr) = (&t.loc, &t.name);
+        let _ = std::fs::remove_file(&out);
+        let args =
+            ["render", copy.to_str().unwrap(), "--resolution", "16", "--threads", "1", "--raw", out.to_str().unwrap()];
+        let mut cmd = brickcast_cmd(0, &args);
+        cmd.env("BRICKCAST_MEMORY_LIMIT", "2G");
+        let run = run_bounded(cmd, 120.0);
+        let what = format!("{rel}: {loc}{attr}[{elem}] mutation {kind}");
+        prop_assert!(matches!(run.code, Some(0) | Some(1)), "{what}: exit {:?}: {}", run.code, run.stderr);
+        prop_assert!(!run.stderr.contains("panicked"), "{what}: {}", run.stderr);
+        outcomes.lock().unwrap()[(run.code != Some(0)) as usize] += 1;
+        if run.code == Some(0) {
+            let (_, img) = read_npy(&out);
+            prop_assert!(img.iter().all(|x| x.is_finite()), "{what}: non-finite pixels");
+        } else {
+            prop_assert!(run.stderr.lines().any(|l| l.starts_with("error")), "{what}: no error line: {}", run.stderr);
+        }
+        Ok(())
+    })
+    .unwrap();
+    let [ok, err] = *outcomes.lock().unwrap();
+    eprintln!("{rel}: {} targets; {ok} mutated files rendered, {err} refused with a clean error", attrs.len());
+    assert!(ok + err > 0);
+}
+
+#[test]
+fn grid_patch_attributes_fuzzed() {
+    fuzz_hdf5("reference/data/amr3.h5", 4, 16);
+}
+
+#[test]
+fn athena_attributes_fuzzed() {
+    fuzz_hdf5("data/athenapp_blast3d_amr_mb8/Blast.out2.00001.athdf", 5, 8);
+}
+
+#[test]
+fn flash_attributes_fuzzed() {
+    fuzz_hdf5("data/flashx_sedov3d_amr/sedov3d_hdf5_plt_cnt_0001", 6, 12);
+}
+
+#[test]
+fn chombo_attributes_fuzzed() {
+    fuzz_hdf5("data/chombo_explosion3d_amr/explosion.000000.3d.hdf5", 7, 12);
+}
