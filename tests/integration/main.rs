@@ -11,5 +11,6 @@ mod fuzz;
 mod invariance;
 mod measures;
 mod orientation;
+mod soak;
 mod transfer;
 mod yt_reference;
