@@ -10,7 +10,7 @@
 //!   pieces received while compositing; rank 0 adds the gathered image (24),
 //!   the RGBA copy (16), the raw copy (16) and the 8-bit PNG (3);
 //! * image, tiled: 3 x 24 per tile pixel, the rank's share of the image
-//!   (24 per pixel / P) and on rank 0 a PNG strip (6 per pixel of a row
+//!   (24 per pixel of at most ceil(h / P) rows of each tile row) and on rank 0 a PNG strip (6 per pixel of a row
 //!   times the tile height).
 
 use crate::amr::{Hierarchy, IBox};
@@ -84,7 +84,10 @@ pub fn image_bytes(nx: usize, ny: usize, tile: usize, ranks: usize, rank0: bool)
     if px <= tile * tile {
         PIXEL * 2 * px + if rank0 { (24 + 16 + 16 + 3) * px } else { 0 }
     } else {
-        3 * PIXEL * tile * tile + PIXEL * px.div_ceil(ranks as u64) + if rank0 { 6 * nx * tile } else { 0 }
+        // A rank owns at most ceil(h / P) rows of each tile row.
+        let p = ranks.max(1) as u64;
+        let rows: u64 = (0..ny).step_by(tile as usize).map(|ty| tile.min(ny - ty).div_ceil(p)).sum();
+        3 * PIXEL * tile * tile + PIXEL * nx * rows + if rank0 { 6 * nx * tile } else { 0 }
     }
 }
 

@@ -299,11 +299,21 @@ fn mpirun_enzo_and_athena_1_2_3_ranks_identical_with_rank_local_reads() {
                 single_mb = total;
             } else {
                 eprintln!("{path}: -np {n} MB read per rank {mb:?} (one rank: {single_mb})");
+                // Nothing skipped, little read twice (ghost shells between ranks).
+                assert!(
+                    total >= single_mb * 0.999,
+                    "{path} -np {n}: {total} MB read in all, one rank reads {single_mb}"
+                );
                 assert!(
                     total <= single_mb * 1.35,
                     "{path} -np {n}: {total} MB read in all, one rank reads {single_mb}"
                 );
+                // Each rank a real share (the decomposition balances cost, not bytes).
                 for m in &mb {
+                    assert!(
+                        *m >= single_mb / n as f64 * 0.25,
+                        "{path} -np {n}: a rank read only {m} MB of {single_mb}"
+                    );
                     assert!(
                         *m <= single_mb / n as f64 * 1.6 + 0.05,
                         "{path} -np {n}: a rank read {m} MB of {single_mb}"

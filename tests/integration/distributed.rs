@@ -113,11 +113,14 @@ fn bytes_read_per_rank_are_about_a_share() {
         let bytes = LocalComm::run(p, |c| pipeline::render(c, &s).unwrap().telemetry.bytes_read as f64);
         let total: f64 = bytes.iter().sum();
         eprintln!("P={p}: bytes read per rank {bytes:?} (data {data})");
-        // The one-cell ghost shell is read in chunks of 8 cells: at most one chunk
-        // layer per face between ranks (8/128 of the grid per face here).
+        // Nothing skipped; the one-cell ghost shell is read in chunks of 8
+        // cells: at most one chunk layer per face between ranks (8/128 of the
+        // grid per face here).
+        assert!(total >= data, "P={p}: {total} bytes read in all, the field is {data}");
         assert!(total <= data * (1.0 + 0.13 * (p as f64 - 1.0)), "P={p}: {total} bytes read in all");
         for b in &bytes {
-            assert!(*b <= data / p as f64 * 1.3 + 1.0, "P={p}: a rank read {b} bytes, share {}", data / p as f64);
+            assert!(*b >= 0.9 * data / p as f64, "P={p}: a rank read {b} bytes, below its share {}", data / p as f64);
+            assert!(*b <= data / p as f64 * 1.35, "P={p}: a rank read {b} bytes, share {}", data / p as f64);
         }
     }
 }
@@ -185,8 +188,9 @@ fn mpirun_1_to_5_ranks_match_single_process() {
 
 #[test]
 fn failing_rank_aborts_the_whole_job() {
-    // Four grids side by side in x; the last one's data has the wrong shape.
-    // Without ghost zones only the rank that owns it reads it.
+    // Four grids side by side in x; the last one's data has the right shape
+    // but holds strings, which only a read finds out. Without ghost zones
+    // only the rank that owns it reads it.
     let dir = tempfile::tempdir().unwrap();
     let p = dir.path().join("bad.h5");
     let mut grids = Vec::new();
@@ -205,18 +209,23 @@ fn failing_rank_aborts_the_whole_job() {
     {
         let f = hdf5::File::open_rw(&p).unwrap();
         f.unlink("grids/grid_0003/density").unwrap();
-        let arr = ndarray::Array3::<f64>::zeros((4, 4, 4));
+        let word: hdf5::types::FixedAscii<8> = hdf5::types::FixedAscii::from_ascii(b"dense").unwrap();
+        let arr = ndarray::Array3::from_elem((32, 32, 8), word);
         f.group("grids/grid_0003").unwrap().new_dataset_builder().with_data(&arr).create("density").unwrap();
     }
-    let out = dir.path().join("never.png");
+    let out = dir.path().join("kept.png");
+    std::fs::write(&out, b"an earlier image").unwrap();
     let t = std::time::Instant::now();
     let o =
         mpirun(2, &["render", p.to_str().unwrap(), "--no-ghost", "--resolution", "32", "-o", out.to_str().unwrap()]);
     let log = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "the job must fail: {log}");
     assert!(t.elapsed().as_secs() < 120, "the job must not hang");
-    assert!(log.contains("grid_0003") && log.contains("rank"), "the message names the rank and grid: {log}");
-    assert!(!out.exists(), "no output file in place of a good one");
+    // The rank that owns the last grid (the far end in x) is rank 1.
+    assert!(log.contains("error on rank 1 of 2 (phase read): "), "the message names the failing rank: {log}");
+    assert!(log.contains("grid_0003"), "the message names the grid: {log}");
+    assert_eq!(std::fs::read(&out).unwrap(), b"an earlier image", "the earlier output is left as it was");
+    assert_eq!(listing(dir.path()), vec!["bad.h5".to_string(), "kept.png".to_string()], "no temporary left");
 }
 
 #[test]
@@ -229,7 +238,8 @@ fn tiled_rendering_with_parallel_writes_matches_untiled() {
     s.raw = Some(raw1.clone());
     s.output = Some(png1.clone());
     pipeline::render(&brickcast::comm::SingleComm, &s).unwrap();
-    for (p, tile) in [(1usize, 40usize), (3, 40), (4, 64)] {
+    // Tile 7: many tiles with no partial image from some rank (issue 10 row 9).
+    for (p, tile) in [(1usize, 7usize), (3, 7), (1, 40), (3, 40), (4, 64)] {
         let (raw, png) = (dir.path().join(format!("t{p}.npy")), dir.path().join(format!("t{p}.png")));
         s.raw = Some(raw.clone());
         s.output = Some(png.clone());
@@ -243,10 +253,12 @@ fn tiled_rendering_with_parallel_writes_matches_untiled() {
         let (ia, ib) = (image::open(&png1).unwrap().to_rgb8(), image::open(&png).unwrap().to_rgb8());
         let worst = ia.as_raw().iter().zip(ib.as_raw()).map(|(x, y)| (*x as i32 - *y as i32).abs()).max().unwrap();
         assert!(worst <= 1, "P={p} tile {tile}: PNG differs by {worst} levels");
-        // No rank held more than one tile's partial image plus its share.
-        let bound = ((tile * tile) as f64 * 2.0 + 150.0 * 110.0 / p as f64 * 1.5) * 24.0;
-        for pk in &peaks {
-            assert!((*pk as f64) <= bound, "P={p}: peak image memory {pk} B over {bound} B");
+        // Alpha too: every pixel of the tiled image is owned and written by one rank.
+        assert!(b.1.chunks(4).all(|px| px[3] == 1.0), "P={p} tile {tile}: non-grey alpha must be 1 everywhere");
+        // No rank held more than the budget's estimate (tile buffers, its share, rank 0's strip).
+        for (r, pk) in peaks.iter().enumerate() {
+            let bound = brickcast::budget::image_bytes(150, 110, tile, p, r == 0);
+            assert!(*pk <= bound, "P={p} rank {r}: peak image memory {pk} B over the estimate {bound} B");
         }
     }
 }
