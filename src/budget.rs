@@ -66,12 +66,14 @@ pub fn memory_limit() -> u64 {
     mem_available().unwrap_or(8 << 30) / local_ranks().max(1) as u64
 }
 
-/// Cells of the hierarchy's grids inside `region` (level-0 lattice), all levels.
+/// Cells of the hierarchy's grids inside `region` (on the finest level's
+/// lattice, as the decomposition's boxes are), all levels.
 pub fn cells_in_region(h: &Hierarchy, region: &IBox) -> u64 {
+    let fmax = h.refinement(h.max_level());
     h.grids
         .iter()
         .map(|g| {
-            let r = region.scaled(h.refinement(g.level));
+            let r = region.coarsened(fmax / h.refinement(g.level));
             g.cells.intersect(&r).volume().max(0) as u64
         })
         .sum()

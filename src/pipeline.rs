@@ -277,7 +277,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     // First the extrema of the rank's cells (reads the data once, through
     // the cache), reduced over ranks; they decide the default scaling and
     // bounds. Then the vertex values, from the cached cells.
-    let cache = crate::volume::CellCache::new(&ds, &field);
+    let cache = crate::volume::CellCache::for_tree(&ds, &field, &tree);
     fault::enter("read", me)?;
     let probe = tel.time("read+build", || {
         let opts = VolumeOptions {
@@ -430,6 +430,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tel.bytes_sent = stats.bytes_sent;
     tel.peak_image_bytes = tel.peak_image_bytes.max(stats.peak_pixels as u64 * pixel_bytes);
     tel.bytes_read = ds.source.bytes_read();
+    tel.os_bytes_read = crate::telemetry::os_bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(RenderOutcome { image, telemetry: tel, tf })
 }
@@ -526,6 +527,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
         tel.bytes_sent = (8 * (4 + 2 * rect.area())) as u64;
     }
     tel.bytes_read = ds.source.bytes_read();
+    tel.os_bytes_read = crate::telemetry::os_bytes_read();
     let image = if let Some(full) = full {
         let data = (0..nx * ny)
             .map(|i| {

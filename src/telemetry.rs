@@ -13,6 +13,17 @@ pub struct Telemetry {
     pub samples: u64,
     pub bytes_sent: u64,
     pub peak_image_bytes: u64,
+    /// Bytes the kernel delivered to this process's read calls so far
+    /// (`/proc/self/io` `rchar`: field data, metadata, everything).
+    pub os_bytes_read: u64,
+}
+
+/// This process's `rchar` from `/proc/self/io` (0 where there is none).
+pub fn os_bytes_read() -> u64 {
+    std::fs::read_to_string("/proc/self/io")
+        .ok()
+        .and_then(|t| t.lines().find_map(|l| l.strip_prefix("rchar:").and_then(|v| v.trim().parse().ok())))
+        .unwrap_or(0)
 }
 
 impl Telemetry {
@@ -45,6 +56,7 @@ impl Telemetry {
             self.cells as f64,
             self.bytes_sent as f64,
             self.peak_image_bytes as f64,
+            self.os_bytes_read as f64,
         ]);
         v
     }
@@ -52,11 +64,11 @@ impl Telemetry {
     /// A table of all ranks' numbers (rows from [`Self::to_vec`]).
     pub fn table(rows: &[Vec<f64>]) -> String {
         let mut s = String::from(
-            "rank  load_s  build_s  render_s  comp_s  write_s  total_s   MB_read  bricks     cells  MB_sent  img_MB\n",
+            "rank  load_s  build_s  render_s  comp_s  write_s  total_s   MB_read  bricks     cells  MB_sent  img_MB   OS_MB   amp\n",
         );
         for (r, v) in rows.iter().enumerate() {
             s.push_str(&format!(
-                "{r:>4} {:>7.3} {:>8.3} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>9.2} {:>7} {:>9} {:>8.2} {:>7.2}\n",
+                "{r:>4} {:>7.3} {:>8.3} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>9.4} {:>7} {:>9} {:>8.2} {:>7.2} {:>7.2} {:>5.2}\n",
                 v[0],
                 v[1],
                 v[2],
@@ -67,7 +79,9 @@ impl Telemetry {
                 v[7] as u64,
                 v[8] as u64,
                 v[9] / 1e6,
-                v[10] / 1e6
+                v[10] / 1e6,
+                v[11] / 1e6,
+                if v[6] > 0.0 { v[11] / v[6] } else { 0.0 }
             ));
         }
         s

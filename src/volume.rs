@@ -92,10 +92,24 @@ const CHUNK: i64 = 8;
 type ChunkKey = (usize, [i64; 3]);
 type Chunk = Arc<OnceLock<std::result::Result<Arc<Vec<f64>>, String>>>;
 
+/// One box of one grid read in a single request (see [`CellCache::for_tree`]).
+struct Prefetch {
+    bx: IBox,
+    data: OnceLock<std::result::Result<Vec<f64>, String>>,
+}
+
 /// Chunked, thread-safe cache of one field's cell values.
+///
+/// Reads are as large as the tree allows: for every grid that holds bricks,
+/// the bounding box of those bricks and their two-cell shell is read in one
+/// request the first time any of it is needed (a contiguous dataset is then
+/// read once, not refilled per small row). Cells outside those boxes (the
+/// neighbours that ghost zones consult in other grids) are read in chunks
+/// of 8^3 cells.
 pub struct CellCache<'a> {
     ds: &'a Dataset,
     field: String,
+    prefetch: Vec<Option<Prefetch>>,
     chunks: Mutex<HashMap<ChunkKey, Chunk>>,
     /// Distinguishes caches in the per-thread last-chunk memo.
     id: u64,
@@ -110,17 +124,57 @@ thread_local! {
 }
 
 impl<'a> CellCache<'a> {
+    /// A cache that reads in 8^3-cell chunks only.
     pub fn new(ds: &'a Dataset, field: &str) -> Self {
         CellCache {
             ds,
             field: field.to_string(),
+            prefetch: Vec::new(),
             chunks: Mutex::new(HashMap::default()),
             id: NEXT_CACHE.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
         }
     }
 
+    /// A cache that reads, per grid holding bricks of `tree`, the bounding
+    /// box of those bricks with a two-cell shell in one request.
+    pub fn for_tree(ds: &'a Dataset, field: &str, tree: &crate::kdtree::KdTree) -> Self {
+        let mut c = Self::new(ds, field);
+        let h = &ds.hierarchy;
+        let mut boxes: Vec<Option<IBox>> = vec![None; h.grids.len()];
+        for b in &tree.bricks {
+            let g = &h.grids[b.grid];
+            let shell = IBox {
+                lo: [0, 1, 2].map(|a| (b.cells.lo[a] - 2).max(g.cells.lo[a])),
+                hi: [0, 1, 2].map(|a| (b.cells.hi[a] + 2).min(g.cells.hi[a])),
+            };
+            let slot = &mut boxes[b.grid];
+            *slot = Some(match slot {
+                None => shell,
+                Some(u) => IBox {
+                    lo: [0, 1, 2].map(|a| u.lo[a].min(shell.lo[a])),
+                    hi: [0, 1, 2].map(|a| u.hi[a].max(shell.hi[a])),
+                },
+            });
+        }
+        c.prefetch = boxes.into_iter().map(|b| b.map(|bx| Prefetch { bx, data: OnceLock::new() })).collect();
+        c
+    }
+
     fn h(&self) -> &Hierarchy {
         &self.ds.hierarchy
+    }
+
+    /// The prefetched box of grid `g` and its values, when it contains `bx`.
+    fn prefetched(&self, g: usize, bx: &IBox) -> Result<Option<(&IBox, &[f64])>> {
+        let Some(Some(p)) = self.prefetch.get(g) else { return Ok(None) };
+        if !p.bx.contains_box(bx) {
+            return Ok(None);
+        }
+        let gm = &self.h().grids[g];
+        match p.data.get_or_init(|| self.ds.source.read_box(gm, &self.field, &p.bx).map_err(|e| e.to_string())) {
+            Ok(v) => Ok(Some((&p.bx, v.as_slice()))),
+            Err(e) => Err(Error::Message(e.clone())),
+        }
     }
 
     /// The chunk (grid-local chunk coordinates) holding grid-local cell `c`.
@@ -143,6 +197,11 @@ impl<'a> CellCache<'a> {
 
     /// Stored value of cell `idx` (level lattice) of grid `g`.
     pub fn stored(&self, g: usize, idx: [i64; 3]) -> Result<f64> {
+        if let Some((bx, v)) = self.prefetched(g, &IBox { lo: idx, hi: idx.map(|x| x + 1) })? {
+            let (nx, ny) = (bx.extent(0), bx.extent(1));
+            let (i, j, k) = (idx[0] - bx.lo[0], idx[1] - bx.lo[1], idx[2] - bx.lo[2]);
+            return Ok(v[(i + nx * (j + ny * k)) as usize]);
+        }
         let gm = &self.h().grids[g];
         let key = [0, 1, 2].map(|a| (idx[a] - gm.cells.lo[a]).div_euclid(CHUNK));
         let hit = LAST_CHUNK.with(|l| {
@@ -166,9 +225,21 @@ impl<'a> CellCache<'a> {
 
     /// Stored values of a box of grid `g` (level lattice, inside the grid), x fastest.
     pub fn stored_box(&self, g: usize, bx: &IBox) -> Result<Vec<f64>> {
+        let (nx, ny) = (bx.extent(0), bx.extent(1));
+        if let Some((pb, v)) = self.prefetched(g, bx)? {
+            let (px, py) = (pb.extent(0), pb.extent(1));
+            let n = nx as usize;
+            let mut out = Vec::with_capacity(bx.volume() as usize);
+            for k in bx.lo[2]..bx.hi[2] {
+                for j in bx.lo[1]..bx.hi[1] {
+                    let src = ((bx.lo[0] - pb.lo[0]) + px * ((j - pb.lo[1]) + py * (k - pb.lo[2]))) as usize;
+                    out.extend_from_slice(&v[src..src + n]);
+                }
+            }
+            return Ok(out);
+        }
         let gm = &self.h().grids[g];
         let mut out = vec![0.0; bx.volume() as usize];
-        let (nx, ny) = (bx.extent(0), bx.extent(1));
         let ck = IBox {
             lo: [0, 1, 2].map(|a| (bx.lo[a] - gm.cells.lo[a]).div_euclid(CHUNK)),
             hi: [0, 1, 2].map(|a| (bx.hi[a] - 1 - gm.cells.lo[a]).div_euclid(CHUNK) + 1),
@@ -347,7 +418,7 @@ fn noghost_weights(m: i64, n: i64) -> (i64, f64, f64) {
 impl Volume {
     /// Fill the bricks of `tree` from `ds` (parallel over bricks).
     pub fn build(ds: &Dataset, tree: KdTree, options: VolumeOptions) -> Result<Volume> {
-        let cache = CellCache::new(ds, &options.field);
+        let cache = CellCache::for_tree(ds, &options.field, &tree);
         Self::build_with_cache(&cache, tree, options)
     }
 

@@ -66,8 +66,7 @@ impl FieldSource for EnzoSource {
             if !file.exists() {
                 return Err(err(format!("the hierarchy {} names this file, which is missing", self.path.display())));
             }
-            h5util::disable_file_locking();
-            let f = hdf5::File::open(file).map_err(|e| err(format!("cannot open: {e}")))?;
+            let f = h5util::open(file).map_err(|e| err(format!("cannot open: {e}")))?;
             files.insert(file.clone(), f);
         }
         let f = &files[file];

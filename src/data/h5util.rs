@@ -26,7 +26,12 @@ pub fn open(path: &Path) -> Result<hdf5::File> {
     if !path.exists() {
         return Err(Error::MissingFile { path: path.to_path_buf() });
     }
-    hdf5::File::open(path)
+    // No sieve buffer: a hyperslab of partial rows of a contiguous dataset
+    // is then read row by row, exactly, instead of refilling a buffer that
+    // spans the gaps between rows (which multiplied the bytes read).
+    hdf5::File::with_options()
+        .with_fapl(|p| p.sieve_buf_size(0))
+        .open(path)
         .map_err(|e| Error::Format { path: path.to_path_buf(), message: format!("cannot open as HDF5: {e}") })
 }
 

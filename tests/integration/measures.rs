@@ -87,9 +87,9 @@ fn bytes_read_are_bounded_on_both_sides_by_independent_measures() {
             assert!(c <= 1.35 * field / p, "P={p} rank {r}: read {c}, above 1.35 x its share {}", field / p);
             // The kernel delivered at least what the counter says was decoded.
             assert!(os.rchar >= 0.999 * c, "P={p} rank {r}: the OS delivered {} bytes, the counter says {c}", os.rchar);
-            // Read amplification (HDF5's sieve buffer refilled per small
-            // hyperslab row) is the subject of issue 11; this bounds today's.
-            assert!(os.rchar <= 200.0 * c + 1e6, "P={p} rank {r}: {} bytes delivered for {c}", os.rchar);
+            // Each byte read about once (was 128 x with HDF5's sieve buffer
+            // refilled per small hyperslab row).
+            assert!(os.rchar <= 1.1 * c + 0.25e6, "P={p} rank {r}: {} bytes delivered for {c}", os.rchar);
         }
     }
 }
@@ -139,4 +139,113 @@ fn peak_memory_of_tiled_renders_is_bounded_per_rank() {
         image_parts.push(worst);
     }
     assert!(image_parts[1] < 0.75 * image_parts[0], "per-rank image memory must fall with P: {image_parts:?}");
+}
+
+/// Bytes of the rendered field over all grids, from the file's own dataset
+/// shapes and types (an upper bound on what one process needs to read).
+fn field_bytes_in_file(rel: &str, path: &Path) -> Option<f64> {
+    brickcast::data::h5util::disable_file_locking();
+    let bytes = |ds: &hdf5::Dataset| (ds.size() * ds.dtype().unwrap().size()) as f64;
+    if rel.starts_with("reference/") {
+        let f = hdf5::File::open(path).unwrap();
+        let g = f.group("grids").unwrap();
+        return Some(
+            g.member_names().unwrap().iter().map(|n| bytes(&g.dataset(&format!("{n}/density")).unwrap())).sum(),
+        );
+    }
+    if rel.contains("athena") {
+        let f = hdf5::File::open(path).unwrap();
+        let ds = f.dataset("prim").or_else(|_| f.dataset("hydro")).unwrap();
+        return Some(bytes(&ds) / ds.shape()[0] as f64);
+    }
+    if rel.contains("flash") {
+        return Some(bytes(&hdf5::File::open(path).unwrap().dataset("dens").unwrap()));
+    }
+    if rel.contains("enzo") {
+        let dir = path.parent().unwrap();
+        let mut total = 0.0;
+        for e in std::fs::read_dir(dir).unwrap().flatten() {
+            if !e.file_name().to_string_lossy().contains(".cpu") {
+                continue;
+            }
+            let f = hdf5::File::open(e.path()).unwrap();
+            for g in f.member_names().unwrap() {
+                if let Ok(ds) = f.dataset(&format!("{g}/Density")) {
+                    total += bytes(&ds);
+                }
+            }
+        }
+        return Some(total);
+    }
+    None
+}
+
+#[test]
+fn os_bytes_delivered_are_the_field_data_plus_stated_metadata() {
+    let sets = [
+        "reference/data/u128.h5",
+        "reference/data/amr3.h5",
+        "data/enzo_tiny_cosmology_DD0018/DD0018/DD0018",
+        "data/enzo_collapse3spheres_amr/DD0003/DD0003",
+        "data/athenapp_blast3d_amr_mb16/Blast.out2.00001.athdf",
+        "data/athenapp_blast3d_amr_mb8/Blast.out2.00001.athdf",
+        "data/flashx_sedov3d_amr/sedov3d_hdf5_plt_cnt_0001",
+        "data/chombo_explosion3d_amr/explosion.000010.3d.hdf5",
+    ];
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.png").display().to_string();
+    for rel in sets {
+        let Some(path) = shared_path(rel) else { continue };
+        let ps = path.display().to_string();
+        let grids = brickcast::data::open(&ps).unwrap().hierarchy.grids.len() as f64;
+        // The metadata allowance: 0.3 MB for the process's own start-up
+        // reads and HDF5's superblock, heaps and B-trees, plus 4 KB per
+        // dataset opened (object headers): one per grid for Enzo and grid
+        // patches, one for the block-array formats (Athena++, FLASH, Chombo).
+        let datasets = if rel.contains("enzo") || rel.starts_with("reference/") { grids } else { 1.0 };
+        let allowance = 0.3e6 + 4096.0 * datasets;
+        let mut one_rank = 0.0;
+        for ranks in [0usize, 2, 3] {
+            let (m, log) =
+                measured(dir.path(), ranks, &["render", &ps, "--resolution", "32", "--threads", "1", "-o", &out]);
+            let ours: Vec<f64> = table_column(&log, "MB_read").iter().map(|mb| mb * 1e6).collect();
+            let os_logged: Vec<f64> = table_column(&log, "OS_MB").iter().map(|mb| mb * 1e6).collect();
+            let total: f64 = ours.iter().sum();
+            eprintln!(
+                "{rel} P={}: field bytes per rank {ours:?}, OS {:?} (allowance {allowance})",
+                ranks.max(1),
+                m.iter().map(|x| x.rchar).collect::<Vec<_>>()
+            );
+            if ranks == 0 {
+                one_rank = total;
+                if let Some(field) = field_bytes_in_file(rel, &path) {
+                    assert!(total <= field * 1.0001 + 100.0, "{rel}: one process read {total} of a {field}-byte field");
+                    assert!(total >= 0.5 * field, "{rel}: one process read only {total} of a {field}-byte field");
+                }
+            } else {
+                assert!(total >= 0.999 * one_rank, "{rel} P={ranks}: {total} bytes in all, one rank reads {one_rank}");
+            }
+            for (r, x) in m.iter().enumerate() {
+                assert!(
+                    x.rchar >= 0.999 * ours[r],
+                    "{rel} P={ranks} rank {r}: OS {} below the counter {}",
+                    x.rchar,
+                    ours[r]
+                );
+                assert!(
+                    x.rchar <= 1.1 * ours[r] + allowance,
+                    "{rel} P={ranks} rank {r}: the OS delivered {} bytes for {} of field data",
+                    x.rchar,
+                    ours[r]
+                );
+                // The run's own report of the OS count agrees with the wrapper's.
+                assert!(
+                    (os_logged[r] - x.rchar).abs() <= 0.02 * x.rchar + 0.1e6,
+                    "{rel}: logged OS_MB {} vs {}",
+                    os_logged[r],
+                    x.rchar
+                );
+            }
+        }
+    }
 }
