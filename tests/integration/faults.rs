@@ -38,15 +38,22 @@ fn check_case(c: &Case) {
     let what = format!("P={} rank {} phase {} tiled {}", c.ranks, c.rank, c.phase, c.tiled);
     let run = run_bounded(cmd, 90.0);
     assert!(run.failed_cleanly(), "{what}: exit {:?}, must be a clean non-zero exit: {}", run.code, run.stderr);
+    assert!(run.secs < 30.0, "{what}: the job took {} s to end", run.secs);
     let line = if c.ranks == 0 {
         format!("error (phase {}): injected failure", c.phase)
     } else {
         format!("error on rank {} of {} (phase {}): injected failure", c.rank, c.ranks, c.phase)
     };
     assert!(run.stderr.contains(&line), "{what}: expected '{line}' in: {}", run.stderr);
-    assert_eq!(std::fs::read(&old).unwrap(), OLD, "{what}: the earlier output was changed");
-    assert_eq!(listing(dir.path()), vec!["old.png".to_string()], "{what}: new or temporary files left");
-    let left = survivors(&dir.path().display().to_string(), 10.0);
+    assert_nothing_changed(dir.path(), &what);
+}
+
+/// The earlier `old.png` is byte-identical, nothing else is in `dir` (no
+/// output, no temporary), and no process of the job is left.
+fn assert_nothing_changed(dir: &Path, what: &str) {
+    assert_eq!(std::fs::read(dir.join("old.png")).unwrap(), OLD, "{what}: the earlier output was changed");
+    assert_eq!(listing(dir), vec!["old.png".to_string()], "{what}: new or temporary files left");
+    let left = survivors(&dir.display().to_string(), 10.0);
     assert!(left.is_empty(), "{what}: processes still running: {left:?}");
 }
 
@@ -137,10 +144,7 @@ fn a_rank_killed_mid_render_ends_the_job() {
         assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
         let st = wait_bounded(child, t, 60);
         assert!(!st.success(), "P={ranks}: a job that lost rank {victim} must fail");
-        assert_eq!(std::fs::read(&old).unwrap(), OLD, "P={ranks}: the earlier output was changed");
-        assert_eq!(listing(dir.path()), vec!["old.png".to_string()], "P={ranks}: files left behind");
-        let left = survivors(&dir.path().display().to_string(), 10.0);
-        assert!(left.is_empty(), "P={ranks}: processes still running: {left:?}");
+        assert_nothing_changed(dir.path(), &format!("P={ranks}, rank {victim} killed"));
     }
 }
 
@@ -170,9 +174,6 @@ fn sigterm_or_sigint_during_the_write_leaves_no_partial_output() {
         assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
         let st = wait_bounded(child, t, 60);
         assert!(!st.success(), "P={ranks} signal {sig}: must exit non-zero");
-        assert_eq!(std::fs::read(&old).unwrap(), OLD, "P={ranks} signal {sig}: the earlier output was changed");
-        assert_eq!(listing(dir.path()), vec!["old.png".to_string()], "P={ranks} signal {sig}: files left behind");
-        let left = survivors(&dir.path().display().to_string(), 10.0);
-        assert!(left.is_empty(), "P={ranks}: processes still running: {left:?}");
+        assert_nothing_changed(dir.path(), &format!("P={ranks} signal {sig}"));
     }
 }
