@@ -374,10 +374,54 @@ fn extend_ratios(ratios: &mut Vec<i64>, max_level: u32) {
 ///
 /// Implementations must be callable from several threads and must count the
 /// bytes they read from storage in [`FieldSource::bytes_read`].
+/// Cell values as stored: float32 data stays float32 in memory (half the
+/// bytes; widening to f64 on use is exact, so results do not change).
+#[derive(Clone, Debug)]
+pub enum Cells {
+    F32(Vec<f32>),
+    F64(Vec<f64>),
+}
+
+impl Cells {
+    #[inline(always)]
+    pub fn get(&self, i: usize) -> f64 {
+        match self {
+            Cells::F32(v) => v[i] as f64,
+            Cells::F64(v) => v[i],
+        }
+    }
+    pub fn len(&self) -> usize {
+        match self {
+            Cells::F32(v) => v.len(),
+            Cells::F64(v) => v.len(),
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Append `n` values from index `at`, widened to f64.
+    pub fn extend_into(&self, out: &mut Vec<f64>, at: usize, n: usize) {
+        match self {
+            Cells::F32(v) => out.extend(v[at..at + n].iter().map(|&x| x as f64)),
+            Cells::F64(v) => out.extend_from_slice(&v[at..at + n]),
+        }
+    }
+    pub fn into_f64(self) -> Vec<f64> {
+        match self {
+            Cells::F32(v) => v.into_iter().map(|x| x as f64).collect(),
+            Cells::F64(v) => v,
+        }
+    }
+}
+
 pub trait FieldSource: Send + Sync {
     /// Cell values of `field` over `cells` (a box on the grid's level lattice,
     /// inside the grid), x fastest: index `i + nx*(j + ny*k)`.
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>>;
+    /// [`FieldSource::read_box`] in the stored precision (what large reads use).
+    fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
+        self.read_box(grid, field, cells).map(Cells::F64)
+    }
     /// Bytes read from storage so far.
     fn bytes_read(&self) -> u64;
     /// Every file this source reads (outputs must never replace one).
@@ -396,6 +440,10 @@ impl ByteCounter {
     }
     /// Count `values` elements of `element_size` bytes and pass them on.
     pub fn counted(&self, values: Vec<f64>, element_size: usize) -> Vec<f64> {
+        self.add((values.len() * element_size) as u64);
+        values
+    }
+    pub fn counted_cells(&self, values: Cells, element_size: usize) -> Cells {
         self.add((values.len() * element_size) as u64);
         values
     }

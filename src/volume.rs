@@ -95,7 +95,7 @@ type Chunk = Arc<OnceLock<std::result::Result<Arc<Vec<f64>>, String>>>;
 /// One box of one grid read in a single request (see [`CellCache::for_tree`]).
 struct Prefetch {
     bx: IBox,
-    data: OnceLock<std::result::Result<Vec<f64>, String>>,
+    data: OnceLock<std::result::Result<crate::amr::Cells, String>>,
 }
 
 /// Chunked, thread-safe cache of one field's cell values.
@@ -165,14 +165,14 @@ impl<'a> CellCache<'a> {
     }
 
     /// The prefetched box of grid `g` and its values, when it contains `bx`.
-    fn prefetched(&self, g: usize, bx: &IBox) -> Result<Option<(&IBox, &[f64])>> {
+    fn prefetched(&self, g: usize, bx: &IBox) -> Result<Option<(&IBox, &crate::amr::Cells)>> {
         let Some(Some(p)) = self.prefetch.get(g) else { return Ok(None) };
         if !p.bx.contains_box(bx) {
             return Ok(None);
         }
         let gm = &self.h().grids[g];
-        match p.data.get_or_init(|| self.ds.source.read_box(gm, &self.field, &p.bx).map_err(|e| e.to_string())) {
-            Ok(v) => Ok(Some((&p.bx, v.as_slice()))),
+        match p.data.get_or_init(|| self.ds.source.read_box_cells(gm, &self.field, &p.bx).map_err(|e| e.to_string())) {
+            Ok(v) => Ok(Some((&p.bx, v))),
             Err(e) => Err(Error::Message(e.clone())),
         }
     }
@@ -200,7 +200,7 @@ impl<'a> CellCache<'a> {
         if let Some((bx, v)) = self.prefetched(g, &IBox { lo: idx, hi: idx.map(|x| x + 1) })? {
             let (nx, ny) = (bx.extent(0), bx.extent(1));
             let (i, j, k) = (idx[0] - bx.lo[0], idx[1] - bx.lo[1], idx[2] - bx.lo[2]);
-            return Ok(v[(i + nx * (j + ny * k)) as usize]);
+            return Ok(v.get((i + nx * (j + ny * k)) as usize));
         }
         let gm = &self.h().grids[g];
         let key = [0, 1, 2].map(|a| (idx[a] - gm.cells.lo[a]).div_euclid(CHUNK));
@@ -233,7 +233,7 @@ impl<'a> CellCache<'a> {
             for k in bx.lo[2]..bx.hi[2] {
                 for j in bx.lo[1]..bx.hi[1] {
                     let src = ((bx.lo[0] - pb.lo[0]) + px * ((j - pb.lo[1]) + py * (k - pb.lo[2]))) as usize;
-                    out.extend_from_slice(&v[src..src + n]);
+                    v.extend_into(&mut out, src, n);
                 }
             }
             return Ok(out);
@@ -533,6 +533,47 @@ fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<B
     };
     let finer_near = level < h.max_level() && !h.grids_in(level + 1, &ext.scaled(h.ratio(level))).is_empty();
     let (ex, ey) = (ext.extent(0), ext.extent(1));
+    if !finer_near && g.cells.contains_box(&ext) {
+        // Fast path, the common case: every cell of the brick and its shell
+        // is this grid's own stored value (`own` covers exactly `ext`), so
+        // no vertex hangs. The same sums in the same order as below.
+        let (sy, sz) = (ex as usize, (ex * ey) as usize);
+        let at_v = |v: [i64; 3]| {
+            ((v[0] - 1 - ext.lo[0]) + ex * ((v[1] - 1 - ext.lo[1]) + ey * (v[2] - 1 - ext.lo[2]))) as usize
+        };
+        for vz in b.cells.lo[2]..=b.cells.hi[2] {
+            for vy in b.cells.lo[1]..=b.cells.hi[1] {
+                let row_inside = vy - 1 >= dom.lo[1] && vy < dom.hi[1] && vz - 1 >= dom.lo[2] && vz < dom.hi[2];
+                for vx in b.cells.lo[0]..=b.cells.hi[0] {
+                    if row_inside && vx - 1 >= dom.lo[0] && vx < dom.hi[0] {
+                        let i = at_v([vx, vy, vz]);
+                        let mut s = 0.0;
+                        for c in [i, i + 1, i + sy, i + sy + 1, i + sz, i + sz + 1, i + sz + sy, i + sz + sy + 1] {
+                            s += own[c];
+                        }
+                        out.verts.push(opt.scaling.apply(s / 8.0) as f32);
+                        continue;
+                    }
+                    // On the domain boundary: the cells inside the domain.
+                    let (mut s, mut n) = (0.0, 0u32);
+                    for dz in 0..2 {
+                        for dy in 0..2 {
+                            for dx in 0..2 {
+                                let c = [vx - 1 + dx, vy - 1 + dy, vz - 1 + dz];
+                                if dom.contains(c) {
+                                    s += own[((c[0] - ext.lo[0]) + ex * ((c[1] - ext.lo[1]) + ey * (c[2] - ext.lo[2])))
+                                        as usize];
+                                    n += 1;
+                                }
+                            }
+                        }
+                    }
+                    out.verts.push(opt.scaling.apply(s / n as f64) as f32);
+                }
+            }
+        }
+        return Ok(out);
+    }
     let mut local: Vec<Option<f64>> = Vec::with_capacity(ext.volume() as usize);
     for k in ext.lo[2]..ext.hi[2] {
         for j in ext.lo[1]..ext.hi[1] {

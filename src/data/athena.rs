@@ -6,7 +6,7 @@
 //! and counted per dataset in `NumVariables`. Only uniform Cartesian meshes.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
@@ -40,6 +40,9 @@ struct AthenaSource {
 
 impl FieldSource for AthenaSource {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
+        self.read_box_cells(grid, field, cells).map(Cells::into_f64)
+    }
+    fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let (_, dname, vi) = self.vars.iter().find(|v| v.0 == field).ok_or_else(|| err("no such variable".into()))?;
         let f = self.file.lock().unwrap();
@@ -59,9 +62,9 @@ impl FieldSource for AthenaSource {
                 d[2], d[1], d[0]
             )));
         }
-        let v = h5util::read_box_lead_zyx(&ds, &[*vi, self.blocks[grid.id]], &local)
+        let v = h5util::read_box_lead_zyx_cells(&ds, &[*vi, self.blocks[grid.id]], &local)
             .map_err(|e| err(format!("read failed: {e}")))?;
-        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
+        Ok(self.bytes.counted_cells(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

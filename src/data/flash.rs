@@ -7,7 +7,7 @@
 //! the level-1 blocks' extent.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
@@ -27,6 +27,9 @@ struct FlashSource {
 
 impl FieldSource for FlashSource {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
+        self.read_box_cells(grid, field, cells).map(Cells::into_f64)
+    }
+    fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let f = self.file.lock().unwrap();
         let ds = f.dataset(field).map_err(|_| err(format!("no dataset '{field}'")))?;
@@ -39,8 +42,9 @@ impl FieldSource for FlashSource {
                 d[2], d[1], d[0]
             )));
         }
-        let v = h5util::read_box_lead_zyx(&ds, &[grid.id], &local).map_err(|e| err(format!("read failed: {e}")))?;
-        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
+        let v =
+            h5util::read_box_lead_zyx_cells(&ds, &[grid.id], &local).map_err(|e| err(format!("read failed: {e}")))?;
+        Ok(self.bytes.counted_cells(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

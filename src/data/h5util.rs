@@ -2,7 +2,7 @@
 //! string attributes in any of the encodings codes write, numeric vector
 //! attributes, and hyperslab reads of one box of a 3D dataset.
 
-use crate::amr::IBox;
+use crate::amr::{Cells, IBox};
 use crate::error::{Error, Result};
 use hdf5::types::{FixedAscii, FixedUnicode, VarLenAscii, VarLenUnicode};
 use std::path::Path;
@@ -69,34 +69,58 @@ pub fn i64_attr(loc: &hdf5::Location, name: &str) -> Option<Vec<i64>> {
     a.read_raw::<i64>().ok()
 }
 
+fn is_f32(ds: &hdf5::Dataset) -> bool {
+    matches!(
+        ds.dtype().and_then(|t| t.to_descriptor()),
+        Ok(hdf5::types::TypeDescriptor::Float(hdf5::types::FloatSize::U4))
+    )
+}
+
+fn into_vec<T: Clone>(a: ndarray::Array3<T>) -> Vec<T> {
+    if a.is_standard_layout() {
+        a.into_raw_vec_and_offset().0
+    } else {
+        a.iter().cloned().collect()
+    }
+}
+
 /// Read the box `cells` (grid-local indices, x fastest) of a 3D dataset stored
-/// as (nz, ny, nx) in C order, as f64, with a hyperslab selection.
-pub fn read_box_zyx(ds: &hdf5::Dataset, cells: &IBox) -> hdf5::Result<Vec<f64>> {
+/// as (nz, ny, nx) in C order, in its stored precision (float32 stays float32).
+pub fn read_box_zyx_cells(ds: &hdf5::Dataset, cells: &IBox) -> hdf5::Result<Cells> {
     use ndarray::s;
     let (x0, x1) = (cells.lo[0] as usize, cells.hi[0] as usize);
     let (y0, y1) = (cells.lo[1] as usize, cells.hi[1] as usize);
     let (z0, z1) = (cells.lo[2] as usize, cells.hi[2] as usize);
-    let a: ndarray::Array3<f64> = ds.read_slice(s![z0..z1, y0..y1, x0..x1])?;
-    Ok(a.as_standard_layout().iter().copied().collect())
+    Ok(if is_f32(ds) {
+        Cells::F32(into_vec(ds.read_slice::<f32, _, ndarray::Ix3>(s![z0..z1, y0..y1, x0..x1])?))
+    } else {
+        Cells::F64(into_vec(ds.read_slice::<f64, _, ndarray::Ix3>(s![z0..z1, y0..y1, x0..x1])?))
+    })
 }
 
 /// Read the box `cells` of a 4D or 5D dataset whose leading indices are fixed
-/// (`lead`), trailing three (k, j, i).
-pub fn read_box_lead_zyx(ds: &hdf5::Dataset, lead: &[usize], cells: &IBox) -> hdf5::Result<Vec<f64>> {
+/// (`lead`), trailing three (k, j, i), in its stored precision.
+pub fn read_box_lead_zyx_cells(ds: &hdf5::Dataset, lead: &[usize], cells: &IBox) -> hdf5::Result<Cells> {
     use ndarray::s;
     let (x0, x1) = (cells.lo[0] as usize, cells.hi[0] as usize);
     let (y0, y1) = (cells.lo[1] as usize, cells.hi[1] as usize);
     let (z0, z1) = (cells.lo[2] as usize, cells.hi[2] as usize);
-    let v: Vec<f64> = match lead {
-        [a] => {
-            let arr: ndarray::Array3<f64> = ds.read_slice(s![*a, z0..z1, y0..y1, x0..x1])?;
-            arr.as_standard_layout().iter().copied().collect()
-        }
-        [a, b] => {
-            let arr: ndarray::Array3<f64> = ds.read_slice(s![*a, *b, z0..z1, y0..y1, x0..x1])?;
-            arr.as_standard_layout().iter().copied().collect()
-        }
+    let f32 = is_f32(ds);
+    Ok(match (lead, f32) {
+        ([a], true) => Cells::F32(into_vec(ds.read_slice(s![*a, z0..z1, y0..y1, x0..x1])?)),
+        ([a], false) => Cells::F64(into_vec(ds.read_slice(s![*a, z0..z1, y0..y1, x0..x1])?)),
+        ([a, b], true) => Cells::F32(into_vec(ds.read_slice(s![*a, *b, z0..z1, y0..y1, x0..x1])?)),
+        ([a, b], false) => Cells::F64(into_vec(ds.read_slice(s![*a, *b, z0..z1, y0..y1, x0..x1])?)),
         _ => return Err(hdf5::Error::from("unsupported dataset rank")),
-    };
-    Ok(v)
+    })
+}
+
+/// [`read_box_zyx_cells`] as f64.
+pub fn read_box_zyx(ds: &hdf5::Dataset, cells: &IBox) -> hdf5::Result<Vec<f64>> {
+    read_box_zyx_cells(ds, cells).map(Cells::into_f64)
+}
+
+/// [`read_box_lead_zyx_cells`] as f64.
+pub fn read_box_lead_zyx(ds: &hdf5::Dataset, lead: &[usize], cells: &IBox) -> hdf5::Result<Vec<f64>> {
+    read_box_lead_zyx_cells(ds, lead, cells).map(Cells::into_f64)
 }

@@ -6,7 +6,7 @@
 //! hyperslabs of one box of one grid; opening reads metadata only.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
@@ -23,6 +23,9 @@ struct H5Source {
 
 impl FieldSource for H5Source {
     fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
+        self.read_box_cells(grid, field, cells).map(Cells::into_f64)
+    }
+    fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
         let local = cells.local_to(&grid.cells);
         let dpath = (self.dataset_of)(grid.id, field);
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
@@ -36,8 +39,8 @@ impl FieldSource for H5Source {
                 d[2], d[1], d[0]
             )));
         }
-        let v = h5util::read_box_zyx(&ds, &local).map_err(|e| err(format!("read of {dpath} failed: {e}")))?;
-        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(8)))
+        let v = h5util::read_box_zyx_cells(&ds, &local).map_err(|e| err(format!("read of {dpath} failed: {e}")))?;
+        Ok(self.bytes.counted_cells(v, ds.dtype().map(|t| t.size()).unwrap_or(8)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()
