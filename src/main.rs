@@ -13,7 +13,11 @@ fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
         return n;
     }
     for var in ["SLURM_CPUS_PER_TASK", "OMP_NUM_THREADS"] {
-        if let Some(n) = std::env::var(var).ok().and_then(|v| v.parse::<usize>().ok()).filter(|&n| n > 0) {
+        if let Some(n) = std::env::var(var)
+            .ok()
+            .and_then(|v| v.parse::<usize>().ok())
+            .filter(|&n| n > 0 && n <= brickcast::budget::MAX_THREADS)
+        {
             return n;
         }
     }
@@ -27,6 +31,11 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
         Command::Project(a) => a.data.threads,
         Command::Info(_) => None,
     };
+    if let Some(t) = threads_req {
+        if !(1..=brickcast::budget::MAX_THREADS).contains(&t) {
+            anyhow::bail!("invalid setting: --threads {t}: must be from 1 to {}", brickcast::budget::MAX_THREADS);
+        }
+    }
     let threads = threads_per_rank(threads_req, brickcast::budget::local_ranks());
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global()?;
     if comm.rank() == 0 {

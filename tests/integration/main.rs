@@ -2,6 +2,7 @@
 
 mod analytic;
 mod bad_input;
+mod bricks;
 mod cli;
 mod common;
 mod datasets;

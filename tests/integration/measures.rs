@@ -249,3 +249,61 @@ fn os_bytes_delivered_are_the_field_data_plus_stated_metadata() {
         }
     }
 }
+
+#[test]
+fn peak_memory_per_cell_is_at_most_twice_the_float32_field() {
+    // Issue 12: peak RSS <= 2 x the field's float32 size + the image
+    // buffers, over the process's own baseline (a tiny dataset, same image).
+    let dir = tempfile::tempdir().unwrap();
+    let big = dir.path().join("u256.h5");
+    let tiny = dir.path().join("u8.h5");
+    for (n, p) in [(256, &big), (8, &tiny)] {
+        let run = run_bounded(
+            brickcast_cmd_of(env!("CARGO_BIN_EXE_brickcast-gen"), &["uniform", &n.to_string(), p.to_str().unwrap()]),
+            120.0,
+        );
+        assert_eq!(run.code, Some(0), "{}", run.stderr);
+    }
+    let field = 256f64.powi(3) * 4.0;
+    let out = dir.path().join("o.png").display().to_string();
+    for ranks in [0usize, 2] {
+        let spec = |p: &Path| format!("{}:/density", p.display());
+        let args = |s: &str| {
+            vec![
+                "render".to_string(),
+                s.to_string(),
+                "--resolution".into(),
+                "256".into(),
+                "--threads".into(),
+                "1".into(),
+                "-o".into(),
+                out.clone(),
+            ]
+        };
+        let a_big = args(&spec(&big));
+        let a_tiny = args(&spec(&tiny));
+        let (m, _) = measured(dir.path(), ranks, &a_big.iter().map(String::as_str).collect::<Vec<_>>());
+        let (base, _) = measured(dir.path(), ranks, &a_tiny.iter().map(String::as_str).collect::<Vec<_>>());
+        let p = ranks.max(1) as f64;
+        for r in 0..m.len() {
+            let image = brickcast::budget::image_bytes(256, 256, 2048, ranks.max(1), r == 0) as f64;
+            let part = m[r].rss - base[r].rss;
+            eprintln!(
+                "P={p} rank {r}: peak RSS {:.1} MB, baseline {:.1} MB, field share {:.1} MB, image {:.1} MB",
+                m[r].rss / 1e6,
+                base[r].rss / 1e6,
+                field / p / 1e6,
+                image / 1e6
+            );
+            assert!(
+                part <= 2.0 * field / p * 1.1 + image,
+                "P={p} rank {r}: {part} bytes over the baseline for a {field}-byte field"
+            );
+            assert!(part >= 0.9 * field / p, "P={p} rank {r}: {part} bytes cannot hold its share of the field");
+        }
+    }
+}
+
+fn brickcast_cmd_of(prog: &str, args: &[&str]) -> std::process::Command {
+    mpi_cmd(0, prog, args)
+}
