@@ -165,7 +165,7 @@ impl<'a> CellCache<'a> {
     }
 
     /// The prefetched box of grid `g` and its values, when it contains `bx`.
-    fn prefetched(&self, g: usize, bx: &IBox) -> Result<Option<(&IBox, &crate::amr::Cells)>> {
+    pub(crate) fn prefetched(&self, g: usize, bx: &IBox) -> Result<Option<(&IBox, &crate::amr::Cells)>> {
         let Some(Some(p)) = self.prefetch.get(g) else { return Ok(None) };
         if !p.bx.contains_box(bx) {
             return Ok(None);
@@ -446,19 +446,38 @@ impl Volume {
 }
 
 fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<BrickData> {
-    let h = cache.h();
-    let g = &h.grids[b.grid];
-    let n = [0, 1, 2].map(|a| b.cells.extent(a));
-    // The brick's cells and a one-cell shell, clipped to its grid.
+    let g = &cache.h().grids[b.grid];
+    // The brick's cells and a one-cell shell, clipped to its grid: read in
+    // place from the grid's prefetched box when there is one (no copy).
     let shell = IBox {
         lo: [0, 1, 2].map(|a| (b.cells.lo[a] - 1).max(g.cells.lo[a])),
         hi: [0, 1, 2].map(|a| (b.cells.hi[a] + 1).min(g.cells.hi[a])),
     };
-    let own = cache.stored_box(b.grid, &shell)?;
-    let (sx, sy) = (shell.extent(0), shell.extent(1));
-    let at = |idx: [i64; 3]| -> f64 {
-        own[((idx[0] - shell.lo[0]) + sx * ((idx[1] - shell.lo[1]) + sy * (idx[2] - shell.lo[2]))) as usize]
-    };
+    match cache.prefetched(b.grid, &shell)? {
+        Some((bx, crate::amr::Cells::F32(v))) => fill_brick_with(cache, b, opt, |i| v[i] as f64, *bx),
+        Some((bx, crate::amr::Cells::F64(v))) => fill_brick_with(cache, b, opt, |i| v[i], *bx),
+        None => {
+            let own = cache.stored_box(b.grid, &shell)?;
+            fill_brick_with(cache, b, opt, |i| own[i], shell)
+        }
+    }
+}
+
+/// [`fill_brick`] over the cells `get(i)` of the box `own` (x fastest),
+/// which contains the brick's cells and their shell within the grid.
+fn fill_brick_with(
+    cache: &CellCache,
+    b: &BrickInfo,
+    opt: &VolumeOptions,
+    get: impl Fn(usize) -> f64,
+    own: IBox,
+) -> Result<BrickData> {
+    let h = cache.h();
+    let g = &h.grids[b.grid];
+    let n = [0, 1, 2].map(|a| b.cells.extent(a));
+    let (sx, sy) = (own.extent(0), own.extent(1));
+    let lin = |idx: [i64; 3]| ((idx[0] - own.lo[0]) + sx * ((idx[1] - own.lo[1]) + sy * (idx[2] - own.lo[2]))) as usize;
+    let at = |idx: [i64; 3]| -> f64 { get(lin(idx)) };
     let mut out = BrickData::default();
     let mut ext = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY);
     let want_cells = opt.contents.cells;
@@ -537,10 +556,8 @@ fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<B
         // Fast path, the common case: every cell of the brick and its shell
         // is this grid's own stored value (`own` covers exactly `ext`), so
         // no vertex hangs. The same sums in the same order as below.
-        let (sy, sz) = (ex as usize, (ex * ey) as usize);
-        let at_v = |v: [i64; 3]| {
-            ((v[0] - 1 - ext.lo[0]) + ex * ((v[1] - 1 - ext.lo[1]) + ey * (v[2] - 1 - ext.lo[2]))) as usize
-        };
+        let (sy, sz) = (sx as usize, (sx * sy) as usize);
+        let at_v = |v: [i64; 3]| lin([v[0] - 1, v[1] - 1, v[2] - 1]);
         for vz in b.cells.lo[2]..=b.cells.hi[2] {
             for vy in b.cells.lo[1]..=b.cells.hi[1] {
                 let row_inside = vy - 1 >= dom.lo[1] && vy < dom.hi[1] && vz - 1 >= dom.lo[2] && vz < dom.hi[2];
@@ -549,7 +566,7 @@ fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<B
                         let i = at_v([vx, vy, vz]);
                         let mut s = 0.0;
                         for c in [i, i + 1, i + sy, i + sy + 1, i + sz, i + sz + 1, i + sz + sy, i + sz + sy + 1] {
-                            s += own[c];
+                            s += get(c);
                         }
                         out.verts.push(opt.scaling.apply(s / 8.0) as f32);
                         continue;
@@ -561,8 +578,7 @@ fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<B
                             for dx in 0..2 {
                                 let c = [vx - 1 + dx, vy - 1 + dy, vz - 1 + dz];
                                 if dom.contains(c) {
-                                    s += own[((c[0] - ext.lo[0]) + ex * ((c[1] - ext.lo[1]) + ey * (c[2] - ext.lo[2])))
-                                        as usize];
+                                    s += at(c);
                                     n += 1;
                                 }
                             }
