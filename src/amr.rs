@@ -266,7 +266,7 @@ impl Hierarchy {
 
     /// Cells of all grids, all levels (covered ones included).
     pub fn total_cells(&self) -> u64 {
-        self.grids.iter().map(|g| g.num_cells()).sum()
+        self.grids.iter().fold(0u64, |a, g| a.saturating_add(g.num_cells()))
     }
 
     pub fn max_level(&self) -> u32 {

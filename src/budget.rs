@@ -2,8 +2,10 @@
 //! anything large is allocated, against what the machine has.
 //!
 //! The memory limit per rank is `BRICKCAST_MEMORY_LIMIT` (bytes, or with a
-//! `K`, `M`, `G` suffix) when set, else the node's `MemAvailable` divided by
-//! the ranks on the node. Estimates (bytes):
+//! `K`, `M`, `G` suffix) when set, else the least of the node's
+//! `MemAvailable` and the cgroup's `memory.max`, divided by the ranks on the
+//! node, and half of `ulimit -v` less 1 GiB (address space is not memory:
+//! thread stacks and libraries reserve much of it). Estimates (bytes):
 //! * volume: 16 per cell of the rank's region (the f64 cell cache, the f32
 //!   vertices with their shell, transient memos) per field;
 //! * image, untiled: 24 per pixel of the rank's partial image and 24 for the
@@ -58,17 +60,45 @@ pub fn mem_available() -> Option<u64> {
     Some(kb * 1024)
 }
 
-/// The memory one rank may use (see the module doc).
+/// The process's address-space limit (`ulimit -v`), if any.
+fn rlimit_as() -> Option<u64> {
+    let mut r = libc::rlimit { rlim_cur: 0, rlim_max: 0 };
+    // SAFETY: getrlimit writes the struct it is given.
+    let ok = unsafe { libc::getrlimit(libc::RLIMIT_AS, &mut r) } == 0;
+    (ok && r.rlim_cur != libc::RLIM_INFINITY).then_some(r.rlim_cur as u64)
+}
+
+/// The cgroup (v2) memory limit of this process, if any.
+fn cgroup_limit() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+    let rel = text.lines().find_map(|l| l.strip_prefix("0::"))?;
+    let v = std::fs::read_to_string(format!("/sys/fs/cgroup{}/memory.max", rel.trim())).ok()?;
+    v.trim().parse().ok()
+}
+
+/// The memory one rank may use (see the module doc): the least of the
+/// node's available memory over the ranks on the node, the cgroup limit over
+/// the same, and this process's address-space limit (less room for the
+/// program itself).
 pub fn memory_limit() -> u64 {
     if let Some(v) = std::env::var("BRICKCAST_MEMORY_LIMIT").ok().and_then(|v| parse_bytes(&v)) {
         return v;
     }
-    mem_available().unwrap_or(8 << 30) / local_ranks().max(1) as u64
+    let ranks = local_ranks().max(1) as u64;
+    let mut limit = mem_available().unwrap_or(8 << 30) / ranks;
+    if let Some(c) = cgroup_limit() {
+        limit = limit.min(c / ranks);
+    }
+    if let Some(a) = rlimit_as() {
+        limit = limit.min(a.saturating_sub(1 << 30) / 2);
+    }
+    limit
 }
 
 /// Cells of the hierarchy's grids inside `region` (on the finest level's
 /// lattice, as the decomposition's boxes are), all levels.
 pub fn cells_in_region(h: &Hierarchy, region: &IBox) -> u64 {
+    // (volumes are at most 2^63; their sum saturates)
     let fmax = h.refinement(h.max_level());
     h.grids
         .iter()
@@ -76,7 +106,7 @@ pub fn cells_in_region(h: &Hierarchy, region: &IBox) -> u64 {
             let r = region.coarsened(fmax / h.refinement(g.level));
             g.cells.intersect(&r).volume().max(0) as u64
         })
-        .sum()
+        .fold(0u64, |a, b| a.saturating_add(b))
 }
 
 /// Image bytes one rank holds for an `nx x ny` image over `ranks` ranks.
@@ -100,7 +130,7 @@ fn gb(b: u64) -> String {
 /// Refuse a run whose estimate exceeds the limit, naming both and the way out.
 pub fn check(what: &str, volume: u64, image: u64, nx: usize, ny: usize, tile: usize, ranks: usize) -> Result<()> {
     let limit = memory_limit();
-    let need = volume + image;
+    let need = volume.saturating_add(image);
     if need <= limit {
         return Ok(());
     }

@@ -264,7 +264,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let tile = s.tile_size.max(1);
     let image_bytes = crate::budget::image_bytes(nx, ny, tile, comm.size(), me == 0);
     let check = |cells: u64| {
-        let volume = cells * crate::budget::VOLUME_BYTES_PER_CELL;
+        let volume = cells.saturating_mul(crate::budget::VOLUME_BYTES_PER_CELL);
         crate::budget::check("this render", volume, image_bytes, nx, ny, tile, comm.size())
     };
     // An even share first (the decomposition itself costs memory in
@@ -463,7 +463,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
         // This rank's sums (16 B/pixel of its footprint, at most the image),
         // and on rank 0 the image of sums, the result and the writers' copies.
         let image = 16 * px + if me == 0 { (16 + 8 + 4 + 3) * px } else { 0 };
-        let volume = fields * cells * crate::budget::VOLUME_BYTES_PER_CELL;
+        let volume = cells.saturating_mul(fields * crate::budget::VOLUME_BYTES_PER_CELL);
         crate::budget::check("this projection", volume, image, nx, ny, usize::MAX >> 33, comm.size())
     };
     check(ds.hierarchy.total_cells() / comm.size() as u64)?;
@@ -483,7 +483,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     comm.allreduce(&mut bad, ReduceOp::Sum)?;
     if me == 0 && bad[0] > 0.0 {
         tracing::warn!(
-            "{} non-finite cell values (NaN or infinite) in '{field}'{}: those cells are left out of the line integrals",
+            "{} non-finite cell values (NaN, infinite or beyond float32) in '{field}'{}: those cells are left out of the line integrals",
             bad[0],
             weight.as_ref().map(|w| format!(" or '{w}'")).unwrap_or_default()
         );
@@ -589,6 +589,17 @@ pub fn info(spec: &str, format: Option<crate::data::Format>, extrema: bool) -> R
         s.push_str(&format!("{k}: {v}\n"));
     }
     if extrema {
+        // The extrema read one grid at a time: the largest must fit.
+        let largest = h.grids.iter().map(|g| g.num_cells()).max().unwrap_or(0);
+        crate::budget::check(
+            "the extrema (use --no-extrema to skip them)",
+            largest.saturating_mul(crate::budget::VOLUME_BYTES_PER_CELL),
+            0,
+            1,
+            1,
+            1,
+            1,
+        )?;
         for f in &h.fields {
             let (lo, hi, _) = ds.field_extrema(f)?;
             s.push_str(&format!("extrema of {f} (finest data): min {lo:.6e}, max {hi:.6e}\n"));

@@ -498,7 +498,11 @@ fn fill_brick_with(
                     out.nonfinite += 1;
                 }
                 if want_cells {
-                    out.cells.push(v as f32);
+                    let c = v as f32;
+                    if v.is_finite() && !c.is_finite() {
+                        out.nonfinite += 1; // beyond float32: left out of projections
+                    }
+                    out.cells.push(c);
                 }
             }
         }

@@ -155,8 +155,8 @@ pub fn open(path: &Path) -> Result<Dataset> {
             let v3 = |k: &str| -> Result<Vec<f64>> {
                 kv.get(k)
                     .and_then(|v| nums(v))
-                    .filter(|v: &Vec<f64>| v.len() == 3)
-                    .ok_or_else(|| herr(&name, format!("{k} missing or malformed")))
+                    .filter(|v: &Vec<f64>| v.len() == 3 && v.iter().all(|x| x.is_finite()))
+                    .ok_or_else(|| herr(&name, format!("{k} missing or not three finite numbers")))
             };
             let (s, e) = (v3("GridStartIndex")?, v3("GridEndIndex")?);
             let (le, re) = (v3("GridLeftEdge")?, v3("GridRightEdge")?);
@@ -244,6 +244,18 @@ pub fn open(path: &Path) -> Result<Dataset> {
             ));
         }
         grids.push((name, level as u32, g.le, g.re, g.active.map(|n| n as usize)));
+    }
+    // The root grids tile the domain: a domain or root size that disagrees
+    // with the grids would relabel every level.
+    let root_cells: u64 =
+        grids.iter().filter(|g| g.1 == 0).map(|g| g.4.iter().map(|&n| n as u64).product::<u64>()).sum();
+    let want: u64 = root.iter().map(|&n| n.max(0) as u64).product();
+    if root_cells != want {
+        return Err(ferr(format!(
+            "the level-0 grids hold {root_cells} cells but TopGridDimensions {root:?} over the domain {:?}..{:?} makes {want}",
+            dl.to_array(),
+            dr.to_array()
+        )));
     }
     // Field names: the 3D datasets of the first grid with fields.
     let first = &egrids[0];

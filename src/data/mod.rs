@@ -98,6 +98,10 @@ fn check_input(path: &Path) -> Result<()> {
                 "is a directory; give the dataset's file (an Enzo output by its parameter file, e.g. DD0018/DD0018)"
                     .into(),
         }),
+        Ok(m) if !m.is_file() => Err(Error::Format {
+            path: path.to_path_buf(),
+            message: "not a regular file (a FIFO, socket or device)".into(),
+        }),
         Ok(_) => Ok(()),
         Err(e) if std::fs::symlink_metadata(path).is_ok() => {
             Err(Error::Format { path: path.to_path_buf(), message: format!("cannot open: {e}") })

@@ -54,6 +54,24 @@ fn vec3(v: Option<Vec<f64>>) -> Option<DVec3> {
     v.filter(|v| v.len() == 3).map(|v| DVec3::new(v[0], v[1], v[2]))
 }
 
+/// A contiguous dataset must store as many bytes as its shape declares (a
+/// patched or truncated header is refused before anything is allocated).
+fn check_storage(path: &Path, name: &str, ds: &hdf5::Dataset) -> Result<()> {
+    let declared = (ds.size() as u128) * ds.dtype().map(|t| t.size()).unwrap_or(1) as u128;
+    let chunked = ds.is_chunked();
+    let stored = ds.storage_size() as u128;
+    if !chunked && stored != 0 && stored != declared {
+        return Err(Error::Format {
+            path: path.to_path_buf(),
+            message: format!(
+                "dataset '{name}' declares {declared} bytes of data ({:?}) but stores {stored}",
+                ds.shape()
+            ),
+        });
+    }
+    Ok(())
+}
+
 /// Is this file in the `ytpeer-grids-v1` layout?
 pub fn is_grid_layout(file: &hdf5::File) -> bool {
     h5util::string_attr(file, "format").map(|s| s.starts_with("ytpeer-grids")).unwrap_or(false)
@@ -109,12 +127,16 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
         let dims = h5util::i64_attr(&g, "dimensions")
             .filter(|v| v.len() == 3)
             .ok_or_else(|| gerr("attribute dimensions missing or not three integers"))?;
-        if level < 0 || dims.iter().any(|&d| d < 1) {
-            return Err(gerr("negative level or empty dimensions"));
+        if !(0..=30).contains(&level) {
+            return Err(gerr(&format!("level {level} is outside 0..=30")));
+        }
+        if let Some(d) = dims.iter().find(|&&d| d < 1) {
+            return Err(gerr(&format!("dimension {d} is not positive")));
         }
         // The field's dataset must exist with the declared shape: checked
         // from metadata here, so a bad declaration never reaches an allocation.
         let ds = g.dataset(&field).map_err(|_| gerr(&format!("no dataset '{field}' (field_name)")))?;
+        check_storage(path, &format!("/grids/{n}/{field}"), &ds)?;
         let shape = ds.shape();
         if shape != [dims[2] as usize, dims[1] as usize, dims[0] as usize] {
             return Err(gerr(&format!(
@@ -155,20 +177,29 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
 
 /// List the 3D datasets of a file (for error messages and auto-selection).
 pub fn datasets_3d(file: &hdf5::File) -> Vec<String> {
-    fn walk(g: &hdf5::Group, prefix: &str, out: &mut Vec<String>) {
+    // Bounded: files may link groups into cycles (Enzo's .hierarchy.hdf5
+    // links each grid to its parent), so depth and count are capped.
+    fn walk(g: &hdf5::Group, prefix: &str, depth: usize, seen: &mut usize, out: &mut Vec<String>) {
+        if depth > 8 {
+            return;
+        }
         for n in g.member_names().unwrap_or_default() {
+            *seen += 1;
+            if *seen > 10_000 {
+                return;
+            }
             let p = format!("{prefix}/{n}");
             if let Ok(ds) = g.dataset(&n) {
                 if ds.ndim() == 3 {
                     out.push(p);
                 }
             } else if let Ok(sub) = g.group(&n) {
-                walk(&sub, &p, out);
+                walk(&sub, &p, depth + 1, seen, out);
             }
         }
     }
     let mut out = Vec::new();
-    walk(file, "", &mut out);
+    walk(file, "", 0, &mut 0, &mut out);
     out
 }
 
@@ -191,6 +222,7 @@ pub fn open_plain_dataset(path: &Path, dataset: &str) -> Result<Dataset> {
     if shape.iter().any(|&n| n == 0) {
         return Err(Error::Format { path: path.to_path_buf(), message: format!("dataset '{dataset}' is empty") });
     }
+    check_storage(path, dataset, &ds)?;
     let edge = |names: [&str; 2]| -> Option<DVec3> {
         for n in names {
             if let Some(v) = vec3(h5util::f64_attr(&ds, n)) {

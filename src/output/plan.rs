@@ -84,6 +84,9 @@ impl OutputPlan {
             inputs.iter().filter(|p| p.exists()).filter_map(|p| Some((normalised(p)?, identity(p)))).collect();
         let mut targets: Vec<Target> = Vec::new();
         for &(flag, path, kind) in outputs {
+            if path.as_os_str().to_string_lossy().ends_with('/') {
+                return Err(bad(flag, path, "names a directory (trailing '/'), not a file".into()));
+            }
             let name = path.file_name().ok_or_else(|| bad(flag, path, "not a file name".into()))?;
             let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
             if !dir.is_dir() {
@@ -123,6 +126,15 @@ impl OutputPlan {
                 ));
             }
             let tmp = dir.join(format!(".{}.partial-{id}", name.to_string_lossy()));
+            // Create (and remove) the temporary now: whatever the file system
+            // will refuse (permissions, name length, read-only mounts) is
+            // found before any data is read, not after the render.
+            match std::fs::OpenOptions::new().write(true).create(true).truncate(true).open(&tmp) {
+                Ok(_) => {
+                    let _ = std::fs::remove_file(&tmp);
+                }
+                Err(e) => return Err(bad(flag, path, format!("cannot write beside it: {e}"))),
+            }
             targets.push(Target { flag, dest: path.to_path_buf(), tmp, kind });
         }
         Ok(OutputPlan { targets })
@@ -148,14 +160,19 @@ impl OutputPlan {
     /// Rename every temporary file into place (call on the writing rank once
     /// all outputs are complete).
     pub fn commit(&self) -> Result<()> {
-        for t in &self.targets {
-            std::fs::rename(&t.tmp, &t.dest).map_err(|e| Error::Io {
-                path: t.dest.clone(),
-                message: format!("cannot move the finished file into place: {e}"),
-            })?;
-            temps::unregister(&t.tmp);
-        }
-        Ok(())
+        // Under the clean-up lock: a signal arriving now waits until every
+        // output is in place (all or none, never some).
+        temps::while_locked(|list| {
+            for t in &self.targets {
+                std::fs::rename(&t.tmp, &t.dest).map_err(|e| Error::Io {
+                    path: t.dest.clone(),
+                    message: format!("cannot move the finished file into place: {e}"),
+                })?;
+                list.retain(|x| x != &t.tmp);
+            }
+            temps::mark_committed();
+            Ok(())
+        })
     }
 
     /// Remove every temporary file (after a failure).
@@ -174,6 +191,22 @@ pub mod temps {
     use std::sync::Mutex;
 
     static TEMPS: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+    static COMMITTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+    /// Run `f` holding the registry (the signal handler waits for it).
+    pub fn while_locked<T>(f: impl FnOnce(&mut Vec<PathBuf>) -> T) -> T {
+        let mut g = TEMPS.lock().unwrap_or_else(|e| e.into_inner());
+        f(&mut g)
+    }
+
+    /// The run's outputs are all in place.
+    pub fn mark_committed() {
+        COMMITTED.store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+
+    pub fn committed() -> bool {
+        COMMITTED.load(std::sync::atomic::Ordering::SeqCst)
+    }
 
     pub fn register(p: &Path) {
         if let Ok(mut t) = TEMPS.lock() {
@@ -205,18 +238,28 @@ pub mod temps {
         let Ok(mut signals) = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]) else { return };
         std::thread::spawn(move || {
             if let Some(sig) = signals.forever().next() {
-                remove_all();
+                // Holding the lock: a commit in progress finishes first.
+                let guard = TEMPS.lock().unwrap_or_else(|e| e.into_inner());
+                for p in guard.iter() {
+                    let _ = std::fs::remove_file(p);
+                }
                 let name = match sig {
                     SIGINT => "SIGINT",
                     SIGTERM => "SIGTERM",
                     _ => "SIGHUP",
                 };
-                let msg = format!("brickcast: stopped by {name}; no output written\n");
+                let msg = if committed() {
+                    format!("brickcast: stopped by {name} after its outputs were complete and in place\n")
+                } else {
+                    format!("brickcast: stopped by {name}; no output written\n")
+                };
                 use std::io::Write;
                 let _ = std::io::stderr().write_all(msg.as_bytes());
                 // SAFETY: _exit ends the process at once, without running
                 // atexit handlers that may wait for MPI.
                 unsafe { libc::_exit(128 + sig) };
+                #[allow(unreachable_code)]
+                drop(guard);
             }
         });
     }

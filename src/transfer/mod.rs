@@ -75,6 +75,15 @@ impl ColorTransferFunction {
 
     /// [`Self::from_json`] from a file.
     pub fn from_json_file(path: &std::path::Path, grey_opacity: bool) -> Result<Self> {
+        // A regular file of sane size (not a FIFO, a device or /dev/zero).
+        let io = |m: String| Error::Io { path: path.to_path_buf(), message: m };
+        let meta = std::fs::metadata(path).map_err(|e| io(e.to_string()))?;
+        if !meta.is_file() {
+            return Err(io("transfer-function table: not a regular file".into()));
+        }
+        if meta.len() > 64 << 20 {
+            return Err(io(format!("transfer-function table: {} bytes, above the 64 MiB limit", meta.len())));
+        }
         let text = std::fs::read_to_string(path)
             .map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })?;
         let v: serde_json::Value = serde_json::from_str(&text)
@@ -418,9 +427,15 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
         }
     }
     for (c, t) in tf.tables.iter().enumerate() {
+        let name = ["red", "green", "blue", "alpha"][c];
         if let Some(v) = t.iter().find(|v| !v.is_finite() || v.abs() > 1e30) {
             return Err(Error::invalid(format!(
-                "transfer function: channel {c} holds {v}, beyond the supported range of +-1e30"
+                "transfer function: table '{name}' holds {v:e}, beyond the supported range of +-1e30"
+            )));
+        }
+        if let Some(v) = t.iter().find(|v| **v < 0.0) {
+            return Err(Error::invalid(format!(
+                "transfer function: table '{name}' holds {v:e}: emission and absorption must not be negative"
             )));
         }
     }

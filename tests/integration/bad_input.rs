@@ -442,3 +442,80 @@ fn non_finite_data_is_empty_in_renders_and_left_out_of_projections() {
     assert!((lit - want).abs() < 0.1 * want, "projection {lit}, expected about {want}");
     assert_eq!(nan_side, 0.0, "the NaN half projects to zero");
 }
+
+#[test]
+fn non_regular_files_odd_output_names_and_runaway_flags_are_refused_early() {
+    let fx = Fixture::new();
+    let u = fx.u.display().to_string();
+    let o = fx.s("o.png");
+    // FIFOs and devices would block or read forever.
+    let fifo = fx.p("fifo.h5");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: mkfifo on a path in the test's own directory.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    r(&fx, &["info", &fifo.display().to_string()], "not a regular file (a FIFO, socket or device)");
+    let spec = format!("table file={}", fifo.display());
+    r(&fx, &["render", &u, "-o", &o, "--tf", &spec], "transfer-function table: not a regular file");
+    r(
+        &fx,
+        &["render", &u, "-o", &o, "--tf", "table file=/dev/zero"],
+        "/dev/zero: transfer-function table: not a regular file",
+    );
+    // Thread counts are bounded before any pool is built.
+    r(&fx, &["render", &u, "-o", &o, "--threads", "100000"], "--threads 100000: must be from 1 to 4096");
+    r(&fx, &["render", &u, "-o", &o, "--threads", "4294967295"], "must be from 1 to 4096");
+    // Output names the file system refuses are found before any data is read.
+    std::fs::create_dir(fx.p("outd")).unwrap();
+    r(&fx, &["render", &u, "-o", &format!("{}/x.png/", fx.s("outd"))], "names a directory (trailing '/')");
+    let long = fx.p(&format!("{}.png", "a".repeat(300))).display().to_string();
+    r(&fx, &["render", &u, "-o", &long], "cannot write beside it: File name too long");
+    if std::path::Path::new("/sys/kernel").is_dir() {
+        r(&fx, &["render", &u, "-o", "/sys/kernel/x.png"], "cannot write beside it");
+    }
+    // Negative table values (emission or absorption) are refused like negative rgba.
+    let neg = fx.p("neg.json");
+    std::fs::write(
+        &neg,
+        r#"{"x_bounds": [0, 10], "tables": {"red": [0, 1], "green": [0, 1], "blue": [0, 1], "alpha": [0, -5]}}"#,
+    )
+    .unwrap();
+    r(
+        &fx,
+        &["render", &u, "-o", &o, "--tf", &format!("table file={}", neg.display())],
+        "table 'alpha' holds -5e0: emission and absorption must not be negative",
+    );
+    // Levels beyond any real hierarchy (2^32 + 2 used to wrap to 2).
+    let deep = fx.p("deep.h5");
+    write_grid_file(&deep, [4, 4, 4], &[(0, [0.0; 3], [1.0; 3], [4, 4, 4], vec![1.0; 64])]);
+    {
+        let f = hdf5::File::open_rw(&deep).unwrap();
+        f.group("grids/grid_0000").unwrap().attr("level").unwrap().write_scalar(&4294967298i64).unwrap();
+    }
+    r(&fx, &["render", &deep.display().to_string(), "-o", &o], "grid grid_0000: level 4294967298 is outside 0..=30");
+    let Some(e) = &fx.enzo else { return };
+    let es = e.display().to_string();
+    let (pf, h) = (e.clone(), e.parent().unwrap().join("DD0018.hierarchy"));
+    let (ptext, htext) = (std::fs::read_to_string(&pf).unwrap(), std::fs::read_to_string(&h).unwrap());
+    // A NaN grid edge, and a domain that the root grids do not tile.
+    std::fs::write(&h, htext.replacen("GridLeftEdge      = 0 0 0 ", "GridLeftEdge      = nan 0 0 ", 1)).unwrap();
+    r(&fx, &["render", &es, "-o", &o], "GridLeftEdge missing or not three finite numbers");
+    std::fs::write(&h, &htext).unwrap();
+    let domain = ptext.lines().find(|l| l.starts_with("DomainRightEdge")).unwrap().to_string();
+    std::fs::write(&pf, ptext.replacen(&domain, "DomainRightEdge        = 2 2 2", 1)).unwrap();
+    r(&fx, &["render", &es, "-o", &o], "the level-0 grids hold");
+    std::fs::write(&pf, &ptext).unwrap();
+}
+
+#[test]
+fn projections_count_values_beyond_float32_as_left_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("big.h5");
+    uniform_file(&f, 8, &|x, _, _| if x < 0.5 { 1e39 } else { 1.0 });
+    let raw = dir.path().join("p.npy");
+    let run = run_bounded(
+        brickcast_cmd(0, &["project", f.to_str().unwrap(), "--raw", raw.to_str().unwrap(), "--resolution", "8"]),
+        60.0,
+    );
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    assert!(run.stderr.contains("256 non-finite cell values (NaN, infinite or beyond float32)"), "{}", run.stderr);
+}
