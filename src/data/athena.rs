@@ -124,6 +124,33 @@ pub fn open(path: &Path) -> Result<Dataset> {
     if locs.len() != 3 * levels.len() {
         return Err(ferr("LogicalLocations does not match Levels".into()));
     }
+    // Cross-checks of the header against the blocks.
+    if let Some(n) = h5util::i64_attr(&file, "NumMeshBlocks").and_then(|v| v.first().copied()) {
+        if n != levels.len() as i64 {
+            return Err(ferr(format!("NumMeshBlocks says {n}, but Levels lists {} blocks", levels.len())));
+        }
+    }
+    if root.iter().zip(&mbs).any(|(r, m)| *m < 1 || *r < 1 || r % m != 0) {
+        return Err(ferr(format!("RootGridSize {root:?} is not a multiple of MeshBlockSize {mbs:?}")));
+    }
+    if let (Some(maxl), Some(&top)) =
+        (h5util::i64_attr(&file, "MaxLevel").and_then(|v| v.first().copied()), levels.iter().max())
+    {
+        if maxl < 0 || top > maxl {
+            return Err(ferr(format!("MaxLevel {maxl} but a block is at level {top}")));
+        }
+    }
+    // Leaf blocks tile the root grid exactly: their cells, coarsened to
+    // level 0, add up to the root grid's.
+    let block_cells = (mbs[0] * mbs[1] * mbs[2]) as f64;
+    let tiled: f64 = levels.iter().map(|&l| block_cells / 8f64.powi(l.clamp(0, 60) as i32)).sum();
+    let want = (root[0] * root[1] * root[2]) as f64;
+    if (tiled - want).abs() > 1e-9 * want {
+        return Err(ferr(format!(
+            "the {} MeshBlocks cover {tiled} root cells, but RootGridSize {root:?} has {want}",
+            levels.len()
+        )));
+    }
     let mut grids = Vec::with_capacity(levels.len());
     for (b, &l) in levels.iter().enumerate() {
         if l < 0 {

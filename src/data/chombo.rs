@@ -140,6 +140,9 @@ pub fn open(path: &Path) -> Result<Dataset> {
         })
         .collect::<Result<_>>()?;
     let nlev = h5util::i64_attr(&file, "num_levels").and_then(|v| v.first().copied()).unwrap_or(1);
+    if !(1..=30).contains(&nlev) {
+        return Err(ferr(format!("num_levels {nlev} is outside 1..=30")));
+    }
     let l0 = file.group("level_0").map_err(|_| ferr("level_0 missing".into()))?;
     let dom: Box3 = l0
         .attr("prob_domain")

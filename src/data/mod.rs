@@ -59,11 +59,19 @@ impl std::str::FromStr for Format {
 /// Open a dataset as the given format, skipping detection.
 pub fn open_as(spec: &str, format: Format) -> Result<Dataset> {
     if format == Format::Demo {
+        if spec != "demo" {
+            return Err(Error::invalid(format!("--format demo takes the dataset 'demo', not '{spec}'")));
+        }
         return demo::open();
     }
     let (file, inner) = split_spec(spec);
     let path = Path::new(file);
     check_input(path)?;
+    if inner.is_some() && format != Format::Plain {
+        return Err(Error::invalid(format!(
+            "'{spec}' names one dataset: only --format plain reads FILE:/dataset (or leave out --format)"
+        )));
+    }
     match format {
         Format::Enzo => enzo::open(path),
         Format::Athena => athena::open(path),

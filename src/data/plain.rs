@@ -87,6 +87,11 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
             return Err(fmt_err(format!("array_order '{order}' is not supported (only 'zyx')")));
         }
     }
+    if let Some(tag) = h5util::string_attr(&file, "format") {
+        if tag.starts_with("ytpeer-grids") && tag != "ytpeer-grids-v1" {
+            return Err(fmt_err(format!("format '{tag}' is not supported (only ytpeer-grids-v1)")));
+        }
+    }
     let field = h5util::string_attr(&file, "field_name").unwrap_or_else(|| "density".into());
     // An edge attribute that is present must hold three numbers.
     let edge = |name: &str, default: DVec3| -> Result<DVec3> {

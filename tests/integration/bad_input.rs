@@ -519,3 +519,51 @@ fn projections_count_values_beyond_float32_as_left_out() {
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     assert!(run.stderr.contains("256 non-finite cell values (NaN, infinite or beyond float32)"), "{}", run.stderr);
 }
+
+#[test]
+fn headers_that_contradict_their_blocks_are_refused() {
+    let fx = Fixture::new();
+    let o = fx.s("o.png");
+    let u = fx.u.display().to_string();
+    // Overrides that do not fit the input.
+    r(&fx, &["render", &fx.s("missing.h5"), "--format", "demo", "-o", &o], "--format demo takes the dataset 'demo'");
+    let one = format!("{u}:/grids/grid_0000/density");
+    r(&fx, &["render", &one, "--format", "grids", "-o", &o], "only --format plain reads FILE:/dataset");
+    // A grid-patch file of another version.
+    let v9 = fx.p("v9.h5");
+    write_grid_file(&v9, [4, 4, 4], &[(0, [0.0; 3], [1.0; 3], [4, 4, 4], vec![1.0; 64])]);
+    {
+        let f = hdf5::File::open_rw(&v9).unwrap();
+        f.delete_attr("format").unwrap();
+        let t: hdf5::types::VarLenUnicode = "ytpeer-grids-v9".parse().unwrap();
+        f.new_attr::<hdf5::types::VarLenUnicode>().create("format").unwrap().write_scalar(&t).unwrap();
+    }
+    r(&fx, &["render", &v9.display().to_string(), "-o", &o], "format 'ytpeer-grids-v9' is not supported");
+    let set = |src: &std::path::Path, name: &str, attr: &str, v: &[i64]| -> String {
+        let dst = fx.p(name);
+        std::fs::copy(src, &dst).unwrap();
+        let mut p = std::fs::metadata(&dst).unwrap().permissions();
+        #[allow(clippy::permissions_set_readonly_false)]
+        p.set_readonly(false);
+        std::fs::set_permissions(&dst, p).unwrap();
+        let f = hdf5::File::open_rw(&dst).unwrap();
+        let shape = f.attr(attr).unwrap().shape();
+        f.delete_attr(attr).unwrap();
+        f.new_attr::<i64>().shape(shape).create(attr).unwrap().write_raw(v).unwrap();
+        dst.display().to_string()
+    };
+    if let Some(a) = shared_path("data/athenapp_blast3d_amr_mb16/Blast.out2.00000.athdf") {
+        let x = set(&a, "a1.athdf", "RootGridSize", &[50, 64, 64]);
+        r(&fx, &["info", &x, "--no-extrema"], "is not a multiple of MeshBlockSize");
+        let x = set(&a, "a2.athdf", "RootGridSize", &[128, 64, 64]);
+        r(&fx, &["info", &x, "--no-extrema"], "MeshBlocks cover");
+        let x = set(&a, "a3.athdf", "NumMeshBlocks", &[5000]);
+        r(&fx, &["info", &x, "--no-extrema"], "NumMeshBlocks says 5000");
+        let x = set(&a, "a4.athdf", "MaxLevel", &[-3]);
+        r(&fx, &["info", &x, "--no-extrema"], "MaxLevel -3");
+    }
+    if let Some(c) = shared_path("data/chombo_explosion3d_amr/explosion.000000.3d.hdf5") {
+        let x = set(&c, "c0.hdf5", "num_levels", &[0]);
+        r(&fx, &["info", &x, "--no-extrema"], "num_levels 0 is outside 1..=30");
+    }
+}
