@@ -176,7 +176,9 @@ impl Hierarchy {
                         path: name.clone().into(),
                         grid: gname,
                         message: format!(
-                            "edges {le:?}..{re:?} do not lie on the cell planes of level {level} (cell width {:?})",
+                            "edges {:?}..{:?} do not lie on the cell planes of level {level} (cell width {:?})",
+                            le.to_array(),
+                            re.to_array(),
                             dx.to_array()
                         ),
                     });
@@ -185,7 +187,11 @@ impl Hierarchy {
                     return Err(Error::Grid {
                         path: name.clone().into(),
                         grid: gname,
-                        message: format!("dimensions {dims:?} do not match its edges {le:?}..{re:?} at level {level}"),
+                        message: format!(
+                            "dimensions {dims:?} do not match its edges {:?}..{:?} at level {level}",
+                            le.to_array(),
+                            re.to_array()
+                        ),
                     });
                 }
             }
@@ -228,7 +234,12 @@ impl Hierarchy {
                 return Err(Error::Grid {
                     path: h.name.clone().into(),
                     grid: gname,
-                    message: format!("cells {cells:?} of level {level} are empty or outside the domain"),
+                    message: format!(
+                        "cells {:?}..{:?} of level {level} are empty or outside the domain {:?}",
+                        cells.lo,
+                        cells.hi,
+                        h.domain_cells(level).hi
+                    ),
                 });
             }
             let (le, re) = (f(cells.lo), f(cells.hi));
