@@ -594,6 +594,7 @@ fn fill_brick_with(
         }
         return Ok(out);
     }
+    let neighbours: Vec<usize> = if finer_near { Vec::new() } else { h.grids_in(level, &ext) };
     let mut local: Vec<Option<f64>> = Vec::with_capacity(ext.volume() as usize);
     for k in ext.lo[2]..ext.hi[2] {
         for j in ext.lo[1]..ext.hi[1] {
@@ -601,6 +602,14 @@ fn fill_brick_with(
                 let c = [i, j, k];
                 let v = if g.cells.contains(c) && !(finer_near && cache.covered(level, c)) {
                     Some(at(c))
+                } else if !finer_near {
+                    // No finer grid near: a cell's value is the stored one of
+                    // the grid of this level that holds it (levels do not
+                    // overlap themselves), or none (a hanging vertex).
+                    match neighbours.iter().find(|&&gi| h.grids[gi].cells.contains(c)) {
+                        Some(&gi) => Some(cache.stored(gi, c)?),
+                        None => None,
+                    }
                 } else {
                     cache.composite(level, c)?
                 };
