@@ -32,17 +32,6 @@ fn checksum(spec: &str, ghost: bool, scaling: Scaling) -> (u64, usize) {
     (h, n)
 }
 
-const SETS: [&str; 8] = [
-    "reference/data/u128.h5",
-    "reference/data/amr3.h5",
-    "data/enzo_tiny_cosmology_DD0018/DD0018/DD0018",
-    "data/enzo_collapse3spheres_amr/DD0003/DD0003",
-    "data/athenapp_blast3d_amr_mb16/Blast.out2.00001.athdf",
-    "data/athenapp_blast3d_amr_mb8/Blast.out2.00001.athdf",
-    "data/flashx_sedov3d_amr/sedov3d_hdf5_plt_cnt_0001",
-    "data/chombo_explosion3d_amr/explosion.000010.3d.hdf5",
-];
-
 /// (dataset, ghost, log10) -> checksum, recorded with this test on commit
 /// aa580e7 (before the read-once and build rewrite).
 const EXPECTED: &[(&str, bool, bool, u64)] = &[
@@ -87,7 +76,7 @@ const EXPECTED: &[(&str, bool, bool, u64)] = &[
 #[test]
 fn bricks_are_bit_identical_to_the_recorded_checksums_for_any_thread_count() {
     let mut got = Vec::new();
-    for rel in ["demo"].into_iter().chain(SETS) {
+    for rel in ["demo"].into_iter().chain(RENDERABLE_3D) {
         let spec = if rel == "demo" {
             "demo".to_string()
         } else {

@@ -309,3 +309,16 @@ pub fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
         std::fs::set_permissions(&dst, perm).unwrap();
     }
 }
+
+/// Every renderable 3D dataset of the shared data (constant-valued initial
+/// outputs left out), relative to the shared folder.
+pub const RENDERABLE_3D: [&str; 8] = [
+    "reference/data/u128.h5",
+    "reference/data/amr3.h5",
+    "data/enzo_tiny_cosmology_DD0018/DD0018/DD0018",
+    "data/enzo_collapse3spheres_amr/DD0003/DD0003",
+    "data/athenapp_blast3d_amr_mb16/Blast.out2.00001.athdf",
+    "data/athenapp_blast3d_amr_mb8/Blast.out2.00001.athdf",
+    "data/flashx_sedov3d_amr/sedov3d_hdf5_plt_cnt_0001",
+    "data/chombo_explosion3d_amr/explosion.000010.3d.hdf5",
+];

@@ -182,16 +182,7 @@ fn field_bytes_in_file(rel: &str, path: &Path) -> Option<f64> {
 
 #[test]
 fn os_bytes_delivered_are_the_field_data_plus_stated_metadata() {
-    let sets = [
-        "reference/data/u128.h5",
-        "reference/data/amr3.h5",
-        "data/enzo_tiny_cosmology_DD0018/DD0018/DD0018",
-        "data/enzo_collapse3spheres_amr/DD0003/DD0003",
-        "data/athenapp_blast3d_amr_mb16/Blast.out2.00001.athdf",
-        "data/athenapp_blast3d_amr_mb8/Blast.out2.00001.athdf",
-        "data/flashx_sedov3d_amr/sedov3d_hdf5_plt_cnt_0001",
-        "data/chombo_explosion3d_amr/explosion.000010.3d.hdf5",
-    ];
+    let sets = RENDERABLE_3D;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("o.png").display().to_string();
     for rel in sets {
