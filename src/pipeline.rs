@@ -301,6 +301,11 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     }
     // Default scaling: log10 when the field is positive and spans two decades or more.
     let scaling = s.scaling.unwrap_or(if lo > 0.0 && hi / lo >= 100.0 { Scaling::Log10 } else { Scaling::Linear });
+    if me == 0 && s.scaling == Some(Scaling::Log10) && lo <= 0.0 {
+        tracing::warn!(
+            "--log on field '{field}' whose minimum is {lo:e}: its cells <= 0 have no logarithm and render as empty"
+        );
+    }
     fault::enter("build", me)?;
     let vol = tel.time("read+build", || {
         let opts = VolumeOptions {

@@ -567,3 +567,24 @@ fn headers_that_contradict_their_blocks_are_refused() {
         r(&fx, &["info", &x, "--no-extrema"], "num_levels 0 is outside 1..=30");
     }
 }
+
+#[test]
+fn log_scaling_of_a_signed_field_warns() {
+    let dir = tempfile::tempdir().unwrap();
+    let f = dir.path().join("signed.h5");
+    uniform_file(&f, 8, &|x, _, _| x - 0.5);
+    let out = dir.path().join("s.npy");
+    let args =
+        ["render", f.to_str().unwrap(), "--log", "--bounds=-3,0", "--raw", out.to_str().unwrap(), "--resolution", "8"];
+    let run = run_bounded(brickcast_cmd(0, &args), 60.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    assert!(run.stderr.contains("--log on field 'density' whose minimum is -4.375e-1"), "{}", run.stderr);
+    let run = run_bounded(
+        brickcast_cmd(
+            0,
+            &["render", f.to_str().unwrap(), "--linear", "--raw", out.to_str().unwrap(), "--resolution", "8"],
+        ),
+        60.0,
+    );
+    assert!(!run.stderr.contains("--log on field"), "{}", run.stderr);
+}
