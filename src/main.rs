@@ -113,8 +113,16 @@ fn main() {
         // in one write so ranks' lines do not interleave.
         brickcast::output::plan::temps::remove_all();
         let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
-        let phase = brickcast::fault::current();
-        let phase = if phase.is_empty() { String::new() } else { format!(" (phase {phase})") };
+        let current = brickcast::fault::current();
+        // The launcher's SIGTERM that follows an abort needs no second line.
+        brickcast::output::plan::temps::mark_failing();
+        if comm.size() > 1 && comm.rank() != 0 && matches!(current.as_str(), "" | "open" | "metadata") {
+            // An error in the settings or the metadata is every rank's: let
+            // rank 0 report it once and abort the job; speak up only if it
+            // does not (a failure of this rank alone).
+            std::thread::sleep(std::time::Duration::from_millis(2500));
+        }
+        let phase = if current.is_empty() { String::new() } else { format!(" (phase {current})") };
         let line = if comm.size() > 1 {
             format!("error on rank {} of {}{phase}: {}\n", comm.rank(), comm.size(), chain.join(": "))
         } else {

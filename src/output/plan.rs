@@ -208,6 +208,14 @@ pub mod temps {
         COMMITTED.load(std::sync::atomic::Ordering::SeqCst)
     }
 
+    static FAILING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+    /// This process is reporting an error: a signal that follows (the
+    /// launcher stopping the job) cleans up without a second message.
+    pub fn mark_failing() {
+        FAILING.store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+
     pub fn register(p: &Path) {
         if let Ok(mut t) = TEMPS.lock() {
             t.push(p.to_path_buf());
@@ -254,7 +262,9 @@ pub mod temps {
                     format!("brickcast: stopped by {name}; no output written\n")
                 };
                 use std::io::Write;
-                let _ = std::io::stderr().write_all(msg.as_bytes());
+                if !FAILING.load(std::sync::atomic::Ordering::SeqCst) {
+                    let _ = std::io::stderr().write_all(msg.as_bytes());
+                }
                 // SAFETY: _exit ends the process at once, without running
                 // atexit handlers that may wait for MPI.
                 unsafe { libc::_exit(128 + sig) };

@@ -69,10 +69,14 @@ fn refused(fx: &Fixture, ranks: usize, args: &[&str], env: &[(&str, &str)], need
     let errors: Vec<&str> = run.stderr.lines().filter(|l| l.starts_with("error")).collect();
     assert!(!errors.is_empty(), "{what}: no error line: {}", run.stderr);
     for e in &errors {
-        assert!(e.contains(needle) || ranks > 1, "{what}: an error line without the reason: {e}");
+        assert!(e.contains(needle), "{what}: an error line without the reason: {e}");
     }
-    if ranks <= 1 {
-        assert_eq!(errors.len(), 1, "{what}: one error line, got {errors:?}");
+    // One line, also under MPI: a bad input is every rank's, rank 0 reports
+    // it and the others are stopped without a second message.
+    assert_eq!(errors.len(), 1, "{what}: one error line, got {errors:?}");
+    if ranks > 1 {
+        assert!(errors[0].starts_with(&format!("error on rank 0 of {ranks}")), "{what}: {errors:?}");
+        assert!(!run.stderr.contains("stopped by SIGTERM"), "{what}: {}", run.stderr);
     }
     assert!(snapshot(fx.dir.path()) == before, "{what}: a file was created, changed or removed");
 }
