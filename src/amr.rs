@@ -57,6 +57,14 @@ impl IBox {
     pub fn contains(&self, p: [i64; 3]) -> bool {
         (0..3).all(|a| self.lo[a] <= p[a] && p[a] < self.hi[a])
     }
+    /// This box grown by `n` cells on every side.
+    pub fn grown(&self, n: i64) -> IBox {
+        IBox { lo: self.lo.map(|v| v - n), hi: self.hi.map(|v| v + n) }
+    }
+    /// The smallest box holding this one and `o`.
+    pub fn hull(&self, o: &IBox) -> IBox {
+        IBox { lo: [0, 1, 2].map(|a| self.lo[a].min(o.lo[a])), hi: [0, 1, 2].map(|a| self.hi[a].max(o.hi[a])) }
+    }
     /// This box in coordinates relative to `origin.lo` (e.g. grid-local cells).
     pub fn local_to(&self, origin: &IBox) -> IBox {
         IBox { lo: [0, 1, 2].map(|a| self.lo[a] - origin.lo[a]), hi: [0, 1, 2].map(|a| self.hi[a] - origin.lo[a]) }
@@ -427,11 +435,12 @@ impl Cells {
 
 pub trait FieldSource: Send + Sync {
     /// Cell values of `field` over `cells` (a box on the grid's level lattice,
-    /// inside the grid), x fastest: index `i + nx*(j + ny*k)`.
-    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>>;
-    /// [`FieldSource::read_box`] in the stored precision (what large reads use).
-    fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
-        self.read_box(grid, field, cells).map(Cells::F64)
+    /// inside the grid), x fastest: index `i + nx*(j + ny*k)`, in the stored
+    /// precision.
+    fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells>;
+    /// [`FieldSource::read_box_cells`] as f64.
+    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
+        self.read_box_cells(grid, field, cells).map(Cells::into_f64)
     }
     /// Bytes read from storage so far.
     fn bytes_read(&self) -> u64;
@@ -450,11 +459,7 @@ impl ByteCounter {
         self.0.fetch_add(n, Ordering::Relaxed);
     }
     /// Count `values` elements of `element_size` bytes and pass them on.
-    pub fn counted(&self, values: Vec<f64>, element_size: usize) -> Vec<f64> {
-        self.add((values.len() * element_size) as u64);
-        values
-    }
-    pub fn counted_cells(&self, values: Cells, element_size: usize) -> Cells {
+    pub fn counted(&self, values: Cells, element_size: usize) -> Cells {
         self.add((values.len() * element_size) as u64);
         values
     }

@@ -127,38 +127,46 @@ fn gb(b: u64) -> String {
     format!("{:.2} GB", b as f64 / 1e9)
 }
 
-/// Refuse a run whose estimate exceeds the limit, naming both and the way out.
-pub fn check(what: &str, volume: u64, image: u64, nx: usize, ny: usize, tile: usize, ranks: usize) -> Result<()> {
+/// Image bytes of a projection on one rank: its sums (16 per pixel of its
+/// footprint, at most the image) and on rank 0 the image of sums, the result
+/// and the writers' copies. They do not fall with the rank count.
+pub fn projection_image_bytes(nx: usize, ny: usize, rank0: bool) -> u64 {
+    let px = nx as u64 * ny as u64;
+    16 * px + if rank0 { (16 + 8 + 4 + 3) * px } else { 0 }
+}
+
+/// Refuse a run whose estimate exceeds the limit, naming both and the way
+/// out. `volume` is this rank's volume bytes at `ranks` ranks (it falls as
+/// 1/P with more ranks), `image(p)` the image bytes one rank holds at `p`.
+pub fn check(what: &str, volume: u64, image: &dyn Fn(usize) -> u64, ranks: usize) -> Result<()> {
     let limit = memory_limit();
-    let need = volume.saturating_add(image);
+    let at = |p: usize| ((volume as u128 * ranks as u128 / p as u128) as u64).saturating_add(image(p));
+    let need = at(ranks);
     if need <= limit {
         return Ok(());
     }
-    let tiled = (nx as u64) * (ny as u64) > (tile as u64) * (tile as u64);
-    let advice = if image > volume {
-        if tiled {
-            // The share falls with P; the tile buffers do not.
-            let share = PIXEL * nx as u64 * ny as u64;
-            let room = limit.saturating_sub(volume + 3 * PIXEL * (tile as u64).pow(2) + 6 * nx as u64 * tile as u64);
-            let p = if room == 0 { u64::MAX } else { share.div_ceil(room) };
-            if p == u64::MAX || p > 1_000_000 {
-                "a smaller --resolution".to_string()
+    let or = if image(ranks) > volume { "a smaller --resolution" } else { "--max-level to render coarser levels" };
+    // The estimate does not grow with P: bisect for the smallest P that fits.
+    const MAX_RANKS: usize = 1_000_000;
+    let advice = if at(MAX_RANKS) <= limit {
+        let (mut no, mut yes) = (ranks, MAX_RANKS);
+        while yes - no > 1 {
+            let m = no + (yes - no) / 2;
+            if at(m) <= limit {
+                yes = m;
             } else {
-                format!("at least {p} ranks, or a smaller --resolution")
+                no = m;
             }
-        } else {
-            "a smaller --resolution, or a --tile-size below the image size (tiled images are spread over ranks)"
-                .to_string()
         }
+        format!("at least {yes} ranks, or {or}")
     } else {
-        let p = (ranks as u64 * volume).div_ceil(limit.max(1)).max(ranks as u64 + 1);
-        format!("about {p} ranks, or --max-level to render coarser levels")
+        or.to_string()
     };
     Err(Error::invalid(format!(
-        "{what} needs about {} per rank ({} volume + {} image for {nx}x{ny} over {ranks} rank(s)), above the limit of {} per rank: use {advice}",
+        "{what} needs about {} per rank ({} volume + {} image over {ranks} rank(s)), above the limit of {} per rank: use {advice}",
         gb(need),
         gb(volume),
-        gb(image),
+        gb(image(ranks)),
         gb(limit)
     )))
 }

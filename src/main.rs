@@ -25,22 +25,35 @@ fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
     (cores / ranks_per_node.max(1)).max(1)
 }
 
+/// A command with its flags validated.
+enum Job<'a> {
+    Info(&'a brickcast::cli::InfoArgs),
+    Render(pipeline::RenderSettings),
+    Project(pipeline::ProjectSettings),
+}
+
 fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
-    let threads_req = match &cli.command {
-        Command::Render(a) => a.data.threads,
-        Command::Project(a) => a.data.threads,
-        Command::Info(_) => None,
+    // Every flag is validated first: nothing, not even the thread pool, is
+    // built from an unchecked value.
+    let (job, threads_req) = match &cli.command {
+        Command::Render(a) => (Job::Render(a.settings()?), a.data.threads),
+        Command::Project(a) => (Job::Project(a.settings()?), a.data.threads),
+        Command::Info(a) => (Job::Info(a), None),
     };
-    if let Some(t) = threads_req {
-        if !(1..=brickcast::budget::MAX_THREADS).contains(&t) {
-            anyhow::bail!("invalid setting: --threads {t}: must be from 1 to {}", brickcast::budget::MAX_THREADS);
-        }
+    let outputs = match &job {
+        Job::Render(s) => Some([&s.output, &s.raw]),
+        Job::Project(s) => Some([&s.output, &s.raw]),
+        Job::Info(_) => None,
+    };
+    if outputs.is_some_and(|o| o.iter().all(|p| p.is_none())) {
+        anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
     }
     let threads = threads_per_rank(threads_req, brickcast::budget::local_ranks());
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global()?;
     if comm.rank() == 0 {
         tracing::info!("{} rank(s) x {} thread(s); {}", comm.size(), threads, comm.describe());
     }
+    // Rank 0 prints every rank's table and what was written.
     let report = |tel: &Telemetry| -> anyhow::Result<()> {
         let mut v = tel.to_vec();
         v.push(comm.rank() as f64);
@@ -48,42 +61,21 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
         if let Some(rows) = rows {
             let rows: Vec<Vec<f64>> = rows.iter().map(|r| bytemuck::pod_collect_to_vec(r)).collect();
             eprint!("{}", Telemetry::table(&rows));
+            for p in outputs.into_iter().flatten().flatten() {
+                eprintln!("wrote {}", p.display());
+            }
         }
         Ok(())
     };
-    match &cli.command {
-        Command::Info(a) => {
+    match &job {
+        Job::Info(a) => {
             if comm.rank() == 0 {
                 let format = a.format.as_deref().map(str::parse).transpose()?;
                 print!("{}", pipeline::info(&a.dataset, format, !a.no_extrema)?);
             }
         }
-        Command::Render(a) => {
-            let s = a.settings()?;
-            if s.output.is_none() && s.raw.is_none() {
-                anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
-            }
-            let out = pipeline::render(comm, &s)?;
-            report(&out.telemetry)?;
-            if comm.rank() == 0 {
-                for p in [&s.output, &s.raw].into_iter().flatten() {
-                    eprintln!("wrote {}", p.display());
-                }
-            }
-        }
-        Command::Project(a) => {
-            let s = a.settings()?;
-            if s.output.is_none() && s.raw.is_none() {
-                anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
-            }
-            let out = pipeline::project(comm, &s)?;
-            report(&out.telemetry)?;
-            if comm.rank() == 0 {
-                for p in [&s.output, &s.raw].into_iter().flatten() {
-                    eprintln!("wrote {}", p.display());
-                }
-            }
-        }
+        Job::Render(s) => report(&pipeline::render(comm, s)?.telemetry)?,
+        Job::Project(s) => report(&pipeline::project(comm, s)?.telemetry)?,
     }
     Ok(())
 }

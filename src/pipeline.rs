@@ -173,6 +173,24 @@ fn decompose(ds: &Dataset, comm: &dyn Comm) -> Decomposition {
     dec
 }
 
+/// Check this rank's memory (`bytes_per_cell` of its cells, `image(p)` at p
+/// ranks), then decompose: an even share first (the decomposition itself
+/// costs memory in proportion to the data), then the rank's actual region.
+fn decompose_within_budget(
+    ds: &Dataset,
+    comm: &dyn Comm,
+    what: &str,
+    bytes_per_cell: u64,
+    image: &dyn Fn(usize) -> u64,
+) -> Result<Decomposition> {
+    let h = &ds.hierarchy;
+    let check = |cells: u64| crate::budget::check(what, cells.saturating_mul(bytes_per_cell), image, comm.size());
+    check(h.total_cells() / comm.size() as u64)?;
+    let dec = decompose(ds, comm);
+    check(crate::budget::cells_in_region(h, &dec.boxes[comm.rank()]))?;
+    Ok(dec)
+}
+
 /// This rank's kd-tree: the bricks of its region of the decomposition.
 fn tree_for(ds: &Dataset, d: &DataSettings, dec: &Decomposition, comm: &dyn Comm) -> KdTree {
     KdTree::build(&ds.hierarchy, dec.boxes[comm.rank()], d.brick_size)
@@ -262,16 +280,8 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, s.tf.as_deref()))?;
     let (nx, ny) = cam.resolution();
     let tile = s.tile_size.max(1);
-    let image_bytes = crate::budget::image_bytes(nx, ny, tile, comm.size(), me == 0);
-    let check = |cells: u64| {
-        let volume = cells.saturating_mul(crate::budget::VOLUME_BYTES_PER_CELL);
-        crate::budget::check("this render", volume, image_bytes, nx, ny, tile, comm.size())
-    };
-    // An even share first (the decomposition itself costs memory in
-    // proportion to the data), then this rank's actual region.
-    check(ds.hierarchy.total_cells() / comm.size() as u64)?;
-    let dec = decompose(&ds, comm);
-    check(crate::budget::cells_in_region(&ds.hierarchy, &dec.boxes[me]))?;
+    let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, me == 0);
+    let dec = decompose_within_budget(&ds, comm, "this render", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;
     let tree = tree_for(&ds, &s.data, &dec, comm);
     let order_of_ranks = dec.visibility_order(cam.normal);
     // First the extrema of the rank's cells (reads the data once, through
@@ -461,19 +471,11 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
     let mut outputs = Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, None))?;
-    let check = |cells: u64| {
-        let (nx, ny) = cam.resolution();
-        let fields = if weight.is_some() { 2 } else { 1 };
-        let px = nx as u64 * ny as u64;
-        // This rank's sums (16 B/pixel of its footprint, at most the image),
-        // and on rank 0 the image of sums, the result and the writers' copies.
-        let image = 16 * px + if me == 0 { (16 + 8 + 4 + 3) * px } else { 0 };
-        let volume = cells.saturating_mul(fields * crate::budget::VOLUME_BYTES_PER_CELL);
-        crate::budget::check("this projection", volume, image, nx, ny, usize::MAX >> 33, comm.size())
-    };
-    check(ds.hierarchy.total_cells() / comm.size() as u64)?;
-    let dec = decompose(&ds, comm);
-    check(crate::budget::cells_in_region(&ds.hierarchy, &dec.boxes[me]))?;
+    let (nx, ny) = cam.resolution();
+    let image = |_: usize| crate::budget::projection_image_bytes(nx, ny, me == 0);
+    let fields = if weight.is_some() { 2 } else { 1 };
+    let per_cell = fields * crate::budget::VOLUME_BYTES_PER_CELL;
+    let dec = decompose_within_budget(&ds, comm, "this projection", per_cell, &image)?;
     let tree = tree_for(&ds, &s.data, &dec, comm);
     let contents = Contents { vertices: false, cells: true };
     fault::enter("read", me)?;
@@ -494,7 +496,6 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
         );
     }
     fault::enter("build", me)?;
-    let (nx, ny) = cam.resolution();
     let (lo_b, hi_b) = region_bounds(&fv.tree);
     let rect = cam.footprint(lo_b, hi_b);
     tel.bricks = fv.tree.bricks.len();
@@ -596,15 +597,8 @@ pub fn info(spec: &str, format: Option<crate::data::Format>, extrema: bool) -> R
     if extrema {
         // The extrema read one grid at a time: the largest must fit.
         let largest = h.grids.iter().map(|g| g.num_cells()).max().unwrap_or(0);
-        crate::budget::check(
-            "the extrema (use --no-extrema to skip them)",
-            largest.saturating_mul(crate::budget::VOLUME_BYTES_PER_CELL),
-            0,
-            1,
-            1,
-            1,
-            1,
-        )?;
+        let volume = largest.saturating_mul(crate::budget::VOLUME_BYTES_PER_CELL);
+        crate::budget::check("the extrema (use --no-extrema to skip them)", volume, &|_| 0, 1)?;
         for f in &h.fields {
             let (lo, hi, _) = ds.field_extrema(f)?;
             s.push_str(&format!("extrema of {f} (finest data): min {lo:.6e}, max {hi:.6e}\n"));

@@ -76,7 +76,8 @@ pub struct BrickData {
     pub cells: Vec<f32>,
     /// Extrema of the brick's own finite cell values: (min, max, min positive).
     pub extrema: (f64, f64, f64),
-    /// How many of the brick's own cells hold NaN or an infinity.
+    /// How many of the brick's own cells hold NaN or an infinity (or, in
+    /// `cells`, a value beyond float32).
     pub nonfinite: u64,
 }
 
@@ -142,19 +143,9 @@ impl<'a> CellCache<'a> {
         let h = &ds.hierarchy;
         let mut boxes: Vec<Option<IBox>> = vec![None; h.grids.len()];
         for b in &tree.bricks {
-            let g = &h.grids[b.grid];
-            let shell = IBox {
-                lo: [0, 1, 2].map(|a| (b.cells.lo[a] - 2).max(g.cells.lo[a])),
-                hi: [0, 1, 2].map(|a| (b.cells.hi[a] + 2).min(g.cells.hi[a])),
-            };
+            let shell = b.cells.grown(2).intersect(&h.grids[b.grid].cells);
             let slot = &mut boxes[b.grid];
-            *slot = Some(match slot {
-                None => shell,
-                Some(u) => IBox {
-                    lo: [0, 1, 2].map(|a| u.lo[a].min(shell.lo[a])),
-                    hi: [0, 1, 2].map(|a| u.hi[a].max(shell.hi[a])),
-                },
-            });
+            *slot = Some(slot.map_or(shell, |u| u.hull(&shell)));
         }
         c.prefetch = boxes.into_iter().map(|b| b.map(|bx| Prefetch { bx, data: OnceLock::new() })).collect();
         c
@@ -449,10 +440,7 @@ fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<B
     let g = &cache.h().grids[b.grid];
     // The brick's cells and a one-cell shell, clipped to its grid: read in
     // place from the grid's prefetched box when there is one (no copy).
-    let shell = IBox {
-        lo: [0, 1, 2].map(|a| (b.cells.lo[a] - 1).max(g.cells.lo[a])),
-        hi: [0, 1, 2].map(|a| (b.cells.hi[a] + 1).min(g.cells.hi[a])),
-    };
+    let shell = b.cells.grown(1).intersect(&g.cells);
     match cache.prefetched(b.grid, &shell)? {
         Some((bx, crate::amr::Cells::F32(v))) => fill_brick_with(cache, b, opt, |i| v[i] as f64, *bx),
         Some((bx, crate::amr::Cells::F64(v))) => fill_brick_with(cache, b, opt, |i| v[i], *bx),
@@ -550,10 +538,7 @@ fn fill_brick_with(
     // have level-L data is their mean, any other is a hanging vertex.
     let level = b.level;
     let dom = h.domain_cells(level);
-    let ext = IBox {
-        lo: [0, 1, 2].map(|a| (b.cells.lo[a] - 1).max(dom.lo[a])),
-        hi: [0, 1, 2].map(|a| (b.cells.hi[a] + 1).min(dom.hi[a])),
-    };
+    let ext = b.cells.grown(1).intersect(&dom);
     let finer_near = level < h.max_level() && !h.grids_in(level + 1, &ext.scaled(h.ratio(level))).is_empty();
     let (ex, ey) = (ext.extent(0), ext.extent(1));
     if !finer_near && g.cells.contains_box(&ext) {

@@ -39,9 +39,6 @@ struct AthenaSource {
 }
 
 impl FieldSource for AthenaSource {
-    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
-        self.read_box_cells(grid, field, cells).map(Cells::into_f64)
-    }
     fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let (_, dname, vi) = self.vars.iter().find(|v| v.0 == field).ok_or_else(|| err("no such variable".into()))?;
@@ -64,7 +61,7 @@ impl FieldSource for AthenaSource {
         }
         let v = h5util::read_box_lead_zyx_cells(&ds, &[*vi, self.blocks[grid.id]], &local)
             .map_err(|e| err(format!("read failed: {e}")))?;
-        Ok(self.bytes.counted_cells(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
+        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

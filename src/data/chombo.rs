@@ -7,7 +7,7 @@
 //! contiguous hyperslab) the first time any part of it is needed.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::collections::HashMap;
@@ -99,7 +99,7 @@ impl ChomboSource {
 }
 
 impl FieldSource for ChomboSource {
-    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
+    fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
         let all = self.component(grid, field)?;
         let d = grid.dims();
         let mut out = Vec::with_capacity(cells.volume() as usize);
@@ -111,7 +111,7 @@ impl FieldSource for ChomboSource {
                 out.extend_from_slice(&all[r0 + a..r0 + b]);
             }
         }
-        Ok(out)
+        Ok(Cells::F64(out))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

@@ -6,7 +6,7 @@
 //! position (cell centres), so any rank can produce any grid's data without
 //! a file. Density spans about six decades (1e-4 to 1e2, code units).
 
-use crate::amr::{ByteCounter, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
 use crate::error::{Error, Result};
 use glam::DVec3;
 
@@ -98,7 +98,7 @@ struct DemoSource {
 }
 
 impl FieldSource for DemoSource {
-    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
+    fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
         let f: fn(&Galaxy, DVec3) -> f64 = match field {
             "density" => Galaxy::density,
             "temperature" => Galaxy::temperature,
@@ -122,7 +122,7 @@ impl FieldSource for DemoSource {
             }
         }
         self.bytes.add(8 * out.len() as u64);
-        Ok(out)
+        Ok(Cells::F64(out))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

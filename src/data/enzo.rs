@@ -58,9 +58,6 @@ struct EnzoSource {
 }
 
 impl FieldSource for EnzoSource {
-    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
-        self.read_box_cells(grid, field, cells).map(Cells::into_f64)
-    }
     fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
         let (gid, file) = &self.grids[grid.id];
         let err = |m: String| Error::read(&file, &grid.name, field, m);
@@ -85,7 +82,7 @@ impl FieldSource for EnzoSource {
         }
         let local = cells.local_to(&grid.cells);
         let v = h5util::read_box_zyx_cells(&ds, &local).map_err(|e| err(format!("read failed: {e}")))?;
-        Ok(self.bytes.counted_cells(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
+        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

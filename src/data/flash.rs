@@ -26,9 +26,6 @@ struct FlashSource {
 }
 
 impl FieldSource for FlashSource {
-    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
-        self.read_box_cells(grid, field, cells).map(Cells::into_f64)
-    }
     fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let f = self.file.lock().unwrap();
@@ -44,7 +41,7 @@ impl FieldSource for FlashSource {
         }
         let v =
             h5util::read_box_lead_zyx_cells(&ds, &[grid.id], &local).map_err(|e| err(format!("read failed: {e}")))?;
-        Ok(self.bytes.counted_cells(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
+        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

@@ -114,13 +114,3 @@ pub fn read_box_lead_zyx_cells(ds: &hdf5::Dataset, lead: &[usize], cells: &IBox)
         _ => return Err(hdf5::Error::from("unsupported dataset rank")),
     })
 }
-
-/// [`read_box_zyx_cells`] as f64.
-pub fn read_box_zyx(ds: &hdf5::Dataset, cells: &IBox) -> hdf5::Result<Vec<f64>> {
-    read_box_zyx_cells(ds, cells).map(Cells::into_f64)
-}
-
-/// [`read_box_lead_zyx_cells`] as f64.
-pub fn read_box_lead_zyx(ds: &hdf5::Dataset, lead: &[usize], cells: &IBox) -> hdf5::Result<Vec<f64>> {
-    read_box_lead_zyx_cells(ds, lead, cells).map(Cells::into_f64)
-}

@@ -22,9 +22,6 @@ struct H5Source {
 }
 
 impl FieldSource for H5Source {
-    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Vec<f64>> {
-        self.read_box_cells(grid, field, cells).map(Cells::into_f64)
-    }
     fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
         let local = cells.local_to(&grid.cells);
         let dpath = (self.dataset_of)(grid.id, field);
@@ -40,7 +37,7 @@ impl FieldSource for H5Source {
             )));
         }
         let v = h5util::read_box_zyx_cells(&ds, &local).map_err(|e| err(format!("read of {dpath} failed: {e}")))?;
-        Ok(self.bytes.counted_cells(v, ds.dtype().map(|t| t.size()).unwrap_or(8)))
+        Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(8)))
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()

@@ -3,7 +3,7 @@
 
 use crate::common::*;
 use crate::distributed::mpirun;
-use brickcast::amr::{Dataset, FieldSource, GridMeta, IBox};
+use brickcast::amr::{Cells, Dataset, FieldSource, GridMeta, IBox};
 use brickcast::kdtree::{self, KdTree};
 use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
 use glam::DVec3;
@@ -201,7 +201,7 @@ struct PoisonCovered {
 }
 
 impl FieldSource for PoisonCovered {
-    fn read_box(&self, grid: &GridMeta, field: &str, cells: &IBox) -> brickcast::Result<Vec<f64>> {
+    fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> brickcast::Result<Cells> {
         let mut v = self.inner.read_box(grid, field, cells)?;
         let l = grid.level;
         if l < self.h.max_level() {
@@ -218,7 +218,7 @@ impl FieldSource for PoisonCovered {
                 }
             }
         }
-        Ok(v)
+        Ok(Cells::F64(v))
     }
     fn bytes_read(&self) -> u64 {
         self.inner.bytes_read()
