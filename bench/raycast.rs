@@ -48,7 +48,7 @@ fn main() {
             field: "density".into(),
             scaling: Scaling::Log10,
             ghost_zones: false,
-            contents: Contents { vertices: true, cells: false },
+            contents: Contents { vertices: true, cells: false, stats: false },
         },
     )
     .unwrap();

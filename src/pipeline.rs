@@ -294,7 +294,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             field: field.clone(),
             scaling: Scaling::Linear,
             ghost_zones: s.data.ghost_zones,
-            contents: Contents { vertices: false, cells: false },
+            contents: Contents { vertices: false, cells: false, stats: true },
         };
         Volume::build_with_cache(&cache, tree, opts)
     })?;
@@ -322,9 +322,9 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             field: field.clone(),
             scaling,
             ghost_zones: s.data.ghost_zones,
-            contents: Contents { vertices: true, cells: false },
+            contents: Contents { vertices: true, cells: false, stats: false },
         };
-        Volume::build_with_cache(&cache, probe.tree, opts)
+        Volume::build_releasing(&cache, probe.tree, opts)
     })?;
     let scaling = vol.options.scaling;
     let bounds = match s.bounds {
@@ -477,7 +477,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let per_cell = fields * crate::budget::VOLUME_BYTES_PER_CELL;
     let dec = decompose_within_budget(&ds, comm, "this projection", per_cell, &image)?;
     let tree = tree_for(&ds, &s.data, &dec, comm);
-    let contents = Contents { vertices: false, cells: true };
+    let contents = Contents { vertices: false, cells: true, stats: true };
     fault::enter("read", me)?;
     let (fv, wv) = tel.time("read+build", || -> Result<(Volume, Option<Volume>)> {
         let wv = match &weight {

@@ -26,7 +26,7 @@ use crate::kdtree::{BrickInfo, KdTree};
 use rayon::prelude::*;
 use rustc_hash::FxHashMap as HashMap;
 use std::cell::RefCell;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock, RwLock};
 
 /// How field values are mapped before interpolation and transfer functions.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -56,6 +56,9 @@ impl Scaling {
 pub struct Contents {
     pub vertices: bool,
     pub cells: bool,
+    /// Scan the brick's cells for [`BrickData::extrema`] and
+    /// [`BrickData::nonfinite`] (left at their defaults otherwise).
+    pub stats: bool,
 }
 
 /// Options of the homogenization.
@@ -93,10 +96,44 @@ const CHUNK: i64 = 8;
 type ChunkKey = (usize, [i64; 3]);
 type Chunk = Arc<OnceLock<std::result::Result<Arc<Vec<f64>>, String>>>;
 
-/// One box of one grid read in a single request (see [`CellCache::for_tree`]).
+/// One box of one grid read in a single pass (see [`CellCache::for_tree`]),
+/// held as z-slabs ("pieces") that overlap by the two-cell brick shell, so
+/// that each brick's shell lies inside one piece and a piece can be dropped
+/// once its bricks are built.
 struct Prefetch {
     bx: IBox,
-    data: OnceLock<std::result::Result<crate::amr::Cells, String>>,
+    pieces: Vec<IBox>,
+    data: OnceLock<std::result::Result<Vec<RwLock<Option<Arc<crate::amr::Cells>>>>, String>>,
+}
+
+/// A grid's prefetched box is split into pieces of about this many cells
+/// (16 MiB of float32) once it holds twice as many.
+pub const PIECE_MIN_CELLS: i64 = 1 << 22;
+/// The thinnest piece, in cell planes (the 4 planes of shell overlap are
+/// copied in memory, never read twice).
+pub const PIECE_MIN_PLANES: i64 = 64;
+
+/// Z-planes of the box `hull` where pieces may start: planes that no brick
+/// (z-range) crosses, at least [`PIECE_MIN_PLANES`] apart, aiming at about
+/// [`PIECE_MIN_CELLS`] cells per piece. Empty: one piece.
+fn piece_cuts(hull: &IBox, zranges: &[(i64, i64)], min_cells: i64, min_planes: i64) -> Vec<i64> {
+    if hull.volume() < 2 * min_cells {
+        return Vec::new();
+    }
+    let plane = hull.extent(0) * hull.extent(1);
+    let step = (min_cells / plane.max(1)).max(min_planes).max(4);
+    let mut candidates: Vec<i64> = zranges.iter().map(|r| r.0).filter(|&z| z > hull.lo[2]).collect();
+    candidates.sort_unstable();
+    candidates.dedup();
+    let mut cuts = Vec::new();
+    let mut last = hull.lo[2];
+    for z in candidates {
+        if z - last >= step && hull.hi[2] - z >= step && !zranges.iter().any(|&(a, b)| a < z && z < b) {
+            cuts.push(z);
+            last = z;
+        }
+    }
+    cuts
 }
 
 /// Chunked, thread-safe cache of one field's cell values.
@@ -139,6 +176,18 @@ impl<'a> CellCache<'a> {
     /// A cache that reads, per grid holding bricks of `tree`, the bounding
     /// box of those bricks with a two-cell shell in one request.
     pub fn for_tree(ds: &'a Dataset, field: &str, tree: &crate::kdtree::KdTree) -> Self {
+        Self::for_tree_in_pieces(ds, field, tree, PIECE_MIN_CELLS, PIECE_MIN_PLANES)
+    }
+
+    /// [`CellCache::for_tree`] with the given piece size: at least
+    /// `min_cells` cells and `min_planes` (>= 4) z-planes per piece.
+    pub fn for_tree_in_pieces(
+        ds: &'a Dataset,
+        field: &str,
+        tree: &crate::kdtree::KdTree,
+        min_cells: i64,
+        min_planes: i64,
+    ) -> Self {
         let mut c = Self::new(ds, field);
         let h = &ds.hierarchy;
         let mut boxes: Vec<Option<IBox>> = vec![None; h.grids.len()];
@@ -147,7 +196,29 @@ impl<'a> CellCache<'a> {
             let slot = &mut boxes[b.grid];
             *slot = Some(slot.map_or(shell, |u| u.hull(&shell)));
         }
-        c.prefetch = boxes.into_iter().map(|b| b.map(|bx| Prefetch { bx, data: OnceLock::new() })).collect();
+        let mut zr: Vec<Vec<(i64, i64)>> = vec![Vec::new(); h.grids.len()];
+        for b in &tree.bricks {
+            zr[b.grid].push((b.cells.lo[2], b.cells.hi[2]));
+        }
+        c.prefetch = boxes
+            .into_iter()
+            .zip(&zr)
+            .map(|(b, zr)| {
+                b.map(|bx| {
+                    let cuts = piece_cuts(&bx, zr, min_cells, min_planes);
+                    let mut pieces = Vec::with_capacity(cuts.len() + 1);
+                    let mut lo = bx.lo[2];
+                    for &z in cuts.iter().chain(std::iter::once(&bx.hi[2])) {
+                        let mut p = bx;
+                        p.lo[2] = (lo - 2).max(bx.lo[2]);
+                        p.hi[2] = (z + 2).min(bx.hi[2]);
+                        pieces.push(p);
+                        lo = z;
+                    }
+                    Prefetch { bx, pieces, data: OnceLock::new() }
+                })
+            })
+            .collect();
         c
     }
 
@@ -155,16 +226,101 @@ impl<'a> CellCache<'a> {
         &self.ds.hierarchy
     }
 
-    /// The prefetched box of grid `g` and its values, when it contains `bx`.
-    pub(crate) fn prefetched(&self, g: usize, bx: &IBox) -> Result<Option<(&IBox, &crate::amr::Cells)>> {
+    /// How many pieces the prefetched boxes are held in, over all grids.
+    pub fn pieces(&self) -> usize {
+        self.prefetch.iter().flatten().map(|p| p.pieces.len()).sum()
+    }
+
+    /// Read the prefetched box of grid `g`, piece by piece in z order: each
+    /// piece takes the planes it shares with the previous one from memory
+    /// and reads only the rest, so every cell is read once.
+    fn load(&self, g: usize, p: &Prefetch) -> std::result::Result<Vec<RwLock<Option<Arc<crate::amr::Cells>>>>, String> {
+        use crate::amr::Cells;
+        let gm = &self.h().grids[g];
+        let plane = (p.bx.extent(0) * p.bx.extent(1)) as usize;
+        let mut out: Vec<Arc<Cells>> = Vec::with_capacity(p.pieces.len());
+        for (i, pb) in p.pieces.iter().enumerate() {
+            let (from, shared) = match out.last() {
+                Some(_) => {
+                    let prev = &p.pieces[i - 1];
+                    (prev.hi[2], (prev.hi[2] - pb.lo[2]) as usize)
+                }
+                None => (pb.lo[2], 0),
+            };
+            let mut rest = *pb;
+            rest.lo[2] = from;
+            let fresh = if rest.volume() > 0 {
+                Some(self.ds.source.read_box_cells(gm, &self.field, &rest).map_err(|e| e.to_string())?)
+            } else {
+                None
+            };
+            let cells = match out.last() {
+                None => fresh.ok_or_else(|| "empty prefetch box".to_string())?,
+                Some(prev) => {
+                    let skip = prev.len() - shared * plane;
+                    match (&**prev, fresh) {
+                        (Cells::F32(a), Some(Cells::F32(b))) => Cells::F32([&a[skip..], &b[..]].concat()),
+                        (Cells::F32(a), None) => Cells::F32(a[skip..].to_vec()),
+                        (Cells::F64(a), None) => Cells::F64(a[skip..].to_vec()),
+                        (a, Some(b)) => {
+                            let mut v = Vec::with_capacity(shared * plane + b.len());
+                            a.extend_into(&mut v, skip, shared * plane);
+                            b.extend_into(&mut v, 0, b.len());
+                            Cells::F64(v)
+                        }
+                    }
+                }
+            };
+            if cells.len() as i64 != pb.volume() {
+                return Err(format!("grid {g}: prefetched piece holds {} values, not {}", cells.len(), pb.volume()));
+            }
+            out.push(Arc::new(cells));
+        }
+        Ok(out.into_iter().map(|c| RwLock::new(Some(c))).collect())
+    }
+
+    /// The prefetched piece of grid `g` that contains `bx`, with its box,
+    /// while it is held (not yet released by [`Volume::build_releasing`]).
+    pub(crate) fn prefetched(&self, g: usize, bx: &IBox) -> Result<Option<(IBox, Arc<crate::amr::Cells>)>> {
         let Some(Some(p)) = self.prefetch.get(g) else { return Ok(None) };
         if !p.bx.contains_box(bx) {
             return Ok(None);
         }
-        let gm = &self.h().grids[g];
-        match p.data.get_or_init(|| self.ds.source.read_box_cells(gm, &self.field, &p.bx).map_err(|e| e.to_string())) {
-            Ok(v) => Ok(Some((&p.bx, v))),
-            Err(e) => Err(Error::Message(e.clone())),
+        let pieces = match p.data.get_or_init(|| self.load(g, p)) {
+            Ok(v) => v,
+            Err(e) => return Err(Error::Message(e.clone())),
+        };
+        for (pb, data) in p.pieces.iter().zip(pieces) {
+            if pb.contains_box(bx) {
+                if let Some(c) = data.read().unwrap().as_ref() {
+                    return Ok(Some((*pb, c.clone())));
+                }
+            }
+        }
+        Ok(None)
+    }
+
+    /// The piece index (z-slab) of the prefetched box of grid `g` whose
+    /// core holds a brick starting at plane `z`, and the number of pieces.
+    fn piece_of(&self, g: usize, z: i64) -> (usize, usize) {
+        match self.prefetch.get(g) {
+            Some(Some(p)) if p.pieces.len() > 1 => {
+                let i = p.pieces.iter().rposition(|pb| pb.lo[2] + 2 <= z || pb.lo[2] == p.bx.lo[2]).unwrap_or(0);
+                (i, p.pieces.len())
+            }
+            _ => (0, 1),
+        }
+    }
+
+    /// Drop piece `i` of every grid whose prefetched data is split in
+    /// pieces (later lookups of its cells read chunks). Grids held in one
+    /// piece stay whole until the cache is dropped: their neighbours may
+    /// still look them up.
+    fn release(&self, i: usize) {
+        for p in self.prefetch.iter().flatten() {
+            if let (Some(Ok(pieces)), true) = (p.data.get(), i < p.pieces.len() && p.pieces.len() > 1) {
+                *pieces[i].write().unwrap() = None;
+            }
         }
     }
 
@@ -189,6 +345,7 @@ impl<'a> CellCache<'a> {
     /// Stored value of cell `idx` (level lattice) of grid `g`.
     pub fn stored(&self, g: usize, idx: [i64; 3]) -> Result<f64> {
         if let Some((bx, v)) = self.prefetched(g, &IBox { lo: idx, hi: idx.map(|x| x + 1) })? {
+            let bx = &bx;
             let (nx, ny) = (bx.extent(0), bx.extent(1));
             let (i, j, k) = (idx[0] - bx.lo[0], idx[1] - bx.lo[1], idx[2] - bx.lo[2]);
             return Ok(v.get((i + nx * (j + ny * k)) as usize));
@@ -394,6 +551,25 @@ impl<'a> CellCache<'a> {
     }
 }
 
+/// Hint the cache lines of `src[at..at + n]` (clipped to `src`) into cache.
+#[inline(always)]
+fn prefetch_run<T>(src: &[T], at: usize, n: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let end = (at + n).min(src.len());
+        let bytes = end.saturating_sub(at) * std::mem::size_of::<T>();
+        let base = src.as_ptr().wrapping_add(at) as *const i8;
+        let mut o = 0;
+        while o < bytes {
+            // SAFETY: a prefetch is a hint; the address lies inside `src`.
+            unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(base.add(o)) };
+            o += 64;
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (src, at, n);
+}
+
 /// Vertex weights of yt's no-ghost centring along one axis: vertex `m` of a
 /// grid of `n` cells -> (first cell, weight of first, weight of second).
 #[inline]
@@ -423,6 +599,31 @@ impl Volume {
         Ok(Volume { tree, data: data?, options })
     }
 
+    /// [`Volume::build_with_cache`] for the last build from `cache`: bricks
+    /// are built in z-slab stages, and after each stage the prefetched
+    /// piece it used is dropped, so the cells and the vertices are not all
+    /// held at once (peak: the cells plus one stage of vertices, not both
+    /// in full). Bit-identical to `build_with_cache`.
+    pub fn build_releasing(cache: &CellCache, tree: KdTree, options: VolumeOptions) -> Result<Volume> {
+        if cache.field != options.field {
+            return Err(Error::invalid(format!("cache of '{}' used for '{}'", cache.field, options.field)));
+        }
+        let stage: Vec<(usize, usize)> = tree.bricks.iter().map(|b| cache.piece_of(b.grid, b.cells.lo[2])).collect();
+        let stages = stage.iter().map(|s| s.1).max().unwrap_or(1);
+        let mut data: Vec<Option<BrickData>> = vec![None; tree.bricks.len()];
+        for st in 0..stages {
+            let idx: Vec<usize> = (0..tree.bricks.len()).filter(|&i| stage[i].0 == st).collect();
+            let built: Result<Vec<BrickData>> =
+                idx.par_iter().map(|&i| fill_brick(cache, &tree.bricks[i], &options)).collect();
+            for (i, d) in idx.into_iter().zip(built?) {
+                data[i] = Some(d);
+            }
+            cache.release(st);
+        }
+        let data = data.into_iter().map(|d| d.expect("every brick is in one stage")).collect();
+        Ok(Volume { tree, data, options })
+    }
+
     /// Cells holding NaN or an infinity (rendered as empty, left out of projections).
     pub fn nonfinite(&self) -> u64 {
         self.data.iter().map(|d| d.nonfinite).sum()
@@ -442,50 +643,68 @@ fn fill_brick(cache: &CellCache, b: &BrickInfo, opt: &VolumeOptions) -> Result<B
     // place from the grid's prefetched box when there is one (no copy).
     let shell = b.cells.grown(1).intersect(&g.cells);
     match cache.prefetched(b.grid, &shell)? {
-        Some((bx, crate::amr::Cells::F32(v))) => fill_brick_with(cache, b, opt, |i| v[i] as f64, *bx),
-        Some((bx, crate::amr::Cells::F64(v))) => fill_brick_with(cache, b, opt, |i| v[i], *bx),
+        Some((bx, cells)) => match &*cells {
+            crate::amr::Cells::F32(v) => fill_brick_with(cache, b, opt, v, bx),
+            crate::amr::Cells::F64(v) => fill_brick_with(cache, b, opt, v, bx),
+        },
         None => {
             let own = cache.stored_box(b.grid, &shell)?;
-            fill_brick_with(cache, b, opt, |i| own[i], shell)
+            fill_brick_with(cache, b, opt, &own, shell)
         }
     }
 }
 
-/// [`fill_brick`] over the cells `get(i)` of the box `own` (x fastest),
-/// which contains the brick's cells and their shell within the grid.
-fn fill_brick_with(
+/// [`fill_brick`] over the cells `src` of the box `own` (x fastest), which
+/// contains the brick's cells and their shell within the grid.
+fn fill_brick_with<T: Copy + Into<f64>>(
     cache: &CellCache,
     b: &BrickInfo,
     opt: &VolumeOptions,
-    get: impl Fn(usize) -> f64,
+    src: &[T],
     own: IBox,
 ) -> Result<BrickData> {
     let h = cache.h();
     let g = &h.grids[b.grid];
     let n = [0, 1, 2].map(|a| b.cells.extent(a));
     let (sx, sy) = (own.extent(0), own.extent(1));
+    assert_eq!(src.len() as i64, own.volume(), "cell box and its values disagree");
+    let get = |i: usize| -> f64 { src[i].into() };
     let lin = |idx: [i64; 3]| ((idx[0] - own.lo[0]) + sx * ((idx[1] - own.lo[1]) + sy * (idx[2] - own.lo[2]))) as usize;
     let at = |idx: [i64; 3]| -> f64 { get(lin(idx)) };
     let mut out = BrickData::default();
     let mut ext = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY);
     let want_cells = opt.contents.cells;
+    let want_stats = opt.contents.stats || want_cells;
     if want_cells {
         out.cells.reserve((n[0] * n[1] * n[2]) as usize);
     }
     for k in b.cells.lo[2]..b.cells.hi[2] {
+        if !want_stats {
+            break;
+        }
         for j in b.cells.lo[1]..b.cells.hi[1] {
-            for i in b.cells.lo[0]..b.cells.hi[0] {
-                let v = at([i, j, k]);
-                if v.is_finite() {
-                    ext.0 = ext.0.min(v);
-                    ext.1 = ext.1.max(v);
-                    if v > 0.0 {
-                        ext.2 = ext.2.min(v);
-                    }
-                } else {
-                    out.nonfinite += 1;
-                }
-                if want_cells {
+            let r0 = lin([b.cells.lo[0], j, k]);
+            let row = &src[r0..r0 + n[0] as usize];
+            prefetch_run(src, r0 + 4 * sx as usize, n[0] as usize);
+            // Branch-free over the row (vectorisable); min and max are exact
+            // in any order, so this equals a scalar scan.
+            let (mut lo, mut hi, mut pos, mut bad) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, 0u64);
+            for &x in row {
+                let v: f64 = x.into();
+                let fin = v.is_finite();
+                bad += u64::from(!fin);
+                let a = if fin { v } else { f64::INFINITY };
+                let z = if fin { v } else { f64::NEG_INFINITY };
+                let p = if fin && v > 0.0 { v } else { f64::INFINITY };
+                lo = if a < lo { a } else { lo };
+                hi = if z > hi { z } else { hi };
+                pos = if p < pos { p } else { pos };
+            }
+            ext = (ext.0.min(lo), ext.1.max(hi), ext.2.min(pos));
+            out.nonfinite += bad;
+            if want_cells {
+                for &x in row {
+                    let v: f64 = x.into();
                     let c = v as f32;
                     if v.is_finite() && !c.is_finite() {
                         out.nonfinite += 1; // beyond float32: left out of projections
@@ -547,18 +766,47 @@ fn fill_brick_with(
         // no vertex hangs. The same sums in the same order as below.
         let (sy, sz) = (sx as usize, (sx * sy) as usize);
         let at_v = |v: [i64; 3]| lin([v[0] - 1, v[1] - 1, v[2] - 1]);
+        let mut sums: Vec<f64> = Vec::with_capacity(n[0] as usize + 1);
         for vz in b.cells.lo[2]..=b.cells.hi[2] {
             for vy in b.cells.lo[1]..=b.cells.hi[1] {
                 let row_inside = vy - 1 >= dom.lo[1] && vy < dom.hi[1] && vz - 1 >= dom.lo[2] && vz < dom.hi[2];
+                // Vertices whose 8 cells are all inside the domain: [a, e].
+                let (a, e) = if row_inside {
+                    (b.cells.lo[0].max(dom.lo[0] + 1), b.cells.hi[0].min(dom.hi[0] - 1))
+                } else {
+                    (b.cells.hi[0] + 1, b.cells.hi[0])
+                };
                 for vx in b.cells.lo[0]..=b.cells.hi[0] {
-                    if row_inside && vx - 1 >= dom.lo[0] && vx < dom.hi[0] {
-                        let i = at_v([vx, vy, vz]);
-                        let mut s = 0.0;
-                        for c in [i, i + 1, i + sy, i + sy + 1, i + sz, i + sz + 1, i + sz + sy, i + sz + sy + 1] {
-                            s += get(c);
-                        }
-                        out.verts.push(opt.scaling.apply(s / 8.0) as f32);
+                    if vx == a && a <= e {
+                        // The interior run, row by row over slices (no
+                        // bounds checks, vectorisable); the same sums in
+                        // the same order as the general case.
+                        let m = (e - a + 1) as usize;
+                        let i0 = at_v([a, vy, vz]);
+                        // Rows are short and far apart, so the hardware
+                        // prefetcher misses each row start: ask for the
+                        // rows of the vertex row three ahead.
+                        prefetch_run(src, i0 + 3 * sy, m + 1);
+                        prefetch_run(src, i0 + sz + 3 * sy, m + 1);
+                        let row = |o: usize| &src[i0 + o..i0 + o + m + 1];
+                        let (r00, r10, r01, r11) = (row(0), row(sy), row(sz), row(sz + sy));
+                        sums.clear();
+                        sums.extend((0..m).map(|t| {
+                            let f = |r: &[T], t: usize| -> f64 { r[t].into() };
+                            0.0 + f(r00, t)
+                                + f(r00, t + 1)
+                                + f(r10, t)
+                                + f(r10, t + 1)
+                                + f(r01, t)
+                                + f(r01, t + 1)
+                                + f(r11, t)
+                                + f(r11, t + 1)
+                        }));
+                        out.verts.extend(sums.iter().map(|&s| opt.scaling.apply(s / 8.0) as f32));
                         continue;
+                    }
+                    if vx > a && vx <= e {
+                        continue; // done in the run above
                     }
                     // On the domain boundary: the cells inside the domain.
                     let (mut s, mut n) = (0.0, 0u32);

@@ -6,7 +6,7 @@
 
 use crate::common::*;
 use brickcast::kdtree::{self, KdTree};
-use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
+use brickcast::volume::{CellCache, Contents, Scaling, Volume, VolumeOptions};
 
 fn fnv(h: &mut u64, bytes: &[u8]) {
     for b in bytes {
@@ -17,11 +17,34 @@ fn fnv(h: &mut u64, bytes: &[u8]) {
 
 /// FNV-1a over the vertex values of every brick, in brick order.
 fn checksum(spec: &str, ghost: bool, scaling: Scaling) -> (u64, usize) {
+    checksum_by(spec, ghost, scaling, false)
+}
+
+/// [`checksum`], built either at the defaults or, `pieces`, from
+/// prefetched boxes held in thin z-pieces (4 planes) that are dropped stage
+/// by stage (`Volume::build_releasing`).
+fn checksum_by(spec: &str, ghost: bool, scaling: Scaling, pieces: bool) -> (u64, usize) {
     let ds = brickcast::data::open(spec).unwrap();
     let field = ds.hierarchy.fields[0].clone();
     let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), 32);
-    let opts = VolumeOptions { field, scaling, ghost_zones: ghost, contents: Contents { vertices: true, cells: true } };
-    let vol = Volume::build(&ds, tree, opts).unwrap();
+    let opts = VolumeOptions {
+        field,
+        scaling,
+        ghost_zones: ghost,
+        contents: Contents { vertices: true, cells: true, stats: true },
+    };
+    let vol = if pieces {
+        let cache = CellCache::for_tree_in_pieces(&ds, &opts.field, &tree, 1, 4);
+        let n = cache.pieces();
+        let v = Volume::build_releasing(&cache, tree, opts).unwrap();
+        if spec.ends_with("u128.h5") {
+            // One 128^3 grid, bricks of 32 planes: cut at 32, 64 and 96.
+            assert_eq!(n, 4, "{spec}: {n} pieces");
+        }
+        v
+    } else {
+        Volume::build(&ds, tree, opts).unwrap()
+    };
     let mut h = 0xcbf29ce484222325u64;
     let mut n = 0;
     for d in &vol.data {
@@ -112,4 +135,27 @@ fn bricks_are_bit_identical_to_the_recorded_checksums_for_any_thread_count() {
         }
     }
     assert!(got.len() < 4 || EXPECTED.len() == got.len(), "every dataset has a recorded checksum");
+}
+
+#[test]
+fn bricks_built_from_released_pieces_equal_the_recorded_checksums() {
+    // The slab-streamed build (pieces of 4 planes, dropped after their
+    // stage) must give the same bits as holding every prefetched box whole.
+    let mut n = 0;
+    for (rel, ghost, log, want) in EXPECTED {
+        let spec = if *rel == "demo" {
+            "demo".to_string()
+        } else {
+            match shared_path(rel) {
+                Some(p) => p.display().to_string(),
+                None => continue,
+            }
+        };
+        let scaling = if *log { Scaling::Log10 } else { Scaling::Linear };
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let (have, _) = pool.install(|| checksum_by(&spec, *ghost, scaling, true));
+        assert_eq!(have, *want, "{rel} ghost {ghost} log {log}: bricks from pieces differ");
+        n += 1;
+    }
+    assert!(n >= 4, "only {n} datasets checked");
 }

@@ -238,7 +238,7 @@ fn projection(ds: &Dataset, field: &str) -> Vec<[f64; 2]> {
             field: field.into(),
             scaling: Scaling::Linear,
             ghost_zones: true,
-            contents: Contents { vertices: true, cells: true },
+            contents: Contents { vertices: true, cells: true, stats: true },
         },
     )
     .unwrap();

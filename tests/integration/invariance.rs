@@ -139,7 +139,7 @@ fn simd_and_portable_kernels_agree() {
             field: "density".into(),
             scaling: Scaling::Log10,
             ghost_zones: true,
-            contents: Contents { vertices: true, cells: false },
+            contents: Contents { vertices: true, cells: false, stats: false },
         },
     )
     .unwrap();

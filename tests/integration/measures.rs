@@ -287,7 +287,7 @@ fn peak_memory_per_cell_is_at_most_twice_the_float32_field() {
                 image / 1e6
             );
             assert!(
-                part <= 2.0 * field / p * 1.1 + image,
+                part <= 2.0 * field / p + image,
                 "P={p} rank {r}: {part} bytes over the baseline for a {field}-byte field"
             );
             assert!(part >= 0.9 * field / p, "P={p} rank {r}: {part} bytes cannot hold its share of the field");
