@@ -6,6 +6,11 @@
 //!   (level 0 (N/2)^3 over the domain, level 1 on [1/4, 3/4]^3, level 2 on
 //!   [3/8, 5/8]^3), about as many cells as N^3 / 2.
 //!
+//! `brickcast-gen membw MB` prints the memory bandwidth (GB/s, bytes read +
+//! bytes written) of copying an MB-megabyte float32 array with every
+//! thread: the bound a brick build that reads the field once and writes the
+//! vertices once is measured against.
+//!
 //! The field is a smooth positive blob with structure on several scales,
 //! spanning about three decades (rendered in log10 by default).
 
@@ -24,8 +29,29 @@ fn grid(n: [usize; 3], lo: f64, hi: f64) -> Array3<f32> {
     })
 }
 
+/// Best of five copies of `mb` megabytes, over all rayon threads: GB/s of
+/// traffic (read + write).
+fn membw(mb: usize) -> f64 {
+    use rayon::prelude::*;
+    let n = mb * 1_000_000 / 4;
+    let src: Vec<f32> = (0..n).map(|i| i as f32).collect();
+    let mut dst = vec![0f32; n];
+    let mut best = f64::INFINITY;
+    for _ in 0..5 {
+        let t = std::time::Instant::now();
+        dst.par_chunks_mut(1 << 16).zip(src.par_chunks(1 << 16)).for_each(|(d, s)| d.copy_from_slice(s));
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    assert_eq!(dst[n - 1], src[n - 1]);
+    2.0 * (n * 4) as f64 / best / 1e9
+}
+
 fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();
+    if a.len() == 3 && a[1] == "membw" {
+        println!("{:.2}", membw(a[2].parse()?));
+        return Ok(());
+    }
     if a.len() != 4 {
         anyhow::bail!("usage: brickcast-gen uniform|amr N OUT.h5");
     }

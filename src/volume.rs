@@ -16,9 +16,10 @@
 //! With log scaling, log10 is taken after vertex-centring (as yt does); values
 //! <= 0 give NaN, which the transfer function maps to nothing.
 //!
-//! Field data is read through a chunk cache, one HDF5 hyperslab per chunk, so
-//! a process reads only the chunks its bricks (and their one-cell shells)
-//! touch.
+//! Field data is read through [`CellCache`]: per grid, the box its bricks
+//! and their shells need, in one pass (held in z-pieces that the last build
+//! drops as it goes, so memory stays near one copy of the field); cells of
+//! other grids that ghost zones consult are read in 8^3-cell chunks.
 
 use crate::amr::{Dataset, Hierarchy, IBox};
 use crate::error::{Error, Result};
@@ -102,8 +103,15 @@ type Chunk = Arc<OnceLock<std::result::Result<Arc<Vec<f64>>, String>>>;
 /// once its bricks are built.
 struct Prefetch {
     bx: IBox,
-    pieces: Vec<IBox>,
-    data: OnceLock<std::result::Result<Vec<RwLock<Option<Arc<crate::amr::Cells>>>>, String>>,
+    pieces: Vec<Piece>,
+}
+
+/// One z-slab of a prefetched box: read once (`loaded`), held in `data`
+/// until released.
+struct Piece {
+    bx: IBox,
+    loaded: OnceLock<std::result::Result<(), String>>,
+    data: RwLock<Option<Arc<crate::amr::Cells>>>,
 }
 
 /// A grid's prefetched box is split into pieces of about this many cells
@@ -212,10 +220,10 @@ impl<'a> CellCache<'a> {
                         let mut p = bx;
                         p.lo[2] = (lo - 2).max(bx.lo[2]);
                         p.hi[2] = (z + 2).min(bx.hi[2]);
-                        pieces.push(p);
+                        pieces.push(Piece { bx: p, loaded: OnceLock::new(), data: RwLock::new(None) });
                         lo = z;
                     }
-                    Prefetch { bx, pieces, data: OnceLock::new() }
+                    Prefetch { bx, pieces }
                 })
             })
             .collect();
@@ -231,34 +239,42 @@ impl<'a> CellCache<'a> {
         self.prefetch.iter().flatten().map(|p| p.pieces.len()).sum()
     }
 
-    /// Read the prefetched box of grid `g`, piece by piece in z order: each
-    /// piece takes the planes it shares with the previous one from memory
-    /// and reads only the rest, so every cell is read once.
-    fn load(&self, g: usize, p: &Prefetch) -> std::result::Result<Vec<RwLock<Option<Arc<crate::amr::Cells>>>>, String> {
-        use crate::amr::Cells;
-        let gm = &self.h().grids[g];
-        let plane = (p.bx.extent(0) * p.bx.extent(1)) as usize;
-        let mut out: Vec<Arc<Cells>> = Vec::with_capacity(p.pieces.len());
-        for (i, pb) in p.pieces.iter().enumerate() {
-            let (from, shared) = match out.last() {
-                Some(_) => {
-                    let prev = &p.pieces[i - 1];
-                    (prev.hi[2], (prev.hi[2] - pb.lo[2]) as usize)
-                }
-                None => (pb.lo[2], 0),
+    /// Read piece `i` of grid `g`'s prefetched box (once; the first caller
+    /// reads, others wait). It takes the planes it shares with piece `i-1`
+    /// from memory (loading that piece first) and reads only the rest, so
+    /// every cell is read once; if piece `i-1` was already released, the
+    /// shared planes are read again.
+    fn load_piece(&self, g: usize, i: usize) -> Result<()> {
+        let p = self.prefetch[g].as_ref().expect("a prefetched grid");
+        let piece = &p.pieces[i];
+        let r = piece.loaded.get_or_init(|| {
+            use crate::amr::Cells;
+            let gm = &self.h().grids[g];
+            let pb = piece.bx;
+            let plane = (pb.extent(0) * pb.extent(1)) as usize;
+            let prev = if i > 0 {
+                self.load_piece(g, i - 1).map_err(|e| e.to_string())?;
+                p.pieces[i - 1].data.read().unwrap().clone()
+            } else {
+                None
             };
-            let mut rest = *pb;
+            let from = match &prev {
+                Some(_) => p.pieces[i - 1].bx.hi[2],
+                None => pb.lo[2],
+            };
+            let shared = (from - pb.lo[2]) as usize;
+            let mut rest = pb;
             rest.lo[2] = from;
             let fresh = if rest.volume() > 0 {
                 Some(self.ds.source.read_box_cells(gm, &self.field, &rest).map_err(|e| e.to_string())?)
             } else {
                 None
             };
-            let cells = match out.last() {
+            let cells = match prev {
                 None => fresh.ok_or_else(|| "empty prefetch box".to_string())?,
                 Some(prev) => {
                     let skip = prev.len() - shared * plane;
-                    match (&**prev, fresh) {
+                    match (&*prev, fresh) {
                         (Cells::F32(a), Some(Cells::F32(b))) => Cells::F32([&a[skip..], &b[..]].concat()),
                         (Cells::F32(a), None) => Cells::F32(a[skip..].to_vec()),
                         (Cells::F64(a), None) => Cells::F64(a[skip..].to_vec()),
@@ -274,9 +290,10 @@ impl<'a> CellCache<'a> {
             if cells.len() as i64 != pb.volume() {
                 return Err(format!("grid {g}: prefetched piece holds {} values, not {}", cells.len(), pb.volume()));
             }
-            out.push(Arc::new(cells));
-        }
-        Ok(out.into_iter().map(|c| RwLock::new(Some(c))).collect())
+            *piece.data.write().unwrap() = Some(Arc::new(cells));
+            Ok(())
+        });
+        r.clone().map_err(Error::Message)
     }
 
     /// The prefetched piece of grid `g` that contains `bx`, with its box,
@@ -286,14 +303,13 @@ impl<'a> CellCache<'a> {
         if !p.bx.contains_box(bx) {
             return Ok(None);
         }
-        let pieces = match p.data.get_or_init(|| self.load(g, p)) {
-            Ok(v) => v,
-            Err(e) => return Err(Error::Message(e.clone())),
-        };
-        for (pb, data) in p.pieces.iter().zip(pieces) {
-            if pb.contains_box(bx) {
-                if let Some(c) = data.read().unwrap().as_ref() {
-                    return Ok(Some((*pb, c.clone())));
+        for (i, piece) in p.pieces.iter().enumerate() {
+            if piece.bx.contains_box(bx) {
+                if piece.loaded.get().is_none() {
+                    self.load_piece(g, i)?;
+                }
+                if let Some(c) = piece.data.read().unwrap().as_ref() {
+                    return Ok(Some((piece.bx, c.clone())));
                 }
             }
         }
@@ -305,7 +321,7 @@ impl<'a> CellCache<'a> {
     fn piece_of(&self, g: usize, z: i64) -> (usize, usize) {
         match self.prefetch.get(g) {
             Some(Some(p)) if p.pieces.len() > 1 => {
-                let i = p.pieces.iter().rposition(|pb| pb.lo[2] + 2 <= z || pb.lo[2] == p.bx.lo[2]).unwrap_or(0);
+                let i = p.pieces.iter().rposition(|pc| pc.bx.lo[2] + 2 <= z || pc.bx.lo[2] == p.bx.lo[2]).unwrap_or(0);
                 (i, p.pieces.len())
             }
             _ => (0, 1),
@@ -318,8 +334,8 @@ impl<'a> CellCache<'a> {
     /// still look them up.
     fn release(&self, i: usize) {
         for p in self.prefetch.iter().flatten() {
-            if let (Some(Ok(pieces)), true) = (p.data.get(), i < p.pieces.len() && p.pieces.len() > 1) {
-                *pieces[i].write().unwrap() = None;
+            if i < p.pieces.len() && p.pieces.len() > 1 {
+                *p.pieces[i].data.write().unwrap() = None;
             }
         }
     }
