@@ -252,40 +252,46 @@ impl<'a> CellCache<'a> {
             let gm = &self.h().grids[g];
             let pb = piece.bx;
             let plane = (pb.extent(0) * pb.extent(1)) as usize;
-            let prev = if i > 0 {
-                self.load_piece(g, i - 1).map_err(|e| e.to_string())?;
-                p.pieces[i - 1].data.read().unwrap().clone()
-            } else {
-                None
-            };
-            let from = match &prev {
-                Some(_) => p.pieces[i - 1].bx.hi[2],
-                None => pb.lo[2],
-            };
-            let shared = (from - pb.lo[2]) as usize;
-            let mut rest = pb;
-            rest.lo[2] = from;
-            let fresh = if rest.volume() > 0 {
-                Some(self.ds.source.read_box_cells(gm, &self.field, &rest).map_err(|e| e.to_string())?)
-            } else {
-                None
-            };
-            let cells = match prev {
-                None => fresh.ok_or_else(|| "empty prefetch box".to_string())?,
-                Some(prev) => {
-                    let skip = prev.len() - shared * plane;
-                    match (&*prev, fresh) {
-                        (Cells::F32(a), Some(Cells::F32(b))) => Cells::F32([&a[skip..], &b[..]].concat()),
-                        (Cells::F32(a), None) => Cells::F32(a[skip..].to_vec()),
-                        (Cells::F64(a), None) => Cells::F64(a[skip..].to_vec()),
-                        (a, Some(b)) => {
-                            let mut v = Vec::with_capacity(shared * plane + b.len());
-                            a.extend_into(&mut v, skip, shared * plane);
-                            b.extend_into(&mut v, 0, b.len());
-                            Cells::F64(v)
-                        }
-                    }
+            // This piece's own planes first (threads loading other pieces
+            // read theirs at the same time), then the planes it shares with
+            // the previous piece, from that piece's memory.
+            let from = if i > 0 { p.pieces[i - 1].bx.hi[2].max(pb.lo[2]) } else { pb.lo[2] };
+            let read = |lo: i64, hi: i64| -> std::result::Result<Option<Cells>, String> {
+                let mut b = pb;
+                (b.lo[2], b.hi[2]) = (lo, hi);
+                if b.volume() == 0 {
+                    return Ok(None);
                 }
+                self.ds.source.read_box_cells(gm, &self.field, &b).map(Some).map_err(|e| e.to_string())
+            };
+            let fresh = read(from, pb.hi[2])?;
+            let shared = (from - pb.lo[2]) as usize;
+            let head: Option<(Arc<Cells>, usize)> = if shared == 0 {
+                None
+            } else {
+                self.load_piece(g, i - 1).map_err(|e| e.to_string())?;
+                match p.pieces[i - 1].data.read().unwrap().clone() {
+                    Some(prev) => {
+                        let skip = prev.len() - shared * plane;
+                        Some((prev, skip))
+                    }
+                    // Released already: read the shared planes again.
+                    None => read(pb.lo[2], from)?.map(|c| (Arc::new(c), 0)),
+                }
+            };
+            let cells = match head {
+                None => fresh.ok_or_else(|| "empty prefetch box".to_string())?,
+                Some((prev, skip)) => match (&*prev, fresh) {
+                    (Cells::F32(a), Some(Cells::F32(b))) => Cells::F32([&a[skip..], &b[..]].concat()),
+                    (Cells::F32(a), None) => Cells::F32(a[skip..].to_vec()),
+                    (Cells::F64(a), None) => Cells::F64(a[skip..].to_vec()),
+                    (a, Some(b)) => {
+                        let mut v = Vec::with_capacity(shared * plane + b.len());
+                        a.extend_into(&mut v, skip, shared * plane);
+                        b.extend_into(&mut v, 0, b.len());
+                        Cells::F64(v)
+                    }
+                },
             };
             if cells.len() as i64 != pb.volume() {
                 return Err(format!("grid {g}: prefetched piece holds {} values, not {}", cells.len(), pb.volume()));
