@@ -36,6 +36,7 @@ fn main() {
         width: Some((w, w)),
         depth: Some(1.0),
         resolution: (n, n),
+        ..Default::default()
     }
     .resolve(&ds.hierarchy)
     .unwrap();

@@ -8,8 +8,27 @@
 //! Rays run along `+normal` through the slab `|(x - center).normal| <= depth/2`.
 //!
 //! A [`Lens`] only generates rays; sampling and compositing do not know which
-//! lens made them, so perspective or fisheye lenses slot in beside
-//! [`PlaneParallel`].
+//! lens made them. Besides [`PlaneParallel`] there are the central lenses of
+//! [`Central`] (every ray starts at one eye point, or near it for the
+//! omni-directional stereo eyes):
+//! * **perspective** (pinhole): horizontal field of view `fov`; the ray of
+//!   pixel (row, col) goes through `forward + x right + y up` with
+//!   `x = (2 (col + 1/2)/nx - 1) tan(fov/2)`, `y = (1 - 2 (row + 1/2)/ny)
+//!   tan(fov/2) ny/nx`, clipped to `[near, far]` measured along `forward`;
+//! * **fisheye** (equidistant, dome master): the disc inscribed in a square
+//!   image, `x = 2 (col + 1/2)/n - 1`, `y = 1 - 2 (row + 1/2)/n`,
+//!   `rho = hypot(x, y)`, angle from `forward` `theta = rho fov/2`, azimuth
+//!   `atan2(y, x)` from `right` towards `up`; pixels with `rho > 1` cast no
+//!   ray;
+//! * **spherical** (equirectangular, all sky, 2:1): longitude
+//!   `psi = -pi + 2 pi (col + 1/2)/nx` from `forward` towards `right`,
+//!   latitude `phi = pi/2 - pi (row + 1/2)/ny`; the image centre looks along
+//!   `forward`, row 0 is the north pole (`up`).
+//!
+//! Each also has a yt-compatible form ([`Compat::Yt`]) that builds yt
+//! 4.4.3's rays exactly (`../shared/reference/yt-seed/README.md`): rays that
+//! end at yt's image plane or at its ray length, yt's pixel grids, and yt's
+//! zero-length corner rays of the fisheye.
 
 use crate::error::{Error, Result};
 use glam::DVec3;
@@ -63,8 +82,14 @@ pub trait Lens: Sync {
     fn ray(&self, row: usize, col: usize) -> Ray;
     /// Pixels whose rays may cross the axis-aligned box `[lo, hi]` (conservative).
     fn footprint(&self, lo: DVec3, hi: DVec3) -> PixelRect;
-    /// A direction along which all rays travel, if there is one (orders bricks).
+    /// A direction along which all rays travel, if there is one (orders
+    /// ranks: front to back along it).
     fn common_direction(&self) -> Option<DVec3>;
+    /// The point every ray starts from, if there is one (orders ranks:
+    /// front to back as seen from it, valid for every ray from it).
+    fn eye(&self) -> Option<DVec3> {
+        None
+    }
 }
 
 /// The plane-parallel (orthographic) camera.
@@ -169,5 +194,313 @@ impl Lens for PlaneParallel {
 
     fn common_direction(&self) -> Option<DVec3> {
         Some(self.normal)
+    }
+}
+
+/// Which central lens.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CentralKind {
+    Perspective,
+    Fisheye,
+    Spherical,
+}
+
+/// Sound rays (the default) or yt 4.4.3's rays.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Compat {
+    Sound,
+    /// yt's rays: `length` is yt's ray length (`W2` for the perspective
+    /// image plane distance, `radius` for the fisheye, `W0` for the
+    /// spherical camera), and `width` the perspective image plane's
+    /// (W0, W1).
+    Yt { length: f64, width: (f64, f64) },
+}
+
+/// A lens whose rays start at one eye point (see the module doc).
+#[derive(Clone, Debug)]
+pub struct Central {
+    pub kind: CentralKind,
+    pub eye: DVec3,
+    pub forward: DVec3,
+    pub up: DVec3,
+    pub right: DVec3,
+    /// Field of view, radians: horizontal for perspective, of the disc's
+    /// diameter for fisheye (unused for spherical).
+    pub fov: f64,
+    /// Clipping distances along `forward` (perspective) or along the ray.
+    pub near: f64,
+    pub far: f64,
+    pub nx: usize,
+    pub ny: usize,
+    pub compat: Compat,
+    /// Omni-directional stereo: each ray's eye is offset by `ods` times the
+    /// unit tangent of its longitude (`-sin psi forward + cos psi right`):
+    /// negative for the left eye, positive for the right (0: mono). With
+    /// [`Compat::Yt`], yt's offset `ods (sin psi, cos psi, 0)` in world
+    /// axes instead (yt's `s d`, `s = +1` for its left image).
+    pub ods: f64,
+}
+
+/// The view basis of a forward and a north vector: (forward, up, right).
+pub fn basis(forward: DVec3, north: DVec3) -> Result<(DVec3, DVec3, DVec3)> {
+    if !(forward.length() > 0.0) || !forward.is_finite() {
+        return Err(Error::invalid("the view direction must be a non-zero finite vector"));
+    }
+    let f = forward.normalize();
+    let np = north - north.dot(f) * f;
+    if !north.is_finite() || np.length() <= 1e-9 * north.length().max(1e-300) {
+        return Err(Error::invalid(format!(
+            "north vector {:?} is parallel to the view direction {:?}: choose another --north",
+            north.to_array(),
+            forward.to_array()
+        )));
+    }
+    let up = np.normalize();
+    Ok((f, up, f.cross(up).normalize()))
+}
+
+impl Central {
+    /// A central lens; `fov_deg` in degrees (perspective: (0, 180);
+    /// fisheye: (0, 360]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        kind: CentralKind,
+        eye: DVec3,
+        forward: DVec3,
+        north: DVec3,
+        fov_deg: f64,
+        near: f64,
+        far: f64,
+        nx: usize,
+        ny: usize,
+    ) -> Result<Self> {
+        let (forward, up, right) = basis(forward, north)?;
+        if !eye.is_finite() {
+            return Err(Error::invalid("the eye position must be finite"));
+        }
+        match kind {
+            CentralKind::Perspective if !(fov_deg > 0.0 && fov_deg < 180.0) => {
+                return Err(Error::invalid(format!("--fov {fov_deg}: a perspective fov must lie in (0, 180) degrees")))
+            }
+            CentralKind::Fisheye if !(fov_deg > 0.0 && fov_deg <= 360.0) => {
+                return Err(Error::invalid(format!("--fov {fov_deg}: a fisheye fov must lie in (0, 360] degrees")))
+            }
+            _ => {}
+        }
+        if !(near >= 0.0 && far > near) || near.is_nan() {
+            return Err(Error::invalid(format!("--near {near} and --far {far}: need 0 <= near < far")));
+        }
+        if nx == 0 || ny == 0 {
+            return Err(Error::invalid(format!("resolution {nx}x{ny} must be at least 1x1")));
+        }
+        Ok(Central {
+            kind,
+            eye,
+            forward,
+            up,
+            right,
+            fov: fov_deg.to_radians(),
+            near,
+            far,
+            nx,
+            ny,
+            compat: Compat::Sound,
+            ods: 0.0,
+        })
+    }
+
+    /// The unit direction of pixel (row, col), or `None` (no ray).
+    pub fn direction(&self, row: usize, col: usize) -> Option<DVec3> {
+        let (f, u, r) = (self.forward, self.up, self.right);
+        let (nx, ny) = (self.nx as f64, self.ny as f64);
+        let (rf, cf) = (row as f64, col as f64);
+        match (self.kind, self.compat) {
+            (CentralKind::Perspective, Compat::Sound) => {
+                let t = (self.fov / 2.0).tan();
+                let x = (2.0 * (cf + 0.5) / nx - 1.0) * t;
+                let y = (1.0 - 2.0 * (rf + 0.5) / ny) * t * ny / nx;
+                Some((f + x * r + y * u).normalize())
+            }
+            (CentralKind::Perspective, Compat::Yt { length, width }) => {
+                let a = |k: f64, n: f64| if n > 1.0 { k / (n - 1.0) } else { 0.5 };
+                let v = width.0 * (a(cf, nx) - 0.5) * r + width.1 * (0.5 - a(rf, ny)) * u + length * f;
+                Some(v.normalize())
+            }
+            (CentralKind::Fisheye, c) => {
+                let n = self.nx as f64;
+                let (x, y) = match c {
+                    Compat::Sound => (2.0 * (cf + 0.5) / n - 1.0, 1.0 - 2.0 * (rf + 0.5) / n),
+                    Compat::Yt { .. } => (2.0 * (cf + 1.0) / n - 1.0, 1.0 - 2.0 * (rf + 1.0) / n),
+                };
+                let rho = x.hypot(y);
+                let limit = if matches!(c, Compat::Yt { .. }) { 1.01 } else { 1.0 };
+                if rho > limit {
+                    return None;
+                }
+                let theta = rho * self.fov / 2.0;
+                let (ex, ey) = if rho > 0.0 { (x / rho, y / rho) } else { (0.0, 0.0) };
+                Some((theta.sin() * (ex * r + ey * u) + theta.cos() * f).normalize())
+            }
+            (CentralKind::Spherical, c) => {
+                let (psi, phi) = self.angles(row, col, c);
+                Some(phi.cos() * psi.cos() * f + phi.cos() * psi.sin() * r + phi.sin() * u)
+            }
+        }
+    }
+
+    /// Longitude and latitude of pixel (row, col) of the spherical lens.
+    fn angles(&self, row: usize, col: usize, c: Compat) -> (f64, f64) {
+        use std::f64::consts::PI;
+        let (nx, ny) = (self.nx as f64, self.ny as f64);
+        match c {
+            Compat::Sound => (-PI + 2.0 * PI * (col as f64 + 0.5) / nx, PI / 2.0 - PI * (row as f64 + 0.5) / ny),
+            Compat::Yt { .. } => (-PI + 2.0 * PI * (col as f64 + 1.0) / (nx + 1.0), PI / 2.0 - PI * (row as f64 + 1.0) / (ny + 1.0)),
+        }
+    }
+
+    /// The origin of pixel (row, col)'s ray: the eye, or for
+    /// omni-directional stereo the eye offset along its longitude's tangent.
+    pub fn origin(&self, row: usize, col: usize) -> DVec3 {
+        if self.ods == 0.0 || self.kind != CentralKind::Spherical {
+            return self.eye;
+        }
+        let (psi, _) = self.angles(row, col, self.compat);
+        match self.compat {
+            Compat::Sound => self.eye + self.ods * (-psi.sin() * self.forward + psi.cos() * self.right),
+            // yt's offset `s d (-sin lam, cos lam, 0)` is in world axes, not
+            // rotated with the camera; its lam is -psi in our columns.
+            Compat::Yt { .. } => self.eye + self.ods * DVec3::new(psi.sin(), psi.cos(), 0.0),
+        }
+    }
+}
+
+impl Lens for Central {
+    fn resolution(&self) -> (usize, usize) {
+        (self.nx, self.ny)
+    }
+
+    fn ray(&self, row: usize, col: usize) -> Ray {
+        let origin = self.origin(row, col);
+        let Some(dir) = self.direction(row, col) else {
+            return match self.compat {
+                // yt's zero-length ray (v = 0): it samples the eye's cell 5
+                // times with dt = 0.2. A ray of length 1e-12 with the path
+                // in units of its length does the same.
+                Compat::Yt { .. } => Ray { origin, dir: self.forward, t_min: 0.0, t_max: 1e-12 },
+                Compat::Sound => Ray { origin, dir: self.forward, t_min: 0.0, t_max: 0.0 },
+            };
+        };
+        match (self.kind, self.compat) {
+            (CentralKind::Perspective, Compat::Sound) => {
+                let c = dir.dot(self.forward);
+                Ray { origin, dir, t_min: self.near / c, t_max: self.far / c }
+            }
+            (CentralKind::Perspective, Compat::Yt { length, width }) => {
+                let (nx, ny) = (self.nx as f64, self.ny as f64);
+                let a = |k: usize, n: f64| if n > 1.0 { k as f64 / (n - 1.0) } else { 0.5 };
+                let v = width.0 * (a(col, nx) - 0.5) * self.right
+                    + width.1 * (0.5 - a(row, ny)) * self.up
+                    + length * self.forward;
+                Ray { origin, dir, t_min: 0.0, t_max: v.length() }
+            }
+            (_, Compat::Yt { length, .. }) => Ray { origin, dir, t_min: 0.0, t_max: length },
+            (_, Compat::Sound) => Ray { origin, dir, t_min: self.near, t_max: self.far },
+        }
+    }
+
+    fn footprint(&self, lo: DVec3, hi: DVec3) -> PixelRect {
+        let full = PixelRect::full(self.nx, self.ny);
+        if self.kind != CentralKind::Perspective || self.ods != 0.0 {
+            return full;
+        }
+        // Pinhole projection of the box's corners, when all lie in front of
+        // the eye (else the box may cover any pixel).
+        let (mut xmin, mut xmax, mut ymin, mut ymax) =
+            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        for k in 0..8 {
+            let c = DVec3::new(
+                if k & 1 == 0 { lo.x } else { hi.x },
+                if k & 2 == 0 { lo.y } else { hi.y },
+                if k & 4 == 0 { lo.z } else { hi.z },
+            ) - self.eye;
+            let z = c.dot(self.forward);
+            if z <= 1e-12 * (hi - lo).length().max(1e-300) {
+                return full;
+            }
+            let (x, y) = (c.dot(self.right) / z, c.dot(self.up) / z);
+            xmin = xmin.min(x);
+            xmax = xmax.max(x);
+            ymin = ymin.min(y);
+            ymax = ymax.max(y);
+        }
+        // Inverse of the pixel rules above (both modes: the yt grid is
+        // within half a pixel of the sound one for the same extent), with
+        // two pixels of margin.
+        let (nx, ny) = (self.nx as f64, self.ny as f64);
+        let (tx, ty) = match self.compat {
+            Compat::Sound => {
+                let t = (self.fov / 2.0).tan();
+                (t, t * ny / nx)
+            }
+            Compat::Yt { length, width } => (width.0 / 2.0 / length, width.1 / 2.0 / length),
+        };
+        let col = |x: f64| (x / tx + 1.0) * nx / 2.0 - 0.5;
+        let row = |y: f64| (1.0 - y / ty) * ny / 2.0 - 0.5;
+        let c0 = (col(xmin).floor() - 2.0).max(0.0);
+        let c1 = (col(xmax).ceil() + 2.0).min(nx - 1.0);
+        let r0 = (row(ymax).floor() - 2.0).max(0.0);
+        let r1 = (row(ymin).ceil() + 2.0).min(ny - 1.0);
+        if c1 < c0 || r1 < r0 {
+            return PixelRect { x0: 0, y0: 0, w: 0, h: 0 };
+        }
+        PixelRect { x0: c0 as usize, y0: r0 as usize, w: (c1 - c0) as usize + 1, h: (r1 - r0) as usize + 1 }
+    }
+
+    fn common_direction(&self) -> Option<DVec3> {
+        None
+    }
+
+    fn eye(&self) -> Option<DVec3> {
+        Some(self.eye)
+    }
+}
+
+/// Any of the lenses, as one value (what scenes and the pipeline hold).
+#[derive(Clone, Debug)]
+pub enum Camera {
+    PlaneParallel(PlaneParallel),
+    Central(Central),
+}
+
+impl Lens for Camera {
+    fn resolution(&self) -> (usize, usize) {
+        match self {
+            Camera::PlaneParallel(c) => c.resolution(),
+            Camera::Central(c) => c.resolution(),
+        }
+    }
+    fn ray(&self, row: usize, col: usize) -> Ray {
+        match self {
+            Camera::PlaneParallel(c) => c.ray(row, col),
+            Camera::Central(c) => c.ray(row, col),
+        }
+    }
+    fn footprint(&self, lo: DVec3, hi: DVec3) -> PixelRect {
+        match self {
+            Camera::PlaneParallel(c) => c.footprint(lo, hi),
+            Camera::Central(c) => c.footprint(lo, hi),
+        }
+    }
+    fn common_direction(&self) -> Option<DVec3> {
+        match self {
+            Camera::PlaneParallel(c) => c.common_direction(),
+            Camera::Central(c) => c.common_direction(),
+        }
+    }
+    fn eye(&self) -> Option<DVec3> {
+        match self {
+            Camera::PlaneParallel(c) => c.eye(),
+            Camera::Central(c) => c.eye(),
+        }
     }
 }

@@ -2,7 +2,7 @@
 //! into validated pipeline settings; nothing else reads the arguments.
 
 use crate::error::{Error, Result};
-use crate::pipeline::{CameraSettings, DataSettings, ProjectSettings, RenderSettings};
+use crate::pipeline::{CameraSettings, DataSettings, LensKind, ProjectSettings, RenderSettings};
 use crate::raycast::PathUnit;
 use crate::volume::Scaling;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -67,9 +67,43 @@ pub struct CameraArgs {
     /// Slab depth along the normal (default: the width).
     #[arg(long)]
     pub depth: Option<f64>,
-    /// N or WxH pixels.
+    /// N or WxH pixels (spherical: N gives N x N/2).
     #[arg(long, default_value = "512")]
     pub resolution: String,
+    /// Lens: plane-parallel (orthographic), perspective (pinhole), fisheye
+    /// (equidistant, dome master) or spherical (equirectangular all-sky).
+    #[arg(long, value_enum, default_value_t = LensArg::PlaneParallel)]
+    pub lens: LensArg,
+    /// Eye X,Y,Z of a central lens; it looks at --center (default:
+    /// perspective backs off along -normal until the default width fills
+    /// the fov; fisheye and spherical sit at the centre, looking along
+    /// --normal).
+    #[arg(long, allow_hyphen_values = true)]
+    pub position: Option<String>,
+    /// Field of view in degrees: horizontal for perspective (default 60, <
+    /// 180), of the disc for fisheye (default 180, up to 360).
+    #[arg(long)]
+    pub fov: Option<f64>,
+    /// Near clipping distance of a central lens (along the view for
+    /// perspective, along the ray otherwise; default 0).
+    #[arg(long)]
+    pub near: Option<f64>,
+    /// Far clipping distance of a central lens (default: none).
+    #[arg(long)]
+    pub far: Option<f64>,
+    /// yt 4.4.3's rays for the central lens (docs/cameras.md): --position
+    /// is yt's center, --normal its view, --depth its ray length (W2, the
+    /// fisheye radius or W0) and --width the perspective image plane.
+    #[arg(long)]
+    pub yt_lens: bool,
+}
+
+#[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
+pub enum LensArg {
+    PlaneParallel,
+    Perspective,
+    Fisheye,
+    Spherical,
 }
 
 #[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
@@ -243,6 +277,15 @@ impl DataArgs {
     }
 }
 
+/// A flag's value must be a finite number.
+fn finite(flag: &str, v: f64) -> Result<f64> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(Error::invalid(format!("--{flag} {v}: must be a finite number")))
+    }
+}
+
 impl CameraArgs {
     pub fn settings(&self) -> Result<CameraSettings> {
         let width = self.width.as_deref().map(|w| parse_pair("width", w, true)).transpose()?;
@@ -278,6 +321,18 @@ impl CameraArgs {
             width,
             depth: self.depth,
             resolution: parse_resolution(&self.resolution)?,
+            lens: match self.lens {
+                LensArg::PlaneParallel => LensKind::PlaneParallel,
+                LensArg::Perspective => LensKind::Perspective,
+                LensArg::Fisheye => LensKind::Fisheye,
+                LensArg::Spherical => LensKind::Spherical,
+            },
+            position: self.position.as_deref().map(|c| parse_vec("position", c)).transpose()?,
+            fov: self.fov.map(|f| finite("fov", f)).transpose()?,
+            near: self.near.map(|f| finite("near", f)).transpose()?,
+            far: self.far.map(|f| finite("far", f)).transpose()?,
+            yt_lens: self.yt_lens,
+            eye_offset: 0.0,
         })
     }
 }

@@ -15,7 +15,8 @@ use glam::DVec3;
 
 #[derive(Clone, Debug)]
 enum RankNode {
-    Split { axis: usize, left: Box<RankNode>, right: Box<RankNode> },
+    /// `pos`: the split plane's coordinate (code length) along `axis`.
+    Split { axis: usize, pos: f64, left: Box<RankNode>, right: Box<RankNode> },
     Leaf { rank: usize },
 }
 
@@ -84,7 +85,7 @@ impl Decomposition {
         fn walk(n: &RankNode, dir: DVec3, out: &mut Vec<usize>) {
             match n {
                 RankNode::Leaf { rank } => out.push(*rank),
-                RankNode::Split { axis, left, right } => {
+                RankNode::Split { axis, left, right, .. } => {
                     if dir[*axis] >= 0.0 {
                         walk(left, dir, out);
                         walk(right, dir, out);
@@ -98,6 +99,43 @@ impl Decomposition {
         let mut out = Vec::with_capacity(self.boxes.len());
         walk(&self.root, dir, &mut out);
         out
+    }
+
+    /// Ranks front to back for rays that all start at `eye`: at each split,
+    /// the side holding the eye first. Valid for every ray from that point,
+    /// whatever its direction (the split tree is a BSP tree).
+    pub fn visibility_order_from(&self, eye: DVec3) -> Vec<usize> {
+        fn walk(n: &RankNode, eye: DVec3, out: &mut Vec<usize>) {
+            match n {
+                RankNode::Leaf { rank } => out.push(*rank),
+                RankNode::Split { axis, pos, left, right } => {
+                    if eye[*axis] < *pos {
+                        walk(left, eye, out);
+                        walk(right, eye, out);
+                    } else {
+                        walk(right, eye, out);
+                        walk(left, eye, out);
+                    }
+                }
+            }
+        }
+        let mut out = Vec::with_capacity(self.boxes.len());
+        walk(&self.root, eye, &mut out);
+        out
+    }
+
+    /// The smallest distance from `p` to a split plane between ranks
+    /// (infinite for one rank).
+    pub fn distance_to_splits(&self, p: DVec3) -> f64 {
+        fn walk(n: &RankNode, p: DVec3) -> f64 {
+            match n {
+                RankNode::Leaf { .. } => f64::INFINITY,
+                RankNode::Split { axis, pos, left, right } => {
+                    (p[*axis] - pos).abs().min(walk(left, p)).min(walk(right, p))
+                }
+            }
+        }
+        walk(&self.root, p)
     }
 
     /// max / mean of the per-rank costs (1 is perfect balance).
@@ -151,7 +189,7 @@ fn split(tree: &KdTree, bx: IBox, first: usize, n: usize, step: i64, boxes: &mut
             rb.lo[axis] = pos;
             let left = split(tree, lb, first, nl, step, boxes);
             let right = split(tree, rb, first + nl, n - nl, step, boxes);
-            RankNode::Split { axis, left: Box::new(left), right: Box::new(right) }
+            RankNode::Split { axis, pos: tree.lattice.plane(axis, pos), left: Box::new(left), right: Box::new(right) }
         }
         None => {
             // A single root cell cannot be split: the other ranks get nothing.
@@ -159,7 +197,12 @@ fn split(tree: &KdTree, bx: IBox, first: usize, n: usize, step: i64, boxes: &mut
             let mut node = RankNode::Leaf { rank: first };
             for r in first + 1..first + n {
                 boxes[r] = IBox::new(bx.lo, bx.lo);
-                node = RankNode::Split { axis: 0, left: Box::new(node), right: Box::new(RankNode::Leaf { rank: r }) };
+                node = RankNode::Split {
+                    axis: 0,
+                    pos: tree.lattice.plane(0, bx.lo[0]),
+                    left: Box::new(node),
+                    right: Box::new(RankNode::Leaf { rank: r }),
+                };
             }
             node
         }

@@ -5,7 +5,7 @@
 //! and a [`Comm`]; the CLI only builds settings. Rank 0 writes the outputs.
 
 use crate::amr::{Dataset, Hierarchy};
-use crate::camera::{Lens, PixelRect, PlaneParallel};
+use crate::camera::{Camera, Lens, PixelRect, PlaneParallel};
 use crate::comm::{Comm, ReduceOp};
 use crate::composite;
 use crate::composite::Strategy;
@@ -23,6 +23,16 @@ use crate::volume::{Contents, Scaling, Volume, VolumeOptions};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 
+/// Which lens a camera uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum LensKind {
+    #[default]
+    PlaneParallel,
+    Perspective,
+    Fisheye,
+    Spherical,
+}
+
 /// Camera settings; `None` means "from the dataset" (see [`CameraSettings::resolve`]).
 #[derive(Clone, Debug)]
 pub struct CameraSettings {
@@ -32,6 +42,23 @@ pub struct CameraSettings {
     pub width: Option<(f64, f64)>,
     pub depth: Option<f64>,
     pub resolution: (usize, usize),
+    pub lens: LensKind,
+    /// The eye of a central lens (default: see [`CameraSettings::resolve`]).
+    pub position: Option<DVec3>,
+    /// Field of view in degrees (perspective: horizontal, default 60;
+    /// fisheye: of the disc, default 180).
+    pub fov: Option<f64>,
+    /// Clipping distances of a central lens (default 0 and unbounded).
+    pub near: Option<f64>,
+    pub far: Option<f64>,
+    /// yt 4.4.3's rays for the central lenses (`--yt-lens`): the ray
+    /// length is `depth` (perspective: W2, the image plane's distance, with
+    /// `width` its extent; fisheye: the radius; spherical: W0), the view
+    /// direction is `normal`.
+    pub yt_lens: bool,
+    /// A stereo eye: the eye moved by this much along `right` (perspective)
+    /// or the omni-directional stereo offset (spherical); negative = left.
+    pub eye_offset: f64,
 }
 
 impl Default for CameraSettings {
@@ -43,15 +70,104 @@ impl Default for CameraSettings {
             width: None,
             depth: None,
             resolution: (512, 512),
+            lens: LensKind::PlaneParallel,
+            position: None,
+            fov: None,
+            near: None,
+            far: None,
+            yt_lens: false,
+            eye_offset: 0.0,
         }
     }
 }
 
 impl CameraSettings {
-    /// Defaults: the centre of the domain, and a width, height and depth that
-    /// take in the whole domain from this direction (its projection onto the
-    /// image plane, widened to square pixels; its extent along the normal).
-    pub fn resolve(&self, h: &Hierarchy) -> Result<PlaneParallel> {
+    /// The camera these settings describe for the dataset `h`.
+    ///
+    /// Plane-parallel: see [`CameraSettings::resolve_plane`]. Central
+    /// lenses: the eye is `position`; without it, the perspective eye sits
+    /// on the -normal side of the centre at the distance where the default
+    /// width fills the fov, and the fisheye and spherical eyes at the
+    /// centre. They look at `center` (default: the domain centre) when a
+    /// position is given, else along `normal`.
+    pub fn resolve(&self, h: &Hierarchy) -> Result<Camera> {
+        use crate::camera::{Central, CentralKind, Compat};
+        let kind = match self.lens {
+            LensKind::PlaneParallel => {
+                if self.position.is_some() || self.fov.is_some() || self.near.is_some() || self.far.is_some() {
+                    return Err(Error::invalid(
+                        "--position, --fov, --near and --far belong to --lens perspective, fisheye or spherical",
+                    ));
+                }
+                if self.yt_lens {
+                    return Err(Error::invalid("--yt-lens belongs to --lens perspective, fisheye or spherical"));
+                }
+                if self.eye_offset != 0.0 {
+                    return Err(Error::invalid(
+                        "--stereo needs --lens perspective or spherical (yt's plane-parallel pair: see docs/cameras.md)",
+                    ));
+                }
+                return Ok(Camera::PlaneParallel(self.resolve_plane(h)?));
+            }
+            LensKind::Perspective => CentralKind::Perspective,
+            LensKind::Fisheye => CentralKind::Fisheye,
+            LensKind::Spherical => CentralKind::Spherical,
+        };
+        let (nx, mut ny) = self.resolution;
+        if kind == CentralKind::Fisheye && nx != ny {
+            return Err(Error::invalid(format!("--lens fisheye makes a square image: --resolution {nx}x{ny}")));
+        }
+        if kind == CentralKind::Spherical && nx == ny && !self.yt_lens {
+            ny = (nx / 2).max(1); // 2:1 from one number
+        }
+        let fov = self.fov.unwrap_or(if kind == CentralKind::Fisheye { 180.0 } else { 60.0 });
+        let center = self.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
+        let (eye, forward) = match self.position {
+            Some(p) if self.yt_lens => (p, self.normal),
+            Some(p) => {
+                let d = center - p;
+                if !(d.length() > 1e-12 * (h.domain_right - h.domain_left).length()) {
+                    return Err(Error::invalid(format!(
+                        "--position {:?} is at the focus --center {:?}: the eye needs a direction to look in",
+                        p.to_array(),
+                        center.to_array()
+                    )));
+                }
+                (p, d)
+            }
+            None if kind == CentralKind::Perspective && !self.yt_lens => {
+                let plane = self.resolve_plane(h)?;
+                let dist = 0.5 * plane.width.0 / (fov.to_radians() / 2.0).tan();
+                (plane.center - dist * plane.normal, plane.normal)
+            }
+            None => (center, self.normal),
+        };
+        let near = self.near.unwrap_or(0.0);
+        let far = self.far.unwrap_or(f64::INFINITY);
+        let mut c = Central::new(kind, eye, forward, self.north, fov, near, far, nx, ny)?;
+        if self.yt_lens {
+            let length = self.depth.filter(|d| *d > 0.0 && d.is_finite()).ok_or_else(|| {
+                Error::invalid("--yt-lens needs --depth: yt's ray length (W2, the fisheye radius or W0)")
+            })?;
+            let width = self.width.unwrap_or((1.0, 1.0));
+            c.compat = Compat::Yt { length, width };
+        }
+        match kind {
+            CentralKind::Perspective => c.eye += self.eye_offset * c.right,
+            CentralKind::Spherical => c.ods = self.eye_offset,
+            CentralKind::Fisheye if self.eye_offset != 0.0 => {
+                return Err(Error::invalid("--stereo needs --lens perspective or spherical, not fisheye"))
+            }
+            CentralKind::Fisheye => {}
+        }
+        Ok(Camera::Central(c))
+    }
+
+    /// The plane-parallel view. Defaults: the centre of the domain, and a
+    /// width, height and depth that take in the whole domain from this
+    /// direction (its projection onto the image plane, widened to square
+    /// pixels; its extent along the normal).
+    pub fn resolve_plane(&self, h: &Hierarchy) -> Result<PlaneParallel> {
         let (nx, ny) = self.resolution;
         if let (Some((fc, fw)), None, None) = (h.focus, self.center, self.width) {
             let aspect = nx.max(1) as f64 / ny.max(1) as f64;
@@ -283,7 +399,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, me == 0);
     let dec = decompose_within_budget(&ds, comm, "this render", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;
     let tree = tree_for(&ds, &s.data, &dec, comm);
-    let order_of_ranks = dec.visibility_order(cam.normal);
+    let order_of_ranks = rank_order(&dec, &cam, s.path_unit)?;
     // First the extrema of the rank's cells (reads the data once, through
     // the cache), reduced over ranks; they decide the default scaling and
     // bounds. Then the vertex values, from the cached cells.
@@ -448,6 +564,33 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tel.os_bytes_read = crate::telemetry::os_bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(RenderOutcome { image, telemetry: tel, tf })
+}
+
+/// The front-to-back order of the ranks for `cam`'s rays: along the common
+/// direction of a plane-parallel camera, or as seen from a central lens's
+/// eye. An omni-directional stereo eye starts its rays on a circle of
+/// radius |offset| around the eye, so no split plane between ranks may
+/// cross that circle (else no one order holds for every ray).
+fn rank_order(dec: &Decomposition, cam: &Camera, unit: PathUnit) -> Result<Vec<usize>> {
+    if let Camera::Central(c) = cam {
+        if unit == PathUnit::Depth && c.compat == crate::camera::Compat::Sound {
+            return Err(Error::invalid(
+                "--path-unit depth measures paths in units of a ray's length: a central lens has one only with --yt-lens (use --path-unit code)",
+            ));
+        }
+        let d = dec.distance_to_splits(c.eye);
+        if c.ods != 0.0 && d <= c.ods.abs() {
+            return Err(Error::invalid(format!(
+                "the stereo eyes (separation {}) straddle a boundary between ranks {d:e} from --position: no one compositing order holds; use fewer ranks or move the eye",
+                2.0 * c.ods.abs()
+            )));
+        }
+    }
+    Ok(match (cam.common_direction(), cam.eye()) {
+        (Some(d), _) => dec.visibility_order(d),
+        (None, Some(e)) => dec.visibility_order_from(e),
+        (None, None) => return Err(Error::invalid("a lens with neither a common direction nor an eye")),
+    })
 }
 
 fn region_bounds(tree: &KdTree) -> (DVec3, DVec3) {

@@ -183,6 +183,7 @@ pub fn camera(normal: DVec3, north: DVec3, width: (f64, f64), depth: f64, nx: us
         width: Some(width),
         depth: Some(depth),
         resolution: (nx, ny),
+        ..Default::default()
     }
 }
 
