@@ -213,7 +213,10 @@ pub enum Compat {
     /// image plane distance, `radius` for the fisheye, `W0` for the
     /// spherical camera), and `width` the perspective image plane's
     /// (W0, W1).
-    Yt { length: f64, width: (f64, f64) },
+    Yt {
+        length: f64,
+        width: (f64, f64),
+    },
 }
 
 /// A lens whose rays start at one eye point (see the module doc).
@@ -354,7 +357,9 @@ impl Central {
         let (nx, ny) = (self.nx as f64, self.ny as f64);
         match c {
             Compat::Sound => (-PI + 2.0 * PI * (col as f64 + 0.5) / nx, PI / 2.0 - PI * (row as f64 + 0.5) / ny),
-            Compat::Yt { .. } => (-PI + 2.0 * PI * (col as f64 + 1.0) / (nx + 1.0), PI / 2.0 - PI * (row as f64 + 1.0) / (ny + 1.0)),
+            Compat::Yt { .. } => {
+                (-PI + 2.0 * PI * (col as f64 + 1.0) / (nx + 1.0), PI / 2.0 - PI * (row as f64 + 1.0) / (ny + 1.0))
+            }
         }
     }
 

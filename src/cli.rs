@@ -2,7 +2,7 @@
 //! into validated pipeline settings; nothing else reads the arguments.
 
 use crate::error::{Error, Result};
-use crate::pipeline::{CameraSettings, DataSettings, LensKind, ProjectSettings, RenderSettings};
+use crate::pipeline::{CameraSettings, DataSettings, LensKind, ProjectSettings, RenderSettings, Stereo, StereoMode};
 use crate::raycast::PathUnit;
 use crate::volume::Scaling;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -162,6 +162,22 @@ pub struct RenderArgs {
     /// Compositing across ranks.
     #[arg(long, value_enum, default_value_t = CompositeArg::BinarySwap)]
     pub composite: CompositeArg,
+    /// Stereo: two eyes, written as OUT_left/OUT_right (pair) or in one
+    /// image (side-by-side, top-bottom). Perspective: parallel eyes;
+    /// spherical: omni-directional stereo.
+    #[arg(long, value_enum)]
+    pub stereo: Option<StereoArg>,
+    /// Distance between the stereo eyes (code length; default: the view
+    /// width / 200).
+    #[arg(long, requires = "stereo")]
+    pub eye_separation: Option<f64>,
+}
+
+#[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
+pub enum StereoArg {
+    Pair,
+    SideBySide,
+    TopBottom,
 }
 
 #[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
@@ -369,6 +385,19 @@ impl RenderArgs {
         Ok(RenderSettings {
             data: self.data.settings()?,
             camera: self.camera.settings()?,
+            stereo: self
+                .stereo
+                .map(|m| -> Result<Stereo> {
+                    Ok(Stereo {
+                        mode: match m {
+                            StereoArg::Pair => StereoMode::Pair,
+                            StereoArg::SideBySide => StereoMode::SideBySide,
+                            StereoArg::TopBottom => StereoMode::TopBottom,
+                        },
+                        separation: self.eye_separation.map(|d| finite("eye-separation", d)).transpose()?,
+                    })
+                })
+                .transpose()?,
             scaling: if self.log {
                 Some(Scaling::Log10)
             } else if self.linear {

@@ -16,8 +16,15 @@ use glam::DVec3;
 #[derive(Clone, Debug)]
 enum RankNode {
     /// `pos`: the split plane's coordinate (code length) along `axis`.
-    Split { axis: usize, pos: f64, left: Box<RankNode>, right: Box<RankNode> },
-    Leaf { rank: usize },
+    Split {
+        axis: usize,
+        pos: f64,
+        left: Box<RankNode>,
+        right: Box<RankNode>,
+    },
+    Leaf {
+        rank: usize,
+    },
 }
 
 /// P rank boxes (fine units) and the split tree that orders them.

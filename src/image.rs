@@ -122,6 +122,24 @@ pub struct RgbaImage {
 }
 
 impl RgbaImage {
+    /// Two images of one size side by side (`a` left) or one above the
+    /// other (`a` on top).
+    pub fn joined(a: &RgbaImage, b: &RgbaImage, side_by_side: bool) -> RgbaImage {
+        assert_eq!((a.width, a.height), (b.width, b.height), "joined images differ in size");
+        let (w, h) = (a.width, a.height);
+        if !side_by_side {
+            let mut data = a.data.clone();
+            data.extend_from_slice(&b.data);
+            return RgbaImage { width: w, height: 2 * h, data };
+        }
+        let mut data = Vec::with_capacity(2 * a.data.len());
+        for r in 0..h {
+            data.extend_from_slice(&a.data[r * w * 4..(r + 1) * w * 4]);
+            data.extend_from_slice(&b.data[r * w * 4..(r + 1) * w * 4]);
+        }
+        RgbaImage { width: 2 * w, height: h, data }
+    }
+
     /// Resolve a composited full image: grey opacity gives alpha = 1 - t;
     /// per-channel opacity gives alpha = 1 (as yt does).
     pub fn from_partial(img: &PartialImage, width: usize, height: usize, grey: bool) -> RgbaImage {

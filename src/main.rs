@@ -40,12 +40,12 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
         Command::Project(a) => (Job::Project(a.settings()?), a.data.threads),
         Command::Info(a) => (Job::Info(a), None),
     };
-    let outputs = match &job {
-        Job::Render(s) => Some([&s.output, &s.raw]),
-        Job::Project(s) => Some([&s.output, &s.raw]),
+    let outputs: Option<Vec<std::path::PathBuf>> = match &job {
+        Job::Render(s) => Some(pipeline::render_outputs(s).into_iter().map(|o| o.1).collect()),
+        Job::Project(s) => Some([&s.output, &s.raw].into_iter().flatten().cloned().collect()),
         Job::Info(_) => None,
     };
-    if outputs.is_some_and(|o| o.iter().all(|p| p.is_none())) {
+    if outputs.as_ref().is_some_and(|o| o.is_empty()) {
         anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
     }
     let threads = threads_per_rank(threads_req, brickcast::budget::local_ranks());
@@ -61,7 +61,7 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
         if let Some(rows) = rows {
             let rows: Vec<Vec<f64>> = rows.iter().map(|r| bytemuck::pod_collect_to_vec(r)).collect();
             eprint!("{}", Telemetry::table(&rows));
-            for p in outputs.into_iter().flatten().flatten() {
+            for p in outputs.iter().flatten() {
                 eprintln!("wrote {}", p.display());
             }
         }

@@ -15,7 +15,8 @@ use crate::fault;
 use crate::image::{RgbaImage, ScalarImage};
 use crate::kdtree::KdTree;
 use crate::output;
-use crate::output::plan::{Kind, OutputPlan};
+pub use crate::output::plan::Kind;
+use crate::output::plan::OutputPlan;
 use crate::raycast::{self, PathUnit, RenderOptions};
 use crate::telemetry::Telemetry;
 use crate::transfer::{self, ColorTransferFunction, Colormap};
@@ -154,6 +155,8 @@ impl CameraSettings {
         }
         match kind {
             CentralKind::Perspective => c.eye += self.eye_offset * c.right,
+            // yt's left image has the offset +d (its s = +1).
+            CentralKind::Spherical if self.yt_lens => c.ods = -self.eye_offset,
             CentralKind::Spherical => c.ods = self.eye_offset,
             CentralKind::Fisheye if self.eye_offset != 0.0 => {
                 return Err(Error::invalid("--stereo needs --lens perspective or spherical, not fisheye"))
@@ -208,11 +211,34 @@ pub struct DataSettings {
     pub format: Option<crate::data::Format>,
 }
 
+/// How a stereo render lays out its two eyes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StereoMode {
+    /// Two images, `OUT_left.png` and `OUT_right.png` (yt's `split`).
+    Pair,
+    /// One image twice as wide: left eye on the left.
+    SideBySide,
+    /// One image twice as high: left eye on top.
+    TopBottom,
+}
+
+/// Stereo: two eyes `separation` apart (code length; default the view
+/// width / 200, yt's relative separation 0.005), left eye at `-separation/2`
+/// along `right`. The perspective lens shifts its eye (parallel axes); the
+/// spherical lens makes omni-directional stereo.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Stereo {
+    pub mode: StereoMode,
+    pub separation: Option<f64>,
+}
+
 /// A volume render.
 #[derive(Clone, Debug)]
 pub struct RenderSettings {
     pub data: DataSettings,
     pub camera: CameraSettings,
+    /// Stereo eyes (`None`: one image).
+    pub stereo: Option<Stereo>,
     /// `None`: log10 when the field is positive.
     pub scaling: Option<Scaling>,
     pub bounds: Option<(f64, f64)>,
@@ -334,13 +360,17 @@ struct Outputs {
 
 impl Outputs {
     fn new(comm: &dyn Comm, png: Option<&Path>, raw: Option<&Path>, inputs: &[PathBuf]) -> Result<Outputs> {
-        let mut list: Vec<(&'static str, &Path, Kind)> = Vec::new();
+        let mut list: Vec<(&'static str, PathBuf, Kind)> = Vec::new();
         if let Some(p) = png {
-            list.push(("-o", p, Kind::Png));
+            list.push(("-o", p.to_path_buf(), Kind::Png));
         }
         if let Some(p) = raw {
-            list.push(("--raw", p, Kind::Npy));
+            list.push(("--raw", p.to_path_buf(), Kind::Npy));
         }
+        Self::of(comm, &list, inputs)
+    }
+    fn of(comm: &dyn Comm, list: &[(&'static str, PathBuf, Kind)], inputs: &[PathBuf]) -> Result<Outputs> {
+        let list: Vec<(&'static str, &Path, Kind)> = list.iter().map(|(f, p, k)| (*f, p.as_path(), *k)).collect();
         Ok(Outputs { plan: OutputPlan::agreed(comm, &list, inputs)?, committed: false })
     }
     fn tmp(&self, flag: &str) -> &Path {
@@ -378,6 +408,35 @@ pub fn default_tf(bounds: (f64, f64), grey: bool) -> Result<ColorTransferFunctio
     Ok(tf)
 }
 
+/// The files a render writes, with the flag that names each: `-o` and
+/// `--raw`, or for a stereo pair each with `_left` and `_right` added to
+/// the file stem.
+pub fn render_outputs(s: &RenderSettings) -> Vec<(&'static str, PathBuf, Kind)> {
+    let mut list: Vec<(&'static str, PathBuf, Kind)> = Vec::new();
+    let eye_path = |p: &Path, eye: &str| -> PathBuf {
+        let stem = p.file_stem().map(|x| x.to_string_lossy().into_owned()).unwrap_or_default();
+        let ext = p.extension().map(|x| format!(".{}", x.to_string_lossy())).unwrap_or_default();
+        p.with_file_name(format!("{stem}_{eye}{ext}"))
+    };
+    let pair = matches!(s.stereo, Some(Stereo { mode: StereoMode::Pair, .. }));
+    for (flag, path, kind) in [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy)] {
+        if let Some(p) = path {
+            if pair {
+                let (l, r) = if flag == "-o" {
+                    ("-o (left eye)", "-o (right eye)")
+                } else {
+                    ("--raw (left eye)", "--raw (right eye)")
+                };
+                list.push((l, eye_path(p, "left"), kind));
+                list.push((r, eye_path(p, "right"), kind));
+            } else {
+                list.push((flag, p.clone(), kind));
+            }
+        }
+    }
+    list
+}
+
 /// Volume render.
 ///
 /// Phases (as [`fault::enter`] names them): open, metadata, read, build,
@@ -392,14 +451,37 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     fault::enter("metadata", me)?;
     let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
-    let mut outputs =
-        Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, s.tf.as_deref()))?;
+    // The frames of this render: one camera, or a stereo pair's two eyes.
+    let eyes: Vec<Camera> = match s.stereo {
+        None => vec![cam.clone()],
+        Some(st) => {
+            let sep = match st.separation {
+                Some(d) => d,
+                None => s.camera.resolve_plane(&ds.hierarchy)?.width.0 / 200.0,
+            };
+            if !(sep > 0.0 && sep.is_finite()) {
+                return Err(Error::invalid(format!("--eye-separation {sep}: must be a finite positive length")));
+            }
+            [-0.5 * sep, 0.5 * sep]
+                .iter()
+                .map(|&o| CameraSettings { eye_offset: o, ..s.camera.clone() }.resolve(&ds.hierarchy))
+                .collect::<Result<_>>()?
+        }
+    };
     let (nx, ny) = cam.resolution();
     let tile = s.tile_size.max(1);
+    if s.stereo.is_some() && nx * ny > tile * tile {
+        return Err(Error::invalid(format!(
+            "--stereo renders images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
+        )));
+    }
+    let list = render_outputs(s);
+    let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, s.tf.as_deref()))?;
     let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, me == 0);
     let dec = decompose_within_budget(&ds, comm, "this render", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;
     let tree = tree_for(&ds, &s.data, &dec, comm);
-    let order_of_ranks = rank_order(&dec, &cam, s.path_unit)?;
+    let orders: Vec<Vec<usize>> = eyes.iter().map(|c| rank_order(&dec, c, s.path_unit)).collect::<Result<_>>()?;
+    let order_of_ranks = orders[0].clone();
     // First the extrema of the rank's cells (reads the data once, through
     // the cache), reduced over ranks; they decide the default scaling and
     // bounds. Then the vertex values, from the cached cells.
@@ -477,31 +559,52 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
     let mut stats = composite::Stats::default();
     let image = if nx * ny <= tile * tile {
-        fault::enter("render", me)?;
-        let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, rect))?;
-        tel.peak_image_bytes = part.pixels.len() as u64 * pixel_bytes;
-        let full_img = tel.time("composite", || -> Result<_> {
-            let (_rows, piece) = composite::composite(comm, part, full, &order_of_ranks, s.composite, &mut stats)?;
-            fault::enter("gather", me)?;
-            composite::gather_to_root(comm, &piece, full, &mut stats)
-        })?;
-        if full_img.is_some() {
-            // The gathered image, its RGBA copy and the writers' buffers.
-            tel.peak_image_bytes = tel.peak_image_bytes.max(nx as u64 * ny as u64 * (pixel_bytes + 16 + 16 + 3));
+        // Each eye: render, composite, gather to rank 0.
+        let mut frames: Vec<RgbaImage> = Vec::new();
+        for (cam, order) in eyes.iter().zip(&orders) {
+            let rect = cam.footprint(lo_b, hi_b);
+            fault::enter("render", me)?;
+            let part = tel.time("render", || raycast::render(&vol, cam, &lookup, &opts, rect))?;
+            tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * pixel_bytes);
+            let full_img = tel.time("composite", || -> Result<_> {
+                let (_rows, piece) = composite::composite(comm, part, full, order, s.composite, &mut stats)?;
+                fault::enter("gather", me)?;
+                composite::gather_to_root(comm, &piece, full, &mut stats)
+            })?;
+            if full_img.is_some() {
+                // The gathered image, its RGBA copy and the writers' buffers.
+                tel.peak_image_bytes = tel.peak_image_bytes.max(nx as u64 * ny as u64 * (pixel_bytes + 16 + 16 + 3));
+            }
+            if let Some(p) = full_img {
+                frames.push(RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
+            }
         }
-        let image = full_img.map(|p| RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
+        // What is written: the image, each eye's, or the eyes side by side
+        // or one above the other.
+        let written: Vec<(&'static str, &'static str, RgbaImage)> = match s.stereo.map(|st| st.mode) {
+            _ if frames.is_empty() => Vec::new(),
+            None => vec![("-o", "--raw", frames.remove(0))],
+            Some(StereoMode::Pair) => {
+                let right = frames.pop().unwrap();
+                let left = frames.pop().unwrap();
+                vec![("-o (left eye)", "--raw (left eye)", left), ("-o (right eye)", "--raw (right eye)", right)]
+            }
+            Some(mode) => {
+                vec![("-o", "--raw", RgbaImage::joined(&frames[0], &frames[1], mode == StereoMode::SideBySide))]
+            }
+        };
         tel.time("write", || -> Result<()> {
-            if let Some(img) = &image {
+            for (png_flag, raw_flag, img) in &written {
                 if let Some(p) = &s.output {
-                    output::write_png_file(outputs.tmp("-o"), p, img, s.sigma_clip, s.png16)?;
+                    output::write_png_file(outputs.tmp(png_flag), p, img, s.sigma_clip, s.png16)?;
                 }
                 if let Some(p) = &s.raw {
-                    output::write_rgba_npy_file(outputs.tmp("--raw"), p, img)?;
+                    output::write_rgba_npy_file(outputs.tmp(raw_flag), p, img)?;
                 }
             }
             outputs.commit(comm)
         })?;
-        image
+        written.into_iter().next().map(|w| w.2)
     } else {
         // Tiles: render and composite one tile at a time; keep this rank's
         // bands of each; write in parallel (no rank holds the image).

@@ -202,6 +202,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
     RenderSettings {
         data: data_settings(dataset),
         camera: cam,
+        stereo: None,
         scaling: Some(Scaling::Log10),
         bounds: None,
         tf: None,
