@@ -45,7 +45,9 @@ impl ColorTransferFunction {
     /// Read tables from JSON: `{"x_bounds": [lo, hi], "tables": {"red": [..],
     /// "green": [..], "blue": [..], "alpha": [..]}}`, optionally nested under
     /// `"transfer_function"` (the layout of yt's reference params files; the
-    /// bounds may be named `x_bounds_log10`).
+    /// bounds may be named `x_bounds_log10`, and the named tables may sit in
+    /// `"tables_by_name"` beside a list of field tables, as in
+    /// `reference/yt-seed/`).
     pub fn from_json(v: &serde_json::Value, grey_opacity: bool) -> Result<Self> {
         let v = v.get("transfer_function").unwrap_or(v);
         let bad = |m: &str| Error::invalid(format!("transfer-function table: {m}"));
@@ -58,7 +60,10 @@ impl ColorTransferFunction {
         if xb.len() != 2 {
             return Err(bad("x_bounds needs two numbers"));
         }
-        let t = v.get("tables").ok_or_else(|| bad("missing tables"))?;
+        let t = v
+            .get("tables_by_name")
+            .or_else(|| v.get("tables").filter(|t| t.is_object()))
+            .ok_or_else(|| bad("missing tables"))?;
         let col = |k: &str| -> Result<Vec<f64>> {
             let a = t.get(k).and_then(|x| x.as_array()).ok_or_else(|| bad(&format!("missing table '{k}'")))?;
             a.iter().map(|x| x.as_f64().ok_or_else(|| bad(&format!("non-number in table '{k}'")))).collect()

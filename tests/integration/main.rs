@@ -10,6 +10,7 @@ mod distributed;
 mod faults;
 mod fuzz;
 mod invariance;
+mod lenses;
 mod measures;
 mod orientation;
 mod soak;
