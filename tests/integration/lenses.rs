@@ -353,3 +353,279 @@ fn stereo_pair_split_matches_yt() {
         }
     }
 }
+
+// ---- Closed forms for the sound lenses ----
+
+/// A 64^3 unit-cube dataset holding a Gaussian blob of width `sigma` at `p`.
+fn blob_file(dir: &Path, p: DVec3, sigma: f64) -> std::path::PathBuf {
+    let path = dir.join(format!("blob_{:.3}_{:.3}_{:.3}.h5", p.x, p.y, p.z));
+    uniform_file(&path, 64, &|x, y, z| (-((DVec3::new(x, y, z) - p).length_squared()) / (sigma * sigma)).exp());
+    path
+}
+
+/// Projection (sum f dl along each ray) through `cam`: (width, height, values).
+fn project(path: &Path, cam: CameraSettings) -> (usize, usize, Vec<f64>) {
+    let s = project_settings(path.to_str().unwrap(), cam);
+    let img = brickcast::pipeline::project(&brickcast::comm::SingleComm, &s).unwrap().image.unwrap();
+    (img.width, img.height, img.data)
+}
+
+/// Intensity-weighted centroid (col, row) of the pixels above 5% of the peak.
+fn centroid(w: usize, h: usize, v: &[f64]) -> (f64, f64) {
+    let peak = v.iter().fold(0.0f64, |m, &x| m.max(x));
+    assert!(peak > 0.0, "empty image");
+    let (mut sx, mut sy, mut sw) = (0.0, 0.0, 0.0);
+    for r in 0..h {
+        for c in 0..w {
+            let x = v[r * w + c];
+            if x > 0.05 * peak {
+                sx += x * c as f64;
+                sy += x * r as f64;
+                sw += x;
+            }
+        }
+    }
+    (sx / sw, sy / sw)
+}
+
+/// The view basis (forward, up, right) as docs/cameras.md states it.
+fn frame(forward: DVec3, north: DVec3) -> (DVec3, DVec3, DVec3) {
+    let f = forward.normalize();
+    let u = (north - north.dot(f) * f).normalize();
+    (f, u, f.cross(u))
+}
+
+fn central(lens: LensKind, eye: DVec3, center: DVec3, fov: f64, nx: usize, ny: usize) -> CameraSettings {
+    CameraSettings {
+        lens,
+        position: Some(eye),
+        center: Some(center),
+        north: DVec3::Z,
+        fov: Some(fov),
+        resolution: (nx, ny),
+        ..Default::default()
+    }
+}
+
+#[test]
+fn perspective_puts_points_where_the_pinhole_formula_says() {
+    let dir = tempfile::tempdir().unwrap();
+    let (eye, look) = (DVec3::new(0.5, -0.9, 0.6), DVec3::new(0.5, 0.5, 0.5));
+    let (fov, nx, ny) = (50.0f64, 96, 64);
+    for p in [DVec3::new(0.3, 0.55, 0.65), DVec3::new(0.7, 0.35, 0.4), DVec3::new(0.5, 0.5, 0.5)] {
+        let (w, h, v) = project(&blob_file(dir.path(), p, 0.03), central(LensKind::Perspective, eye, look, fov, nx, ny));
+        let (f, u, r) = frame(look - eye, DVec3::Z);
+        let d = p - eye;
+        let t = (fov.to_radians() / 2.0).tan();
+        let (x, y) = (d.dot(r) / d.dot(f), d.dot(u) / d.dot(f));
+        let col = (x / t + 1.0) * nx as f64 / 2.0 - 0.5;
+        let row = (1.0 - y / (t * ny as f64 / nx as f64)) * ny as f64 / 2.0 - 0.5;
+        let (cc, cr) = centroid(w, h, &v);
+        eprintln!("perspective: point {p:?} predicted ({col:.2}, {row:.2}), imaged at ({cc:.2}, {cr:.2})");
+        assert!((cc - col).abs() < 0.25 && (cr - row).abs() < 0.25, "{p:?}: at ({cc}, {cr}), pinhole says ({col}, {row})");
+    }
+}
+
+#[test]
+fn fisheye_radius_is_proportional_to_the_angle() {
+    let dir = tempfile::tempdir().unwrap();
+    let (eye, look) = (DVec3::new(0.5, 0.5, 0.1), DVec3::new(0.5, 0.5, 0.9));
+    let (fov, n) = (200.0f64, 96);
+    // North +y: the view is along +z.
+    for p in [DVec3::new(0.8, 0.5, 0.2), DVec3::new(0.35, 0.7, 0.5), DVec3::new(0.5, 0.2, 0.12)] {
+        let mut cam = central(LensKind::Fisheye, eye, look, fov, n, n);
+        cam.north = DVec3::Y;
+        let (w, h, v) = project(&blob_file(dir.path(), p, 0.03), cam);
+        let (f, u, r) = frame(look - eye, DVec3::Y);
+        let d = (p - eye).normalize();
+        let theta = d.dot(f).clamp(-1.0, 1.0).acos();
+        let phi = d.dot(u).atan2(d.dot(r));
+        let rho = theta / (fov.to_radians() / 2.0);
+        let col = (rho * phi.cos() + 1.0) * n as f64 / 2.0 - 0.5;
+        let row = (1.0 - rho * phi.sin()) * n as f64 / 2.0 - 0.5;
+        let (cc, cr) = centroid(w, h, &v);
+        eprintln!("fisheye: point {p:?} at {:.1} deg predicted ({col:.2}, {row:.2}), imaged at ({cc:.2}, {cr:.2})", theta.to_degrees());
+        assert!((cc - col).abs() < 0.25 && (cr - row).abs() < 0.25, "{p:?}: at ({cc}, {cr}), r = f theta says ({col}, {row})");
+    }
+}
+
+#[test]
+fn spherical_maps_longitude_to_columns_and_latitude_to_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let (eye, look) = (DVec3::new(0.45, 0.5, 0.5), DVec3::new(1.0, 0.5, 0.5));
+    let (nx, ny) = (128, 64);
+    for p in [DVec3::new(0.8, 0.5, 0.5), DVec3::new(0.45, 0.85, 0.7), DVec3::new(0.2, 0.3, 0.35)] {
+        let (w, h, v) = project(&blob_file(dir.path(), p, 0.03), central(LensKind::Spherical, eye, look, 60.0, nx, ny));
+        assert_eq!((w, h), (nx, ny));
+        let (f, u, r) = frame(look - eye, DVec3::Z);
+        let d = (p - eye).normalize();
+        let psi = d.dot(r).atan2(d.dot(f));
+        let lat = d.dot(u).asin();
+        let col = (psi + std::f64::consts::PI) * nx as f64 / (2.0 * std::f64::consts::PI) - 0.5;
+        let row = (std::f64::consts::FRAC_PI_2 - lat) * ny as f64 / std::f64::consts::PI - 0.5;
+        let (cc, cr) = centroid(w, h, &v);
+        eprintln!("spherical: point {p:?} predicted ({col:.2}, {row:.2}), imaged at ({cc:.2}, {cr:.2})");
+        assert!((cc - col).abs() < 0.25 && (cr - row).abs() < 0.25, "{p:?}: at ({cc}, {cr}), lon/lat say ({col}, {row})");
+    }
+}
+
+#[test]
+fn spherical_view_from_the_centre_of_a_spherical_field_is_uniform_along_rows() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sphere.h5");
+    let c = DVec3::splat(0.5);
+    uniform_file(&path, 96, &|x, y, z| (-(DVec3::new(x, y, z) - c).length_squared() / 0.02).exp());
+    let cam = central(LensKind::Spherical, c, DVec3::new(1.0, 0.5, 0.5), 60.0, 64, 32);
+    let (w, h, v) = project(&path, cam);
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let mut worst = 0.0f64;
+    for r in 0..h {
+        let row = &v[r * w..(r + 1) * w];
+        let (lo, hi) = row.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, &x| (a.0.min(x), a.1.max(x)));
+        worst = worst.max((hi - lo) / mean);
+    }
+    // The integral of the Gaussian from its centre: sqrt(pi * 0.02) / 2.
+    let exact = (std::f64::consts::PI * 0.02).sqrt() / 2.0;
+    eprintln!("spherical from the centre: mean {mean:.6} (exact {exact:.6}), largest spread along a row {worst:.2e}");
+    assert!(worst < 2e-3, "rows vary by {worst:e} of the mean");
+    assert!((mean / exact - 1.0).abs() < 3e-3, "mean {mean} vs the exact integral {exact}");
+}
+
+#[test]
+fn far_perspective_with_a_tiny_fov_equals_plane_parallel() {
+    let Some(data) = shared_path(AMR3) else { return };
+    let n = DVec3::new(0.3, 0.5, 0.8).normalize();
+    let (w, dist) = (0.8, 2000.0);
+    let plane = CameraSettings {
+        center: Some(DVec3::splat(0.5)),
+        normal: n,
+        width: Some((w, w)),
+        depth: Some(2.0),
+        resolution: (64, 64),
+        ..Default::default()
+    };
+    let fov = 2.0 * (w / 2.0 / dist).atan().to_degrees();
+    let persp = CameraSettings {
+        lens: LensKind::Perspective,
+        position: Some(DVec3::splat(0.5) - dist * n),
+        fov: Some(fov),
+        ..plane.clone()
+    };
+    let mut s = render_settings(data.to_str().unwrap(), plane);
+    s.grey_opacity = true;
+    let a = render(&s);
+    s.camera = persp;
+    let b = render(&s);
+    let (a, b): (Vec<f64>, Vec<f64>) =
+        (a.data.iter().map(|&x| x as f64).collect(), b.data.iter().map(|&x| x as f64).collect());
+    let errs = max_rel_to_peak(&b, &a, 4);
+    eprintln!("perspective from {dist} away, fov {fov:.2e} deg, vs plane-parallel: {errs:?}");
+    // Rays differ in direction by up to w/(2 dist) = 2e-4 rad.
+    for (c, e) in errs.iter().enumerate() {
+        assert!(*e < 2e-3, "channel {c}: {e:e} of the peak");
+    }
+}
+
+#[test]
+fn stereo_pair_disparity_is_separation_over_depth() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = DVec3::new(0.55, 0.5, 0.45);
+    let data = blob_file(dir.path(), p, 0.03);
+    let (z, sep, fov, n) = (0.6f64, 0.04f64, 40.0f64, 128usize);
+    let eye = p - DVec3::new(z, 0.0, 0.0);
+    let raw = dir.path().join("st.npy");
+    let args: Vec<String> = [
+        "render",
+        data.to_str().unwrap(),
+        "--lens",
+        "perspective",
+        "--position",
+        &csv(eye),
+        "--center",
+        &csv(p),
+        "--fov",
+        &fov.to_string(),
+        "--resolution",
+        &n.to_string(),
+        "--stereo",
+        "pair",
+        "--eye-separation",
+        &sep.to_string(),
+        "--linear",
+        "--bounds",
+        "0.05,1",
+        "--tf",
+        "gaussian x=1 w=0.5 rgba=1/1/1/1",
+        "--raw",
+        raw.to_str().unwrap(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    run_cli(&args, 0);
+    let red = |path: &Path| {
+        let (_, v) = read_npy(path);
+        centroid(n, n, &v.chunks(4).map(|px| px[0]).collect::<Vec<_>>())
+    };
+    let (l, r) = (red(&dir.path().join("st_left.npy")), red(&dir.path().join("st_right.npy")));
+    assert!(!dir.path().join("st.npy").exists(), "a pair writes only the two eyes");
+    // Parallel eyes sep apart: a point at depth z shifts by sep/z in tan
+    // units between them, left eye seeing it further right.
+    let t = (fov.to_radians() / 2.0).tan();
+    let want = sep / z / t * n as f64 / 2.0;
+    eprintln!("stereo: left {l:?}, right {r:?}, disparity {:.3} px, predicted {want:.3}", l.0 - r.0);
+    assert!(((l.0 - r.0) - want).abs() < 0.1, "disparity {} px, sep/z predicts {want}", l.0 - r.0);
+    assert!((l.1 - r.1).abs() < 0.05, "no vertical disparity: {} vs {}", l.1, r.1);
+    assert!((0.5 * (l.0 + r.0) - (n as f64 / 2.0 - 0.5)).abs() < 0.1, "the pair is centred on the point");
+}
+
+fn mpi_raw(ranks: usize, args: &[&str], dir: &Path) -> Vec<f64> {
+    let out = dir.join(format!("p{ranks}.npy"));
+    let mut a: Vec<&str> = args.to_vec();
+    let o = out.to_str().unwrap().to_string();
+    a.extend(["--raw", &o]);
+    if ranks == 1 {
+        let run = run_bounded(brickcast_cmd(0, &a), 300.0);
+        assert_eq!(run.code, Some(0), "{}", run.stderr);
+    } else {
+        let o = crate::distributed::mpirun(ranks, &a);
+        assert!(o.status.success(), "mpirun -np {ranks}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    read_npy(&out).1
+}
+
+fn check_ranks(what: &str, args: &[&str], ranks: &[usize]) {
+    let dir = tempfile::tempdir().unwrap();
+    let one = mpi_raw(1, args, dir.path());
+    let peak = one.iter().fold(0.0f64, |m, &x| m.max(x));
+    assert!(peak > 1e-3, "{what}: empty image");
+    for &p in ranks {
+        let many = mpi_raw(p, args, dir.path());
+        let err = one.iter().zip(&many).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+        eprintln!("{what}: P={p} differs from one process by {err:e} (peak {peak:e})");
+        assert!(err <= 1e-6 * peak, "{what}: P={p} differs from one process by {err:e}");
+    }
+}
+
+#[test]
+fn perspective_eye_inside_is_the_same_for_any_rank_count() {
+    let Some(data) = shared_path(AMR3) else { return };
+    let d = data.to_str().unwrap();
+    // Grey opacity: the result depends on the order of ranks along each ray.
+    let args = [
+        "render", d, "--lens", "perspective", "--position", "0.3,0.35,0.4", "--center", "0.7,0.6,0.55", "--fov", "70",
+        "--resolution", "64", "--grey-opacity",
+    ];
+    check_ranks("perspective, eye inside", &args, &[2, 3]);
+}
+
+#[test]
+fn fisheye_is_the_same_for_one_and_three_ranks() {
+    let Some(data) = shared_path(AMR3) else { return };
+    let d = data.to_str().unwrap();
+    let args = [
+        "render", d, "--lens", "fisheye", "--position", "0.45,0.5,0.55", "--center", "0.9,0.6,0.5", "--fov", "220",
+        "--resolution", "64", "--grey-opacity",
+    ];
+    check_ranks("fisheye", &args, &[3]);
+}
