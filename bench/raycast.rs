@@ -96,5 +96,34 @@ fn main() {
             rate / 1e6 / threads as f64
         );
     }
+    // The same view through a perspective lens (eye 1.5 from the centre,
+    // fov taking in the same width): time per sample, one thread, against
+    // the plane-parallel figure above (issue 7: perspective should cost
+    // about what plane-parallel costs for the same samples).
+    let pcam = CameraSettings {
+        lens: brickcast::pipeline::LensKind::Perspective,
+        center: Some(DVec3::splat(0.5)),
+        position: Some(DVec3::splat(0.5) - 1.5 * DVec3::ONE.normalize()),
+        fov: Some(2.0 * (0.5f64 / 1.5).atan().to_degrees()),
+        resolution: (n, n),
+        ..Default::default()
+    }
+    .resolve(&ds.hierarchy)
+    .unwrap();
+    let psamples = pool1.install(|| raycast::count_crossings(&vol, &pcam, rect)) * ns as u64;
+    let popts = RenderOptions { path_unit: PathUnit::Code, ..opts.clone() };
+    let mut pbest = f64::INFINITY;
+    for _ in 0..3 {
+        let t = Instant::now();
+        let img = pool1.install(|| raycast::render(&vol, &pcam as &dyn Lens, &lookup, &popts, rect).unwrap());
+        pbest = pbest.min(t.elapsed().as_secs_f64());
+        std::hint::black_box(img);
+    }
+    let prate = psamples as f64 / pbest;
+    println!(
+        "perspective, same view (eye 1.5 away), 1 thread: {psamples} samples, {pbest:.3} s, {:.1} M samples/s per core: {:.2}x the plane-parallel rate",
+        prate / 1e6,
+        prate / per_core[0]
+    );
     println!("yt 4.4.3 on this machine class: ~46 M samples/s per core (../shared/reference/yt-harness/TIMINGS.md); ratio (1 thread) {:.1}x", per_core[0] / 46e6);
 }

@@ -181,7 +181,10 @@ fn check_seed(name: &str, tol: f64) {
         let errs = max_rel_to_peak(&got, &want, 4);
         eprintln!("{name} {half:?}: max error per channel relative to its peak {errs:?}");
         for (c, e) in errs.iter().take(3).enumerate() {
-            assert!(*e < tol, "{name} {half:?}: channel {c} differs from yt by {e:.3e} of its peak (tolerance {tol:e})");
+            assert!(
+                *e < tol,
+                "{name} {half:?}: channel {c} differs from yt by {e:.3e} of its peak (tolerance {tol:e})"
+            );
         }
         // The image is not empty where yt's is not.
         let peak = want.iter().fold(0.0f64, |m, &x| m.max(x));
@@ -413,7 +416,8 @@ fn perspective_puts_points_where_the_pinhole_formula_says() {
     let (eye, look) = (DVec3::new(0.5, -0.9, 0.6), DVec3::new(0.5, 0.5, 0.5));
     let (fov, nx, ny) = (50.0f64, 96, 64);
     for p in [DVec3::new(0.3, 0.55, 0.65), DVec3::new(0.7, 0.35, 0.4), DVec3::new(0.5, 0.5, 0.5)] {
-        let (w, h, v) = project(&blob_file(dir.path(), p, 0.03), central(LensKind::Perspective, eye, look, fov, nx, ny));
+        let (w, h, v) =
+            project(&blob_file(dir.path(), p, 0.03), central(LensKind::Perspective, eye, look, fov, nx, ny));
         let (f, u, r) = frame(look - eye, DVec3::Z);
         let d = p - eye;
         let t = (fov.to_radians() / 2.0).tan();
@@ -422,7 +426,10 @@ fn perspective_puts_points_where_the_pinhole_formula_says() {
         let row = (1.0 - y / (t * ny as f64 / nx as f64)) * ny as f64 / 2.0 - 0.5;
         let (cc, cr) = centroid(w, h, &v);
         eprintln!("perspective: point {p:?} predicted ({col:.2}, {row:.2}), imaged at ({cc:.2}, {cr:.2})");
-        assert!((cc - col).abs() < 0.25 && (cr - row).abs() < 0.25, "{p:?}: at ({cc}, {cr}), pinhole says ({col}, {row})");
+        assert!(
+            (cc - col).abs() < 0.25 && (cr - row).abs() < 0.25,
+            "{p:?}: at ({cc}, {cr}), pinhole says ({col}, {row})"
+        );
     }
 }
 
@@ -444,8 +451,14 @@ fn fisheye_radius_is_proportional_to_the_angle() {
         let col = (rho * phi.cos() + 1.0) * n as f64 / 2.0 - 0.5;
         let row = (1.0 - rho * phi.sin()) * n as f64 / 2.0 - 0.5;
         let (cc, cr) = centroid(w, h, &v);
-        eprintln!("fisheye: point {p:?} at {:.1} deg predicted ({col:.2}, {row:.2}), imaged at ({cc:.2}, {cr:.2})", theta.to_degrees());
-        assert!((cc - col).abs() < 0.25 && (cr - row).abs() < 0.25, "{p:?}: at ({cc}, {cr}), r = f theta says ({col}, {row})");
+        eprintln!(
+            "fisheye: point {p:?} at {:.1} deg predicted ({col:.2}, {row:.2}), imaged at ({cc:.2}, {cr:.2})",
+            theta.to_degrees()
+        );
+        assert!(
+            (cc - col).abs() < 0.25 && (cr - row).abs() < 0.25,
+            "{p:?}: at ({cc}, {cr}), r = f theta says ({col}, {row})"
+        );
     }
 }
 
@@ -465,7 +478,10 @@ fn spherical_maps_longitude_to_columns_and_latitude_to_rows() {
         let row = (std::f64::consts::FRAC_PI_2 - lat) * ny as f64 / std::f64::consts::PI - 0.5;
         let (cc, cr) = centroid(w, h, &v);
         eprintln!("spherical: point {p:?} predicted ({col:.2}, {row:.2}), imaged at ({cc:.2}, {cr:.2})");
-        assert!((cc - col).abs() < 0.25 && (cr - row).abs() < 0.25, "{p:?}: at ({cc}, {cr}), lon/lat say ({col}, {row})");
+        assert!(
+            (cc - col).abs() < 0.25 && (cr - row).abs() < 0.25,
+            "{p:?}: at ({cc}, {cr}), lon/lat say ({col}, {row})"
+        );
     }
 }
 
@@ -613,8 +629,19 @@ fn perspective_eye_inside_is_the_same_for_any_rank_count() {
     let d = data.to_str().unwrap();
     // Grey opacity: the result depends on the order of ranks along each ray.
     let args = [
-        "render", d, "--lens", "perspective", "--position", "0.3,0.35,0.4", "--center", "0.7,0.6,0.55", "--fov", "70",
-        "--resolution", "64", "--grey-opacity",
+        "render",
+        d,
+        "--lens",
+        "perspective",
+        "--position",
+        "0.3,0.35,0.4",
+        "--center",
+        "0.7,0.6,0.55",
+        "--fov",
+        "70",
+        "--resolution",
+        "64",
+        "--grey-opacity",
     ];
     check_ranks("perspective, eye inside", &args, &[2, 3]);
 }
@@ -624,8 +651,19 @@ fn fisheye_is_the_same_for_one_and_three_ranks() {
     let Some(data) = shared_path(AMR3) else { return };
     let d = data.to_str().unwrap();
     let args = [
-        "render", d, "--lens", "fisheye", "--position", "0.45,0.5,0.55", "--center", "0.9,0.6,0.5", "--fov", "220",
-        "--resolution", "64", "--grey-opacity",
+        "render",
+        d,
+        "--lens",
+        "fisheye",
+        "--position",
+        "0.45,0.5,0.55",
+        "--center",
+        "0.9,0.6,0.5",
+        "--fov",
+        "220",
+        "--resolution",
+        "64",
+        "--grey-opacity",
     ];
     check_ranks("fisheye", &args, &[3]);
 }
