@@ -437,55 +437,25 @@ pub fn render_outputs(s: &RenderSettings) -> Vec<(&'static str, PathBuf, Kind)> 
     list
 }
 
-/// Volume render.
-///
-/// Phases (as [`fault::enter`] names them): open, metadata, read, build,
-/// render, composite.R, gather, write. Outputs and resources are checked
-/// after `metadata`, before any field data is read.
-pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
-    let mut tel = Telemetry::default();
-    let t_all = std::time::Instant::now();
+/// Read the rank's bricks and make the transfer function: the extrema of
+/// the rank's cells first (reading the data once, through the cache),
+/// reduced over ranks, which decide the default scaling and bounds; then
+/// the vertex values from the cached cells. Done once per render or movie.
+fn build_scene_volume(
+    comm: &dyn Comm,
+    ds: &Dataset,
+    field: &str,
+    dec: &Decomposition,
+    s: &RenderSettings,
+    tel: &mut Telemetry,
+) -> Result<(Volume, ColorTransferFunction)> {
     let me = comm.rank();
-    fault::enter("open", me)?;
-    let ds = tel.time("load", || load(&s.data))?;
-    fault::enter("metadata", me)?;
-    let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
-    let cam = s.camera.resolve(&ds.hierarchy)?;
-    // The frames of this render: one camera, or a stereo pair's two eyes.
-    let eyes: Vec<Camera> = match s.stereo {
-        None => vec![cam.clone()],
-        Some(st) => {
-            let sep = match st.separation {
-                Some(d) => d,
-                None => s.camera.resolve_plane(&ds.hierarchy)?.width.0 / 200.0,
-            };
-            if !(sep > 0.0 && sep.is_finite()) {
-                return Err(Error::invalid(format!("--eye-separation {sep}: must be a finite positive length")));
-            }
-            [-0.5 * sep, 0.5 * sep]
-                .iter()
-                .map(|&o| CameraSettings { eye_offset: o, ..s.camera.clone() }.resolve(&ds.hierarchy))
-                .collect::<Result<_>>()?
-        }
-    };
-    let (nx, ny) = cam.resolution();
-    let tile = s.tile_size.max(1);
-    if s.stereo.is_some() && nx * ny > tile * tile {
-        return Err(Error::invalid(format!(
-            "--stereo renders images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
-        )));
-    }
-    let list = render_outputs(s);
-    let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, s.tf.as_deref()))?;
-    let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, me == 0);
-    let dec = decompose_within_budget(&ds, comm, "this render", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;
-    let tree = tree_for(&ds, &s.data, &dec, comm);
-    let orders: Vec<Vec<usize>> = eyes.iter().map(|c| rank_order(&dec, c, s.path_unit)).collect::<Result<_>>()?;
-    let order_of_ranks = orders[0].clone();
+    let field = field.to_string();
+    let tree = tree_for(ds, &s.data, &dec, comm);
     // First the extrema of the rank's cells (reads the data once, through
     // the cache), reduced over ranks; they decide the default scaling and
     // bounds. Then the vertex values, from the cached cells.
-    let cache = crate::volume::CellCache::for_tree(&ds, &field, &tree);
+    let cache = crate::volume::CellCache::for_tree(ds, &field, &tree);
     fault::enter("read", me)?;
     let probe = tel.time("read+build", || {
         let opts = VolumeOptions {
@@ -546,8 +516,97 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         Some(spec) => transfer::parse_spec(spec, bounds, s.grey_opacity)?,
         None => default_tf(bounds, s.grey_opacity)?,
     };
-    let lookup = tf.lookup();
+    tel.builds += 1;
+    Ok((vol, tf))
+}
+
+/// Render one frame per camera (the eyes of a stereo pair, or one) of an
+/// image of at most `--tile-size`^2 pixels: render the rank's bricks,
+/// composite in each camera's rank order, gather to rank 0. Rank 0 gets
+/// the images, the others an empty list.
+#[allow(clippy::too_many_arguments)]
+fn render_frames(
+    comm: &dyn Comm,
+    vol: &Volume,
+    lookup: &crate::transfer::TfLookup,
+    cams: &[Camera],
+    orders: &[Vec<usize>],
+    s: &RenderSettings,
+    tel: &mut Telemetry,
+    stats: &mut composite::Stats,
+) -> Result<Vec<RgbaImage>> {
+    let me = comm.rank();
+    let (nx, ny) = cams[0].resolution();
     let full = PixelRect::full(nx, ny);
+    let (lo_b, hi_b) = region_bounds(&vol.tree);
+    let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit, portable: false };
+    let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
+    let mut frames: Vec<RgbaImage> = Vec::new();
+    for (cam, order) in cams.iter().zip(orders) {
+        let rect = cam.footprint(lo_b, hi_b);
+        fault::enter("render", me)?;
+        let part = tel.time("render", || raycast::render(vol, cam, lookup, &opts, rect))?;
+        tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * pixel_bytes);
+        let full_img = tel.time("composite", || -> Result<_> {
+            let (_rows, piece) = composite::composite(comm, part, full, order, s.composite, stats)?;
+            fault::enter("gather", me)?;
+            composite::gather_to_root(comm, &piece, full, stats)
+        })?;
+        if let Some(p) = full_img {
+            // The gathered image, its RGBA copy and the writers' buffers.
+            tel.peak_image_bytes = tel.peak_image_bytes.max(nx as u64 * ny as u64 * (pixel_bytes + 16 + 16 + 3));
+            frames.push(RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
+        }
+    }
+    Ok(frames)
+}
+
+/// Volume render.
+///
+/// Phases (as [`fault::enter`] names them): open, metadata, read, build,
+/// render, composite.R, gather, write. Outputs and resources are checked
+/// after `metadata`, before any field data is read.
+pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
+    let mut tel = Telemetry::default();
+    let t_all = std::time::Instant::now();
+    let me = comm.rank();
+    fault::enter("open", me)?;
+    let ds = tel.time("load", || load(&s.data))?;
+    fault::enter("metadata", me)?;
+    let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    let cam = s.camera.resolve(&ds.hierarchy)?;
+    // The frames of this render: one camera, or a stereo pair's two eyes.
+    let eyes: Vec<Camera> = match s.stereo {
+        None => vec![cam.clone()],
+        Some(st) => {
+            let sep = match st.separation {
+                Some(d) => d,
+                None => s.camera.resolve_plane(&ds.hierarchy)?.width.0 / 200.0,
+            };
+            if !(sep > 0.0 && sep.is_finite()) {
+                return Err(Error::invalid(format!("--eye-separation {sep}: must be a finite positive length")));
+            }
+            [-0.5 * sep, 0.5 * sep]
+                .iter()
+                .map(|&o| CameraSettings { eye_offset: o, ..s.camera.clone() }.resolve(&ds.hierarchy))
+                .collect::<Result<_>>()?
+        }
+    };
+    let (nx, ny) = cam.resolution();
+    let tile = s.tile_size.max(1);
+    if s.stereo.is_some() && nx * ny > tile * tile {
+        return Err(Error::invalid(format!(
+            "--stereo renders images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
+        )));
+    }
+    let list = render_outputs(s);
+    let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, s.tf.as_deref()))?;
+    let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, me == 0);
+    let dec = decompose_within_budget(&ds, comm, "this render", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;
+    let orders: Vec<Vec<usize>> = eyes.iter().map(|c| rank_order(&dec, c, s.path_unit)).collect::<Result<_>>()?;
+    let order_of_ranks = orders[0].clone();
+    let (vol, tf) = build_scene_volume(comm, &ds, &field, &dec, s, &mut tel)?;
+    let lookup = tf.lookup();
     let (lo_b, hi_b) = region_bounds(&vol.tree);
     let rect = cam.footprint(lo_b, hi_b);
     tel.bricks = vol.tree.bricks.len();
@@ -559,26 +618,8 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
     let mut stats = composite::Stats::default();
     let image = if nx * ny <= tile * tile {
-        // Each eye: render, composite, gather to rank 0.
-        let mut frames: Vec<RgbaImage> = Vec::new();
-        for (cam, order) in eyes.iter().zip(&orders) {
-            let rect = cam.footprint(lo_b, hi_b);
-            fault::enter("render", me)?;
-            let part = tel.time("render", || raycast::render(&vol, cam, &lookup, &opts, rect))?;
-            tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * pixel_bytes);
-            let full_img = tel.time("composite", || -> Result<_> {
-                let (_rows, piece) = composite::composite(comm, part, full, order, s.composite, &mut stats)?;
-                fault::enter("gather", me)?;
-                composite::gather_to_root(comm, &piece, full, &mut stats)
-            })?;
-            if full_img.is_some() {
-                // The gathered image, its RGBA copy and the writers' buffers.
-                tel.peak_image_bytes = tel.peak_image_bytes.max(nx as u64 * ny as u64 * (pixel_bytes + 16 + 16 + 3));
-            }
-            if let Some(p) = full_img {
-                frames.push(RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
-            }
-        }
+        let mut frames = render_frames(comm, &vol, &lookup, &eyes, &orders, s, &mut tel, &mut stats)?;
+        tel.frames += eyes.len() as u64;
         // What is written: the image, each eye's, or the eyes side by side
         // or one above the other.
         let written: Vec<(&'static str, &'static str, RgbaImage)> = match s.stereo.map(|st| st.mode) {

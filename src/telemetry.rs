@@ -16,6 +16,11 @@ pub struct Telemetry {
     /// Bytes the kernel delivered to this process's read calls so far
     /// (`/proc/self/io` `rchar`: field data, metadata, everything).
     pub os_bytes_read: u64,
+    /// Brick builds of the run (one per render or movie: the data is read
+    /// and the bricks built once, whatever the number of frames).
+    pub builds: u64,
+    /// Frames rendered (one per image, eye or movie frame).
+    pub frames: u64,
 }
 
 /// This process's `rchar` from `/proc/self/io` (0 where there is none).
@@ -57,6 +62,8 @@ impl Telemetry {
             self.bytes_sent as f64,
             self.peak_image_bytes as f64,
             self.os_bytes_read as f64,
+            self.builds as f64,
+            self.frames as f64,
         ]);
         v
     }
@@ -64,11 +71,11 @@ impl Telemetry {
     /// A table of all ranks' numbers (rows from [`Self::to_vec`]).
     pub fn table(rows: &[Vec<f64>]) -> String {
         let mut s = String::from(
-            "rank  load_s  build_s  render_s  comp_s  write_s  total_s   MB_read  bricks     cells  MB_sent  img_MB   OS_MB   amp\n",
+            "rank  load_s  build_s  render_s  comp_s  write_s  total_s   MB_read  bricks     cells  MB_sent  img_MB   OS_MB   amp  builds  frames\n",
         );
         for (r, v) in rows.iter().enumerate() {
             s.push_str(&format!(
-                "{r:>4} {:>7.3} {:>8.3} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>9.4} {:>7} {:>9} {:>8.2} {:>7.2} {:>7.2} {:>5.2}\n",
+                "{r:>4} {:>7.3} {:>8.3} {:>9.3} {:>7.3} {:>8.3} {:>8.3} {:>9.4} {:>7} {:>9} {:>8.2} {:>7.2} {:>7.2} {:>5.2} {:>7} {:>7}\n",
                 v[0],
                 v[1],
                 v[2],
@@ -81,7 +88,9 @@ impl Telemetry {
                 v[9] / 1e6,
                 v[10] / 1e6,
                 v[11] / 1e6,
-                if v[6] > 0.0 { v[11] / v[6] } else { 0.0 }
+                if v[6] > 0.0 { v[11] / v[6] } else { 0.0 },
+                v[12] as u64,
+                v[13] as u64
             ));
         }
         s
