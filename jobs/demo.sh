@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # The main job (README): build, then render the embedded demo dataset through
 # mpirun on 2 ranks, threads per rank from the cores left. Writes demo.png.
+# Also installs ffmpeg, which `brickcast movie` uses for its MP4.
 # Usage: bash jobs/demo.sh [RANKS] [extra brickcast render flags...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source jobs/ensure-deps.sh
-brickcast_ensure_deps
+brickcast_ensure_deps ffmpeg
 brickcast_mpi_env
 RANKS="${1:-2}"; shift || true
 cargo build --release --bins

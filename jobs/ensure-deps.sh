@@ -8,7 +8,7 @@ BRICKCAST_PKGS=(libopenmpi-dev openmpi-bin libhdf5-dev libclang-dev pkg-config c
 
 brickcast_missing_pkgs() {
   local missing=()
-  for p in "${BRICKCAST_PKGS[@]}"; do
+  for p in "${BRICKCAST_PKGS[@]}" "$@"; do
     if command -v dpkg-query >/dev/null 2>&1; then
       dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
     fi
@@ -16,6 +16,7 @@ brickcast_missing_pkgs() {
   echo "${missing[@]:-}"
 }
 
+# Extra packages may be named: `brickcast_ensure_deps ffmpeg`.
 brickcast_ensure_deps() {
   if ! command -v cargo >/dev/null 2>&1; then
     echo "error: cargo (Rust) is not installed; install Rust (https://rustup.rs) and re-run." >&2
@@ -27,7 +28,7 @@ brickcast_ensure_deps() {
     exit 1
   fi
   local missing
-  missing=$(brickcast_missing_pkgs)
+  missing=$(brickcast_missing_pkgs "$@")
   [ -z "$missing" ] && return 0
   echo "brickcast: installing missing system packages: $missing" >&2
   local sudo=""

@@ -20,6 +20,9 @@ pub struct Cli {
 pub enum Command {
     /// Volume-render a field (emission/absorption through a transfer function).
     Render(RenderArgs),
+    /// Render the frames of a camera motion from one build of the bricks
+    /// (-o DIR/frame_%04d.png), and an MP4 with ffmpeg.
+    Movie(MovieArgs),
     /// Off-axis projection: the line integral of a field (optionally weighted).
     Project(ProjectArgs),
     /// Describe a dataset: levels, grids, cells, fields, domain, extrema.
@@ -171,6 +174,54 @@ pub struct RenderArgs {
     /// width / 200).
     #[arg(long, requires = "stereo")]
     pub eye_separation: Option<f64>,
+}
+
+#[derive(Args, Debug)]
+pub struct MovieArgs {
+    #[command(flatten)]
+    pub render: RenderArgs,
+    /// Number of frames.
+    #[arg(long, default_value_t = 36)]
+    pub frames: usize,
+    /// Orbit about the up axis through the focus: frame i of N turned by DEG*i/N
+    /// degrees (360 loops).
+    #[arg(long, allow_hyphen_values = true)]
+    pub orbit: Option<f64>,
+    /// Zoom by F over the movie (frame i by F^(i/(N-1))): the eye moves towards the
+    /// focus (plane-parallel: the width shrinks).
+    #[arg(long)]
+    pub zoom: Option<f64>,
+    /// Render only frame I (the image the whole movie gives it).
+    #[arg(long)]
+    pub frame: Option<usize>,
+    /// Frames per second of the MP4.
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+    /// The MP4 to write (default: the frame pattern without its number, .mp4).
+    #[arg(long)]
+    pub mp4: Option<PathBuf>,
+    /// Write frames only, no MP4.
+    #[arg(long, conflicts_with = "mp4")]
+    pub no_mp4: bool,
+}
+
+impl MovieArgs {
+    pub fn settings(&self) -> Result<(RenderSettings, crate::pipeline::MovieSettings)> {
+        let r = self.render.settings()?;
+        Ok((
+            r,
+            crate::pipeline::MovieSettings {
+                frames: self.frames,
+                orbit: self.orbit.map(|d| finite("orbit", d)).transpose()?,
+                zoom: self.zoom.map(|d| finite("zoom", d)).transpose()?,
+                keyframes: Vec::new(),
+                only_frame: self.frame,
+                fps: finite("fps", self.fps)?,
+                mp4: self.mp4.clone(),
+                no_mp4: self.no_mp4,
+            },
+        ))
+    }
 }
 
 #[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]

@@ -20,6 +20,7 @@ pub mod error;
 pub mod fault;
 pub mod image;
 pub mod kdtree;
+pub mod motion;
 pub mod output;
 pub mod pipeline;
 pub mod raycast;

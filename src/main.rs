@@ -29,6 +29,7 @@ fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
 enum Job<'a> {
     Info(&'a brickcast::cli::InfoArgs),
     Render(pipeline::RenderSettings),
+    Movie(pipeline::RenderSettings, pipeline::MovieSettings),
     Project(pipeline::ProjectSettings),
 }
 
@@ -38,11 +39,16 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
     let (job, threads_req) = match &cli.command {
         Command::Render(a) => (Job::Render(a.settings()?), a.data.threads),
         Command::Project(a) => (Job::Project(a.settings()?), a.data.threads),
+        Command::Movie(a) => {
+            let (r, m) = a.settings()?;
+            (Job::Movie(r, m), a.render.data.threads)
+        }
         Command::Info(a) => (Job::Info(a), None),
     };
     let outputs: Option<Vec<std::path::PathBuf>> = match &job {
         Job::Render(s) => Some(pipeline::render_outputs(s).into_iter().map(|o| o.1).collect()),
         Job::Project(s) => Some([&s.output, &s.raw].into_iter().flatten().cloned().collect()),
+        Job::Movie(s, _) => Some([&s.output, &s.raw].into_iter().flatten().cloned().collect()),
         Job::Info(_) => None,
     };
     if outputs.as_ref().is_some_and(|o| o.is_empty()) {
@@ -61,8 +67,9 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
         if let Some(rows) = rows {
             let rows: Vec<Vec<f64>> = rows.iter().map(|r| bytemuck::pod_collect_to_vec(r)).collect();
             eprint!("{}", Telemetry::table(&rows));
+            let what = if matches!(job, Job::Movie(..)) { "frames " } else { "" };
             for p in outputs.iter().flatten() {
-                eprintln!("wrote {}", p.display());
+                eprintln!("wrote {what}{}", p.display());
             }
         }
         Ok(())
@@ -76,6 +83,7 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
         }
         Job::Render(s) => report(&pipeline::render(comm, s)?.telemetry)?,
         Job::Project(s) => report(&pipeline::project(comm, s)?.telemetry)?,
+        Job::Movie(s, m) => report(&pipeline::movie(comm, s, m)?.telemetry)?,
     }
     Ok(())
 }

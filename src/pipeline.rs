@@ -893,3 +893,299 @@ pub fn info(spec: &str, format: Option<crate::data::Format>, extrema: bool) -> R
     }
     Ok(s)
 }
+
+/// A movie: frames of one scene from one build (see [`movie`]).
+#[derive(Clone, Debug, Default)]
+pub struct MovieSettings {
+    /// Number of frames (>= 1).
+    pub frames: usize,
+    /// Orbit about the up axis through the focus: frame `i` of `N` is
+    /// turned by `orbit * i / N` degrees (`360` loops without a repeated
+    /// frame).
+    pub orbit: Option<f64>,
+    /// Zoom: frame `i` is zoomed by `zoom^(i/(N-1))` (first 1, last `zoom`).
+    pub zoom: Option<f64>,
+    /// A keyframed path, sampled at `N` equal steps from the first
+    /// keyframe's time to the last.
+    pub keyframes: Vec<crate::motion::Keyframe>,
+    /// Render only this frame (the same image the whole movie gives it).
+    pub only_frame: Option<usize>,
+    /// Frames per second of the MP4.
+    pub fps: f64,
+    /// Where to write the MP4 (default: the frame pattern without its
+    /// number, `.mp4`); `None` with `no_mp4` writes none.
+    pub mp4: Option<PathBuf>,
+    pub no_mp4: bool,
+}
+
+/// `PATTERN` with its `%d` / `%0Nd` replaced by `i`.
+pub fn frame_path(pattern: &Path, i: usize) -> Result<PathBuf> {
+    let s = pattern.to_string_lossy();
+    let at = s.find('%').ok_or_else(|| {
+        Error::invalid(format!("{}: a movie's output needs a frame number pattern such as frame_%04d.png", s))
+    })?;
+    let rest = &s[at + 1..];
+    let digits: String = rest.chars().take_while(|c| c.is_ascii_digit()).collect();
+    if !rest[digits.len()..].starts_with('d') || s[at + 1 + digits.len() + 1..].contains('%') {
+        return Err(Error::invalid(format!("{s}: the frame number pattern must be one %d or %0Nd")));
+    }
+    let width: usize = digits.trim_start_matches('0').parse().unwrap_or(0);
+    let num = if digits.starts_with('0') { format!("{i:0width$}") } else { format!("{i:width$}") };
+    Ok(PathBuf::from(format!("{}{}{}", &s[..at], num, &s[at + 1 + digits.len() + 1..])))
+}
+
+/// The view a camera starts from, for motion.
+fn initial_view(cam: &Camera, c: &CameraSettings, h: &Hierarchy) -> crate::motion::View {
+    use crate::motion::View;
+    match cam {
+        Camera::PlaneParallel(p) => View {
+            position: p.center - p.depth * p.normal,
+            forward: p.normal,
+            up: p.up,
+            focus: p.center,
+            fov: 0.0,
+            width: p.width.0,
+        },
+        Camera::Central(k) => {
+            let centre = c.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
+            let focus = match (c.position, c.lens) {
+                (Some(_), _) => centre,
+                (None, LensKind::Perspective) => k.eye + (centre - k.eye).dot(k.forward) * k.forward,
+                (None, _) => k.eye,
+            };
+            View { position: k.eye, forward: k.forward, up: k.up, focus, fov: k.fov.to_degrees(), width: 0.0 }
+        }
+    }
+}
+
+/// The camera settings of `view` for a camera like `c`.
+fn view_settings(view: &crate::motion::View, c: &CameraSettings, base: &Camera) -> CameraSettings {
+    match base {
+        Camera::PlaneParallel(p) => {
+            let aspect = p.width.0 / p.width.1;
+            CameraSettings {
+                center: Some(view.focus),
+                normal: view.forward,
+                north: view.up,
+                width: Some((view.width, view.width / aspect)),
+                depth: Some(p.depth),
+                ..c.clone()
+            }
+        }
+        Camera::Central(_) => CameraSettings {
+            position: Some(view.position),
+            center: Some(view.position + view.forward),
+            north: view.up,
+            fov: Some(view.fov),
+            ..c.clone()
+        },
+    }
+}
+
+/// The camera of every frame of movie `m` of scene `s`.
+pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Result<Vec<Camera>> {
+    if m.frames == 0 || m.frames > 1_000_000 {
+        return Err(Error::invalid(format!("--frames {}: must be from 1 to 1000000", m.frames)));
+    }
+    let base = s.camera.resolve(h)?;
+    let v0 = initial_view(&base, &s.camera, h);
+    let n = m.frames;
+    if !m.keyframes.is_empty() {
+        crate::motion::check_path(&m.keyframes)?;
+    }
+    if let Some(z) = m.zoom {
+        if !(z > 0.0 && z.is_finite()) {
+            return Err(Error::invalid(format!("--zoom {z}: must be a finite positive factor")));
+        }
+    }
+    if let Some(o) = m.orbit {
+        if !o.is_finite() {
+            return Err(Error::invalid(format!("--orbit {o}: must be a finite angle in degrees")));
+        }
+    }
+    (0..n)
+        .map(|i| {
+            let u = if n > 1 { i as f64 / (n - 1) as f64 } else { 0.0 };
+            let mut v = if m.keyframes.is_empty() {
+                v0
+            } else {
+                let (t0, t1) = (m.keyframes[0].t, m.keyframes[m.keyframes.len() - 1].t);
+                let mut w = crate::motion::path(&m.keyframes, t0 + (t1 - t0) * u)?;
+                w.width = v0.width;
+                w
+            };
+            if let Some(z) = m.zoom {
+                v = v.zoom(z.powf(u));
+            }
+            if let Some(o) = m.orbit {
+                v = v.orbit(o * i as f64 / n as f64, None);
+            }
+            view_settings(&v, &s.camera, &base).resolve(h)
+        })
+        .collect()
+}
+
+/// Render a movie: load, decompose and build the bricks once, then render,
+/// composite and write every frame (`-o`/`--raw` are frame patterns such as
+/// `DIR/frame_%04d.png`), and make an MP4 with `ffmpeg` when it is on the
+/// PATH (else print the command that would).
+pub fn movie(comm: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<RenderOutcome> {
+    let mut tel = Telemetry::default();
+    let t_all = std::time::Instant::now();
+    let me = comm.rank();
+    if s.stereo.is_some() {
+        return Err(Error::invalid("--stereo is not available for movies yet: render the eyes as two movies"));
+    }
+    fault::enter("open", me)?;
+    let ds = tel.time("load", || load(&s.data))?;
+    fault::enter("metadata", me)?;
+    let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    let cams = movie_cameras(s, m, &ds.hierarchy)?;
+    let frames: Vec<usize> = match m.only_frame {
+        Some(i) if i >= cams.len() => {
+            return Err(Error::invalid(format!("--frame {i}: the movie has frames 0 to {}", cams.len() - 1)))
+        }
+        Some(i) => vec![i],
+        None => (0..cams.len()).collect(),
+    };
+    let (nx, ny) = cams[0].resolution();
+    let tile = s.tile_size.max(1);
+    if nx * ny > tile * tile {
+        return Err(Error::invalid(format!(
+            "movies render frames of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
+        )));
+    }
+    // Every frame's outputs are validated before any data is read.
+    let inputs = input_files(&ds, &s.data, s.tf.as_deref());
+    let frame_list = |i: usize| -> Result<Vec<(&'static str, PathBuf, Kind)>> {
+        let mut l = Vec::new();
+        if let Some(p) = &s.output {
+            l.push(("-o", frame_path(p, i)?, Kind::Png));
+        }
+        if let Some(p) = &s.raw {
+            l.push(("--raw", frame_path(p, i)?, Kind::Npy));
+        }
+        Ok(l)
+    };
+    let mut all = Vec::new();
+    for &i in &frames {
+        all.extend(frame_list(i)?);
+    }
+    {
+        let list: Vec<(&'static str, &Path, Kind)> = all.iter().map(|(f, p, k)| (*f, p.as_path(), *k)).collect();
+        crate::output::plan::OutputPlan::new(&list, &inputs, 0)?.discard();
+    }
+    let mp4 = match (&s.output, m.no_mp4 || m.only_frame.is_some()) {
+        (Some(p), false) => Some(match &m.mp4 {
+            Some(x) => x.clone(),
+            None => {
+                let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                let stem = name.split('%').next().unwrap_or("movie").trim_end_matches(['_', '-', '.']).to_string();
+                p.with_file_name(format!("{}.mp4", if stem.is_empty() { "movie" } else { &stem }))
+            }
+        }),
+        _ => None,
+    };
+    if !(m.fps > 0.0 && m.fps.is_finite()) {
+        return Err(Error::invalid(format!("--fps {}: must be positive", m.fps)));
+    }
+    let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, me == 0);
+    let dec = decompose_within_budget(&ds, comm, "this movie", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;
+    let orders: Vec<Vec<usize>> =
+        frames.iter().map(|&i| rank_order(&dec, &cams[i], s.path_unit)).collect::<Result<_>>()?;
+    let (vol, tf) = build_scene_volume(comm, &ds, &field, &dec, s, &mut tel)?;
+    let lookup = tf.lookup();
+    tel.bricks = vol.tree.bricks.len();
+    tel.cells = vol.tree.num_cells();
+    let mut stats = composite::Stats::default();
+    let mut first = None;
+    let mut last_note = std::time::Instant::now();
+    for (k, &i) in frames.iter().enumerate() {
+        let mut outputs = Outputs::of(comm, &frame_list(i)?, &inputs)?;
+        let imgs = render_frames(comm, &vol, &lookup, &cams[i..=i], &orders[k..=k], s, &mut tel, &mut stats)?;
+        tel.frames += 1;
+        tel.time("write", || -> Result<()> {
+            if let Some(img) = imgs.first() {
+                if let Some(p) = &s.output {
+                    output::write_png_file(outputs.tmp("-o"), &frame_path(p, i)?, img, s.sigma_clip, s.png16)?;
+                }
+                if let Some(p) = &s.raw {
+                    output::write_rgba_npy_file(outputs.tmp("--raw"), &frame_path(p, i)?, img)?;
+                }
+            }
+            outputs.commit(comm)
+        })?;
+        if me == 0 && (last_note.elapsed().as_secs_f64() > 2.0 || k + 1 == frames.len()) {
+            tracing::info!("frame {} of {} written", k + 1, frames.len());
+            last_note = std::time::Instant::now();
+        }
+        if first.is_none() {
+            first = imgs.into_iter().next();
+        }
+    }
+    if let (Some(mp4), Some(pattern), 0) = (&mp4, &s.output, me) {
+        make_mp4(pattern, mp4, m.fps, &inputs)?;
+    }
+    tel.bytes_sent = stats.bytes_sent;
+    tel.bytes_read = ds.source.bytes_read();
+    tel.os_bytes_read = crate::telemetry::os_bytes_read();
+    tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
+    Ok(RenderOutcome { image: first, telemetry: tel, tf })
+}
+
+/// Encode the PNG frames matching `pattern` into `mp4` with ffmpeg (H.264,
+/// yuv420p, even sides), through a temporary file renamed into place; or,
+/// without ffmpeg on the PATH, print the command.
+fn make_mp4(pattern: &Path, mp4: &Path, fps: f64, inputs: &[PathBuf]) -> Result<()> {
+    let plan = crate::output::plan::OutputPlan::new(&[("--mp4", mp4, Kind::Mp4)], inputs, std::process::id() as u64)?;
+    let tmp = plan.tmp("--mp4").expect("planned").to_path_buf();
+    let args: Vec<String> = vec![
+        "-y".into(),
+        "-loglevel".into(),
+        "error".into(),
+        "-framerate".into(),
+        format!("{fps}"),
+        "-i".into(),
+        pattern.display().to_string(),
+        "-vf".into(),
+        "pad=ceil(iw/2)*2:ceil(ih/2)*2".into(),
+        "-c:v".into(),
+        "libx264".into(),
+        "-pix_fmt".into(),
+        "yuv420p".into(),
+        "-f".into(),
+        "mp4".into(),
+    ];
+    let found = std::env::var_os("PATH")
+        .map(|p| std::env::split_paths(&p).any(|d| d.join("ffmpeg").is_file()))
+        .unwrap_or(false);
+    if !found {
+        plan.discard();
+        eprintln!(
+            "ffmpeg is not on the PATH; to make the MP4: ffmpeg {} {}",
+            args.iter()
+                .map(|a| if a.contains(['(', '*', ' ']) { format!("'{a}'") } else { a.clone() })
+                .collect::<Vec<_>>()
+                .join(" "),
+            mp4.display()
+        );
+        return Ok(());
+    }
+    crate::output::plan::temps::register(&tmp);
+    let st = std::process::Command::new("ffmpeg").args(&args).arg(&tmp).status();
+    match st {
+        Ok(s) if s.success() => {
+            plan.commit()?;
+            eprintln!("wrote {}", mp4.display());
+            Ok(())
+        }
+        Ok(s) => {
+            plan.discard();
+            Err(Error::invalid(format!("ffmpeg failed ({s}) making {}", mp4.display())))
+        }
+        Err(e) => {
+            plan.discard();
+            Err(Error::invalid(format!("cannot run ffmpeg: {e}")))
+        }
+    }
+}

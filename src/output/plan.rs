@@ -27,6 +27,7 @@ use std::path::{Path, PathBuf};
 pub enum Kind {
     Png,
     Npy,
+    Mp4,
 }
 
 impl Kind {
@@ -34,6 +35,7 @@ impl Kind {
         match self {
             Kind::Png => "png",
             Kind::Npy => "npy",
+            Kind::Mp4 => "mp4",
         }
     }
 }

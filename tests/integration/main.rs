@@ -12,6 +12,7 @@ mod fuzz;
 mod invariance;
 mod lenses;
 mod measures;
+mod movies;
 mod orientation;
 mod soak;
 mod transfer;
