@@ -31,8 +31,11 @@ pub enum Command {
 
 #[derive(Args, Debug, Clone)]
 pub struct DataArgs {
-    /// `demo`, FILE.h5 or FILE.h5:/path/to/dataset.
-    pub dataset: String,
+    /// `demo`, FILE.h5 or FILE.h5:/path/to/dataset (may come from --scene).
+    pub dataset: Option<String>,
+    /// The dataset named by a scene file (set by --scene).
+    #[arg(long, hide = true)]
+    pub scene_dataset: Option<String>,
     /// Field to use (default: the dataset's first field).
     #[arg(long)]
     pub field: Option<String>,
@@ -165,6 +168,14 @@ pub struct RenderArgs {
     /// Compositing across ranks.
     #[arg(long, value_enum, default_value_t = CompositeArg::BinarySwap)]
     pub composite: CompositeArg,
+    /// Read the settings from a TOML scene file (docs/scene.md); flags given
+    /// beside it override its values.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Write the scene these flags describe as TOML (docs/scene.md); with
+    /// no -o/--raw, only that.
+    #[arg(long)]
+    pub dump_scene: Option<PathBuf>,
     /// Stereo: two eyes, written as OUT_left/OUT_right (pair) or in one
     /// image (side-by-side, top-bottom). Perspective: parallel eyes;
     /// spherical: omni-directional stereo.
@@ -334,7 +345,11 @@ impl DataArgs {
             }
         }
         Ok(DataSettings {
-            dataset: self.dataset.clone(),
+            dataset: self.dataset.clone().or_else(|| self.scene_dataset.clone()).ok_or_else(|| {
+                Error::invalid(
+                    "no dataset: give DATASET (demo, FILE.h5, FILE.h5:/path) or a --scene with [data] dataset",
+                )
+            })?,
             field: self.field.clone(),
             max_level: self.max_level,
             ghost_zones: !self.no_ghost,

@@ -24,6 +24,7 @@ pub mod motion;
 pub mod output;
 pub mod pipeline;
 pub mod raycast;
+pub mod scene;
 pub mod telemetry;
 pub mod transfer;
 pub mod volume;

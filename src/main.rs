@@ -6,7 +6,7 @@ use brickcast::cli::{Cli, Command};
 use brickcast::comm::{Comm, MpiComm, SingleComm};
 use brickcast::pipeline;
 use brickcast::telemetry::Telemetry;
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches};
 
 fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
     if let Some(n) = requested {
@@ -33,14 +33,17 @@ enum Job<'a> {
     Project(pipeline::ProjectSettings),
 }
 
-fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
+fn run(cli: &Cli, comm: &dyn Comm, scene: Option<&brickcast::scene::SceneFile>) -> anyhow::Result<()> {
     // Every flag is validated first: nothing, not even the thread pool, is
     // built from an unchecked value.
     let (job, threads_req) = match &cli.command {
         Command::Render(a) => (Job::Render(a.settings()?), a.data.threads),
         Command::Project(a) => (Job::Project(a.settings()?), a.data.threads),
         Command::Movie(a) => {
-            let (r, m) = a.settings()?;
+            let (r, mut m) = a.settings()?;
+            if let Some(sc) = scene {
+                m.keyframes = sc.keyframes.clone();
+            }
             (Job::Movie(r, m), a.render.data.threads)
         }
         Command::Info(a) => (Job::Info(a), None),
@@ -51,6 +54,14 @@ fn run(cli: &Cli, comm: &dyn Comm) -> anyhow::Result<()> {
         Job::Movie(s, _) => Some([&s.output, &s.raw].into_iter().flatten().cloned().collect()),
         Job::Info(_) => None,
     };
+    let dumping = match &cli.command {
+        Command::Render(a) => a.dump_scene.is_some(),
+        Command::Movie(a) => a.render.dump_scene.is_some(),
+        _ => false,
+    };
+    if dumping && outputs.as_ref().is_some_and(|o| o.is_empty()) {
+        return Ok(());
+    }
     if outputs.as_ref().is_some_and(|o| o.is_empty()) {
         anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
     }
@@ -95,7 +106,56 @@ fn main() {
         .with_writer(std::io::stderr)
         .without_time()
         .init();
-    let cli = Cli::parse();
+    // --scene: the file's flags go in front of the command line's, which
+    // override them (args_override_self).
+    let command = || {
+        Cli::command()
+            .mut_subcommand("render", |c| c.args_override_self(true))
+            .mut_subcommand("movie", |c| c.args_override_self(true))
+    };
+    let (argv, scene) = match brickcast::scene::expand(std::env::args().collect(), &command()) {
+        Ok(x) => x,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
+    };
+    let matches = match command().try_get_matches_from(&argv) {
+        Ok(m) => m,
+        Err(e) => {
+            if let (Some(sc), false) = (
+                &scene,
+                matches!(e.kind(), clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion),
+            ) {
+                eprint!("{}", sc.explain(&e.render().to_string()));
+                std::process::exit(2);
+            }
+            e.exit()
+        }
+    };
+    let cli = match Cli::from_arg_matches(&matches) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    // --dump-scene: the settings as a scene file, before anything else.
+    if let Some((name, sub)) = matches.subcommand() {
+        let (dump, keyframes) = match &cli.command {
+            Command::Render(a) => (a.dump_scene.clone(), Vec::new()),
+            Command::Movie(a) => {
+                (a.render.dump_scene.clone(), scene.as_ref().map(|s| s.keyframes.clone()).unwrap_or_default())
+            }
+            _ => (None, Vec::new()),
+        };
+        if let Some(path) = dump {
+            let cmd = command();
+            let text = brickcast::scene::dump(sub, cmd.find_subcommand(name).expect("subcommand"), &keyframes);
+            if let Err(e) = brickcast::scene::write_scene(&path, &text, &argv) {
+                eprintln!("error: {e}");
+                std::process::exit(1);
+            }
+            eprintln!("wrote scene {}", path.display());
+        }
+    }
     brickcast::output::plan::temps::install_signal_handlers();
     let comm: Box<dyn Comm> = if MpiComm::launched_by_mpi() {
         match MpiComm::init() {
@@ -108,11 +168,12 @@ fn main() {
     } else {
         Box::new(SingleComm)
     };
-    if let Err(e) = run(&cli, comm.as_ref()) {
+    if let Err(e) = run(&cli, comm.as_ref(), scene.as_ref()) {
         // Partial outputs go first (whichever rank fails), then one line,
         // in one write so ranks' lines do not interleave.
         brickcast::output::plan::temps::remove_all();
-        let chain: Vec<String> = e.chain().map(|c| c.to_string()).collect();
+        let chain: Vec<String> =
+            e.chain().map(|c| c.to_string()).map(|m| scene.as_ref().map_or(m.clone(), |s| s.explain(&m))).collect();
         let current = brickcast::fault::current();
         // The launcher's SIGTERM that follows an abort needs no second line.
         brickcast::output::plan::temps::mark_failing();

@@ -122,6 +122,15 @@ impl CameraSettings {
             ny = (nx / 2).max(1); // 2:1 from one number
         }
         let fov = self.fov.unwrap_or(if kind == CentralKind::Fisheye { 180.0 } else { 60.0 });
+        match kind {
+            CentralKind::Perspective if !(fov > 0.0 && fov < 180.0) => {
+                return Err(Error::invalid(format!("--fov {fov}: a perspective fov must lie in (0, 180) degrees")))
+            }
+            CentralKind::Fisheye if !(fov > 0.0 && fov <= 360.0) => {
+                return Err(Error::invalid(format!("--fov {fov}: a fisheye fov must lie in (0, 360] degrees")))
+            }
+            _ => {}
+        }
         let center = self.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
         let (eye, forward) = match self.position {
             Some(p) if self.yt_lens => (p, self.normal),

@@ -14,6 +14,7 @@ mod lenses;
 mod measures;
 mod movies;
 mod orientation;
+mod scenes;
 mod soak;
 mod transfer;
 mod yt_reference;

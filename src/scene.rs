@@ -1,0 +1,360 @@
+//! TOML scene files: `brickcast render --scene FILE.toml` and
+//! `brickcast movie --scene FILE.toml`; `--dump-scene FILE.toml` writes
+//! the scene that the given flags describe (docs/scene.md).
+//!
+//! A scene file holds the command's flags as keys, grouped in tables:
+//! `[data]`, `[camera]`, `[render]`, `[output]` and, for movies, `[movie]`
+//! with `[[movie.keyframe]]` tables. A key is the flag's name
+//! (`samples_per_cell` or `samples-per-cell` for `--samples-per-cell`), a
+//! value is what the flag takes: a string, a number, `true` for a switch,
+//! or an array for a vector (`normal = [1, 1, 1]`) or a resolution
+//! (`resolution = [512, 256]`). The file becomes flags in front of the
+//! command line's, so flags given beside `--scene` override its values
+//! (a switch set in the file cannot be unset by a flag).
+//!
+//! The scene value itself is the library's [`crate::pipeline::RenderSettings`]
+//! (plus [`crate::pipeline::MovieSettings`]): a file is only one way to
+//! build it.
+
+use crate::error::{Error, Result};
+use crate::motion::Keyframe;
+use glam::DVec3;
+use std::path::{Path, PathBuf};
+
+/// Which table each key belongs to (keys of no table here are `[render]`'s).
+const SECTIONS: &[(&str, &[&str])] = &[
+    ("data", &["dataset", "field", "max_level", "no_ghost", "format", "brick_size", "threads"]),
+    (
+        "camera",
+        &[
+            "center",
+            "normal",
+            "north",
+            "width",
+            "depth",
+            "resolution",
+            "lens",
+            "position",
+            "fov",
+            "near",
+            "far",
+            "yt_lens",
+            "stereo",
+            "eye_separation",
+        ],
+    ),
+    ("output", &["output", "raw", "sigma_clip", "display_max", "png16", "tile_size", "mp4", "no_mp4"]),
+    ("movie", &["frames", "orbit", "zoom", "fps", "keyframe"]),
+    ("render", &["log", "linear", "bounds", "tf", "grey_opacity", "samples_per_cell", "path_unit", "composite"]),
+];
+
+/// Keys written as arrays of numbers.
+const VECTORS: &[&str] = &["center", "normal", "north", "position", "width", "bounds"];
+
+/// Flags that are not scene values.
+const NOT_IN_SCENES: &[&str] = &["scene", "dump_scene", "scene_dataset", "frame", "help", "version"];
+
+fn section_of(key: &str) -> Option<&'static str> {
+    SECTIONS.iter().find(|(_, keys)| keys.contains(&key)).map(|(s, _)| *s)
+}
+
+/// A scene file read for a command: the flags it stands for, its keyframes,
+/// and where each key is (for messages).
+#[derive(Debug, Clone)]
+pub struct SceneFile {
+    pub path: PathBuf,
+    /// Flags (and values) in the order of the file.
+    pub args: Vec<String>,
+    pub keyframes: Vec<Keyframe>,
+    /// (flag, "table.key", line) of every key.
+    keys: Vec<(String, String, usize)>,
+}
+
+/// The 1-based line of `key` in table `section` of `text` (0 if not found).
+fn line_of(text: &str, section: &str, key: &str) -> usize {
+    let mut in_section = false;
+    for (i, l) in text.lines().enumerate() {
+        let t = l.trim();
+        if t.starts_with('[') {
+            let name = t.trim_start_matches('[').trim_end_matches(']').trim();
+            in_section = name == section;
+            continue;
+        }
+        let k = t.split('=').next().unwrap_or("").trim().replace('-', "_");
+        if in_section && t.contains('=') && k == key {
+            return i + 1;
+        }
+    }
+    0
+}
+
+fn as_flag_value(key: &str, v: &toml::Value) -> std::result::Result<String, String> {
+    use toml::Value;
+    let num = |x: &Value| match x {
+        Value::Integer(i) => Ok(i.to_string()),
+        Value::Float(f) => Ok(format!("{f:?}")),
+        other => Err(format!("expected a number, found {}", other.type_str())),
+    };
+    match v {
+        Value::String(s) => Ok(s.clone()),
+        Value::Integer(_) | Value::Float(_) => num(v),
+        Value::Array(a) if key == "resolution" && a.len() == 2 => Ok(format!("{}x{}", num(&a[0])?, num(&a[1])?)),
+        Value::Array(a) => Ok(a.iter().map(num).collect::<std::result::Result<Vec<_>, _>>()?.join(",")),
+        other => Err(format!("expected a value for --{}, found {}", key.replace('_', "-"), other.type_str())),
+    }
+}
+
+fn vec3(v: &toml::Value) -> Option<DVec3> {
+    let a = v.as_array()?;
+    let f: Vec<f64> = a.iter().map(|x| x.as_float().or(x.as_integer().map(|i| i as f64))).collect::<Option<_>>()?;
+    (f.len() == 3).then(|| DVec3::new(f[0], f[1], f[2]))
+}
+
+impl SceneFile {
+    /// Read `path` for the subcommand `cmd` (its arguments say which keys
+    /// exist and which are switches).
+    pub fn load(path: &Path, cmd: &clap::Command) -> Result<SceneFile> {
+        let bad = |line: usize, m: String| {
+            Error::invalid(format!(
+                "scene {}{}: {m}",
+                path.display(),
+                if line > 0 { format!(" line {line}") } else { String::new() }
+            ))
+        };
+        let meta = std::fs::metadata(path).map_err(|e| bad(0, format!("cannot read: {e}")))?;
+        if !meta.is_file() || meta.len() > 16 << 20 {
+            return Err(bad(0, "not a regular file of at most 16 MiB".into()));
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| bad(0, format!("cannot read: {e}")))?;
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1)).unwrap_or(0);
+            bad(line, e.message().lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(": "))
+        })?;
+        let mut out = SceneFile { path: path.to_path_buf(), args: Vec::new(), keyframes: Vec::new(), keys: Vec::new() };
+        for (section, body) in &table {
+            let Some(body) = body.as_table() else {
+                return Err(bad(
+                    line_of(&text, "", section),
+                    format!("'{section}' must be a table: [data], [camera], [render], [output] or [movie]"),
+                ));
+            };
+            if !SECTIONS.iter().any(|(s, _)| s == section) {
+                return Err(bad(
+                    0,
+                    format!("unknown table [{section}]: use [data], [camera], [render], [output], [movie]"),
+                ));
+            }
+            for (raw_key, v) in body {
+                let key = raw_key.replace('-', "_");
+                let line = line_of(&text, section, &key);
+                let here = format!("{section}.{raw_key}");
+                if key == "keyframe" && section == "movie" {
+                    out.keyframes = keyframes(v).map_err(|m| bad(line, format!("{here}: {m}")))?;
+                    continue;
+                }
+                if section_of(&key) != Some(section.as_str()) || NOT_IN_SCENES.contains(&key.as_str()) {
+                    let hint = match section_of(&key) {
+                        Some(s) if !NOT_IN_SCENES.contains(&key.as_str()) => format!(" (it belongs in [{s}])"),
+                        _ => String::new(),
+                    };
+                    return Err(bad(line, format!("unknown key '{here}'{hint}")));
+                }
+                if key == "dataset" {
+                    let s = v.as_str().ok_or_else(|| bad(line, format!("{here}: expected a string")))?;
+                    out.args.push(format!("--scene-dataset={s}"));
+                    out.keys.push(("--scene-dataset".into(), here, line));
+                    continue;
+                }
+                let Some(arg) = cmd.get_arguments().find(|a| a.get_id().as_str() == key) else {
+                    return Err(bad(line, format!("'{here}' is not a setting of `brickcast {}`", cmd.get_name())));
+                };
+                let flag = format!("--{}", arg.get_long().unwrap_or(&key));
+                let switch = matches!(arg.get_action(), clap::ArgAction::SetTrue);
+                if switch {
+                    match v.as_bool() {
+                        Some(true) => out.args.push(flag.clone()),
+                        Some(false) => {}
+                        None => return Err(bad(line, format!("{here}: expected true or false"))),
+                    }
+                } else {
+                    let s = as_flag_value(&key, v).map_err(|m| bad(line, format!("{here}: {m}")))?;
+                    // FLAG=VALUE: a value may start with '-'.
+                    out.args.push(format!("{flag}={s}"));
+                }
+                out.keys.push((flag, here, line));
+            }
+        }
+        Ok(out)
+    }
+
+    /// `msg` with each flag that came from this file named by its key and line.
+    pub fn explain(&self, msg: &str) -> String {
+        let mut m = msg.to_string();
+        for (flag, key, line) in &self.keys {
+            // Longest flags first would matter only for prefixes; check the
+            // character after the flag.
+            let mut out = String::new();
+            let mut rest = m.as_str();
+            while let Some(i) = rest.find(flag.as_str()) {
+                let after = rest[i + flag.len()..].chars().next();
+                out.push_str(&rest[..i]);
+                if after.is_some_and(|c| c.is_ascii_alphanumeric() || c == '-') {
+                    out.push_str(flag);
+                } else {
+                    out.push_str(&format!("{key} (scene {} line {line})", self.path.display()));
+                }
+                rest = &rest[i + flag.len()..];
+            }
+            out.push_str(rest);
+            m = out;
+        }
+        m
+    }
+}
+
+fn keyframes(v: &toml::Value) -> std::result::Result<Vec<Keyframe>, String> {
+    let list = v.as_array().ok_or("expected [[movie.keyframe]] tables")?;
+    let mut out = Vec::new();
+    for (i, k) in list.iter().enumerate() {
+        let t = k.as_table().ok_or(format!("keyframe {i}: expected a table"))?;
+        for key in t.keys() {
+            if !["t", "position", "focus", "up", "fov"].contains(&key.as_str()) {
+                return Err(format!("keyframe {i}: unknown key '{key}' (t, position, focus, up, fov)"));
+            }
+        }
+        let num = |name: &str| t.get(name).and_then(|x| x.as_float().or(x.as_integer().map(|i| i as f64)));
+        let vecv = |name: &str| -> std::result::Result<Option<DVec3>, String> {
+            match t.get(name) {
+                None => Ok(None),
+                Some(x) => vec3(x).map(Some).ok_or(format!("keyframe {i}: {name} must be three numbers")),
+            }
+        };
+        out.push(Keyframe {
+            t: num("t").ok_or(format!("keyframe {i}: t (a number) is required"))?,
+            position: vecv("position")?.ok_or(format!("keyframe {i}: position is required"))?,
+            focus: vecv("focus")?.ok_or(format!("keyframe {i}: focus is required"))?,
+            up: vecv("up")?.unwrap_or(DVec3::Z),
+            fov: match t.get("fov") {
+                None => 60.0,
+                Some(_) => num("fov").ok_or(format!("keyframe {i}: fov must be a number"))?,
+            },
+        });
+    }
+    Ok(out)
+}
+
+/// Expand `--scene FILE` in `argv` (`brickcast SUBCOMMAND ...`): the file's
+/// flags go right after the subcommand, before the command line's own, so
+/// those override them.
+pub fn expand(argv: Vec<String>, cli: &clap::Command) -> Result<(Vec<String>, Option<SceneFile>)> {
+    let Some(sub) = argv.get(1).and_then(|s| cli.find_subcommand(s)) else { return Ok((argv, None)) };
+    let mut path = None;
+    for (i, a) in argv.iter().enumerate().skip(2) {
+        if a == "--" {
+            break;
+        }
+        if a == "--scene" {
+            path = argv.get(i + 1).cloned();
+        } else if let Some(p) = a.strip_prefix("--scene=") {
+            path = Some(p.to_string());
+        }
+    }
+    let Some(path) = path else { return Ok((argv, None)) };
+    let scene = SceneFile::load(Path::new(&path), sub)?;
+    let mut out: Vec<String> = argv[..2].to_vec();
+    out.extend(scene.args.iter().cloned());
+    out.extend(argv[2..].iter().cloned());
+    Ok((out, Some(scene)))
+}
+
+/// The scene file of the flags in `m` (the matches of subcommand `cmd`),
+/// every setting written out, defaults included: running it with
+/// `--scene` gives the same settings, so the same image bit for bit.
+pub fn dump(m: &clap::ArgMatches, cmd: &clap::Command, keyframes: &[Keyframe]) -> String {
+    let mut tables: Vec<(&str, Vec<String>)> = SECTIONS.iter().map(|(s, _)| (*s, Vec::new())).collect();
+    let push = |tables: &mut Vec<(&str, Vec<String>)>, section: &str, line: String| {
+        if let Some(t) = tables.iter_mut().find(|t| t.0 == section) {
+            t.1.push(line);
+        }
+    };
+    let dataset = m.get_one::<String>("dataset").or_else(|| m.get_one::<String>("scene_dataset"));
+    if let Some(d) = dataset {
+        push(&mut tables, "data", format!("dataset = {}", toml::Value::String(d.clone())));
+    }
+    for arg in cmd.get_arguments() {
+        let id = arg.get_id().as_str();
+        if NOT_IN_SCENES.contains(&id) || id == "dataset" {
+            continue;
+        }
+        let Some(section) = section_of(id) else { continue };
+        if matches!(arg.get_action(), clap::ArgAction::SetTrue) {
+            if m.get_flag(id) {
+                push(&mut tables, section, format!("{id} = true"));
+            }
+            continue;
+        }
+        let Some(raw) = m.get_raw(id).and_then(|mut r| r.next()) else { continue };
+        let s = raw.to_string_lossy().into_owned();
+        let value = if VECTORS.contains(&id) {
+            let parts: Option<Vec<f64>> = s.split(',').map(|x| x.trim().parse().ok()).collect();
+            match parts {
+                Some(p) => format!("[{}]", p.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", ")),
+                None => toml::Value::String(s).to_string(),
+            }
+        } else if id == "resolution" {
+            match s.split_once(['x', 'X']) {
+                Some((a, b)) if a.parse::<u64>().is_ok() && b.parse::<u64>().is_ok() => format!("[{a}, {b}]"),
+                _ => s.parse::<u64>().map(|n| n.to_string()).unwrap_or_else(|_| toml::Value::String(s).to_string()),
+            }
+        } else if s.parse::<i64>().is_ok() || (s.parse::<f64>().is_ok_and(|f| f.is_finite()) && !s.contains(['x', 'X']))
+        {
+            s
+        } else {
+            toml::Value::String(s).to_string()
+        };
+        push(&mut tables, section, format!("{id} = {value}"));
+    }
+    let mut out = String::from("# brickcast scene (docs/scene.md)\n");
+    for (name, lines) in &tables {
+        if lines.is_empty() {
+            continue;
+        }
+        out.push_str(&format!("\n[{name}]\n"));
+        for l in lines {
+            out.push_str(l);
+            out.push('\n');
+        }
+    }
+    for k in keyframes {
+        out.push_str(&format!(
+            "\n[[movie.keyframe]]\nt = {:?}\nposition = [{:?}, {:?}, {:?}]\nfocus = [{:?}, {:?}, {:?}]\nup = [{:?}, {:?}, {:?}]\nfov = {:?}\n",
+            k.t, k.position.x, k.position.y, k.position.z, k.focus.x, k.focus.y, k.focus.z, k.up.x, k.up.y, k.up.z, k.fov
+        ));
+    }
+    out
+}
+
+/// Write a scene file through a temporary file renamed into place, never
+/// over a file named on the command line (an input).
+pub fn write_scene(path: &Path, text: &str, argv: &[String]) -> Result<()> {
+    if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+        return Err(Error::invalid(format!("--dump-scene {}: the name must end in .toml", path.display())));
+    }
+    let canon = |p: &Path| std::fs::canonicalize(p).ok();
+    if let Some(c) = canon(path) {
+        for a in argv.iter().skip(1) {
+            let a = a.split_once(':').map(|x| x.0).unwrap_or(a);
+            if Path::new(a) != path && canon(Path::new(a)).as_ref() == Some(&c) {
+                return Err(Error::invalid(format!("--dump-scene {}: is an input of this command", path.display())));
+            }
+        }
+    }
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().ok_or_else(|| Error::invalid("--dump-scene: not a file name"))?;
+    let tmp = dir.join(format!(".{}.partial-{}", name.to_string_lossy(), std::process::id()));
+    std::fs::write(&tmp, text).map_err(|e| Error::Io { path: tmp.clone(), message: e.to_string() })?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        Error::Io { path: path.to_path_buf(), message: e.to_string() }
+    })
+}
