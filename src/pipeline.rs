@@ -1064,7 +1064,17 @@ pub fn movie(comm: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<R
             "movies render frames of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
         )));
     }
-    // Every frame's outputs are validated before any data is read.
+    // The frames' directory is made if missing (rank 0, then everyone
+    // waits); every frame's outputs are validated before any data is read.
+    if me == 0 {
+        for p in [&s.output, &s.raw].into_iter().flatten() {
+            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty() && !d.exists()) {
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| Error::Io { path: dir.to_path_buf(), message: e.to_string() })?;
+            }
+        }
+    }
+    comm.barrier()?;
     let inputs = input_files(&ds, &s.data, s.tf.as_deref());
     let frame_list = |i: usize| -> Result<Vec<(&'static str, PathBuf, Kind)>> {
         let mut l = Vec::new();

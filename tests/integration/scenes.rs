@@ -263,3 +263,22 @@ fn a_keyframed_fly_through_enters_the_volume() {
         assert_eq!(a, b, "frame {i} of the dumped scene differs");
     }
 }
+
+#[test]
+fn every_example_in_docs_scene_md_is_a_valid_scene() {
+    use clap::CommandFactory;
+    let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/scene.md")).unwrap();
+    let cmd = brickcast::cli::Cli::command();
+    let movie = cmd.find_subcommand("movie").unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut n = 0;
+    for (i, block) in doc.split("```toml\n").skip(1).enumerate() {
+        let body = block.split("```").next().unwrap();
+        let p = dir.path().join(format!("ex{i}.toml"));
+        std::fs::write(&p, body).unwrap();
+        let s = brickcast::scene::SceneFile::load(&p, movie).unwrap_or_else(|e| panic!("example {i}: {e}\n{body}"));
+        assert!(!s.args.is_empty() || !s.keyframes.is_empty(), "example {i} says nothing");
+        n += 1;
+    }
+    assert!(n >= 10, "only {n} examples");
+}
