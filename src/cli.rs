@@ -214,11 +214,18 @@ pub struct MovieArgs {
     /// Write frames only, no MP4.
     #[arg(long, conflicts_with = "mp4")]
     pub no_mp4: bool,
+    /// Split the ranks into G groups, each holding the whole decomposition over
+    /// its ranks and rendering every G-th frame (throughput at scale).
+    #[arg(long, default_value_t = 1)]
+    pub frame_groups: usize,
 }
 
 impl MovieArgs {
     pub fn settings(&self) -> Result<(RenderSettings, crate::pipeline::MovieSettings)> {
         let r = self.render.settings()?;
+        if self.frame_groups == 0 {
+            return Err(Error::invalid("--frame-groups 0: must be at least 1"));
+        }
         Ok((
             r,
             crate::pipeline::MovieSettings {
@@ -230,6 +237,7 @@ impl MovieArgs {
                 fps: finite("fps", self.fps)?,
                 mp4: self.mp4.clone(),
                 no_mp4: self.no_mp4,
+                frame_groups: self.frame_groups,
             },
         ))
     }

@@ -294,3 +294,56 @@ impl Comm for MpiComm {
         format!("MPI {maj}.{min}, {lib}, thread level {:?}", self.threading)
     }
 }
+
+/// Some ranks of a communicator as a communicator of their own (movie frame
+/// groups): ranks are renumbered `0..members.len()`; messages go through
+/// the parent's point-to-point calls with the ranks translated, and the
+/// collectives are the trait's, built from them, so groups never wait for
+/// one another. `abort` stops the whole job.
+pub struct SubComm<'a> {
+    parent: &'a dyn Comm,
+    members: Vec<usize>,
+    me: usize,
+}
+
+impl<'a> SubComm<'a> {
+    /// The group of `parent`'s ranks `members` (which must hold the
+    /// parent's own rank).
+    pub fn new(parent: &'a dyn Comm, members: Vec<usize>) -> Result<SubComm<'a>> {
+        let me = members
+            .iter()
+            .position(|&r| r == parent.rank())
+            .ok_or_else(|| crate::error::Error::invalid("a rank outside its own group"))?;
+        Ok(SubComm { parent, members, me })
+    }
+}
+
+impl Comm for SubComm<'_> {
+    fn rank(&self) -> usize {
+        self.me
+    }
+    fn size(&self) -> usize {
+        self.members.len()
+    }
+    fn send(&self, to: usize, tag: u32, data: &[u8]) -> Result<()> {
+        self.parent.send(self.members[to], tag, data)
+    }
+    fn recv(&self, from: usize, tag: u32) -> Result<Vec<u8>> {
+        self.parent.recv(self.members[from], tag)
+    }
+    fn sendrecv(&self, peer: usize, tag: u32, data: &[u8]) -> Result<Vec<u8>> {
+        if peer == self.me {
+            return Ok(data.to_vec());
+        }
+        self.parent.sendrecv(self.members[peer], tag, data)
+    }
+    fn sendrecv_pair(&self, to: usize, from: usize, tag: u32, data: &[u8]) -> Result<Vec<u8>> {
+        self.parent.sendrecv_pair(self.members[to], self.members[from], tag, data)
+    }
+    fn abort(&self, code: i32) -> ! {
+        self.parent.abort(code)
+    }
+    fn describe(&self) -> String {
+        format!("group of ranks {:?} of: {}", self.members, self.parent.describe())
+    }
+}

@@ -925,6 +925,10 @@ pub struct MovieSettings {
     /// number, `.mp4`); `None` with `no_mp4` writes none.
     pub mp4: Option<PathBuf>,
     pub no_mp4: bool,
+    /// Split the ranks into this many groups (sub-communicators); each
+    /// holds the whole decomposition over its ranks and renders every
+    /// G-th frame (1: all ranks render every frame together).
+    pub frame_groups: usize,
 }
 
 /// `PATTERN` with its `%d` / `%0Nd` replaced by `i`.
@@ -1038,7 +1042,8 @@ pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Re
 /// composite and write every frame (`-o`/`--raw` are frame patterns such as
 /// `DIR/frame_%04d.png`), and make an MP4 with `ffmpeg` when it is on the
 /// PATH (else print the command that would).
-pub fn movie(comm: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<RenderOutcome> {
+pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<RenderOutcome> {
+    let comm = world;
     let mut tel = Telemetry::default();
     let t_all = std::time::Instant::now();
     let me = comm.rank();
@@ -1086,6 +1091,26 @@ pub fn movie(comm: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<R
         }
         Ok(l)
     };
+    // Frame groups: the ranks split into G groups of consecutive ranks;
+    // each holds the whole decomposition over its ranks and renders every
+    // G-th frame.
+    let g_count = m.frame_groups.max(1);
+    if g_count > world.size() {
+        return Err(Error::invalid(format!(
+            "--frame-groups {g_count}: more groups than the {} rank(s) of this job",
+            world.size()
+        )));
+    }
+    let my_group = world.rank() * g_count / world.size();
+    let members: Vec<usize> = (0..world.size()).filter(|r| r * g_count / world.size() == my_group).collect();
+    let sub;
+    let comm: &dyn Comm = if g_count == 1 {
+        world
+    } else {
+        sub = crate::comm::SubComm::new(world, members)?;
+        &sub
+    };
+    let frames: Vec<usize> = frames.into_iter().enumerate().filter(|(k, _)| k % g_count == my_group).map(|x| x.1).collect();
     let mut all = Vec::new();
     for &i in &frames {
         all.extend(frame_list(i)?);
@@ -1108,7 +1133,7 @@ pub fn movie(comm: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<R
     if !(m.fps > 0.0 && m.fps.is_finite()) {
         return Err(Error::invalid(format!("--fps {}: must be positive", m.fps)));
     }
-    let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, me == 0);
+    let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, comm.rank() == 0);
     let dec = decompose_within_budget(&ds, comm, "this movie", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;
     let orders: Vec<Vec<usize>> =
         frames.iter().map(|&i| rank_order(&dec, &cams[i], s.path_unit)).collect::<Result<_>>()?;
@@ -1134,14 +1159,16 @@ pub fn movie(comm: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<R
             }
             outputs.commit(comm)
         })?;
-        if me == 0 && (last_note.elapsed().as_secs_f64() > 2.0 || k + 1 == frames.len()) {
-            tracing::info!("frame {} of {} written", k + 1, frames.len());
+        if comm.rank() == 0 && (last_note.elapsed().as_secs_f64() > 2.0 || k + 1 == frames.len()) {
+            let group = if g_count > 1 { format!(" (frame group {my_group})") } else { String::new() };
+            tracing::info!("frame {} of {} written{group}", k + 1, frames.len());
             last_note = std::time::Instant::now();
         }
         if first.is_none() {
             first = imgs.into_iter().next();
         }
     }
+    world.barrier()?;
     if let (Some(mp4), Some(pattern), 0) = (&mp4, &s.output, me) {
         make_mp4(pattern, mp4, m.fps, &inputs)?;
     }
