@@ -90,6 +90,9 @@ pub trait Lens: Sync {
     fn eye(&self) -> Option<DVec3> {
         None
     }
+    /// The width of a pixel at distance `t` along a ray (code length), for
+    /// lines drawn a given number of pixels wide.
+    fn pixel_size(&self, t: f64) -> f64;
 }
 
 /// The plane-parallel (orthographic) camera.
@@ -194,6 +197,10 @@ impl Lens for PlaneParallel {
 
     fn common_direction(&self) -> Option<DVec3> {
         Some(self.normal)
+    }
+
+    fn pixel_size(&self, _t: f64) -> f64 {
+        self.width.0 / self.nx as f64
     }
 }
 
@@ -468,6 +475,17 @@ impl Lens for Central {
     fn eye(&self) -> Option<DVec3> {
         Some(self.eye)
     }
+
+    fn pixel_size(&self, t: f64) -> f64 {
+        let n = self.nx as f64;
+        t.max(0.0)
+            * match (self.kind, self.compat) {
+                (CentralKind::Perspective, Compat::Sound) => 2.0 * (self.fov / 2.0).tan() / n,
+                (CentralKind::Perspective, Compat::Yt { length, width }) => width.0 / length / (n - 1.0).max(1.0),
+                (CentralKind::Fisheye, _) => self.fov / n,
+                (CentralKind::Spherical, _) => 2.0 * std::f64::consts::PI / n,
+            }
+    }
 }
 
 /// Any of the lenses, as one value (what scenes and the pipeline hold).
@@ -506,6 +524,12 @@ impl Lens for Camera {
         match self {
             Camera::PlaneParallel(c) => c.eye(),
             Camera::Central(c) => c.eye(),
+        }
+    }
+    fn pixel_size(&self, t: f64) -> f64 {
+        match self {
+            Camera::PlaneParallel(c) => c.pixel_size(t),
+            Camera::Central(c) => c.pixel_size(t),
         }
     }
 }

@@ -168,6 +168,21 @@ pub struct RenderArgs {
     /// Compositing across ranks.
     #[arg(long, value_enum, default_value_t = CompositeArg::BinarySwap)]
     pub composite: CompositeArg,
+    /// Draw the domain box into the volume (at its depth: gas in front hides it).
+    #[arg(long)]
+    pub draw_domain: bool,
+    /// Draw grid outlines coloured by level, levels up to MAXLEVEL (default all).
+    #[arg(long, num_args = 0..=1, default_missing_value = "1000")]
+    pub draw_grids: Option<u32>,
+    /// Draw a coordinate-axes triad at the domain's lower corner (x red, y green, z blue).
+    #[arg(long)]
+    pub draw_axes: bool,
+    /// Width of the drawn lines, pixels.
+    #[arg(long, default_value_t = 1.5)]
+    pub line_width: f64,
+    /// Opacity of the drawn lines.
+    #[arg(long, default_value_t = 1.0)]
+    pub line_alpha: f64,
     /// Read the settings from a TOML scene file (docs/scene.md); flags given
     /// beside it override its values.
     #[arg(long)]
@@ -456,7 +471,20 @@ impl RenderArgs {
         if let Some(spec) = &self.tf {
             crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
         }
+        if !(self.line_width > 0.0 && self.line_width <= 100.0) {
+            return Err(Error::invalid(format!("--line-width {}: must be in (0, 100] pixels", self.line_width)));
+        }
+        if !(0.0..=1.0).contains(&self.line_alpha) {
+            return Err(Error::invalid(format!("--line-alpha {}: must be in [0, 1]", self.line_alpha)));
+        }
         Ok(RenderSettings {
+            annotations: crate::annotate::Annotations {
+                domain: self.draw_domain,
+                grids: self.draw_grids,
+                axes: self.draw_axes,
+                width: self.line_width,
+                alpha: self.line_alpha,
+            },
             data: self.data.settings()?,
             camera: self.camera.settings()?,
             stereo: self

@@ -9,6 +9,7 @@
 //! [`telemetry`] times each phase.
 
 pub mod amr;
+pub mod annotate;
 pub mod budget;
 pub mod camera;
 pub mod cli;

@@ -248,6 +248,8 @@ pub struct RenderSettings {
     pub camera: CameraSettings,
     /// Stereo eyes (`None`: one image).
     pub stereo: Option<Stereo>,
+    /// Lines drawn into the volume (domain box, grids, axes).
+    pub annotations: crate::annotate::Annotations,
     /// `None`: log10 when the field is positive.
     pub scaling: Option<Scaling>,
     pub bounds: Option<(f64, f64)>,
@@ -540,6 +542,7 @@ fn render_frames(
     lookup: &crate::transfer::TfLookup,
     cams: &[Camera],
     orders: &[Vec<usize>],
+    segments: &[crate::annotate::Segment],
     s: &RenderSettings,
     tel: &mut Telemetry,
     stats: &mut composite::Stats,
@@ -553,8 +556,11 @@ fn render_frames(
     let mut frames: Vec<RgbaImage> = Vec::new();
     for (cam, order) in cams.iter().zip(orders) {
         let rect = cam.footprint(lo_b, hi_b);
+        let lines = (!segments.is_empty()).then(|| {
+            crate::annotate::LineSet::new(segments.to_vec(), cam, rect, s.annotations.width, s.annotations.alpha)
+        });
         fault::enter("render", me)?;
-        let part = tel.time("render", || raycast::render(vol, cam, lookup, &opts, rect))?;
+        let part = tel.time("render", || raycast::render_annotated(vol, cam, lookup, &opts, rect, lines.as_ref()))?;
         tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * pixel_bytes);
         let full_img = tel.time("composite", || -> Result<_> {
             let (_rows, piece) = composite::composite(comm, part, full, order, s.composite, stats)?;
@@ -603,6 +609,11 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     };
     let (nx, ny) = cam.resolution();
     let tile = s.tile_size.max(1);
+    if s.annotations.any() && nx * ny > tile * tile {
+        return Err(Error::invalid(format!(
+            "--draw-domain/--draw-grids/--draw-axes render images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
+        )));
+    }
     if s.stereo.is_some() && nx * ny > tile * tile {
         return Err(Error::invalid(format!(
             "--stereo renders images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
@@ -627,7 +638,9 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
     let mut stats = composite::Stats::default();
     let image = if nx * ny <= tile * tile {
-        let mut frames = render_frames(comm, &vol, &lookup, &eyes, &orders, s, &mut tel, &mut stats)?;
+        let (segments, line_scale) =
+            annotation_lines(comm, &ds.hierarchy, &vol, &lookup, &eyes[0], &orders[0], s, &mut tel, &mut stats)?;
+        let mut frames = render_frames(comm, &vol, &lookup, &eyes, &orders, &segments, s, &mut tel, &mut stats)?;
         tel.frames += eyes.len() as u64;
         // What is written: the image, each eye's, or the eyes side by side
         // or one above the other.
@@ -646,7 +659,10 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         tel.time("write", || -> Result<()> {
             for (png_flag, raw_flag, img) in &written {
                 if let Some(p) = &s.output {
-                    output::write_png_file(outputs.tmp(png_flag), p, img, s.sigma_clip, s.png16)?;
+                    match line_scale {
+                        Some(k) => output::write_png_file_scaled(outputs.tmp(png_flag), p, img, k, s.png16)?,
+                        None => output::write_png_file(outputs.tmp(png_flag), p, img, s.sigma_clip, s.png16)?,
+                    }
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp(raw_flag), p, img)?;
@@ -744,6 +760,54 @@ fn rank_order(dec: &Decomposition, cam: &Camera, unit: PathUnit) -> Result<Vec<u
         (None, Some(e)) => dec.visibility_order_from(e),
         (None, None) => return Err(Error::invalid("a lens with neither a common direction nor an eye")),
     })
+}
+
+/// The annotation lines of this rank and the display scale they are drawn
+/// at. The lines must show at full brightness over gas of any brightness,
+/// so the frame is first rendered without them; its display scale
+/// (`--sigma-clip` or the maximum, as the PNG uses) becomes the lines'
+/// radiance, and the PNG keeps that scale. `None` without annotations.
+#[allow(clippy::too_many_arguments)]
+fn annotation_lines(
+    comm: &dyn Comm,
+    h: &Hierarchy,
+    vol: &Volume,
+    lookup: &crate::transfer::TfLookup,
+    cam: &Camera,
+    order: &[usize],
+    s: &RenderSettings,
+    tel: &mut Telemetry,
+    stats: &mut composite::Stats,
+) -> Result<(Vec<crate::annotate::Segment>, Option<f64>)> {
+    if !s.annotations.any() {
+        return Ok((Vec::new(), None));
+    }
+    let gas = render_frames(comm, vol, lookup, std::slice::from_ref(cam), &[order.to_vec()], &[], s, tel, stats)?;
+    let mut k = [gas.first().map(|g| output::display_scale(g, s.sigma_clip)).unwrap_or(0.0)];
+    comm.allreduce(&mut k, ReduceOp::Max)?;
+    let k = if k[0] > 0.0 && k[0].is_finite() { k[0] } else { 1.0 };
+    let mut segs = rank_segments(h, vol, &s.annotations);
+    for sg in &mut segs {
+        sg.rgb = sg.rgb.map(|c| c * k);
+    }
+    Ok((segs, Some(k)))
+}
+
+/// The annotation segments this rank draws: the parts inside its region
+/// (half-open, closed on the domain's upper faces), so that each piece of
+/// line is drawn once over all ranks.
+fn rank_segments(h: &Hierarchy, vol: &Volume, a: &crate::annotate::Annotations) -> Vec<crate::annotate::Segment> {
+    if !a.any() {
+        return Vec::new();
+    }
+    let (lo, hi) = region_bounds(&vol.tree);
+    let ext = h.domain_right - h.domain_left;
+    let closed = [0, 1, 2].map(|ax| (hi[ax] - h.domain_right[ax]).abs() <= 1e-12 * ext[ax].abs().max(1e-300));
+    let (lo, hi) = (
+        DVec3::from_array([0, 1, 2].map(|ax| if (lo[ax] - h.domain_left[ax]).abs() <= 1e-12 * ext[ax].abs() { h.domain_left[ax] } else { lo[ax] })),
+        DVec3::from_array([0, 1, 2].map(|ax| if closed[ax] { h.domain_right[ax] } else { hi[ax] })),
+    );
+    crate::annotate::segments(h, a).iter().filter_map(|sg| crate::annotate::clip(sg, lo, hi, closed)).collect()
 }
 
 fn region_bounds(tree: &KdTree) -> (DVec3, DVec3) {
@@ -1142,16 +1206,25 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     tel.bricks = vol.tree.bricks.len();
     tel.cells = vol.tree.num_cells();
     let mut stats = composite::Stats::default();
+    let (segments, line_scale) = match frames.first() {
+        Some(&i) => annotation_lines(comm, &ds.hierarchy, &vol, &lookup, &cams[i], &orders[0], s, &mut tel, &mut stats)?,
+        None => (Vec::new(), None),
+    };
     let mut first = None;
     let mut last_note = std::time::Instant::now();
     for (k, &i) in frames.iter().enumerate() {
         let mut outputs = Outputs::of(comm, &frame_list(i)?, &inputs)?;
-        let imgs = render_frames(comm, &vol, &lookup, &cams[i..=i], &orders[k..=k], s, &mut tel, &mut stats)?;
+        let imgs =
+            render_frames(comm, &vol, &lookup, &cams[i..=i], &orders[k..=k], &segments, s, &mut tel, &mut stats)?;
         tel.frames += 1;
         tel.time("write", || -> Result<()> {
             if let Some(img) = imgs.first() {
                 if let Some(p) = &s.output {
-                    output::write_png_file(outputs.tmp("-o"), &frame_path(p, i)?, img, s.sigma_clip, s.png16)?;
+                    let dest = frame_path(p, i)?;
+                    match line_scale {
+                        Some(k) => output::write_png_file_scaled(outputs.tmp("-o"), &dest, img, k, s.png16)?,
+                        None => output::write_png_file(outputs.tmp("-o"), &dest, img, s.sigma_clip, s.png16)?,
+                    }
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp("--raw"), &frame_path(p, i)?, img)?;

@@ -50,7 +50,20 @@ pub fn render(
     opt: &RenderOptions,
     rect: PixelRect,
 ) -> crate::error::Result<PartialImage> {
-    render_counted(volume, lens, tf, opt, rect, None)
+    render_counted(volume, lens, tf, opt, rect, None, None)
+}
+
+/// [`render`] with annotation lines composited at their depth
+/// ([`crate::annotate`]).
+pub fn render_annotated(
+    volume: &Volume,
+    lens: &dyn Lens,
+    tf: &TfLookup,
+    opt: &RenderOptions,
+    rect: PixelRect,
+    lines: Option<&crate::annotate::LineSet>,
+) -> crate::error::Result<PartialImage> {
+    render_counted(volume, lens, tf, opt, rect, None, lines)
 }
 
 /// [`render`], also reporting how many rows each kernel rendered
@@ -62,9 +75,11 @@ pub fn render_counted(
     opt: &RenderOptions,
     rect: PixelRect,
     kernel_rows: Option<&mut [usize; 2]>,
+    lines: Option<&crate::annotate::LineSet>,
 ) -> crate::error::Result<PartialImage> {
     let mut img = PartialImage::try_clear(rect)?;
-    if rect.is_empty() || volume.tree.bricks.is_empty() {
+    let lines = lines.filter(|l| !l.segments.is_empty());
+    if rect.is_empty() || (volume.tree.bricks.is_empty() && lines.is_none()) {
         return Ok(img);
     }
     let ns = opt.samples_per_cell.max(1);
@@ -73,7 +88,7 @@ pub fn render_counted(
     let simd_rows = std::sync::atomic::AtomicUsize::new(0);
     let portable_rows = std::sync::atomic::AtomicUsize::new(0);
     img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
-        let job = RowJob { volume, lens, tf, opt, rect, ns, inv_ns };
+        let job = RowJob { volume, lens, tf, opt, rect, ns, inv_ns, lines };
         match simd {
             #[cfg(target_arch = "x86_64")]
             Simd::Avx2Fma => {
@@ -130,6 +145,7 @@ struct RowJob<'a> {
     rect: PixelRect,
     ns: usize,
     inv_ns: f64,
+    lines: Option<&'a crate::annotate::LineSet>,
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -142,8 +158,9 @@ unsafe fn render_row_avx2(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
 /// evaluate every sample (independent work), accumulate (sequential).
 #[inline(always)]
 fn render_row<const AVX: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
-    let RowJob { volume, lens, tf, opt, rect, ns, inv_ns } = *job;
+    let RowJob { volume, lens, tf, opt, rect, ns, inv_ns, lines } = *job;
     let mut crossings: Vec<Crossing> = Vec::with_capacity(1024);
+    let mut events: Vec<(f64, f64, [f64; 3])> = Vec::new();
     for (c, px) in row.iter_mut().enumerate() {
         let ray = lens.ray(image_row, rect.x0 + c);
         let inv_unit = match opt.path_unit {
@@ -163,9 +180,18 @@ fn render_row<const AVX: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel]
             });
         });
         // 2. Per crossing: evaluate its samples (forward differences of the
-        //    cubic), look them up and accumulate them front to back.
+        //    cubic), look them up and accumulate them front to back; lines
+        //    go in at their depth, before the crossing they lie in.
+        if let Some(l) = lines {
+            l.events(lens, image_row, rect.x0 + c, &mut events);
+        }
+        let mut ev = 0;
         let mut acc = Acc::START;
         for x in &crossings {
+            while ev < events.len() && events[ev].0 <= x.t0 {
+                acc.line(events[ev].1, events[ev].2, tf.grey);
+                ev += 1;
+            }
             #[cfg(target_arch = "x86_64")]
             if AVX {
                 // SAFETY: AVX is true only in the AVX2+FMA instance, which
@@ -174,6 +200,9 @@ fn render_row<const AVX: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel]
                 continue;
             }
             sample_crossing(&mut acc, x, ns, tf);
+        }
+        for e in &events[ev..] {
+            acc.line(e.1, e.2, tf.grey);
         }
         *px = acc.pixel();
     }
@@ -189,6 +218,19 @@ pub(crate) struct Acc {
 }
 
 impl Acc {
+    /// An annotation line of coverage `a` and colour `rgb` in front of what
+    /// follows: `C += T a rgb`, `T *= 1 - a`.
+    #[inline]
+    fn line(&mut self, a: f64, rgb: [f64; 3], grey: bool) {
+        for ch in 0..3 {
+            let t = if grey { self.t[0] } else { self.t[ch] };
+            self.c[ch] += t * a * rgb[ch];
+        }
+        for ch in 0..4 {
+            self.t[ch] *= 1.0 - a;
+        }
+    }
+
     const START: Acc = Acc { c: [0.0; 4], t: [1.0; 4] };
 
     fn pixel(&self) -> Pixel {
@@ -291,6 +333,8 @@ mod avx {
 struct Crossing {
     a: [f64; 4],
     ds: f64,
+    /// Where the crossing starts along the ray (orders line events).
+    t0: f64,
 }
 
 /// Line integrals over `rect`: per pixel `(sum f w dl, sum w dl)` (`w = 1` without a weight).
@@ -478,7 +522,7 @@ fn crossing(
     // Along the ray the interpolant is a cubic in u: its value at u = 0 and
     // forward differences from the values at u = 0..3.
     let (v0, v1, v2, v3) = (tri(0.0), tri(1.0), tri(2.0), tri(3.0));
-    Crossing { a: [v0, v1 - v0, v2 - 2.0 * v1 + v0, v3 - 3.0 * v2 + 3.0 * v1 - v0], ds: dt * inv_unit }
+    Crossing { a: [v0, v1 - v0, v2 - 2.0 * v1 + v0, v3 - 3.0 * v2 + 3.0 * v1 - v0], ds: dt * inv_unit, t0 }
 }
 
 /// Cell crossings per pixel over `rect` (for sample counts in benchmarks:

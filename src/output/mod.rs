@@ -60,7 +60,12 @@ pub fn write_png(path: &Path, img: &RgbaImage, sigma_clip: Option<f64>, bits16: 
 
 /// [`write_png`] straight to `file` (`path` names the destination in messages).
 pub fn write_png_file(file: &Path, path: &Path, img: &RgbaImage, sigma_clip: Option<f64>, bits16: bool) -> Result<()> {
-    let scale = display_scale(img, sigma_clip);
+    write_png_file_scaled(file, path, img, display_scale(img, sigma_clip), bits16)
+}
+
+/// [`write_png_file`] with a given display scale (the value shown as full
+/// brightness), e.g. the gas's scale when lines are drawn over it.
+pub fn write_png_file_scaled(file: &Path, path: &Path, img: &RgbaImage, scale: f64, bits16: bool) -> Result<()> {
     let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
     let io = |e: image::ImageError| Error::Io { path: path.to_path_buf(), message: e.to_string() };
     let tmp = file;

@@ -203,6 +203,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         data: data_settings(dataset),
         camera: cam,
         stereo: None,
+        annotations: Default::default(),
         scaling: Some(Scaling::Log10),
         bounds: None,
         tf: None,

@@ -162,8 +162,8 @@ fn simd_and_portable_kernels_agree() {
         let tf = brickcast::pipeline::default_tf((-3.5, 2.1), grey).unwrap().lookup();
         let rect = brickcast::camera::PixelRect::full(80, 64);
         let (mut fast_rows, mut port_rows) = ([0usize; 2], [0usize; 2]);
-        let fast = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, Some(&mut fast_rows)).unwrap();
-        let port = raycast::render_counted(&vol, &cam, &tf, &port_opt, rect, Some(&mut port_rows)).unwrap();
+        let fast = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, Some(&mut fast_rows), None).unwrap();
+        let port = raycast::render_counted(&vol, &cam, &tf, &port_opt, rect, Some(&mut port_rows), None).unwrap();
         assert_eq!(port_rows, [0, 64], "the portable render ran the portable kernel on every row");
         if raycast::kernel_name(&fast_opt) == "avx2+fma" {
             assert_eq!(fast_rows, [64, 0], "the default render ran the AVX2+FMA kernel on every row");
