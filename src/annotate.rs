@@ -11,9 +11,10 @@
 //! and behind the gas in front of it (to the cell: a line inside a cell is
 //! composited before that cell's samples). Both opacity modes, every lens.
 //!
-//! Under MPI each rank keeps the part of every segment inside its own
-//! region (half-open boxes, the domain's upper faces closed), so every
-//! piece of line is drawn by exactly one rank and compositing stays exact.
+//! Under MPI a line event belongs to the rank whose region (half-open box,
+//! closed on the domain's upper faces) holds the ray's point at the event:
+//! the event lies in that rank's part of the ray, so every event is
+//! composited once, at its depth, and the image is the single-process one.
 
 use crate::amr::Hierarchy;
 use crate::camera::{Lens, PixelRect};
@@ -138,10 +139,20 @@ pub struct LineSet {
     y0: usize,
     pub width: f64,
     pub alpha: f64,
+    /// Only events whose ray point lies in this box (lo, hi, closed upper
+    /// faces) are this rank's.
+    region: Option<(DVec3, DVec3, [bool; 3])>,
 }
 
 impl LineSet {
-    pub fn new(segments: Vec<Segment>, lens: &dyn Lens, rect: PixelRect, width: f64, alpha: f64) -> LineSet {
+    pub fn new(
+        segments: Vec<Segment>,
+        lens: &dyn Lens,
+        rect: PixelRect,
+        width: f64,
+        alpha: f64,
+        region: Option<(DVec3, DVec3, [bool; 3])>,
+    ) -> LineSet {
         let grow = (width / 2.0).ceil() as usize + 2;
         let mut rows = vec![Vec::new(); rect.h];
         let mut rects = Vec::with_capacity(segments.len());
@@ -160,7 +171,7 @@ impl LineSet {
             }
             rects.push(g);
         }
-        LineSet { segments, rects, rows, y0: rect.y0, width, alpha }
+        LineSet { segments, rects, rows, y0: rect.y0, width, alpha, region }
     }
 
     /// The line events on the ray of pixel (row, col): (t, coverage x
@@ -182,6 +193,13 @@ impl LineSet {
             }
             let s = &self.segments[i as usize];
             let Some((t, d)) = closest(ray.origin, ray.dir, ray.t_min, ray.t_max, s.a, s.b) else { continue };
+            if let Some((lo, hi, closed)) = &self.region {
+                let p = ray.origin + t * ray.dir;
+                let inside = (0..3).all(|ax| p[ax] >= lo[ax] && (p[ax] < hi[ax] || (closed[ax] && p[ax] <= hi[ax])));
+                if !inside {
+                    continue;
+                }
+            }
             let px = lens.pixel_size(t);
             if !(px > 0.0) {
                 continue;

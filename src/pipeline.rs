@@ -543,6 +543,7 @@ fn render_frames(
     cams: &[Camera],
     orders: &[Vec<usize>],
     segments: &[crate::annotate::Segment],
+    region: Option<(DVec3, DVec3, [bool; 3])>,
     s: &RenderSettings,
     tel: &mut Telemetry,
     stats: &mut composite::Stats,
@@ -555,9 +556,28 @@ fn render_frames(
     let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
     let mut frames: Vec<RgbaImage> = Vec::new();
     for (cam, order) in cams.iter().zip(orders) {
-        let rect = cam.footprint(lo_b, hi_b);
+        let mut rect = cam.footprint(lo_b, hi_b);
+        if !segments.is_empty() {
+            // A line on the region's edge covers pixels up to half its width
+            // (+ the filter's half pixel) beyond the region's footprint.
+            let g = (s.annotations.width / 2.0).ceil() as usize + 2;
+            rect = PixelRect {
+                x0: rect.x0.saturating_sub(g),
+                y0: rect.y0.saturating_sub(g),
+                w: rect.w + 2 * g,
+                h: rect.h + 2 * g,
+            }
+            .intersect(&full);
+        }
         let lines = (!segments.is_empty()).then(|| {
-            crate::annotate::LineSet::new(segments.to_vec(), cam, rect, s.annotations.width, s.annotations.alpha)
+            crate::annotate::LineSet::new(
+                segments.to_vec(),
+                cam,
+                rect,
+                s.annotations.width,
+                s.annotations.alpha,
+                region,
+            )
         });
         fault::enter("render", me)?;
         let part = tel.time("render", || raycast::render_annotated(vol, cam, lookup, &opts, rect, lines.as_ref()))?;
@@ -640,7 +660,9 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let image = if nx * ny <= tile * tile {
         let (segments, line_scale) =
             annotation_lines(comm, &ds.hierarchy, &vol, &lookup, &eyes[0], &orders[0], s, &mut tel, &mut stats)?;
-        let mut frames = render_frames(comm, &vol, &lookup, &eyes, &orders, &segments, s, &mut tel, &mut stats)?;
+        let region = Some(line_region(&ds.hierarchy, &vol));
+        let mut frames =
+            render_frames(comm, &vol, &lookup, &eyes, &orders, &segments, region, s, &mut tel, &mut stats)?;
         tel.frames += eyes.len() as u64;
         // What is written: the image, each eye's, or the eyes side by side
         // or one above the other.
@@ -782,32 +804,31 @@ fn annotation_lines(
     if !s.annotations.any() {
         return Ok((Vec::new(), None));
     }
-    let gas = render_frames(comm, vol, lookup, std::slice::from_ref(cam), &[order.to_vec()], &[], s, tel, stats)?;
+    let gas = render_frames(comm, vol, lookup, std::slice::from_ref(cam), &[order.to_vec()], &[], None, s, tel, stats)?;
     let mut k = [gas.first().map(|g| output::display_scale(g, s.sigma_clip)).unwrap_or(0.0)];
     comm.allreduce(&mut k, ReduceOp::Max)?;
     let k = if k[0] > 0.0 && k[0].is_finite() { k[0] } else { 1.0 };
-    let mut segs = rank_segments(h, vol, &s.annotations);
+    let mut segs = crate::annotate::segments(h, &s.annotations);
     for sg in &mut segs {
         sg.rgb = sg.rgb.map(|c| c * k);
     }
     Ok((segs, Some(k)))
 }
 
-/// The annotation segments this rank draws: the parts inside its region
-/// (half-open, closed on the domain's upper faces), so that each piece of
-/// line is drawn once over all ranks.
-fn rank_segments(h: &Hierarchy, vol: &Volume, a: &crate::annotate::Annotations) -> Vec<crate::annotate::Segment> {
-    if !a.any() {
-        return Vec::new();
-    }
+/// The box whose line events this rank composites: its region, half-open,
+/// closed on the domain's upper faces (and open towards infinity on the
+/// domain's faces, so that lines just outside the domain are drawn once).
+fn line_region(h: &Hierarchy, vol: &Volume) -> (DVec3, DVec3, [bool; 3]) {
     let (lo, hi) = region_bounds(&vol.tree);
     let ext = h.domain_right - h.domain_left;
-    let closed = [0, 1, 2].map(|ax| (hi[ax] - h.domain_right[ax]).abs() <= 1e-12 * ext[ax].abs().max(1e-300));
-    let (lo, hi) = (
-        DVec3::from_array([0, 1, 2].map(|ax| if (lo[ax] - h.domain_left[ax]).abs() <= 1e-12 * ext[ax].abs() { h.domain_left[ax] } else { lo[ax] })),
-        DVec3::from_array([0, 1, 2].map(|ax| if closed[ax] { h.domain_right[ax] } else { hi[ax] })),
-    );
-    crate::annotate::segments(h, a).iter().filter_map(|sg| crate::annotate::clip(sg, lo, hi, closed)).collect()
+    let at = |x: f64, y: f64, ax: usize| (x - y).abs() <= 1e-12 * ext[ax].abs().max(1e-300);
+    let lo =
+        DVec3::from_array(
+            [0, 1, 2].map(|ax| if at(lo[ax], h.domain_left[ax], ax) { f64::NEG_INFINITY } else { lo[ax] }),
+        );
+    let hi =
+        DVec3::from_array([0, 1, 2].map(|ax| if at(hi[ax], h.domain_right[ax], ax) { f64::INFINITY } else { hi[ax] }));
+    (lo, hi, [0, 1, 2].map(|ax| hi[ax] == f64::INFINITY))
 }
 
 fn region_bounds(tree: &KdTree) -> (DVec3, DVec3) {
@@ -1174,7 +1195,8 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         sub = crate::comm::SubComm::new(world, members)?;
         &sub
     };
-    let frames: Vec<usize> = frames.into_iter().enumerate().filter(|(k, _)| k % g_count == my_group).map(|x| x.1).collect();
+    let frames: Vec<usize> =
+        frames.into_iter().enumerate().filter(|(k, _)| k % g_count == my_group).map(|x| x.1).collect();
     let mut all = Vec::new();
     for &i in &frames {
         all.extend(frame_list(i)?);
@@ -1207,15 +1229,28 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     tel.cells = vol.tree.num_cells();
     let mut stats = composite::Stats::default();
     let (segments, line_scale) = match frames.first() {
-        Some(&i) => annotation_lines(comm, &ds.hierarchy, &vol, &lookup, &cams[i], &orders[0], s, &mut tel, &mut stats)?,
+        Some(&i) => {
+            annotation_lines(comm, &ds.hierarchy, &vol, &lookup, &cams[i], &orders[0], s, &mut tel, &mut stats)?
+        }
         None => (Vec::new(), None),
     };
     let mut first = None;
     let mut last_note = std::time::Instant::now();
     for (k, &i) in frames.iter().enumerate() {
         let mut outputs = Outputs::of(comm, &frame_list(i)?, &inputs)?;
-        let imgs =
-            render_frames(comm, &vol, &lookup, &cams[i..=i], &orders[k..=k], &segments, s, &mut tel, &mut stats)?;
+        let region = Some(line_region(&ds.hierarchy, &vol));
+        let imgs = render_frames(
+            comm,
+            &vol,
+            &lookup,
+            &cams[i..=i],
+            &orders[k..=k],
+            &segments,
+            region,
+            s,
+            &mut tel,
+            &mut stats,
+        )?;
         tel.frames += 1;
         tel.time("write", || -> Result<()> {
             if let Some(img) = imgs.first() {

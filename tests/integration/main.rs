@@ -1,6 +1,7 @@
 //! All integration tests in one binary (ripgrep's layout).
 
 mod analytic;
+mod annotations;
 mod bad_input;
 mod bricks;
 mod cli;

@@ -187,7 +187,8 @@ fn frame_groups_on_four_ranks_equal_one_rank() {
     let flags = ["--frames", "5", "--orbit", "300", "--grey-opacity", "--lens", "perspective"];
     movie(dir.path(), &flags);
     let pat = dir.path().join("g_%02d.npy");
-    let mut a = vec!["movie", "demo", "--resolution", "48", "--no-mp4", "--raw", pat.to_str().unwrap(), "--frame-groups", "2"];
+    let mut a =
+        vec!["movie", "demo", "--resolution", "48", "--no-mp4", "--raw", pat.to_str().unwrap(), "--frame-groups", "2"];
     a.extend(flags);
     let o = crate::distributed::mpirun(4, &a);
     let log = String::from_utf8_lossy(&o.stderr).to_string();
@@ -203,14 +204,15 @@ fn frame_groups_on_four_ranks_equal_one_rank() {
     // Each rank built its bricks once; every frame was rendered once.
     let mut lines = log.lines().skip_while(|l| !l.starts_with("rank "));
     let head: Vec<&str> = lines.next().unwrap().split_whitespace().collect();
-    let (bi, fi) = (head.iter().position(|h| *h == "builds").unwrap(), head.iter().position(|h| *h == "frames").unwrap());
-    let rows: Vec<Vec<String>> =
-        lines.take(4).map(|l| l.split_whitespace().map(str::to_string).collect()).collect();
+    let (bi, fi) =
+        (head.iter().position(|h| *h == "builds").unwrap(), head.iter().position(|h| *h == "frames").unwrap());
+    let rows: Vec<Vec<String>> = lines.take(4).map(|l| l.split_whitespace().map(str::to_string).collect()).collect();
     assert!(rows.iter().all(|r| r[bi] == "1"), "one build per rank: {log}");
     let frames: u32 = rows.iter().map(|r| r[fi].parse::<u32>().unwrap()).sum();
     assert_eq!(frames, 2 * 5, "each frame rendered by the 2 ranks of one group: {log}");
     // More groups than ranks is refused.
-    let r = run_bounded(brickcast_cmd(0, &["movie", "demo", "--frame-groups", "2", "--raw", pat.to_str().unwrap()]), 60.0);
+    let r =
+        run_bounded(brickcast_cmd(0, &["movie", "demo", "--frame-groups", "2", "--raw", pat.to_str().unwrap()]), 60.0);
     assert_eq!(r.code, Some(1));
     assert!(r.stderr.contains("--frame-groups 2: more groups than the 1 rank(s) of this job"), "{}", r.stderr);
 }
