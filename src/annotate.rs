@@ -31,11 +31,13 @@ pub struct Annotations {
     pub width: f64,
     /// Opacity of a line where it covers a pixel fully.
     pub alpha: f64,
+    /// A colorbar of the transfer function on the PNG ([`crate::overlay`]).
+    pub colorbar: bool,
 }
 
 impl Default for Annotations {
     fn default() -> Self {
-        Annotations { domain: false, grids: None, axes: false, width: 1.5, alpha: 1.0 }
+        Annotations { domain: false, grids: None, axes: false, width: 1.5, alpha: 1.0, colorbar: false }
     }
 }
 

@@ -177,6 +177,9 @@ pub struct RenderArgs {
     /// Draw a coordinate-axes triad at the domain's lower corner (x red, y green, z blue).
     #[arg(long)]
     pub draw_axes: bool,
+    /// Draw a colorbar of the transfer function with the field, scaling and units (PNG only).
+    #[arg(long)]
+    pub colorbar: bool,
     /// Width of the drawn lines, pixels.
     #[arg(long, default_value_t = 1.5)]
     pub line_width: f64,
@@ -484,6 +487,7 @@ impl RenderArgs {
                 axes: self.draw_axes,
                 width: self.line_width,
                 alpha: self.line_alpha,
+                colorbar: self.colorbar,
             },
             data: self.data.settings()?,
             camera: self.camera.settings()?,

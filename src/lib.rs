@@ -23,6 +23,7 @@ pub mod image;
 pub mod kdtree;
 pub mod motion;
 pub mod output;
+pub mod overlay;
 pub mod pipeline;
 pub mod raycast;
 pub mod scene;

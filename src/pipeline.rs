@@ -629,9 +629,9 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     };
     let (nx, ny) = cam.resolution();
     let tile = s.tile_size.max(1);
-    if s.annotations.any() && nx * ny > tile * tile {
+    if (s.annotations.any() || s.annotations.colorbar) && nx * ny > tile * tile {
         return Err(Error::invalid(format!(
-            "--draw-domain/--draw-grids/--draw-axes render images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
+            "--draw-domain/--draw-grids/--draw-axes/--colorbar render images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
         )));
     }
     if s.stereo.is_some() && nx * ny > tile * tile {
@@ -681,10 +681,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         tel.time("write", || -> Result<()> {
             for (png_flag, raw_flag, img) in &written {
                 if let Some(p) = &s.output {
-                    match line_scale {
-                        Some(k) => output::write_png_file_scaled(outputs.tmp(png_flag), p, img, k, s.png16)?,
-                        None => output::write_png_file(outputs.tmp(png_flag), p, img, s.sigma_clip, s.png16)?,
-                    }
+                    write_png_of(outputs.tmp(png_flag), p, img, s, line_scale, &tf, &field, vol.options.scaling)?;
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp(raw_flag), p, img)?;
@@ -813,6 +810,36 @@ fn annotation_lines(
         sg.rgb = sg.rgb.map(|c| c * k);
     }
     Ok((segs, Some(k)))
+}
+
+/// Write the PNG of `img`: at the lines' display scale when lines are
+/// drawn (else `--sigma-clip`/max), with the colorbar overlay when asked.
+#[allow(clippy::too_many_arguments)]
+fn write_png_of(
+    tmp: &Path,
+    dest: &Path,
+    img: &RgbaImage,
+    s: &RenderSettings,
+    line_scale: Option<f64>,
+    tf: &ColorTransferFunction,
+    field: &str,
+    scaling: Scaling,
+) -> Result<()> {
+    let k = line_scale.unwrap_or_else(|| output::display_scale(img, s.sigma_clip));
+    if !s.annotations.colorbar {
+        return match line_scale {
+            Some(k) => output::write_png_file_scaled(tmp, dest, img, k, s.png16),
+            None => output::write_png_file(tmp, dest, img, s.sigma_clip, s.png16),
+        };
+    }
+    let k = if k > 0.0 && k.is_finite() { k } else { 1.0 };
+    let mut shown = img.clone();
+    let title = match scaling {
+        Scaling::Log10 => format!("log10 {field} (code units)"),
+        Scaling::Linear => format!("{field} (code units)"),
+    };
+    crate::overlay::colorbar(&mut shown, tf, &title, k);
+    output::write_png_file_scaled(tmp, dest, &shown, k, s.png16)
 }
 
 /// The box whose line events this rank composites: its region, half-open,
@@ -1256,10 +1283,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
             if let Some(img) = imgs.first() {
                 if let Some(p) = &s.output {
                     let dest = frame_path(p, i)?;
-                    match line_scale {
-                        Some(k) => output::write_png_file_scaled(outputs.tmp("-o"), &dest, img, k, s.png16)?,
-                        None => output::write_png_file(outputs.tmp("-o"), &dest, img, s.sigma_clip, s.png16)?,
-                    }
+                    write_png_of(outputs.tmp("-o"), &dest, img, s, line_scale, &tf, &field, vol.options.scaling)?;
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp("--raw"), &frame_path(p, i)?, img)?;

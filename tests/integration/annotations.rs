@@ -331,3 +331,60 @@ fn annotated_renders_are_the_same_for_one_and_three_ranks() {
         assert!(err <= 1e-6 * peak, "{lens}: P=3 differs from one process by {err:e} (peak {peak})");
     }
 }
+
+#[test]
+fn the_colorbar_shows_the_transfer_function_on_the_png_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a_png, a_raw) = (dir.path().join("a.png"), dir.path().join("a.npy"));
+    let (b_png, b_raw) = (dir.path().join("b.png"), dir.path().join("b.npy"));
+    let base =
+        ["render", "demo", "--resolution", "320x240", "--bounds", "-3,2", "--log", "--tf", "layers n=5 cmap=viridis"];
+    let mut a = base.to_vec();
+    a.extend(["-o", a_png.to_str().unwrap(), "--raw", a_raw.to_str().unwrap()]);
+    let mut b = base.to_vec();
+    b.extend(["-o", b_png.to_str().unwrap(), "--raw", b_raw.to_str().unwrap(), "--colorbar"]);
+    for args in [a, b] {
+        let r = run_bounded(brickcast_cmd(0, &args), 120.0);
+        assert_eq!(r.code, Some(0), "{}", r.stderr);
+    }
+    assert_eq!(std::fs::read(&a_raw).unwrap(), std::fs::read(&b_raw).unwrap(), "--raw keeps the rendered values");
+    let pa = image::open(&a_png).unwrap().to_rgb8();
+    let pb = image::open(&b_png).unwrap().to_rgb8();
+    let (w, h) = pa.dimensions();
+    // The bar: 6 px (w/40 = 8) wide, 60% of the height, left of 6 label
+    // characters; pixels changed only in the right part of the image.
+    let changed: Vec<(u32, u32)> = (0..h)
+        .flat_map(|y| (0..w).map(move |x| (x, y)))
+        .filter(|&(x, y)| pa.get_pixel(x, y) != pb.get_pixel(x, y))
+        .collect();
+    assert!(changed.len() > 500, "the colorbar is drawn: {} pixels", changed.len());
+    // Changes: the bar and its labels on the right, and the title line
+    // just above the bar.
+    let (bar_top, x0) = ((h - h * 6 / 10) / 2, w - 6 - 48 - w / 40);
+    assert!(
+        changed.iter().all(|&(x, y)| x + 1 >= x0 || (y + 14 >= bar_top && y < bar_top)),
+        "only the bar, its labels and its title change"
+    );
+    // Along the bar's centre column, bottom to top, the colour tables of
+    // the transfer function (black between the layers).
+    let tf = {
+        let mut t = brickcast::transfer::parse_spec("layers n=5 cmap=viridis", (-3.0, 2.0), false).unwrap();
+        t.grey_opacity = false;
+        t
+    };
+    let x1 = w as usize - 6 - 48;
+    let x = (x1 - 4) as u32;
+    let (bar_h, y0) = (h as usize * 6 / 10, (h as usize - h as usize * 6 / 10) / 2);
+    let mut checked = 0;
+    for yy in (2..bar_h - 2).step_by(3) {
+        let t = 1.0 - (yy as f64 + 0.5) / bar_h as f64;
+        let v = -3.0 + 5.0 * t;
+        let want = [0, 1, 2].map(|c| (tf.eval_table(c, v).clamp(0.0, 1.0) * 255.0) as i32);
+        let got = pb.get_pixel(x, (y0 + yy) as u32).0.map(|c| c as i32);
+        for c in 0..3 {
+            assert!((got[c] - want[c]).abs() <= 2, "bar at {v:.3}: {got:?}, table {want:?}");
+        }
+        checked += 1;
+    }
+    assert!(checked > 40);
+}
