@@ -54,6 +54,9 @@ pub struct DataArgs {
     /// Threads per rank (default: all cores given to this rank).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// No progress, no informational lines, no table: errors and warnings only.
+    #[arg(long, short)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug, Clone)]

@@ -25,6 +25,7 @@ pub mod motion;
 pub mod output;
 pub mod overlay;
 pub mod pipeline;
+pub mod progress;
 pub mod raycast;
 pub mod scene;
 pub mod telemetry;

@@ -77,6 +77,9 @@ fn run(cli: &Cli, comm: &dyn Comm, scene: Option<&brickcast::scene::SceneFile>) 
         let rows = comm.gather(bytemuck::cast_slice(&v))?;
         if let Some(rows) = rows {
             let rows: Vec<Vec<f64>> = rows.iter().map(|r| bytemuck::pod_collect_to_vec(r)).collect();
+            if brickcast::progress::quiet() {
+                return Ok(());
+            }
             eprint!("{}", Telemetry::table(&rows));
             let what = if matches!(job, Job::Movie(..)) { "frames " } else { "" };
             for p in outputs.iter().flatten() {
@@ -101,11 +104,7 @@ fn run(cli: &Cli, comm: &dyn Comm, scene: Option<&brickcast::scene::SceneFile>) 
 
 fn main() {
     brickcast::data::h5util::disable_file_locking();
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("BRICKCAST_LOG").unwrap_or_else(|_| "info".into()))
-        .with_writer(std::io::stderr)
-        .without_time()
-        .init();
+
     // --scene: the file's flags go in front of the command line's, which
     // override them (args_override_self).
     let command = || {
@@ -137,6 +136,21 @@ fn main() {
         Ok(c) => c,
         Err(e) => e.exit(),
     };
+    let quiet = match &cli.command {
+        Command::Render(a) => a.data.quiet,
+        Command::Movie(a) => a.render.data.quiet,
+        Command::Project(a) => a.data.quiet,
+        Command::Info(_) => false,
+    };
+    brickcast::progress::set_quiet(quiet);
+    let default_level = if quiet { "warn" } else { "info" };
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("BRICKCAST_LOG").unwrap_or_else(|_| default_level.into()),
+        )
+        .with_writer(std::io::stderr)
+        .without_time()
+        .init();
     // --dump-scene: the settings as a scene file, before anything else.
     if let Some((name, sub)) = matches.subcommand() {
         let (dump, keyframes) = match &cli.command {
@@ -153,7 +167,9 @@ fn main() {
                 eprintln!("error: {e}");
                 std::process::exit(1);
             }
-            eprintln!("wrote scene {}", path.display());
+            if !quiet {
+                eprintln!("wrote scene {}", path.display());
+            }
         }
     }
     brickcast::output::plan::temps::install_signal_handlers();

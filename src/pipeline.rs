@@ -706,7 +706,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
                 })
             })
             .collect();
-        let mut last_note = std::time::Instant::now();
+        let mut progress = crate::progress::Progress::new(tiles.len() as u64, "tile", String::new(), me == 0);
         for (i, trect) in tiles.iter().enumerate() {
             let r = rect.intersect(trect);
             fault::enter("render", me)?;
@@ -723,10 +723,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             owned += piece.pixels.len() as u64 * pixel_bytes;
             tel.peak_image_bytes = tel.peak_image_bytes.max(tstats.peak_pixels as u64 * pixel_bytes + owned);
             pieces.push(piece);
-            if me == 0 && last_note.elapsed().as_secs_f64() > 5.0 {
-                tracing::info!("tile {} of {} rendered and composited", i + 1, tiles.len());
-                last_note = std::time::Instant::now();
-            }
+            progress.done(i as u64 + 1);
         }
         let share = output::distributed::Share { pieces: &pieces, width: nx, height: ny, grey: s.grey_opacity };
         if me == 0 && s.output.is_some() {
@@ -1262,7 +1259,8 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         None => (Vec::new(), None),
     };
     let mut first = None;
-    let mut last_note = std::time::Instant::now();
+    let group = if g_count > 1 { format!(" (frame group {my_group})") } else { String::new() };
+    let mut progress = crate::progress::Progress::new(frames.len() as u64, "frame", group, comm.rank() == 0);
     for (k, &i) in frames.iter().enumerate() {
         let mut outputs = Outputs::of(comm, &frame_list(i)?, &inputs)?;
         let region = Some(line_region(&ds.hierarchy, &vol));
@@ -1291,11 +1289,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
             }
             outputs.commit(comm)
         })?;
-        if comm.rank() == 0 && (last_note.elapsed().as_secs_f64() > 2.0 || k + 1 == frames.len()) {
-            let group = if g_count > 1 { format!(" (frame group {my_group})") } else { String::new() };
-            tracing::info!("frame {} of {} written{group}", k + 1, frames.len());
-            last_note = std::time::Instant::now();
-        }
+        progress.done(k as u64 + 1);
         if first.is_none() {
             first = imgs.into_iter().next();
         }
@@ -1354,7 +1348,9 @@ fn make_mp4(pattern: &Path, mp4: &Path, fps: f64, inputs: &[PathBuf]) -> Result<
     match st {
         Ok(s) if s.success() => {
             plan.commit()?;
-            eprintln!("wrote {}", mp4.display());
+            if !crate::progress::quiet() {
+                eprintln!("wrote {}", mp4.display());
+            }
             Ok(())
         }
         Ok(s) => {

@@ -216,3 +216,34 @@ fn frame_groups_on_four_ranks_equal_one_rank() {
     assert_eq!(r.code, Some(1));
     assert!(r.stderr.contains("--frame-groups 2: more groups than the 1 rank(s) of this job"), "{}", r.stderr);
 }
+
+#[test]
+fn progress_is_logged_when_not_a_terminal_and_quiet_says_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let pat = dir.path().join("f_%02d.npy");
+    let log =
+        run(&["movie", "demo", "--resolution", "24", "--no-mp4", "--frames", "3", "--raw", pat.to_str().unwrap()]);
+    assert!(log.contains("frame 3 of 3 written"), "{log}");
+    let pat = dir.path().join("q_%02d.npy");
+    let r = run_bounded(
+        brickcast_cmd(
+            0,
+            &[
+                "movie",
+                "demo",
+                "--resolution",
+                "24",
+                "--no-mp4",
+                "--frames",
+                "3",
+                "--raw",
+                pat.to_str().unwrap(),
+                "--quiet",
+            ],
+        ),
+        120.0,
+    );
+    assert_eq!(r.code, Some(0), "{}", r.stderr);
+    assert_eq!(r.stderr.trim(), "", "--quiet prints nothing on success");
+    assert_eq!(listing(dir.path()).iter().filter(|n| n.starts_with("q_")).count(), 3);
+}

@@ -1,0 +1,58 @@
+//! Progress of long runs (movie frames, image tiles) on rank 0: a progress
+//! bar (`indicatif`) when stderr is a terminal, a log line every 2 s and at
+//! the end otherwise, nothing with `--quiet` (or on other ranks).
+
+use std::io::IsTerminal;
+use std::time::{Duration, Instant};
+
+pub struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    log: bool,
+    what: &'static str,
+    suffix: String,
+    total: u64,
+    last: Instant,
+}
+
+static QUIET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// `--quiet`: no progress and no informational log lines.
+pub fn set_quiet(q: bool) {
+    QUIET.store(q, std::sync::atomic::Ordering::Relaxed);
+}
+
+pub fn quiet() -> bool {
+    QUIET.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+impl Progress {
+    /// Progress over `total` steps called `what` (e.g. "frame"); `show` is
+    /// false on ranks other than the reporting one.
+    pub fn new(total: u64, what: &'static str, suffix: String, show: bool) -> Progress {
+        let on = show && !quiet() && total > 1;
+        let bar = (on && std::io::stderr().is_terminal()).then(|| {
+            let b = indicatif::ProgressBar::new(total);
+            b.set_style(
+                indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                    .progress_chars("=> "),
+            );
+            b.set_message(format!("{what}s{suffix}"));
+            b
+        });
+        Progress { log: on && bar.is_none(), bar, what, suffix, total, last: Instant::now() }
+    }
+
+    /// Step `done` (1-based) finished.
+    pub fn done(&mut self, done: u64) {
+        if let Some(b) = &self.bar {
+            b.set_position(done);
+            if done == self.total {
+                b.finish();
+            }
+        } else if self.log && (self.last.elapsed() > Duration::from_secs(2) || done == self.total) {
+            tracing::info!("{} {done} of {} written{}", self.what, self.total, self.suffix);
+            self.last = Instant::now();
+        }
+    }
+}
