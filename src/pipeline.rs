@@ -580,7 +580,12 @@ fn render_frames(
             )
         });
         fault::enter("render", me)?;
-        let part = tel.time("render", || raycast::render_annotated(vol, cam, lookup, &opts, rect, lines.as_ref()))?;
+        let show = me == 0 && cams.len() == 1 && tel.frames == 0;
+        let part = tel.time("render", || {
+            crate::progress::rows(show, rect.h, || {
+                raycast::render_annotated(vol, cam, lookup, &opts, rect, lines.as_ref())
+            })
+        })?;
         tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * pixel_bytes);
         let full_img = tel.time("composite", || -> Result<_> {
             let (_rows, piece) = composite::composite(comm, part, full, order, s.composite, stats)?;

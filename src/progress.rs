@@ -51,8 +51,48 @@ impl Progress {
                 b.finish();
             }
         } else if self.log && (self.last.elapsed() > Duration::from_secs(2) || done == self.total) {
-            tracing::info!("{} {done} of {} written{}", self.what, self.total, self.suffix);
+            if self.what == "row" {
+                tracing::info!("rendered {done} of {} rows", self.total);
+            } else {
+                tracing::info!("{} {done} of {} written{}", self.what, self.total, self.suffix);
+            }
             self.last = Instant::now();
         }
     }
+}
+
+/// Run `f` (a render of `rows` image rows) and, on the reporting rank, show
+/// its progress if it takes longer than a second: a bar on a terminal, a
+/// log line every 2 s otherwise (rows counted by
+/// [`crate::raycast::ROWS_RENDERED`]).
+pub fn rows<T: Send>(show: bool, rows: usize, f: impl FnOnce() -> T + Send) -> T {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    if !show || quiet() || rows < 2 {
+        return f();
+    }
+    let start = crate::raycast::ROWS_RENDERED.load(Ordering::Relaxed);
+    let done = AtomicBool::new(false);
+    std::thread::scope(|sc| {
+        sc.spawn(|| {
+            let t0 = Instant::now();
+            let mut p: Option<Progress> = None;
+            while !done.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(100));
+                if t0.elapsed() < Duration::from_secs(1) {
+                    continue;
+                }
+                let n = crate::raycast::ROWS_RENDERED.load(Ordering::Relaxed).saturating_sub(start).min(rows);
+                let bar = p.get_or_insert_with(|| Progress::new(rows as u64, "row", " rendered".into(), true));
+                if n < rows {
+                    bar.done(n as u64);
+                }
+            }
+            if let Some(mut bar) = p {
+                bar.done(rows as u64);
+            }
+        });
+        let r = f();
+        done.store(true, Ordering::Relaxed);
+        r
+    })
 }

@@ -42,6 +42,10 @@ pub struct RenderOptions {
     pub portable: bool,
 }
 
+/// Rows rendered by this process so far (all renders): what progress
+/// reports watch.
+pub static ROWS_RENDERED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
 /// Render the volume's bricks into a partial image over `rect`.
 pub fn render(
     volume: &Volume,
@@ -100,6 +104,7 @@ pub fn render_counted(
                 render_row::<false>(&job, rect.y0 + r, row)
             }
         }
+        ROWS_RENDERED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     });
     if let Some(k) = kernel_rows {
         *k = [simd_rows.into_inner(), portable_rows.into_inner()];
