@@ -120,20 +120,7 @@ impl PlaneParallel {
         nx: usize,
         ny: usize,
     ) -> Result<Self> {
-        if !(normal.length() > 0.0) || !normal.is_finite() {
-            return Err(Error::invalid("the view normal must be a non-zero vector"));
-        }
-        let n = normal.normalize();
-        let north_perp = north - north.dot(n) * n;
-        if !north.is_finite() || north_perp.length() <= 1e-9 * north.length().max(1e-300) {
-            return Err(Error::invalid(format!(
-                "north vector {:?} is parallel to the normal {:?}: choose another --north",
-                north.to_array(),
-                normal.to_array()
-            )));
-        }
-        let up = north_perp.normalize();
-        let right = n.cross(up).normalize();
+        let (n, up, right) = basis(normal, north)?;
         if !(width.0 > 0.0 && width.1 > 0.0) || !width.0.is_finite() || !width.1.is_finite() {
             return Err(Error::invalid(format!("width {width:?} must be positive")));
         }
@@ -269,6 +256,20 @@ pub fn basis(forward: DVec3, north: DVec3) -> Result<(DVec3, DVec3, DVec3)> {
     Ok((f, up, f.cross(up).normalize()))
 }
 
+/// A field of view (degrees) the lens can make: perspective (0, 180),
+/// fisheye (0, 360] (spherical has none).
+pub fn check_fov(kind: CentralKind, fov_deg: f64) -> Result<()> {
+    match kind {
+        CentralKind::Perspective if !(fov_deg > 0.0 && fov_deg < 180.0) => {
+            Err(Error::invalid(format!("--fov {fov_deg}: a perspective fov must lie in (0, 180) degrees")))
+        }
+        CentralKind::Fisheye if !(fov_deg > 0.0 && fov_deg <= 360.0) => {
+            Err(Error::invalid(format!("--fov {fov_deg}: a fisheye fov must lie in (0, 360] degrees")))
+        }
+        _ => Ok(()),
+    }
+}
+
 impl Central {
     /// A central lens; `fov_deg` in degrees (perspective: (0, 180);
     /// fisheye: (0, 360]).
@@ -288,15 +289,7 @@ impl Central {
         if !eye.is_finite() {
             return Err(Error::invalid("the eye position must be finite"));
         }
-        match kind {
-            CentralKind::Perspective if !(fov_deg > 0.0 && fov_deg < 180.0) => {
-                return Err(Error::invalid(format!("--fov {fov_deg}: a perspective fov must lie in (0, 180) degrees")))
-            }
-            CentralKind::Fisheye if !(fov_deg > 0.0 && fov_deg <= 360.0) => {
-                return Err(Error::invalid(format!("--fov {fov_deg}: a fisheye fov must lie in (0, 360] degrees")))
-            }
-            _ => {}
-        }
+        check_fov(kind, fov_deg)?;
         if !(near >= 0.0 && far > near) || near.is_nan() {
             return Err(Error::invalid(format!("--near {near} and --far {far}: need 0 <= near < far")));
         }

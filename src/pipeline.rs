@@ -122,15 +122,7 @@ impl CameraSettings {
             ny = (nx / 2).max(1); // 2:1 from one number
         }
         let fov = self.fov.unwrap_or(if kind == CentralKind::Fisheye { 180.0 } else { 60.0 });
-        match kind {
-            CentralKind::Perspective if !(fov > 0.0 && fov < 180.0) => {
-                return Err(Error::invalid(format!("--fov {fov}: a perspective fov must lie in (0, 180) degrees")))
-            }
-            CentralKind::Fisheye if !(fov > 0.0 && fov <= 360.0) => {
-                return Err(Error::invalid(format!("--fov {fov}: a fisheye fov must lie in (0, 360] degrees")))
-            }
-            _ => {}
-        }
+        crate::camera::check_fov(kind, fov)?;
         let center = self.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
         let (eye, forward) = match self.position {
             Some(p) if self.yt_lens => (p, self.normal),
@@ -288,6 +280,15 @@ pub struct RenderOutcome {
 pub struct ProjectOutcome {
     pub image: Option<ScalarImage>,
     pub telemetry: Telemetry,
+}
+
+/// The phases `open` and `metadata`: the dataset and the resolved field.
+fn open_dataset(me: usize, d: &DataSettings, tel: &mut Telemetry) -> Result<(Dataset, String)> {
+    fault::enter("open", me)?;
+    let ds = tel.time("load", || load(d))?;
+    fault::enter("metadata", me)?;
+    let field = ds.hierarchy.resolve_field(d.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    Ok((ds, field))
 }
 
 /// Load a dataset and apply `--max-level`.
@@ -610,10 +611,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let mut tel = Telemetry::default();
     let t_all = std::time::Instant::now();
     let me = comm.rank();
-    fault::enter("open", me)?;
-    let ds = tel.time("load", || load(&s.data))?;
-    fault::enter("metadata", me)?;
-    let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    let (ds, field) = open_dataset(me, &s.data, &mut tel)?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
     // The frames of this render: one camera, or a stereo pair's two eyes.
     let eyes: Vec<Camera> = match s.stereo {
@@ -874,10 +872,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let mut tel = Telemetry::default();
     let t_all = std::time::Instant::now();
     let me = comm.rank();
-    fault::enter("open", me)?;
-    let ds = tel.time("load", || load(&s.data))?;
-    fault::enter("metadata", me)?;
-    let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    let (ds, field) = open_dataset(me, &s.data, &mut tel)?;
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
     let mut outputs = Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, None))?;
@@ -1164,10 +1159,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     if s.stereo.is_some() {
         return Err(Error::invalid("--stereo is not available for movies yet: render the eyes as two movies"));
     }
-    fault::enter("open", me)?;
-    let ds = tel.time("load", || load(&s.data))?;
-    fault::enter("metadata", me)?;
-    let field = ds.hierarchy.resolve_field(s.data.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    let (ds, field) = open_dataset(me, &s.data, &mut tel)?;
     let cams = movie_cameras(s, m, &ds.hierarchy)?;
     let frames: Vec<usize> = match m.only_frame {
         Some(i) if i >= cams.len() => {
