@@ -617,6 +617,17 @@ impl Volume {
         if cache.field != options.field {
             return Err(Error::invalid(format!("cache of '{}' used for '{}'", cache.field, options.field)));
         }
+        // Read every prefetched piece first, the pieces of a grid at once
+        // (each reads only its own planes; where the source allows it,
+        // the reads run in parallel).
+        let pieces: Vec<(usize, usize)> = cache
+            .prefetch
+            .iter()
+            .enumerate()
+            .filter_map(|(g, p)| p.as_ref().map(|p| (g, p.pieces.len())))
+            .flat_map(|(g, n)| (0..n).map(move |i| (g, i)))
+            .collect();
+        pieces.par_iter().try_for_each(|&(g, i)| cache.load_piece(g, i))?;
         let data: Result<Vec<BrickData>> = tree.bricks.par_iter().map(|b| fill_brick(cache, b, &options)).collect();
         Ok(Volume { tree, data: data?, options })
     }
