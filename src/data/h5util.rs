@@ -29,8 +29,22 @@ pub fn open(path: &Path) -> Result<hdf5::File> {
     // No sieve buffer: a hyperslab of partial rows of a contiguous dataset
     // is then read row by row, exactly, instead of refilling a buffer that
     // spans the gaps between rows (which multiplied the bytes read).
+    // BRICKCAST_HDF5_SIEVE_BYTES and BRICKCAST_HDF5_CHUNK_CACHE=SLOTS,BYTES
+    // override these (the tests check the read bounds with tiny ones).
+    let env_num = |k: &str| std::env::var(k).ok().and_then(|v| v.trim().parse::<usize>().ok());
+    let sieve = env_num("BRICKCAST_HDF5_SIEVE_BYTES").unwrap_or(0);
+    let chunk_cache = std::env::var("BRICKCAST_HDF5_CHUNK_CACHE").ok().and_then(|v| {
+        let (a, b) = v.split_once(',')?;
+        Some((a.trim().parse::<usize>().ok()?, b.trim().parse::<usize>().ok()?))
+    });
     hdf5::File::with_options()
-        .with_fapl(|p| p.sieve_buf_size(0))
+        .with_fapl(|p| {
+            p.sieve_buf_size(sieve);
+            if let Some((slots, bytes)) = chunk_cache {
+                p.chunk_cache(slots, bytes, 0.75);
+            }
+            p
+        })
         .open(path)
         .map_err(|e| Error::Format { path: path.to_path_buf(), message: format!("cannot open as HDF5: {e}") })
 }

@@ -16,11 +16,20 @@ struct Measured {
 /// Run brickcast on `ranks` (0: one process) wrapped by brickcast-measure;
 /// returns the per-rank measures and the rank-0 log.
 fn measured(dir: &Path, ranks: usize, args: &[&str]) -> (Vec<Measured>, String) {
+    measured_env(dir, ranks, args, &[])
+}
+
+/// [`measured`] with environment variables set for brickcast.
+fn measured_env(dir: &Path, ranks: usize, args: &[&str], env: &[(&str, &str)]) -> (Vec<Measured>, String) {
     let prefix = dir.join("m").display().to_string();
     let bin = env!("CARGO_BIN_EXE_brickcast");
     let mut wrapped = vec![prefix.as_str(), "--", bin];
     wrapped.extend_from_slice(args);
-    let run = run_bounded(mpi_cmd(ranks, env!("CARGO_BIN_EXE_brickcast-measure"), &wrapped), 300.0);
+    let mut cmd = mpi_cmd(ranks, env!("CARGO_BIN_EXE_brickcast-measure"), &wrapped);
+    for (k, v) in env {
+        cmd.env(k, v);
+    }
+    let run = run_bounded(cmd, 300.0);
     assert_eq!(run.code, Some(0), "{args:?} on {ranks} ranks: {}", run.stderr);
     let n = ranks.max(1);
     let rows = (0..n)
@@ -182,6 +191,17 @@ fn field_bytes_in_file(rel: &str, path: &Path) -> Option<f64> {
 
 #[test]
 fn os_bytes_delivered_are_the_field_data_plus_stated_metadata() {
+    check_os_bytes(&[0, 2, 3], &[]);
+}
+
+#[test]
+fn os_bytes_bound_holds_with_a_tiny_sieve_buffer_and_chunk_cache() {
+    // The bound must not depend on HDF5's buffer defaults (or on ours: no
+    // sieve buffer): a 256-byte sieve buffer and a one-slot 1 KiB chunk cache.
+    check_os_bytes(&[0], &[("BRICKCAST_HDF5_SIEVE_BYTES", "256"), ("BRICKCAST_HDF5_CHUNK_CACHE", "1,1024")]);
+}
+
+fn check_os_bytes(rank_counts: &[usize], env: &[(&str, &str)]) {
     let sets = RENDERABLE_3D;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("o.png").display().to_string();
@@ -196,14 +216,18 @@ fn os_bytes_delivered_are_the_field_data_plus_stated_metadata() {
         let datasets = if rel.contains("enzo") || rel.starts_with("reference/") { grids } else { 1.0 };
         let allowance = 0.3e6 + 4096.0 * datasets;
         let mut one_rank = 0.0;
-        for ranks in [0usize, 2, 3] {
-            let (m, log) =
-                measured(dir.path(), ranks, &["render", &ps, "--resolution", "32", "--threads", "1", "-o", &out]);
+        for &ranks in rank_counts {
+            let (m, log) = measured_env(
+                dir.path(),
+                ranks,
+                &["render", &ps, "--resolution", "32", "--threads", "1", "-o", &out],
+                env,
+            );
             let ours: Vec<f64> = table_column(&log, "MB_read").iter().map(|mb| mb * 1e6).collect();
             let os_logged: Vec<f64> = table_column(&log, "OS_MB").iter().map(|mb| mb * 1e6).collect();
             let total: f64 = ours.iter().sum();
             eprintln!(
-                "{rel} P={}: field bytes per rank {ours:?}, OS {:?} (allowance {allowance})",
+                "{rel} P={} {env:?}: field bytes per rank {ours:?}, OS {:?} (allowance {allowance})",
                 ranks.max(1),
                 m.iter().map(|x| x.rchar).collect::<Vec<_>>()
             );
