@@ -91,14 +91,14 @@ pub struct CameraArgs {
     pub position: Option<String>,
     /// Field of view in degrees: horizontal for perspective (default 60, <
     /// 180), of the disc for fisheye (default 180, up to 360).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub fov: Option<f64>,
     /// Near clipping distance of a central lens (along the view for
     /// perspective, along the ray otherwise; default 0).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub near: Option<f64>,
     /// Far clipping distance of a central lens (default: none).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub far: Option<f64>,
     /// yt 4.4.3's rays for the central lens (docs/cameras.md): --position
     /// is yt's center, --normal its view, --depth its ray length (W2, the
@@ -184,10 +184,10 @@ pub struct RenderArgs {
     #[arg(long)]
     pub colorbar: bool,
     /// Width of the drawn lines, pixels.
-    #[arg(long, default_value_t = 1.5)]
+    #[arg(long, default_value_t = 1.5, allow_negative_numbers = true)]
     pub line_width: f64,
     /// Opacity of the drawn lines.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub line_alpha: f64,
     /// Read the settings from a TOML scene file (docs/scene.md); flags given
     /// beside it override its values.
@@ -204,7 +204,7 @@ pub struct RenderArgs {
     pub stereo: Option<StereoArg>,
     /// Distance between the stereo eyes (code length; default: the view
     /// width / 200).
-    #[arg(long, requires = "stereo")]
+    #[arg(long, requires = "stereo", allow_negative_numbers = true)]
     pub eye_separation: Option<f64>,
 }
 
@@ -221,7 +221,7 @@ pub struct MovieArgs {
     pub orbit: Option<f64>,
     /// Zoom by F over the movie (frame i by F^(i/(N-1))): the eye moves towards the
     /// focus (plane-parallel: the width shrinks).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub zoom: Option<f64>,
     /// Render only frame I (the image the whole movie gives it).
     #[arg(long)]
@@ -246,6 +246,15 @@ impl MovieArgs {
         let r = self.render.settings()?;
         if self.frame_groups == 0 {
             return Err(Error::invalid("--frame-groups 0: must be at least 1"));
+        }
+        if let Some(i) = self.frame.filter(|&i| i >= self.frames) {
+            return Err(Error::invalid(format!(
+                "--frame {i}: the movie has frames 0 to {}",
+                self.frames.saturating_sub(1)
+            )));
+        }
+        if !(self.fps > 0.0 && self.fps <= 1000.0) {
+            return Err(Error::invalid(format!("--fps {}: must be in (0, 1000]", self.fps)));
         }
         Ok((
             r,
@@ -384,6 +393,7 @@ impl DataArgs {
             ghost_zones: !self.no_ghost,
             brick_size: self.brick_size,
             format: self.format.as_deref().map(str::parse).transpose()?,
+            scene_file: None,
         })
     }
 }
@@ -425,6 +435,23 @@ impl CameraArgs {
                 self.north, self.normal
             )));
         }
+        // What can be checked without the dataset, checked here (so a
+        // dumped scene is a valid one); the rest when the camera is resolved.
+        let fov = self.fov.map(|f| finite("fov", f)).transpose()?;
+        match (self.lens, fov) {
+            (LensArg::Perspective, Some(f)) => crate::camera::check_fov(crate::camera::CentralKind::Perspective, f)?,
+            (LensArg::Fisheye, Some(f)) => crate::camera::check_fov(crate::camera::CentralKind::Fisheye, f)?,
+            _ => {}
+        }
+        let near = self.near.map(|f| finite("near", f)).transpose()?;
+        let far = self.far.map(|f| finite("far", f)).transpose()?;
+        if near.is_some_and(|n| n < 0.0) || matches!((near, far), (n, Some(f)) if f <= n.unwrap_or(0.0)) {
+            return Err(Error::invalid(format!(
+                "--near {} and --far {}: need 0 <= near < far",
+                near.unwrap_or(0.0),
+                far.map_or("none".to_string(), |f| f.to_string())
+            )));
+        }
         Ok(CameraSettings {
             center: self.center.as_deref().map(|c| parse_vec("center", c)).transpose()?,
             normal,
@@ -439,9 +466,9 @@ impl CameraArgs {
                 LensArg::Spherical => LensKind::Spherical,
             },
             position: self.position.as_deref().map(|c| parse_vec("position", c)).transpose()?,
-            fov: self.fov.map(|f| finite("fov", f)).transpose()?,
-            near: self.near.map(|f| finite("near", f)).transpose()?,
-            far: self.far.map(|f| finite("far", f)).transpose()?,
+            fov,
+            near,
+            far,
             yt_lens: self.yt_lens,
             eye_offset: 0.0,
         })
@@ -483,6 +510,8 @@ impl RenderArgs {
         if !(0.0..=1.0).contains(&self.line_alpha) {
             return Err(Error::invalid(format!("--line-alpha {}: must be in [0, 1]", self.line_alpha)));
         }
+        let mut data = self.data.settings()?;
+        data.scene_file = self.scene.clone();
         Ok(RenderSettings {
             annotations: crate::annotate::Annotations {
                 domain: self.draw_domain,
@@ -492,7 +521,7 @@ impl RenderArgs {
                 alpha: self.line_alpha,
                 colorbar: self.colorbar,
             },
-            data: self.data.settings()?,
+            data,
             camera: self.camera.settings()?,
             stereo: self
                 .stereo

@@ -122,14 +122,26 @@ fn main() {
     let matches = match command().try_get_matches_from(&argv) {
         Ok(m) => m,
         Err(e) => {
-            if let (Some(sc), false) = (
-                &scene,
-                matches!(e.kind(), clap::error::ErrorKind::DisplayHelp | clap::error::ErrorKind::DisplayVersion),
+            use clap::error::ErrorKind;
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
             ) {
-                eprint!("{}", sc.explain(&e.render().to_string()));
-                std::process::exit(2);
+                e.exit()
             }
-            e.exit()
+            // One line: the error and clap's tip, without the usage block.
+            let text = e.render().to_string();
+            let parts: Vec<&str> = text
+                .lines()
+                .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
+                .map(str::trim)
+                .filter(|l| !l.is_empty())
+                .collect();
+            let line = parts.join(" ");
+            eprintln!("{}", scene.as_ref().map_or(line.clone(), |sc| sc.explain(&line)));
+            std::process::exit(2);
         }
     };
     let cli = match Cli::from_arg_matches(&matches) {
@@ -161,9 +173,26 @@ fn main() {
             _ => (None, Vec::new()),
         };
         if let Some(path) = dump {
+            // The settings must be valid before they are written.
+            let checked = match &cli.command {
+                Command::Render(a) => a.settings().map(|s| s.data),
+                Command::Movie(a) => a.settings().map(|s| s.0.data),
+                _ => unreachable!(),
+            };
+            let data = match checked {
+                Ok(d) => d,
+                Err(e) => {
+                    eprintln!("error: {}", scene.as_ref().map_or(e.to_string(), |sc| sc.explain(&e.to_string())));
+                    std::process::exit(1);
+                }
+            };
+            let mut inputs: Vec<std::path::PathBuf> = data.scene_file.iter().cloned().collect();
+            if data.dataset != "demo" {
+                inputs.push(brickcast::data::split_spec(&data.dataset).0.into());
+            }
             let cmd = command();
             let text = brickcast::scene::dump(sub, cmd.find_subcommand(name).expect("subcommand"), &keyframes);
-            if let Err(e) = brickcast::scene::write_scene(&path, &text, &argv) {
+            if let Err(e) = brickcast::scene::write_scene(&path, &text, &inputs) {
                 eprintln!("error: {e}");
                 std::process::exit(1);
             }

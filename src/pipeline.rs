@@ -210,6 +210,9 @@ pub struct DataSettings {
     pub brick_size: i64,
     /// Force an input format instead of detecting it.
     pub format: Option<crate::data::Format>,
+    /// The scene file the settings came from (an input: no output may
+    /// replace it).
+    pub scene_file: Option<PathBuf>,
 }
 
 /// How a stereo render lays out its two eyes.
@@ -360,6 +363,7 @@ fn input_files(ds: &Dataset, d: &DataSettings, tf: Option<&str>) -> Vec<PathBuf>
     if let Some(spec) = tf {
         v.extend(transfer::spec_files(spec));
     }
+    v.extend(d.scene_file.iter().cloned());
     v
 }
 
@@ -1042,6 +1046,12 @@ pub struct MovieSettings {
 
 /// `PATTERN` with its `%d` / `%0Nd` replaced by `i`.
 pub fn frame_path(pattern: &Path, i: usize) -> Result<PathBuf> {
+    if pattern.parent().is_some_and(|d| d.to_string_lossy().contains('%')) {
+        return Err(Error::invalid(format!(
+            "{}: the frame number pattern belongs in the file name, not the directory",
+            pattern.display()
+        )));
+    }
     let s = pattern.to_string_lossy();
     let at = s.find('%').ok_or_else(|| {
         Error::invalid(format!("{}: a movie's output needs a frame number pattern such as frame_%04d.png", s))
@@ -1054,6 +1064,19 @@ pub fn frame_path(pattern: &Path, i: usize) -> Result<PathBuf> {
     let width: usize = digits.trim_start_matches('0').parse().unwrap_or(0);
     let num = if digits.starts_with('0') { format!("{i:0width$}") } else { format!("{i:width$}") };
     Ok(PathBuf::from(format!("{}{}{}", &s[..at], num, &s[at + 1 + digits.len() + 1..])))
+}
+
+/// Remove `top` and the directories under it if they hold no file (what a
+/// failed movie made).
+fn remove_empty_dirs(top: &Path) {
+    if let Ok(rd) = std::fs::read_dir(top) {
+        for e in rd.flatten() {
+            if e.path().is_dir() {
+                remove_empty_dirs(&e.path());
+            }
+        }
+    }
+    let _ = std::fs::remove_dir(top);
 }
 
 /// The view a camera starts from, for motion.
@@ -1114,6 +1137,17 @@ pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Re
     let n = m.frames;
     if !m.keyframes.is_empty() {
         crate::motion::check_path(&m.keyframes)?;
+        if let Camera::Central(c) = &base {
+            for k in &m.keyframes {
+                if crate::camera::check_fov(c.kind, k.fov).is_err() {
+                    let range = if c.kind == crate::camera::CentralKind::Fisheye { "(0, 360]" } else { "(0, 180)" };
+                    return Err(Error::invalid(format!(
+                        "keyframe at t = {}: fov {} must lie in {range} degrees",
+                        k.t, k.fov
+                    )));
+                }
+            }
+        }
     }
     if let Some(z) = m.zoom {
         if !(z > 0.0 && z.is_finite()) {
@@ -1175,28 +1209,6 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
             "movies render frames of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
         )));
     }
-    // The frames' directory is made if missing (rank 0, then everyone
-    // waits); every frame's outputs are validated before any data is read.
-    if me == 0 {
-        for p in [&s.output, &s.raw].into_iter().flatten() {
-            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty() && !d.exists()) {
-                std::fs::create_dir_all(dir)
-                    .map_err(|e| Error::Io { path: dir.to_path_buf(), message: e.to_string() })?;
-            }
-        }
-    }
-    comm.barrier()?;
-    let inputs = input_files(&ds, &s.data, s.tf.as_deref());
-    let frame_list = |i: usize| -> Result<Vec<(&'static str, PathBuf, Kind)>> {
-        let mut l = Vec::new();
-        if let Some(p) = &s.output {
-            l.push(("-o", frame_path(p, i)?, Kind::Png));
-        }
-        if let Some(p) = &s.raw {
-            l.push(("--raw", frame_path(p, i)?, Kind::Npy));
-        }
-        Ok(l)
-    };
     // Frame groups: the ranks split into G groups of consecutive ranks;
     // each holds the whole decomposition over its ranks and renders every
     // G-th frame.
@@ -1218,13 +1230,24 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     };
     let frames: Vec<usize> =
         frames.into_iter().enumerate().filter(|(k, _)| k % g_count == my_group).map(|x| x.1).collect();
-    let mut all = Vec::new();
-    for &i in &frames {
-        all.extend(frame_list(i)?);
-    }
-    {
-        let list: Vec<(&'static str, &Path, Kind)> = all.iter().map(|(f, p, k)| (*f, p.as_path(), *k)).collect();
-        crate::output::plan::OutputPlan::new(&list, &inputs, 0)?.discard();
+    // Every frame's outputs and the MP4 are validated before any data is
+    // read: the patterns first, then (the frames' directory made if
+    // missing, and removed again if validation fails) the first frame's
+    // files in full and every frame's name against the inputs.
+    let inputs = input_files(&ds, &s.data, s.tf.as_deref());
+    let frame_list = |i: usize| -> Result<Vec<(&'static str, PathBuf, Kind)>> {
+        let mut l = Vec::new();
+        if let Some(p) = &s.output {
+            l.push(("-o", frame_path(p, i)?, Kind::Png));
+        }
+        if let Some(p) = &s.raw {
+            l.push(("--raw", frame_path(p, i)?, Kind::Npy));
+        }
+        Ok(l)
+    };
+    frame_list(0)?;
+    if !(m.fps > 0.0 && m.fps <= 1000.0) {
+        return Err(Error::invalid(format!("--fps {}: must be in (0, 1000]", m.fps)));
     }
     let mp4 = match (&s.output, m.no_mp4 || m.only_frame.is_some()) {
         (Some(p), false) => Some(match &m.mp4 {
@@ -1237,8 +1260,52 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         }),
         _ => None,
     };
-    if !(m.fps > 0.0 && m.fps.is_finite()) {
-        return Err(Error::invalid(format!("--fps {}: must be positive", m.fps)));
+    let mut made: Vec<PathBuf> = Vec::new();
+    if world.rank() == 0 {
+        for p in [&s.output, &s.raw].into_iter().flatten() {
+            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty() && !d.exists()) {
+                let mut top = dir.to_path_buf();
+                while let Some(up) = top.parent().filter(|u| !u.as_os_str().is_empty() && !u.exists()) {
+                    top = up.to_path_buf();
+                }
+                std::fs::create_dir_all(dir)
+                    .map_err(|e| Error::Io { path: dir.to_path_buf(), message: e.to_string() })?;
+                made.push(top);
+            }
+        }
+    }
+    world.barrier()?;
+    let checked = (|| -> Result<()> {
+        let first = frame_list(frames.first().copied().unwrap_or(0))?;
+        let mut list: Vec<(&'static str, &Path, Kind)> = first.iter().map(|(f, p, k)| (*f, p.as_path(), *k)).collect();
+        if let Some(x) = &mp4 {
+            list.push(("--mp4", x.as_path(), Kind::Mp4));
+        }
+        crate::output::plan::OutputPlan::new(&list, &inputs, std::process::id() as u64)?.discard();
+        // Every frame against the inputs: one canonical directory per
+        // pattern, names compared by path (linear in the frames).
+        let canon_inputs: std::collections::HashSet<PathBuf> =
+            inputs.iter().filter_map(|p| std::fs::canonicalize(p).ok()).collect();
+        for p in [&s.output, &s.raw].into_iter().flatten() {
+            let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+            let Ok(cdir) = std::fs::canonicalize(dir) else { continue };
+            for &i in &frames {
+                let f = frame_path(p, i)?;
+                if canon_inputs.contains(&cdir.join(f.file_name().unwrap_or_default())) {
+                    return Err(Error::invalid(format!(
+                        "{}: frame {i} would replace an input of this run",
+                        f.display()
+                    )));
+                }
+            }
+        }
+        Ok(())
+    })();
+    if let Err(e) = checked {
+        for d in &made {
+            remove_empty_dirs(d);
+        }
+        return Err(e);
     }
     let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, comm.rank() == 0);
     let dec = decompose_within_budget(&ds, comm, "this movie", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;

@@ -136,7 +136,7 @@ impl SceneFile {
             let Some(body) = body.as_table() else {
                 return Err(bad(
                     line_of(&text, "", section),
-                    format!("'{section}' must be a table: [data], [camera], [render], [output] or [movie]"),
+                    format!("'{section}' must be a table: [data], [camera], [render], [annotate], [output] or [movie]"),
                 ));
             };
             if !SECTIONS.iter().any(|(s, _)| s == section) {
@@ -151,6 +151,8 @@ impl SceneFile {
                 let here = format!("{section}.{raw_key}");
                 if key == "keyframe" && section == "movie" {
                     out.keyframes = keyframes(v).map_err(|m| bad(line, format!("{here}: {m}")))?;
+                    let kl = text.lines().position(|l| l.trim().starts_with("[[movie.keyframe]]")).map_or(0, |i| i + 1);
+                    out.keys.push(("\0keyframe".into(), "movie.keyframe".into(), kl));
                     continue;
                 }
                 if section_of(&key) != Some(section.as_str()) || NOT_IN_SCENES.contains(&key.as_str()) {
@@ -191,7 +193,12 @@ impl SceneFile {
     /// `msg` with each flag that came from this file named by its key and line.
     pub fn explain(&self, msg: &str) -> String {
         let mut m = msg.to_string();
-        for (flag, key, line) in &self.keys {
+        if m.contains("keyframe") {
+            if let Some((_, _, line)) = self.keys.iter().find(|k| k.0 == "\0keyframe") {
+                m = format!("{m} ([[movie.keyframe]] tables from scene {} line {line})", self.path.display());
+            }
+        }
+        for (flag, key, line) in self.keys.iter().filter(|k| !k.0.starts_with('\0')) {
             // Longest flags first would matter only for prefixes; check the
             // character after the flag.
             let mut out = String::new();
@@ -335,27 +342,25 @@ pub fn dump(m: &clap::ArgMatches, cmd: &clap::Command, keyframes: &[Keyframe]) -
     out
 }
 
-/// Write a scene file through a temporary file renamed into place, never
-/// over a file named on the command line (an input).
-pub fn write_scene(path: &Path, text: &str, argv: &[String]) -> Result<()> {
-    if path.extension().and_then(|e| e.to_str()) != Some("toml") {
-        return Err(Error::invalid(format!("--dump-scene {}: the name must end in .toml", path.display())));
-    }
-    let canon = |p: &Path| std::fs::canonicalize(p).ok();
-    if let Some(c) = canon(path) {
-        for a in argv.iter().skip(1) {
-            let a = a.split_once(':').map(|x| x.0).unwrap_or(a);
-            if Path::new(a) != path && canon(Path::new(a)).as_ref() == Some(&c) {
-                return Err(Error::invalid(format!("--dump-scene {}: is an input of this command", path.display())));
-            }
+/// Write a scene file under the output rules (`output::plan`): the name
+/// must end in `.toml`, the directory must exist, it may not be an input
+/// (`inputs`: the scene read, the dataset, table files), and it appears
+/// only complete (a temporary file renamed into place, removed on error).
+pub fn write_scene(path: &Path, text: &str, inputs: &[PathBuf]) -> Result<()> {
+    use crate::output::plan::{Kind, OutputPlan};
+    let plan = OutputPlan::new(&[("--dump-scene", path, Kind::Toml)], inputs, std::process::id() as u64)?;
+    let tmp = plan.tmp("--dump-scene").expect("planned").to_path_buf();
+    let written = (|| -> std::io::Result<()> {
+        use std::io::Write;
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(text.as_bytes())?;
+        f.sync_data()
+    })();
+    match written {
+        Ok(()) => plan.commit(),
+        Err(e) => {
+            plan.discard();
+            Err(Error::Io { path: path.to_path_buf(), message: e.to_string() })
         }
     }
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().ok_or_else(|| Error::invalid("--dump-scene: not a file name"))?;
-    let tmp = dir.join(format!(".{}.partial-{}", name.to_string_lossy(), std::process::id()));
-    std::fs::write(&tmp, text).map_err(|e| Error::Io { path: tmp.clone(), message: e.to_string() })?;
-    std::fs::rename(&tmp, path).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        Error::Io { path: path.to_path_buf(), message: e.to_string() }
-    })
 }

@@ -199,8 +199,8 @@ pub fn write_png(
     let tmp = file;
     {
         let err = |e: String| Error::Io { path: path.to_path_buf(), message: e };
-        let f = std::io::BufWriter::new(std::fs::File::create(tmp).map_err(|e| err(e.to_string()))?);
-        let mut enc = png::Encoder::new(f, w as u32, h as u32);
+        let mut f = std::io::BufWriter::new(std::fs::File::create(tmp).map_err(|e| err(e.to_string()))?);
+        let mut enc = png::Encoder::new(&mut f, w as u32, h as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(if bits16 { png::BitDepth::Sixteen } else { png::BitDepth::Eight });
         let mut writer = enc.write_header().map_err(|e| err(e.to_string()))?;
@@ -228,6 +228,11 @@ pub fn write_png(
             stream.write_all(&strip).map_err(|e| err(e.to_string()))?;
         }
         stream.finish().map_err(|e| err(e.to_string()))?;
+        drop(writer);
+        // The last flush's error counts (a dropped buffer would lose it).
+        use std::io::Write;
+        f.flush().map_err(|e| err(e.to_string()))?;
+        f.get_ref().sync_data().map_err(|e| err(e.to_string()))?;
         Ok(())
     }
 }

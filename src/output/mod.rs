@@ -79,14 +79,30 @@ pub fn write_png_file_scaled(file: &Path, path: &Path, img: &RgbaImage, scale: f
                 .flat_map(|p| (0..3).map(move |c| (norm(p, c) * 65535.0).round() as u16))
                 .collect();
             let ib = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, buf).expect("buffer size");
-            ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
+            save_png(tmp, path, |w| ib.write_to(w, image::ImageFormat::Png).map_err(io))
         } else {
             let buf: Vec<u8> =
                 img.data.chunks_exact(4).flat_map(|p| (0..3).map(move |c| (norm(p, c) * 255.0) as u8)).collect();
             let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(w, h, buf).expect("buffer size");
-            ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
+            save_png(tmp, path, |w| ib.write_to(w, image::ImageFormat::Png).map_err(io))
         }
     }
+}
+
+/// Encode into `file` through a buffer whose final flush is checked (a
+/// buffer flushed only when dropped loses the error of a full disk or a
+/// file-size limit, and a truncated file would be renamed into place).
+fn save_png(
+    file: &Path,
+    path: &Path,
+    encode: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> Result<()>,
+) -> Result<()> {
+    use std::io::Write;
+    let io = |e: std::io::Error| Error::Io { path: path.to_path_buf(), message: e.to_string() };
+    let mut w = std::io::BufWriter::new(std::fs::File::create(file).map_err(io)?);
+    encode(&mut w)?;
+    w.flush().map_err(io)?;
+    w.into_inner().map_err(|e| io(e.into_error()))?.sync_data().map_err(io)
 }
 
 /// Write a projection as a PNG through a colormap, log-scaled when all
@@ -123,7 +139,7 @@ pub fn write_scalar_png_file(file: &Path, path: &Path, img: &ScalarImage, cmap: 
             .collect();
         let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(img.width as u32, img.height as u32, buf)
             .expect("buffer size");
-        ib.save_with_format(tmp, image::ImageFormat::Png).map_err(io)
+        save_png(tmp, path, |w| ib.write_to(w, image::ImageFormat::Png).map_err(io))
     }
 }
 

@@ -28,6 +28,7 @@ pub enum Kind {
     Png,
     Npy,
     Mp4,
+    Toml,
 }
 
 impl Kind {
@@ -36,6 +37,7 @@ impl Kind {
             Kind::Png => "png",
             Kind::Npy => "npy",
             Kind::Mp4 => "mp4",
+            Kind::Toml => "toml",
         }
     }
 }

@@ -172,6 +172,7 @@ pub fn data_settings(dataset: &str) -> DataSettings {
         ghost_zones: true,
         brick_size: 32,
         format: None,
+        scene_file: None,
     }
 }
 

@@ -247,3 +247,40 @@ fn progress_is_logged_when_not_a_terminal_and_quiet_says_nothing() {
     assert_eq!(r.stderr.trim(), "", "--quiet prints nothing on success");
     assert_eq!(listing(dir.path()).iter().filter(|n| n.starts_with("q_")).count(), 3);
 }
+
+#[test]
+fn a_movie_that_fails_validation_leaves_no_directory_and_checks_its_mp4_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let no_pattern = d.join("fresh/deeper/frame.png");
+    let r = run_bounded(brickcast_cmd(0, &["movie", "demo", "-o", no_pattern.to_str().unwrap()]), 60.0);
+    assert_eq!(r.code, Some(1));
+    assert!(r.stderr.contains("needs a frame number pattern"), "{}", r.stderr);
+    let in_dir = d.join("p_%d/frame.png");
+    let r = run_bounded(brickcast_cmd(0, &["movie", "demo", "-o", in_dir.to_str().unwrap()]), 60.0);
+    assert_eq!(r.code, Some(1));
+    assert!(r.stderr.contains("belongs in the file name, not the directory"), "{}", r.stderr);
+    // An MP4 that cannot be written is refused before any frame.
+    let pat = d.join("made/f_%d.png");
+    let r = run_bounded(
+        brickcast_cmd(
+            0,
+            &[
+                "movie",
+                "demo",
+                "--frames",
+                "2",
+                "--resolution",
+                "16",
+                "-o",
+                pat.to_str().unwrap(),
+                "--mp4",
+                d.to_str().unwrap(),
+            ],
+        ),
+        60.0,
+    );
+    assert_eq!(r.code, Some(1));
+    assert!(r.stderr.contains("--mp4") && r.stderr.contains("not a regular file"), "{}", r.stderr);
+    assert!(listing(d).is_empty(), "nothing left: {:?}", listing(d));
+}

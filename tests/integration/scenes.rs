@@ -282,3 +282,53 @@ fn every_example_in_docs_scene_md_is_a_valid_scene() {
     }
     assert!(n >= 10, "only {n} examples");
 }
+
+#[test]
+fn outputs_never_replace_the_scene_and_bad_settings_are_never_dumped() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let scene = d.join("in.toml");
+    let body = "[data]\ndataset = \"demo\"\n\n[camera]\nresolution = 16\n";
+    std::fs::write(&scene, body).unwrap();
+    let s = scene.to_str().unwrap();
+    let log = fails(&["render", "--scene", s, "--dump-scene", s]);
+    assert!(log.contains("--dump-scene") && log.contains("is an input file"), "{log}");
+    // A scene whose name looks like the output.
+    let png = d.join("scene.png");
+    std::fs::write(&png, body).unwrap();
+    let log = fails(&["render", "--scene", png.to_str().unwrap(), "-o", png.to_str().unwrap()]);
+    assert!(log.contains("is an input file"), "{log}");
+    assert_eq!(std::fs::read_to_string(&scene).unwrap(), body);
+    assert_eq!(std::fs::read_to_string(&png).unwrap(), body);
+    // Invalid settings are refused before anything is written.
+    let bad = d.join("bad.toml");
+    for flags in
+        [vec!["--lens", "perspective", "--fov", "500"], vec!["--lens", "perspective", "--near", "2", "--far", "1"]]
+    {
+        let mut a = vec!["render", "demo", "--dump-scene", bad.to_str().unwrap()];
+        a.extend(flags);
+        let log = fails(&a);
+        assert!(log.contains("--fov 500") || log.contains("need 0 <= near < far"), "{log}");
+        assert!(!bad.exists(), "an invalid scene was written");
+    }
+    // A dump into a missing directory names the user's path, leaves nothing.
+    let missing = d.join("no/such/s.toml");
+    let log = fails(&["render", "demo", "--dump-scene", missing.to_str().unwrap()]);
+    assert!(log.contains("directory") && log.contains("does not exist") && !log.contains("partial"), "{log}");
+    assert_eq!(listing(d), vec!["in.toml".to_string(), "scene.png".to_string()]);
+}
+
+#[test]
+fn a_png_that_cannot_be_written_in_full_fails_and_is_not_renamed_into_place() {
+    // A 4 KiB file-size limit: the PNG's last buffered bytes fail to write.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("a.png");
+    let bin = env!("CARGO_BIN_EXE_brickcast");
+    let cmd = format!("trap '' XFSZ; ulimit -f 4; exec {bin} render demo -q --resolution 64 -o {}", out.display());
+    let mut c = std::process::Command::new("bash");
+    c.args(["-c", &cmd]);
+    let r = run_bounded(c, 120.0);
+    assert_eq!(r.code, Some(1), "{}", r.stderr);
+    assert!(r.stderr.contains("a.png") && r.stderr.contains("File too large"), "{}", r.stderr);
+    assert!(listing(dir.path()).is_empty(), "no truncated PNG, no temporary: {:?}", listing(dir.path()));
+}
