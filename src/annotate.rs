@@ -57,13 +57,8 @@ pub struct Segment {
 
 /// The 12 edges of a box.
 fn box_edges(lo: DVec3, hi: DVec3, rgb: [f64; 3], out: &mut Vec<Segment>) {
-    let c = |i: usize| {
-        DVec3::new(
-            if i & 1 == 0 { lo.x } else { hi.x },
-            if i & 2 == 0 { lo.y } else { hi.y },
-            if i & 4 == 0 { lo.z } else { hi.z },
-        )
-    };
+    let corners = crate::camera::box_corners(lo, hi);
+    let c = |i: usize| corners[i];
     for i in 0..8 {
         for bit in [1, 2, 4] {
             if i & bit == 0 {

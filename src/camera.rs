@@ -74,6 +74,18 @@ impl PixelRect {
     }
 }
 
+/// The 8 corners of the box `[lo, hi]`, corner `k` taking `hi` on the axes
+/// of the bits of `k` (x = 1, y = 2, z = 4).
+pub fn box_corners(lo: DVec3, hi: DVec3) -> [DVec3; 8] {
+    std::array::from_fn(|k| {
+        DVec3::new(
+            if k & 1 == 0 { lo.x } else { hi.x },
+            if k & 2 == 0 { lo.y } else { hi.y },
+            if k & 4 == 0 { lo.z } else { hi.z },
+        )
+    })
+}
+
 /// Ray generation for an image.
 pub trait Lens: Sync {
     /// (columns, rows).
@@ -157,12 +169,8 @@ impl Lens for PlaneParallel {
     fn footprint(&self, lo: DVec3, hi: DVec3) -> PixelRect {
         let (mut xmin, mut xmax, mut ymin, mut ymax) =
             (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-        for k in 0..8 {
-            let c = DVec3::new(
-                if k & 1 == 0 { lo.x } else { hi.x },
-                if k & 2 == 0 { lo.y } else { hi.y },
-                if k & 4 == 0 { lo.z } else { hi.z },
-            ) - self.center;
+        for corner in box_corners(lo, hi) {
+            let c = corner - self.center;
             let (x, y) = (c.dot(self.right), c.dot(self.up));
             xmin = xmin.min(x);
             xmax = xmax.max(x);
@@ -422,12 +430,8 @@ impl Lens for Central {
         // the eye (else the box may cover any pixel).
         let (mut xmin, mut xmax, mut ymin, mut ymax) =
             (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
-        for k in 0..8 {
-            let c = DVec3::new(
-                if k & 1 == 0 { lo.x } else { hi.x },
-                if k & 2 == 0 { lo.y } else { hi.y },
-                if k & 4 == 0 { lo.z } else { hi.z },
-            ) - self.eye;
+        for corner in box_corners(lo, hi) {
+            let c = corner - self.eye;
             let z = c.dot(self.forward);
             if z <= 1e-12 * (hi - lo).length().max(1e-300) {
                 return full;
