@@ -627,7 +627,10 @@ impl Volume {
             .filter_map(|(g, p)| p.as_ref().map(|p| (g, p.pieces.len())))
             .flat_map(|(g, n)| (0..n).map(move |i| (g, i)))
             .collect();
-        pieces.par_iter().try_for_each(|&(g, i)| cache.load_piece(g, i))?;
+        // Every piece is tried; the first error in grid order is reported
+        // (whatever the threads' timing).
+        let loaded: Vec<Result<()>> = pieces.par_iter().map(|&(g, i)| cache.load_piece(g, i)).collect();
+        loaded.into_iter().collect::<Result<()>>()?;
         let data: Result<Vec<BrickData>> = tree.bricks.par_iter().map(|b| fill_brick(cache, b, &options)).collect();
         Ok(Volume { tree, data: data?, options })
     }
