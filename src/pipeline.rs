@@ -424,6 +424,28 @@ pub fn default_tf(bounds: (f64, f64), grey: bool) -> Result<ColorTransferFunctio
     Ok(tf)
 }
 
+/// Warnings for settings that have no effect (rank 0 logs them once).
+pub fn ineffective_settings(s: &RenderSettings) -> Vec<String> {
+    let mut w = Vec::new();
+    let c = &s.camera;
+    if c.lens == LensKind::Spherical && c.fov.is_some() {
+        w.push("--fov has no effect on the spherical lens (it always covers the full sphere)".to_string());
+    }
+    if c.lens != LensKind::Perspective && c.lens != LensKind::PlaneParallel && c.width.is_some() && !c.yt_lens {
+        w.push("--width has no effect on the fisheye and spherical lenses".to_string());
+    }
+    let a = &s.annotations;
+    if !a.any() && (a.width != 1.5 || a.alpha != 1.0) {
+        w.push(
+            "--line-width and --line-alpha have no effect without --draw-domain, --draw-grids or --draw-axes".into(),
+        );
+    }
+    if a.colorbar && s.output.is_none() {
+        w.push("--colorbar is drawn on the PNG only: give -o OUT.png (--raw keeps the rendered values)".into());
+    }
+    w
+}
+
 /// The files a render writes, with the flag that names each: `-o` and
 /// `--raw`, or for a stereo pair each with `_left` and `_right` added to
 /// the file stem.
@@ -617,6 +639,11 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let me = comm.rank();
     let (ds, field) = open_dataset(me, &s.data, &mut tel)?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
+    if me == 0 {
+        for w in ineffective_settings(s) {
+            tracing::warn!("{w}");
+        }
+    }
     // The frames of this render: one camera, or a stereo pair's two eyes.
     let eyes: Vec<Camera> = match s.stereo {
         None => vec![cam.clone()],
@@ -1195,6 +1222,16 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     }
     let (ds, field) = open_dataset(me, &s.data, &mut tel)?;
     let cams = movie_cameras(s, m, &ds.hierarchy)?;
+    if me == 0 {
+        for w in ineffective_settings(s) {
+            tracing::warn!("{w}");
+        }
+        if !m.keyframes.is_empty() && (s.camera.position.is_some() || s.camera.fov.is_some()) {
+            tracing::warn!(
+                "--position and --fov have no effect beside [[movie.keyframe]] paths (the keyframes set them)"
+            );
+        }
+    }
     let frames: Vec<usize> = match m.only_frame {
         Some(i) if i >= cams.len() => {
             return Err(Error::invalid(format!("--frame {i}: the movie has frames 0 to {}", cams.len() - 1)))

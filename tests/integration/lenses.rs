@@ -667,3 +667,48 @@ fn fisheye_is_the_same_for_one_and_three_ranks() {
     ];
     check_ranks("fisheye", &args, &[3]);
 }
+
+#[test]
+fn settings_without_effect_are_warned_about() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = dir.path().join("o.png");
+    let n = dir.path().join("o.npy");
+    for (args, want) in [
+        (
+            vec!["--lens", "spherical", "--fov", "90", "-o", o.to_str().unwrap()],
+            "--fov has no effect on the spherical lens",
+        ),
+        (
+            vec!["--lens", "fisheye", "--width", "0.5", "-o", o.to_str().unwrap()],
+            "--width has no effect on the fisheye",
+        ),
+        (vec!["--line-width", "3", "-o", o.to_str().unwrap()], "--line-width and --line-alpha have no effect"),
+        (vec!["--colorbar", "--raw", n.to_str().unwrap()], "--colorbar is drawn on the PNG only"),
+    ] {
+        let mut a = vec!["render", "demo", "--resolution", "24"];
+        a.extend(args);
+        let r = run_bounded(brickcast_cmd(0, &a), 60.0);
+        assert_eq!(r.code, Some(0), "{}", r.stderr);
+        assert!(r.stderr.contains(want), "{a:?}: no warning '{want}': {}", r.stderr);
+    }
+    // And none where everything counts.
+    let r = run_bounded(
+        brickcast_cmd(
+            0,
+            &[
+                "render",
+                "demo",
+                "--resolution",
+                "24",
+                "--lens",
+                "perspective",
+                "--fov",
+                "50",
+                "-o",
+                o.to_str().unwrap(),
+            ],
+        ),
+        60.0,
+    );
+    assert!(!r.stderr.contains("no effect"), "{}", r.stderr);
+}
