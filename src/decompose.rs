@@ -89,45 +89,31 @@ impl Decomposition {
 
     /// Ranks front to back for rays travelling along `dir`.
     pub fn visibility_order(&self, dir: DVec3) -> Vec<usize> {
-        fn walk(n: &RankNode, dir: DVec3, out: &mut Vec<usize>) {
-            match n {
-                RankNode::Leaf { rank } => out.push(*rank),
-                RankNode::Split { axis, left, right, .. } => {
-                    if dir[*axis] >= 0.0 {
-                        walk(left, dir, out);
-                        walk(right, dir, out);
-                    } else {
-                        walk(right, dir, out);
-                        walk(left, dir, out);
-                    }
-                }
-            }
-        }
-        let mut out = Vec::with_capacity(self.boxes.len());
-        walk(&self.root, dir, &mut out);
-        out
+        self.order(&|axis, _| dir[axis] >= 0.0)
     }
 
     /// Ranks front to back for rays that all start at `eye`: at each split,
     /// the side holding the eye first. Valid for every ray from that point,
     /// whatever its direction (the split tree is a BSP tree).
     pub fn visibility_order_from(&self, eye: DVec3) -> Vec<usize> {
-        fn walk(n: &RankNode, eye: DVec3, out: &mut Vec<usize>) {
+        self.order(&|axis, pos| eye[axis] < pos)
+    }
+
+    /// The leaves in split-tree order, the left side first where
+    /// `left_first(axis, plane)` says so.
+    fn order(&self, left_first: &dyn Fn(usize, f64) -> bool) -> Vec<usize> {
+        fn walk(n: &RankNode, left_first: &dyn Fn(usize, f64) -> bool, out: &mut Vec<usize>) {
             match n {
                 RankNode::Leaf { rank } => out.push(*rank),
                 RankNode::Split { axis, pos, left, right } => {
-                    if eye[*axis] < *pos {
-                        walk(left, eye, out);
-                        walk(right, eye, out);
-                    } else {
-                        walk(right, eye, out);
-                        walk(left, eye, out);
-                    }
+                    let (a, b) = if left_first(*axis, *pos) { (left, right) } else { (right, left) };
+                    walk(a, left_first, out);
+                    walk(b, left_first, out);
                 }
             }
         }
         let mut out = Vec::with_capacity(self.boxes.len());
-        walk(&self.root, eye, &mut out);
+        walk(&self.root, left_first, &mut out);
         out
     }
 
