@@ -102,6 +102,23 @@ fn run(cli: &Cli, comm: &dyn Comm, scene: Option<&brickcast::scene::SceneFile>) 
     Ok(())
 }
 
+/// Report `line` (rank 0 only under MPI: every rank fails alike) and end
+/// the job: the MPI abort when there are other ranks.
+fn fail(comm: &dyn Comm, line: &str) -> ! {
+    // The launcher's SIGTERM that follows an abort needs no second line.
+    brickcast::output::plan::temps::mark_failing();
+    if comm.rank() == 0 {
+        eprintln!("{line}");
+    } else {
+        // Let rank 0 report it and abort the job.
+        std::thread::sleep(std::time::Duration::from_millis(2500));
+    }
+    if comm.size() > 1 {
+        comm.abort(1);
+    }
+    std::process::exit(1)
+}
+
 fn main() {
     brickcast::data::h5util::disable_file_locking();
 
@@ -163,7 +180,20 @@ fn main() {
         .with_writer(std::io::stderr)
         .without_time()
         .init();
-    // --dump-scene: the settings as a scene file, before anything else.
+    brickcast::output::plan::temps::install_signal_handlers();
+    let comm: Box<dyn Comm> = if MpiComm::launched_by_mpi() {
+        match MpiComm::init() {
+            Ok(c) => Box::new(c),
+            Err(e) => {
+                eprintln!("error: {e}");
+                std::process::exit(2);
+            }
+        }
+    } else {
+        Box::new(SingleComm)
+    };
+    // --dump-scene: the settings as a scene file, before anything else,
+    // written by rank 0 (every rank checks the settings alike).
     if let Some((name, sub)) = matches.subcommand() {
         let (dump, keyframes) = match &cli.command {
             Command::Render(a) => (a.dump_scene.clone(), Vec::new()),
@@ -182,8 +212,8 @@ fn main() {
             let data = match checked {
                 Ok(d) => d,
                 Err(e) => {
-                    eprintln!("error: {}", scene.as_ref().map_or(e.to_string(), |sc| sc.explain(&e.to_string())));
-                    std::process::exit(1);
+                    let line = scene.as_ref().map_or(e.to_string(), |sc| sc.explain(&e.to_string()));
+                    fail(comm.as_ref(), &format!("error: {line}"));
                 }
             };
             let mut inputs: Vec<std::path::PathBuf> = data.scene_file.iter().cloned().collect();
@@ -192,27 +222,17 @@ fn main() {
             }
             let cmd = command();
             let text = brickcast::scene::dump(sub, cmd.find_subcommand(name).expect("subcommand"), &keyframes);
-            if let Err(e) = brickcast::scene::write_scene(&path, &text, &inputs) {
-                eprintln!("error: {e}");
-                std::process::exit(1);
+            if comm.rank() == 0 {
+                if let Err(e) = brickcast::scene::write_scene(&path, &text, &inputs) {
+                    fail(comm.as_ref(), &format!("error: {e}"));
+                }
             }
-            if !quiet {
+            comm.barrier().unwrap_or_else(|e| fail(comm.as_ref(), &format!("error: {e}")));
+            if !quiet && comm.rank() == 0 {
                 eprintln!("wrote scene {}", path.display());
             }
         }
     }
-    brickcast::output::plan::temps::install_signal_handlers();
-    let comm: Box<dyn Comm> = if MpiComm::launched_by_mpi() {
-        match MpiComm::init() {
-            Ok(c) => Box::new(c),
-            Err(e) => {
-                eprintln!("error: {e}");
-                std::process::exit(2);
-            }
-        }
-    } else {
-        Box::new(SingleComm)
-    };
     if let Err(e) = run(&cli, comm.as_ref(), scene.as_ref()) {
         // Partial outputs go first (whichever rank fails), then one line,
         // in one write so ranks' lines do not interleave.

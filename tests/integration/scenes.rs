@@ -332,3 +332,25 @@ fn a_png_that_cannot_be_written_in_full_fails_and_is_not_renamed_into_place() {
     assert!(r.stderr.contains("a.png") && r.stderr.contains("File too large"), "{}", r.stderr);
     assert!(listing(dir.path()).is_empty(), "no truncated PNG, no temporary: {:?}", listing(dir.path()));
 }
+
+#[test]
+fn under_mpi_rank_0_alone_writes_the_scene_and_reports_bad_settings_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = dir.path().join("s.toml");
+    let o =
+        crate::distributed::mpirun(2, &["render", "demo", "--resolution", "16", "--dump-scene", s.to_str().unwrap()]);
+    let log = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(o.status.success(), "{log}");
+    assert_eq!(log.matches("wrote scene").count(), 1, "{log}");
+    assert_eq!(listing(dir.path()), vec!["s.toml".to_string()], "one scene, no temporary");
+    let bad = dir.path().join("bad.toml");
+    let o = crate::distributed::mpirun(
+        2,
+        &["render", "demo", "--lens", "perspective", "--fov", "500", "--dump-scene", bad.to_str().unwrap()],
+    );
+    let log = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(!o.status.success(), "{log}");
+    assert_eq!(log.matches("a perspective fov must lie in (0, 180) degrees").count(), 1, "one report: {log}");
+    assert!(!log.contains("stopped by"), "no second line from the aborted rank: {log}");
+    assert!(!bad.exists());
+}
