@@ -4,7 +4,9 @@
 # as root or with password-less sudo; otherwise prints the exact command.
 set -euo pipefail
 
-BRICKCAST_PKGS=(libopenmpi-dev openmpi-bin libhdf5-dev libclang-dev pkg-config cmake)
+# libhdf5-openmpi-dev: brickcast links parallel HDF5 (collective reads,
+# --io collective); it also serves every independent read.
+BRICKCAST_PKGS=(libopenmpi-dev openmpi-bin libhdf5-dev libhdf5-openmpi-dev libclang-dev pkg-config cmake)
 
 brickcast_missing_pkgs() {
   local missing=()
@@ -29,7 +31,7 @@ brickcast_ensure_deps() {
   fi
   local missing
   missing=$(brickcast_missing_pkgs "$@")
-  [ -z "$missing" ] && return 0
+  [ -z "$missing" ] && { brickcast_check_hdf5_pc; return 0; }
   echo "brickcast: installing missing system packages: $missing" >&2
   local sudo=""
   if [ "$(id -u)" -ne 0 ]; then
@@ -44,6 +46,19 @@ brickcast_ensure_deps() {
   $sudo env DEBIAN_FRONTEND=noninteractive apt-get update -qq
   # shellcheck disable=SC2086
   $sudo env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing
+  brickcast_check_hdf5_pc
+}
+
+# The hdf5 crate finds HDF5 through pkg-config's `hdf5`, which Debian points
+# at the parallel build once it is installed (update-alternatives, auto
+# mode). A machine pinned to the serial one cannot build brickcast.
+brickcast_check_hdf5_pc() {
+  command -v pkg-config >/dev/null 2>&1 || return 0
+  if ! pkg-config --cflags hdf5 2>/dev/null | grep -q -e openmpi -e mpich; then
+    echo "error: pkg-config's hdf5 is the serial HDF5; brickcast needs the parallel one. Run:" >&2
+    echo "  sudo update-alternatives --auto hdf5.pc    (or: --set hdf5.pc /usr/lib/\$(uname -m)-linux-gnu/pkgconfig/hdf5-openmpi.pc)" >&2
+    exit 1
+  fi
 }
 
 # Open MPI refuses to run as root unless told, and wants --oversubscribe for

@@ -409,6 +409,13 @@ impl Cells {
             Cells::F64(v) => v[i],
         }
     }
+    /// Bytes in memory (4 or 8 per value).
+    pub fn bytes(&self) -> u64 {
+        match self {
+            Cells::F32(v) => 4 * v.len() as u64,
+            Cells::F64(v) => 8 * v.len() as u64,
+        }
+    }
     pub fn len(&self) -> usize {
         match self {
             Cells::F32(v) => v.len(),
@@ -447,6 +454,86 @@ pub trait FieldSource: Send + Sync {
     /// Every file this source reads (outputs must never replace one).
     fn files(&self) -> Vec<std::path::PathBuf> {
         Vec::new()
+    }
+    /// The HDF5 hyperslab that [`FieldSource::read_box_cells`] of `cells`
+    /// reads, for collective reads (`--io collective`), or `None` if this
+    /// source cannot say. Computed from the hierarchy alone: it opens no file
+    /// (every rank plans every rank's reads).
+    fn request(&self, _grid: &GridMeta, _field: &str, _cells: &IBox) -> Option<Request> {
+        None
+    }
+    /// Hand over the values of a [`Request`] read collectively; the next
+    /// [`FieldSource::read_box_cells`] of its box takes them instead of
+    /// reading. The source counts their bytes as read.
+    fn deliver(&self, _grid: &GridMeta, _field: &str, _request: &Request, _values: Cells) {}
+}
+
+/// One hyperslab of one dataset of one HDF5 file: `count` elements from
+/// `start` per dimension, in the dataset's C order, which is the x-fastest
+/// order of [`Cells`] for a box (the leading dimensions select a block or a
+/// variable, count 1).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Request {
+    pub file: std::path::PathBuf,
+    pub dataset: String,
+    pub start: Vec<u64>,
+    pub count: Vec<u64>,
+    /// The grid (index into the hierarchy) and box the values are for:
+    /// [`FieldSource::read_box_cells`] of `box_` takes them.
+    pub grid: usize,
+    pub box_: IBox,
+    /// For messages.
+    pub grid_name: String,
+}
+
+impl Request {
+    pub fn elements(&self) -> u64 {
+        self.count.iter().product()
+    }
+}
+
+/// Values delivered by collective reads, waiting for their
+/// [`FieldSource::read_box_cells`] (taken once).
+#[derive(Default)]
+pub struct Delivered(std::sync::Mutex<HashMap<(usize, String, IBox), Cells>>);
+
+impl Delivered {
+    /// Store `v` for `r` and count its bytes in `bytes`.
+    pub fn deliver(&self, field: &str, r: &Request, v: Cells, bytes: &ByteCounter) {
+        bytes.add(v.bytes());
+        self.put(r.grid, field, r.box_, v);
+    }
+    pub fn put(&self, grid: usize, field: &str, cells: IBox, v: Cells) {
+        self.0.lock().unwrap().insert((grid, field.to_string(), cells), v);
+    }
+    pub fn take(&self, grid: usize, field: &str, cells: &IBox) -> Option<Cells> {
+        let mut m = self.0.lock().unwrap();
+        if m.is_empty() {
+            return None;
+        }
+        m.remove(&(grid, field.to_string(), *cells))
+    }
+}
+
+/// The request for `local` (grid-local cells, x fastest) of a dataset whose
+/// trailing three dimensions are (z, y, x) and whose leading ones are fixed
+/// at `lead`.
+pub fn zyx_request(file: &std::path::Path, dataset: String, lead: &[u64], grid: &GridMeta, cells: &IBox) -> Request {
+    let local = cells.local_to(&grid.cells);
+    let mut start: Vec<u64> = lead.to_vec();
+    let mut count: Vec<u64> = vec![1; lead.len()];
+    for a in [2, 1, 0] {
+        start.push(local.lo[a] as u64);
+        count.push(local.extent(a) as u64);
+    }
+    Request {
+        file: file.to_path_buf(),
+        dataset,
+        start,
+        count,
+        grid: grid.id,
+        box_: *cells,
+        grid_name: grid.name.clone(),
     }
 }
 

@@ -54,6 +54,10 @@ pub struct DataArgs {
     /// Threads per rank (default: all cores given to this rank).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// How ranks read: independent (each on its own) or collective
+    /// (parallel HDF5 / MPI-IO, ranks sharing a file read it together).
+    #[arg(long, default_value = "independent")]
+    pub io: String,
     /// No progress, no informational lines, no table: errors and warnings only.
     #[arg(long, short)]
     pub quiet: bool,
@@ -394,6 +398,7 @@ impl DataArgs {
             brick_size: self.brick_size,
             format: self.format.as_deref().map(str::parse).transpose()?,
             scene_file: None,
+            io: self.io.parse()?,
         })
     }
 }

@@ -108,6 +108,12 @@ pub trait Comm {
     }
     /// A description of the transport for the run log.
     fn describe(&self) -> String;
+    /// The MPI communicator behind this one, when it is a whole MPI world
+    /// (collective file reads need it); `None` for in-process backends and
+    /// sub-groups.
+    fn mpi(&self) -> Option<&mpi::topology::SimpleCommunicator> {
+        None
+    }
 }
 
 /// One process, no communication.
@@ -286,6 +292,9 @@ impl Comm for MpiComm {
     fn abort(&self, code: i32) -> ! {
         use mpi::traits::Communicator;
         self.world.abort(code)
+    }
+    fn mpi(&self) -> Option<&mpi::topology::SimpleCommunicator> {
+        Some(&self.world)
     }
     fn describe(&self) -> String {
         let lib = mpi::environment::library_version().unwrap_or_default();

@@ -181,7 +181,22 @@ fn main() {
         .without_time()
         .init();
     brickcast::output::plan::temps::install_signal_handlers();
-    let comm: Box<dyn Comm> = if MpiComm::launched_by_mpi() {
+    // Collective reads need MPI even for one process started without a
+    // launcher (an MPI singleton).
+    let collective = match &cli.command {
+        Command::Render(a) => a.data.io == "collective",
+        Command::Movie(a) => a.render.data.io == "collective",
+        Command::Project(a) => a.data.io == "collective",
+        Command::Info(_) => false,
+    };
+    // Open MPI 4.1's own MPI-IO (OMPIO) returned wrong values in a
+    // collective read of small Enzo grids at 3 ranks (docs/performance.md);
+    // ROMIO, the two-phase implementation the big sites run, is right.
+    // Choose it unless the user chose.
+    if collective && std::env::var_os("OMPI_MCA_io").is_none() {
+        std::env::set_var("OMPI_MCA_io", "romio321");
+    }
+    let comm: Box<dyn Comm> = if MpiComm::launched_by_mpi() || collective {
         match MpiComm::init() {
             Ok(c) => Box::new(c),
             Err(e) => {

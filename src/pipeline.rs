@@ -213,6 +213,30 @@ pub struct DataSettings {
     /// The scene file the settings came from (an input: no output may
     /// replace it).
     pub scene_file: Option<PathBuf>,
+    /// Independent or collective (MPI-IO) reads.
+    pub io: IoMode,
+}
+
+/// How ranks read their data (`--io`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum IoMode {
+    /// Each rank reads its own boxes with its own calls.
+    #[default]
+    Independent,
+    /// The ranks that share a file read it together, through parallel HDF5
+    /// (MPI-IO two-phase aggregation); see [`crate::data::collective`].
+    Collective,
+}
+
+impl std::str::FromStr for IoMode {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<IoMode> {
+        match s {
+            "independent" => Ok(IoMode::Independent),
+            "collective" => Ok(IoMode::Collective),
+            _ => Err(Error::invalid(format!("--io '{s}': expected independent or collective"))),
+        }
+    }
 }
 
 /// How a stereo render lays out its two eyes.
@@ -286,11 +310,26 @@ pub struct ProjectOutcome {
 }
 
 /// The phases `open` and `metadata`: the dataset and the resolved field.
-fn open_dataset(me: usize, d: &DataSettings, tel: &mut Telemetry) -> Result<(Dataset, String)> {
+fn open_dataset(comm: &dyn Comm, d: &DataSettings, tel: &mut Telemetry) -> Result<(Dataset, String)> {
+    let me = comm.rank();
     fault::enter("open", me)?;
     let ds = tel.time("load", || load(d))?;
     fault::enter("metadata", me)?;
     let field = ds.hierarchy.resolve_field(d.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    if d.io == IoMode::Collective {
+        if comm.mpi().is_none() {
+            return Err(Error::invalid(
+                "--io collective needs the MPI world: start under mpirun or srun (one rank is fine), without --frame-groups",
+            ));
+        }
+        let g = &ds.hierarchy.grids[0];
+        if ds.source.request(g, &field, &g.cells).is_none() {
+            return Err(Error::invalid(format!(
+                "--io collective: dataset '{}' is not read through HDF5 hyperslabs; use --io independent",
+                d.dataset
+            )));
+        }
+    }
     Ok((ds, field))
 }
 
@@ -306,15 +345,82 @@ pub fn load(d: &DataSettings) -> Result<Dataset> {
     Ok(ds)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn build_volume(
+    comm: &dyn Comm,
     ds: &Dataset,
     d: &DataSettings,
+    dec: &Decomposition,
     field: &str,
     scaling: Scaling,
     contents: Contents,
     tree: KdTree,
 ) -> Result<Volume> {
-    Volume::build(ds, tree, VolumeOptions { field: field.to_string(), scaling, ghost_zones: d.ghost_zones, contents })
+    let cache = field_cache(comm, ds, d, dec, field, &tree)?;
+    let opts = VolumeOptions { field: field.to_string(), scaling, ghost_zones: d.ghost_zones, contents };
+    Volume::build_with_cache(&cache, tree, opts)
+}
+
+/// The cell cache of `field` for this rank's `tree`. Under `--io
+/// collective` its prefetched boxes are read first, collectively: every
+/// rank plans every rank's reads from the decomposition (no messages), and
+/// [`crate::data::collective::read`] reads them file by file with the ranks
+/// that share each file.
+fn field_cache<'a>(
+    comm: &dyn Comm,
+    ds: &'a Dataset,
+    d: &DataSettings,
+    dec: &Decomposition,
+    field: &str,
+    tree: &KdTree,
+) -> Result<crate::volume::CellCache<'a>> {
+    use crate::volume::CellCache;
+    let cache = CellCache::for_tree(ds, field, tree);
+    if d.io != IoMode::Collective {
+        return Ok(cache);
+    }
+    let world = comm.mpi().ok_or_else(|| {
+        Error::invalid("--io collective needs the MPI world: start under mpirun or srun (one rank is fine), without --frame-groups")
+    })?;
+    let me = comm.rank();
+    let h = &ds.hierarchy;
+    let mut plans = Vec::with_capacity(comm.size());
+    for r in 0..comm.size() {
+        let reads = if r == me {
+            cache.planned_reads()
+        } else {
+            CellCache::for_tree(ds, field, &KdTree::build(h, dec.boxes[r], d.brick_size)).planned_reads()
+        };
+        let mut reqs: Vec<crate::amr::Request> = Vec::with_capacity(reads.len());
+        for (g, b) in reads {
+            let q = ds.source.request(&h.grids[g], field, &b).ok_or_else(|| {
+                Error::invalid(format!(
+                    "--io collective: dataset '{}' is not read through HDF5 hyperslabs; use --io independent",
+                    d.dataset
+                ))
+            })?;
+            // One request per hyperslab (a Chombo box component serves every piece).
+            if !reqs.iter().any(|o| o.file == q.file && o.dataset == q.dataset && o.start == q.start && o.count == q.count) {
+                reqs.push(q);
+            }
+        }
+        plans.push(reqs);
+    }
+    let (values, st) = crate::data::collective::read(world, &plans)?;
+    for (q, v) in plans[me].iter().zip(values) {
+        ds.source.deliver(&h.grids[q.grid], field, q, v);
+    }
+    tracing::debug!("rank {me}: collective read of '{field}': {st:?}");
+    if me == 0 {
+        tracing::info!(
+            "collective read of '{field}': {} file(s), opened {} time(s) over {} rank(s); rank 0 joined {} collective read(s)",
+            st.files,
+            st.rank_opens,
+            comm.size(),
+            st.rounds
+        );
+    }
+    Ok(cache)
 }
 
 /// The decomposition over the ranks of `comm` (logged on rank 0).
@@ -493,8 +599,8 @@ fn build_scene_volume(
     // First the extrema of the rank's cells (reads the data once, through
     // the cache), reduced over ranks; they decide the default scaling and
     // bounds. Then the vertex values, from the cached cells.
-    let cache = crate::volume::CellCache::for_tree(ds, &field, &tree);
     fault::enter("read", me)?;
+    let cache = tel.time("read+build", || field_cache(comm, ds, &s.data, dec, &field, &tree))?;
     let probe = tel.time("read+build", || {
         let opts = VolumeOptions {
             field: field.clone(),
@@ -637,7 +743,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let mut tel = Telemetry::default();
     let t_all = std::time::Instant::now();
     let me = comm.rank();
-    let (ds, field) = open_dataset(me, &s.data, &mut tel)?;
+    let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
     if me == 0 {
         for w in ineffective_settings(s) {
@@ -903,7 +1009,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let mut tel = Telemetry::default();
     let t_all = std::time::Instant::now();
     let me = comm.rank();
-    let (ds, field) = open_dataset(me, &s.data, &mut tel)?;
+    let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
     let mut outputs = Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, None))?;
@@ -917,10 +1023,10 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     fault::enter("read", me)?;
     let (fv, wv) = tel.time("read+build", || -> Result<(Volume, Option<Volume>)> {
         let wv = match &weight {
-            Some(w) => Some(build_volume(&ds, &s.data, w, Scaling::Linear, contents, tree.clone())?),
+            Some(w) => Some(build_volume(comm, &ds, &s.data, &dec, w, Scaling::Linear, contents, tree.clone())?),
             None => None,
         };
-        Ok((build_volume(&ds, &s.data, &field, Scaling::Linear, contents, tree)?, wv))
+        Ok((build_volume(comm, &ds, &s.data, &dec, &field, Scaling::Linear, contents, tree)?, wv))
     })?;
     let mut bad = [fv.nonfinite() as f64 + wv.as_ref().map(|w| w.nonfinite() as f64).unwrap_or(0.0)];
     comm.allreduce(&mut bad, ReduceOp::Sum)?;
@@ -1220,7 +1326,12 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     if s.stereo.is_some() {
         return Err(Error::invalid("--stereo is not available for movies yet: render the eyes as two movies"));
     }
-    let (ds, field) = open_dataset(me, &s.data, &mut tel)?;
+    if m.frame_groups > 1 && s.data.io == IoMode::Collective {
+        return Err(Error::invalid(
+            "--io collective needs the MPI world, and --frame-groups splits it: use one of them",
+        ));
+    }
+    let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let cams = movie_cameras(s, m, &ds.hierarchy)?;
     if me == 0 {
         for w in ineffective_settings(s) {

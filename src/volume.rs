@@ -144,6 +144,16 @@ fn piece_cuts(hull: &IBox, zranges: &[(i64, i64)], min_cells: i64, min_planes: i
     cuts
 }
 
+/// The planes piece `i` reads itself: all of its box but the planes it
+/// shares with piece `i - 1` (taken from that piece's memory).
+fn fresh_box(p: &Prefetch, i: usize) -> IBox {
+    let mut b = p.pieces[i].bx;
+    if i > 0 {
+        b.lo[2] = p.pieces[i - 1].bx.hi[2].max(b.lo[2]);
+    }
+    b
+}
+
 /// Chunked, thread-safe cache of one field's cell values.
 ///
 /// Reads are as large as the tree allows: for every grid that holds bricks,
@@ -255,7 +265,7 @@ impl<'a> CellCache<'a> {
             // This piece's own planes first (threads loading other pieces
             // read theirs at the same time), then the planes it shares with
             // the previous piece, from that piece's memory.
-            let from = if i > 0 { p.pieces[i - 1].bx.hi[2].max(pb.lo[2]) } else { pb.lo[2] };
+            let from = fresh_box(p, i).lo[2];
             let read = |lo: i64, hi: i64| -> std::result::Result<Option<Cells>, String> {
                 let mut b = pb;
                 (b.lo[2], b.hi[2]) = (lo, hi);
@@ -300,6 +310,30 @@ impl<'a> CellCache<'a> {
             Ok(())
         });
         r.clone().map_err(Error::Message)
+    }
+
+    /// The reads that loading every prefetched piece makes, (grid, box) in
+    /// grid order (what `--io collective` reads for this cache beforehand).
+    pub fn planned_reads(&self) -> Vec<(usize, IBox)> {
+        let mut v = Vec::new();
+        for (g, p) in self.prefetch.iter().enumerate() {
+            let Some(p) = p else { continue };
+            for i in 0..p.pieces.len() {
+                let b = fresh_box(p, i);
+                if b.volume() > 0 {
+                    v.push((g, b));
+                }
+            }
+        }
+        v
+    }
+
+    /// The source and field this cache reads.
+    pub fn dataset(&self) -> &Dataset {
+        self.ds
+    }
+    pub fn field(&self) -> &str {
+        &self.field
     }
 
     /// The prefetched piece of grid `g` that contains `bx`, with its box,

@@ -6,7 +6,7 @@
 //! and counted per dataset in `NumVariables`. Only uniform Cartesian meshes.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Delivered, Request, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
@@ -36,10 +36,14 @@ struct AthenaSource {
     /// block index of each grid
     blocks: Vec<usize>,
     bytes: ByteCounter,
+    delivered: Delivered,
 }
 
 impl FieldSource for AthenaSource {
     fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
+        if let Some(v) = self.delivered.take(grid.id, field, cells) {
+            return Ok(v);
+        }
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let (_, dname, vi) = self.vars.iter().find(|v| v.0 == field).ok_or_else(|| err("no such variable".into()))?;
         let f = self.file.lock().unwrap();
@@ -68,6 +72,14 @@ impl FieldSource for AthenaSource {
     }
     fn files(&self) -> Vec<PathBuf> {
         vec![self.path.clone()]
+    }
+    fn request(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Option<Request> {
+        let (_, dname, vi) = self.vars.iter().find(|v| v.0 == field)?;
+        let lead = [*vi as u64, self.blocks[grid.id] as u64];
+        Some(crate::amr::zyx_request(&self.path, dname.clone(), &lead, grid, cells))
+    }
+    fn deliver(&self, _grid: &GridMeta, field: &str, r: &Request, v: Cells) {
+        self.delivered.deliver(field, r, v, &self.bytes);
     }
 }
 
@@ -175,6 +187,7 @@ pub fn open(path: &Path) -> Result<Dataset> {
         vars,
         blocks: (0..n).collect(),
         bytes: ByteCounter::default(),
+        delivered: Default::default(),
     };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
 }

@@ -7,7 +7,7 @@
 //! contiguous hyperslab) the first time any part of it is needed.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Request, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::collections::HashMap;
@@ -55,18 +55,40 @@ struct ChomboSource {
 }
 
 impl ChomboSource {
+    /// The component index of `field`, the box's ghosted extent, values per
+    /// component and the first value's index in `data:datatype=0`.
+    fn layout(&self, grid: &GridMeta, field: &str) -> Option<(usize, [i64; 3], u64, u64)> {
+        let c = self.comps.iter().position(|n| n == field)?;
+        let b = &self.boxes[grid.id];
+        let n = [0, 1, 2].map(|a| b.cells.extent(a) + 2 * b.ghost[a]);
+        let per = (n[0] * n[1] * n[2]) as u64;
+        Some((c, n, per, b.offset + c as u64 * per))
+    }
+
+    /// Strip the ghost layer of one raw (ghosted) component, cache and return it.
+    fn keep_interior(&self, grid: &GridMeta, c: usize, n: [i64; 3], raw: &[f64]) -> Arc<Vec<f64>> {
+        let g = self.boxes[grid.id].ghost;
+        let d = grid.dims();
+        let mut out = Vec::with_capacity(d[0] * d[1] * d[2]);
+        for k in 0..d[2] as i64 {
+            for j in 0..d[1] as i64 {
+                let row = ((k + g[2]) * n[1] + (j + g[1])) * n[0] + g[0];
+                out.extend_from_slice(&raw[row as usize..row as usize + d[0]]);
+            }
+        }
+        let out = Arc::new(out);
+        self.cache.lock().unwrap().insert((grid.id, c), out.clone());
+        out
+    }
+
     /// Interior values of one component of one box, x fastest.
     fn component(&self, grid: &GridMeta, field: &str) -> Result<Arc<Vec<f64>>> {
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
-        let c = self.comps.iter().position(|n| n == field).ok_or_else(|| err("no such component".into()))?;
+        let (c, n, per, start) = self.layout(grid, field).ok_or_else(|| err("no such component".into()))?;
         if let Some(v) = self.cache.lock().unwrap().get(&(grid.id, c)) {
             return Ok(v.clone());
         }
         let b = &self.boxes[grid.id];
-        let g = b.ghost;
-        let n = [0, 1, 2].map(|a| b.cells.extent(a) + 2 * g[a]);
-        let per = (n[0] * n[1] * n[2]) as u64;
-        let start = b.offset + c as u64 * per;
         let raw: Vec<f64> = {
             let f = self.file.lock().unwrap();
             let ds = f.dataset(&format!("level_{}/data:datatype=0", b.level)).map_err(|e| err(e.to_string()))?;
@@ -84,17 +106,7 @@ impl ChomboSource {
             self.bytes.add(per * 8);
             a.to_vec()
         };
-        let d = grid.dims();
-        let mut out = Vec::with_capacity(d[0] * d[1] * d[2]);
-        for k in 0..d[2] as i64 {
-            for j in 0..d[1] as i64 {
-                let row = ((k + g[2]) * n[1] + (j + g[1])) * n[0] + g[0];
-                out.extend_from_slice(&raw[row as usize..row as usize + d[0]]);
-            }
-        }
-        let out = Arc::new(out);
-        self.cache.lock().unwrap().insert((grid.id, c), out.clone());
-        Ok(out)
+        Ok(self.keep_interior(grid, c, n, &raw))
     }
 }
 
@@ -118,6 +130,26 @@ impl FieldSource for ChomboSource {
     }
     fn files(&self) -> Vec<PathBuf> {
         vec![self.path.clone()]
+    }
+    /// The whole ghosted component (one contiguous range), as
+    /// [`ChomboSource::component`] reads it.
+    fn request(&self, grid: &GridMeta, field: &str, _cells: &IBox) -> Option<Request> {
+        let (_, _, per, start) = self.layout(grid, field)?;
+        Some(Request {
+            file: self.path.clone(),
+            dataset: format!("level_{}/data:datatype=0", self.boxes[grid.id].level),
+            start: vec![start],
+            count: vec![per],
+            grid: grid.id,
+            box_: grid.cells,
+            grid_name: grid.name.clone(),
+        })
+    }
+    fn deliver(&self, grid: &GridMeta, field: &str, _r: &Request, v: Cells) {
+        if let Some((c, n, _, _)) = self.layout(grid, field) {
+            self.bytes.add(v.bytes());
+            self.keep_interior(grid, c, n, &v.into_f64());
+        }
     }
 }
 

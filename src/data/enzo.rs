@@ -55,10 +55,14 @@ struct EnzoSource {
     grids: Vec<(u64, PathBuf)>,
     files: Mutex<HashMap<PathBuf, hdf5::File>>,
     bytes: ByteCounter,
+    delivered: crate::amr::Delivered,
 }
 
 impl FieldSource for EnzoSource {
     fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
+        if let Some(v) = self.delivered.take(grid.id, field, cells) {
+            return Ok(v);
+        }
         let (gid, file) = &self.grids[grid.id];
         let err = |m: String| Error::read(&file, &grid.name, field, m);
         let mut files = self.files.lock().unwrap();
@@ -86,6 +90,13 @@ impl FieldSource for EnzoSource {
     }
     fn bytes_read(&self) -> u64 {
         self.bytes.get()
+    }
+    fn request(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Option<crate::amr::Request> {
+        let (gid, file) = &self.grids[grid.id];
+        Some(crate::amr::zyx_request(file, format!("/Grid{gid:08}/{field}"), &[], grid, cells))
+    }
+    fn deliver(&self, _grid: &GridMeta, field: &str, r: &crate::amr::Request, v: Cells) {
+        self.delivered.deliver(field, r, v, &self.bytes);
     }
     fn files(&self) -> Vec<PathBuf> {
         let mut v = vec![
@@ -290,6 +301,7 @@ pub fn open(path: &Path) -> Result<Dataset> {
         grids: egrids.iter().map(|g| (g.id, g.file.clone())).collect(),
         files: Mutex::new(HashMap::new()),
         bytes: ByteCounter::default(),
+        delivered: Default::default(),
     };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
 }

@@ -7,7 +7,7 @@
 //! the level-1 blocks' extent.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Delivered, Request, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
@@ -23,10 +23,14 @@ struct FlashSource {
     path: PathBuf,
     file: Mutex<hdf5::File>,
     bytes: ByteCounter,
+    delivered: Delivered,
 }
 
 impl FieldSource for FlashSource {
     fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
+        if let Some(v) = self.delivered.take(grid.id, field, cells) {
+            return Ok(v);
+        }
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let f = self.file.lock().unwrap();
         let ds = f.dataset(field).map_err(|_| err(format!("no dataset '{field}'")))?;
@@ -48,6 +52,12 @@ impl FieldSource for FlashSource {
     }
     fn files(&self) -> Vec<PathBuf> {
         vec![self.path.clone()]
+    }
+    fn request(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Option<Request> {
+        Some(crate::amr::zyx_request(&self.path, field.to_string(), &[grid.id as u64], grid, cells))
+    }
+    fn deliver(&self, _grid: &GridMeta, field: &str, r: &Request, v: Cells) {
+        self.delivered.deliver(field, r, v, &self.bytes);
     }
 }
 
@@ -118,6 +128,6 @@ pub fn open(path: &Path) -> Result<Dataset> {
     let mut h = Hierarchy::new(path.display().to_string(), dl, dr, root, vec![2], grids, fields)?;
     h.notes.push(("format".into(), "FLASH/Flash-X PARAMESH plotfile (all tree blocks)".into()));
     h.notes.push(("units".into(), "as written by the code (FLASH runs in CGS unless set otherwise)".into()));
-    let source = FlashSource { path: path.to_path_buf(), file: Mutex::new(file), bytes: ByteCounter::default() };
+    let source = FlashSource { path: path.to_path_buf(), file: Mutex::new(file), bytes: ByteCounter::default(), delivered: Default::default() };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
 }

@@ -14,6 +14,7 @@
 
 pub mod athena;
 pub mod chombo;
+pub mod collective;
 pub mod demo;
 pub mod enzo;
 pub mod flash;

@@ -6,7 +6,7 @@
 //! hyperslabs of one box of one grid; opening reads metadata only.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Dataset, Delivered, FieldSource, GridMeta, Hierarchy, IBox, Request};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
@@ -19,10 +19,14 @@ struct H5Source {
     /// `locate(grid_index, field)` -> dataset path inside the file.
     dataset_of: Box<dyn Fn(usize, &str) -> String + Send + Sync>,
     bytes: ByteCounter,
+    delivered: Delivered,
 }
 
 impl FieldSource for H5Source {
     fn read_box_cells(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Result<Cells> {
+        if let Some(v) = self.delivered.take(grid.id, field, cells) {
+            return Ok(v);
+        }
         let local = cells.local_to(&grid.cells);
         let dpath = (self.dataset_of)(grid.id, field);
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
@@ -44,6 +48,12 @@ impl FieldSource for H5Source {
     }
     fn files(&self) -> Vec<PathBuf> {
         vec![self.path.clone()]
+    }
+    fn request(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Option<Request> {
+        Some(crate::amr::zyx_request(&self.path, (self.dataset_of)(grid.id, field), &[], grid, cells))
+    }
+    fn deliver(&self, _grid: &GridMeta, field: &str, r: &Request, v: Cells) {
+        self.delivered.deliver(field, r, v, &self.bytes);
     }
 }
 
@@ -173,6 +183,7 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
         file: Mutex::new(file),
         dataset_of: Box::new(move |g, f| format!("/grids/{}/{}", gnames[g], f)),
         bytes: ByteCounter::default(),
+        delivered: Default::default(),
     };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
 }
@@ -255,6 +266,7 @@ pub fn open_plain_dataset(path: &Path, dataset: &str) -> Result<Dataset> {
         file: Mutex::new(file),
         dataset_of: Box::new(move |_, _| dname.clone()),
         bytes: ByteCounter::default(),
+        delivered: Default::default(),
     };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
 }

@@ -214,11 +214,19 @@ fn numeric_flags_reject_nonsense() {
         (&["--brick-size", "0"], "--brick-size 0: must be from 1 to 1024"),
         (&["--resolution", "0x5"], "must be at least 1x1"),
         (&["--format", "nosuch"], "unknown format 'nosuch'"),
+        (&["--io", "bogus"], "--io 'bogus': expected independent or collective"),
     ];
     for (extra, needle) in cases {
         r(&fx, &[&["render", &u, "-o", &o][..], extra].concat(), needle);
     }
     refused(&fx, 2, &["render", &u, "-o", &o, "--north", "0,0,0"], &[], "must be a non-zero finite vector");
+    // Collective reads need HDF5 hyperslabs and the whole MPI world.
+    let needle = "--io collective: dataset 'demo' is not read through HDF5 hyperslabs; use --io independent";
+    r(&fx, &["render", "demo", "-o", &o, "--io", "collective"], needle);
+    refused(&fx, 2, &["render", "demo", "-o", &o, "--io", "collective"], &[], needle);
+    let frames = fx.s("f_%03d.png");
+    let args = ["movie", &u, "--frames", "2", "--frame-groups", "2", "--io", "collective", "-o", &frames, "--no-mp4"];
+    refused(&fx, 2, &args, &[], "--io collective needs the MPI world, and --frame-groups splits it");
 }
 
 #[test]

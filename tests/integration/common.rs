@@ -173,6 +173,7 @@ pub fn data_settings(dataset: &str) -> DataSettings {
         brick_size: 32,
         format: None,
         scene_file: None,
+        io: Default::default(),
     }
 }
 

@@ -191,17 +191,25 @@ fn field_bytes_in_file(rel: &str, path: &Path) -> Option<f64> {
 
 #[test]
 fn os_bytes_delivered_are_the_field_data_plus_stated_metadata() {
-    check_os_bytes(&[0, 2, 3], &[]);
+    check_os_bytes(&[0, 2, 3], &[], "independent");
 }
 
 #[test]
 fn os_bytes_bound_holds_with_a_tiny_sieve_buffer_and_chunk_cache() {
     // The bound must not depend on HDF5's buffer defaults (or on ours: no
     // sieve buffer): a 256-byte sieve buffer and a one-slot 1 KiB chunk cache.
-    check_os_bytes(&[0], &[("BRICKCAST_HDF5_SIEVE_BYTES", "256"), ("BRICKCAST_HDF5_CHUNK_CACHE", "1,1024")]);
+    check_os_bytes(&[0], &[("BRICKCAST_HDF5_SIEVE_BYTES", "256"), ("BRICKCAST_HDF5_CHUNK_CACHE", "1,1024")], "independent");
 }
 
-fn check_os_bytes(rank_counts: &[usize], env: &[(&str, &str)]) {
+#[test]
+fn collective_reads_deliver_each_byte_about_once_and_change_no_image() {
+    // MPI-IO aggregation moves reads between ranks (an aggregator reads for
+    // the others), so the bound is on the sum over ranks; and every image
+    // must be bit-identical to the independent one at the same P.
+    check_os_bytes(&[1, 2, 3], &[], "collective");
+}
+
+fn check_os_bytes(rank_counts: &[usize], env: &[(&str, &str)], io: &str) {
     let sets = RENDERABLE_3D;
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("o.png").display().to_string();
@@ -217,12 +225,41 @@ fn check_os_bytes(rank_counts: &[usize], env: &[(&str, &str)]) {
         let allowance = 0.3e6 + 4096.0 * datasets;
         let mut one_rank = 0.0;
         for &ranks in rank_counts {
-            let (m, log) = measured_env(
-                dir.path(),
-                ranks,
-                &["render", &ps, "--resolution", "32", "--threads", "1", "-o", &out],
-                env,
-            );
+            let raw = dir.path().join(format!("{io}.npy")).display().to_string();
+            let args = ["render", &ps, "--resolution", "32", "--threads", "1", "-o", &out, "--raw", &raw, "--io", io];
+            let (m, log) = measured_env(dir.path(), ranks, &args, env);
+            if io == "collective" {
+                assert!(
+                    log.contains("collective read of '"),
+                    "{rel} P={ranks}: no collective read was made: {log}"
+                );
+                let ind = dir.path().join("independent.npy").display().to_string();
+                let args = ["render", &ps, "--resolution", "32", "--threads", "1", "--raw", &ind, "-q"];
+                let run = run_bounded(mpi_cmd(ranks, env!("CARGO_BIN_EXE_brickcast"), &args), 120.0);
+                assert_eq!(run.code, Some(0), "{}", run.stderr);
+                assert!(
+                    std::fs::read(&ind).unwrap() == std::fs::read(&raw).unwrap(),
+                    "{rel} P={ranks}: collective reads changed the image"
+                );
+                let ours: Vec<f64> = table_column(&log, "MB_read").iter().map(|mb| mb * 1e6).collect();
+                let total: f64 = ours.iter().sum();
+                let os: f64 = m.iter().map(|x| x.rchar).sum();
+                eprintln!("{rel} P={ranks} collective: field bytes {total}, OS {os} (allowance {allowance} per rank)");
+                assert!(
+                    os <= 1.1 * total + ranks as f64 * allowance,
+                    "{rel} P={ranks}: collective reads delivered {os} bytes for {total} of field data"
+                );
+                // Nothing skipped: the ranks together took at least the
+                // field bytes that one process needs.
+                if let Some(field) = field_bytes_in_file(rel, &path) {
+                    assert!(os >= 0.5 * field, "{rel} P={ranks}: only {os} bytes delivered of a {field}-byte field");
+                }
+                if ranks == 1 {
+                    one_rank = total;
+                }
+                assert!(total >= 0.999 * one_rank, "{rel} P={ranks}: {total} field bytes in all, one rank needs {one_rank}");
+                continue;
+            }
             let ours: Vec<f64> = table_column(&log, "MB_read").iter().map(|mb| mb * 1e6).collect();
             let os_logged: Vec<f64> = table_column(&log, "OS_MB").iter().map(|mb| mb * 1e6).collect();
             let total: f64 = ours.iter().sum();
