@@ -20,12 +20,17 @@ echo "# git $(git rev-parse --short HEAD), $(nproc) cores; render 64^2, 1 thread
 echo "# field_MB: brickcast's counter summed over ranks; OS_MB: rchar summed over ranks;"
 echo "# amp = OS_MB / field_MB; rank_amp: the largest per-rank ratio (under collective"
 echo "# reads MPI-IO aggregators read for the others, so only the sum is meaningful)."
-printf "%-44s %2s %-11s %9s %9s %6s %8s %8s %8s\n" dataset P io field_MB OS_MB amp rank_amp build_s MB/s
+echo "# meta_MB: rchar of one rank that only opens the dataset (brickcast info --no-extrema:"
+echo "# start-up, HDF5 superblock, headers, Enzo's text files); data_amp = (OS_MB - P meta_MB) / field_MB."
+printf "%-44s %2s %-11s %9s %9s %6s %8s %7s %8s %8s %8s\n" dataset P io field_MB OS_MB amp rank_amp meta_MB data_amp build_s MB/s
 for ds in reference/data/u128.h5 reference/data/amr3.h5 \
   data/enzo_tiny_cosmology_DD0018/DD0018/DD0018 data/enzo_collapse3spheres_amr/DD0003/DD0003 \
   data/athenapp_blast3d_amr_mb16/Blast.out2.00001.athdf data/athenapp_blast3d_amr_mb8/Blast.out2.00001.athdf \
   data/flashx_sedov3d_amr/sedov3d_hdf5_plt_cnt_0001 data/chombo_explosion3d_amr/explosion.000010.3d.hdf5; do
   [ -e "$S/$ds" ] || { echo "missing $S/$ds" >&2; continue; }
+  rm -f "$T"/b.*
+  mpirun -np 1 "$M" "$T/b" -- "$B" info "$S/$ds" --no-extrema >/dev/null 2>&1
+  meta=$(awk '/^rchar/{print $2/1e6}' "$T/b.0")
   for P in "${PS[@]}"; do
     for io in "${IOS[@]}"; do
       rm -f "$T"/m.*
@@ -36,8 +41,9 @@ for ds in reference/data/u128.h5 reference/data/amr3.h5 \
       os=$(for r in $(echo "$rows" | awk '{print $1}'); do awk '/^rchar/{print $2/1e6}' "$T/m.$r"; done)
       ossum=$(echo "$os" | awk '{s+=$1} END{print s}')
       rankamp=$(paste <(echo "$rows") <(echo "$os") | awk '{a=$4/$2; if(a>m)m=a} END{print m}')
-      printf "%-44s %2s %-11s %9.3f %9.3f %6.3f %8.2f %8s %8.1f\n" "$(basename "$(dirname "$ds")")/$(basename "$ds")" "$P" "$io" \
-        "$field" "$ossum" "$(echo "$ossum $field" | awk '{print $1/$2}')" "$rankamp" "$build" \
+      printf "%-44s %2s %-11s %9.3f %9.3f %6.3f %8.2f %7.3f %8.3f %8s %8.1f\n" "$(basename "$(dirname "$ds")")/$(basename "$ds")" "$P" "$io" \
+        "$field" "$ossum" "$(echo "$ossum $field" | awk '{print $1/$2}')" "$rankamp" "$meta" \
+        "$(echo "$ossum $P $meta $field" | awk '{print ($1-$2*$3)/$4}')" "$build" \
         "$(echo "$field $build" | awk '{print ($2>0)?$1/$2:0}')"
     done
   done

@@ -54,14 +54,14 @@ pub struct CollectiveStats {
 /// * `cb_buffer_size`: in a two-phase read an aggregator reads its file
 ///   domain one collective buffer at a time, gaps included, and skips the
 ///   buffers that no rank wants. A buffer of 1/16 of the smallest request
-///   (4 KiB to 16 MiB, a power of two) bounds the gap bytes read to about
+///   (1 KiB to 16 MiB, a power of two) bounds the gap bytes read to about
 ///   1/8 of the data even when requests are separated by holes (Chombo's
 ///   other components, FLASH's non-leaf blocks).
 struct Hints(mpi::ffi::MPI_Info);
 
 impl Hints {
     fn for_smallest_request(bytes: u64) -> Hints {
-        let cb = (bytes / 16).clamp(4096, 16 << 20).next_power_of_two().min(16 << 20);
+        let cb = (bytes / 16).clamp(1024, 16 << 20).next_power_of_two().min(16 << 20);
         let mut info: mpi::ffi::MPI_Info = unsafe { std::mem::zeroed() };
         unsafe {
             mpi::ffi::MPI_Info_create(&mut info);
