@@ -145,6 +145,10 @@ pub struct RenderArgs {
     /// Transfer function, e.g. "layers n=8 cmap=viridis; gaussian x=-1 w=0.01 rgba=1/1/1/5".
     #[arg(long)]
     pub tf: Option<String>,
+    /// A multivariate transfer function from a TOML file (fields, tables,
+    /// weights, channel links: docs/transfer-functions.md).
+    #[arg(long, conflicts_with = "tf")]
+    pub tf_file: Option<PathBuf>,
     /// Grey opacity: one absorption for all channels (occludes).
     #[arg(long)]
     pub grey_opacity: bool,
@@ -507,7 +511,14 @@ impl RenderArgs {
         // The transfer function's syntax and tables, before any data is read
         // (its final bounds come from the data).
         if let Some(spec) = &self.tf {
-            crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
+            match crate::transfer::multi::PlanckSpec::parse(spec) {
+                Some(p) => {
+                    p?;
+                }
+                None => {
+                    crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
+                }
+            }
         }
         if !(self.line_width > 0.0 && self.line_width <= 100.0) {
             return Err(Error::invalid(format!("--line-width {}: must be in (0, 100] pixels", self.line_width)));
@@ -550,6 +561,7 @@ impl RenderArgs {
             },
             bounds,
             tf: self.tf.clone(),
+            tf_file: self.tf_file.clone(),
             grey_opacity: self.grey_opacity,
             samples_per_cell: self.samples_per_cell,
             path_unit: match self.path_unit {

@@ -273,6 +273,8 @@ pub struct RenderSettings {
     pub scaling: Option<Scaling>,
     pub bounds: Option<(f64, f64)>,
     pub tf: Option<String>,
+    /// A multivariate transfer function file (`--tf-file`).
+    pub tf_file: Option<PathBuf>,
     pub grey_opacity: bool,
     pub samples_per_cell: usize,
     pub path_unit: PathUnit,
@@ -301,7 +303,8 @@ pub struct ProjectSettings {
 pub struct RenderOutcome {
     pub image: Option<RgbaImage>,
     pub telemetry: Telemetry,
-    pub tf: ColorTransferFunction,
+    /// The single-field transfer function (`None` for multivariate ones).
+    pub tf: Option<ColorTransferFunction>,
 }
 
 pub struct ProjectOutcome {
@@ -664,6 +667,156 @@ fn build_scene_volume(
     Ok((vol, tf))
 }
 
+/// A scene's transfer function.
+enum SceneTf {
+    Color { tf: ColorTransferFunction, lookup: crate::transfer::TfLookup },
+    Multi(crate::transfer::multi::MultiVariate),
+}
+
+/// A scene's bricks (one volume per transfer-function field, all on one
+/// kd-tree) and its transfer function: built once, rendered per frame.
+struct SceneVolume {
+    vols: Vec<Volume>,
+    tf: SceneTf,
+}
+
+impl SceneVolume {
+    fn vol(&self) -> &Volume {
+        &self.vols[0]
+    }
+    fn shading(&self) -> raycast::Shading<'_> {
+        match &self.tf {
+            SceneTf::Color { lookup, .. } => raycast::Shading::Color { volume: &self.vols[0], tf: lookup },
+            SceneTf::Multi(mv) => raycast::Shading::Multi { fields: self.vols.iter().collect(), tf: mv },
+        }
+    }
+    fn color_tf(&self) -> Option<&ColorTransferFunction> {
+        match &self.tf {
+            SceneTf::Color { tf, .. } => Some(tf),
+            SceneTf::Multi(_) => None,
+        }
+    }
+}
+
+/// A transfer function of several fields, as given (a `--tf-file`, or a
+/// `--tf planck ...` whose default bounds come from the data).
+enum MultiSpec {
+    File(crate::transfer::multi::MultiVariate),
+    Planck(crate::transfer::multi::PlanckSpec),
+}
+
+impl MultiSpec {
+    fn fields(&self) -> Vec<crate::transfer::multi::FieldRef> {
+        match self {
+            MultiSpec::File(mv) => mv.fields.clone(),
+            MultiSpec::Planck(p) => p.fields(),
+        }
+    }
+}
+
+/// The multivariate transfer function of the settings, if any (read and
+/// checked before any field data).
+fn multi_spec(s: &RenderSettings) -> Result<Option<MultiSpec>> {
+    let spec = if let Some(f) = &s.tf_file {
+        let mut mv = crate::transfer::multi::MultiVariate::from_toml_file(f)?;
+        // --grey-opacity on the command line turns it on for a file too.
+        mv.grey_opacity |= s.grey_opacity;
+        Some(MultiSpec::File(mv))
+    } else if let Some(p) = s.tf.as_deref().and_then(crate::transfer::multi::PlanckSpec::parse) {
+        Some(MultiSpec::Planck(p?))
+    } else {
+        None
+    };
+    if spec.is_some() && s.annotations.colorbar {
+        return Err(Error::invalid(
+            "--colorbar shows a single-field transfer function: not with --tf-file or --tf planck",
+        ));
+    }
+    Ok(spec)
+}
+
+/// Build the scene's bricks: one field through a colour transfer function,
+/// or every field of a multivariate one.
+fn build_scene(
+    comm: &dyn Comm,
+    ds: &Dataset,
+    field: &str,
+    dec: &Decomposition,
+    s: &RenderSettings,
+    spec: Option<MultiSpec>,
+    tel: &mut Telemetry,
+) -> Result<SceneVolume> {
+    let Some(spec) = spec else {
+        let (vol, tf) = build_scene_volume(comm, ds, field, dec, s, tel)?;
+        let lookup = tf.lookup();
+        return Ok(SceneVolume { vols: vec![vol], tf: SceneTf::Color { tf, lookup } });
+    };
+    let me = comm.rank();
+    let fields = spec.fields();
+    let names: Vec<String> = fields.iter().map(|f| ds.hierarchy.resolve_field(&f.name)).collect::<Result<_>>()?;
+    let tree = tree_for(ds, &s.data, dec, comm);
+    fault::enter("read", me)?;
+    let mut vols: Vec<Option<Volume>> = (0..fields.len()).map(|_| None).collect();
+    let mut distinct: Vec<&String> = Vec::new();
+    for n in &names {
+        if !distinct.contains(&n) {
+            distinct.push(n);
+        }
+    }
+    // Each field is read once: the log and linear volumes of one field
+    // share its cell cache.
+    for name in distinct {
+        let cache = tel.time("read+build", || field_cache(comm, ds, &s.data, dec, name, &tree))?;
+        for (i, f) in fields.iter().enumerate().filter(|(i, _)| &names[*i] == name) {
+            let opts = VolumeOptions {
+                field: name.clone(),
+                scaling: if f.log { Scaling::Log10 } else { Scaling::Linear },
+                ghost_zones: s.data.ghost_zones,
+                contents: Contents { vertices: true, cells: false, stats: true },
+            };
+            vols[i] = Some(tel.time("read+build", || Volume::build_with_cache(&cache, tree.clone(), opts))?);
+        }
+    }
+    fault::enter("build", me)?;
+    let vols: Vec<Volume> = vols.into_iter().map(|v| v.expect("every field built")).collect();
+    let mv = match spec {
+        MultiSpec::File(mv) => mv,
+        MultiSpec::Planck(p) => {
+            // Default bounds: the data's range (temperature in log10 K),
+            // widened by a hair because the lookup is strict inside.
+            let mut ext = [0.0; 4];
+            for (k, v) in vols.iter().take(2).enumerate() {
+                let (lo, hi, min_pos) = v.extrema();
+                let (a, b) = if k == 0 { (min_pos.log10(), hi.log10()) } else { (lo, hi) };
+                ext[2 * k] = -a;
+                ext[2 * k + 1] = b;
+            }
+            comm.allreduce(&mut ext, ReduceOp::Max)?;
+            let widen = |a: f64, b: f64| {
+                let e = 1e-9 * (b - a).abs().max(1e-300);
+                (a - e, b + e)
+            };
+            let tb = p.t_bounds.unwrap_or_else(|| {
+                let (a, b) = widen(-ext[0], ext[1]);
+                (a.max(1.5), b)
+            });
+            let rb = p.rho_bounds.unwrap_or_else(|| widen(-ext[2], ext[3]));
+            p.build(tb, rb)?
+        }
+    };
+    if me == 0 {
+        tracing::info!(
+            "multivariate transfer function: {} field(s) [{}], {} table(s), {}",
+            mv.fields.len(),
+            mv.fields.iter().map(|f| if f.log { format!("log10 {}", f.name) } else { f.name.clone() }).collect::<Vec<_>>().join(", "),
+            mv.tables.len(),
+            if mv.grey_opacity { "grey opacity" } else if mv.extinction { "per-channel, with extinction" } else { "per-channel" }
+        );
+    }
+    tel.builds += 1;
+    Ok(SceneVolume { vols, tf: SceneTf::Multi(mv) })
+}
+
 /// Render one frame per camera (the eyes of a stereo pair, or one) of an
 /// image of at most `--tile-size`^2 pixels: render the rank's bricks,
 /// composite in each camera's rank order, gather to rank 0. Rank 0 gets
@@ -671,8 +824,7 @@ fn build_scene_volume(
 #[allow(clippy::too_many_arguments)]
 fn render_frames(
     comm: &dyn Comm,
-    vol: &Volume,
-    lookup: &crate::transfer::TfLookup,
+    sh: &raycast::Shading,
     cams: &[Camera],
     orders: &[Vec<usize>],
     segments: &[crate::annotate::Segment],
@@ -684,7 +836,7 @@ fn render_frames(
     let me = comm.rank();
     let (nx, ny) = cams[0].resolution();
     let full = PixelRect::full(nx, ny);
-    let (lo_b, hi_b) = region_bounds(&vol.tree);
+    let (lo_b, hi_b) = region_bounds(&sh.volume().tree);
     let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit, portable: false };
     let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
     let mut frames: Vec<RgbaImage> = Vec::new();
@@ -716,7 +868,7 @@ fn render_frames(
         let show = me == 0 && cams.len() == 1 && tel.frames == 0;
         let part = tel.time("render", || {
             crate::progress::rows(show, rect.h, || {
-                raycast::render_annotated(vol, cam, lookup, &opts, rect, lines.as_ref())
+                raycast::render_shaded(sh, cam, &opts, rect, lines.as_ref())
             })
         })?;
         tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * pixel_bytes);
@@ -728,7 +880,7 @@ fn render_frames(
         if let Some(p) = full_img {
             // The gathered image, its RGBA copy and the writers' buffers.
             tel.peak_image_bytes = tel.peak_image_bytes.max(nx as u64 * ny as u64 * (pixel_bytes + 16 + 16 + 3));
-            frames.push(RgbaImage::from_partial(&p, nx, ny, s.grey_opacity));
+            frames.push(RgbaImage::from_partial(&p, nx, ny, sh.grey()));
         }
     }
     Ok(frames)
@@ -780,13 +932,18 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         )));
     }
     let list = render_outputs(s);
-    let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, s.tf.as_deref()))?;
+    let mut inputs = input_files(&ds, &s.data, s.tf.as_deref());
+    inputs.extend(s.tf_file.iter().cloned());
+    let mut outputs = Outputs::of(comm, &list, &inputs)?;
     let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, me == 0);
-    let dec = decompose_within_budget(&ds, comm, "this render", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;
+    let spec = multi_spec(s)?;
+    let per_cell = crate::budget::VOLUME_BYTES_PER_CELL * spec.as_ref().map_or(1, |m| m.fields().len() as u64);
+    let dec = decompose_within_budget(&ds, comm, "this render", per_cell, &image)?;
     let orders: Vec<Vec<usize>> = eyes.iter().map(|c| rank_order(&dec, c, s.path_unit)).collect::<Result<_>>()?;
     let order_of_ranks = orders[0].clone();
-    let (vol, tf) = build_scene_volume(comm, &ds, &field, &dec, s, &mut tel)?;
-    let lookup = tf.lookup();
+    let scene = build_scene(comm, &ds, &field, &dec, s, spec, &mut tel)?;
+    let sh = scene.shading();
+    let vol = scene.vol();
     let (lo_b, hi_b) = region_bounds(&vol.tree);
     let rect = cam.footprint(lo_b, hi_b);
     tel.bricks = vol.tree.bricks.len();
@@ -799,10 +956,9 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let mut stats = composite::Stats::default();
     let image = if nx * ny <= tile * tile {
         let (segments, line_scale) =
-            annotation_lines(comm, &ds.hierarchy, &vol, &lookup, &eyes[0], &orders[0], s, &mut tel, &mut stats)?;
-        let region = Some(line_region(&ds.hierarchy, &vol));
-        let mut frames =
-            render_frames(comm, &vol, &lookup, &eyes, &orders, &segments, region, s, &mut tel, &mut stats)?;
+            annotation_lines(comm, &ds.hierarchy, &sh, &eyes[0], &orders[0], s, &mut tel, &mut stats)?;
+        let region = Some(line_region(&ds.hierarchy, vol));
+        let mut frames = render_frames(comm, &sh, &eyes, &orders, &segments, region, s, &mut tel, &mut stats)?;
         tel.frames += eyes.len() as u64;
         // What is written: the image, each eye's, or the eyes side by side
         // or one above the other.
@@ -821,7 +977,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         tel.time("write", || -> Result<()> {
             for (png_flag, raw_flag, img) in &written {
                 if let Some(p) = &s.output {
-                    write_png_of(outputs.tmp(png_flag), p, img, s, line_scale, &tf, &field, vol.options.scaling)?;
+                    write_png_of(outputs.tmp(png_flag), p, img, s, line_scale, scene.color_tf(), &field, vol.options.scaling)?;
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp(raw_flag), p, img)?;
@@ -850,7 +1006,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         for (i, trect) in tiles.iter().enumerate() {
             let r = rect.intersect(trect);
             fault::enter("render", me)?;
-            let part = tel.time("render", || raycast::render(&vol, &cam, &lookup, &opts, r))?;
+            let part = tel.time("render", || raycast::render_shaded(&sh, &cam, &opts, r, None))?;
             let mut tstats = composite::Stats::default();
             let (rows, piece) = tel.time("composite", || {
                 composite::composite(comm, part, *trect, &order_of_ranks, s.composite, &mut tstats)
@@ -865,7 +1021,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             pieces.push(piece);
             progress.done(i as u64 + 1);
         }
-        let share = output::distributed::Share { pieces: &pieces, width: nx, height: ny, grey: s.grey_opacity };
+        let share = output::distributed::Share { pieces: &pieces, width: nx, height: ny, grey: sh.grey() };
         if me == 0 && s.output.is_some() {
             // Rank 0's PNG strip and the strip it receives.
             tel.peak_image_bytes += (nx * tile * if s.png16 { 6 } else { 3 } * 2) as u64;
@@ -888,7 +1044,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tel.bytes_read = ds.source.bytes_read();
     tel.os_bytes_read = crate::telemetry::os_bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
-    Ok(RenderOutcome { image, telemetry: tel, tf })
+    Ok(RenderOutcome { image, telemetry: tel, tf: scene.color_tf().cloned() })
 }
 
 /// The front-to-back order of the ranks for `cam`'s rays: along the common
@@ -927,8 +1083,7 @@ fn rank_order(dec: &Decomposition, cam: &Camera, unit: PathUnit) -> Result<Vec<u
 fn annotation_lines(
     comm: &dyn Comm,
     h: &Hierarchy,
-    vol: &Volume,
-    lookup: &crate::transfer::TfLookup,
+    sh: &raycast::Shading,
     cam: &Camera,
     order: &[usize],
     s: &RenderSettings,
@@ -938,7 +1093,7 @@ fn annotation_lines(
     if !s.annotations.any() {
         return Ok((Vec::new(), None));
     }
-    let gas = render_frames(comm, vol, lookup, std::slice::from_ref(cam), &[order.to_vec()], &[], None, s, tel, stats)?;
+    let gas = render_frames(comm, sh, std::slice::from_ref(cam), &[order.to_vec()], &[], None, s, tel, stats)?;
     let mut k = [gas.first().map(|g| output::display_scale(g, s.sigma_clip)).unwrap_or(0.0)];
     comm.allreduce(&mut k, ReduceOp::Max)?;
     let k = if k[0] > 0.0 && k[0].is_finite() { k[0] } else { 1.0 };
@@ -958,17 +1113,17 @@ fn write_png_of(
     img: &RgbaImage,
     s: &RenderSettings,
     line_scale: Option<f64>,
-    tf: &ColorTransferFunction,
+    tf: Option<&ColorTransferFunction>,
     field: &str,
     scaling: Scaling,
 ) -> Result<()> {
     let k = line_scale.unwrap_or_else(|| output::display_scale(img, s.sigma_clip));
-    if !s.annotations.colorbar {
+    let Some(tf) = tf.filter(|_| s.annotations.colorbar) else {
         return match line_scale {
             Some(k) => output::write_png_file_scaled(tmp, dest, img, k, s.png16),
             None => output::write_png_file(tmp, dest, img, s.sigma_clip, s.png16),
         };
-    }
+    };
     let k = if k > 0.0 && k.is_finite() { k } else { 1.0 };
     let mut shown = img.clone();
     let title = match scaling {
@@ -1382,7 +1537,8 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     // read: the patterns first, then (the frames' directory made if
     // missing, and removed again if validation fails) the first frame's
     // files in full and every frame's name against the inputs.
-    let inputs = input_files(&ds, &s.data, s.tf.as_deref());
+    let mut inputs = input_files(&ds, &s.data, s.tf.as_deref());
+    inputs.extend(s.tf_file.iter().cloned());
     let frame_list = |i: usize| -> Result<Vec<(&'static str, PathBuf, Kind)>> {
         let mut l = Vec::new();
         if let Some(p) = &s.output {
@@ -1456,17 +1612,20 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         return Err(e);
     }
     let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, comm.rank() == 0);
-    let dec = decompose_within_budget(&ds, comm, "this movie", crate::budget::VOLUME_BYTES_PER_CELL, &image)?;
+    let spec = multi_spec(s)?;
+    let per_cell = crate::budget::VOLUME_BYTES_PER_CELL * spec.as_ref().map_or(1, |m| m.fields().len() as u64);
+    let dec = decompose_within_budget(&ds, comm, "this movie", per_cell, &image)?;
     let orders: Vec<Vec<usize>> =
         frames.iter().map(|&i| rank_order(&dec, &cams[i], s.path_unit)).collect::<Result<_>>()?;
-    let (vol, tf) = build_scene_volume(comm, &ds, &field, &dec, s, &mut tel)?;
-    let lookup = tf.lookup();
+    let scene = build_scene(comm, &ds, &field, &dec, s, spec, &mut tel)?;
+    let sh = scene.shading();
+    let vol = scene.vol();
     tel.bricks = vol.tree.bricks.len();
     tel.cells = vol.tree.num_cells();
     let mut stats = composite::Stats::default();
     let (segments, line_scale) = match frames.first() {
         Some(&i) => {
-            annotation_lines(comm, &ds.hierarchy, &vol, &lookup, &cams[i], &orders[0], s, &mut tel, &mut stats)?
+            annotation_lines(comm, &ds.hierarchy, &sh, &cams[i], &orders[0], s, &mut tel, &mut stats)?
         }
         None => (Vec::new(), None),
     };
@@ -1475,11 +1634,10 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     let mut progress = crate::progress::Progress::new(frames.len() as u64, "frame", group, comm.rank() == 0);
     for (k, &i) in frames.iter().enumerate() {
         let mut outputs = Outputs::of(comm, &frame_list(i)?, &inputs)?;
-        let region = Some(line_region(&ds.hierarchy, &vol));
+        let region = Some(line_region(&ds.hierarchy, vol));
         let imgs = render_frames(
             comm,
-            &vol,
-            &lookup,
+            &sh,
             &cams[i..=i],
             &orders[k..=k],
             &segments,
@@ -1493,7 +1651,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
             if let Some(img) = imgs.first() {
                 if let Some(p) = &s.output {
                     let dest = frame_path(p, i)?;
-                    write_png_of(outputs.tmp("-o"), &dest, img, s, line_scale, &tf, &field, vol.options.scaling)?;
+                    write_png_of(outputs.tmp("-o"), &dest, img, s, line_scale, scene.color_tf(), &field, vol.options.scaling)?;
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp("--raw"), &frame_path(p, i)?, img)?;
@@ -1514,7 +1672,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     tel.bytes_read = ds.source.bytes_read();
     tel.os_bytes_read = crate::telemetry::os_bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
-    Ok(RenderOutcome { image: first, telemetry: tel, tf })
+    Ok(RenderOutcome { image: first, telemetry: tel, tf: scene.color_tf().cloned() })
 }
 
 /// Encode the PNG frames matching `pattern` into `mp4` with ffmpeg (H.264,

@@ -213,6 +213,154 @@ fn render_row<const AVX: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel]
     }
 }
 
+/// What the ray caster shades with: one field through a colour transfer
+/// function's lookup, or the fields of a multivariate function.
+pub enum Shading<'a> {
+    Color { volume: &'a Volume, tf: &'a TfLookup },
+    Multi { fields: Vec<&'a Volume>, tf: &'a crate::transfer::multi::MultiVariate },
+}
+
+impl Shading<'_> {
+    /// The volume whose kd-tree the rays walk (every field shares it).
+    pub fn volume(&self) -> &Volume {
+        match self {
+            Shading::Color { volume, .. } => volume,
+            Shading::Multi { fields, .. } => fields[0],
+        }
+    }
+    /// One absorption for all channels?
+    pub fn grey(&self) -> bool {
+        match self {
+            Shading::Color { tf, .. } => tf.grey,
+            Shading::Multi { tf, .. } => tf.grey_opacity,
+        }
+    }
+}
+
+/// Render with either kind of [`Shading`].
+pub fn render_shaded(
+    sh: &Shading,
+    lens: &dyn Lens,
+    opt: &RenderOptions,
+    rect: PixelRect,
+    lines: Option<&crate::annotate::LineSet>,
+) -> crate::error::Result<PartialImage> {
+    match sh {
+        Shading::Color { volume, tf } => render_counted(volume, lens, tf, opt, rect, None, lines),
+        Shading::Multi { fields, tf } => render_multi(fields, lens, tf, opt, rect, lines),
+    }
+}
+
+/// Render with a multivariate transfer function ([`crate::transfer::multi`]):
+/// `fields[i]` holds the vertex values of the function's field `i`, all
+/// built on one kd-tree. The traversal and the cell crossings are the
+/// single-field path's; per crossing every field's interpolant is a cubic
+/// along the ray, and every sample evaluates the tables. Portable code
+/// (no SIMD path): bit-identical for any thread count.
+pub fn render_multi(
+    fields: &[&Volume],
+    lens: &dyn Lens,
+    tf: &crate::transfer::multi::MultiVariate,
+    opt: &RenderOptions,
+    rect: PixelRect,
+    lines: Option<&crate::annotate::LineSet>,
+) -> crate::error::Result<PartialImage> {
+    let mut img = PartialImage::try_clear(rect)?;
+    let lines = lines.filter(|l| !l.segments.is_empty());
+    let Some(first) = fields.first() else {
+        return Err(crate::error::Error::invalid("a multivariate render needs at least one field"));
+    };
+    if fields.len() != tf.fields.len() || fields.iter().any(|f| f.data.len() != first.data.len()) {
+        return Err(crate::error::Error::invalid("multivariate render: the fields' bricks differ"));
+    }
+    if rect.is_empty() || (first.tree.bricks.is_empty() && lines.is_none()) {
+        return Ok(img);
+    }
+    let ns = opt.samples_per_cell.max(1);
+    let inv_ns = 1.0 / ns as f64;
+    let nf = fields.len();
+    let grey = tf.grey_opacity;
+    img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
+        let image_row = rect.y0 + r;
+        let mut crossings: Vec<Crossing> = Vec::with_capacity(1024 * nf);
+        let mut events: Vec<(f64, f64, [f64; 3])> = Vec::new();
+        let mut dvs = vec![0.0; nf];
+        let mut d = vec![[0.0f64; 3]; nf];
+        let mut v = vec![0.0; tf.tables.len()];
+        let mut e = [0.0f64; 6];
+        for (c, px) in row.iter_mut().enumerate() {
+            let ray = lens.ray(image_row, rect.x0 + c);
+            let inv_unit = match opt.path_unit {
+                PathUnit::Code => 1.0,
+                PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
+            };
+            crossings.clear();
+            let inv_d = DVec3::ONE / ray.dir;
+            let tree = &first.tree;
+            tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+                let info = &tree.bricks[b];
+                let geo = BrickGeometry::new(tree, info, ray.origin, ray.dir);
+                march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                    for f in fields {
+                        crossings.push(crossing(&f.data[b], &geo, cell, ta, tb, inv_ns, inv_unit));
+                    }
+                });
+            });
+            if let Some(l) = lines {
+                l.events(lens, image_row, rect.x0 + c, &mut events);
+            }
+            let mut ev = 0;
+            let mut acc = Acc::START;
+            for group in crossings.chunks_exact(nf) {
+                let x0 = &group[0];
+                while ev < events.len() && events[ev].0 <= x0.t0 {
+                    acc.line(events[ev].1, events[ev].2, grey);
+                    ev += 1;
+                }
+                for (f, x) in group.iter().enumerate() {
+                    dvs[f] = x.a[0];
+                    d[f] = [x.a[1], x.a[2], x.a[3]];
+                }
+                let ds = x0.ds;
+                for _ in 0..ns {
+                    tf.eval(&dvs, &mut v, &mut e);
+                    for f in 0..nf {
+                        dvs[f] += d[f][0];
+                        d[f][0] += d[f][1];
+                        d[f][1] += d[f][2];
+                    }
+                    if grey {
+                        let w = acc.t[0] * ds;
+                        for ch in 0..3 {
+                            acc.c[ch] += w * e[ch];
+                        }
+                        let a = pos(1.0 - e[3] * ds);
+                        for ch in 0..4 {
+                            acc.t[ch] *= a;
+                        }
+                    } else {
+                        for ch in 0..3 {
+                            let j = e[ch] * ds;
+                            // Extinction never amplifies: a negative density
+                            // (extrapolated vertex values without ghost
+                            // zones) gives no scattering, not gain.
+                            let k = if tf.extinction { ((e[ch] + e[ch + 3].max(0.0)) * ds).max(0.0) } else { j };
+                            acc.c[ch] += acc.t[ch] * j;
+                            acc.t[ch] *= pos(1.0 - k);
+                        }
+                    }
+                }
+            }
+            for ev in &events[ev..] {
+                acc.line(ev.1, ev.2, grey);
+            }
+            *px = acc.pixel();
+        }
+        ROWS_RENDERED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    });
+    Ok(img)
+}
+
 /// Accumulated colour and transmittance in four lanes (R, G, B, and alpha
 /// or unused), the layout the SIMD path keeps in one register.
 #[derive(Clone, Copy)]

@@ -100,6 +100,15 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
         }
     }
     let field = h5util::string_attr(&file, "field_name").unwrap_or_else(|| "density".into());
+    // Several fields per grid: `field_names = "a,b,..."` (the first is the
+    // default field); else the one `field_name`.
+    let fields: Vec<String> = match h5util::string_attr(&file, "field_names") {
+        Some(list) => list.split(',').map(|f| f.trim().to_string()).filter(|f| !f.is_empty()).collect(),
+        None => vec![field.clone()],
+    };
+    if fields.is_empty() {
+        return Err(fmt_err("attribute field_names lists no field".into()));
+    }
     // An edge attribute that is present must hold three numbers.
     let edge = |name: &str, default: DVec3| -> Result<DVec3> {
         if file.attr(name).is_err() {
@@ -147,14 +156,16 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
         }
         // The field's dataset must exist with the declared shape: checked
         // from metadata here, so a bad declaration never reaches an allocation.
-        let ds = g.dataset(&field).map_err(|_| gerr(&format!("no dataset '{field}' (field_name)")))?;
-        check_storage(path, &format!("/grids/{n}/{field}"), &ds)?;
-        let shape = ds.shape();
-        if shape != [dims[2] as usize, dims[1] as usize, dims[0] as usize] {
-            return Err(gerr(&format!(
-                "dataset '{field}' has shape {shape:?}, but dimensions declare (nz, ny, nx) = ({}, {}, {})",
-                dims[2], dims[1], dims[0]
-            )));
+        for field in &fields {
+            let ds = g.dataset(field).map_err(|_| gerr(&format!("no dataset '{field}' (field_name)")))?;
+            check_storage(path, &format!("/grids/{n}/{field}"), &ds)?;
+            let shape = ds.shape();
+            if shape != [dims[2] as usize, dims[1] as usize, dims[0] as usize] {
+                return Err(gerr(&format!(
+                    "dataset '{field}' has shape {shape:?}, but dimensions declare (nz, ny, nx) = ({}, {}, {})",
+                    dims[2], dims[1], dims[0]
+                )));
+            }
         }
         grids.push((n.clone(), level as u32, le, re, [dims[0] as usize, dims[1] as usize, dims[2] as usize]));
     }
@@ -168,10 +179,10 @@ pub fn open_grid_layout(path: &Path) -> Result<Dataset> {
         [rdims[0], rdims[1], rdims[2]],
         vec![refine_by],
         grids,
-        vec![field.clone()],
+        fields.clone(),
     )?;
     if let Some(u) = h5util::string_attr(&file, "field_units") {
-        h.notes.push((format!("{field} units"), u));
+        h.notes.push((format!("{} units", fields[0]), u));
     }
     if let Some(u) = h5util::string_attr(&file, "length_unit") {
         h.notes.push(("length unit".into(), format!("1 code_length = 1 {u}")));

@@ -10,6 +10,8 @@
 //! emission (yt's default). [`parse_spec`] reads the `--tf` mini-language.
 
 pub mod colormap;
+pub mod johnson;
+pub mod multi;
 
 use crate::error::{Error, Result};
 pub use colormap::Colormap;

@@ -209,6 +209,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         scaling: Some(Scaling::Log10),
         bounds: None,
         tf: None,
+        tf_file: None,
         grey_opacity: false,
         samples_per_cell: 5,
         path_unit: PathUnit::Code,
