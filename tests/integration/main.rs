@@ -17,5 +17,6 @@ mod movies;
 mod orientation;
 mod scenes;
 mod soak;
+mod toolbox;
 mod transfer;
 mod yt_reference;

@@ -1,0 +1,377 @@
+//! The scientific toolbox (issue 8): multivariate and Planck transfer
+//! functions against yt 4.4.3's references in `../shared/reference/yt-seed/`,
+//! closed forms on synthetic fields, and the same images for any P.
+
+use crate::common::*;
+use brickcast::transfer::multi::{MultiVariate, PlanckSpec};
+use std::path::Path;
+
+const ENZO: &str = "data/enzo_tiny_cosmology_DD0018/DD0018/DD0018";
+
+fn seed(name: &str) -> Option<(Vec<usize>, Vec<f64>, serde_json::Value)> {
+    let npy = shared_path(&format!("reference/yt-seed/{name}.npy"))?;
+    let params = read_json(&shared_path(&format!("reference/yt-seed/{name}_params.json"))?);
+    let (shape, v) = read_npy(&npy);
+    Some((shape, v, params))
+}
+
+/// yt's old `Camera` view of the seed's plane references, as flags: the
+/// normal reversed, width W N/(N-1) (yt's pixel spacing), 5 samples per
+/// crossing, `dt` per slab depth, no ghost zones (CONVENTIONS.md).
+fn old_camera_args(n: usize) -> Vec<String> {
+    [
+        "--normal=-1,-1,-1",
+        "--north",
+        "0,0,1",
+        "--center",
+        "0.5,0.5,0.5",
+        "--width",
+        &format!("{:.17}", n as f64 / (n - 1) as f64),
+        "--depth",
+        "1",
+        "--resolution",
+        &n.to_string(),
+        "--no-ghost",
+        "--samples-per-cell",
+        "5",
+        "--path-unit",
+        "depth",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+/// Render with the CLI on `ranks` and return the raw RGBA (rows, cols, 4).
+fn render_raw(args: &[String], ranks: usize) -> (Vec<usize>, Vec<f64>) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("o.npy");
+    let mut a: Vec<String> = args.to_vec();
+    a.extend(["--raw".to_string(), out.display().to_string(), "-q".to_string()]);
+    let refs: Vec<&str> = a.iter().map(String::as_str).collect();
+    let run = run_bounded(brickcast_cmd(ranks, &refs), 300.0);
+    assert_eq!(run.code, Some(0), "brickcast {}: {}", a.join(" "), run.stderr);
+    read_npy(&out)
+}
+
+/// yt's old-camera array `O` (nx, ny, 4) in the standard view: S[r, c] = O[c, r].
+fn old_standard(shape: &[usize], v: &[f64]) -> Vec<f64> {
+    let (nx, ny) = (shape[0], shape[1]);
+    let mut out = vec![0.0; nx * ny * 4];
+    for r in 0..ny {
+        for c in 0..nx {
+            for k in 0..4 {
+                out[(r * nx + c) * 4 + k] = v[(c * ny + r) * 4 + k];
+            }
+        }
+    }
+    out
+}
+
+/// The multivariate TOML of a seed params file, tables as their values.
+fn toml_of(p: &serde_json::Value) -> String {
+    let tf = &p["transfer_function"];
+    let fields: Vec<String> = p["fields"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(p["log_fields"].as_array().unwrap())
+        .map(|(f, l)| format!("{{ field = \"{}\", log = {} }}", f[1].as_str().unwrap(), l.as_bool().unwrap()))
+        .collect();
+    let mut s = format!(
+        "grey_opacity = {}\nfields = [{}]\nchannels = {}\n",
+        tf["grey_opacity"].as_bool().unwrap(),
+        fields.join(", "),
+        tf["field_table_ids_channel_to_table"]
+    );
+    for t in tf["tables"].as_array().unwrap() {
+        let y: Vec<String> = t["y"].as_array().unwrap().iter().map(|v| format!("{:?}", v.as_f64().unwrap())).collect();
+        s += &format!(
+            "[[table]]\nfield = {}\nbounds = [{:?}, {:?}]\nnbins = {}\nweight_field = {}\nweight_table = {}\ny = [{}]\n",
+            t["field_id"],
+            t["x_bounds"][0].as_f64().unwrap(),
+            t["x_bounds"][1].as_f64().unwrap(),
+            t["nbins"],
+            t["weight_field_id"],
+            t["weight_table_id"],
+            y.join(", ")
+        );
+    }
+    s
+}
+
+fn assert_close(name: &str, got: &[f64], want: &[f64], channels: &[usize], tol: f64) {
+    let errs = max_rel_to_peak(got, want, 4);
+    eprintln!("{name}: max error per channel relative to its peak {errs:?}");
+    for &c in channels {
+        assert!(errs[c] < tol, "{name}: channel {c} differs by {:.3e} of its peak (tolerance {tol:e})", errs[c]);
+    }
+    let peak = want.iter().fold(0.0f64, |m, &x| m.max(x));
+    assert!(peak > 1e-3, "{name}: the reference is empty?");
+}
+
+#[test]
+fn multivariate_matches_yt() {
+    let name = "enzo_DD0018_multivariate_rgba";
+    let Some((shape, v, p)) = seed(name) else { return };
+    let Some(data) = shared_path(ENZO) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let tf = dir.path().join("mv.toml");
+    std::fs::write(&tf, toml_of(&p)).unwrap();
+    let mut args = vec!["render".to_string(), data.display().to_string()];
+    args.extend(old_camera_args(shape[0]));
+    args.extend(["--tf-file".to_string(), tf.display().to_string()]);
+    let (gs, got) = render_raw(&args, 0);
+    assert_eq!(gs, vec![shape[1], shape[0], 4]);
+    // Measured: 6.7e-8 to 1.1e-7 of each channel's peak (float32 copies).
+    assert_close(name, &got, &old_standard(&shape, &v), &[0, 1, 2, 3], 5e-7);
+
+    // The same tables from yt's construction calls, with the file's `ops`.
+    let ops = r#"
+        grey_opacity = true
+        fields = [{ field = "Density", log = true }, { field = "Temperature", log = true }, { field = "Density", log = false }]
+        channels = [1, 2, 3, 0, 0, 0]
+        [[table]]
+        field = 0
+        bounds = [-1.5, 3.5]
+        nbins = 128
+        ops = "gaussian x=1.2 w=0.5 h=20; step lo=2.2 hi=3.4 h=50"
+        [[table]]
+        field = 1
+        bounds = [3.0, 7.5]
+        nbins = 64
+        ops = "line x0=3.0 y0=0.0 x1=7.5 y1=1.0"
+        weight_table = 0
+        [[table]]
+        field = 0
+        bounds = [-1.5, 3.5]
+        nbins = 256
+        ops = "gaussian x=0.5 w=0.2 h=0.002"
+        weight_field = 2
+        weight_table = 0
+        [[table]]
+        field = 1
+        bounds = [3.0, 7.5]
+        nbins = 256
+        ops = "gaussian x=4.5 w=0.3 h=1.0"
+        weight_table = 2
+    "#;
+    let mv = MultiVariate::from_toml(ops).unwrap();
+    let want = MultiVariate::from_toml(&toml_of(&p)).unwrap();
+    for (i, (a, b)) in mv.tables.iter().zip(&want.tables).enumerate() {
+        let err = a.y.iter().zip(&b.y).map(|(x, y)| (x - y).abs() / y.abs().max(1e-300)).fold(0.0, f64::max);
+        assert!(err < 1e-13, "table {i}: the ops differ from yt's values by {err:e} (relative)");
+        assert_eq!((a.field, a.weight_field, a.weight_table), (b.field, b.weight_field, b.weight_table));
+    }
+    assert_eq!(mv.channels, want.channels);
+}
+
+#[test]
+fn planck_matches_yt_in_its_compatible_mode_and_scatters_by_default() {
+    let name = "enzo_DD0018_planck_rgba";
+    let Some((shape, v, p)) = seed(name) else { return };
+    let Some(data) = shared_path(ENZO) else { return };
+    // The tables: rebuilt from the filters in the code, against yt's.
+    let spec = "planck T=Temperature rho=Density T_bounds=2,7.2 rho_bounds=-2,3.1 filters=R/V/B anorm=1e6";
+    let mv = PlanckSpec::parse(spec).unwrap().unwrap().build((2.0, 7.2), (-2.0, 3.1)).unwrap();
+    let tf = &p["transfer_function"];
+    for (i, t) in tf["tables"].as_array().unwrap().iter().enumerate() {
+        let y: Vec<f64> = t["y"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let err = mv.tables[i].y.iter().zip(&y).map(|(a, b)| (a - b).abs() / b.abs().max(1e-300)).fold(0.0, f64::max);
+        assert!(err < 1e-12, "Planck table {i} differs from yt's by {err:e} (relative)");
+        assert_eq!(mv.tables[i].field as i64, t["field_id"].as_i64().unwrap());
+        assert_eq!(mv.tables[i].weight_field.map_or(-1, |w| w as i64), t["weight_field_id"].as_i64().unwrap());
+    }
+    let raw = &tf["emission_tables_before_normalisation"]["by_filter"];
+    let filters = [brickcast::transfer::johnson::by_name("R").unwrap(), brickcast::transfer::johnson::by_name("V").unwrap(), brickcast::transfer::johnson::by_name("B").unwrap()];
+    let ours = brickcast::transfer::multi::planck_raw_tables((2.0, 7.2), filters);
+    for (c, f) in ["R", "V", "B"].iter().enumerate() {
+        let want: Vec<f64> = raw[f].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let err = ours[c].iter().zip(&want).map(|(a, b)| (a - b).abs() / b.abs()).fold(0.0, f64::max);
+        assert!(err < 1e-12, "filter {f}: unnormalised table differs from yt's by {err:e}");
+    }
+    // yt 4.4.3 never reads the scattering: scattering=none reproduces it.
+    let mut args = vec!["render".to_string(), data.display().to_string()];
+    args.extend(old_camera_args(shape[0]));
+    let want = old_standard(&shape, &v);
+    let mut yt = args.clone();
+    yt.extend(["--tf".to_string(), format!("{spec} scattering=none")]);
+    let (_, got) = render_raw(&yt, 0);
+    // Measured: 2.2e-8 to 3.6e-8 of each channel's peak.
+    assert_close(name, &got, &want, &[0, 1, 2, 3], 5e-7);
+    // The sound default attenuates every channel, blue most (lambda^-4),
+    // here with an anorm that leaves the gas translucent (at yt's 1e6 the
+    // first sample is opaque in every channel).
+    args.extend(["--tf".to_string(), spec.replace("anorm=1e6", "anorm=3")]);
+    let (_, lit) = render_raw(&args, 0);
+    let sum = |img: &[f64], c: usize| img.iter().skip(c).step_by(4).sum::<f64>();
+    let ratio: Vec<f64> = (0..3).map(|c| sum(&lit, c) / sum(&got, c)).collect();
+    eprintln!("scattered / unscattered per channel: {ratio:?}");
+    assert!(ratio.iter().all(|&r| r < 0.999), "scattering must attenuate every channel: {ratio:?}");
+    assert!(ratio[2] < ratio[1] && ratio[1] < ratio[0], "blue must be attenuated most: {ratio:?}");
+}
+
+/// A one-grid file of `n`^3 cells on the unit cube holding several fields.
+fn fields_file(path: &Path, n: usize, fields: &[(&str, &dyn Fn(f64, f64, f64) -> f64)]) {
+    brickcast::data::h5util::disable_file_locking();
+    let f = hdf5::File::create(path).unwrap();
+    let s = |v: &str| v.parse::<hdf5::types::VarLenUnicode>().unwrap();
+    let a = |k: &str, v: &str| f.new_attr::<hdf5::types::VarLenUnicode>().create(k).unwrap().write_scalar(&s(v)).unwrap();
+    a("format", "ytpeer-grids-v1");
+    a("array_order", "zyx");
+    a("field_name", fields[0].0);
+    a("field_names", &fields.iter().map(|x| x.0).collect::<Vec<_>>().join(","));
+    f.new_attr::<f64>().shape(3).create("domain_left_edge").unwrap().write(&[0.0; 3]).unwrap();
+    f.new_attr::<f64>().shape(3).create("domain_right_edge").unwrap().write(&[1.0; 3]).unwrap();
+    f.new_attr::<i64>().shape(3).create("domain_dimensions").unwrap().write(&[n as i64; 3]).unwrap();
+    f.new_attr::<i64>().create("refine_by").unwrap().write_scalar(&2i64).unwrap();
+    f.new_attr::<i64>().create("num_grids").unwrap().write_scalar(&1i64).unwrap();
+    let g = f.create_group("grids").unwrap().create_group("grid_0000").unwrap();
+    g.new_attr::<i64>().create("level").unwrap().write_scalar(&0i64).unwrap();
+    g.new_attr::<f64>().shape(3).create("left_edge").unwrap().write(&[0.0; 3]).unwrap();
+    g.new_attr::<f64>().shape(3).create("right_edge").unwrap().write(&[1.0; 3]).unwrap();
+    g.new_attr::<i64>().shape(3).create("dimensions").unwrap().write(&[n as i64; 3]).unwrap();
+    for (name, fun) in fields {
+        let vals = sample_grid([0.0; 3], [1.0; 3], [n; 3], *fun);
+        let arr = ndarray::Array3::from_shape_vec((n, n, n), vals).unwrap();
+        g.new_dataset_builder().with_data(&arr).create(*name).unwrap();
+    }
+}
+
+/// The filter-weighted black body `integral B_nu(T) S(nu) dnu / sum S`,
+/// computed here from the filter curves in yt's params file (not from
+/// brickcast's copy), with Simpson-free plain trapezoids over nu.
+fn filtered_black_body(p: &serde_json::Value, filter: &str, t: f64) -> f64 {
+    let f = &p["transfer_function"]["johnson_filters_all"][filter];
+    let wl: Vec<f64> = f["wavelength_angstrom"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let tr: Vec<f64> = f["transmission"].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+    let (c, h, k) = (2.99792458e10f64, 6.62606957e-27f64, 1.3806488e-16f64);
+    let b = |nu: f64| 2.0 * h * nu.powi(3) / (c * c) / ((h * nu / (k * t)).exp() - 1.0);
+    let mut sum = 0.0;
+    for i in (1..wl.len()).rev() {
+        // Increasing frequency = decreasing wavelength.
+        let (n0, n1) = (c / (wl[i] * 1e-8), c / (wl[i - 1] * 1e-8));
+        sum += (n1 - n0) * (b(n0) * tr[i] + b(n1) * tr[i - 1]) / 2.0;
+    }
+    sum / tr.iter().sum::<f64>()
+}
+
+#[test]
+fn planck_slab_gives_the_filtered_black_body_and_extinction_its_closed_form() {
+    let Some((_, _, p)) = seed("enzo_DD0018_planck_rgba") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let n = 8;
+    // log10 T = 4.6 is a bin centre of T_bounds (3, 6.4): no interpolation.
+    let t = 10f64.powf(4.6);
+    let slab = |rho: f64| {
+        let file = dir.path().join(format!("slab{rho}.h5"));
+        fields_file(&file, n, &[("temperature", &|_, _, _| t), ("density", &|_, _, _| rho)]);
+        file
+    };
+    let (thin, thick) = (slab(1e-7), slab(0.5));
+    let base = |file: &Path, extra: &str| -> Vec<String> {
+        let mut a: Vec<String> = ["render", file.to_str().unwrap(), "--normal", "0,0,1", "--north", "0,1,0", "--width", "0.5", "--depth", "1", "--resolution", "4", "--samples-per-cell", "4", "--path-unit", "code", "--tf"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        a.push(format!("planck T=temperature rho=density T_bounds=3,6.4 rho_bounds=0,1 {extra}"));
+        a
+    };
+    // Optically thin without scattering: the channels' ratios are those of
+    // the filtered black body (the tables are normalised per bin by the
+    // brightest channel, which keeps ratios).
+    let (_, img) = render_raw(&base(&thin, "scattering=none"), 0);
+    let want: Vec<f64> = ["R", "V", "B"].iter().map(|f| filtered_black_body(&p, f, t)).collect();
+    let px = &img[..4];
+    for (c, w) in want.iter().enumerate() {
+        let got = px[c] / px[2];
+        let expect = w / want[2];
+        eprintln!("channel {c}: {got} vs {expect}");
+        assert!((got / expect - 1.0).abs() < 2e-5, "channel {c}: ratio {got} to blue, the black body says {expect}");
+    }
+    // With scattering (anorm large enough to matter): along z every sample
+    // has ds = 1/(n 4) and the same j_c = E_c ds, a_c = (E_c + S_c) ds, so
+    // C_c = j_c (1 - (1 - a_c)^N) / a_c with N = 4 n samples.
+    let (anorm, rho) = (20.0, 0.5);
+    let (_, img) = render_raw(&base(&thick, &format!("anorm={anorm}")), 0);
+    let mv = PlanckSpec::parse(&format!("planck T_bounds=3,6.4 rho_bounds=0,1 anorm={anorm}")).unwrap().unwrap().build((3.0, 6.4), (0.0, 1.0)).unwrap();
+    let ds = 1.0 / (4 * n) as f64;
+    for c in 0..3 {
+        let e = mv.tables[c].eval(4.6).unwrap() * rho;
+        let s = mv.tables[3 + c].eval(rho).unwrap() * rho;
+        let (j, a) = (e * ds, (e + s) * ds);
+        let expect = j * (1.0 - (1.0 - a).powi(4 * n as i32)) / a;
+        let got = img[c];
+        eprintln!("extinction channel {c}: {got} vs {expect} (optical depth {})", e + s);
+        assert!((got / expect - 1.0).abs() < 1e-5, "channel {c}: {got}, the closed form says {expect}");
+    }
+}
+
+#[test]
+fn a_weight_field_that_is_zero_on_half_the_domain_zeroes_only_that_half() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("half.h5");
+    let n = 16;
+    fields_file(&file, n, &[("a", &|x, y, _| 1.0 + 0.5 * (6.0 * x).sin() * (4.0 * y).cos()), ("w", &|x, _, _| if x < 0.5 { 0.0 } else { 1.0 })]);
+    let tf = |weight: bool| {
+        format!(
+            "fields = [{{ field = \"a\" }}, {{ field = \"w\" }}]\nchannels = [0, 0, 0, 0, 0, 0]\n[[table]]\nfield = 0\nbounds = [0.0, 2.0]\nnbins = 64\nops = \"line x0=0 y0=0.2 x1=2 y1=2\"\n{}",
+            if weight { "weight_field = 1\n" } else { "" }
+        )
+    };
+    let mut imgs = Vec::new();
+    for weight in [true, false] {
+        let t = dir.path().join(format!("tf{weight}.toml"));
+        std::fs::write(&t, tf(weight)).unwrap();
+        // Looking along -z with y up, the image's right is +x.
+        let args: Vec<String> = ["render", file.to_str().unwrap(), "--normal=0,0,-1", "--north", "0,1,0", "--width", "1", "--resolution", "32", "--tf-file", t.to_str().unwrap()]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        imgs.push(render_raw(&args, 0).1);
+    }
+    // Pixel column c is at x = (c + 1/2)/32; the weight's vertex values
+    // blend over one cell (1/16) each side of x = 1/2.
+    let (mut zero, mut same) = (0, 0);
+    for r in 0..32 {
+        for c in 0..32 {
+            let x = (c as f64 + 0.5) / 32.0;
+            for ch in 0..3 {
+                let i = (r * 32 + c) * 4 + ch;
+                if x < 0.5 - 1.0 / 16.0 {
+                    assert_eq!(imgs[0][i], 0.0, "pixel ({r}, {c}) at x = {x}: the weight is 0 there");
+                    zero += 1;
+                } else if x > 0.5 + 1.0 / 16.0 {
+                    assert_eq!(imgs[0][i], imgs[1][i], "pixel ({r}, {c}) at x = {x}: the weight is 1 there");
+                    assert!(imgs[1][i] > 0.0);
+                    same += 1;
+                }
+            }
+        }
+    }
+    assert!(zero > 1000 && same > 1000, "{zero} zero and {same} unchanged samples");
+}
+
+#[test]
+fn planck_and_multivariate_renders_are_the_same_for_any_rank_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = dir.path().join("mv.toml");
+    std::fs::write(
+        &t,
+        "grey_opacity = true\nfields = [{ field = \"density\", log = true }, { field = \"temperature\", log = true }]\nchannels = [0, 1, 1, 2, 0, 0]\n[[table]]\nfield = 0\nbounds = [-4.0, 2.0]\nops = \"gaussian x=-1 w=0.5 h=2\"\n[[table]]\nfield = 1\nbounds = [2.0, 8.0]\nops = \"line x0=2 y0=0 x1=8 y1=1\"\nweight_table = 0\n[[table]]\nfield = 0\nbounds = [-4.0, 2.0]\nops = \"step lo=-4 hi=2 h=3\"\n",
+    )
+    .unwrap();
+    for tf in [vec!["--tf-file".to_string(), t.display().to_string()], vec!["--tf".to_string(), "planck T=temperature rho=density anorm=1e3".to_string()]] {
+        let mut args: Vec<String> = ["render", "demo", "--resolution", "48"].iter().map(|s| s.to_string()).collect();
+        args.extend(tf.clone());
+        let (_, one) = render_raw(&args, 0);
+        let peak = one.iter().fold(0.0f64, |m, &x| m.max(x));
+        assert!(peak > 1e-4, "{tf:?}: an empty image");
+        for p in [2, 3] {
+            let (_, many) = render_raw(&args, p);
+            let errs = max_rel_to_peak(&many, &one, 4);
+            eprintln!("{tf:?} P={p}: {errs:?}");
+            assert!(errs.iter().all(|&e| e < 1e-6), "{tf:?}: P={p} differs from one process by {errs:?}");
+        }
+    }
+}
