@@ -1,8 +1,11 @@
 //! Named colormaps, looked up as matplotlib does: `t` in [0, 1] picks one of
 //! 256 entries (no interpolation between entries).
 //!
-//! The perceptual maps (viridis, magma, inferno, plasma, cividis, turbo) and
-//! the ColorBrewer ones (RdBu, Spectral, ...) come from the `colorous` crate.
+//! viridis, plasma, inferno and `arbre` (cmyt's, yt's default family; also
+//! `cmyt.arbre`) are matplotlib's and cmyt's own float tables
+//! ([`super::luts`]): yt's exact colours. magma, cividis, turbo and the
+//! ColorBrewer maps (RdBu, Spectral, ...) come from the `colorous` crate
+//! (8-bit colours).
 //! `gist_stern`, `nipy_spectral`, `gray`, `hot` and `jet` are matplotlib's
 //! *segmented* maps: they are defined by a handful of breakpoints (matplotlib's
 //! `_cm.py` segment data), which we evaluate piecewise-linearly here.
@@ -12,6 +15,7 @@ use crate::error::{Error, Result};
 /// A colormap: RGB in [0, 1] for `t` in [0, 1].
 #[derive(Clone)]
 pub enum Colormap {
+    Listed(&'static [[f64; 3]; 256], bool),
     Gradient(colorous::Gradient, bool),
     Segmented([&'static [(f64, f64, f64)]; 3]),
 }
@@ -90,6 +94,7 @@ pub const NAMES: &[&str] = &[
     "magma",
     "inferno",
     "plasma",
+    "arbre",
     "cividis",
     "turbo",
     "RdBu",
@@ -117,11 +122,13 @@ impl Colormap {
                 Ok(Colormap::Segmented(s))
             }
         };
+        let listed = |t: &'static [[f64; 3]; 256]| Ok(Colormap::Listed(t, rev));
         match base {
-            "viridis" => g(colorous::VIRIDIS),
+            "viridis" => listed(&super::luts::VIRIDIS),
             "magma" => g(colorous::MAGMA),
-            "inferno" => g(colorous::INFERNO),
-            "plasma" => g(colorous::PLASMA),
+            "inferno" => listed(&super::luts::INFERNO),
+            "plasma" => listed(&super::luts::PLASMA),
+            "arbre" | "cmyt.arbre" => listed(&super::luts::ARBRE),
             "cividis" => g(colorous::CIVIDIS),
             "turbo" => g(colorous::TURBO),
             // matplotlib's RdBu runs red -> blue; d3's (colorous) runs the same way.
@@ -142,6 +149,7 @@ impl Colormap {
         let t = if t.is_nan() { 0.0 } else { t.clamp(0.0, 1.0) };
         let idx = ((t * 256.0) as usize).min(255);
         match self {
+            Colormap::Listed(t, rev) => t[if *rev { 255 - idx } else { idx }],
             Colormap::Gradient(g, rev) => {
                 let i = if *rev { 255 - idx } else { idx };
                 let c = g.eval_rational(i, 256);

@@ -11,6 +11,7 @@
 
 pub mod colormap;
 pub mod johnson;
+pub mod luts;
 pub mod multi;
 
 use crate::error::{Error, Result};
@@ -285,6 +286,7 @@ fn logspace(a: f64, b: f64, n: usize) -> Vec<f64> {
 /// * `gaussian x=.. w=.. rgba=r/g/b/a`
 /// * `step lo=.. hi=.. rgba=r/g/b/a`
 /// * `colormap lo=.. hi=.. [scale=1] [cmap=..]` (yt's `map_to_colormap`)
+/// * `sample v=.. w=.. [alpha=..] [cmap=..] [col_lo=.. col_hi=..]` (yt's `sample_colormap`)
 /// * `table file=PATH.json`: tables and bounds from a file (see [`ColorTransferFunction::from_json`])
 /// * `nbins N` may appear first (default 256).
 pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<ColorTransferFunction> {
@@ -332,9 +334,10 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
             "gaussian" => &["x", "w", "rgba"],
             "step" => &["lo", "hi", "rgba"],
             "colormap" => &["lo", "hi", "scale", "cmap"],
+            "sample" => &["v", "w", "alpha", "cmap", "col_lo", "col_hi"],
             _ => {
                 return Err(Error::invalid(format!(
-                    "--tf: unknown operation '{name}' (layers, gaussian, step, colormap, table, nbins)"
+                    "--tf: unknown operation '{name}' (layers, gaussian, step, colormap, sample, table, nbins)"
                 )))
             }
         };
@@ -429,6 +432,22 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
                 let (lo, hi) = (need("lo")?, need("hi")?);
                 ordered(lo, hi)?;
                 tf.map_to_colormap(lo, hi, num("scale")?.unwrap_or(1.0), &cmap)
+            }
+            "sample" => {
+                let col = match (num("col_lo")?, num("col_hi")?) {
+                    (Some(a), Some(b)) => {
+                        ordered(a, b)?;
+                        Some((a, b))
+                    }
+                    (None, None) => None,
+                    _ => return Err(Error::invalid(format!("--tf: '{op}' needs both col_lo= and col_hi="))),
+                };
+                let alpha = match num("alpha")? {
+                    Some(a) if a < 0.0 => return Err(Error::invalid(format!("--tf: alpha={a} in '{op}' must not be negative"))),
+                    // alpha omitted: the colormap's own alpha (1 for every map here).
+                    a => a.unwrap_or(1.0),
+                };
+                tf.sample_colormap(need("v")?, positive("w", Some(need("w")?))?.unwrap(), alpha, &cmap, col)
             }
             _ => unreachable!(),
         }

@@ -375,3 +375,28 @@ fn planck_and_multivariate_renders_are_the_same_for_any_rank_count() {
         }
     }
 }
+
+/// yt's four `sample_colormap` calls of `amr3_samplecmap_rgba`, as `--tf`.
+const SAMPLECMAP: &str = "nbins 200; sample v=-3.2 w=0.02 alpha=0.05 cmap=plasma; sample v=-2.3 w=0.01 cmap=viridis; \
+    sample v=-1.4 w=0.005 alpha=0.4 cmap=inferno col_lo=-3.0 col_hi=0.0; sample v=-0.6 w=0.02 alpha=1.0 cmap=cmyt.arbre";
+
+#[test]
+fn sample_colormap_matches_yt() {
+    let name = "amr3_samplecmap_rgba";
+    let Some((shape, v, p)) = seed(name) else { return };
+    let Some(data) = shared_path("reference/data/amr3.h5") else { return };
+    // The tables: matplotlib's LUT entry, no interpolation, then a Gaussian.
+    let tf = brickcast::transfer::parse_spec(SAMPLECMAP, (-4.5, 0.5), false).unwrap();
+    let by_name = &p["transfer_function"]["tables_by_name"];
+    for (c, k) in ["red", "green", "blue", "alpha"].iter().enumerate() {
+        let want: Vec<f64> = by_name[k].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
+        let err = tf.tables[c].iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-14, "table {k} differs from yt's by {err:e}");
+    }
+    let mut args = vec!["render".to_string(), data.display().to_string()];
+    args.extend(old_camera_args(shape[0]));
+    args.extend(["--log", "--bounds=-4.5,0.5", "--tf", SAMPLECMAP].iter().map(|s| s.to_string()));
+    let (_, got) = render_raw(&args, 0);
+    // Measured: 2.5e-7 to 4.0e-7 of each channel's peak (float32 copies).
+    assert_close(name, &got, &old_standard(&shape, &v), &[0, 1, 2], 1e-6);
+}
