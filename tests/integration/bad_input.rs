@@ -223,7 +223,6 @@ fn numeric_flags_reject_nonsense() {
     // Collective reads need HDF5 hyperslabs and the whole MPI world.
     let needle = "--io collective: dataset 'demo' is not read through HDF5 hyperslabs; use --io independent";
     r(&fx, &["render", "demo", "-o", &o, "--io", "collective"], needle);
-    refused(&fx, 2, &["render", "demo", "-o", &o, "--io", "collective"], &[], needle);
     let frames = fx.s("f_%03d.png");
     let args = ["movie", &u, "--frames", "2", "--frame-groups", "2", "--io", "collective", "-o", &frames, "--no-mp4"];
     refused(&fx, 2, &args, &[], "--io collective needs the MPI world, and --frame-groups splits it");
