@@ -45,7 +45,7 @@ const SECTIONS: &[(&str, &[&str])] = &[
     ),
     ("output", &["output", "raw", "sigma_clip", "display_max", "png16", "tile_size", "mp4", "no_mp4"]),
     ("movie", &["frames", "orbit", "zoom", "fps", "frame_groups", "keyframe"]),
-    ("render", &["log", "linear", "bounds", "tf", "grey_opacity", "samples_per_cell", "path_unit", "composite"]),
+    ("render", &["log", "linear", "bounds", "tf", "tf_file", "grey_opacity", "samples_per_cell", "path_unit", "composite"]),
     ("annotate", &["draw_domain", "draw_grids", "draw_axes", "line_width", "line_alpha", "colorbar"]),
 ];
 
