@@ -152,6 +152,19 @@ pub struct RenderArgs {
     /// Grey opacity: one absorption for all channels (occludes).
     #[arg(long)]
     pub grey_opacity: bool,
+    /// Gradient lighting: emission shaded by the angle between the field's
+    /// gradient and the light (no shadows).
+    #[arg(long)]
+    pub light: bool,
+    /// Light direction in the camera frame (up, towards the viewer, right), as yt's light_dir.
+    #[arg(long, default_value = "1,1,1", allow_hyphen_values = true)]
+    pub light_dir: String,
+    /// Light colour: the strength of the diffuse term per channel.
+    #[arg(long, default_value = "1,1,1")]
+    pub light_rgb: String,
+    /// yt 4.4.3's lighting model (finite differences, emission quadratic in the table).
+    #[arg(long)]
+    pub yt_light: bool,
     /// Samples per cell crossing.
     #[arg(long, default_value_t = 5)]
     pub samples_per_cell: usize,
@@ -563,6 +576,19 @@ impl RenderArgs {
             tf: self.tf.clone(),
             tf_file: self.tf_file.clone(),
             grey_opacity: self.grey_opacity,
+            light: if self.light || self.yt_light {
+                let dir = parse_vec("light-dir", &self.light_dir)?;
+                if !(dir.length() > 0.0) {
+                    return Err(Error::invalid(format!("--light-dir {}: must be a non-zero vector", self.light_dir)));
+                }
+                let rgb = parse_vec("light-rgb", &self.light_rgb)?;
+                if rgb.min_element() < 0.0 || rgb.max_element() > 1e6 {
+                    return Err(Error::invalid(format!("--light-rgb {}: each must be from 0 to 1e6", self.light_rgb)));
+                }
+                Some(crate::pipeline::LightSettings { dir, rgb: rgb.to_array(), yt: self.yt_light })
+            } else {
+                None
+            },
             samples_per_cell: self.samples_per_cell,
             path_unit: match self.path_unit {
                 PathUnitArg::Code => PathUnit::Code,

@@ -217,6 +217,29 @@ pub struct DataSettings {
     pub io: IoMode,
 }
 
+/// Gradient lighting: the light's direction in the camera frame (up,
+/// towards the viewer, right: yt's `light_dir`, which moves with the
+/// camera), its per-channel strength, and the model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LightSettings {
+    pub dir: DVec3,
+    pub rgb: [f64; 3],
+    /// yt 4.4.3's model (`--yt-light`), see [`raycast::Light`].
+    pub yt: bool,
+}
+
+impl LightSettings {
+    /// The light for `cam`: its direction in world coordinates.
+    pub fn for_camera(&self, cam: &Camera) -> raycast::Light {
+        let (forward, up, right) = match cam {
+            Camera::PlaneParallel(p) => (p.normal, p.up, p.right),
+            Camera::Central(c) => (c.forward, c.up, c.right),
+        };
+        let d = self.dir.x * up - self.dir.y * forward + self.dir.z * right;
+        raycast::Light { dir: d.normalize(), rgb: self.rgb, yt: self.yt }
+    }
+}
+
 /// How ranks read their data (`--io`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum IoMode {
@@ -276,6 +299,8 @@ pub struct RenderSettings {
     /// A multivariate transfer function file (`--tf-file`).
     pub tf_file: Option<PathBuf>,
     pub grey_opacity: bool,
+    /// Gradient lighting (`--light`).
+    pub light: Option<LightSettings>,
     pub samples_per_cell: usize,
     pub path_unit: PathUnit,
     pub output: Option<PathBuf>,
@@ -684,10 +709,12 @@ impl SceneVolume {
     fn vol(&self) -> &Volume {
         &self.vols[0]
     }
-    fn shading(&self) -> raycast::Shading<'_> {
+    /// How `cam`'s rays are shaded (the light moves with the camera).
+    fn shading(&self, cam: &Camera, s: &RenderSettings) -> raycast::Shading<'_> {
+        let light = s.light.map(|l| l.for_camera(cam));
         match &self.tf {
             SceneTf::Color { lookup, .. } => raycast::Shading::Color { volume: &self.vols[0], tf: lookup },
-            SceneTf::Multi(mv) => raycast::Shading::Multi { fields: self.vols.iter().collect(), tf: mv },
+            SceneTf::Multi(mv) => raycast::Shading::Multi { fields: self.vols.iter().collect(), tf: mv, light },
         }
     }
     fn color_tf(&self) -> Option<&ColorTransferFunction> {
@@ -748,6 +775,13 @@ fn build_scene(
 ) -> Result<SceneVolume> {
     let Some(spec) = spec else {
         let (vol, tf) = build_scene_volume(comm, ds, field, dec, s, tel)?;
+        if s.light.is_some() {
+            // Lighting runs in the multivariate sampler: a colour transfer
+            // function is its four tables on one field (yt's own reading).
+            let log = vol.options.scaling == Scaling::Log10;
+            let mv = crate::transfer::multi::MultiVariate::from_color(&tf, field, log);
+            return Ok(SceneVolume { vols: vec![vol], tf: SceneTf::Multi(mv) });
+        }
         let lookup = tf.lookup();
         return Ok(SceneVolume { vols: vec![vol], tf: SceneTf::Color { tf, lookup } });
     };
@@ -942,7 +976,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let orders: Vec<Vec<usize>> = eyes.iter().map(|c| rank_order(&dec, c, s.path_unit)).collect::<Result<_>>()?;
     let order_of_ranks = orders[0].clone();
     let scene = build_scene(comm, &ds, &field, &dec, s, spec, &mut tel)?;
-    let sh = scene.shading();
+    let sh = scene.shading(&cam, s);
     let vol = scene.vol();
     let (lo_b, hi_b) = region_bounds(&vol.tree);
     let rect = cam.footprint(lo_b, hi_b);
@@ -1618,13 +1652,13 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     let orders: Vec<Vec<usize>> =
         frames.iter().map(|&i| rank_order(&dec, &cams[i], s.path_unit)).collect::<Result<_>>()?;
     let scene = build_scene(comm, &ds, &field, &dec, s, spec, &mut tel)?;
-    let sh = scene.shading();
     let vol = scene.vol();
     tel.bricks = vol.tree.bricks.len();
     tel.cells = vol.tree.num_cells();
     let mut stats = composite::Stats::default();
     let (segments, line_scale) = match frames.first() {
         Some(&i) => {
+            let sh = scene.shading(&cams[i], s);
             annotation_lines(comm, &ds.hierarchy, &sh, &cams[i], &orders[0], s, &mut tel, &mut stats)?
         }
         None => (Vec::new(), None),
@@ -1635,6 +1669,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     for (k, &i) in frames.iter().enumerate() {
         let mut outputs = Outputs::of(comm, &frame_list(i)?, &inputs)?;
         let region = Some(line_region(&ds.hierarchy, vol));
+        let sh = scene.shading(&cams[i], s);
         let imgs = render_frames(
             comm,
             &sh,

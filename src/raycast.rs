@@ -217,7 +217,84 @@ fn render_row<const AVX: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel]
 /// function's lookup, or the fields of a multivariate function.
 pub enum Shading<'a> {
     Color { volume: &'a Volume, tf: &'a TfLookup },
-    Multi { fields: Vec<&'a Volume>, tf: &'a crate::transfer::multi::MultiVariate },
+    Multi { fields: Vec<&'a Volume>, tf: &'a crate::transfer::multi::MultiVariate, light: Option<Light> },
+}
+
+/// Gradient lighting (no shadows): emission is shaded by the angle between
+/// the first field's gradient and the light.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Light {
+    /// Unit vector towards the light, world coordinates.
+    pub dir: DVec3,
+    /// Per-channel strength of the diffuse term.
+    pub rgb: [f64; 3],
+    /// yt 4.4.3's model (`--yt-light`): finite differences over 0.05 of a
+    /// cell, emission `(1 - b) E (1 + dot L)` (quadratic in the table), grey
+    /// absorption by the sum of the colour emissions. Else the sound one:
+    /// the trilinear interpolant's exact gradient in physical units,
+    /// emission `E ds (1 + dot L)` (clamped at 0), absorption unchanged.
+    pub yt: bool,
+}
+
+impl Light {
+    /// The unit direction of decreasing values (`-grad/|grad|`, 0 where the
+    /// gradient vanishes) of the trilinear interpolant of corner values `c`
+    /// (order 000, 100, 010, 110, 001, 101, 011, 111) at fractional
+    /// coordinates `f`; `ih` are the inverse cell widths.
+    #[inline]
+    fn normal(&self, c: &[f64; 8], f: [f64; 3], ih: [f64; 3]) -> DVec3 {
+        let tri = |x: f64, y: f64, z: f64| {
+            let c00 = c[0] + (c[1] - c[0]) * x;
+            let c10 = c[2] + (c[3] - c[2]) * x;
+            let c01 = c[4] + (c[5] - c[4]) * x;
+            let c11 = c[6] + (c[7] - c[6]) * x;
+            let c0 = c00 + (c10 - c00) * y;
+            let c1 = c01 + (c11 - c01) * y;
+            c0 + (c1 - c0) * z
+        };
+        let g = if self.yt {
+            // yt's eval_gradient: steps of 0.05 in the cell's fractions; at
+            // the lower edge the lower point is 0, not f - 0.05.
+            let mut g = [0.0; 3];
+            for a in 0..3 {
+                let (lo, hi) = if f[a] >= 0.95 {
+                    (f[a] - 0.05, f[a])
+                } else if f[a] <= 0.05 {
+                    (0.0, f[a] + 0.05)
+                } else {
+                    (f[a] - 0.05, f[a] + 0.05)
+                };
+                let (mut pl, mut ph) = (f, f);
+                pl[a] = lo;
+                ph[a] = hi;
+                g[a] = (tri(ph[0], ph[1], ph[2]) - tri(pl[0], pl[1], pl[2])) / (hi - lo);
+            }
+            DVec3::from_array(g)
+        } else {
+            let [x, y, z] = f;
+            let (dx, dy, dz) = (
+                (1.0 - y) * (1.0 - z) * (c[1] - c[0])
+                    + y * (1.0 - z) * (c[3] - c[2])
+                    + (1.0 - y) * z * (c[5] - c[4])
+                    + y * z * (c[7] - c[6]),
+                (1.0 - x) * (1.0 - z) * (c[2] - c[0])
+                    + x * (1.0 - z) * (c[3] - c[1])
+                    + (1.0 - x) * z * (c[6] - c[4])
+                    + x * z * (c[7] - c[5]),
+                (1.0 - x) * (1.0 - y) * (c[4] - c[0])
+                    + x * (1.0 - y) * (c[5] - c[1])
+                    + (1.0 - x) * y * (c[6] - c[2])
+                    + x * y * (c[7] - c[3]),
+            );
+            DVec3::new(dx * ih[0], dy * ih[1], dz * ih[2])
+        };
+        let n = g.length();
+        if n > 0.0 && n.is_finite() {
+            -g / n
+        } else {
+            DVec3::ZERO
+        }
+    }
 }
 
 impl Shading<'_> {
@@ -247,7 +324,7 @@ pub fn render_shaded(
 ) -> crate::error::Result<PartialImage> {
     match sh {
         Shading::Color { volume, tf } => render_counted(volume, lens, tf, opt, rect, None, lines),
-        Shading::Multi { fields, tf } => render_multi(fields, lens, tf, opt, rect, lines),
+        Shading::Multi { fields, tf, light } => render_multi(fields, lens, tf, light.as_ref(), opt, rect, lines),
     }
 }
 
@@ -261,6 +338,7 @@ pub fn render_multi(
     fields: &[&Volume],
     lens: &dyn Lens,
     tf: &crate::transfer::multi::MultiVariate,
+    light: Option<&Light>,
     opt: &RenderOptions,
     rect: PixelRect,
     lines: Option<&crate::annotate::LineSet>,
@@ -288,6 +366,9 @@ pub fn render_multi(
         let mut d = vec![[0.0f64; 3]; nf];
         let mut v = vec![0.0; tf.tables.len()];
         let mut e = [0.0f64; 6];
+        // Lit renders: per crossing, field 0's corners, the fractional
+        // coordinates of sample 0 and their step, and the inverse cell widths.
+        let mut lit: Vec<([f64; 8], [f64; 3], [f64; 3], [f64; 3])> = Vec::new();
         for (c, px) in row.iter_mut().enumerate() {
             let ray = lens.ray(image_row, rect.x0 + c);
             let inv_unit = match opt.path_unit {
@@ -295,6 +376,7 @@ pub fn render_multi(
                 PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
             };
             crossings.clear();
+            lit.clear();
             let inv_d = DVec3::ONE / ray.dir;
             let tree = &first.tree;
             tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
@@ -304,6 +386,9 @@ pub fn render_multi(
                     for f in fields {
                         crossings.push(crossing(&f.data[b], &geo, cell, ta, tb, inv_ns, inv_unit));
                     }
+                    if light.is_some() {
+                        lit.push(cell_frame(&first.data[b], &geo, cell, ta, tb, inv_ns));
+                    }
                 });
             });
             if let Some(l) = lines {
@@ -311,7 +396,7 @@ pub fn render_multi(
             }
             let mut ev = 0;
             let mut acc = Acc::START;
-            for group in crossings.chunks_exact(nf) {
+            for (gi, group) in crossings.chunks_exact(nf).enumerate() {
                 let x0 = &group[0];
                 while ev < events.len() && events[ev].0 <= x0.t0 {
                     acc.line(events[ev].1, events[ev].2, grey);
@@ -322,12 +407,19 @@ pub fn render_multi(
                     d[f] = [x.a[1], x.a[2], x.a[3]];
                 }
                 let ds = x0.ds;
-                for _ in 0..ns {
+                for u in 0..ns {
                     tf.eval(&dvs, &mut v, &mut e);
                     for f in 0..nf {
                         dvs[f] += d[f][0];
                         d[f][0] += d[f][1];
                         d[f][1] += d[f][2];
+                    }
+                    if let Some(l) = light {
+                        let (corners, p, q, ih) = &lit[gi];
+                        let fr = [0, 1, 2].map(|a| p[a] + u as f64 * q[a]);
+                        let dot = l.dir.dot(l.normal(corners, fr, *ih));
+                        lit_sample(&mut acc, &e, ds, dot, l, grey);
+                        continue;
                     }
                     if grey {
                         let w = acc.t[0] * ds;
@@ -359,6 +451,67 @@ pub fn render_multi(
         ROWS_RENDERED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     });
     Ok(img)
+}
+
+/// One lit sample (see [`Light`]), front to back.
+#[inline]
+fn lit_sample(acc: &mut Acc, e: &[f64; 6], ds: f64, dot: f64, l: &Light, grey: bool) {
+    let shade = |c: usize| 1.0 + dot * l.rgb[c];
+    if l.yt {
+        if grey {
+            let b = pos(1.0 - ds * (e[0] + e[1] + e[2]));
+            for c in 0..3 {
+                acc.c[c] += acc.t[0] * (1.0 - b) * e[c] * shade(c);
+            }
+            for c in 0..4 {
+                acc.t[c] *= b;
+            }
+        } else {
+            for c in 0..3 {
+                let b = pos(1.0 - ds * e[c]);
+                acc.c[c] += acc.t[c] * (1.0 - b) * e[c] * shade(c);
+                acc.t[c] *= b;
+            }
+        }
+    } else if grey {
+        let w = acc.t[0] * ds;
+        for c in 0..3 {
+            acc.c[c] += w * e[c] * pos(shade(c));
+        }
+        let a = pos(1.0 - e[3] * ds);
+        for c in 0..4 {
+            acc.t[c] *= a;
+        }
+    } else {
+        for c in 0..3 {
+            let j = e[c] * ds;
+            acc.c[c] += acc.t[c] * j * pos(shade(c));
+            acc.t[c] *= pos(1.0 - j);
+        }
+    }
+}
+
+/// Field 0's corner values of a cell, the fractional coordinates of the
+/// crossing's first sample and their step per sample, and the inverse cell
+/// widths (for lighting; the same sample positions as [`crossing`]).
+#[inline]
+fn cell_frame(
+    data: &BrickData,
+    g: &BrickGeometry,
+    cell: [usize; 3],
+    t0: f64,
+    t1: f64,
+    inv_ns: f64,
+) -> ([f64; 8], [f64; 3], [f64; 3], [f64; 3]) {
+    let base = cell[0] + g.sx * cell[1] + g.sy * cell[2];
+    let v = &data.verts[base..base + g.sy + g.sx + 2];
+    let (sx, sy) = (g.sx, g.sy);
+    let c = [v[0], v[1], v[sx], v[sx + 1], v[sy], v[sy + 1], v[sy + sx], v[sy + sx + 1]].map(|x| x as f64);
+    let dt = (t1 - t0) * inv_ns;
+    let tm = t0 + 0.5 * dt;
+    let p = [0, 1, 2].map(|a| g.a0[a] - cell[a] as f64 + tm * g.bd[a]);
+    let q = [0, 1, 2].map(|a| dt * g.bd[a]);
+    (c, p, q, g.ih)
 }
 
 /// Accumulated colour and transmittance in four lanes (R, G, B, and alpha
@@ -613,6 +766,8 @@ fn march(
 struct BrickGeometry {
     sx: usize,
     sy: usize,
+    /// Inverse cell widths (code length).
+    ih: [f64; 3],
     /// Lower corner of the brick's cell (0, 0, 0) mapped: (o - lo) / h.
     a0: [f64; 3],
     bd: [f64; 3],
@@ -625,14 +780,16 @@ impl BrickGeometry {
         let lat = &tree.lattice;
         let mut a0 = [0.0; 3];
         let mut bd = [0.0; 3];
+        let mut ihs = [0.0; 3];
         for ax in 0..3 {
             let ih = 1.0 / (f as f64 * lat.fine_width[ax]);
             a0[ax] = (o[ax] - lat.plane(ax, b.cells.lo[ax] * f)) * ih;
             bd[ax] = d[ax] * ih;
+            ihs[ax] = ih;
         }
         let nx = b.cells.extent(0) as usize + 1;
         let ny = b.cells.extent(1) as usize + 1;
-        BrickGeometry { sx: nx, sy: nx * ny, a0, bd }
+        BrickGeometry { sx: nx, sy: nx * ny, ih: ihs, a0, bd }
     }
 }
 

@@ -45,12 +45,12 @@ const SECTIONS: &[(&str, &[&str])] = &[
     ),
     ("output", &["output", "raw", "sigma_clip", "display_max", "png16", "tile_size", "mp4", "no_mp4"]),
     ("movie", &["frames", "orbit", "zoom", "fps", "frame_groups", "keyframe"]),
-    ("render", &["log", "linear", "bounds", "tf", "tf_file", "grey_opacity", "samples_per_cell", "path_unit", "composite"]),
+    ("render", &["log", "linear", "bounds", "tf", "tf_file", "grey_opacity", "light", "light_dir", "light_rgb", "yt_light", "samples_per_cell", "path_unit", "composite"]),
     ("annotate", &["draw_domain", "draw_grids", "draw_axes", "line_width", "line_alpha", "colorbar"]),
 ];
 
 /// Keys written as arrays of numbers.
-const VECTORS: &[&str] = &["center", "normal", "north", "position", "width", "bounds"];
+const VECTORS: &[&str] = &["center", "normal", "north", "position", "width", "bounds", "light_dir", "light_rgb"];
 
 /// Flags that are not scene values.
 const NOT_IN_SCENES: &[&str] = &["scene", "dump_scene", "scene_dataset", "frame", "help", "version"];

@@ -193,6 +193,27 @@ impl MultiVariate {
         }
     }
 
+    /// A colour transfer function as yt reads it: tables R, G, B, A on
+    /// `field`, R, G and B weighted by table A, channels (0, 1, 2, 3, 0, 0).
+    pub fn from_color(tf: &super::ColorTransferFunction, field: &str, log: bool) -> MultiVariate {
+        let tables = (0..4)
+            .map(|c| FieldTable {
+                x_bounds: tf.x_bounds,
+                y: tf.tables[c].clone(),
+                field: 0,
+                weight_field: None,
+                weight_table: (c < 3).then_some(3),
+            })
+            .collect();
+        MultiVariate {
+            fields: vec![FieldRef { name: field.to_string(), log }],
+            tables,
+            channels: [0, 1, 2, 3, 0, 0],
+            grey_opacity: tf.grey_opacity,
+            extinction: false,
+        }
+    }
+
     /// The distinct fields' names, in first-use order.
     pub fn field_names(&self) -> Vec<String> {
         let mut v: Vec<String> = Vec::new();

@@ -210,6 +210,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         bounds: None,
         tf: None,
         tf_file: None,
+        light: None,
         grey_opacity: false,
         samples_per_cell: 5,
         path_unit: PathUnit::Code,
