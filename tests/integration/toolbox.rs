@@ -400,3 +400,129 @@ fn sample_colormap_matches_yt() {
     // Measured: 2.5e-7 to 4.0e-7 of each channel's peak (float32 copies).
     assert_close(name, &got, &old_standard(&shape, &v), &[0, 1, 2], 1e-6);
 }
+
+fn check_lit_seed(name: &str, extra: &[&str], tol: f64) {
+    let Some((shape, v, p)) = seed(name) else { return };
+    let Some(data) = shared_path("reference/data/amr3.h5") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let tf = dir.path().join("tf.json");
+    std::fs::write(&tf, serde_json::to_string(&p["transfer_function"]).unwrap()).unwrap();
+    let mut args = vec!["render".to_string(), data.display().to_string()];
+    args.extend(old_camera_args(shape[0]));
+    args.extend(["--log".to_string(), "--tf".to_string(), format!("table file={}", tf.display()), "--yt-light".to_string()]);
+    args.extend(extra.iter().map(|s| s.to_string()));
+    let (_, got) = render_raw(&args, 0);
+    // R, G, B: yt leaves a grey lit image's alpha at 0 (ours is 1 - T).
+    assert_close(name, &got, &old_standard(&shape, &v), &[0, 1, 2], tol);
+}
+
+#[test]
+fn lighting_matches_yt_in_its_compatible_mode() {
+    // Measured: 5.4e-8 to 8.9e-8 of each channel's peak.
+    check_lit_seed("amr3_light_rgba", &["--light-dir", "0.6,0.3,-0.7", "--light-rgb", "1,0.6,0.3"], 5e-7);
+    // Grey, yt's default light (1, 1, 1): measured 5.8e-7 to 7.3e-7.
+    check_lit_seed("amr3_lightgrey_rgba", &["--grey-opacity"], 2e-6);
+}
+
+/// A Gaussian blob at the centre of a uniform 32^3 grid, or the same field
+/// in two grid patches (x < 1/2 and x > 1/2) at the same level.
+fn blob_file(path: &Path, split: bool) {
+    let f = |x: f64, y: f64, z: f64| 1e-3 + (-((x - 0.5).powi(2) + (y - 0.5).powi(2) + (z - 0.5).powi(2)) / 0.02).exp();
+    let n = 32;
+    if !split {
+        return uniform_file(path, n, &f);
+    }
+    let half = |lo: f64| (0i64, [lo, 0.0, 0.0], [lo + 0.5, 1.0, 1.0], [n / 2, n, n], sample_grid([lo, 0.0, 0.0], [lo + 0.5, 1.0, 1.0], [n / 2, n, n], &f));
+    write_grid_file(path, [n as i64; 3], &[half(0.0), half(0.5)]);
+}
+
+fn lit_args(file: &Path, extra: &[&str]) -> Vec<String> {
+    // Width 0.97: no pixel's ray runs exactly along a cell face, where the
+    // trilinear gradient's normal component steps (left and right rays
+    // would then fall into cells on different sides of their faces).
+    let mut a: Vec<String> = ["render", file.to_str().unwrap(), "--normal=0,0,-1", "--north", "0,1,0", "--width", "0.97", "--resolution", "48", "--linear", "--bounds", "0,1.2", "--tf", "layers n=6 w=0.004 cmap=gray alpha=1/1/1/1/1/1", "--light"]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    a.extend(extra.iter().map(|s| s.to_string()));
+    a
+}
+
+#[test]
+fn the_light_brightens_the_side_of_a_blob_it_comes_from() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("blob.h5");
+    blob_file(&file, false);
+    // Light from the right (0, 0, 1 in the camera frame up/viewer/right),
+    // then from the left. Image column c is at x = 0.015 + 0.97 (c + 1/2)/48.
+    let side = |img: &[f64]| {
+        let (mut l, mut r) = (0.0, 0.0);
+        for row in 0..48 {
+            for c in 0..48 {
+                let v: f64 = img[(row * 48 + c) * 4..(row * 48 + c) * 4 + 3].iter().sum();
+                if c < 24 {
+                    l += v
+                } else {
+                    r += v
+                }
+            }
+        }
+        (l, r)
+    };
+    let (_, right) = render_raw(&lit_args(&file, &["--light-dir", "0,0,1"]), 0);
+    let (_, left) = render_raw(&lit_args(&file, &["--light-dir=0,0,-1"]), 0);
+    let (rl, rr) = side(&right);
+    let (ll, lr) = side(&left);
+    eprintln!("light from the right: left {rl}, right {rr}; from the left: left {ll}, right {lr}");
+    assert!(rr > 1.1 * rl, "lit from the right, the right half must be brighter: {rl} vs {rr}");
+    assert!(ll > 1.1 * lr, "lit from the left, the left half must be brighter: {ll} vs {lr}");
+    // Mirror symmetry of the blob: one is the other flipped left-right.
+    for row in 0..48 {
+        for c in 0..48 {
+            for ch in 0..3 {
+                let a = right[(row * 48 + c) * 4 + ch];
+                let b = left[(row * 48 + 47 - c) * 4 + ch];
+                assert!((a - b).abs() <= 1e-5 * a.abs().max(1e-3), "({row}, {c}) ch {ch}: {a} vs mirrored {b}");
+            }
+        }
+    }
+    // A light of strength 0 is no light: the unlit image (1e-6 of the peak).
+    let (_, dark) = render_raw(&lit_args(&file, &["--light-rgb", "0,0,0"]), 0);
+    let mut unlit_args = lit_args(&file, &[]);
+    unlit_args.retain(|a| a != "--light");
+    let (_, unlit) = render_raw(&unlit_args, 0);
+    let errs = max_rel_to_peak(&dark, &unlit, 4);
+    assert!(errs.iter().all(|&e| e < 1e-6), "a zero light changed the image: {errs:?}");
+    // And the lit image is not the unlit one.
+    let errs = max_rel_to_peak(&right, &unlit, 4);
+    assert!(errs[0] > 1e-2, "the light had no visible effect: {errs:?}");
+}
+
+#[test]
+fn lit_images_have_no_seam_at_grid_faces_and_are_the_same_for_any_rank_count() {
+    let dir = tempfile::tempdir().unwrap();
+    let (one, two) = (dir.path().join("one.h5"), dir.path().join("two.h5"));
+    blob_file(&one, false);
+    blob_file(&two, true);
+    let (_, a) = render_raw(&lit_args(&one, &[]), 0);
+    let (_, b) = render_raw(&lit_args(&two, &[]), 0);
+    // Ghost zones: the same vertex values, so the same gradient on both
+    // sides of the face between the two grids.
+    let errs = max_rel_to_peak(&b, &a, 4);
+    eprintln!("two grids vs one, ghost zones: {errs:?}");
+    assert!(errs.iter().all(|&e| e < 1e-6), "a seam at the grid face: {errs:?}");
+    // Without ghost zones each grid extrapolates its own faces: the seam
+    // shows (so the comparison above can fail).
+    let (_, an) = render_raw(&lit_args(&one, &["--no-ghost"]), 0);
+    let (_, bn) = render_raw(&lit_args(&two, &["--no-ghost"]), 0);
+    let errs = max_rel_to_peak(&bn, &an, 4);
+    assert!(errs[0] > 1e-4, "--no-ghost should show the grid face: {errs:?}");
+    // Lit renders for P = 3, plane-parallel and perspective (the light moves with the camera).
+    for extra in [vec![], vec!["--lens", "perspective", "--position", "0.5,0.5,2.2", "--fov", "30"]] {
+        let args = lit_args(&two, &extra);
+        let (_, p1) = render_raw(&args, 0);
+        let (_, p3) = render_raw(&args, 3);
+        let errs = max_rel_to_peak(&p3, &p1, 4);
+        assert!(errs.iter().all(|&e| e < 1e-6), "{extra:?}: P = 3 differs by {errs:?}");
+    }
+}
