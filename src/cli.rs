@@ -27,6 +27,75 @@ pub enum Command {
     Project(ProjectArgs),
     /// Describe a dataset: levels, grids, cells, fields, domain, extrema.
     Info(InfoArgs),
+    /// Transfer-function helper: the finest data's extrema and histogram,
+    /// recommended bounds, and a plot of the transfer function over it.
+    Tf(TfArgs),
+}
+
+#[derive(Args, Debug, Clone)]
+pub struct TfArgs {
+    #[command(flatten)]
+    pub data: DataArgs,
+    /// log10 scaling (default: when the field is positive over two decades or more).
+    #[arg(long, conflicts_with = "linear")]
+    pub log: bool,
+    #[arg(long)]
+    pub linear: bool,
+    /// Histogram and transfer-function bounds LO,HI (in log10 with --log).
+    #[arg(long, allow_hyphen_values = true)]
+    pub bounds: Option<String>,
+    /// The transfer function to plot (the render's --tf syntax).
+    #[arg(long)]
+    pub tf: Option<String>,
+    /// Grey opacity (for the default transfer function's alphas).
+    #[arg(long)]
+    pub grey_opacity: bool,
+    /// Histogram bins.
+    #[arg(long, default_value_t = 128)]
+    pub bins: usize,
+    /// Weight cells by their volume, or count them.
+    #[arg(long, default_value = "volume")]
+    pub weight: String,
+    /// The plot (PNG).
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// The histogram as CSV: lo,hi,weight per bin.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+}
+
+impl TfArgs {
+    pub fn settings(&self) -> Result<crate::pipeline::TfSettings> {
+        if !(1..=1_000_000).contains(&self.bins) {
+            return Err(Error::invalid(format!("--bins {}: must be from 1 to 1000000", self.bins)));
+        }
+        let bounds = self.bounds.as_deref().map(|b| parse_pair("bounds", b, false)).transpose()?;
+        if let Some((a, b)) = bounds {
+            if !(b > a) {
+                return Err(Error::invalid(format!("--bounds {a},{b}: LO must be below HI")));
+            }
+        }
+        if let Some(spec) = &self.tf {
+            crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
+        }
+        Ok(crate::pipeline::TfSettings {
+            data: self.data.settings()?,
+            scaling: if self.log {
+                Some(Scaling::Log10)
+            } else if self.linear {
+                Some(Scaling::Linear)
+            } else {
+                None
+            },
+            bounds,
+            tf: self.tf.clone(),
+            grey_opacity: self.grey_opacity,
+            bins: self.bins,
+            weight: self.weight.parse()?,
+            output: self.output.clone(),
+            csv: self.csv.clone(),
+        })
+    }
 }
 
 #[derive(Args, Debug, Clone)]
@@ -177,6 +246,9 @@ pub struct RenderArgs {
     /// Raw float32 [H][W][4] RGBA .npy.
     #[arg(long)]
     pub raw: Option<PathBuf>,
+    /// Also plot the transfer function over the field's histogram (PNG), as `brickcast tf` does.
+    #[arg(long)]
+    pub tf_plot: Option<PathBuf>,
     /// PNG display scaling: mean + SIGMA std of the non-zero values (yt's sigma_clip).
     #[arg(long, default_value_t = 4.0, conflicts_with = "display_max")]
     pub sigma_clip: f64,
@@ -596,6 +668,7 @@ impl RenderArgs {
             },
             output: self.output.clone(),
             raw: self.raw.clone(),
+            tf_plot: self.tf_plot.clone(),
             sigma_clip: if self.display_max { None } else { Some(self.sigma_clip) },
             png16: self.png16,
             tile_size: self.tile_size,

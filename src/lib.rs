@@ -29,6 +29,7 @@ pub mod progress;
 pub mod raycast;
 pub mod scene;
 pub mod telemetry;
+pub mod tfhelper;
 pub mod transfer;
 pub mod volume;
 

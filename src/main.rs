@@ -31,6 +31,7 @@ enum Job<'a> {
     Render(pipeline::RenderSettings),
     Movie(pipeline::RenderSettings, pipeline::MovieSettings),
     Project(pipeline::ProjectSettings),
+    Tf(pipeline::TfSettings),
 }
 
 fn run(cli: &Cli, comm: &dyn Comm, scene: Option<&brickcast::scene::SceneFile>) -> anyhow::Result<()> {
@@ -47,11 +48,13 @@ fn run(cli: &Cli, comm: &dyn Comm, scene: Option<&brickcast::scene::SceneFile>) 
             (Job::Movie(r, m), a.render.data.threads)
         }
         Command::Info(a) => (Job::Info(a), None),
+        Command::Tf(a) => (Job::Tf(a.settings()?), a.data.threads),
     };
     let outputs: Option<Vec<std::path::PathBuf>> = match &job {
         Job::Render(s) => Some(pipeline::render_outputs(s).into_iter().map(|o| o.1).collect()),
         Job::Project(s) => Some([&s.output, &s.raw].into_iter().flatten().cloned().collect()),
         Job::Movie(s, _) => Some([&s.output, &s.raw].into_iter().flatten().cloned().collect()),
+        Job::Tf(s) => Some([&s.output, &s.csv].into_iter().flatten().cloned().collect()),
         Job::Info(_) => None,
     };
     let dumping = match &cli.command {
@@ -63,7 +66,9 @@ fn run(cli: &Cli, comm: &dyn Comm, scene: Option<&brickcast::scene::SceneFile>) 
         return Ok(());
     }
     if outputs.as_ref().is_some_and(|o| o.is_empty()) {
-        anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
+        if !matches!(job, Job::Tf(_)) {
+            anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
+        }
     }
     let threads = threads_per_rank(threads_req, brickcast::budget::local_ranks());
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global()?;
@@ -98,6 +103,13 @@ fn run(cli: &Cli, comm: &dyn Comm, scene: Option<&brickcast::scene::SceneFile>) 
         Job::Render(s) => report(&pipeline::render(comm, s)?.telemetry)?,
         Job::Project(s) => report(&pipeline::project(comm, s)?.telemetry)?,
         Job::Movie(s, m) => report(&pipeline::movie(comm, s, m)?.telemetry)?,
+        Job::Tf(s) => {
+            let out = pipeline::tf_helper(comm, s)?;
+            if comm.rank() == 0 {
+                print!("{}", out.summary);
+            }
+            report(&out.telemetry)?
+        }
     }
     Ok(())
 }
@@ -169,6 +181,7 @@ fn main() {
         Command::Render(a) => a.data.quiet,
         Command::Movie(a) => a.render.data.quiet,
         Command::Project(a) => a.data.quiet,
+        Command::Tf(a) => a.data.quiet,
         Command::Info(_) => false,
     };
     brickcast::progress::set_quiet(quiet);
@@ -187,6 +200,7 @@ fn main() {
         Command::Render(a) => a.data.io == "collective",
         Command::Movie(a) => a.render.data.io == "collective",
         Command::Project(a) => a.data.io == "collective",
+        Command::Tf(a) => a.data.io == "collective",
         Command::Info(_) => false,
     };
     // Open MPI 4.1's own MPI-IO (OMPIO) returned wrong values in a

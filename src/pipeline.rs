@@ -305,6 +305,8 @@ pub struct RenderSettings {
     pub path_unit: PathUnit,
     pub output: Option<PathBuf>,
     pub raw: Option<PathBuf>,
+    /// The transfer function over the field's histogram (`--tf-plot`).
+    pub tf_plot: Option<PathBuf>,
     pub sigma_clip: Option<f64>,
     pub png16: bool,
     pub composite: Strategy,
@@ -359,6 +361,142 @@ fn open_dataset(comm: &dyn Comm, d: &DataSettings, tel: &mut Telemetry) -> Resul
         }
     }
     Ok((ds, field))
+}
+
+/// The transfer-function helper (`brickcast tf`).
+#[derive(Clone, Debug)]
+pub struct TfSettings {
+    pub data: DataSettings,
+    pub scaling: Option<Scaling>,
+    pub bounds: Option<(f64, f64)>,
+    pub tf: Option<String>,
+    pub grey_opacity: bool,
+    pub bins: usize,
+    pub weight: crate::tfhelper::Weight,
+    pub output: Option<PathBuf>,
+    pub csv: Option<PathBuf>,
+}
+
+pub struct TfOutcome {
+    /// Rank 0's histogram (summed over ranks).
+    pub histogram: crate::tfhelper::Histogram,
+    pub extrema: (f64, f64, f64),
+    /// What rank 0 prints: extrema, recommended scaling and bounds.
+    pub summary: String,
+    pub telemetry: Telemetry,
+}
+
+/// Extrema and histogram of the finest data of a field, distributed: each
+/// rank histograms the cells of its own bricks (the finest data, each cell
+/// once), the bins are summed over ranks. Recommends a scaling and bounds
+/// (the 0.1 and 99.9 % quantiles of the weight) and plots the transfer
+/// function over the histogram.
+pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
+    use crate::tfhelper::{histogram, Weight};
+    let mut tel = Telemetry::default();
+    let t_all = std::time::Instant::now();
+    let me = comm.rank();
+    let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
+    let list: Vec<(&'static str, PathBuf, Kind)> = [("-o", &s.output, Kind::Png), ("--csv", &s.csv, Kind::Csv)]
+        .into_iter()
+        .filter_map(|(f, p, k)| p.clone().map(|p| (f, p, k)))
+        .collect();
+    let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, s.tf.as_deref()))?;
+    let dec = decompose_within_budget(&ds, comm, "this histogram", crate::budget::VOLUME_BYTES_PER_CELL, &|_| 0)?;
+    let tree = tree_for(&ds, &s.data, &dec, comm);
+    fault::enter("read", me)?;
+    let contents = Contents { vertices: false, cells: true, stats: true };
+    let vol = tel.time("read+build", || build_volume(comm, &ds, &s.data, &dec, &field, Scaling::Linear, contents, tree))?;
+    let (lo, hi, min_pos) = crate::tfhelper::cell_extrema(&vol);
+    let mut ext = [lo, -hi, min_pos];
+    comm.allreduce(&mut ext, ReduceOp::Min)?;
+    let (lo, hi, min_pos) = (ext[0], -ext[1], ext[2]);
+    if !(lo.is_finite() && hi.is_finite()) {
+        return Err(Error::invalid(format!("field '{field}' has no finite values")));
+    }
+    let positive = lo > 0.0;
+    let wide = positive && hi / lo >= 100.0;
+    let scaling = s.scaling.unwrap_or(if wide { Scaling::Log10 } else { Scaling::Linear });
+    let full = match scaling {
+        Scaling::Log10 if min_pos.is_finite() => (min_pos.log10(), hi.log10()),
+        Scaling::Log10 => return Err(Error::invalid(format!("--log on field '{field}', which has no positive value"))),
+        Scaling::Linear => (lo, hi),
+    };
+    let full = if full.1 > full.0 { full } else { (full.0 - 0.5, full.1 + 0.5) };
+    let (blo, bhi) = s.bounds.unwrap_or(full);
+    fault::enter("render", me)?;
+    let mut hist = tel.time("render", || histogram(&vol, scaling, blo, bhi, s.bins, s.weight));
+    let mut v = hist.to_vec();
+    comm.allreduce(&mut v, ReduceOp::Sum)?;
+    hist.set_from_vec(&v);
+    let (q0, q1) = (hist.quantile(0.001), hist.quantile(0.999));
+    let flag = match scaling {
+        Scaling::Log10 => "--log",
+        Scaling::Linear => "--linear",
+    };
+    let what = match s.weight {
+        Weight::Volume => "volume",
+        Weight::Count => "cells",
+    };
+    let mut summary = String::new();
+    summary += &format!("field {field}: min {lo:e}, max {hi:e}, smallest positive {min_pos:e}
+");
+    summary += &format!(
+        "histogram: {} bins over [{blo}, {bhi}] ({}), weight {what}: {:e} in range, {:e} below, {:e} above, {:e} without a value
+",
+        s.bins,
+        if scaling == Scaling::Log10 { "log10" } else { "linear" },
+        hist.bins.iter().sum::<f64>(),
+        hist.below,
+        hist.above,
+        hist.invalid
+    );
+    summary += &format!(
+        "recommended: {flag} --bounds {:.6},{:.6} (the full range; 99.8% of the {what} lies in [{q0:.6}, {q1:.6}]){}
+",
+        full.0,
+        full.1,
+        if s.scaling.is_none() {
+            if wide {
+                " -- log10: the field is positive over two decades or more"
+            } else if positive {
+                " -- linear: the field spans less than two decades"
+            } else {
+                " -- linear: the field has values <= 0"
+            }
+        } else {
+            ""
+        }
+    );
+    tel.time("write", || -> Result<()> {
+        if me == 0 {
+            if let Some(p) = &s.output {
+                let tf = match &s.tf {
+                    Some(spec) => transfer::parse_spec(spec, (blo, bhi), s.grey_opacity)?,
+                    None => default_tf((blo, bhi), s.grey_opacity)?,
+                };
+                let title = format!("{field} ({})", p.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default());
+                crate::tfhelper::plot(outputs.tmp("-o"), &hist, &tf, &title)?;
+            }
+            if s.csv.is_some() {
+                let w = (bhi - blo) / s.bins as f64;
+                let mut text = String::from("lo,hi,weight\n");
+                for (i, b) in hist.bins.iter().enumerate() {
+                    text += &format!("{:.17e},{:.17e},{:.17e}\n", blo + w * i as f64, blo + w * (i + 1) as f64, b);
+                }
+                let tmp = outputs.tmp("--csv");
+                std::fs::write(tmp, text).map_err(|e| Error::Io { path: tmp.to_path_buf(), message: e.to_string() })?;
+            }
+        }
+        outputs.commit(comm)
+    })?;
+    tel.bricks = vol.tree.bricks.len();
+    tel.cells = vol.tree.num_cells();
+    tel.builds = 1;
+    tel.bytes_read = ds.source.bytes_read();
+    tel.os_bytes_read = crate::telemetry::os_bytes_read();
+    tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
+    Ok(TfOutcome { histogram: hist, extrema: (lo, hi, min_pos), summary, telemetry: tel })
 }
 
 /// Load a dataset and apply `--max-level`.
@@ -606,6 +744,9 @@ pub fn render_outputs(s: &RenderSettings) -> Vec<(&'static str, PathBuf, Kind)> 
             }
         }
     }
+    if let Some(p) = &s.tf_plot {
+        list.push(("--tf-plot", p.clone(), Kind::Png));
+    }
     list
 }
 
@@ -620,7 +761,7 @@ fn build_scene_volume(
     dec: &Decomposition,
     s: &RenderSettings,
     tel: &mut Telemetry,
-) -> Result<(Volume, ColorTransferFunction)> {
+) -> Result<(Volume, ColorTransferFunction, Option<crate::tfhelper::Histogram>)> {
     let me = comm.rank();
     let field = field.to_string();
     let tree = tree_for(ds, &s.data, &dec, comm);
@@ -634,7 +775,7 @@ fn build_scene_volume(
             field: field.clone(),
             scaling: Scaling::Linear,
             ghost_zones: s.data.ghost_zones,
-            contents: Contents { vertices: false, cells: false, stats: true },
+            contents: Contents { vertices: false, cells: s.tf_plot.is_some(), stats: true },
         };
         Volume::build_with_cache(&cache, tree, opts)
     })?;
@@ -657,6 +798,24 @@ fn build_scene_volume(
         );
     }
     fault::enter("build", me)?;
+    // --tf-plot: the histogram of the cells, over the transfer function's
+    // bounds, summed over ranks (the cells are then dropped).
+    let tf_bounds = match s.bounds {
+        Some(b) => b,
+        None => match scaling {
+            Scaling::Log10 => (min_pos.log10(), hi.log10()),
+            Scaling::Linear => (lo, hi),
+        },
+    };
+    let mut hist = None;
+    if s.tf_plot.is_some() && tf_bounds.1 > tf_bounds.0 && tf_bounds.0.is_finite() && tf_bounds.1.is_finite() {
+        let mut h = crate::tfhelper::histogram(&probe, scaling, tf_bounds.0, tf_bounds.1, 128, crate::tfhelper::Weight::Volume);
+        let mut v = h.to_vec();
+        comm.allreduce(&mut v, ReduceOp::Sum)?;
+        h.set_from_vec(&v);
+        hist = Some(h);
+    }
+    let probe_tree = probe.tree;
     let vol = tel.time("read+build", || {
         let opts = VolumeOptions {
             field: field.clone(),
@@ -664,16 +823,10 @@ fn build_scene_volume(
             ghost_zones: s.data.ghost_zones,
             contents: Contents { vertices: true, cells: false, stats: false },
         };
-        Volume::build_releasing(&cache, probe.tree, opts)
+        Volume::build_releasing(&cache, probe_tree, opts)
     })?;
-    let scaling = vol.options.scaling;
-    let bounds = match s.bounds {
-        Some(b) => b,
-        None => match scaling {
-            Scaling::Log10 => (min_pos.log10(), hi.log10()),
-            Scaling::Linear => (lo, hi),
-        },
-    };
+    debug_assert_eq!(vol.options.scaling, scaling);
+    let bounds = tf_bounds;
     if !(bounds.1 > bounds.0) || !bounds.0.is_finite() || !bounds.1.is_finite() {
         return Err(Error::invalid(format!(
             "field '{field}' has no usable range {bounds:?} for the transfer function: give --bounds LO,HI"
@@ -689,7 +842,7 @@ fn build_scene_volume(
         None => default_tf(bounds, s.grey_opacity)?,
     };
     tel.builds += 1;
-    Ok((vol, tf))
+    Ok((vol, tf, hist))
 }
 
 /// A scene's transfer function.
@@ -703,6 +856,16 @@ enum SceneTf {
 struct SceneVolume {
     vols: Vec<Volume>,
     tf: SceneTf,
+    /// `--tf-plot`: the histogram and the transfer function to plot.
+    plot: Option<(crate::tfhelper::Histogram, ColorTransferFunction)>,
+}
+
+/// Write the `--tf-plot` of a scene (rank 0).
+fn write_tf_plot(comm: &dyn Comm, scene: &SceneVolume, outputs: &Outputs, field: &str, s: &RenderSettings) -> Result<()> {
+    if let (Some((h, tf)), Some(_), true) = (&scene.plot, &s.tf_plot, comm.rank() == 0) {
+        crate::tfhelper::plot(outputs.tmp("--tf-plot"), h, tf, field)?;
+    }
+    Ok(())
 }
 
 impl SceneVolume {
@@ -754,6 +917,11 @@ fn multi_spec(s: &RenderSettings) -> Result<Option<MultiSpec>> {
     } else {
         None
     };
+    if spec.is_some() && s.tf_plot.is_some() {
+        return Err(Error::invalid(
+            "--tf-plot plots a single-field transfer function: not with --tf-file or --tf planck",
+        ));
+    }
     if spec.is_some() && s.annotations.colorbar {
         return Err(Error::invalid(
             "--colorbar shows a single-field transfer function: not with --tf-file or --tf planck",
@@ -774,16 +942,17 @@ fn build_scene(
     tel: &mut Telemetry,
 ) -> Result<SceneVolume> {
     let Some(spec) = spec else {
-        let (vol, tf) = build_scene_volume(comm, ds, field, dec, s, tel)?;
+        let (vol, tf, hist) = build_scene_volume(comm, ds, field, dec, s, tel)?;
         if s.light.is_some() {
             // Lighting runs in the multivariate sampler: a colour transfer
             // function is its four tables on one field (yt's own reading).
             let log = vol.options.scaling == Scaling::Log10;
             let mv = crate::transfer::multi::MultiVariate::from_color(&tf, field, log);
-            return Ok(SceneVolume { vols: vec![vol], tf: SceneTf::Multi(mv) });
+            return Ok(SceneVolume { vols: vec![vol], tf: SceneTf::Multi(mv), plot: hist.map(|h| (h, tf)) });
         }
         let lookup = tf.lookup();
-        return Ok(SceneVolume { vols: vec![vol], tf: SceneTf::Color { tf, lookup } });
+        let plot = hist.map(|h| (h, tf.clone()));
+        return Ok(SceneVolume { vols: vec![vol], tf: SceneTf::Color { tf, lookup }, plot });
     };
     let me = comm.rank();
     let fields = spec.fields();
@@ -848,7 +1017,7 @@ fn build_scene(
         );
     }
     tel.builds += 1;
-    Ok(SceneVolume { vols, tf: SceneTf::Multi(mv) })
+    Ok(SceneVolume { vols, tf: SceneTf::Multi(mv), plot: None })
 }
 
 /// Render one frame per camera (the eyes of a stereo pair, or one) of an
@@ -1017,6 +1186,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
                     output::write_rgba_npy_file(outputs.tmp(raw_flag), p, img)?;
                 }
             }
+            write_tf_plot(comm, &scene, &outputs, &field, s)?;
             outputs.commit(comm)
         })?;
         written.into_iter().next().map(|w| w.2)
@@ -1069,6 +1239,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             if let Some(p) = &s.raw {
                 output::distributed::write_rgba_npy(comm, outputs.tmp("--raw"), p, &share)?;
             }
+            write_tf_plot(comm, &scene, &outputs, &field, s)?;
             outputs.commit(comm)
         })?;
         None
@@ -1514,6 +1685,9 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     let me = comm.rank();
     if s.stereo.is_some() {
         return Err(Error::invalid("--stereo is not available for movies yet: render the eyes as two movies"));
+    }
+    if s.tf_plot.is_some() {
+        return Err(Error::invalid("--tf-plot is for single renders: plot a movie's transfer function with brickcast tf"));
     }
     if m.frame_groups > 1 && s.data.io == IoMode::Collective {
         return Err(Error::invalid(

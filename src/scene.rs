@@ -43,7 +43,7 @@ const SECTIONS: &[(&str, &[&str])] = &[
             "eye_separation",
         ],
     ),
-    ("output", &["output", "raw", "sigma_clip", "display_max", "png16", "tile_size", "mp4", "no_mp4"]),
+    ("output", &["output", "raw", "tf_plot", "sigma_clip", "display_max", "png16", "tile_size", "mp4", "no_mp4"]),
     ("movie", &["frames", "orbit", "zoom", "fps", "frame_groups", "keyframe"]),
     ("render", &["log", "linear", "bounds", "tf", "tf_file", "grey_opacity", "light", "light_dir", "light_rgb", "yt_light", "samples_per_cell", "path_unit", "composite"]),
     ("annotate", &["draw_domain", "draw_grids", "draw_axes", "line_width", "line_alpha", "colorbar"]),

@@ -29,6 +29,7 @@ pub enum Kind {
     Npy,
     Mp4,
     Toml,
+    Csv,
 }
 
 impl Kind {
@@ -38,6 +39,7 @@ impl Kind {
             Kind::Npy => "npy",
             Kind::Mp4 => "mp4",
             Kind::Toml => "toml",
+            Kind::Csv => "csv",
         }
     }
 }

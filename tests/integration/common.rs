@@ -216,6 +216,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         path_unit: PathUnit::Code,
         output: None,
         raw: None,
+        tf_plot: None,
         sigma_clip: None,
         png16: false,
         composite: brickcast::composite::Strategy::BinarySwap,

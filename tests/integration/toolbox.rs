@@ -526,3 +526,69 @@ fn lit_images_have_no_seam_at_grid_faces_and_are_the_same_for_any_rank_count() {
         assert!(errs.iter().all(|&e| e < 1e-6), "{extra:?}: P = 3 differs by {errs:?}");
     }
 }
+
+fn csv_bins(p: &Path) -> Vec<(f64, f64, f64)> {
+    std::fs::read_to_string(p)
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            (v[0], v[1], v[2])
+        })
+        .collect()
+}
+
+#[test]
+fn the_helper_histograms_the_finest_data_once_for_any_rank_count() {
+    let Some(u) = shared_path("reference/data/u128.h5") else { return };
+    let Some(enzo) = shared_path(ENZO) else { return };
+    let dir = tempfile::tempdir().unwrap();
+    // u128, counted: every one of the 128^3 cells, in range.
+    let csv = dir.path().join("u.csv");
+    let png = dir.path().join("u.png");
+    let out = brickcast_cmd(0, &["tf", u.to_str().unwrap(), "--weight", "count", "--csv", csv.to_str().unwrap(), "-o", png.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let bins = csv_bins(&csv);
+    assert_eq!(bins.len(), 128);
+    assert_eq!(bins.iter().map(|b| b.2).sum::<f64>(), 128f64.powi(3));
+    assert!(stdout.contains("0e0 below, 0e0 above, 0e0 without a value"), "{stdout}");
+    assert!(stdout.contains("recommended: --log --bounds"), "{stdout}");
+    // The plot: a 900 x 540 PNG with the histogram's grey bars and the four curves.
+    let img = image::open(&png).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (900, 540));
+    let has = |c: [u8; 3]| img.pixels().any(|p| p.0 == c);
+    for (c, what) in [([190, 190, 190], "bars"), ([220, 30, 30], "R"), ([20, 160, 40], "G"), ([30, 60, 220], "B")] {
+        assert!(has(c), "the plot has no {what}");
+    }
+    // Enzo, by volume: the finest cells tile the unit domain once, so the
+    // weights sum to 1; P = 1 and 3 give the same bins.
+    let mut runs = Vec::new();
+    for p in [0, 3] {
+        let csv = dir.path().join(format!("e{p}.csv"));
+        let run = run_bounded(brickcast_cmd(p, &["tf", enzo.to_str().unwrap(), "--field", "Density", "--csv", csv.to_str().unwrap(), "-q"]), 120.0);
+        assert_eq!(run.code, Some(0), "{}", run.stderr);
+        runs.push(csv_bins(&csv));
+    }
+    let total: f64 = runs[0].iter().map(|b| b.2).sum();
+    assert!((total - 1.0).abs() < 1e-12, "the finest cells' volumes sum to {total}");
+    for (a, b) in runs[0].iter().zip(&runs[1]) {
+        assert!((a.2 - b.2).abs() <= 1e-14, "P = 3 bin {a:?} vs {b:?}");
+        assert_eq!((a.0, a.1), (b.0, b.1));
+    }
+}
+
+#[test]
+fn render_tf_plot_is_written_beside_an_unchanged_render() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b, plot) = (dir.path().join("a.npy"), dir.path().join("b.npy"), dir.path().join("tf.png"));
+    let base = ["render", "demo", "--resolution", "32", "-q"];
+    let r1 = run_bounded(brickcast_cmd(0, &[&base[..], &["--raw", a.to_str().unwrap()]].concat()), 120.0);
+    let r2 = run_bounded(brickcast_cmd(0, &[&base[..], &["--raw", b.to_str().unwrap(), "--tf-plot", plot.to_str().unwrap()]].concat()), 120.0);
+    assert_eq!((r1.code, r2.code), (Some(0), Some(0)), "{} {}", r1.stderr, r2.stderr);
+    assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(), "--tf-plot changed the render");
+    assert_eq!(image::open(&plot).unwrap().to_rgb8().dimensions(), (900, 540));
+}
