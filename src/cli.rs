@@ -399,6 +399,16 @@ pub struct ProjectArgs {
     /// Colormap of the PNG.
     #[arg(long, default_value = "viridis")]
     pub cmap: String,
+    /// integrate (the line integral), max (yt's mip) or min along each ray.
+    #[arg(long, default_value = "integrate")]
+    pub method: String,
+    /// Integrate the trilinear interpolant (samples per cell crossing from
+    /// --samples-per-cell) instead of the piecewise-constant cells.
+    #[arg(long)]
+    pub interpolate: bool,
+    /// Samples per cell crossing with --interpolate.
+    #[arg(long, default_value_t = 5)]
+    pub samples_per_cell: usize,
 }
 
 #[derive(Args, Debug)]
@@ -690,6 +700,26 @@ impl ProjectArgs {
             output: self.output.clone(),
             raw: self.raw.clone(),
             cmap: self.cmap.clone(),
+            options: crate::raycast::ProjectOptions {
+                method: match self.method.as_str() {
+                    "integrate" => crate::raycast::ProjectMethod::Integrate,
+                    "max" | "mip" => crate::raycast::ProjectMethod::Max,
+                    "min" => crate::raycast::ProjectMethod::Min,
+                    m => return Err(Error::invalid(format!("--method '{m}': expected integrate, max or min"))),
+                },
+                interpolate: if self.interpolate {
+                    if !(1..=crate::budget::MAX_SAMPLES_PER_CELL).contains(&self.samples_per_cell) {
+                        return Err(Error::invalid(format!(
+                            "--samples-per-cell {}: must be from 1 to {}",
+                            self.samples_per_cell,
+                            crate::budget::MAX_SAMPLES_PER_CELL
+                        )));
+                    }
+                    Some(self.samples_per_cell)
+                } else {
+                    None
+                },
+            },
         })
     }
 }

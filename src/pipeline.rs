@@ -324,6 +324,8 @@ pub struct ProjectSettings {
     pub output: Option<PathBuf>,
     pub raw: Option<PathBuf>,
     pub cmap: String,
+    /// Method (integrate, max, min) and interpolation.
+    pub options: raycast::ProjectOptions,
 }
 
 /// What a run produced (rank 0 holds the image).
@@ -1379,7 +1381,11 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let per_cell = fields * crate::budget::VOLUME_BYTES_PER_CELL;
     let dec = decompose_within_budget(&ds, comm, "this projection", per_cell, &image)?;
     let tree = tree_for(&ds, &s.data, &dec, comm);
-    let contents = Contents { vertices: false, cells: true, stats: true };
+    let po = s.options;
+    if po.method != raycast::ProjectMethod::Integrate && weight.is_some() {
+        return Err(Error::invalid("--weight weights the line integral: not with --method max or min"));
+    }
+    let contents = Contents { vertices: po.interpolate.is_some(), cells: po.interpolate.is_none(), stats: true };
     fault::enter("read", me)?;
     let (fv, wv) = tel.time("read+build", || -> Result<(Volume, Option<Volume>)> {
         let wv = match &weight {
@@ -1403,7 +1409,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     tel.bricks = fv.tree.bricks.len();
     tel.cells = fv.tree.num_cells();
     fault::enter("render", me)?;
-    let sums = tel.time("render", || raycast::project(&fv, wv.as_ref(), &cam, rect));
+    let sums = tel.time("render", || raycast::project_with(&fv, wv.as_ref(), &cam, rect, po));
     fault::enter("gather", me)?;
     // Sums add over ranks (order does not matter for a line integral): each
     // rank sends only its footprint's sums; rank 0 adds them into the image.
@@ -1423,8 +1429,24 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
                 for r in 0..h {
                     for c in 0..w {
                         let i = (y0 + r) * nx + x0 + c;
-                        full[2 * i] += v[4 + 2 * (r * w + c)];
-                        full[2 * i + 1] += v[4 + 2 * (r * w + c) + 1];
+                        let (a, n) = (v[4 + 2 * (r * w + c)], v[4 + 2 * (r * w + c) + 1]);
+                        match po.method {
+                            raycast::ProjectMethod::Integrate => {
+                                full[2 * i] += a;
+                                full[2 * i + 1] += n;
+                            }
+                            // The extreme over the ranks that saw data.
+                            m if n > 0.0 => {
+                                let seen = full[2 * i + 1] > 0.0;
+                                full[2 * i] = match (seen, m) {
+                                    (false, _) => a,
+                                    (true, raycast::ProjectMethod::Max) => full[2 * i].max(a),
+                                    (true, _) => full[2 * i].min(a),
+                                };
+                                full[2 * i + 1] = 1.0;
+                            }
+                            _ => {}
+                        }
                     }
                 }
             }

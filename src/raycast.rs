@@ -643,8 +643,119 @@ struct Crossing {
     t0: f64,
 }
 
+/// What a projection takes along each ray.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ProjectMethod {
+    /// The line integral `sum f w dl` and `sum w dl`.
+    #[default]
+    Integrate,
+    /// The largest value on the ray (yt's `mip`): `(max f, 1)`, `(0, 0)` for a ray that meets no data.
+    Max,
+    /// The smallest value on the ray.
+    Min,
+}
+
+/// How projections sample the field.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ProjectOptions {
+    pub method: ProjectMethod,
+    /// `Some(n)`: the trilinear interpolant of the vertex values at `n`
+    /// samples per cell crossing (midpoint rule, the volume needs
+    /// vertices); `None`: the exact integral of the piecewise-constant cells.
+    pub interpolate: Option<usize>,
+}
+
+impl Default for ProjectOptions {
+    fn default() -> Self {
+        ProjectOptions { method: ProjectMethod::Integrate, interpolate: None }
+    }
+}
+
 /// Line integrals over `rect`: per pixel `(sum f w dl, sum w dl)` (`w = 1` without a weight).
 pub fn project(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect) -> Vec<[f64; 2]> {
+    project_with(field, weight, lens, rect, ProjectOptions::default())
+}
+
+/// [`project`] with a method and optional interpolation: per pixel
+/// `(sum f w dl, sum w dl)`, or `(max f, 1)` / `(min f, 1)` (`(0, 0)` where
+/// the ray meets no data), over the samples or the cells.
+pub fn project_with(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect, po: ProjectOptions) -> Vec<[f64; 2]> {
+    if po.interpolate.is_some() || po.method != ProjectMethod::Integrate {
+        return project_general(field, weight, lens, rect, po);
+    }
+    project_cells(field, weight, lens, rect)
+}
+
+fn project_general(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect, po: ProjectOptions) -> Vec<[f64; 2]> {
+    let mut out = vec![[0.0f64; 2]; rect.area()];
+    if rect.is_empty() {
+        return out;
+    }
+    out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
+        for (c, px) in row.iter_mut().enumerate() {
+            let ray = lens.ray(rect.y0 + r, rect.x0 + c);
+            let inv_d = DVec3::ONE / ray.dir;
+            let (mut num, mut den) = (0.0f64, 0.0f64);
+            let mut ext: Option<f64> = None;
+            let mut take = |f: f64, w: f64, dl: f64| {
+                if !f.is_finite() || !w.is_finite() {
+                    return;
+                }
+                match po.method {
+                    ProjectMethod::Integrate => {
+                        num += f * w * dl;
+                        den += w * dl;
+                    }
+                    ProjectMethod::Max => ext = Some(ext.map_or(f, |e| e.max(f))),
+                    ProjectMethod::Min => ext = Some(ext.map_or(f, |e| e.min(f))),
+                }
+            };
+            field.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+                let info = &field.tree.bricks[b];
+                let fd = &field.data[b];
+                let wd = weight.map(|w| &w.data[b]);
+                let n = [0, 1, 2].map(|a| info.cells.extent(a) as usize);
+                match po.interpolate {
+                    None => march(&field.tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                        let i = cell[0] + n[0] * (cell[1] + n[1] * cell[2]);
+                        let w = wd.map_or(1.0, |w| w.cells[i] as f64);
+                        take(fd.cells[i] as f64, w, tb - ta);
+                    }),
+                    Some(ns) => {
+                        let geo = BrickGeometry::new(&field.tree, info, ray.origin, ray.dir);
+                        let inv_ns = 1.0 / ns as f64;
+                        march(&field.tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                            let xf = crossing(fd, &geo, cell, ta, tb, inv_ns, 1.0);
+                            let xw = wd.map(|w| crossing(w, &geo, cell, ta, tb, inv_ns, 1.0));
+                            let (mut v, mut d1, mut d2, d3) = (xf.a[0], xf.a[1], xf.a[2], xf.a[3]);
+                            let mut wv = xw.map(|x| x.a);
+                            for _ in 0..ns {
+                                let w = wv.map_or(1.0, |a| a[0]);
+                                take(v, w, xf.ds);
+                                v += d1;
+                                d1 += d2;
+                                d2 += d3;
+                                if let Some(a) = wv.as_mut() {
+                                    a[0] += a[1];
+                                    a[1] += a[2];
+                                    a[2] += a[3];
+                                }
+                            }
+                        });
+                    }
+                }
+            });
+            *px = match po.method {
+                ProjectMethod::Integrate => [num, den],
+                _ => ext.map_or([0.0, 0.0], |e| [e, 1.0]),
+            };
+        }
+    });
+    out
+}
+
+/// The exact cell integral (the default projection).
+fn project_cells(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect) -> Vec<[f64; 2]> {
     let mut out = vec![[0.0f64; 2]; rect.area()];
     if rect.is_empty() {
         return out;

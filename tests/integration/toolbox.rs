@@ -592,3 +592,81 @@ fn render_tf_plot_is_written_beside_an_unchanged_render() {
     assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(), "--tf-plot changed the render");
     assert_eq!(image::open(&plot).unwrap().to_rgb8().dimensions(), (900, 540));
 }
+
+/// A projection's raw image (rows, cols) with the CLI.
+fn project_raw(args: &[&str], ranks: usize) -> (Vec<usize>, Vec<f64>) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("p.npy");
+    let mut a: Vec<&str> = vec!["project"];
+    a.extend_from_slice(args);
+    a.extend(["--raw", out.to_str().unwrap(), "-q"]);
+    let run = run_bounded(brickcast_cmd(ranks, &a), 120.0);
+    assert_eq!(run.code, Some(0), "brickcast {}: {}", a.join(" "), run.stderr);
+    read_npy(&out)
+}
+
+#[test]
+fn max_and_min_projections_are_the_extremes_along_each_ray() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("f.h5");
+    let n = 16;
+    // Values exact in float32: whole numbers from a hash of the cell.
+    let val = |i: usize, j: usize, k: usize| ((i * 7 + j * 13 + k * 29 + i * j * k) % 97) as f64 + 1.0;
+    let mut v = Vec::new();
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                v.push(val(i, j, k));
+            }
+        }
+    }
+    write_grid_file(&file, [n as i64; 3], &[(0, [0.0; 3], [1.0; 3], [n; 3], v)]);
+    let f = file.to_str().unwrap();
+    // Along -z with y up: column c is x cell c, row r is y cell n-1-r;
+    // one ray per cell column.
+    let view = ["--normal=0,0,-1", "--north", "0,1,0", "--width", "1", "--resolution", "16"];
+    for (method, pick) in [("max", true), ("min", false)] {
+        let args: Vec<&str> = [&[f][..], &view[..], &["--method", method]].concat();
+        let (shape, img) = project_raw(&args, 0);
+        assert_eq!(shape, vec![n, n]);
+        for r in 0..n {
+            for c in 0..n {
+                let col = (0..n).map(|k| val(c, n - 1 - r, k));
+                let want = if pick { col.fold(f64::MIN, f64::max) } else { col.fold(f64::MAX, f64::min) };
+                assert_eq!(img[r * n + c], want, "{method} at ({r}, {c})");
+            }
+        }
+        let (_, p3) = project_raw(&args, 3);
+        assert_eq!(p3, img, "{method}: P = 3 differs");
+    }
+}
+
+#[test]
+fn interpolated_projections_integrate_the_trilinear_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("lin.h5");
+    let n = 16;
+    // A linear field: its vertex means are exact inside the domain, and the
+    // trilinear interpolant is the field itself.
+    let (a, b, c) = (2.0, 3.0, -1.5);
+    uniform_file(&file, n, &|x, _, z| a + b * x + c * z);
+    let f = file.to_str().unwrap();
+    // 24 columns over the middle half in x (rays off the cell centres) and
+    // depth 0.5 in z about the middle: no domain face is sampled.
+    let view = ["--normal=0,0,-1", "--north", "0,1,0", "--center", "0.5,0.5,0.5", "--width", "0.5", "--depth", "0.5", "--resolution", "24"];
+    let (_, interp) = project_raw(&[&[f][..], &view[..], &["--interpolate"]].concat(), 0);
+    let (_, cells) = project_raw(&[&[f][..], &view[..]].concat(), 0);
+    let mut cell_err = 0.0f64;
+    for r in 0..24 {
+        for col in 0..24 {
+            let x = 0.25 + 0.5 * (col as f64 + 0.5) / 24.0;
+            // The integral over z in [0.25, 0.75] of a + b x + c z.
+            let want = 0.5 * (a + b * x) + c * (0.75f64.powi(2) - 0.25f64.powi(2)) / 2.0;
+            let got = interp[r * 24 + col];
+            assert!((got - want).abs() < 2e-6 * want.abs(), "({r}, {col}): {got} vs {want}");
+            cell_err = cell_err.max((cells[r * 24 + col] - want).abs());
+        }
+    }
+    // The piecewise-constant cells miss the slope within a cell.
+    assert!(cell_err > 0.01, "the cell integral should differ from the interpolated one: {cell_err}");
+}
