@@ -249,6 +249,13 @@ pub struct RenderArgs {
     /// Also plot the transfer function over the field's histogram (PNG), as `brickcast tf` does.
     #[arg(long)]
     pub tf_plot: Option<PathBuf>,
+    /// OpenEXR float RGBA (the raw values, like --raw).
+    #[arg(long)]
+    pub exr: Option<PathBuf>,
+    /// A JSON sidecar of the run's metadata (scene, dataset, version, git
+    /// revision, ranks x threads, timings); `--scene FILE.json` reads it back.
+    #[arg(long)]
+    pub metadata: Option<PathBuf>,
     /// PNG display scaling: mean + SIGMA std of the non-zero values (yt's sigma_clip).
     #[arg(long, default_value_t = 4.0, conflicts_with = "display_max")]
     pub sigma_clip: f64,
@@ -679,6 +686,8 @@ impl RenderArgs {
             output: self.output.clone(),
             raw: self.raw.clone(),
             tf_plot: self.tf_plot.clone(),
+            exr: self.exr.clone(),
+            metadata: crate::output::metadata::Metadata { sidecar: self.metadata.clone(), ..Default::default() },
             sigma_clip: if self.display_max { None } else { Some(self.sigma_clip) },
             png16: self.png16,
             tile_size: self.tile_size,

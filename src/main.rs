@@ -34,14 +34,26 @@ enum Job<'a> {
     Tf(pipeline::TfSettings),
 }
 
-fn run(cli: &Cli, comm: &dyn Comm, scene: Option<&brickcast::scene::SceneFile>) -> anyhow::Result<()> {
+fn run(
+    cli: &Cli,
+    comm: &dyn Comm,
+    scene: Option<&brickcast::scene::SceneFile>,
+    scene_text: Option<String>,
+) -> anyhow::Result<()> {
     // Every flag is validated first: nothing, not even the thread pool, is
     // built from an unchecked value.
     let (job, threads_req) = match &cli.command {
-        Command::Render(a) => (Job::Render(a.settings()?), a.data.threads),
+        Command::Render(a) => {
+            let mut s = a.settings()?;
+            s.metadata.command = "render".into();
+            s.metadata.scene = scene_text.clone();
+            (Job::Render(s), a.data.threads)
+        }
         Command::Project(a) => (Job::Project(a.settings()?), a.data.threads),
         Command::Movie(a) => {
-            let (r, mut m) = a.settings()?;
+            let (mut r, mut m) = a.settings()?;
+            r.metadata.command = "movie".into();
+            r.metadata.scene = scene_text.clone();
             if let Some(sc) = scene {
                 m.keyframes = sc.keyframes.clone();
             }
@@ -262,7 +274,16 @@ fn main() {
             }
         }
     }
-    if let Err(e) = run(&cli, comm.as_ref(), scene.as_ref()) {
+    // The settings as a scene file, for the outputs' metadata.
+    let scene_text: Option<String> = match (&cli.command, matches.subcommand()) {
+        (Command::Render(_) | Command::Movie(_), Some((name, sub))) => {
+            let cmd = command();
+            let keyframes = scene.as_ref().map(|s| s.keyframes.clone()).unwrap_or_default();
+            cmd.find_subcommand(name).map(|c| brickcast::scene::dump(sub, c, &keyframes))
+        }
+        _ => None,
+    };
+    if let Err(e) = run(&cli, comm.as_ref(), scene.as_ref(), scene_text) {
         // Partial outputs go first (whichever rank fails), then one line,
         // in one write so ranks' lines do not interleave.
         brickcast::output::plan::temps::remove_all();

@@ -307,6 +307,10 @@ pub struct RenderSettings {
     pub raw: Option<PathBuf>,
     /// The transfer function over the field's histogram (`--tf-plot`).
     pub tf_plot: Option<PathBuf>,
+    /// OpenEXR float RGBA (`--exr`).
+    pub exr: Option<PathBuf>,
+    /// What the outputs record about the run (PNG text, `--metadata`).
+    pub metadata: crate::output::metadata::Metadata,
     pub sigma_clip: Option<f64>,
     pub png16: bool,
     pub composite: Strategy,
@@ -731,13 +735,13 @@ pub fn render_outputs(s: &RenderSettings) -> Vec<(&'static str, PathBuf, Kind)> 
         p.with_file_name(format!("{stem}_{eye}{ext}"))
     };
     let pair = matches!(s.stereo, Some(Stereo { mode: StereoMode::Pair, .. }));
-    for (flag, path, kind) in [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy)] {
+    for (flag, path, kind) in [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy), ("--exr", &s.exr, Kind::Exr)] {
         if let Some(p) = path {
             if pair {
-                let (l, r) = if flag == "-o" {
-                    ("-o (left eye)", "-o (right eye)")
-                } else {
-                    ("--raw (left eye)", "--raw (right eye)")
+                let (l, r) = match flag {
+                    "-o" => ("-o (left eye)", "-o (right eye)"),
+                    "--raw" => ("--raw (left eye)", "--raw (right eye)"),
+                    _ => ("--exr (left eye)", "--exr (right eye)"),
                 };
                 list.push((l, eye_path(p, "left"), kind));
                 list.push((r, eye_path(p, "right"), kind));
@@ -749,7 +753,49 @@ pub fn render_outputs(s: &RenderSettings) -> Vec<(&'static str, PathBuf, Kind)> 
     if let Some(p) = &s.tf_plot {
         list.push(("--tf-plot", p.clone(), Kind::Png));
     }
+    if let Some(p) = &s.metadata.sidecar {
+        list.push(("--metadata", p.clone(), Kind::Json));
+    }
     list
+}
+
+/// Record the run in its PNGs' text chunks and the `--metadata` sidecar
+/// (rank 0; the timings so far).
+fn write_metadata(
+    comm: &dyn Comm,
+    outputs: &Outputs,
+    s: &RenderSettings,
+    field: &str,
+    tel: &Telemetry,
+    pngs: &[&'static str],
+) -> Result<()> {
+    if comm.rank() != 0 {
+        return Ok(());
+    }
+    let dests: Vec<PathBuf> = render_outputs(s).into_iter().map(|o| o.1).collect();
+    let rec = crate::output::metadata::record(
+        &s.metadata,
+        &s.data.dataset,
+        field,
+        comm.size(),
+        rayon::current_num_threads(),
+        &tel.phases,
+        &dests,
+    );
+    let text = rec.to_string();
+    for flag in pngs {
+        if let Some(t) = outputs.plan.tmp(flag) {
+            crate::output::metadata::append_png_text(
+                t,
+                &[("Software", &format!("brickcast {}", crate::output::metadata::version())), ("brickcast", &text)],
+            )?;
+        }
+    }
+    if let Some(t) = outputs.plan.tmp("--metadata") {
+        let pretty = serde_json::to_string_pretty(&rec).unwrap_or(text);
+        std::fs::write(t, pretty + "\n").map_err(|e| Error::Io { path: t.to_path_buf(), message: e.to_string() })?;
+    }
+    Ok(())
 }
 
 /// Read the rank's bricks and make the transfer function: the extrema of
@@ -1131,6 +1177,11 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             "--draw-domain/--draw-grids/--draw-axes/--colorbar render images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
         )));
     }
+    if s.exr.is_some() && nx * ny > tile * tile {
+        return Err(Error::invalid(format!(
+            "--exr writes images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size or use --raw"
+        )));
+    }
     if s.stereo.is_some() && nx * ny > tile * tile {
         return Err(Error::invalid(format!(
             "--stereo renders images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
@@ -1179,16 +1230,25 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
                 vec![("-o", "--raw", RgbaImage::joined(&frames[0], &frames[1], mode == StereoMode::SideBySide))]
             }
         };
+        let tel_so_far = tel.clone();
         tel.time("write", || -> Result<()> {
+            let mut pngs = Vec::new();
             for (png_flag, raw_flag, img) in &written {
                 if let Some(p) = &s.output {
                     write_png_of(outputs.tmp(png_flag), p, img, s, line_scale, scene.color_tf(), &field, vol.options.scaling)?;
+                    pngs.push(*png_flag);
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp(raw_flag), p, img)?;
                 }
+                if let Some(p) = &s.exr {
+                    let flag = raw_flag.replacen("--raw", "--exr", 1);
+                    let flag = render_outputs(s).into_iter().find(|o| o.0 == flag).map(|o| o.0).unwrap_or("--exr");
+                    crate::output::metadata::write_exr_file(outputs.tmp(flag), p, img)?;
+                }
             }
             write_tf_plot(comm, &scene, &outputs, &field, s)?;
+            write_metadata(comm, &outputs, s, &field, &tel_so_far, &pngs)?;
             outputs.commit(comm)
         })?;
         written.into_iter().next().map(|w| w.2)
@@ -1233,6 +1293,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             tel.peak_image_bytes += (nx * tile * if s.png16 { 6 } else { 3 } * 2) as u64;
         }
         fault::enter("gather", me)?;
+        let tel_so_far = tel.clone();
         tel.time("write", || -> Result<()> {
             if let Some(p) = &s.output {
                 let scale = share.display_scale(comm, s.sigma_clip)?;
@@ -1242,6 +1303,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
                 output::distributed::write_rgba_npy(comm, outputs.tmp("--raw"), p, &share)?;
             }
             write_tf_plot(comm, &scene, &outputs, &field, s)?;
+            write_metadata(comm, &outputs, s, &field, &tel_so_far, &["-o"])?;
             outputs.commit(comm)
         })?;
         None
@@ -1711,6 +1773,11 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     if s.tf_plot.is_some() {
         return Err(Error::invalid("--tf-plot is for single renders: plot a movie's transfer function with brickcast tf"));
     }
+    if s.exr.is_some() || s.metadata.sidecar.is_some() {
+        return Err(Error::invalid(
+            "--exr and --metadata are for single renders (a movie's frames carry their metadata in PNG text chunks)",
+        ));
+    }
     if m.frame_groups > 1 && s.data.io == IoMode::Collective {
         return Err(Error::invalid(
             "--io collective needs the MPI world, and --frame-groups splits it: use one of them",
@@ -1883,6 +1950,20 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
                 if let Some(p) = &s.output {
                     let dest = frame_path(p, i)?;
                     write_png_of(outputs.tmp("-o"), &dest, img, s, line_scale, scene.color_tf(), &field, vol.options.scaling)?;
+                    let mut rec = crate::output::metadata::record(
+                        &s.metadata,
+                        &s.data.dataset,
+                        &field,
+                        comm.size(),
+                        rayon::current_num_threads(),
+                        &[],
+                        std::slice::from_ref(&dest),
+                    );
+                    rec["frame"] = serde_json::json!(i);
+                    crate::output::metadata::append_png_text(
+                        outputs.tmp("-o"),
+                        &[("Software", &format!("brickcast {}", crate::output::metadata::version())), ("brickcast", &rec.to_string())],
+                    )?;
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp("--raw"), &frame_path(p, i)?, img)?;

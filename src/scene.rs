@@ -43,7 +43,7 @@ const SECTIONS: &[(&str, &[&str])] = &[
             "eye_separation",
         ],
     ),
-    ("output", &["output", "raw", "tf_plot", "sigma_clip", "display_max", "png16", "tile_size", "mp4", "no_mp4"]),
+    ("output", &["output", "raw", "tf_plot", "exr", "metadata", "sigma_clip", "display_max", "png16", "tile_size", "mp4", "no_mp4"]),
     ("movie", &["frames", "orbit", "zoom", "fps", "frame_groups", "keyframe"]),
     ("render", &["log", "linear", "bounds", "tf", "tf_file", "grey_opacity", "light", "light_dir", "light_rgb", "yt_light", "samples_per_cell", "path_unit", "composite"]),
     ("annotate", &["draw_domain", "draw_grids", "draw_axes", "line_width", "line_alpha", "colorbar"]),
@@ -126,7 +126,17 @@ impl SceneFile {
         if !meta.is_file() || meta.len() > 16 << 20 {
             return Err(bad(0, "not a regular file of at most 16 MiB".into()));
         }
-        let text = std::fs::read_to_string(path).map_err(|e| bad(0, format!("cannot read: {e}")))?;
+        let mut text = std::fs::read_to_string(path).map_err(|e| bad(0, format!("cannot read: {e}")))?;
+        // A run's `--metadata` sidecar: its `scene` entry is the scene file.
+        if path.extension().is_some_and(|e| e == "json") {
+            let v: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| bad(e.line(), format!("not JSON: {e}")))?;
+            text = v
+                .get("scene")
+                .and_then(|s| s.as_str())
+                .ok_or_else(|| bad(0, "a JSON scene must be a brickcast --metadata sidecar with a \"scene\" entry".into()))?
+                .to_string();
+        }
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
             let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1)).unwrap_or(0);
             bad(line, e.message().lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(": "))

@@ -6,6 +6,7 @@
 //! partial file where a good one was expected.
 
 pub mod distributed;
+pub mod metadata;
 pub mod plan;
 
 use crate::error::{Error, Result};

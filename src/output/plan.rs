@@ -30,6 +30,8 @@ pub enum Kind {
     Mp4,
     Toml,
     Csv,
+    Exr,
+    Json,
 }
 
 impl Kind {
@@ -40,6 +42,8 @@ impl Kind {
             Kind::Mp4 => "mp4",
             Kind::Toml => "toml",
             Kind::Csv => "csv",
+            Kind::Exr => "exr",
+            Kind::Json => "json",
         }
     }
 }

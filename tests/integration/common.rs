@@ -218,6 +218,8 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         output: None,
         raw: None,
         tf_plot: None,
+        exr: None,
+        metadata: Default::default(),
         sigma_clip: None,
         png16: false,
         composite: brickcast::composite::Strategy::BinarySwap,

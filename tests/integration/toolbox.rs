@@ -670,3 +670,49 @@ fn interpolated_projections_integrate_the_trilinear_field() {
     // The piecewise-constant cells miss the slope within a cell.
     assert!(cell_err > 0.01, "the cell integral should differ from the interpolated one: {cell_err}");
 }
+
+#[test]
+fn exr_png_text_and_the_metadata_sidecar_record_the_run_and_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    let args = ["render", "demo", "--resolution", "40x32", "--lens", "perspective", "--fov", "40", "-o", &p("a.png"), "--raw", &p("a.npy"), "--exr", &p("a.exr"), "--metadata", &p("a.json"), "-q"];
+    let run = run_bounded(brickcast_cmd(2, &args), 120.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    // EXR: float RGBA equal to the raw array, bit for bit.
+    let (shape, raw) = read_npy(Path::new(&p("a.npy")));
+    assert_eq!(shape, vec![32, 40, 4]);
+    let exr = exr::prelude::read_first_rgba_layer_from_file(
+        p("a.exr"),
+        |res, _| vec![[0f32; 4]; res.width() * res.height()],
+        |px: &mut Vec<[f32; 4]>, pos, (r, g, b, a): (f32, f32, f32, f32)| px[pos.y() * 40 + pos.x()] = [r, g, b, a],
+    )
+    .unwrap();
+    let got: Vec<f64> = exr.layer_data.channel_data.pixels.iter().flatten().map(|&v| v as f64).collect();
+    assert_eq!(got, raw, "the EXR differs from --raw");
+    // The sidecar and the PNG's text chunk hold the same record.
+    let side: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(p("a.json")).unwrap()).unwrap();
+    let text = brickcast::output::metadata::read_png_text(Path::new(&p("a.png"))).unwrap();
+    let chunk = text.iter().find(|(k, _)| k == "brickcast").expect("a brickcast tEXt chunk");
+    let png_rec: serde_json::Value = serde_json::from_str(&chunk.1).unwrap();
+    assert!(text.iter().any(|(k, v)| k == "Software" && v.starts_with("brickcast ")));
+    for rec in [&side, &png_rec] {
+        assert_eq!(rec["ranks"], 2);
+        assert_eq!(rec["dataset"], "demo");
+        assert_eq!(rec["field"], "density");
+        assert_eq!(rec["command"], "render");
+        assert!(rec["threads_per_rank"].as_u64().unwrap() >= 1);
+        assert!(rec["git_revision"].as_str().unwrap().len() >= 7);
+        assert!(rec["timings_s"]["render"].as_f64().unwrap() > 0.0);
+        assert!(rec["scene"].as_str().unwrap().contains("lens = \"perspective\""));
+    }
+    assert_eq!(side["scene"], png_rec["scene"]);
+    // The PNG still decodes.
+    assert_eq!(image::open(p("a.png")).unwrap().to_rgb8().dimensions(), (40, 32));
+    // --scene SIDECAR.json reproduces the render (new outputs given).
+    let again = ["render", "--scene", &p("a.json"), "-o", &p("b.png"), "--raw", &p("b.npy"), "--exr", &p("b.exr"), "--metadata", &p("b.json"), "-q"];
+    let run = run_bounded(brickcast_cmd(0, &again), 120.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    let (_, b) = read_npy(Path::new(&p("b.npy")));
+    let errs = max_rel_to_peak(&b, &raw, 4);
+    assert!(errs.iter().all(|&e| e < 1e-6), "the sidecar's scene rendered differently: {errs:?}");
+}

@@ -1,0 +1,127 @@
+//! Every output's metadata: the scene (as a scene file), the dataset and
+//! field, brickcast's version and git revision, ranks x threads and the
+//! phase timings. Written into PNG text chunks (`tEXt`, key `brickcast`)
+//! and, with `--metadata FILE.json`, a JSON sidecar whose `scene` entry
+//! `--scene FILE.json` reads back (the run is reproduced).
+
+use crate::error::{Error, Result};
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::path::{Path, PathBuf};
+
+/// What a run records about itself.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Metadata {
+    /// `render`, `movie`, `project`.
+    pub command: String,
+    /// The settings as a scene file (`--dump-scene`'s text), when the
+    /// command has scenes.
+    pub scene: Option<String>,
+    /// `--metadata FILE.json`.
+    pub sidecar: Option<PathBuf>,
+}
+
+/// brickcast's version and the git revision it was built from.
+pub fn version() -> String {
+    format!("{} ({})", env!("CARGO_PKG_VERSION"), env!("BRICKCAST_GIT_REV"))
+}
+
+/// The record of one run as JSON.
+#[allow(clippy::too_many_arguments)]
+pub fn record(
+    m: &Metadata,
+    dataset: &str,
+    field: &str,
+    ranks: usize,
+    threads: usize,
+    phases: &[(&str, f64)],
+    outputs: &[PathBuf],
+) -> serde_json::Value {
+    let mut timings = serde_json::Map::new();
+    for (k, v) in phases {
+        let e = timings.entry(k.to_string()).or_insert(serde_json::json!(0.0));
+        *e = serde_json::json!(e.as_f64().unwrap_or(0.0) + v);
+    }
+    serde_json::json!({
+        "software": "brickcast",
+        "version": env!("CARGO_PKG_VERSION"),
+        "git_revision": env!("BRICKCAST_GIT_REV"),
+        "command": m.command,
+        "dataset": dataset,
+        "field": field,
+        "ranks": ranks,
+        "threads_per_rank": threads,
+        "timings_s": timings,
+        "outputs": outputs.iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "scene": m.scene,
+    })
+}
+
+/// Append `tEXt` chunks before the `IEND` of the PNG file `path` (an
+/// append: the image data is not rewritten, however large).
+pub fn append_png_text(path: &Path, entries: &[(&str, &str)]) -> Result<()> {
+    let io = |e: std::io::Error| Error::Io { path: path.to_path_buf(), message: format!("PNG text chunk: {e}") };
+    let mut f = std::fs::OpenOptions::new().read(true).write(true).open(path).map_err(io)?;
+    let len = f.metadata().map_err(io)?.len();
+    if len < 20 {
+        return Err(Error::Io { path: path.to_path_buf(), message: "not a PNG file".into() });
+    }
+    let mut tail = [0u8; 12];
+    f.seek(SeekFrom::Start(len - 12)).map_err(io)?;
+    f.read_exact(&mut tail).map_err(io)?;
+    if &tail[4..8] != b"IEND" {
+        return Err(Error::Io { path: path.to_path_buf(), message: "PNG file does not end in IEND".into() });
+    }
+    f.seek(SeekFrom::Start(len - 12)).map_err(io)?;
+    let mut out = Vec::new();
+    for (k, v) in entries {
+        // tEXt: Latin-1 keyword (1-79 bytes), a NUL, Latin-1 text (our JSON is ASCII-escaped).
+        let text = v.chars().map(|c| if c.is_ascii() { c.to_string() } else { format!("\\u{:04x}", c as u32) }).collect::<String>();
+        let mut data = Vec::with_capacity(k.len() + 1 + text.len());
+        data.extend_from_slice(k.as_bytes());
+        data.push(0);
+        data.extend_from_slice(text.as_bytes());
+        out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        let mut crc = crc32fast::Hasher::new();
+        crc.update(b"tEXt");
+        crc.update(&data);
+        out.extend_from_slice(b"tEXt");
+        out.extend_from_slice(&data);
+        out.extend_from_slice(&crc.finalize().to_be_bytes());
+    }
+    out.extend_from_slice(&tail);
+    f.write_all(&out).map_err(io)?;
+    f.sync_data().map_err(io)
+}
+
+/// The `tEXt` chunks of a PNG file (key, text).
+pub fn read_png_text(path: &Path) -> Result<Vec<(String, String)>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::Io { path: path.to_path_buf(), message: e.to_string() })?;
+    let mut out = Vec::new();
+    let mut at = 8;
+    while at + 12 <= bytes.len() {
+        let n = u32::from_be_bytes(bytes[at..at + 4].try_into().unwrap()) as usize;
+        let kind = &bytes[at + 4..at + 8];
+        if at + 12 + n > bytes.len() {
+            break;
+        }
+        if kind == b"tEXt" {
+            let data = &bytes[at + 8..at + 8 + n];
+            if let Some(z) = data.iter().position(|&b| b == 0) {
+                out.push((String::from_utf8_lossy(&data[..z]).into_owned(), String::from_utf8_lossy(&data[z + 1..]).into_owned()));
+            }
+        }
+        at += 12 + n;
+    }
+    Ok(out)
+}
+
+/// Write an RGBA image as an OpenEXR file of 32-bit float R, G, B, A (the
+/// raw values, as `--raw` holds them; row 0 at the top).
+pub fn write_exr_file(file: &Path, dest: &Path, img: &crate::image::RgbaImage) -> Result<()> {
+    let w = img.width;
+    exr::prelude::write_rgba_file(file, img.width, img.height, |x, y| {
+        let i = (y * w + x) * 4;
+        (img.data[i], img.data[i + 1], img.data[i + 2], img.data[i + 3])
+    })
+    .map_err(|e| Error::Io { path: dest.to_path_buf(), message: format!("EXR: {e}") })
+}
