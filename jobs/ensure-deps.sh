@@ -6,7 +6,7 @@ set -euo pipefail
 
 # libhdf5-openmpi-dev: brickcast links parallel HDF5 (collective reads,
 # --io collective); it also serves every independent read.
-BRICKCAST_PKGS=(libopenmpi-dev openmpi-bin libhdf5-dev libhdf5-openmpi-dev libclang-dev pkg-config cmake fonts-dejavu-core)
+BRICKCAST_PKGS=(libopenmpi-dev openmpi-bin libhdf5-dev libhdf5-openmpi-dev libcfitsio-dev libclang-dev pkg-config cmake fonts-dejavu-core)
 
 brickcast_missing_pkgs() {
   local missing=()

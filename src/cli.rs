@@ -416,6 +416,9 @@ pub struct ProjectArgs {
     /// Samples per cell crossing with --interpolate.
     #[arg(long, default_value_t = 5)]
     pub samples_per_cell: usize,
+    /// FITS float64 image with the field, units, view and a WCS in the header.
+    #[arg(long)]
+    pub fits: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -708,6 +711,7 @@ impl ProjectArgs {
             weight: self.weight.clone(),
             output: self.output.clone(),
             raw: self.raw.clone(),
+            fits: self.fits.clone(),
             cmap: self.cmap.clone(),
             options: crate::raycast::ProjectOptions {
                 method: match self.method.as_str() {

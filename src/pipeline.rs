@@ -327,6 +327,8 @@ pub struct ProjectSettings {
     pub weight: Option<String>,
     pub output: Option<PathBuf>,
     pub raw: Option<PathBuf>,
+    /// FITS float64 image (`--fits`).
+    pub fits: Option<PathBuf>,
     pub cmap: String,
     /// Method (integrate, max, min) and interpolation.
     pub options: raycast::ProjectOptions,
@@ -653,16 +655,6 @@ struct Outputs {
 }
 
 impl Outputs {
-    fn new(comm: &dyn Comm, png: Option<&Path>, raw: Option<&Path>, inputs: &[PathBuf]) -> Result<Outputs> {
-        let mut list: Vec<(&'static str, PathBuf, Kind)> = Vec::new();
-        if let Some(p) = png {
-            list.push(("-o", p.to_path_buf(), Kind::Png));
-        }
-        if let Some(p) = raw {
-            list.push(("--raw", p.to_path_buf(), Kind::Npy));
-        }
-        Self::of(comm, &list, inputs)
-    }
     fn of(comm: &dyn Comm, list: &[(&'static str, PathBuf, Kind)], inputs: &[PathBuf]) -> Result<Outputs> {
         let list: Vec<(&'static str, &Path, Kind)> = list.iter().map(|(f, p, k)| (*f, p.as_path(), *k)).collect();
         Ok(Outputs { plan: OutputPlan::agreed(comm, &list, inputs)?, committed: false })
@@ -1436,7 +1428,12 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
-    let mut outputs = Outputs::new(comm, s.output.as_deref(), s.raw.as_deref(), &input_files(&ds, &s.data, None))?;
+    let list: Vec<(&'static str, PathBuf, Kind)> =
+        [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy), ("--fits", &s.fits, Kind::Fits)]
+            .into_iter()
+            .filter_map(|(f, p, k)| p.clone().map(|p| (f, p, k)))
+            .collect();
+    let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, None))?;
     let (nx, ny) = cam.resolution();
     let image = |_: usize| crate::budget::projection_image_bytes(nx, ny, me == 0);
     let fields = if weight.is_some() { 2 } else { 1 };
@@ -1545,6 +1542,32 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
             }
             if let Some(p) = &s.raw {
                 output::write_scalar_npy_file(outputs.tmp("--raw"), p, img)?;
+            }
+            if let Some(p) = &s.fits {
+                let plane = s.camera.resolve_plane(&ds.hierarchy)?;
+                let method = match po.method {
+                    raycast::ProjectMethod::Integrate if po.interpolate.is_some() => "integrate (trilinear)",
+                    raycast::ProjectMethod::Integrate => "integrate",
+                    raycast::ProjectMethod::Max => "max",
+                    raycast::ProjectMethod::Min => "min",
+                };
+                let units = match (&weight, po.method) {
+                    (None, raycast::ProjectMethod::Integrate) => "code units x code_length",
+                    _ => "code units",
+                };
+                let h = crate::output::metadata::FitsHeader {
+                    field: &field,
+                    weight: weight.as_deref(),
+                    method,
+                    units,
+                    center: plane.center.to_array(),
+                    normal: plane.normal.to_array(),
+                    north: plane.up.to_array(),
+                    width: plane.width,
+                    depth: plane.depth,
+                    dataset: &s.data.dataset,
+                };
+                crate::output::metadata::write_fits_file(outputs.tmp("--fits"), p, img, &h)?;
             }
         }
         outputs.commit(comm)

@@ -125,3 +125,63 @@ pub fn write_exr_file(file: &Path, dest: &Path, img: &crate::image::RgbaImage) -
     })
     .map_err(|e| Error::Io { path: dest.to_path_buf(), message: format!("EXR: {e}") })
 }
+
+/// What a FITS projection's header records.
+pub struct FitsHeader<'a> {
+    pub field: &'a str,
+    pub weight: Option<&'a str>,
+    pub method: &'a str,
+    pub units: &'a str,
+    pub center: [f64; 3],
+    pub normal: [f64; 3],
+    pub north: [f64; 3],
+    /// Image width (horizontal, vertical) and depth, code length.
+    pub width: (f64, f64),
+    pub depth: f64,
+    pub dataset: &'a str,
+}
+
+/// Write a projection as a FITS file: a float64 image, NAXIS1 = columns,
+/// row 1 at the bottom (FITS's convention; `--raw` has row 0 at the top),
+/// with the field, units, method, view and a linear WCS in code length
+/// about the centre in the header.
+pub fn write_fits_file(file: &Path, dest: &Path, img: &crate::image::ScalarImage, h: &FitsHeader) -> Result<()> {
+    use fitsio::images::{ImageDescription, ImageType};
+    let bad = |e: fitsio::errors::Error| Error::Io { path: dest.to_path_buf(), message: format!("FITS: {e}") };
+    let (nx, ny) = (img.width, img.height);
+    let desc = ImageDescription { data_type: ImageType::Double, dimensions: &[ny, nx] };
+    let mut f = fitsio::FitsFile::create(file).with_custom_primary(&desc).open().map_err(bad)?;
+    let hdu = f.primary_hdu().map_err(bad)?;
+    let mut rows: Vec<f64> = Vec::with_capacity(nx * ny);
+    for r in (0..ny).rev() {
+        rows.extend_from_slice(&img.data[r * nx..(r + 1) * nx]);
+    }
+    hdu.write_image(&mut f, &rows).map_err(bad)?;
+    let s = |k: &str, v: &str, f: &mut fitsio::FitsFile| hdu.write_key(f, k, (v.to_string(), "")).map_err(bad);
+    s("ORIGIN", "brickcast", &mut f)?;
+    s("BCVERS", &version(), &mut f)?;
+    s("DATASET", h.dataset, &mut f)?;
+    s("FIELD", h.field, &mut f)?;
+    s("WEIGHT", h.weight.unwrap_or("none"), &mut f)?;
+    s("METHOD", h.method, &mut f)?;
+    s("BUNIT", h.units, &mut f)?;
+    let num = |k: &str, v: f64, f: &mut fitsio::FitsFile| hdu.write_key(f, k, v).map_err(bad);
+    for (a, axis) in ["X", "Y", "Z"].iter().enumerate() {
+        num(&format!("CENTER{axis}"), h.center[a], &mut f)?;
+        num(&format!("NORMAL{axis}"), h.normal[a], &mut f)?;
+        num(&format!("NORTH{axis}"), h.north[a], &mut f)?;
+    }
+    num("WIDTHX", h.width.0, &mut f)?;
+    num("WIDTHY", h.width.1, &mut f)?;
+    num("DEPTH", h.depth, &mut f)?;
+    // Linear WCS on the image plane: offsets from the centre, code length.
+    s("CTYPE1", "LINEAR", &mut f)?;
+    s("CTYPE2", "LINEAR", &mut f)?;
+    num("CRPIX1", (nx as f64 + 1.0) / 2.0, &mut f)?;
+    num("CRPIX2", (ny as f64 + 1.0) / 2.0, &mut f)?;
+    num("CRVAL1", 0.0, &mut f)?;
+    num("CRVAL2", 0.0, &mut f)?;
+    num("CDELT1", h.width.0 / nx as f64, &mut f)?;
+    num("CDELT2", h.width.1 / ny as f64, &mut f)?;
+    Ok(())
+}

@@ -32,6 +32,7 @@ pub enum Kind {
     Csv,
     Exr,
     Json,
+    Fits,
 }
 
 impl Kind {
@@ -44,6 +45,7 @@ impl Kind {
             Kind::Csv => "csv",
             Kind::Exr => "exr",
             Kind::Json => "json",
+            Kind::Fits => "fits",
         }
     }
 }

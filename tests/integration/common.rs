@@ -196,6 +196,7 @@ pub fn project_settings(dataset: &str, cam: CameraSettings) -> brickcast::pipeli
         weight: None,
         output: None,
         raw: None,
+        fits: None,
         cmap: "viridis".into(),
         options: Default::default(),
     }

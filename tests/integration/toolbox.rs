@@ -716,3 +716,35 @@ fn exr_png_text_and_the_metadata_sidecar_record_the_run_and_round_trip() {
     let errs = max_rel_to_peak(&b, &raw, 4);
     assert!(errs.iter().all(|&e| e < 1e-6), "the sidecar's scene rendered differently: {errs:?}");
 }
+
+#[test]
+fn a_fits_projection_reads_back_as_the_raw_array_with_its_header() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    let args = ["project", "demo", "--resolution", "24x16", "--method", "max", "--raw", &p("a.npy"), "--fits", &p("a.fits"), "-q"];
+    let run = run_bounded(brickcast_cmd(0, &args), 120.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    let (shape, raw) = read_npy(Path::new(&p("a.npy")));
+    assert_eq!(shape, vec![16, 24]);
+    let mut f = fitsio::FitsFile::open(p("a.fits")).unwrap();
+    let hdu = f.primary_hdu().unwrap();
+    let data: Vec<f64> = hdu.read_image(&mut f).unwrap();
+    assert_eq!(data.len(), 16 * 24);
+    // FITS row 1 is the bottom: the raw array's last row.
+    for r in 0..16 {
+        for c in 0..24 {
+            assert_eq!(data[(15 - r) * 24 + c] as f32 as f64, raw[r * 24 + c], "({r}, {c})");
+        }
+    }
+    let mut key = |k: &str| -> String { hdu.read_key::<String>(&mut f, k).unwrap() };
+    assert_eq!(key("FIELD"), "density");
+    assert_eq!(key("METHOD"), "max");
+    assert_eq!(key("ORIGIN"), "brickcast");
+    let mut num = |k: &str| -> f64 { hdu.read_key::<f64>(&mut f, k).unwrap() };
+    let n = 1.0 / 3f64.sqrt();
+    for (k, v) in [("NORMALX", n), ("NORMALY", n), ("NORMALZ", n)] {
+        let got = num(k);
+        assert!((got - v).abs() < 1e-12, "{k} = {got}");
+    }
+    assert!(num("WIDTHX") > 0.0 && num("DEPTH") > 0.0 && num("CDELT1") > 0.0);
+}
