@@ -616,11 +616,14 @@ impl RenderArgs {
         // The transfer function's syntax and tables, before any data is read
         // (its final bounds come from the data).
         if let Some(spec) = &self.tf {
-            match crate::transfer::multi::PlanckSpec::parse(spec) {
-                Some(p) => {
+            match (crate::transfer::multi::PlanckSpec::parse(spec), crate::transfer::multi::ProjectionSpec::parse(spec)) {
+                (Some(p), _) => {
                     p?;
                 }
-                None => {
+                (_, Some(p)) => {
+                    p?;
+                }
+                _ => {
                     crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
                 }
             }

@@ -933,6 +933,7 @@ impl SceneVolume {
 enum MultiSpec {
     File(crate::transfer::multi::MultiVariate),
     Planck(crate::transfer::multi::PlanckSpec),
+    Projection(crate::transfer::multi::ProjectionSpec),
 }
 
 impl MultiSpec {
@@ -940,6 +941,7 @@ impl MultiSpec {
         match self {
             MultiSpec::File(mv) => mv.fields.clone(),
             MultiSpec::Planck(p) => p.fields(),
+            MultiSpec::Projection(p) => p.fields(),
         }
     }
 }
@@ -954,17 +956,19 @@ fn multi_spec(s: &RenderSettings) -> Result<Option<MultiSpec>> {
         Some(MultiSpec::File(mv))
     } else if let Some(p) = s.tf.as_deref().and_then(crate::transfer::multi::PlanckSpec::parse) {
         Some(MultiSpec::Planck(p?))
+    } else if let Some(p) = s.tf.as_deref().and_then(crate::transfer::multi::ProjectionSpec::parse) {
+        Some(MultiSpec::Projection(p?))
     } else {
         None
     };
     if spec.is_some() && s.tf_plot.is_some() {
         return Err(Error::invalid(
-            "--tf-plot plots a single-field transfer function: not with --tf-file or --tf planck",
+            "--tf-plot plots a single-field transfer function: not with --tf-file, --tf planck or --tf projection",
         ));
     }
     if spec.is_some() && s.annotations.colorbar {
         return Err(Error::invalid(
-            "--colorbar shows a single-field transfer function: not with --tf-file or --tf planck",
+            "--colorbar shows a single-field transfer function: not with --tf-file, --tf planck or --tf projection",
         ));
     }
     Ok(spec)
@@ -1046,6 +1050,19 @@ fn build_scene(
             let rb = p.rho_bounds.unwrap_or_else(|| widen(-ext[2], ext[3]));
             p.build(tb, rb)?
         }
+        MultiSpec::Projection(p) => {
+            // Each field's range over every rank: the identity tables' bounds.
+            let mut ext: Vec<f64> = vols.iter().flat_map(|v| {
+                let (lo, hi, _) = v.extrema();
+                [-lo, hi]
+            }).collect();
+            comm.allreduce(&mut ext, ReduceOp::Max)?;
+            let ranges: Vec<(f64, f64)> = ext.chunks(2).map(|c| (-c[0], c[1])).collect();
+            if let Some((i, r)) = ranges.iter().enumerate().find(|(_, r)| !(r.0.is_finite() && r.1.is_finite())) {
+                return Err(Error::invalid(format!("--tf projection: field '{}' has no finite values ({r:?})", names[i])));
+            }
+            p.build(&ranges)?
+        }
     };
     if me == 0 {
         tracing::info!(
@@ -1053,7 +1070,7 @@ fn build_scene(
             mv.fields.len(),
             mv.fields.iter().map(|f| if f.log { format!("log10 {}", f.name) } else { f.name.clone() }).collect::<Vec<_>>().join(", "),
             mv.tables.len(),
-            if mv.grey_opacity { "grey opacity" } else if mv.extinction { "per-channel, with extinction" } else { "per-channel" }
+            if mv.emission_only { "emission only" } else if mv.grey_opacity { "grey opacity" } else if mv.extinction { "per-channel, with extinction" } else { "per-channel" }
         );
     }
     tel.builds += 1;

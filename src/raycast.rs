@@ -421,6 +421,12 @@ pub fn render_multi(
                         lit_sample(&mut acc, &e, ds, dot, l, grey);
                         continue;
                     }
+                    if tf.emission_only {
+                        for ch in 0..3 {
+                            acc.c[ch] += e[ch] * ds;
+                        }
+                        continue;
+                    }
                     if grey {
                         let w = acc.t[0] * ds;
                         for ch in 0..3 {

@@ -124,6 +124,10 @@ pub struct MultiVariate {
     pub grey_opacity: bool,
     /// Not grey: channel 3 + c also absorbs channel c (Planck scattering).
     pub extinction: bool,
+    /// Emission only, no absorption (the projection transfer function):
+    /// each channel integrates its value along the ray; values may be
+    /// negative.
+    pub emission_only: bool,
 }
 
 /// How a Planck function's scattering acts.
@@ -158,7 +162,7 @@ impl MultiVariate {
                     return Err(Error::invalid(format!("table {i}: weight_table {w} of {nt} tables")));
                 }
             }
-            if let Some(v) = t.y.iter().find(|v| !v.is_finite() || **v < 0.0 || v.abs() > 1e30) {
+            if let Some(v) = t.y.iter().find(|v| !v.is_finite() || (**v < 0.0 && !self.emission_only) || v.abs() > 1e30) {
                 return Err(Error::invalid(format!(
                     "table {i}: holds {v:e}; values must be finite, not negative and at most 1e30"
                 )));
@@ -211,6 +215,7 @@ impl MultiVariate {
             channels: [0, 1, 2, 3, 0, 0],
             grey_opacity: tf.grey_opacity,
             extinction: false,
+            emission_only: false,
         }
     }
 
@@ -284,6 +289,7 @@ impl MultiVariate {
             channels: [0, 1, 2, 3, 4, 5],
             grey_opacity: false,
             extinction: scattering == Scattering::Extinction,
+            emission_only: false,
         };
         mv.validate()?;
         Ok(mv)
@@ -422,7 +428,7 @@ impl MultiVariate {
                 c
             }
         };
-        let mv = MultiVariate { fields, tables, channels, grey_opacity, extinction: false };
+        let mv = MultiVariate { fields, tables, channels, grey_opacity, extinction: false, emission_only: false };
         mv.validate()?;
         Ok(mv)
     }
@@ -528,6 +534,94 @@ impl PlanckSpec {
     }
 }
 
+/// `--tf "projection R=FIELD [G=FIELD] [B=FIELD]"`: emission = the field's
+/// (linear) value in each named channel, no absorption, so channel c is the
+/// line integral of its field (as `brickcast project --interpolate`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ProjectionSpec {
+    /// The field of R, G and B (`None`: that channel stays 0).
+    pub channels: [Option<String>; 3],
+}
+
+impl ProjectionSpec {
+    /// `None` if `spec` is not a projection specification.
+    pub fn parse(spec: &str) -> Option<Result<ProjectionSpec>> {
+        let rest = spec.trim().strip_prefix("projection")?;
+        if !(rest.is_empty() || rest.starts_with(char::is_whitespace)) {
+            return None;
+        }
+        let bad = |m: String| Error::invalid(format!("--tf projection: {m}"));
+        let mut channels: [Option<String>; 3] = [None, None, None];
+        for w in rest.split_whitespace() {
+            let r = match w.split_once('=') {
+                Some((k, v)) if !v.is_empty() => {
+                    let c = match k {
+                        "R" | "r" => 0,
+                        "G" | "g" => 1,
+                        "B" | "b" => 2,
+                        _ => return Some(Err(bad(format!("unknown key '{k}' (R, G, B)")))),
+                    };
+                    if channels[c].is_some() {
+                        return Some(Err(bad(format!("channel {k} given twice"))));
+                    }
+                    channels[c] = Some(v.to_string());
+                    Ok(())
+                }
+                _ => Err(bad(format!("expected R=FIELD, G=FIELD or B=FIELD, got '{w}'"))),
+            };
+            if let Err(e) = r {
+                return Some(Err(e));
+            }
+        }
+        if channels.iter().all(|c| c.is_none()) {
+            return Some(Err(bad("name at least one channel: R=FIELD [G=FIELD] [B=FIELD]".into())));
+        }
+        Some(Ok(ProjectionSpec { channels }))
+    }
+
+    /// The distinct fields, linear, in channel order.
+    pub fn fields(&self) -> Vec<FieldRef> {
+        let mut v: Vec<FieldRef> = Vec::new();
+        for f in self.channels.iter().flatten() {
+            if !v.iter().any(|x| &x.name == f) {
+                v.push(FieldRef { name: f.clone(), log: false });
+            }
+        }
+        v
+    }
+
+    /// The function, with each field's range (min, max): identity tables
+    /// (two bins from a hair below the minimum to a hair above the maximum,
+    /// so every value is inside and maps to itself), and a zero table for
+    /// unnamed channels.
+    pub fn build(&self, ranges: &[(f64, f64)]) -> Result<MultiVariate> {
+        let fields = self.fields();
+        let mut tables = Vec::new();
+        let mut channels = [0usize; 6];
+        for (c, name) in self.channels.iter().enumerate() {
+            channels[c] = match name {
+                Some(n) => {
+                    let f = fields.iter().position(|x| &x.name == n).unwrap();
+                    let (lo, hi) = ranges[f];
+                    let e = 1e-9 * (hi - lo).abs().max(lo.abs().max(hi.abs())).max(1e-300);
+                    let (a, b) = (lo - e, hi + e);
+                    let mut t = FieldTable::new((a, b), 2, f)?;
+                    t.y = vec![a, b];
+                    tables.push(t);
+                    tables.len() - 1
+                }
+                None => {
+                    tables.push(FieldTable::new((0.0, 1.0), 2, 0)?);
+                    tables.len() - 1
+                }
+            };
+        }
+        let mv = MultiVariate { fields, tables, channels, grey_opacity: false, extinction: false, emission_only: true };
+        mv.validate()?;
+        Ok(mv)
+    }
+}
+
 /// Bins of every Planck emission table (yt ignores its `nbins` argument).
 pub const PLANCK_BINS: usize = 256;
 
@@ -626,6 +720,7 @@ mod tests {
             channels: [0, 1, 2, 0, 0, 0],
             grey_opacity: false,
             extinction: false,
+            emission_only: false,
         };
         mv.validate().unwrap();
         let mut v = vec![0.0; 3];

@@ -748,3 +748,36 @@ fn a_fits_projection_reads_back_as_the_raw_array_with_its_header() {
     }
     assert!(num("WIDTHX") > 0.0 && num("DEPTH") > 0.0 && num("CDELT1") > 0.0);
 }
+
+#[test]
+fn the_projection_transfer_function_integrates_each_channel_s_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    let view = ["--resolution", "32", "--normal", "1,0.6,0.3", "--samples-per-cell", "5"];
+    // Render with R = density, B = temperature; project each with the
+    // trilinear interpolant at the same samples.
+    let (rp, pp, r3p) = (p("r.npy"), p("p.npy"), p("r3.npy"));
+    let r = [&["render", "demo", "--tf", "projection R=density B=temperature", "--raw", &rp, "-q"][..], &view[..]].concat();
+    let run = run_bounded(brickcast_cmd(0, &r), 120.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    let (_, rgba) = read_npy(Path::new(&rp));
+    for (ch, field) in [(0, "density"), (2, "temperature")] {
+        let pr = [&["project", "demo", "--field", field, "--interpolate", "--raw", &pp, "-q"][..], &view[..]].concat();
+        let run = run_bounded(brickcast_cmd(0, &pr), 120.0);
+        assert_eq!(run.code, Some(0), "{}", run.stderr);
+        let (_, proj) = read_npy(Path::new(&pp));
+        let got: Vec<f64> = rgba.iter().skip(ch).step_by(4).copied().collect();
+        let errs = max_rel_to_peak(&got, &proj, 1);
+        eprintln!("channel {ch} ({field}) vs its projection: {errs:?}");
+        assert!(errs[0] < 1e-6, "channel {ch}: {errs:?}");
+        assert!(proj.iter().any(|&v| v > 0.0));
+    }
+    // The unnamed channel stays dark.
+    assert!(rgba.iter().skip(1).step_by(4).all(|&g| g == 0.0));
+    // Under MPI the channels add over ranks (no absorption): P = 3 equals P = 1.
+    let run = run_bounded(brickcast_cmd(3, &[&r[..4], &["--raw", &r3p], &r[6..]].concat()), 120.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    let (_, r3) = read_npy(Path::new(&r3p));
+    let errs = max_rel_to_peak(&r3, &rgba, 4);
+    assert!(errs.iter().all(|&e| e < 1e-6), "P = 3: {errs:?}");
+}
