@@ -419,6 +419,9 @@ pub struct ProjectArgs {
     /// FITS float64 image with the field, units, view and a WCS in the header.
     #[arg(long)]
     pub fits: Option<PathBuf>,
+    /// A colorbar on the PNG, labelled in the projected quantity's values and units.
+    #[arg(long)]
+    pub colorbar: bool,
 }
 
 #[derive(Args, Debug)]
@@ -715,6 +718,7 @@ impl ProjectArgs {
             output: self.output.clone(),
             raw: self.raw.clone(),
             fits: self.fits.clone(),
+            colorbar: self.colorbar,
             cmap: self.cmap.clone(),
             options: crate::raycast::ProjectOptions {
                 method: match self.method.as_str() {

@@ -65,6 +65,28 @@ pub fn label(v: f64) -> String {
 /// colour), ticks at the ends and the middle labelled in the scaled
 /// variable, and `title` (field, scaling, units) above it.
 pub fn colorbar(img: &mut RgbaImage, tf: &ColorTransferFunction, title: &str, scale: f64) {
+    let (lo, hi) = tf.x_bounds;
+    let colour = |t: f64| {
+        let x = lo + (hi - lo) * t;
+        [0, 1, 2].map(|c| tf.eval_table(c, x).clamp(0.0, 1.0))
+    };
+    let ticks = [(0.0, label(lo)), (0.5, label(0.5 * (lo + hi))), (1.0, label(hi))];
+    bar(img, &colour, &ticks, title, scale, 6);
+}
+
+/// The colorbar of a projection's PNG: the colormap over `[lo, hi]`
+/// (values, log-spaced when `log`), ticks labelled in the field's values.
+pub fn colormap_bar(img: &mut RgbaImage, cmap: &crate::transfer::Colormap, lo: f64, hi: f64, log: bool, title: &str) {
+    let colour = |t: f64| cmap.rgb(t);
+    let at = |t: f64| if log { 10f64.powf(lo.log10() + t * (hi.log10() - lo.log10())) } else { lo + t * (hi - lo) };
+    let ticks = [(0.0, label(at(0.0))), (0.5, label(at(0.5))), (1.0, label(at(1.0)))];
+    bar(img, &colour, &ticks, title, 1.0, 9);
+}
+
+/// A vertical colour bar on the right of `img` (`colour(t)`, t = 0 at the
+/// bottom), framed, with labelled ticks (room for `chars` characters) and a
+/// title above it.
+fn bar(img: &mut RgbaImage, colour: &dyn Fn(f64) -> [f64; 3], ticks: &[(f64, String)], title: &str, scale: f64, chars: usize) {
     let (w, h) = (img.width, img.height);
     if w < 48 || h < 48 {
         return; // no room
@@ -72,20 +94,14 @@ pub fn colorbar(img: &mut RgbaImage, tf: &ColorTransferFunction, title: &str, sc
     let px = if h >= 700 { 2 } else { 1 };
     let bar_w = (w / 40).max(6);
     let bar_h = h * 6 / 10;
-    let x1 = w - 6 * px - 6 * 8 * px; // room for the labels on the right
+    let x1 = w - 6 * px - chars * 8 * px; // room for the labels on the right
     let x0 = x1.saturating_sub(bar_w);
     let y0 = (h - bar_h) / 2;
-    let (lo, hi) = tf.x_bounds;
-    let colour = |t: f64| {
-        let x = lo + (hi - lo) * t;
-        [0, 1, 2].map(|c| tf.eval_table(c, x).clamp(0.0, 1.0))
-    };
-    let norm = 1.0;
     for y in 0..bar_h {
         let t = 1.0 - (y as f64 + 0.5) / bar_h as f64;
         let e = colour(t);
         for x in x0..x1 {
-            put(img, x, y0 + y, [e[0] * norm, e[1] * norm, e[2] * norm], scale);
+            put(img, x, y0 + y, e, scale);
         }
     }
     // Frame and ticks.
@@ -98,12 +114,12 @@ pub fn colorbar(img: &mut RgbaImage, tf: &ColorTransferFunction, title: &str, sc
         put(img, x0.saturating_sub(1), y, white, scale);
         put(img, x1, y, white, scale);
     }
-    for (t, v) in [(0.0, lo), (0.5, 0.5 * (lo + hi)), (1.0, hi)] {
+    for (t, l) in ticks {
         let y = y0 + ((1.0 - t) * (bar_h - 1) as f64).round() as usize;
         for x in x1..x1 + 3 * px {
             put(img, x, y, white, scale);
         }
-        text(img, x1 + 4 * px, y.saturating_sub(4 * px), &label(v), px, white, scale);
+        text(img, x1 + 4 * px, y.saturating_sub(4 * px), l, px, white, scale);
     }
     // The title above the bar, right-aligned to the image.
     let tw = title.chars().count() * 8 * px;

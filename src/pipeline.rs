@@ -329,6 +329,8 @@ pub struct ProjectSettings {
     pub raw: Option<PathBuf>,
     /// FITS float64 image (`--fits`).
     pub fits: Option<PathBuf>,
+    /// A colorbar on the PNG (`--colorbar`).
+    pub colorbar: bool,
     pub cmap: String,
     /// Method (integrate, max, min) and interpolation.
     pub options: raycast::ProjectOptions,
@@ -1555,7 +1557,8 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     tel.time("write", || -> Result<()> {
         if let Some(img) = &image {
             if let Some(p) = &s.output {
-                output::write_scalar_png_file(outputs.tmp("-o"), p, img, &Colormap::by_name(&s.cmap)?)?;
+                let title = s.colorbar.then(|| projection_title(&field, weight.as_deref(), s.options));
+                output::write_scalar_png_file_bar(outputs.tmp("-o"), p, img, &Colormap::by_name(&s.cmap)?, title.as_deref())?;
             }
             if let Some(p) = &s.raw {
                 output::write_scalar_npy_file(outputs.tmp("--raw"), p, img)?;
@@ -1591,6 +1594,17 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     })?;
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(ProjectOutcome { image, telemetry: tel })
+}
+
+/// What a projection's pixels hold, with units (code units: the frontends
+/// record no unit system brickcast converts).
+fn projection_title(field: &str, weight: Option<&str>, po: raycast::ProjectOptions) -> String {
+    match (po.method, weight) {
+        (raycast::ProjectMethod::Integrate, None) => format!("int {field} dl (code units x length)"),
+        (raycast::ProjectMethod::Integrate, Some(w)) => format!("{field}, {w}-weighted (code units)"),
+        (raycast::ProjectMethod::Max, _) => format!("max {field} (code units)"),
+        (raycast::ProjectMethod::Min, _) => format!("min {field} (code units)"),
+    }
 }
 
 /// The `info` report.

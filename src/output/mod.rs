@@ -114,6 +114,12 @@ pub fn write_scalar_png(path: &Path, img: &ScalarImage, cmap: &Colormap) -> Resu
 
 /// [`write_scalar_png`] straight to `file`.
 pub fn write_scalar_png_file(file: &Path, path: &Path, img: &ScalarImage, cmap: &Colormap) -> Result<()> {
+    write_scalar_png_file_bar(file, path, img, cmap, None)
+}
+
+/// [`write_scalar_png_file`], with a colorbar titled `bar` when given
+/// (labelled in the image's values, on the PNG's own log or linear scale).
+pub fn write_scalar_png_file_bar(file: &Path, path: &Path, img: &ScalarImage, cmap: &Colormap, bar: Option<&str>) -> Result<()> {
     let pos: Vec<f64> = img.data.iter().copied().filter(|v| *v > 0.0 && v.is_finite()).collect();
     let (lo, hi) = pos.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, &v| (a.0.min(v), a.1.max(v)));
     let log = !pos.is_empty() && hi / lo > 10.0;
@@ -130,13 +136,20 @@ pub fn write_scalar_png_file(file: &Path, path: &Path, img: &ScalarImage, cmap: 
     let io = |e: image::ImageError| Error::Io { path: path.to_path_buf(), message: e.to_string() };
     let tmp = file;
     {
-        let buf: Vec<u8> = img
-            .data
+        let mut rgb: Vec<[f64; 3]> = img.data.iter().map(|&v| cmap.rgb(map(v))).collect();
+        if let (Some(title), false) = (bar, pos.is_empty()) {
+            let mut over = RgbaImage {
+                width: img.width,
+                height: img.height,
+                data: rgb.iter().flat_map(|c| [c[0] as f32, c[1] as f32, c[2] as f32, 1.0]).collect(),
+            };
+            let (blo, bhi) = if log { (lo, hi) } else { (0.0, hi) };
+            crate::overlay::colormap_bar(&mut over, cmap, blo, bhi, log, title);
+            rgb = over.data.chunks_exact(4).map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
+        }
+        let buf: Vec<u8> = rgb
             .iter()
-            .flat_map(|&v| {
-                let c = cmap.rgb(map(v));
-                [(c[0] * 255.0) as u8, (c[1] * 255.0) as u8, (c[2] * 255.0) as u8]
-            })
+            .flat_map(|c| [(c[0] * 255.0) as u8, (c[1] * 255.0) as u8, (c[2] * 255.0) as u8])
             .collect();
         let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(img.width as u32, img.height as u32, buf)
             .expect("buffer size");

@@ -197,6 +197,7 @@ pub fn project_settings(dataset: &str, cam: CameraSettings) -> brickcast::pipeli
         output: None,
         raw: None,
         fits: None,
+        colorbar: false,
         cmap: "viridis".into(),
         options: Default::default(),
     }

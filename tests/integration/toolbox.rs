@@ -781,3 +781,47 @@ fn the_projection_transfer_function_integrates_each_channel_s_field() {
     let errs = max_rel_to_peak(&r3, &rgba, 4);
     assert!(errs.iter().all(|&e| e < 1e-6), "P = 3: {errs:?}");
 }
+
+#[test]
+fn a_projection_colorbar_shows_the_colormap_on_the_png_only() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    let (w, h) = (320usize, 240usize);
+    for (png, raw, bar) in [("a.png", "a.npy", false), ("b.png", "b.npy", true)] {
+        let mut args = vec!["project", "demo", "--resolution", "320x240", "--cmap", "viridis"];
+        let (pp, rp) = (p(png), p(raw));
+        args.extend(["-o", pp.as_str(), "--raw", rp.as_str(), "-q"]);
+        if bar {
+            args.push("--colorbar");
+        }
+        let run = run_bounded(brickcast_cmd(0, &args.iter().map(|s| s.to_string()).collect::<Vec<_>>().iter().map(String::as_str).collect::<Vec<_>>()), 120.0);
+        assert_eq!(run.code, Some(0), "{}", run.stderr);
+    }
+    assert!(std::fs::read(p("a.npy")).unwrap() == std::fs::read(p("b.npy")).unwrap(), "--colorbar changed --raw");
+    let a = image::open(p("a.png")).unwrap().to_rgb8();
+    let b = image::open(p("b.png")).unwrap().to_rgb8();
+    // The bar: w/40 = 8 px wide, left of 9 label characters, 60% of the height.
+    let x1 = w - 6 - 9 * 8;
+    let x0 = x1 - w / 40;
+    let (bar_h, y0) = (h * 6 / 10, (h - h * 6 / 10) / 2);
+    let mut changed = 0;
+    for (x, y, pa) in a.enumerate_pixels() {
+        if pa != b.get_pixel(x, y) {
+            changed += 1;
+            let (x, y) = (x as usize, y as usize);
+            assert!(x + 1 >= x0 || (y + 14 >= y0 && y < y0), "({x}, {y}) changed outside the bar and its title");
+        }
+    }
+    assert!(changed > 500, "the colorbar is drawn: {changed} pixels");
+    // Its column is the colormap, bottom to top.
+    let cmap = brickcast::transfer::Colormap::by_name("viridis").unwrap();
+    for k in [0.1, 0.5, 0.9] {
+        let y = y0 + ((1.0 - k) * bar_h as f64) as usize;
+        let t = 1.0 - (y - y0) as f64 / bar_h as f64 - 0.5 / bar_h as f64;
+        let want = cmap.rgb(t);
+        let got = b.get_pixel(((x0 + x1) / 2) as u32, y as u32).0;
+        for c in 0..3 {
+            assert!((got[c] as f64 / 255.0 - want[c]).abs() <= 1.5 / 255.0, "t = {t}: {got:?} vs {want:?}");
+        }
+    }
+}
