@@ -25,6 +25,31 @@ pub struct ColorTransferFunction {
     /// Tables R, G, B, A.
     pub tables: [Vec<f64>; 4],
     pub grey_opacity: bool,
+    /// How colormap operations place colours over their range (`cscale=`):
+    /// linearly in the table's variable (yt), or by its log10.
+    pub color_scale: ColorScale,
+}
+
+/// Where a colormap operation takes the colour of value `v` over `[a, b]`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ColorScale {
+    /// `(v - a) / (b - a)` (yt's).
+    #[default]
+    Linear,
+    /// `(log v - log a) / (log b - log a)`: colours spread evenly over
+    /// decades of a field rendered linearly (needs `0 < a < b`; values <= 0
+    /// take the first colour).
+    Log,
+}
+
+impl ColorScale {
+    pub fn rel(self, v: f64, a: f64, b: f64) -> f64 {
+        match self {
+            ColorScale::Linear => (v - a) / (b - a),
+            ColorScale::Log if v > 0.0 => (v.log10() - a.log10()) / (b.log10() - a.log10()),
+            ColorScale::Log => 0.0,
+        }
+    }
 }
 
 /// What one sample contributes: emission per colour channel and absorption.
@@ -42,7 +67,13 @@ impl ColorTransferFunction {
         if nbins < 2 {
             return Err(Error::invalid("transfer function needs at least 2 bins"));
         }
-        Ok(ColorTransferFunction { x_bounds, nbins, tables: std::array::from_fn(|_| vec![0.0; nbins]), grey_opacity })
+        Ok(ColorTransferFunction {
+            x_bounds,
+            nbins,
+            tables: std::array::from_fn(|_| vec![0.0; nbins]),
+            grey_opacity,
+            color_scale: ColorScale::Linear,
+        })
     }
 
     /// Read tables from JSON: `{"x_bounds": [lo, hi], "tables": {"red": [..],
@@ -133,7 +164,7 @@ impl ColorTransferFunction {
     /// colormap's colour at `v` (relative to `col_bounds`, default the TF bounds).
     pub fn sample_colormap(&mut self, v: f64, w: f64, alpha: f64, cmap: &Colormap, col_bounds: Option<(f64, f64)>) {
         let (a, b) = col_bounds.unwrap_or(self.x_bounds);
-        let rgb = cmap.rgb((v - a) / (b - a));
+        let rgb = cmap.rgb(self.color_scale.rel(v, a, b));
         self.add_gaussian(v, w, [rgb[0], rgb[1], rgb[2], alpha]);
     }
 
@@ -186,8 +217,18 @@ impl ColorTransferFunction {
             return;
         }
         let n = rel1 - rel0;
+        let x = self.x();
         for (k, i) in (rel0..rel1).enumerate() {
-            let t = if n == 1 { 0.0 } else { k as f64 / (n - 1) as f64 };
+            let t = match self.color_scale {
+                ColorScale::Linear => {
+                    if n == 1 {
+                        0.0
+                    } else {
+                        k as f64 / (n - 1) as f64
+                    }
+                }
+                ColorScale::Log => self.color_scale.rel(x[i], x[rel0], x[rel1 - 1]),
+            };
             let c = cmap.rgb(t);
             self.tables[0][i] = c[0];
             self.tables[1][i] = c[1];
@@ -330,11 +371,11 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
             continue;
         }
         let allowed: &[&str] = match name {
-            "layers" => &["n", "w", "mi", "ma", "alpha", "cmap", "col_lo", "col_hi"],
+            "layers" => &["n", "w", "mi", "ma", "alpha", "cmap", "col_lo", "col_hi", "cscale"],
             "gaussian" => &["x", "w", "rgba"],
             "step" => &["lo", "hi", "rgba"],
-            "colormap" => &["lo", "hi", "scale", "cmap"],
-            "sample" => &["v", "w", "alpha", "cmap", "col_lo", "col_hi"],
+            "colormap" => &["lo", "hi", "scale", "cmap", "cscale"],
+            "sample" => &["v", "w", "alpha", "cmap", "col_lo", "col_hi", "cscale"],
             _ => {
                 return Err(Error::invalid(format!(
                     "--tf: unknown operation '{name}' (layers, gaussian, step, colormap, sample, table, nbins)"
@@ -401,6 +442,23 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
             Ok(())
         };
         let cmap = Colormap::by_name(kv.get("cmap").map(String::as_str).unwrap_or("gist_stern"))?;
+        tf.color_scale = match kv.get("cscale").map(String::as_str) {
+            None | Some("linear") => ColorScale::Linear,
+            Some("log") => ColorScale::Log,
+            Some(v) => return Err(Error::invalid(format!("--tf: cscale={v} in '{op}': expected linear or log"))),
+        };
+        if tf.color_scale == ColorScale::Log {
+            let (a, b) = match (num("col_lo")?, num("col_hi")?, name) {
+                (Some(a), Some(b), _) => (a, b),
+                (_, _, "colormap") => (need("lo")?, need("hi")?),
+                _ => tf.x_bounds,
+            };
+            if !(a > 0.0 && b > a) {
+                return Err(Error::invalid(format!(
+                    "--tf: cscale=log in '{op}' needs a colour range of positive values (it is {a}..{b}); give col_lo=/col_hi= or render linearly"
+                )));
+            }
+        }
         match name {
             "layers" => {
                 let n = count(
@@ -452,6 +510,7 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
             _ => unreachable!(),
         }
     }
+    tf.color_scale = ColorScale::Linear;
     for (c, t) in tf.tables.iter().enumerate() {
         let name = ["red", "green", "blue", "alpha"][c];
         if let Some(v) = t.iter().find(|v| !v.is_finite() || v.abs() > 1e30) {

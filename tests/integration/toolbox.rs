@@ -825,3 +825,30 @@ fn a_projection_colorbar_shows_the_colormap_on_the_png_only() {
         }
     }
 }
+
+#[test]
+fn colormap_operations_place_colours_on_a_linear_or_log_scale() {
+    use brickcast::transfer::{parse_spec, Colormap};
+    let cmap = Colormap::by_name("viridis").unwrap();
+    // A linearly rendered field over [1, 100]: v = 10 is 9/99 of the way
+    // linearly, and half way in decades.
+    let at_peak = |spec: &str| {
+        let tf = parse_spec(spec, (1.0, 100.0), false).unwrap();
+        let i = tf.x().iter().position(|&x| (x - 10.0).abs() < 1e-9).expect("a bin at 10");
+        [tf.tables[0][i], tf.tables[1][i], tf.tables[2][i]]
+    };
+    let lin = at_peak("nbins 100; sample v=10 w=0.5 cmap=viridis");
+    let log = at_peak("nbins 100; sample v=10 w=0.5 cmap=viridis cscale=log");
+    assert_eq!(lin, cmap.rgb(9.0 / 99.0));
+    assert_eq!(log, cmap.rgb(0.5));
+    // Layers: the colours of n layers step evenly in decades.
+    let tf = parse_spec("nbins 1000; layers n=3 mi=1.5 ma=60 w=1 cmap=viridis cscale=log alpha=1/1/1", (1.0, 100.0), false).unwrap();
+    for v in [1.5f64, (1.5f64 + 60.0) / 2.0, 60.0] {
+        let i = tf.x().iter().enumerate().min_by(|a, b| (a.1 - v).abs().total_cmp(&(b.1 - v).abs())).unwrap().0;
+        let want = cmap.rgb(v.log10() / 2.0);
+        assert!((0..3).all(|c| (tf.tables[c][i] - want[c]).abs() < 0.02), "layer at {v}: {:?} vs {want:?}", [tf.tables[0][i], tf.tables[1][i], tf.tables[2][i]]);
+    }
+    // A log colour scale needs positive colour bounds.
+    let e = parse_spec("sample v=0.5 w=0.1 cscale=log", (-1.0, 1.0), false).unwrap_err().to_string();
+    assert!(e.contains("cscale=log in 'sample v=0.5 w=0.1 cscale=log' needs a colour range of positive values"), "{e}");
+}
