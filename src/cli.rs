@@ -422,6 +422,9 @@ pub struct ProjectArgs {
     /// A colorbar on the PNG, labelled in the projected quantity's values and units.
     #[arg(long)]
     pub colorbar: bool,
+    /// Images larger than TILE^2 pixels are projected tile by tile and never held whole.
+    #[arg(long, default_value_t = 2048)]
+    pub tile_size: usize,
 }
 
 #[derive(Args, Debug)]
@@ -719,6 +722,12 @@ impl ProjectArgs {
             raw: self.raw.clone(),
             fits: self.fits.clone(),
             colorbar: self.colorbar,
+            tile_size: {
+                if !(1..=crate::budget::MAX_IMAGE_SIDE).contains(&self.tile_size) {
+                    return Err(Error::invalid(format!("--tile-size {}: must be from 1 to {}", self.tile_size, crate::budget::MAX_IMAGE_SIDE)));
+                }
+                self.tile_size
+            },
             cmap: self.cmap.clone(),
             options: crate::raycast::ProjectOptions {
                 method: match self.method.as_str() {

@@ -331,6 +331,9 @@ pub struct ProjectSettings {
     pub fits: Option<PathBuf>,
     /// A colorbar on the PNG (`--colorbar`).
     pub colorbar: bool,
+    /// Images of more than `tile_size^2` pixels are projected tile by tile
+    /// and never held whole.
+    pub tile_size: usize,
     pub cmap: String,
     /// Method (integrate, max, min) and interpolation.
     pub options: raycast::ProjectOptions,
@@ -1454,7 +1457,15 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
             .collect();
     let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, None))?;
     let (nx, ny) = cam.resolution();
-    let image = |_: usize| crate::budget::projection_image_bytes(nx, ny, me == 0);
+    let tiled = nx * ny > s.tile_size.max(1) * s.tile_size.max(1);
+    if tiled && s.colorbar {
+        return Err(Error::invalid(format!(
+            "--colorbar draws on images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"
+        )));
+    }
+    // Tiled: rank 0 holds one tile's sums and one strip of the PNG at a time.
+    let (bx, by) = if tiled { (s.tile_size.min(nx), s.tile_size.min(ny)) } else { (nx, ny) };
+    let image = |_: usize| crate::budget::projection_image_bytes(bx, by, me == 0);
     let fields = if weight.is_some() { 2 } else { 1 };
     let per_cell = fields * crate::budget::VOLUME_BYTES_PER_CELL;
     let dec = decompose_within_budget(&ds, comm, "this projection", per_cell, &image)?;
@@ -1486,6 +1497,10 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let rect = cam.footprint(lo_b, hi_b);
     tel.bricks = fv.tree.bricks.len();
     tel.cells = fv.tree.num_cells();
+    let tile = s.tile_size.max(1);
+    if nx * ny > tile * tile {
+        return project_tiled(comm, s, &ds, &field, weight.as_deref(), &cam, (&fv, wv.as_ref()), rect, outputs, tel, t_all);
+    }
     fault::enter("render", me)?;
     let sums = tel.time("render", || raycast::project_with(&fv, wv.as_ref(), &cam, rect, po));
     fault::enter("gather", me)?;
@@ -1508,23 +1523,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
                     for c in 0..w {
                         let i = (y0 + r) * nx + x0 + c;
                         let (a, n) = (v[4 + 2 * (r * w + c)], v[4 + 2 * (r * w + c) + 1]);
-                        match po.method {
-                            raycast::ProjectMethod::Integrate => {
-                                full[2 * i] += a;
-                                full[2 * i + 1] += n;
-                            }
-                            // The extreme over the ranks that saw data.
-                            m if n > 0.0 => {
-                                let seen = full[2 * i + 1] > 0.0;
-                                full[2 * i] = match (seen, m) {
-                                    (false, _) => a,
-                                    (true, raycast::ProjectMethod::Max) => full[2 * i].max(a),
-                                    (true, _) => full[2 * i].min(a),
-                                };
-                                full[2 * i + 1] = 1.0;
-                            }
-                            _ => {}
-                        }
+                        combine_projection(&mut full[2 * i..2 * i + 2], a, n, po.method);
                     }
                 }
             }
@@ -1564,29 +1563,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
                 output::write_scalar_npy_file(outputs.tmp("--raw"), p, img)?;
             }
             if let Some(p) = &s.fits {
-                let plane = s.camera.resolve_plane(&ds.hierarchy)?;
-                let method = match po.method {
-                    raycast::ProjectMethod::Integrate if po.interpolate.is_some() => "integrate (trilinear)",
-                    raycast::ProjectMethod::Integrate => "integrate",
-                    raycast::ProjectMethod::Max => "max",
-                    raycast::ProjectMethod::Min => "min",
-                };
-                let units = match (&weight, po.method) {
-                    (None, raycast::ProjectMethod::Integrate) => "code units x code_length",
-                    _ => "code units",
-                };
-                let h = crate::output::metadata::FitsHeader {
-                    field: &field,
-                    weight: weight.as_deref(),
-                    method,
-                    units,
-                    center: plane.center.to_array(),
-                    normal: plane.normal.to_array(),
-                    north: plane.up.to_array(),
-                    width: plane.width,
-                    depth: plane.depth,
-                    dataset: &s.data.dataset,
-                };
+                let h = fits_header(s, &ds, &field, weight.as_deref())?;
                 crate::output::metadata::write_fits_file(outputs.tmp("--fits"), p, img, &h)?;
             }
         }
@@ -1594,6 +1571,231 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     })?;
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(ProjectOutcome { image, telemetry: tel })
+}
+
+/// Fold one rank's `(a, n)` of a pixel into `acc`: sums add; extremes
+/// take the extreme over the ranks that saw data (`n > 0`).
+fn combine_projection(acc: &mut [f64], a: f64, n: f64, method: raycast::ProjectMethod) {
+    match method {
+        raycast::ProjectMethod::Integrate => {
+            acc[0] += a;
+            acc[1] += n;
+        }
+        m if n > 0.0 => {
+            acc[0] = match (acc[1] > 0.0, m) {
+                (false, _) => a,
+                (true, raycast::ProjectMethod::Max) => acc[0].max(a),
+                (true, _) => acc[0].min(a),
+            };
+            acc[1] = 1.0;
+        }
+        _ => {}
+    }
+}
+
+/// The value of a projected pixel from its combined `(a, n)`.
+fn projection_value(a: f64, n: f64, weighted: bool) -> f64 {
+    if weighted {
+        if n > 0.0 {
+            a / n
+        } else {
+            0.0
+        }
+    } else {
+        a
+    }
+}
+
+/// A projection larger than `--tile-size`^2: tile by tile, every rank
+/// projects its footprint on the tile and rank 0 combines one tile at a
+/// time and writes its rows into the raw float32 `.npy` (`--raw`, or a
+/// temporary store beside the outputs), so no rank holds the image. The
+/// PNG and the FITS file are then streamed from that store strip by strip.
+#[allow(clippy::too_many_arguments)]
+fn project_tiled(
+    comm: &dyn Comm,
+    s: &ProjectSettings,
+    ds: &Dataset,
+    field: &str,
+    weight: Option<&str>,
+    cam: &Camera,
+    vols: (&Volume, Option<&Volume>),
+    rect: PixelRect,
+    mut outputs: Outputs,
+    mut tel: Telemetry,
+    t_all: std::time::Instant,
+) -> Result<ProjectOutcome> {
+    use std::os::unix::fs::FileExt;
+    let me = comm.rank();
+    let (nx, ny) = cam.resolution();
+    let tile = s.tile_size.max(1);
+    let po = s.options;
+    let io = |p: &Path, e: std::io::Error| Error::Io { path: p.to_path_buf(), message: e.to_string() };
+    // Rank 0's stores: the values as float64 rows in a temporary file
+    // beside the outputs (what the PNG and the FITS file are streamed
+    // from), and the --raw .npy (float32) when asked.
+    let open_rw = |p: &Path| -> Result<std::fs::File> {
+        std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(p).map_err(|e| io(p, e))
+    };
+    let (store, store_path, npy) = if me == 0 {
+        let beside = s.output.as_ref().or(s.fits.as_ref()).or(s.raw.as_ref()).expect("an output");
+        let dir = beside.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let p = dir.join(format!(".brickcast-projection-{}.f64.partial", std::process::id()));
+        crate::output::plan::temps::register(&p);
+        let f = open_rw(&p)?;
+        let npy = match &s.raw {
+            Some(_) => {
+                let t = outputs.tmp("--raw").to_path_buf();
+                let g = open_rw(&t)?;
+                g.write_all_at(&npy_f32_header(ny, nx), 0).map_err(|e| io(&t, e))?;
+                Some((g, t))
+            }
+            None => None,
+        };
+        (Some(f), Some(p), npy)
+    } else {
+        (None, None, None)
+    };
+    let header_len = npy_f32_header(ny, nx).len() as u64;
+    let (mut lo_pos, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let tiles: Vec<PixelRect> = (0..ny)
+        .step_by(tile)
+        .flat_map(|ty| {
+            (0..nx).step_by(tile).map(move |tx| PixelRect { x0: tx, y0: ty, w: tile.min(nx - tx), h: tile.min(ny - ty) })
+        })
+        .collect();
+    let mut progress = crate::progress::Progress::new(tiles.len() as u64, "tile", String::new(), me == 0);
+    let mut sent = 0u64;
+    for (k, trect) in tiles.iter().enumerate() {
+        let r = rect.intersect(trect);
+        fault::enter("render", me)?;
+        let sums = tel.time("render", || raycast::project_with(vols.0, vols.1, cam, r, po));
+        fault::enter("gather", me)?;
+        let mut msg: Vec<f64> = vec![r.x0 as f64, r.y0 as f64, r.w as f64, r.h as f64];
+        msg.extend(sums.iter().flatten());
+        if me != 0 {
+            sent += 8 * msg.len() as u64;
+        }
+        let parts = tel.time("composite", || -> Result<Option<Vec<Vec<u8>>>> {
+            if comm.size() == 1 {
+                Ok(Some(vec![bytemuck::cast_slice(&msg).to_vec()]))
+            } else {
+                comm.gather(bytemuck::cast_slice(&msg))
+            }
+        })?;
+        if let (Some(parts), Some(f)) = (parts, &store) {
+            let (tw, th) = (trect.w, trect.h);
+            let mut acc = vec![0.0f64; 2 * tw * th];
+            for p in parts {
+                let v: Vec<f64> = bytemuck::pod_collect_to_vec(&p);
+                let (x0, y0, w, h) = (v[0] as usize, v[1] as usize, v[2] as usize, v[3] as usize);
+                for rr in 0..h {
+                    for c in 0..w {
+                        let i = (y0 + rr - trect.y0) * tw + (x0 + c - trect.x0);
+                        let j = 4 + 2 * (rr * w + c);
+                        combine_projection(&mut acc[2 * i..2 * i + 2], v[j], v[j + 1], po.method);
+                    }
+                }
+            }
+            tel.peak_image_bytes = tel.peak_image_bytes.max(8 * acc.len() as u64);
+            let path = store_path.as_ref().unwrap();
+            tel.time("write", || -> Result<()> {
+                for rr in 0..th {
+                    let row: Vec<f64> = (0..tw)
+                        .map(|c| {
+                            let i = rr * tw + c;
+                            let v = projection_value(acc[2 * i], acc[2 * i + 1], weight.is_some());
+                            if v > 0.0 && v.is_finite() {
+                                lo_pos = lo_pos.min(v);
+                                hi = hi.max(v);
+                            }
+                            v
+                        })
+                        .collect();
+                    let px = ((trect.y0 + rr) * nx + trect.x0) as u64;
+                    f.write_all_at(bytemuck::cast_slice(&row), 8 * px).map_err(|e| io(path, e))?;
+                    if let Some((g, t)) = &npy {
+                        let r32: Vec<f32> = row.iter().map(|&v| v as f32).collect();
+                        g.write_all_at(bytemuck::cast_slice(&r32), header_len + 4 * px).map_err(|e| io(t, e))?;
+                    }
+                }
+                Ok(())
+            })?;
+        }
+        progress.done(k as u64 + 1);
+    }
+    fault::enter("write", me)?;
+    tel.time("write", || -> Result<()> {
+        if let (Some(f), Some(path)) = (&store, &store_path) {
+            if let Some((g, t)) = &npy {
+                g.sync_data().map_err(|e| io(t, e))?;
+            }
+            let read_rows = |r0: usize, n: usize| -> Result<Vec<f64>> {
+                let mut b = vec![0u8; 8 * nx * n];
+                f.read_exact_at(&mut b, 8 * (r0 * nx) as u64).map_err(|e| io(path, e))?;
+                Ok(bytemuck::pod_collect_to_vec(&b))
+            };
+            if let Some(p) = &s.output {
+                let cmap = Colormap::by_name(&s.cmap)?;
+                output::write_scalar_png_streamed(outputs.tmp("-o"), p, nx, ny, tile, &read_rows, lo_pos, hi, &cmap)?;
+            }
+            if let Some(p) = &s.fits {
+                let h = fits_header(s, ds, field, weight)?;
+                crate::output::metadata::write_fits_streamed(outputs.tmp("--fits"), p, nx, ny, tile, &read_rows, &h)?;
+            }
+            let _ = std::fs::remove_file(path);
+            crate::output::plan::temps::unregister(path);
+        }
+        outputs.commit(comm)
+    })?;
+    tel.bytes_sent = sent;
+    tel.bytes_read = ds.source.bytes_read();
+    tel.os_bytes_read = crate::telemetry::os_bytes_read();
+    tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
+    Ok(ProjectOutcome { image: None, telemetry: tel })
+}
+
+/// The header of a float32 C-order `.npy` of shape (rows, cols), version
+/// 1.0, padded so the data start on a 64-byte boundary.
+fn npy_f32_header(rows: usize, cols: usize) -> Vec<u8> {
+    let dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    let unpadded = 10 + dict.len() + 1;
+    let pad = (64 - unpadded % 64) % 64;
+    let mut h = b"\x93NUMPY\x01\x00".to_vec();
+    let hl = (dict.len() + pad + 1) as u16;
+    h.extend_from_slice(&hl.to_le_bytes());
+    h.extend_from_slice(dict.as_bytes());
+    h.extend(std::iter::repeat_n(b' ', pad));
+    h.push(b'\n');
+    h
+}
+
+/// The FITS header of a projection.
+fn fits_header<'a>(s: &'a ProjectSettings, ds: &Dataset, field: &'a str, weight: Option<&'a str>) -> Result<crate::output::metadata::FitsHeaderOwned> {
+    let plane = s.camera.resolve_plane(&ds.hierarchy)?;
+    let po = s.options;
+    let method = match po.method {
+        raycast::ProjectMethod::Integrate if po.interpolate.is_some() => "integrate (trilinear)",
+        raycast::ProjectMethod::Integrate => "integrate",
+        raycast::ProjectMethod::Max => "max",
+        raycast::ProjectMethod::Min => "min",
+    };
+    let units = match (weight, po.method) {
+        (None, raycast::ProjectMethod::Integrate) => "code units x code_length",
+        _ => "code units",
+    };
+    Ok(crate::output::metadata::FitsHeaderOwned {
+        field: field.to_string(),
+        weight: weight.map(str::to_string),
+        method: method.to_string(),
+        units: units.to_string(),
+        center: plane.center.to_array(),
+        normal: plane.normal.to_array(),
+        north: plane.up.to_array(),
+        width: plane.width,
+        depth: plane.depth,
+        dataset: s.data.dataset.clone(),
+    })
 }
 
 /// What a projection's pixels hold, with units (code units: the frontends

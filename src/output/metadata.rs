@@ -127,44 +127,97 @@ pub fn write_exr_file(file: &Path, dest: &Path, img: &crate::image::RgbaImage) -
 }
 
 /// What a FITS projection's header records.
-pub struct FitsHeader<'a> {
-    pub field: &'a str,
-    pub weight: Option<&'a str>,
-    pub method: &'a str,
-    pub units: &'a str,
+pub struct FitsHeaderOwned {
+    pub field: String,
+    pub weight: Option<String>,
+    pub method: String,
+    pub units: String,
     pub center: [f64; 3],
     pub normal: [f64; 3],
     pub north: [f64; 3],
     /// Image width (horizontal, vertical) and depth, code length.
     pub width: (f64, f64),
     pub depth: f64,
-    pub dataset: &'a str,
+    pub dataset: String,
 }
 
 /// Write a projection as a FITS file: a float64 image, NAXIS1 = columns,
 /// row 1 at the bottom (FITS's convention; `--raw` has row 0 at the top),
 /// with the field, units, method, view and a linear WCS in code length
 /// about the centre in the header.
-pub fn write_fits_file(file: &Path, dest: &Path, img: &crate::image::ScalarImage, h: &FitsHeader) -> Result<()> {
+pub fn write_fits_file(file: &Path, dest: &Path, img: &crate::image::ScalarImage, h: &FitsHeaderOwned) -> Result<()> {
+    let (nx, ny) = (img.width, img.height);
+    write_fits_with(file, dest, nx, ny, h, &mut |f, hdu, bad| {
+        let mut flipped: Vec<f64> = Vec::with_capacity(nx * ny);
+        for r in (0..ny).rev() {
+            flipped.extend_from_slice(&img.data[r * nx..(r + 1) * nx]);
+        }
+        hdu.write_image(f, &flipped).map_err(bad)
+    })
+}
+
+/// [`write_fits_file`] from rows read `strip` at a time (`rows(r0, n)`
+/// gives rows `r0..r0 + n`, top first): the image is never held.
+pub fn write_fits_streamed(
+    file: &Path,
+    dest: &Path,
+    nx: usize,
+    ny: usize,
+    strip: usize,
+    rows: &dyn Fn(usize, usize) -> Result<Vec<f64>>,
+    h: &FitsHeaderOwned,
+) -> Result<()> {
+    let mut failed: Option<Error> = None;
+    let r = write_fits_with(file, dest, nx, ny, h, &mut |f, hdu, bad| {
+        let mut r0 = 0;
+        while r0 < ny {
+            let n = strip.max(1).min(ny - r0);
+            let v = match rows(r0, n) {
+                Ok(v) => v,
+                Err(e) => {
+                    failed = Some(e);
+                    return Ok(());
+                }
+            };
+            for k in 0..n {
+                let r = r0 + k;
+                let fr = ny - 1 - r; // FITS row index (0 = bottom)
+                hdu.write_section(f, fr * nx, (fr + 1) * nx, &v[k * nx..(k + 1) * nx]).map_err(bad)?;
+            }
+            r0 += n;
+        }
+        Ok(())
+    });
+    match failed {
+        Some(e) => Err(e),
+        None => r,
+    }
+}
+
+type Bad<'a> = &'a dyn Fn(fitsio::errors::Error) -> Error;
+
+fn write_fits_with(
+    file: &Path,
+    dest: &Path,
+    nx: usize,
+    ny: usize,
+    h: &FitsHeaderOwned,
+    data: &mut dyn FnMut(&mut fitsio::FitsFile, &fitsio::hdu::FitsHdu, Bad) -> Result<()>,
+) -> Result<()> {
     use fitsio::images::{ImageDescription, ImageType};
     let bad = |e: fitsio::errors::Error| Error::Io { path: dest.to_path_buf(), message: format!("FITS: {e}") };
-    let (nx, ny) = (img.width, img.height);
     let desc = ImageDescription { data_type: ImageType::Double, dimensions: &[ny, nx] };
     let mut f = fitsio::FitsFile::create(file).with_custom_primary(&desc).open().map_err(bad)?;
     let hdu = f.primary_hdu().map_err(bad)?;
-    let mut rows: Vec<f64> = Vec::with_capacity(nx * ny);
-    for r in (0..ny).rev() {
-        rows.extend_from_slice(&img.data[r * nx..(r + 1) * nx]);
-    }
-    hdu.write_image(&mut f, &rows).map_err(bad)?;
+    data(&mut f, &hdu, &bad)?;
     let s = |k: &str, v: &str, f: &mut fitsio::FitsFile| hdu.write_key(f, k, (v.to_string(), "")).map_err(bad);
     s("ORIGIN", "brickcast", &mut f)?;
     s("BCVERS", &version(), &mut f)?;
-    s("DATASET", h.dataset, &mut f)?;
-    s("FIELD", h.field, &mut f)?;
-    s("WEIGHT", h.weight.unwrap_or("none"), &mut f)?;
-    s("METHOD", h.method, &mut f)?;
-    s("BUNIT", h.units, &mut f)?;
+    s("DATASET", &h.dataset, &mut f)?;
+    s("FIELD", &h.field, &mut f)?;
+    s("WEIGHT", h.weight.as_deref().unwrap_or("none"), &mut f)?;
+    s("METHOD", &h.method, &mut f)?;
+    s("BUNIT", &h.units, &mut f)?;
     let num = |k: &str, v: f64, f: &mut fitsio::FitsFile| hdu.write_key(f, k, v).map_err(bad);
     for (a, axis) in ["X", "Y", "Z"].iter().enumerate() {
         num(&format!("CENTER{axis}"), h.center[a], &mut f)?;

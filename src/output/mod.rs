@@ -157,6 +157,61 @@ pub fn write_scalar_png_file_bar(file: &Path, path: &Path, img: &ScalarImage, cm
     }
 }
 
+/// A projection's PNG from rows read `strip` at a time (`rows(r0, n)`, top
+/// first), through `cmap` on the same scale as [`write_scalar_png_file`]
+/// (log10 between the smallest positive value `lo` and the largest `hi` when
+/// they span more than a decade, else linear to `hi`): the image is never held.
+#[allow(clippy::too_many_arguments)]
+pub fn write_scalar_png_streamed(
+    file: &Path,
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    strip: usize,
+    rows: &dyn Fn(usize, usize) -> Result<Vec<f64>>,
+    lo: f64,
+    hi: f64,
+    cmap: &Colormap,
+) -> Result<()> {
+    let any = lo.is_finite() && hi.is_finite() && hi > 0.0;
+    let log = any && hi / lo > 10.0;
+    let map = |v: f64| -> f64 {
+        if !(v > 0.0) || !any {
+            return 0.0;
+        }
+        if log {
+            (v.log10() - lo.log10()) / (hi.log10() - lo.log10()).max(1e-300)
+        } else {
+            v / hi
+        }
+    };
+    let io = |e: String| Error::Io { path: path.to_path_buf(), message: e };
+    save_png(file, path, |w| {
+        let mut enc = png::Encoder::new(w, nx as u32, ny as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut wr = enc.write_header().map_err(|e| io(e.to_string()))?;
+        let mut sw = wr.stream_writer().map_err(|e| io(e.to_string()))?;
+        use std::io::Write;
+        let mut r0 = 0;
+        while r0 < ny {
+            let n = strip.max(1).min(ny - r0);
+            let v = rows(r0, n)?;
+            let buf: Vec<u8> = v
+                .iter()
+                .flat_map(|&x| {
+                    let c = cmap.rgb(map(x));
+                    [(c[0] * 255.0) as u8, (c[1] * 255.0) as u8, (c[2] * 255.0) as u8]
+                })
+                .collect();
+            sw.write_all(&buf).map_err(|e| io(e.to_string()))?;
+            r0 += n;
+        }
+        sw.finish().map_err(|e| io(e.to_string()))?;
+        Ok(())
+    })
+}
+
 fn write_npy<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(
     file: &Path,
     path: &Path,

@@ -198,6 +198,7 @@ pub fn project_settings(dataset: &str, cam: CameraSettings) -> brickcast::pipeli
         raw: None,
         fits: None,
         colorbar: false,
+        tile_size: 2048,
         cmap: "viridis".into(),
         options: Default::default(),
     }

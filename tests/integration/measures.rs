@@ -359,3 +359,58 @@ fn peak_memory_per_cell_is_at_most_twice_the_float32_field() {
 fn brickcast_cmd_of(prog: &str, args: &[&str]) -> std::process::Command {
     mpi_cmd(0, prog, args)
 }
+
+#[test]
+fn tiled_distributed_projections_hold_no_image_and_equal_the_untiled_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    // Agreement: tiles of 32 at P = 1 and 3 against one untiled process,
+    // for the integral and the maximum; the FITS file too.
+    for method in ["integrate", "max"] {
+        let base = ["project", "demo", "--resolution", "100x80", "--method", method, "-q"];
+        let one = p(&format!("{method}-one.npy"));
+        let run = run_bounded(brickcast_cmd(0, &[&base[..], &["--raw", &one]].concat()), 120.0);
+        assert_eq!(run.code, Some(0), "{}", run.stderr);
+        let (_, want) = read_npy(Path::new(&one));
+        for ranks in [0, 3] {
+            let (raw, fits) = (p(&format!("{method}-{ranks}.npy")), p(&format!("{method}-{ranks}.fits")));
+            let png = p("t.png");
+            let args = [&base[..], &["--tile-size", "32", "--raw", &raw, "--fits", &fits, "-o", &png]].concat();
+            let run = run_bounded(brickcast_cmd(ranks, &args), 120.0);
+            assert_eq!(run.code, Some(0), "{}", run.stderr);
+            let (shape, got) = read_npy(Path::new(&raw));
+            assert_eq!(shape, vec![80, 100]);
+            let errs = max_rel_to_peak(&got, &want, 1);
+            assert!(errs[0] < 1e-6, "{method} tiled on {ranks} ranks: {errs:?}");
+            let mut f = fitsio::FitsFile::open(&fits).unwrap();
+            let hdu = f.primary_hdu().unwrap();
+            let data: Vec<f64> = hdu.read_image(&mut f).unwrap();
+            for r in 0..80 {
+                for c in 0..100 {
+                    let (a, b) = (data[(79 - r) * 100 + c], want[r * 100 + c]);
+                    assert!((a - b).abs() <= 1e-6 * b.abs().max(1e-30), "{method} FITS ({r}, {c}): {a} vs {b}");
+                }
+            }
+        }
+    }
+    // Memory: a 2048^2 projection in tiles of 256 on 2 ranks keeps every
+    // rank within 16 MB of a 256^2 projection's peak (rank 0 holds one tile
+    // and one PNG strip); untiled, rank 0 holds the image (over 100 MB more).
+    let (bp, bn) = (p("big.png"), p("big.npy"));
+    let out = ["-o", bp.as_str(), "--raw", bn.as_str(), "--threads", "1"];
+    let rss = |res: &str, tile: &str| -> Vec<f64> {
+        let args = [&["project", "demo", "--resolution", res, "--tile-size", tile][..], &out[..]].concat();
+        let (m, _) = measured(dir.path(), 2, &args);
+        m.iter().map(|x| x.rss).collect()
+    };
+    let base = rss("256x256", "2048");
+    let tiled = rss("2048x2048", "256");
+    let whole = rss("2048x2048", "4096");
+    eprintln!("peak RSS per rank: 256^2 {base:?}, 2048^2 tiled {tiled:?}, untiled {whole:?}");
+    for r in 0..2 {
+        assert!(tiled[r] <= base[r] + 16e6, "rank {r}: tiled peak {} vs a 256^2 run's {}", tiled[r], base[r]);
+    }
+    assert!(whole[0] >= base[0] + 100e6, "the untiled run should hold the image: {} vs {}", whole[0], base[0]);
+    // The tiled PNG is the whole image.
+    assert_eq!(image::open(p("big.png")).unwrap().to_rgb8().dimensions(), (2048, 2048));
+}
