@@ -425,6 +425,10 @@ pub struct ProjectArgs {
     /// Images larger than TILE^2 pixels are projected tile by tile and never held whole.
     #[arg(long, default_value_t = 2048)]
     pub tile_size: usize,
+    /// Read the settings from a TOML scene file ([data], [camera], [project],
+    /// [output] tables; docs/scene.md); flags given beside it override its values.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -629,6 +633,7 @@ impl RenderArgs {
                 (_, Some(p)) => {
                     p?;
                 }
+                _ if spec.trim().starts_with("multivariate") => {}
                 _ => {
                     crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
                 }

@@ -152,6 +152,7 @@ fn main() {
         Cli::command()
             .mut_subcommand("render", |c| c.args_override_self(true))
             .mut_subcommand("movie", |c| c.args_override_self(true))
+            .mut_subcommand("project", |c| c.args_override_self(true))
     };
     let (argv, scene) = match brickcast::scene::expand(std::env::args().collect(), &command()) {
         Ok(x) => x,

@@ -954,7 +954,17 @@ impl MultiSpec {
 /// The multivariate transfer function of the settings, if any (read and
 /// checked before any field data).
 fn multi_spec(s: &RenderSettings) -> Result<Option<MultiSpec>> {
-    let spec = if let Some(f) = &s.tf_file {
+    // `--tf "multivariate file=F.toml"` is `--tf-file F.toml`.
+    let from_tf = s.tf.as_deref().and_then(|t| t.trim().strip_prefix("multivariate")).map(|r| {
+        r.trim().strip_prefix("file=").map(PathBuf::from).ok_or_else(|| {
+            Error::invalid(format!("--tf '{}': expected 'multivariate file=FILE.toml'", s.tf.as_deref().unwrap_or("")))
+        })
+    });
+    let tf_file = match from_tf {
+        Some(f) => Some(f?),
+        None => s.tf_file.clone(),
+    };
+    let spec = if let Some(f) = &tf_file {
         let mut mv = crate::transfer::multi::MultiVariate::from_toml_file(f)?;
         // --grey-opacity on the command line turns it on for a file too.
         mv.grey_opacity |= s.grey_opacity;

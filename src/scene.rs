@@ -47,6 +47,7 @@ const SECTIONS: &[(&str, &[&str])] = &[
     ("movie", &["frames", "orbit", "zoom", "fps", "frame_groups", "keyframe"]),
     ("render", &["log", "linear", "bounds", "tf", "tf_file", "grey_opacity", "light", "light_dir", "light_rgb", "yt_light", "samples_per_cell", "path_unit", "composite"]),
     ("annotate", &["draw_domain", "draw_grids", "draw_axes", "line_width", "line_alpha", "colorbar"]),
+    ("project", &["weight", "method", "interpolate", "fits", "cmap"]),
 ];
 
 /// Keys written as arrays of numbers.
@@ -146,7 +147,7 @@ impl SceneFile {
             let Some(body) = body.as_table() else {
                 return Err(bad(
                     line_of(&text, "", section),
-                    format!("'{section}' must be a table: [data], [camera], [render], [annotate], [output] or [movie]"),
+                    format!("'{section}' must be a table: [data], [camera], [render], [annotate], [output], [movie] or [project]"),
                 ));
             };
             if !SECTIONS.iter().any(|(s, _)| s == section) {

@@ -530,6 +530,10 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
 /// The files a `--tf` specification reads (`table file=PATH`).
 pub fn spec_files(spec: &str) -> Vec<std::path::PathBuf> {
     spec.split(';')
-        .filter_map(|op| op.trim().strip_prefix("table")?.trim().strip_prefix("file=").map(|p| p.trim().into()))
+        .filter_map(|op| {
+            let op = op.trim();
+            let rest = op.strip_prefix("table").or_else(|| op.strip_prefix("multivariate"))?;
+            rest.trim().strip_prefix("file=").map(|p| p.trim().into())
+        })
         .collect()
 }

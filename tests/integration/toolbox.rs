@@ -852,3 +852,36 @@ fn colormap_operations_place_colours_on_a_linear_or_log_scale() {
     let e = parse_spec("sample v=0.5 w=0.1 cscale=log", (-1.0, 1.0), false).unwrap_err().to_string();
     assert!(e.contains("cscale=log in 'sample v=0.5 w=0.1 cscale=log' needs a colour range of positive values"), "{e}");
 }
+
+#[test]
+fn projection_modes_and_multivariate_functions_come_from_scene_files_and_tf_too() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    // A projection scene ([project] method/interpolate) equals its flags.
+    let scene = format!(
+        "[data]\ndataset = \"demo\"\n[camera]\nresolution = [40, 30]\nnormal = [1.0, 0.5, 0.2]\n[project]\nmethod = \"max\"\ninterpolate = true\n[output]\nraw = \"{}\"\n",
+        p("s.npy")
+    );
+    std::fs::write(p("p.toml"), scene).unwrap();
+    let (sp, cp) = (p("p.toml"), p("c.npy"));
+    let run = run_bounded(brickcast_cmd(0, &["project", "--scene", &sp, "-q"]), 120.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    let flags = ["project", "demo", "--resolution", "40x30", "--normal", "1,0.5,0.2", "--method", "max", "--interpolate", "--raw", &cp, "-q"];
+    let run = run_bounded(brickcast_cmd(0, &flags), 120.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    assert!(std::fs::read(p("s.npy")).unwrap() == std::fs::read(&cp).unwrap(), "the scene's projection differs from the flags'");
+    // A multivariate function by --tf-file, by --tf "multivariate file=", and from a render scene's tf_file.
+    let mv = p("mv.toml");
+    std::fs::write(&mv, "fields = [{ field = \"density\", log = true }]\n[[table]]\nfield = 0\nbounds = [-4.0, 2.0]\nops = \"gaussian x=-1 w=0.5 h=3\"\n").unwrap();
+    let raw = |args: &[&str], out: &str| {
+        let run = run_bounded(brickcast_cmd(0, &[&["render", "demo", "--resolution", "24", "-q", "--raw", out][..], args].concat()), 120.0);
+        assert_eq!(run.code, Some(0), "{}", run.stderr);
+        std::fs::read(out).unwrap()
+    };
+    let a = raw(&["--tf-file", &mv], &p("a.npy"));
+    let b = raw(&["--tf", &format!("multivariate file={mv}")], &p("b.npy"));
+    std::fs::write(p("r.toml"), format!("[render]\ntf_file = \"{mv}\"\n")).unwrap();
+    let rs = p("r.toml");
+    let c = raw(&["--scene", &rs], &p("c2.npy"));
+    assert!(a == b && a == c, "the three ways to give a multivariate function differ");
+}
