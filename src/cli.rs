@@ -429,6 +429,9 @@ pub struct ProjectArgs {
     /// [output] tables; docs/scene.md); flags given beside it override its values.
     #[arg(long)]
     pub scene: Option<PathBuf>,
+    /// A JSON sidecar of the run's metadata (as `render --metadata`).
+    #[arg(long)]
+    pub metadata: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -726,6 +729,11 @@ impl ProjectArgs {
             output: self.output.clone(),
             raw: self.raw.clone(),
             fits: self.fits.clone(),
+            metadata: crate::output::metadata::Metadata {
+                command: "project".into(),
+                sidecar: self.metadata.clone(),
+                ..Default::default()
+            },
             colorbar: self.colorbar,
             tile_size: {
                 if !(1..=crate::budget::MAX_IMAGE_SIDE).contains(&self.tile_size) {

@@ -49,7 +49,11 @@ fn run(
             s.metadata.scene = scene_text.clone();
             (Job::Render(s), a.data.threads)
         }
-        Command::Project(a) => (Job::Project(a.settings()?), a.data.threads),
+        Command::Project(a) => {
+            let mut s = a.settings()?;
+            s.metadata.scene = scene_text.clone();
+            (Job::Project(s), a.data.threads)
+        }
         Command::Movie(a) => {
             let (mut r, mut m) = a.settings()?;
             r.metadata.command = "movie".into();
@@ -64,7 +68,7 @@ fn run(
     };
     let outputs: Option<Vec<std::path::PathBuf>> = match &job {
         Job::Render(s) => Some(pipeline::render_outputs(s).into_iter().map(|o| o.1).collect()),
-        Job::Project(s) => Some([&s.output, &s.raw, &s.fits].into_iter().flatten().cloned().collect()),
+        Job::Project(s) => Some([&s.output, &s.raw, &s.fits, &s.metadata.sidecar].into_iter().flatten().cloned().collect()),
         Job::Movie(s, _) => Some([&s.output, &s.raw].into_iter().flatten().cloned().collect()),
         Job::Tf(s) => Some([&s.output, &s.csv].into_iter().flatten().cloned().collect()),
         Job::Info(_) => None,
@@ -277,7 +281,7 @@ fn main() {
     }
     // The settings as a scene file, for the outputs' metadata.
     let scene_text: Option<String> = match (&cli.command, matches.subcommand()) {
-        (Command::Render(_) | Command::Movie(_), Some((name, sub))) => {
+        (Command::Render(_) | Command::Movie(_) | Command::Project(_), Some((name, sub))) => {
             let cmd = command();
             let keyframes = scene.as_ref().map(|s| s.keyframes.clone()).unwrap_or_default();
             cmd.find_subcommand(name).map(|c| brickcast::scene::dump(sub, c, &keyframes))

@@ -329,6 +329,8 @@ pub struct ProjectSettings {
     pub raw: Option<PathBuf>,
     /// FITS float64 image (`--fits`).
     pub fits: Option<PathBuf>,
+    /// What the outputs record about the run (PNG text, `--metadata`).
+    pub metadata: crate::output::metadata::Metadata,
     /// A colorbar on the PNG (`--colorbar`).
     pub colorbar: bool,
     /// Images of more than `tile_size^2` pixels are projected tile by tile
@@ -1460,8 +1462,11 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
+    if s.output.is_none() && s.raw.is_none() && s.fits.is_none() {
+        return Err(Error::invalid("nothing to write: give -o OUT.png, --raw OUT.npy and/or --fits OUT.fits"));
+    }
     let list: Vec<(&'static str, PathBuf, Kind)> =
-        [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy), ("--fits", &s.fits, Kind::Fits)]
+        [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy), ("--fits", &s.fits, Kind::Fits), ("--metadata", &s.metadata.sidecar, Kind::Json)]
             .into_iter()
             .filter_map(|(f, p, k)| p.clone().map(|p| (f, p, k)))
             .collect();
@@ -1563,6 +1568,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     } else {
         None
     };
+    let tel_so_far = tel.clone();
     tel.time("write", || -> Result<()> {
         if let Some(img) = &image {
             if let Some(p) = &s.output {
@@ -1577,6 +1583,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
                 crate::output::metadata::write_fits_file(outputs.tmp("--fits"), p, img, &h)?;
             }
         }
+        write_project_metadata(comm, &outputs, s, &field, &tel_so_far)?;
         outputs.commit(comm)
     })?;
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
@@ -1734,6 +1741,7 @@ fn project_tiled(
         }
         progress.done(k as u64 + 1);
     }
+    let tel_so_far = tel.clone();
     fault::enter("write", me)?;
     tel.time("write", || -> Result<()> {
         if let (Some(f), Some(path)) = (&store, &store_path) {
@@ -1756,6 +1764,7 @@ fn project_tiled(
             let _ = std::fs::remove_file(path);
             crate::output::plan::temps::unregister(path);
         }
+        write_project_metadata(comm, &outputs, s, field, &tel_so_far)?;
         outputs.commit(comm)
     })?;
     tel.bytes_sent = sent;
@@ -1763,6 +1772,36 @@ fn project_tiled(
     tel.os_bytes_read = crate::telemetry::os_bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(ProjectOutcome { image: None, telemetry: tel })
+}
+
+/// A projection's metadata: the PNG's text chunks and the `--metadata`
+/// sidecar (rank 0).
+fn write_project_metadata(comm: &dyn Comm, outputs: &Outputs, s: &ProjectSettings, field: &str, tel: &Telemetry) -> Result<()> {
+    if comm.rank() != 0 {
+        return Ok(());
+    }
+    let dests: Vec<PathBuf> = [&s.output, &s.raw, &s.fits, &s.metadata.sidecar].into_iter().flatten().cloned().collect();
+    let rec = crate::output::metadata::record(
+        &s.metadata,
+        &s.data.dataset,
+        field,
+        comm.size(),
+        rayon::current_num_threads(),
+        &tel.phases,
+        &dests,
+    );
+    let text = rec.to_string();
+    if let Some(t) = outputs.plan.tmp("-o") {
+        crate::output::metadata::append_png_text(
+            t,
+            &[("Software", &format!("brickcast {}", crate::output::metadata::version())), ("brickcast", &text)],
+        )?;
+    }
+    if let Some(t) = outputs.plan.tmp("--metadata") {
+        let pretty = serde_json::to_string_pretty(&rec).unwrap_or(text);
+        std::fs::write(t, pretty + "\n").map_err(|e| Error::Io { path: t.to_path_buf(), message: e.to_string() })?;
+    }
+    Ok(())
 }
 
 /// The header of a float32 C-order `.npy` of shape (rows, cols), version

@@ -197,6 +197,7 @@ pub fn project_settings(dataset: &str, cam: CameraSettings) -> brickcast::pipeli
         output: None,
         raw: None,
         fits: None,
+        metadata: Default::default(),
         colorbar: false,
         tile_size: 2048,
         cmap: "viridis".into(),

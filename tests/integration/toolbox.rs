@@ -885,3 +885,24 @@ fn projection_modes_and_multivariate_functions_come_from_scene_files_and_tf_too(
     let c = raw(&["--scene", &rs], &p("c2.npy"));
     assert!(a == b && a == c, "the three ways to give a multivariate function differ");
 }
+
+#[test]
+fn projections_record_their_metadata_and_round_trip_through_the_sidecar() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    let (png, raw, side, raw2) = (p("a.png"), p("a.npy"), p("a.json"), p("b.npy"));
+    let args = ["project", "demo", "--resolution", "30x20", "--method", "max", "--tile-size", "16", "-o", &png, "--raw", &raw, "--metadata", &side, "-q"];
+    let run = run_bounded(brickcast_cmd(0, &args), 120.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&side).unwrap()).unwrap();
+    assert_eq!(rec["command"], "project");
+    assert!(rec["scene"].as_str().unwrap().contains("method = \"max\""), "{rec}");
+    let text = brickcast::output::metadata::read_png_text(Path::new(&png)).unwrap();
+    assert!(text.iter().any(|(k, v)| k == "brickcast" && v.contains("\"command\":\"project\"")));
+    // Tiled (16^2 tiles) PNG with its text chunk still decodes whole.
+    assert_eq!(image::open(&png).unwrap().to_rgb8().dimensions(), (30, 20));
+    let again = ["project", "--scene", &side, "-o", &p("b.png"), "--raw", &raw2, "--metadata", &p("b.json"), "-q"];
+    let run = run_bounded(brickcast_cmd(0, &again), 120.0);
+    assert_eq!(run.code, Some(0), "{}", run.stderr);
+    assert!(std::fs::read(&raw).unwrap() == std::fs::read(&raw2).unwrap(), "the sidecar's projection differs");
+}
