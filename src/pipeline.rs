@@ -1462,9 +1462,6 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
-    if s.output.is_none() && s.raw.is_none() && s.fits.is_none() {
-        return Err(Error::invalid("nothing to write: give -o OUT.png, --raw OUT.npy and/or --fits OUT.fits"));
-    }
     let list: Vec<(&'static str, PathBuf, Kind)> =
         [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy), ("--fits", &s.fits, Kind::Fits), ("--metadata", &s.metadata.sidecar, Kind::Json)]
             .into_iter()
@@ -1473,6 +1470,11 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, None))?;
     let (nx, ny) = cam.resolution();
     let tiled = nx * ny > s.tile_size.max(1) * s.tile_size.max(1);
+    if tiled && s.output.is_none() && s.raw.is_none() && s.fits.is_none() {
+        return Err(Error::invalid(format!(
+            "a projection of more than --tile-size^2 pixels ({nx}x{ny}) is written as it is made: give -o OUT.png, --raw OUT.npy and/or --fits OUT.fits"
+        )));
+    }
     if tiled && s.colorbar {
         return Err(Error::invalid(format!(
             "--colorbar draws on images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"

@@ -142,7 +142,9 @@ fn absurd_sizes_are_refused_before_allocation() {
     let lim = [("BRICKCAST_MEMORY_LIMIT", "2G")];
     refused(&fx, 0, &["render", &u, "-o", &o, "--resolution", "20000x20000"], &lim, "above the limit of 2.15 GB");
     refused(&fx, 0, &["render", &u, "-o", &o, "--resolution", "20000x20000"], &lim, "ranks, or a smaller --resolution");
-    refused(&fx, 0, &["project", &u, "-o", &o, "--resolution", "20000x20000"], &lim, "above the limit of 2.15 GB");
+    // Untiled, rank 0 holds a projection's image (tiled, it holds one tile).
+    let untiled = ["project", &u, "-o", &o, "--resolution", "20000x20000", "--tile-size", "20000"];
+    refused(&fx, 0, &untiled, &lim, "above the limit of 2.15 GB");
     // Rows 6 and 7.
     r(&fx, &["render", &u, "-o", &o, "--tf", "nbins 1000000000"], "from 2 to 1048576");
     refused(&fx, 2, &["render", &u, "-o", &o, "--tf", "nbins 1000000000"], &[], "from 2 to 1048576");
