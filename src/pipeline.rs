@@ -781,20 +781,8 @@ fn write_metadata(
         &tel.phases,
         &dests,
     );
-    let text = rec.to_string();
-    for flag in pngs {
-        if let Some(t) = outputs.plan.tmp(flag) {
-            crate::output::metadata::append_png_text(
-                t,
-                &[("Software", &format!("brickcast {}", crate::output::metadata::version())), ("brickcast", &text)],
-            )?;
-        }
-    }
-    if let Some(t) = outputs.plan.tmp("--metadata") {
-        let pretty = serde_json::to_string_pretty(&rec).unwrap_or(text);
-        std::fs::write(t, pretty + "\n").map_err(|e| Error::Io { path: t.to_path_buf(), message: e.to_string() })?;
-    }
-    Ok(())
+    let pngs: Vec<&Path> = pngs.iter().filter_map(|f| outputs.plan.tmp(f)).collect();
+    crate::output::metadata::emit(&rec, &pngs, outputs.plan.tmp("--metadata"))
 }
 
 /// Read the rank's bricks and make the transfer function: the extrema of
@@ -1792,18 +1780,8 @@ fn write_project_metadata(comm: &dyn Comm, outputs: &Outputs, s: &ProjectSetting
         &tel.phases,
         &dests,
     );
-    let text = rec.to_string();
-    if let Some(t) = outputs.plan.tmp("-o") {
-        crate::output::metadata::append_png_text(
-            t,
-            &[("Software", &format!("brickcast {}", crate::output::metadata::version())), ("brickcast", &text)],
-        )?;
-    }
-    if let Some(t) = outputs.plan.tmp("--metadata") {
-        let pretty = serde_json::to_string_pretty(&rec).unwrap_or(text);
-        std::fs::write(t, pretty + "\n").map_err(|e| Error::Io { path: t.to_path_buf(), message: e.to_string() })?;
-    }
-    Ok(())
+    let pngs: Vec<&Path> = outputs.plan.tmp("-o").into_iter().collect();
+    crate::output::metadata::emit(&rec, &pngs, outputs.plan.tmp("--metadata"))
 }
 
 /// The header of a float32 C-order `.npy` of shape (rows, cols), version
@@ -2267,10 +2245,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
                         std::slice::from_ref(&dest),
                     );
                     rec["frame"] = serde_json::json!(i);
-                    crate::output::metadata::append_png_text(
-                        outputs.tmp("-o"),
-                        &[("Software", &format!("brickcast {}", crate::output::metadata::version())), ("brickcast", &rec.to_string())],
-                    )?;
+                    crate::output::metadata::emit(&rec, &[outputs.tmp("-o")], None)?;
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp("--raw"), &frame_path(p, i)?, img)?;

@@ -685,14 +685,10 @@ pub fn project(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: P
 /// [`project`] with a method and optional interpolation: per pixel
 /// `(sum f w dl, sum w dl)`, or `(max f, 1)` / `(min f, 1)` (`(0, 0)` where
 /// the ray meets no data), over the samples or the cells.
+///
+/// Non-finite values (NaN, infinities, values beyond float32) and their
+/// weights are left out.
 pub fn project_with(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect, po: ProjectOptions) -> Vec<[f64; 2]> {
-    if po.interpolate.is_some() || po.method != ProjectMethod::Integrate {
-        return project_general(field, weight, lens, rect, po);
-    }
-    project_cells(field, weight, lens, rect)
-}
-
-fn project_general(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect, po: ProjectOptions) -> Vec<[f64; 2]> {
     let mut out = vec![[0.0f64; 2]; rect.area()];
     if rect.is_empty() {
         return out;
@@ -755,53 +751,6 @@ fn project_general(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rec
                 ProjectMethod::Integrate => [num, den],
                 _ => ext.map_or([0.0, 0.0], |e| [e, 1.0]),
             };
-        }
-    });
-    out
-}
-
-/// The exact cell integral (the default projection).
-fn project_cells(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect) -> Vec<[f64; 2]> {
-    let mut out = vec![[0.0f64; 2]; rect.area()];
-    if rect.is_empty() {
-        return out;
-    }
-    out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
-        for (c, px) in row.iter_mut().enumerate() {
-            let ray = lens.ray(rect.y0 + r, rect.x0 + c);
-            let inv_d = DVec3::ONE / ray.dir;
-            let (mut num, mut den) = (0.0f64, 0.0f64);
-            field.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
-                let info = &field.tree.bricks[b];
-                let fd = &field.data[b];
-                let wd = weight.map(|w| &w.data[b]);
-                let n = [0, 1, 2].map(|a| info.cells.extent(a) as usize);
-                march(&field.tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                    let i = cell[0] + n[0] * (cell[1] + n[1] * cell[2]);
-                    let dl = tb - ta;
-                    let f = fd.cells[i] as f64;
-                    // Non-finite cells (NaN, infinities, values beyond
-                    // float32) are left out of both sums.
-                    if !f.is_finite() {
-                        return;
-                    }
-                    match wd {
-                        Some(w) => {
-                            let w = w.cells[i] as f64;
-                            if !w.is_finite() {
-                                return;
-                            }
-                            num += f * w * dl;
-                            den += w * dl;
-                        }
-                        None => {
-                            num += f * dl;
-                            den += dl;
-                        }
-                    }
-                });
-            });
-            *px = [num, den];
         }
     });
     out

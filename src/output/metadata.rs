@@ -56,6 +56,21 @@ pub fn record(
     })
 }
 
+/// Put `rec` into the PNG files `pngs` (text chunks `Software` and
+/// `brickcast`) and, pretty-printed, into the sidecar file.
+pub fn emit(rec: &serde_json::Value, pngs: &[&Path], sidecar: Option<&Path>) -> Result<()> {
+    let text = rec.to_string();
+    let software = format!("brickcast {}", version());
+    for p in pngs {
+        append_png_text(p, &[("Software", &software), ("brickcast", &text)])?;
+    }
+    if let Some(t) = sidecar {
+        let pretty = serde_json::to_string_pretty(rec).unwrap_or(text);
+        std::fs::write(t, pretty + "\n").map_err(|e| Error::Io { path: t.to_path_buf(), message: e.to_string() })?;
+    }
+    Ok(())
+}
+
 /// Append `tEXt` chunks before the `IEND` of the PNG file `path` (an
 /// append: the image data is not rewritten, however large).
 pub fn append_png_text(path: &Path, entries: &[(&str, &str)]) -> Result<()> {
