@@ -355,12 +355,33 @@ pub struct ProjectOutcome {
 }
 
 /// The phases `open` and `metadata`: the dataset and the resolved field.
+/// `--field A,B,...`: the fields a transfer function of several fields
+/// takes (the first is the render's field).
+fn field_list(d: &DataSettings) -> Vec<String> {
+    d.field.as_deref().map(|f| f.split(',').map(|x| x.trim().to_string()).filter(|x| !x.is_empty()).collect()).unwrap_or_default()
+}
+
+/// Refuse a `--field` list where one field is meant.
+fn one_field(d: &DataSettings, what: &str) -> Result<()> {
+    if field_list(d).len() > 1 {
+        return Err(Error::invalid(format!(
+            "--field {}: {what} takes one field (a list is for --tf planck and --tf projection)",
+            d.field.as_deref().unwrap_or("")
+        )));
+    }
+    Ok(())
+}
+
 fn open_dataset(comm: &dyn Comm, d: &DataSettings, tel: &mut Telemetry) -> Result<(Dataset, String)> {
     let me = comm.rank();
     fault::enter("open", me)?;
     let ds = tel.time("load", || load(d))?;
     fault::enter("metadata", me)?;
-    let field = ds.hierarchy.resolve_field(d.field.as_deref().unwrap_or(&ds.hierarchy.fields[0]))?;
+    let list = field_list(d);
+    for f in list.iter().skip(1) {
+        ds.hierarchy.resolve_field(f)?;
+    }
+    let field = ds.hierarchy.resolve_field(list.first().map(String::as_str).unwrap_or(&ds.hierarchy.fields[0]))?;
     if d.io == IoMode::Collective {
         if comm.mpi().is_none() {
             return Err(Error::invalid(
@@ -411,6 +432,7 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
     let mut tel = Telemetry::default();
     let t_all = std::time::Instant::now();
     let me = comm.rank();
+    one_field(&s.data, "brickcast tf")?;
     let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let list: Vec<(&'static str, PathBuf, Kind)> = [("-o", &s.output, Kind::Png), ("--csv", &s.csv, Kind::Csv)]
         .into_iter()
@@ -960,10 +982,34 @@ fn multi_spec(s: &RenderSettings) -> Result<Option<MultiSpec>> {
         mv.grey_opacity |= s.grey_opacity;
         Some(MultiSpec::File(mv))
     } else if let Some(p) = s.tf.as_deref().and_then(crate::transfer::multi::PlanckSpec::parse) {
-        Some(MultiSpec::Planck(p?))
+        let mut p = p?;
+        // `--field T,RHO` names the Planck fields unless the spec does.
+        let list = field_list(&s.data);
+        let spec = s.tf.as_deref().unwrap_or("");
+        if list.len() == 2 && !spec.contains(" T=") && !spec.contains(" rho=") {
+            (p.temperature, p.density) = (list[0].clone(), list[1].clone());
+        } else if list.len() > 1 {
+            return Err(Error::invalid(format!(
+                "--field {}: --tf planck takes two fields, temperature then density (or T= and rho= in the spec)",
+                s.data.field.as_deref().unwrap_or("")
+            )));
+        }
+        Some(MultiSpec::Planck(p))
     } else if let Some(p) = s.tf.as_deref().and_then(crate::transfer::multi::ProjectionSpec::parse) {
-        Some(MultiSpec::Projection(p?))
+        let mut p = p?;
+        // `--field A[,B[,C]]` fills R, G, B when the spec names no channel.
+        let list = field_list(&s.data);
+        if p.channels.iter().all(|c| c.is_none()) {
+            if list.len() > 3 {
+                return Err(Error::invalid("--tf projection: at most three fields (R, G, B) in --field"));
+            }
+            for (c, f) in list.iter().enumerate() {
+                p.channels[c] = Some(f.clone());
+            }
+        }
+        Some(MultiSpec::Projection(p))
     } else {
+        one_field(&s.data, "this transfer function")?;
         None
     };
     if spec.is_some() && s.tf_plot.is_some() {
@@ -1447,6 +1493,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let mut tel = Telemetry::default();
     let t_all = std::time::Instant::now();
     let me = comm.rank();
+    one_field(&s.data, "a projection")?;
     let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;

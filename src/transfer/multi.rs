@@ -573,9 +573,7 @@ impl ProjectionSpec {
                 return Some(Err(e));
             }
         }
-        if channels.iter().all(|c| c.is_none()) {
-            return Some(Err(bad("name at least one channel: R=FIELD [G=FIELD] [B=FIELD]".into())));
-        }
+        // No channel named: they come from `--field A[,B[,C]]`.
         Some(Ok(ProjectionSpec { channels }))
     }
 
@@ -595,6 +593,11 @@ impl ProjectionSpec {
     /// so every value is inside and maps to itself), and a zero table for
     /// unnamed channels.
     pub fn build(&self, ranges: &[(f64, f64)]) -> Result<MultiVariate> {
+        if self.channels.iter().all(|c| c.is_none()) {
+            return Err(Error::invalid(
+                "--tf projection: name at least one channel: R=FIELD [G=FIELD] [B=FIELD], or give --field A[,B[,C]]",
+            ));
+        }
         let fields = self.fields();
         let mut tables = Vec::new();
         let mut channels = [0usize; 6];

@@ -906,3 +906,28 @@ fn projections_record_their_metadata_and_round_trip_through_the_sidecar() {
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     assert!(std::fs::read(&raw).unwrap() == std::fs::read(&raw2).unwrap(), "the sidecar's projection differs");
 }
+
+#[test]
+fn a_field_list_feeds_the_transfer_functions_of_several_fields() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |n: &str| dir.path().join(n).display().to_string();
+    let raw = |args: &[&str], out: &str| {
+        let run = run_bounded(brickcast_cmd(0, &[&["render", "demo", "--resolution", "24", "-q", "--raw", out][..], args].concat()), 120.0);
+        assert_eq!(run.code, Some(0), "{}", run.stderr);
+        std::fs::read(out).unwrap()
+    };
+    let a = raw(&["--tf", "planck", "--field", "temperature,density"], &p("a.npy"));
+    let b = raw(&["--tf", "planck T=temperature rho=density"], &p("b.npy"));
+    assert!(a == b, "--field T,RHO must name the Planck fields");
+    let c = raw(&["--tf", "projection", "--field", "density,temperature"], &p("c.npy"));
+    let d = raw(&["--tf", "projection R=density G=temperature"], &p("d.npy"));
+    assert!(c == d, "--field A,B must fill R and G");
+    // Where one field is meant, a list is refused with the reason.
+    let run = run_bounded(brickcast_cmd(0, &["project", "demo", "--field", "density,temperature", "-o", &p("x.png")]), 60.0);
+    assert!(run.failed_cleanly(), "{}", run.stderr);
+    assert!(run.stderr.contains("--field density,temperature: a projection takes one field"), "{}", run.stderr);
+    let run = run_bounded(brickcast_cmd(0, &["render", "demo", "--field", "density,temperature", "-o", &p("y.png")]), 60.0);
+    assert!(run.stderr.contains("this transfer function takes one field"), "{}", run.stderr);
+    let run = run_bounded(brickcast_cmd(0, &["render", "demo", "--field", "density,nosuch", "--tf", "planck", "-o", &p("z.png")]), 60.0);
+    assert!(run.failed_cleanly() && run.stderr.contains("nosuch"), "{}", run.stderr);
+}
