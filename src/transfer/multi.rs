@@ -516,6 +516,10 @@ impl PlanckSpec {
                 }
             }
         }
+        // Given bounds are checked now, before any data is read.
+        if let Some(tb) = p.t_bounds {
+            p.build(tb, p.rho_bounds.unwrap_or((0.0, 1.0)))?;
+        }
         Ok(p)
     }
 

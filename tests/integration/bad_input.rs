@@ -217,6 +217,10 @@ fn numeric_flags_reject_nonsense() {
         (&["--resolution", "0x5"], "must be at least 1x1"),
         (&["--format", "nosuch"], "unknown format 'nosuch'"),
         (&["--io", "bogus"], "--io 'bogus': expected independent or collective"),
+        (&["--tf", "planck T_bounds=1,7"], "at log10 T = 1 no filter receives any black-body light"),
+        (&["--tf", "planck filters=R/V/X"], "filters=R/V/X: expected three of U, B, V, R, I"),
+        (&["--tf", "projection Q=density"], "--tf projection: unknown key 'Q' (R, G, B)"),
+        (&["--light", "--light-dir", "0,0,0"], "--light-dir 0,0,0: must be a non-zero vector"),
     ];
     for (extra, needle) in cases {
         r(&fx, &[&["render", &u, "-o", &o][..], extra].concat(), needle);
