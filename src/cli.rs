@@ -127,6 +127,11 @@ pub struct DataArgs {
     /// (parallel HDF5 / MPI-IO, ranks sharing a file read it together).
     #[arg(long, default_value = "independent")]
     pub io: String,
+    /// Metrics: one JSON record per rank (phase times, bytes read by our
+    /// count and the OS's, bytes sent, peak RSS, P, threads, image and
+    /// tile size, dataset, git revision, MPI library), one line each.
+    #[arg(long)]
+    pub metrics: Option<PathBuf>,
     /// No progress, no informational lines, no table: errors and warnings only.
     #[arg(long, short)]
     pub quiet: bool,
@@ -521,6 +526,7 @@ impl DataArgs {
             format: self.format.as_deref().map(str::parse).transpose()?,
             scene_file: None,
             io: self.io.parse()?,
+            metrics: self.metrics.clone(),
         })
     }
 }

@@ -298,6 +298,7 @@ impl Comm for MpiComm {
     }
     fn describe(&self) -> String {
         let lib = mpi::environment::library_version().unwrap_or_default();
+        let lib = lib.replace('\0', "");
         let lib = lib.lines().next().unwrap_or("").trim().trim_end_matches(',').to_string();
         let (maj, min) = mpi::environment::version();
         format!("MPI {maj}.{min}, {lib}, thread level {:?}", self.threading)

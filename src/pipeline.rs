@@ -215,6 +215,8 @@ pub struct DataSettings {
     pub scene_file: Option<PathBuf>,
     /// Independent or collective (MPI-IO) reads.
     pub io: IoMode,
+    /// `--metrics FILE.jsonl`.
+    pub metrics: Option<PathBuf>,
 }
 
 /// Gradient lighting: the light's direction in the camera frame (up,
@@ -433,6 +435,9 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
     let t_all = std::time::Instant::now();
     let me = comm.rank();
     one_field(&s.data, "brickcast tf")?;
+    if s.data.metrics.is_some() {
+        return Err(Error::invalid("--metrics is for render and project"));
+    }
     let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let list: Vec<(&'static str, PathBuf, Kind)> = [("-o", &s.output, Kind::Png), ("--csv", &s.csv, Kind::Csv)]
         .into_iter()
@@ -1251,6 +1256,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let mut inputs = input_files(&ds, &s.data, s.tf.as_deref());
     inputs.extend(s.tf_file.iter().cloned());
     let mut outputs = Outputs::of(comm, &list, &inputs)?;
+    let metrics = metrics_outputs(comm, &s.data, &inputs, &list.iter().map(|o| o.1.clone()).collect::<Vec<_>>())?;
     let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, me == 0);
     let spec = multi_spec(s)?;
     let per_cell = crate::budget::VOLUME_BYTES_PER_CELL * spec.as_ref().map_or(1, |m| m.fields().len() as u64);
@@ -1373,6 +1379,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tel.bytes_read = ds.source.bytes_read();
     tel.os_bytes_read = crate::telemetry::os_bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
+    write_metrics(comm, metrics, "render", &s.data, (nx, ny), tile, &tel)?;
     Ok(RenderOutcome { image, telemetry: tel, tf: scene.color_tf().cloned() })
 }
 
@@ -1503,6 +1510,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
             .filter_map(|(f, p, k)| p.clone().map(|p| (f, p, k)))
             .collect();
     let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, None))?;
+    let metrics = metrics_outputs(comm, &s.data, &input_files(&ds, &s.data, None), &list.iter().map(|o| o.1.clone()).collect::<Vec<_>>())?;
     let (nx, ny) = cam.resolution();
     let tiled = nx * ny > s.tile_size.max(1) * s.tile_size.max(1);
     if tiled && s.output.is_none() && s.raw.is_none() && s.fits.is_none() {
@@ -1551,7 +1559,9 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     tel.cells = fv.tree.num_cells();
     let tile = s.tile_size.max(1);
     if nx * ny > tile * tile {
-        return project_tiled(comm, s, &ds, &field, weight.as_deref(), &cam, (&fv, wv.as_ref()), rect, outputs, tel, t_all);
+        let out = project_tiled(comm, s, &ds, &field, weight.as_deref(), &cam, (&fv, wv.as_ref()), rect, outputs, tel, t_all)?;
+        write_metrics(comm, metrics, "project", &s.data, (nx, ny), tile, &out.telemetry)?;
+        return Ok(out);
     }
     fault::enter("render", me)?;
     let sums = tel.time("render", || raycast::project_with(&fv, wv.as_ref(), &cam, rect, po));
@@ -1624,6 +1634,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
         outputs.commit(comm)
     })?;
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
+    write_metrics(comm, metrics, "project", &s.data, (nx, ny), s.tile_size, &tel)?;
     Ok(ProjectOutcome { image, telemetry: tel })
 }
 
@@ -1829,6 +1840,80 @@ fn write_project_metadata(comm: &dyn Comm, outputs: &Outputs, s: &ProjectSetting
     );
     let pngs: Vec<&Path> = outputs.plan.tmp("-o").into_iter().collect();
     crate::output::metadata::emit(&rec, &pngs, outputs.plan.tmp("--metadata"))
+}
+
+/// `--metrics`: validated with the other outputs, before any data is read.
+fn metrics_outputs(comm: &dyn Comm, d: &DataSettings, inputs: &[PathBuf], others: &[PathBuf]) -> Result<Option<Outputs>> {
+    match &d.metrics {
+        None => Ok(None),
+        Some(p) => {
+            if others.iter().any(|o| o == p) {
+                return Err(Error::invalid(format!("--metrics {}: the same file as another output", p.display())));
+            }
+            Ok(Some(Outputs::of(comm, &[("--metrics", p.clone(), Kind::Jsonl)], inputs)?))
+        }
+    }
+}
+
+/// This process's peak resident memory (`getrusage`, bytes).
+pub fn peak_rss_bytes() -> u64 {
+    // SAFETY: getrusage fills the struct it is given.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return 0;
+    }
+    u.ru_maxrss.max(0) as u64 * 1024
+}
+
+/// Write one JSON record per rank (gathered to rank 0) into `--metrics`.
+fn write_metrics(
+    comm: &dyn Comm,
+    out: Option<Outputs>,
+    command: &str,
+    d: &DataSettings,
+    image: (usize, usize),
+    tile: usize,
+    tel: &Telemetry,
+) -> Result<()> {
+    let Some(mut out) = out else { return Ok(()) };
+    let mut v = tel.to_vec();
+    v.extend([peak_rss_bytes() as f64, rayon::current_num_threads() as f64]);
+    let rows = comm.gather(bytemuck::cast_slice(&v))?;
+    if let Some(rows) = rows {
+        let mpi = comm.describe();
+        let mut text = String::new();
+        for (r, row) in rows.iter().enumerate() {
+            let x: Vec<f64> = bytemuck::pod_collect_to_vec(row);
+            let phases: serde_json::Map<String, serde_json::Value> =
+                Telemetry::PHASES.iter().enumerate().map(|(i, p)| (p.to_string(), serde_json::json!(x[i]))).collect();
+            let (ours, os) = (x[6], x[11]);
+            let rec = serde_json::json!({
+                "command": command,
+                "rank": r,
+                "ranks": comm.size(),
+                "threads": x[15] as u64,
+                "dataset": d.dataset,
+                "git_revision": env!("BRICKCAST_GIT_REV"),
+                "mpi": mpi,
+                "image": [image.0, image.1],
+                "tile_size": tile,
+                "frames": x[13] as u64,
+                "phases_s": phases,
+                "bytes_read": ours as u64,
+                "os_bytes_read": os as u64,
+                "amplification": if ours > 0.0 { os / ours } else { 0.0 },
+                "bytes_sent": x[9] as u64,
+                "peak_rss_bytes": x[14] as u64,
+                "bricks": x[7] as u64,
+                "cells": x[8] as u64,
+            });
+            text += &rec.to_string();
+            text.push('\n');
+        }
+        let t = out.tmp("--metrics");
+        std::fs::write(t, text).map_err(|e| Error::Io { path: t.to_path_buf(), message: e.to_string() })?;
+    }
+    out.commit(comm)
 }
 
 /// The header of a float32 C-order `.npy` of shape (rows, cols), version
@@ -2104,6 +2189,9 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     }
     if s.tf_plot.is_some() {
         return Err(Error::invalid("--tf-plot is for single renders: plot a movie's transfer function with brickcast tf"));
+    }
+    if s.data.metrics.is_some() {
+        return Err(Error::invalid("--metrics is for render and project (a movie's table is printed per run)"));
     }
     if s.exr.is_some() || s.metadata.sidecar.is_some() {
         return Err(Error::invalid(

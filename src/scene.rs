@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 
 /// Which table each key belongs to (keys of no table here are `[render]`'s).
 const SECTIONS: &[(&str, &[&str])] = &[
-    ("data", &["dataset", "field", "max_level", "no_ghost", "format", "brick_size", "threads", "io"]),
+    ("data", &["dataset", "field", "max_level", "no_ghost", "format", "brick_size", "threads", "io", "metrics"]),
     (
         "camera",
         &[

@@ -33,6 +33,7 @@ pub enum Kind {
     Exr,
     Json,
     Fits,
+    Jsonl,
 }
 
 impl Kind {
@@ -46,6 +47,7 @@ impl Kind {
             Kind::Exr => "exr",
             Kind::Json => "json",
             Kind::Fits => "fits",
+            Kind::Jsonl => "jsonl",
         }
     }
 }

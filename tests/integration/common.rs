@@ -174,6 +174,7 @@ pub fn data_settings(dataset: &str) -> DataSettings {
         format: None,
         scene_file: None,
         io: Default::default(),
+        metrics: None,
     }
 }
 

@@ -414,3 +414,41 @@ fn tiled_distributed_projections_hold_no_image_and_equal_the_untiled_one() {
     // The tiled PNG is the whole image.
     assert_eq!(image::open(p("big.png")).unwrap().to_rgb8().dimensions(), (2048, 2048));
 }
+
+#[test]
+fn metrics_records_agree_with_the_operating_system() {
+    let Some(u) = shared_path("reference/data/u128.h5") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let (png, jsonl) = (dir.path().join("o.png").display().to_string(), dir.path().join("m.jsonl").display().to_string());
+    let us = u.display().to_string();
+    let args = ["render", us.as_str(), "--resolution", "48", "--threads", "1", "-o", png.as_str(), "--metrics", jsonl.as_str()];
+    let (m, log) = measured(dir.path(), 2, &args);
+    let recs: Vec<serde_json::Value> =
+        std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(recs.len(), 2, "one record per rank");
+    let ours = table_column(&log, "MB_read");
+    for (r, rec) in recs.iter().enumerate() {
+        assert_eq!(rec["rank"], r);
+        assert_eq!(rec["ranks"], 2);
+        assert_eq!(rec["threads"], 1);
+        assert_eq!(rec["image"], serde_json::json!([48, 48]));
+        assert!(rec["mpi"].as_str().unwrap().contains("Open MPI") && !rec["mpi"].as_str().unwrap().contains('\0'));
+        assert!(rec["git_revision"].as_str().unwrap().len() >= 7);
+        assert!(rec["phases_s"]["total"].as_f64().unwrap() >= rec["phases_s"]["render"].as_f64().unwrap());
+        // Our counter, as the table reports it; the OS's, as the wrapper measured it.
+        let b = rec["bytes_read"].as_f64().unwrap();
+        assert!((b / 1e6 - ours[r]).abs() < 1e-3, "rank {r}: {b} vs the table's {} MB", ours[r]);
+        let os = rec["os_bytes_read"].as_f64().unwrap();
+        assert!(os >= 0.999 * b && os <= m[r].rchar * 1.001 + 1.0, "rank {r}: OS bytes {os}, ours {b}, wrapper {}", m[r].rchar);
+        assert!(os >= 0.98 * m[r].rchar - 0.1e6, "rank {r}: OS bytes {os} vs the wrapper's {}", m[r].rchar);
+        // Peak RSS from getrusage, against the wrapper's wait4 rusage.
+        let rss = rec["peak_rss_bytes"].as_f64().unwrap();
+        assert!(rss <= m[r].rss * 1.001 && rss >= 0.9 * m[r].rss, "rank {r}: peak RSS {rss} vs {}", m[r].rss);
+    }
+    // A metrics file never replaces an output or an input.
+    let run = run_bounded(brickcast_cmd(0, &["render", "demo", "-o", png.as_str(), "--metrics", png.as_str()]), 60.0);
+    assert!(run.failed_cleanly() && run.stderr.contains("the same file as another output"), "{}", run.stderr);
+    let run = run_bounded(brickcast_cmd(0, &["render", us.as_str(), "-o", png.as_str(), "--metrics", us.as_str()]), 60.0);
+    assert!(run.failed_cleanly(), "{}", run.stderr);
+    assert!(u.exists());
+}
