@@ -635,7 +635,8 @@ impl RenderArgs {
         // The transfer function's syntax and tables, before any data is read
         // (its final bounds come from the data).
         if let Some(spec) = &self.tf {
-            match (crate::transfer::multi::PlanckSpec::parse(spec), crate::transfer::multi::ProjectionSpec::parse(spec)) {
+            match (crate::transfer::multi::PlanckSpec::parse(spec), crate::transfer::multi::ProjectionSpec::parse(spec))
+            {
                 (Some(p), _) => {
                     p?;
                 }
@@ -743,7 +744,11 @@ impl ProjectArgs {
             colorbar: self.colorbar,
             tile_size: {
                 if !(1..=crate::budget::MAX_IMAGE_SIDE).contains(&self.tile_size) {
-                    return Err(Error::invalid(format!("--tile-size {}: must be from 1 to {}", self.tile_size, crate::budget::MAX_IMAGE_SIDE)));
+                    return Err(Error::invalid(format!(
+                        "--tile-size {}: must be from 1 to {}",
+                        self.tile_size,
+                        crate::budget::MAX_IMAGE_SIDE
+                    )));
                 }
                 self.tile_size
             },

@@ -68,7 +68,9 @@ fn run(
     };
     let outputs: Option<Vec<std::path::PathBuf>> = match &job {
         Job::Render(s) => Some(pipeline::render_outputs(s).into_iter().map(|o| o.1).collect()),
-        Job::Project(s) => Some([&s.output, &s.raw, &s.fits, &s.metadata.sidecar].into_iter().flatten().cloned().collect()),
+        Job::Project(s) => {
+            Some([&s.output, &s.raw, &s.fits, &s.metadata.sidecar].into_iter().flatten().cloned().collect())
+        }
         Job::Movie(s, _) => Some([&s.output, &s.raw].into_iter().flatten().cloned().collect()),
         Job::Tf(s) => Some([&s.output, &s.csv].into_iter().flatten().cloned().collect()),
         Job::Info(_) => None,

@@ -86,7 +86,14 @@ pub fn colormap_bar(img: &mut RgbaImage, cmap: &crate::transfer::Colormap, lo: f
 /// A vertical colour bar on the right of `img` (`colour(t)`, t = 0 at the
 /// bottom), framed, with labelled ticks (room for `chars` characters) and a
 /// title above it.
-fn bar(img: &mut RgbaImage, colour: &dyn Fn(f64) -> [f64; 3], ticks: &[(f64, String)], title: &str, scale: f64, chars: usize) {
+fn bar(
+    img: &mut RgbaImage,
+    colour: &dyn Fn(f64) -> [f64; 3],
+    ticks: &[(f64, String)],
+    title: &str,
+    scale: f64,
+    chars: usize,
+) {
     let (w, h) = (img.width, img.height);
     if w < 48 || h < 48 {
         return; // no room

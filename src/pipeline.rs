@@ -360,7 +360,10 @@ pub struct ProjectOutcome {
 /// `--field A,B,...`: the fields a transfer function of several fields
 /// takes (the first is the render's field).
 fn field_list(d: &DataSettings) -> Vec<String> {
-    d.field.as_deref().map(|f| f.split(',').map(|x| x.trim().to_string()).filter(|x| !x.is_empty()).collect()).unwrap_or_default()
+    d.field
+        .as_deref()
+        .map(|f| f.split(',').map(|x| x.trim().to_string()).filter(|x| !x.is_empty()).collect())
+        .unwrap_or_default()
 }
 
 /// Refuse a `--field` list where one field is meant.
@@ -448,7 +451,8 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
     let tree = tree_for(&ds, &s.data, &dec, comm);
     fault::enter("read", me)?;
     let contents = Contents { vertices: false, cells: true, stats: true };
-    let vol = tel.time("read+build", || build_volume(comm, &ds, &s.data, &dec, &field, Scaling::Linear, contents, tree))?;
+    let vol =
+        tel.time("read+build", || build_volume(comm, &ds, &s.data, &dec, &field, Scaling::Linear, contents, tree))?;
     let (lo, hi, min_pos) = crate::tfhelper::cell_extrema(&vol);
     let mut ext = [lo, -hi, min_pos];
     comm.allreduce(&mut ext, ReduceOp::Min)?;
@@ -481,8 +485,10 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
         Weight::Count => "cells",
     };
     let mut summary = String::new();
-    summary += &format!("field {field}: min {lo:e}, max {hi:e}, smallest positive {min_pos:e}
-");
+    summary += &format!(
+        "field {field}: min {lo:e}, max {hi:e}, smallest positive {min_pos:e}
+"
+    );
     summary += &format!(
         "histogram: {} bins over [{blo}, {bhi}] ({}), weight {what}: {:e} in range, {:e} below, {:e} above, {:e} without a value
 ",
@@ -517,7 +523,10 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
                     Some(spec) => transfer::parse_spec(spec, (blo, bhi), s.grey_opacity)?,
                     None => default_tf((blo, bhi), s.grey_opacity)?,
                 };
-                let title = format!("{field} ({})", p.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default());
+                let title = format!(
+                    "{field} ({})",
+                    p.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default()
+                );
                 crate::tfhelper::plot(outputs.tmp("-o"), &hist, &tf, &title)?;
             }
             if s.csv.is_some() {
@@ -608,7 +617,10 @@ fn field_cache<'a>(
                 ))
             })?;
             // One request per hyperslab (a Chombo box component serves every piece).
-            if !reqs.iter().any(|o| o.file == q.file && o.dataset == q.dataset && o.start == q.start && o.count == q.count) {
+            if !reqs
+                .iter()
+                .any(|o| o.file == q.file && o.dataset == q.dataset && o.start == q.start && o.count == q.count)
+            {
                 reqs.push(q);
             }
         }
@@ -761,7 +773,8 @@ pub fn render_outputs(s: &RenderSettings) -> Vec<(&'static str, PathBuf, Kind)> 
         p.with_file_name(format!("{stem}_{eye}{ext}"))
     };
     let pair = matches!(s.stereo, Some(Stereo { mode: StereoMode::Pair, .. }));
-    for (flag, path, kind) in [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy), ("--exr", &s.exr, Kind::Exr)] {
+    for (flag, path, kind) in [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy), ("--exr", &s.exr, Kind::Exr)]
+    {
         if let Some(p) = path {
             if pair {
                 let (l, r) = match flag {
@@ -871,7 +884,8 @@ fn build_scene_volume(
     };
     let mut hist = None;
     if s.tf_plot.is_some() && tf_bounds.1 > tf_bounds.0 && tf_bounds.0.is_finite() && tf_bounds.1.is_finite() {
-        let mut h = crate::tfhelper::histogram(&probe, scaling, tf_bounds.0, tf_bounds.1, 128, crate::tfhelper::Weight::Volume);
+        let mut h =
+            crate::tfhelper::histogram(&probe, scaling, tf_bounds.0, tf_bounds.1, 128, crate::tfhelper::Weight::Volume);
         let mut v = h.to_vec();
         comm.allreduce(&mut v, ReduceOp::Sum)?;
         h.set_from_vec(&v);
@@ -923,7 +937,13 @@ struct SceneVolume {
 }
 
 /// Write the `--tf-plot` of a scene (rank 0).
-fn write_tf_plot(comm: &dyn Comm, scene: &SceneVolume, outputs: &Outputs, field: &str, s: &RenderSettings) -> Result<()> {
+fn write_tf_plot(
+    comm: &dyn Comm,
+    scene: &SceneVolume,
+    outputs: &Outputs,
+    field: &str,
+    s: &RenderSettings,
+) -> Result<()> {
     if let (Some((h, tf)), Some(_), true) = (&scene.plot, &s.tf_plot, comm.rank() == 0) {
         crate::tfhelper::plot(outputs.tmp("--tf-plot"), h, tf, field)?;
     }
@@ -1108,14 +1128,20 @@ fn build_scene(
         }
         MultiSpec::Projection(p) => {
             // Each field's range over every rank: the identity tables' bounds.
-            let mut ext: Vec<f64> = vols.iter().flat_map(|v| {
-                let (lo, hi, _) = v.extrema();
-                [-lo, hi]
-            }).collect();
+            let mut ext: Vec<f64> = vols
+                .iter()
+                .flat_map(|v| {
+                    let (lo, hi, _) = v.extrema();
+                    [-lo, hi]
+                })
+                .collect();
             comm.allreduce(&mut ext, ReduceOp::Max)?;
             let ranges: Vec<(f64, f64)> = ext.chunks(2).map(|c| (-c[0], c[1])).collect();
             if let Some((i, r)) = ranges.iter().enumerate().find(|(_, r)| !(r.0.is_finite() && r.1.is_finite())) {
-                return Err(Error::invalid(format!("--tf projection: field '{}' has no finite values ({r:?})", names[i])));
+                return Err(Error::invalid(format!(
+                    "--tf projection: field '{}' has no finite values ({r:?})",
+                    names[i]
+                )));
             }
             p.build(&ranges)?
         }
@@ -1124,9 +1150,21 @@ fn build_scene(
         tracing::info!(
             "multivariate transfer function: {} field(s) [{}], {} table(s), {}",
             mv.fields.len(),
-            mv.fields.iter().map(|f| if f.log { format!("log10 {}", f.name) } else { f.name.clone() }).collect::<Vec<_>>().join(", "),
+            mv.fields
+                .iter()
+                .map(|f| if f.log { format!("log10 {}", f.name) } else { f.name.clone() })
+                .collect::<Vec<_>>()
+                .join(", "),
             mv.tables.len(),
-            if mv.emission_only { "emission only" } else if mv.grey_opacity { "grey opacity" } else if mv.extinction { "per-channel, with extinction" } else { "per-channel" }
+            if mv.emission_only {
+                "emission only"
+            } else if mv.grey_opacity {
+                "grey opacity"
+            } else if mv.extinction {
+                "per-channel, with extinction"
+            } else {
+                "per-channel"
+            }
         );
     }
     tel.builds += 1;
@@ -1183,9 +1221,7 @@ fn render_frames(
         fault::enter("render", me)?;
         let show = me == 0 && cams.len() == 1 && tel.frames == 0;
         let part = tel.time("render", || {
-            crate::progress::rows(show, rect.h, || {
-                raycast::render_shaded(sh, cam, &opts, rect, lines.as_ref())
-            })
+            crate::progress::rows(show, rect.h, || raycast::render_shaded(sh, cam, &opts, rect, lines.as_ref()))
         })?;
         tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * pixel_bytes);
         let full_img = tel.time("composite", || -> Result<_> {
@@ -1301,7 +1337,16 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             let mut pngs = Vec::new();
             for (png_flag, raw_flag, img) in &written {
                 if let Some(p) = &s.output {
-                    write_png_of(outputs.tmp(png_flag), p, img, s, line_scale, scene.color_tf(), &field, vol.options.scaling)?;
+                    write_png_of(
+                        outputs.tmp(png_flag),
+                        p,
+                        img,
+                        s,
+                        line_scale,
+                        scene.color_tf(),
+                        &field,
+                        vol.options.scaling,
+                    )?;
                     pngs.push(*png_flag);
                 }
                 if let Some(p) = &s.raw {
@@ -1504,13 +1549,22 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let (ds, field) = open_dataset(comm, &s.data, &mut tel)?;
     let weight = s.weight.as_deref().map(|w| ds.hierarchy.resolve_field(w)).transpose()?;
     let cam = s.camera.resolve(&ds.hierarchy)?;
-    let list: Vec<(&'static str, PathBuf, Kind)> =
-        [("-o", &s.output, Kind::Png), ("--raw", &s.raw, Kind::Npy), ("--fits", &s.fits, Kind::Fits), ("--metadata", &s.metadata.sidecar, Kind::Json)]
-            .into_iter()
-            .filter_map(|(f, p, k)| p.clone().map(|p| (f, p, k)))
-            .collect();
+    let list: Vec<(&'static str, PathBuf, Kind)> = [
+        ("-o", &s.output, Kind::Png),
+        ("--raw", &s.raw, Kind::Npy),
+        ("--fits", &s.fits, Kind::Fits),
+        ("--metadata", &s.metadata.sidecar, Kind::Json),
+    ]
+    .into_iter()
+    .filter_map(|(f, p, k)| p.clone().map(|p| (f, p, k)))
+    .collect();
     let mut outputs = Outputs::of(comm, &list, &input_files(&ds, &s.data, None))?;
-    let metrics = metrics_outputs(comm, &s.data, &input_files(&ds, &s.data, None), &list.iter().map(|o| o.1.clone()).collect::<Vec<_>>())?;
+    let metrics = metrics_outputs(
+        comm,
+        &s.data,
+        &input_files(&ds, &s.data, None),
+        &list.iter().map(|o| o.1.clone()).collect::<Vec<_>>(),
+    )?;
     let (nx, ny) = cam.resolution();
     let tiled = nx * ny > s.tile_size.max(1) * s.tile_size.max(1);
     if tiled && s.output.is_none() && s.raw.is_none() && s.fits.is_none() {
@@ -1559,7 +1613,19 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     tel.cells = fv.tree.num_cells();
     let tile = s.tile_size.max(1);
     if nx * ny > tile * tile {
-        let out = project_tiled(comm, s, &ds, &field, weight.as_deref(), &cam, (&fv, wv.as_ref()), rect, outputs, tel, t_all)?;
+        let out = project_tiled(
+            comm,
+            s,
+            &ds,
+            &field,
+            weight.as_deref(),
+            &cam,
+            (&fv, wv.as_ref()),
+            rect,
+            outputs,
+            tel,
+            t_all,
+        )?;
         write_metrics(comm, metrics, "project", &s.data, (nx, ny), tile, &out.telemetry)?;
         return Ok(out);
     }
@@ -1620,7 +1686,13 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
         if let Some(img) = &image {
             if let Some(p) = &s.output {
                 let title = s.colorbar.then(|| projection_title(&field, weight.as_deref(), s.options));
-                output::write_scalar_png_file_bar(outputs.tmp("-o"), p, img, &Colormap::by_name(&s.cmap)?, title.as_deref())?;
+                output::write_scalar_png_file_bar(
+                    outputs.tmp("-o"),
+                    p,
+                    img,
+                    &Colormap::by_name(&s.cmap)?,
+                    title.as_deref(),
+                )?;
             }
             if let Some(p) = &s.raw {
                 output::write_scalar_npy_file(outputs.tmp("--raw"), p, img)?;
@@ -1726,7 +1798,12 @@ fn project_tiled(
     let tiles: Vec<PixelRect> = (0..ny)
         .step_by(tile)
         .flat_map(|ty| {
-            (0..nx).step_by(tile).map(move |tx| PixelRect { x0: tx, y0: ty, w: tile.min(nx - tx), h: tile.min(ny - ty) })
+            (0..nx).step_by(tile).map(move |tx| PixelRect {
+                x0: tx,
+                y0: ty,
+                w: tile.min(nx - tx),
+                h: tile.min(ny - ty),
+            })
         })
         .collect();
     let mut progress = crate::progress::Progress::new(tiles.len() as u64, "tile", String::new(), me == 0);
@@ -1824,11 +1901,18 @@ fn project_tiled(
 
 /// A projection's metadata: the PNG's text chunks and the `--metadata`
 /// sidecar (rank 0).
-fn write_project_metadata(comm: &dyn Comm, outputs: &Outputs, s: &ProjectSettings, field: &str, tel: &Telemetry) -> Result<()> {
+fn write_project_metadata(
+    comm: &dyn Comm,
+    outputs: &Outputs,
+    s: &ProjectSettings,
+    field: &str,
+    tel: &Telemetry,
+) -> Result<()> {
     if comm.rank() != 0 {
         return Ok(());
     }
-    let dests: Vec<PathBuf> = [&s.output, &s.raw, &s.fits, &s.metadata.sidecar].into_iter().flatten().cloned().collect();
+    let dests: Vec<PathBuf> =
+        [&s.output, &s.raw, &s.fits, &s.metadata.sidecar].into_iter().flatten().cloned().collect();
     let rec = crate::output::metadata::record(
         &s.metadata,
         &s.data.dataset,
@@ -1843,7 +1927,12 @@ fn write_project_metadata(comm: &dyn Comm, outputs: &Outputs, s: &ProjectSetting
 }
 
 /// `--metrics`: validated with the other outputs, before any data is read.
-fn metrics_outputs(comm: &dyn Comm, d: &DataSettings, inputs: &[PathBuf], others: &[PathBuf]) -> Result<Option<Outputs>> {
+fn metrics_outputs(
+    comm: &dyn Comm,
+    d: &DataSettings,
+    inputs: &[PathBuf],
+    others: &[PathBuf],
+) -> Result<Option<Outputs>> {
     match &d.metrics {
         None => Ok(None),
         Some(p) => {
@@ -1932,7 +2021,12 @@ fn npy_f32_header(rows: usize, cols: usize) -> Vec<u8> {
 }
 
 /// The FITS header of a projection.
-fn fits_header<'a>(s: &'a ProjectSettings, ds: &Dataset, field: &'a str, weight: Option<&'a str>) -> Result<crate::output::metadata::FitsHeaderOwned> {
+fn fits_header<'a>(
+    s: &'a ProjectSettings,
+    ds: &Dataset,
+    field: &'a str,
+    weight: Option<&'a str>,
+) -> Result<crate::output::metadata::FitsHeaderOwned> {
     let plane = s.camera.resolve_plane(&ds.hierarchy)?;
     let po = s.options;
     let method = match po.method {
@@ -2188,7 +2282,9 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         return Err(Error::invalid("--stereo is not available for movies yet: render the eyes as two movies"));
     }
     if s.tf_plot.is_some() {
-        return Err(Error::invalid("--tf-plot is for single renders: plot a movie's transfer function with brickcast tf"));
+        return Err(Error::invalid(
+            "--tf-plot is for single renders: plot a movie's transfer function with brickcast tf",
+        ));
     }
     if s.data.metrics.is_some() {
         return Err(Error::invalid("--metrics is for render and project (a movie's table is printed per run)"));
@@ -2353,23 +2449,22 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         let mut outputs = Outputs::of(comm, &frame_list(i)?, &inputs)?;
         let region = Some(line_region(&ds.hierarchy, vol));
         let sh = scene.shading(&cams[i], s);
-        let imgs = render_frames(
-            comm,
-            &sh,
-            &cams[i..=i],
-            &orders[k..=k],
-            &segments,
-            region,
-            s,
-            &mut tel,
-            &mut stats,
-        )?;
+        let imgs = render_frames(comm, &sh, &cams[i..=i], &orders[k..=k], &segments, region, s, &mut tel, &mut stats)?;
         tel.frames += 1;
         tel.time("write", || -> Result<()> {
             if let Some(img) = imgs.first() {
                 if let Some(p) = &s.output {
                     let dest = frame_path(p, i)?;
-                    write_png_of(outputs.tmp("-o"), &dest, img, s, line_scale, scene.color_tf(), &field, vol.options.scaling)?;
+                    write_png_of(
+                        outputs.tmp("-o"),
+                        &dest,
+                        img,
+                        s,
+                        line_scale,
+                        scene.color_tf(),
+                        &field,
+                        vol.options.scaling,
+                    )?;
                     let mut rec = crate::output::metadata::record(
                         &s.metadata,
                         &s.data.dataset,

@@ -688,7 +688,13 @@ pub fn project(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: P
 ///
 /// Non-finite values (NaN, infinities, values beyond float32) and their
 /// weights are left out.
-pub fn project_with(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect, po: ProjectOptions) -> Vec<[f64; 2]> {
+pub fn project_with(
+    field: &Volume,
+    weight: Option<&Volume>,
+    lens: &dyn Lens,
+    rect: PixelRect,
+    po: ProjectOptions,
+) -> Vec<[f64; 2]> {
     let mut out = vec![[0.0f64; 2]; rect.area()];
     if rect.is_empty() {
         return out;

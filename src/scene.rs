@@ -43,9 +43,41 @@ const SECTIONS: &[(&str, &[&str])] = &[
             "eye_separation",
         ],
     ),
-    ("output", &["output", "raw", "tf_plot", "exr", "metadata", "sigma_clip", "display_max", "png16", "tile_size", "mp4", "no_mp4"]),
+    (
+        "output",
+        &[
+            "output",
+            "raw",
+            "tf_plot",
+            "exr",
+            "metadata",
+            "sigma_clip",
+            "display_max",
+            "png16",
+            "tile_size",
+            "mp4",
+            "no_mp4",
+        ],
+    ),
     ("movie", &["frames", "orbit", "zoom", "fps", "frame_groups", "keyframe"]),
-    ("render", &["log", "linear", "bounds", "tf", "tf_file", "grey_opacity", "light", "light_dir", "light_rgb", "yt_light", "samples_per_cell", "path_unit", "composite"]),
+    (
+        "render",
+        &[
+            "log",
+            "linear",
+            "bounds",
+            "tf",
+            "tf_file",
+            "grey_opacity",
+            "light",
+            "light_dir",
+            "light_rgb",
+            "yt_light",
+            "samples_per_cell",
+            "path_unit",
+            "composite",
+        ],
+    ),
     ("annotate", &["draw_domain", "draw_grids", "draw_axes", "line_width", "line_alpha", "colorbar"]),
     ("project", &["weight", "method", "interpolate", "fits", "cmap"]),
 ];
@@ -135,7 +167,9 @@ impl SceneFile {
             text = v
                 .get("scene")
                 .and_then(|s| s.as_str())
-                .ok_or_else(|| bad(0, "a JSON scene must be a brickcast --metadata sidecar with a \"scene\" entry".into()))?
+                .ok_or_else(|| {
+                    bad(0, "a JSON scene must be a brickcast --metadata sidecar with a \"scene\" entry".into())
+                })?
                 .to_string();
         }
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| {

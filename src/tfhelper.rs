@@ -102,16 +102,7 @@ pub fn cell_extrema(vol: &Volume) -> (f64, f64, f64) {
 /// This rank's histogram of the cells of `vol` (built with cells) in
 /// `bins` bins over `[lo, hi]` of the scaled values.
 pub fn histogram(vol: &Volume, scaling: Scaling, lo: f64, hi: f64, bins: usize, weight: Weight) -> Histogram {
-    let mut h = Histogram {
-        lo,
-        hi,
-        scaling,
-        weight,
-        bins: vec![0.0; bins],
-        below: 0.0,
-        above: 0.0,
-        invalid: 0.0,
-    };
+    let mut h = Histogram { lo, hi, scaling, weight, bins: vec![0.0; bins], below: 0.0, above: 0.0, invalid: 0.0 };
     let tree = &vol.tree;
     let inv = bins as f64 / (hi - lo);
     for (b, data) in tree.bricks.iter().zip(&vol.data) {
@@ -175,78 +166,85 @@ pub fn plot(tmp: &Path, hist: &Histogram, tf: &ColorTransferFunction, title: &st
     let (pw, ph) = (900u32, 540u32);
     let mut buf = vec![255u8; (pw * ph * 3) as usize];
     {
-    let root = BitMapBackend::with_buffer(&mut buf, (pw, ph)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| io(e.to_string()))?;
-    let (x0, x1) = (hist.lo, hist.hi);
-    let total: f64 = hist.bins.iter().sum::<f64>().max(f64::MIN_POSITIVE);
-    let shares: Vec<f64> = hist.bins.iter().map(|b| b / total).collect();
-    let smax = shares.iter().cloned().fold(0.0f64, f64::max).max(1e-12);
-    let smin = shares.iter().cloned().filter(|&s| s > 0.0).fold(smax, f64::min).max(smax * 1e-6);
-    let mut chart = ChartBuilder::on(&root);
-    chart.margin(12);
-    if text {
-        chart.caption(title, ("sans-serif", 20)).x_label_area_size(40).y_label_area_size(64).right_y_label_area_size(56);
-    }
-    let mut chart = chart
-        .build_cartesian_2d(x0..x1, (smin * 0.5..smax * 2.0).log_scale())
-        .map_err(|e| io(e.to_string()))?
-        .set_secondary_coord(x0..x1, 0.0..1.05f64);
-    if text {
-        let xdesc = match hist.scaling {
-            Scaling::Log10 => "log10 value",
-            Scaling::Linear => "value",
-        };
-        let ydesc = match hist.weight {
-            Weight::Volume => "share of the volume",
-            Weight::Count => "share of the cells",
-        };
-        chart
-            .configure_mesh()
-            .x_desc(xdesc)
-            .y_desc(ydesc)
-            .y_label_formatter(&|y| format!("{y:.0e}"))
-            .draw()
-            .map_err(|e| io(e.to_string()))?;
-        chart
-            .configure_secondary_axes()
-            .y_desc("transfer function (each curve / its max)")
-            .draw()
-            .map_err(|e| io(e.to_string()))?;
-    }
-    let w = (x1 - x0) / shares.len() as f64;
-    chart
-        .draw_series(shares.iter().enumerate().filter(|(_, &s)| s > 0.0).map(|(i, &s)| {
-            let a = x0 + w * i as f64;
-            Rectangle::new([(a, smin * 0.5), (a + w, s)], RGBColor(190, 190, 190).filled())
-        }))
-        .map_err(|e| io(e.to_string()))?;
-    let xs = tf.x();
-    let a = &tf.tables[3];
-    let curves: [(Vec<f64>, RGBColor, &str); 4] = [
-        ((0..tf.nbins).map(|i| tf.tables[0][i] * a[i]).collect(), RGBColor(220, 30, 30), "R"),
-        ((0..tf.nbins).map(|i| tf.tables[1][i] * a[i]).collect(), RGBColor(20, 160, 40), "G"),
-        ((0..tf.nbins).map(|i| tf.tables[2][i] * a[i]).collect(), RGBColor(30, 60, 220), "B"),
-        (a.clone(), RGBColor(0, 0, 0), "alpha"),
-    ];
-    for (ys, color, name) in curves {
-        let m = ys.iter().cloned().fold(0.0f64, f64::max);
-        let scale = if m > 0.0 { 1.0 / m } else { 0.0 };
-        let s = chart
-            .draw_secondary_series(LineSeries::new(xs.iter().zip(&ys).map(|(&x, &y)| (x, y * scale)), color.stroke_width(2)))
-            .map_err(|e| io(e.to_string()))?;
+        let root = BitMapBackend::with_buffer(&mut buf, (pw, ph)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| io(e.to_string()))?;
+        let (x0, x1) = (hist.lo, hist.hi);
+        let total: f64 = hist.bins.iter().sum::<f64>().max(f64::MIN_POSITIVE);
+        let shares: Vec<f64> = hist.bins.iter().map(|b| b / total).collect();
+        let smax = shares.iter().cloned().fold(0.0f64, f64::max).max(1e-12);
+        let smin = shares.iter().cloned().filter(|&s| s > 0.0).fold(smax, f64::min).max(smax * 1e-6);
+        let mut chart = ChartBuilder::on(&root);
+        chart.margin(12);
         if text {
-            s.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            chart
+                .caption(title, ("sans-serif", 20))
+                .x_label_area_size(40)
+                .y_label_area_size(64)
+                .right_y_label_area_size(56);
         }
-    }
-    if text {
+        let mut chart = chart
+            .build_cartesian_2d(x0..x1, (smin * 0.5..smax * 2.0).log_scale())
+            .map_err(|e| io(e.to_string()))?
+            .set_secondary_coord(x0..x1, 0.0..1.05f64);
+        if text {
+            let xdesc = match hist.scaling {
+                Scaling::Log10 => "log10 value",
+                Scaling::Linear => "value",
+            };
+            let ydesc = match hist.weight {
+                Weight::Volume => "share of the volume",
+                Weight::Count => "share of the cells",
+            };
+            chart
+                .configure_mesh()
+                .x_desc(xdesc)
+                .y_desc(ydesc)
+                .y_label_formatter(&|y| format!("{y:.0e}"))
+                .draw()
+                .map_err(|e| io(e.to_string()))?;
+            chart
+                .configure_secondary_axes()
+                .y_desc("transfer function (each curve / its max)")
+                .draw()
+                .map_err(|e| io(e.to_string()))?;
+        }
+        let w = (x1 - x0) / shares.len() as f64;
         chart
-            .configure_series_labels()
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw()
+            .draw_series(shares.iter().enumerate().filter(|(_, &s)| s > 0.0).map(|(i, &s)| {
+                let a = x0 + w * i as f64;
+                Rectangle::new([(a, smin * 0.5), (a + w, s)], RGBColor(190, 190, 190).filled())
+            }))
             .map_err(|e| io(e.to_string()))?;
-    }
-    root.present().map_err(|e| io(e.to_string()))?;
+        let xs = tf.x();
+        let a = &tf.tables[3];
+        let curves: [(Vec<f64>, RGBColor, &str); 4] = [
+            ((0..tf.nbins).map(|i| tf.tables[0][i] * a[i]).collect(), RGBColor(220, 30, 30), "R"),
+            ((0..tf.nbins).map(|i| tf.tables[1][i] * a[i]).collect(), RGBColor(20, 160, 40), "G"),
+            ((0..tf.nbins).map(|i| tf.tables[2][i] * a[i]).collect(), RGBColor(30, 60, 220), "B"),
+            (a.clone(), RGBColor(0, 0, 0), "alpha"),
+        ];
+        for (ys, color, name) in curves {
+            let m = ys.iter().cloned().fold(0.0f64, f64::max);
+            let scale = if m > 0.0 { 1.0 / m } else { 0.0 };
+            let s = chart
+                .draw_secondary_series(LineSeries::new(
+                    xs.iter().zip(&ys).map(|(&x, &y)| (x, y * scale)),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| io(e.to_string()))?;
+            if text {
+                s.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+            }
+        }
+        if text {
+            chart
+                .configure_series_labels()
+                .border_style(BLACK)
+                .background_style(WHITE.mix(0.8))
+                .draw()
+                .map_err(|e| io(e.to_string()))?;
+        }
+        root.present().map_err(|e| io(e.to_string()))?;
     }
     image::save_buffer_with_format(tmp, &buf, pw, ph, image::ExtendedColorType::Rgb8, image::ImageFormat::Png)
         .map_err(|e| io(e.to_string()))

@@ -6,7 +6,7 @@
 //! and counted per dataset in `NumVariables`. Only uniform Cartesian meshes.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Cells, Delivered, Request, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Dataset, Delivered, FieldSource, GridMeta, Hierarchy, IBox, Request};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};

@@ -7,7 +7,7 @@
 //! contiguous hyperslab) the first time any part of it is needed.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Cells, Request, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Dataset, FieldSource, GridMeta, Hierarchy, IBox, Request};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::collections::HashMap;

@@ -22,7 +22,7 @@
 use crate::amr::{Cells, Request};
 use crate::error::{Error, Result};
 use hdf5_sys::h5d::H5Dread;
-use hdf5_sys::h5p::{H5Pclose, H5Pcreate, H5Pset_dxpl_mpio, H5FD_mpio_xfer_t, H5P_CLS_DATASET_XFER};
+use hdf5_sys::h5p::{H5FD_mpio_xfer_t, H5Pclose, H5Pcreate, H5Pset_dxpl_mpio, H5P_CLS_DATASET_XFER};
 use hdf5_sys::h5s::{H5S_seloper_t, H5Sclose, H5Screate_simple, H5Sselect_hyperslab, H5Sselect_none};
 use mpi::raw::AsRaw;
 use mpi::topology::{Color, SimpleCommunicator};
@@ -155,8 +155,12 @@ pub fn read(world: &SimpleCommunicator, plans: &[Vec<Request>]) -> Result<(Vec<C
             .open(file)
             .map_err(|e| Error::Format { path: file.clone(), message: format!("cannot open with MPI-IO: {e}") })?;
         drop(info);
-        let datasets: BTreeSet<&str> =
-            members.iter().flat_map(|&r| plans[r].iter()).filter(|q| &q.file == file).map(|q| q.dataset.as_str()).collect();
+        let datasets: BTreeSet<&str> = members
+            .iter()
+            .flat_map(|&r| plans[r].iter())
+            .filter(|q| &q.file == file)
+            .map(|q| q.dataset.as_str())
+            .collect();
         for dname in datasets {
             let groups_of = |r: usize| {
                 let reqs: Vec<(usize, &Request)> =
@@ -222,7 +226,13 @@ pub fn read(world: &SimpleCommunicator, plans: &[Vec<Request>]) -> Result<(Vec<C
 
 /// One collective `H5Dread` of the union of `group`'s hyperslabs (empty
 /// selection if the group is empty) into `n` values.
-fn read_union(ds: &hdf5::Dataset, shape: &[u64], group: &[(usize, &Request)], n: u64, f32: bool) -> std::result::Result<Cells, String> {
+fn read_union(
+    ds: &hdf5::Dataset,
+    shape: &[u64],
+    group: &[(usize, &Request)],
+    n: u64,
+    f32: bool,
+) -> std::result::Result<Cells, String> {
     let dsid = ds.id();
     hdf5::sync::sync(|| unsafe {
         let fspace = H5Screate_simple(shape.len() as i32, shape.as_ptr(), std::ptr::null());

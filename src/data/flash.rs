@@ -7,7 +7,7 @@
 //! the level-1 blocks' extent.
 
 use super::h5util;
-use crate::amr::{ByteCounter, Cells, Delivered, Request, Dataset, FieldSource, GridMeta, Hierarchy, IBox};
+use crate::amr::{ByteCounter, Cells, Dataset, Delivered, FieldSource, GridMeta, Hierarchy, IBox, Request};
 use crate::error::{Error, Result};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
@@ -128,6 +128,11 @@ pub fn open(path: &Path) -> Result<Dataset> {
     let mut h = Hierarchy::new(path.display().to_string(), dl, dr, root, vec![2], grids, fields)?;
     h.notes.push(("format".into(), "FLASH/Flash-X PARAMESH plotfile (all tree blocks)".into()));
     h.notes.push(("units".into(), "as written by the code (FLASH runs in CGS unless set otherwise)".into()));
-    let source = FlashSource { path: path.to_path_buf(), file: Mutex::new(file), bytes: ByteCounter::default(), delivered: Default::default() };
+    let source = FlashSource {
+        path: path.to_path_buf(),
+        file: Mutex::new(file),
+        bytes: ByteCounter::default(),
+        delivered: Default::default(),
+    };
     Ok(Dataset { hierarchy: h, source: Box::new(source) })
 }

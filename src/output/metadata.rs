@@ -90,7 +90,10 @@ pub fn append_png_text(path: &Path, entries: &[(&str, &str)]) -> Result<()> {
     let mut out = Vec::new();
     for (k, v) in entries {
         // tEXt: Latin-1 keyword (1-79 bytes), a NUL, Latin-1 text (our JSON is ASCII-escaped).
-        let text = v.chars().map(|c| if c.is_ascii() { c.to_string() } else { format!("\\u{:04x}", c as u32) }).collect::<String>();
+        let text = v
+            .chars()
+            .map(|c| if c.is_ascii() { c.to_string() } else { format!("\\u{:04x}", c as u32) })
+            .collect::<String>();
         let mut data = Vec::with_capacity(k.len() + 1 + text.len());
         data.extend_from_slice(k.as_bytes());
         data.push(0);
@@ -122,7 +125,10 @@ pub fn read_png_text(path: &Path) -> Result<Vec<(String, String)>> {
         if kind == b"tEXt" {
             let data = &bytes[at + 8..at + 8 + n];
             if let Some(z) = data.iter().position(|&b| b == 0) {
-                out.push((String::from_utf8_lossy(&data[..z]).into_owned(), String::from_utf8_lossy(&data[z + 1..]).into_owned()));
+                out.push((
+                    String::from_utf8_lossy(&data[..z]).into_owned(),
+                    String::from_utf8_lossy(&data[z + 1..]).into_owned(),
+                ));
             }
         }
         at += 12 + n;

@@ -119,7 +119,13 @@ pub fn write_scalar_png_file(file: &Path, path: &Path, img: &ScalarImage, cmap: 
 
 /// [`write_scalar_png_file`], with a colorbar titled `bar` when given
 /// (labelled in the image's values, on the PNG's own log or linear scale).
-pub fn write_scalar_png_file_bar(file: &Path, path: &Path, img: &ScalarImage, cmap: &Colormap, bar: Option<&str>) -> Result<()> {
+pub fn write_scalar_png_file_bar(
+    file: &Path,
+    path: &Path,
+    img: &ScalarImage,
+    cmap: &Colormap,
+    bar: Option<&str>,
+) -> Result<()> {
     let pos: Vec<f64> = img.data.iter().copied().filter(|v| *v > 0.0 && v.is_finite()).collect();
     let (lo, hi) = pos.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |a, &v| (a.0.min(v), a.1.max(v)));
     let log = !pos.is_empty() && hi / lo > 10.0;
@@ -147,10 +153,8 @@ pub fn write_scalar_png_file_bar(file: &Path, path: &Path, img: &ScalarImage, cm
             crate::overlay::colormap_bar(&mut over, cmap, blo, bhi, log, title);
             rgb = over.data.chunks_exact(4).map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
         }
-        let buf: Vec<u8> = rgb
-            .iter()
-            .flat_map(|c| [(c[0] * 255.0) as u8, (c[1] * 255.0) as u8, (c[2] * 255.0) as u8])
-            .collect();
+        let buf: Vec<u8> =
+            rgb.iter().flat_map(|c| [(c[0] * 255.0) as u8, (c[1] * 255.0) as u8, (c[2] * 255.0) as u8]).collect();
         let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(img.width as u32, img.height as u32, buf)
             .expect("buffer size");
         save_png(tmp, path, |w| ib.write_to(w, image::ImageFormat::Png).map_err(io))

@@ -501,7 +501,9 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
                     _ => return Err(Error::invalid(format!("--tf: '{op}' needs both col_lo= and col_hi="))),
                 };
                 let alpha = match num("alpha")? {
-                    Some(a) if a < 0.0 => return Err(Error::invalid(format!("--tf: alpha={a} in '{op}' must not be negative"))),
+                    Some(a) if a < 0.0 => {
+                        return Err(Error::invalid(format!("--tf: alpha={a} in '{op}' must not be negative")))
+                    }
                     // alpha omitted: the colormap's own alpha (1 for every map here).
                     a => a.unwrap_or(1.0),
                 };

@@ -162,7 +162,8 @@ impl MultiVariate {
                     return Err(Error::invalid(format!("table {i}: weight_table {w} of {nt} tables")));
                 }
             }
-            if let Some(v) = t.y.iter().find(|v| !v.is_finite() || (**v < 0.0 && !self.emission_only) || v.abs() > 1e30) {
+            if let Some(v) = t.y.iter().find(|v| !v.is_finite() || (**v < 0.0 && !self.emission_only) || v.abs() > 1e30)
+            {
                 return Err(Error::invalid(format!(
                     "table {i}: holds {v:e}; values must be finite, not negative and at most 1e30"
                 )));
@@ -248,7 +249,8 @@ impl MultiVariate {
         let f: Vec<&johnson::Filter> = filters
             .iter()
             .map(|n| {
-                johnson::by_name(n).ok_or_else(|| Error::invalid(format!("--tf planck: unknown filter '{n}' (U, B, V, R, I)")))
+                johnson::by_name(n)
+                    .ok_or_else(|| Error::invalid(format!("--tf planck: unknown filter '{n}' (U, B, V, R, I)")))
             })
             .collect::<Result<_>>()?;
         if !(anorm >= 0.0 && anorm.is_finite()) {
@@ -323,9 +325,8 @@ impl MultiVariate {
 
     /// [`MultiVariate::from_toml_file`] from text.
     pub fn from_toml(text: &str) -> Result<MultiVariate> {
-        let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-            Error::invalid(format!("not TOML: {}", e.message()))
-        })?;
+        let doc: toml::Table =
+            text.parse().map_err(|e: toml::de::Error| Error::invalid(format!("not TOML: {}", e.message())))?;
         let bad = |m: String| Error::invalid(m);
         for k in doc.keys() {
             if !["grey_opacity", "fields", "channels", "table"].contains(&k.as_str()) {
@@ -341,13 +342,18 @@ impl MultiVariate {
         })?;
         let mut fields = Vec::new();
         for (i, f) in fields_v.iter().enumerate() {
-            let t = f.as_table().ok_or_else(|| bad(format!("fields[{i}] must be {{ field = \"NAME\", log = true|false }}")))?;
+            let t = f
+                .as_table()
+                .ok_or_else(|| bad(format!("fields[{i}] must be {{ field = \"NAME\", log = true|false }}")))?;
             for k in t.keys() {
                 if !["field", "log"].contains(&k.as_str()) {
                     return Err(bad(format!("fields[{i}]: unknown key '{k}' (field, log)")));
                 }
             }
-            let name = t.get("field").and_then(|v| v.as_str()).ok_or_else(|| bad(format!("fields[{i}] needs field = \"NAME\"")))?;
+            let name = t
+                .get("field")
+                .and_then(|v| v.as_str())
+                .ok_or_else(|| bad(format!("fields[{i}] needs field = \"NAME\"")))?;
             let log = match t.get("log") {
                 None => false,
                 Some(v) => v.as_bool().ok_or_else(|| bad(format!("fields[{i}]: log must be true or false")))?,
@@ -395,7 +401,10 @@ impl MultiVariate {
                 ),
             };
             let nbins = match (t.get("nbins"), &y) {
-                (Some(v), _) => v.as_integer().filter(|&n| n >= 2).ok_or_else(|| what("nbins must be a whole number >= 2"))? as usize,
+                (Some(v), _) => {
+                    v.as_integer().filter(|&n| n >= 2).ok_or_else(|| what("nbins must be a whole number >= 2"))?
+                        as usize
+                }
                 (None, Some(y)) => y.len(),
                 (None, None) => 256,
             };
@@ -417,12 +426,16 @@ impl MultiVariate {
         let channels = match doc.get("channels") {
             None => [0; 6],
             Some(v) => {
-                let a = v.as_array().filter(|a| a.len() == 6).ok_or_else(|| {
-                    bad("channels must list 6 table indices (R, G, B, A, 4, 5)".into())
-                })?;
+                let a = v
+                    .as_array()
+                    .filter(|a| a.len() == 6)
+                    .ok_or_else(|| bad("channels must list 6 table indices (R, G, B, A, 4, 5)".into()))?;
                 let mut c = [0usize; 6];
                 for (k, x) in a.iter().enumerate() {
-                    c[k] = x.as_integer().filter(|&n| n >= 0).ok_or_else(|| bad("channels must be table indices".into()))?
+                    c[k] = x
+                        .as_integer()
+                        .filter(|&n| n >= 0)
+                        .ok_or_else(|| bad("channels must be table indices".into()))?
                         as usize;
                 }
                 c
@@ -471,7 +484,10 @@ impl PlanckSpec {
             scattering: Scattering::Extinction,
         };
         let pair = |k: &str, v: &str| -> Result<(f64, f64)> {
-            let xs: Vec<f64> = v.split(',').map(|x| x.trim().parse::<f64>()).collect::<std::result::Result<_, _>>()
+            let xs: Vec<f64> = v
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<std::result::Result<_, _>>()
                 .map_err(|_| bad(format!("{k}={v}: expected LO,HI")))?;
             match xs[..] {
                 [a, b] if a.is_finite() && b.is_finite() && b > a => Ok((a, b)),
@@ -498,9 +514,11 @@ impl PlanckSpec {
                     p.filters = [f[0].into(), f[1].into(), f[2].into()];
                 }
                 "anorm" => {
-                    p.anorm = v.parse().ok().filter(|a: &f64| a.is_finite() && *a >= 0.0).ok_or_else(|| {
-                        bad(format!("anorm={v}: expected a finite number >= 0"))
-                    })?
+                    p.anorm = v
+                        .parse()
+                        .ok()
+                        .filter(|a: &f64| a.is_finite() && *a >= 0.0)
+                        .ok_or_else(|| bad(format!("anorm={v}: expected a finite number >= 0")))?
                 }
                 "scattering" => {
                     p.scattering = match v {
@@ -651,8 +669,11 @@ pub fn planck_raw_tables(t_bounds: (f64, f64), filters: [&johnson::Filter; 3]) -
         (0..n)
             .map(|i| {
                 let t = 10f64.powf(a + (b - a) * i as f64 / (n - 1) as f64);
-                let y: Vec<f64> =
-                    nu.iter().zip(&s).map(|(&nu, &s)| (2.0 * H * nu.powi(3) / (C * C)) / ((H * nu / (K * t)).exp() - 1.0) * s).collect();
+                let y: Vec<f64> = nu
+                    .iter()
+                    .zip(&s)
+                    .map(|(&nu, &s)| (2.0 * H * nu.powi(3) / (C * C)) / ((H * nu / (K * t)).exp() - 1.0) * s)
+                    .collect();
                 let mut integral = 0.0;
                 for k in 0..nu.len() - 1 {
                     integral += (nu[k + 1] - nu[k]) * (y[k] + y[k + 1]) / 2.0;
@@ -677,13 +698,16 @@ fn apply_ops(t: &mut FieldTable, ops: &str) -> Result<()> {
         };
         let mut kv = std::collections::HashMap::new();
         for p in w {
-            let (k, v) = p.split_once('=').ok_or_else(|| Error::invalid(format!("expected key=value, got '{p}' in '{op}'")))?;
+            let (k, v) =
+                p.split_once('=').ok_or_else(|| Error::invalid(format!("expected key=value, got '{p}' in '{op}'")))?;
             if !allowed.contains(&k) {
                 return Err(Error::invalid(format!("unknown key '{k}' in '{op}' (keys: {})", allowed.join(", "))));
             }
-            let x: f64 = v.parse().ok().filter(|x: &f64| x.is_finite()).ok_or_else(|| {
-                Error::invalid(format!("{k}={v} in '{op}' is not a finite number"))
-            })?;
+            let x: f64 = v
+                .parse()
+                .ok()
+                .filter(|x: &f64| x.is_finite())
+                .ok_or_else(|| Error::invalid(format!("{k}={v} in '{op}' is not a finite number")))?;
             kv.insert(k, x);
         }
         let need = |k: &str| kv.get(k).copied().ok_or_else(|| Error::invalid(format!("'{op}' needs {k}=")));
@@ -756,7 +780,9 @@ mod tests {
         // Scattering: lambda^-4, B strongest, normalised to anorm.
         assert_eq!(mv.tables[5].y[0], 1e6);
         assert!((mv.tables[3].y[0] / 1e6 - (4200.0f64 / 6950.0).powi(4)).abs() < 1e-12);
-        assert!(MultiVariate::planck("T", "rho", (1.0, 7.0), (0.0, 1.0), ["R", "V", "B"], 1.0, Scattering::None).is_err());
+        assert!(
+            MultiVariate::planck("T", "rho", (1.0, 7.0), (0.0, 1.0), ["R", "V", "B"], 1.0, Scattering::None).is_err()
+        );
     }
 
     #[test]

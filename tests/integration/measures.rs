@@ -198,7 +198,11 @@ fn os_bytes_delivered_are_the_field_data_plus_stated_metadata() {
 fn os_bytes_bound_holds_with_a_tiny_sieve_buffer_and_chunk_cache() {
     // The bound must not depend on HDF5's buffer defaults (or on ours: no
     // sieve buffer): a 256-byte sieve buffer and a one-slot 1 KiB chunk cache.
-    check_os_bytes(&[0], &[("BRICKCAST_HDF5_SIEVE_BYTES", "256"), ("BRICKCAST_HDF5_CHUNK_CACHE", "1,1024")], "independent");
+    check_os_bytes(
+        &[0],
+        &[("BRICKCAST_HDF5_SIEVE_BYTES", "256"), ("BRICKCAST_HDF5_CHUNK_CACHE", "1,1024")],
+        "independent",
+    );
 }
 
 #[test]
@@ -229,10 +233,7 @@ fn check_os_bytes(rank_counts: &[usize], env: &[(&str, &str)], io: &str) {
             let args = ["render", &ps, "--resolution", "32", "--threads", "1", "-o", &out, "--raw", &raw, "--io", io];
             let (m, log) = measured_env(dir.path(), ranks, &args, env);
             if io == "collective" {
-                assert!(
-                    log.contains("collective read of '"),
-                    "{rel} P={ranks}: no collective read was made: {log}"
-                );
+                assert!(log.contains("collective read of '"), "{rel} P={ranks}: no collective read was made: {log}");
                 let ind = dir.path().join("independent.npy").display().to_string();
                 let args = ["render", &ps, "--resolution", "32", "--threads", "1", "--raw", &ind, "-q"];
                 let run = run_bounded(mpi_cmd(ranks, env!("CARGO_BIN_EXE_brickcast"), &args), 120.0);
@@ -257,7 +258,10 @@ fn check_os_bytes(rank_counts: &[usize], env: &[(&str, &str)], io: &str) {
                 if ranks == 1 {
                     one_rank = total;
                 }
-                assert!(total >= 0.999 * one_rank, "{rel} P={ranks}: {total} field bytes in all, one rank needs {one_rank}");
+                assert!(
+                    total >= 0.999 * one_rank,
+                    "{rel} P={ranks}: {total} field bytes in all, one rank needs {one_rank}"
+                );
                 continue;
             }
             let ours: Vec<f64> = table_column(&log, "MB_read").iter().map(|mb| mb * 1e6).collect();
@@ -419,9 +423,21 @@ fn tiled_distributed_projections_hold_no_image_and_equal_the_untiled_one() {
 fn metrics_records_agree_with_the_operating_system() {
     let Some(u) = shared_path("reference/data/u128.h5") else { return };
     let dir = tempfile::tempdir().unwrap();
-    let (png, jsonl) = (dir.path().join("o.png").display().to_string(), dir.path().join("m.jsonl").display().to_string());
+    let (png, jsonl) =
+        (dir.path().join("o.png").display().to_string(), dir.path().join("m.jsonl").display().to_string());
     let us = u.display().to_string();
-    let args = ["render", us.as_str(), "--resolution", "48", "--threads", "1", "-o", png.as_str(), "--metrics", jsonl.as_str()];
+    let args = [
+        "render",
+        us.as_str(),
+        "--resolution",
+        "48",
+        "--threads",
+        "1",
+        "-o",
+        png.as_str(),
+        "--metrics",
+        jsonl.as_str(),
+    ];
     let (m, log) = measured(dir.path(), 2, &args);
     let recs: Vec<serde_json::Value> =
         std::fs::read_to_string(&jsonl).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
@@ -439,7 +455,11 @@ fn metrics_records_agree_with_the_operating_system() {
         let b = rec["bytes_read"].as_f64().unwrap();
         assert!((b / 1e6 - ours[r]).abs() < 1e-3, "rank {r}: {b} vs the table's {} MB", ours[r]);
         let os = rec["os_bytes_read"].as_f64().unwrap();
-        assert!(os >= 0.999 * b && os <= m[r].rchar * 1.001 + 1.0, "rank {r}: OS bytes {os}, ours {b}, wrapper {}", m[r].rchar);
+        assert!(
+            os >= 0.999 * b && os <= m[r].rchar * 1.001 + 1.0,
+            "rank {r}: OS bytes {os}, ours {b}, wrapper {}",
+            m[r].rchar
+        );
         assert!(os >= 0.98 * m[r].rchar - 0.1e6, "rank {r}: OS bytes {os} vs the wrapper's {}", m[r].rchar);
         // Peak RSS from getrusage, against the wrapper's wait4 rusage.
         let rss = rec["peak_rss_bytes"].as_f64().unwrap();
@@ -448,7 +468,8 @@ fn metrics_records_agree_with_the_operating_system() {
     // A metrics file never replaces an output or an input.
     let run = run_bounded(brickcast_cmd(0, &["render", "demo", "-o", png.as_str(), "--metrics", png.as_str()]), 60.0);
     assert!(run.failed_cleanly() && run.stderr.contains("the same file as another output"), "{}", run.stderr);
-    let run = run_bounded(brickcast_cmd(0, &["render", us.as_str(), "-o", png.as_str(), "--metrics", us.as_str()]), 60.0);
+    let run =
+        run_bounded(brickcast_cmd(0, &["render", us.as_str(), "-o", png.as_str(), "--metrics", us.as_str()]), 60.0);
     assert!(run.failed_cleanly(), "{}", run.stderr);
     assert!(u.exists());
 }

@@ -183,7 +183,11 @@ fn planck_matches_yt_in_its_compatible_mode_and_scatters_by_default() {
         assert_eq!(mv.tables[i].weight_field.map_or(-1, |w| w as i64), t["weight_field_id"].as_i64().unwrap());
     }
     let raw = &tf["emission_tables_before_normalisation"]["by_filter"];
-    let filters = [brickcast::transfer::johnson::by_name("R").unwrap(), brickcast::transfer::johnson::by_name("V").unwrap(), brickcast::transfer::johnson::by_name("B").unwrap()];
+    let filters = [
+        brickcast::transfer::johnson::by_name("R").unwrap(),
+        brickcast::transfer::johnson::by_name("V").unwrap(),
+        brickcast::transfer::johnson::by_name("B").unwrap(),
+    ];
     let ours = brickcast::transfer::multi::planck_raw_tables((2.0, 7.2), filters);
     for (c, f) in ["R", "V", "B"].iter().enumerate() {
         let want: Vec<f64> = raw[f].as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect();
@@ -216,7 +220,8 @@ fn fields_file(path: &Path, n: usize, fields: &[(&str, &dyn Fn(f64, f64, f64) ->
     brickcast::data::h5util::disable_file_locking();
     let f = hdf5::File::create(path).unwrap();
     let s = |v: &str| v.parse::<hdf5::types::VarLenUnicode>().unwrap();
-    let a = |k: &str, v: &str| f.new_attr::<hdf5::types::VarLenUnicode>().create(k).unwrap().write_scalar(&s(v)).unwrap();
+    let a =
+        |k: &str, v: &str| f.new_attr::<hdf5::types::VarLenUnicode>().create(k).unwrap().write_scalar(&s(v)).unwrap();
     a("format", "ytpeer-grids-v1");
     a("array_order", "zyx");
     a("field_name", fields[0].0);
@@ -270,10 +275,28 @@ fn planck_slab_gives_the_filtered_black_body_and_extinction_its_closed_form() {
     };
     let (thin, thick) = (slab(1e-7), slab(0.5));
     let base = |file: &Path, extra: &str| -> Vec<String> {
-        let mut a: Vec<String> = ["render", file.to_str().unwrap(), "--normal", "0,0,1", "--north", "0,1,0", "--width", "0.5", "--depth", "1", "--resolution", "4", "--samples-per-cell", "4", "--path-unit", "code", "--tf"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let mut a: Vec<String> = [
+            "render",
+            file.to_str().unwrap(),
+            "--normal",
+            "0,0,1",
+            "--north",
+            "0,1,0",
+            "--width",
+            "0.5",
+            "--depth",
+            "1",
+            "--resolution",
+            "4",
+            "--samples-per-cell",
+            "4",
+            "--path-unit",
+            "code",
+            "--tf",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
         a.push(format!("planck T=temperature rho=density T_bounds=3,6.4 rho_bounds=0,1 {extra}"));
         a
     };
@@ -294,7 +317,11 @@ fn planck_slab_gives_the_filtered_black_body_and_extinction_its_closed_form() {
     // C_c = j_c (1 - (1 - a_c)^N) / a_c with N = 4 n samples.
     let (anorm, rho) = (20.0, 0.5);
     let (_, img) = render_raw(&base(&thick, &format!("anorm={anorm}")), 0);
-    let mv = PlanckSpec::parse(&format!("planck T_bounds=3,6.4 rho_bounds=0,1 anorm={anorm}")).unwrap().unwrap().build((3.0, 6.4), (0.0, 1.0)).unwrap();
+    let mv = PlanckSpec::parse(&format!("planck T_bounds=3,6.4 rho_bounds=0,1 anorm={anorm}"))
+        .unwrap()
+        .unwrap()
+        .build((3.0, 6.4), (0.0, 1.0))
+        .unwrap();
     let ds = 1.0 / (4 * n) as f64;
     for c in 0..3 {
         let e = mv.tables[c].eval(4.6).unwrap() * rho;
@@ -312,7 +339,14 @@ fn a_weight_field_that_is_zero_on_half_the_domain_zeroes_only_that_half() {
     let dir = tempfile::tempdir().unwrap();
     let file = dir.path().join("half.h5");
     let n = 16;
-    fields_file(&file, n, &[("a", &|x, y, _| 1.0 + 0.5 * (6.0 * x).sin() * (4.0 * y).cos()), ("w", &|x, _, _| if x < 0.5 { 0.0 } else { 1.0 })]);
+    fields_file(
+        &file,
+        n,
+        &[
+            ("a", &|x, y, _| 1.0 + 0.5 * (6.0 * x).sin() * (4.0 * y).cos()),
+            ("w", &|x, _, _| if x < 0.5 { 0.0 } else { 1.0 }),
+        ],
+    );
     let tf = |weight: bool| {
         format!(
             "fields = [{{ field = \"a\" }}, {{ field = \"w\" }}]\nchannels = [0, 0, 0, 0, 0, 0]\n[[table]]\nfield = 0\nbounds = [0.0, 2.0]\nnbins = 64\nops = \"line x0=0 y0=0.2 x1=2 y1=2\"\n{}",
@@ -324,10 +358,22 @@ fn a_weight_field_that_is_zero_on_half_the_domain_zeroes_only_that_half() {
         let t = dir.path().join(format!("tf{weight}.toml"));
         std::fs::write(&t, tf(weight)).unwrap();
         // Looking along -z with y up, the image's right is +x.
-        let args: Vec<String> = ["render", file.to_str().unwrap(), "--normal=0,0,-1", "--north", "0,1,0", "--width", "1", "--resolution", "32", "--tf-file", t.to_str().unwrap()]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let args: Vec<String> = [
+            "render",
+            file.to_str().unwrap(),
+            "--normal=0,0,-1",
+            "--north",
+            "0,1,0",
+            "--width",
+            "1",
+            "--resolution",
+            "32",
+            "--tf-file",
+            t.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
         imgs.push(render_raw(&args, 0).1);
     }
     // Pixel column c is at x = (c + 1/2)/32; the weight's vertex values
@@ -361,7 +407,10 @@ fn planck_and_multivariate_renders_are_the_same_for_any_rank_count() {
         "grey_opacity = true\nfields = [{ field = \"density\", log = true }, { field = \"temperature\", log = true }]\nchannels = [0, 1, 1, 2, 0, 0]\n[[table]]\nfield = 0\nbounds = [-4.0, 2.0]\nops = \"gaussian x=-1 w=0.5 h=2\"\n[[table]]\nfield = 1\nbounds = [2.0, 8.0]\nops = \"line x0=2 y0=0 x1=8 y1=1\"\nweight_table = 0\n[[table]]\nfield = 0\nbounds = [-4.0, 2.0]\nops = \"step lo=-4 hi=2 h=3\"\n",
     )
     .unwrap();
-    for tf in [vec!["--tf-file".to_string(), t.display().to_string()], vec!["--tf".to_string(), "planck T=temperature rho=density anorm=1e3".to_string()]] {
+    for tf in [
+        vec!["--tf-file".to_string(), t.display().to_string()],
+        vec!["--tf".to_string(), "planck T=temperature rho=density anorm=1e3".to_string()],
+    ] {
         let mut args: Vec<String> = ["render", "demo", "--resolution", "48"].iter().map(|s| s.to_string()).collect();
         args.extend(tf.clone());
         let (_, one) = render_raw(&args, 0);
@@ -409,7 +458,12 @@ fn check_lit_seed(name: &str, extra: &[&str], tol: f64) {
     std::fs::write(&tf, serde_json::to_string(&p["transfer_function"]).unwrap()).unwrap();
     let mut args = vec!["render".to_string(), data.display().to_string()];
     args.extend(old_camera_args(shape[0]));
-    args.extend(["--log".to_string(), "--tf".to_string(), format!("table file={}", tf.display()), "--yt-light".to_string()]);
+    args.extend([
+        "--log".to_string(),
+        "--tf".to_string(),
+        format!("table file={}", tf.display()),
+        "--yt-light".to_string(),
+    ]);
     args.extend(extra.iter().map(|s| s.to_string()));
     let (_, got) = render_raw(&args, 0);
     // R, G, B: yt leaves a grey lit image's alpha at 0 (ours is 1 - T).
@@ -432,7 +486,15 @@ fn blob_file(path: &Path, split: bool) {
     if !split {
         return uniform_file(path, n, &f);
     }
-    let half = |lo: f64| (0i64, [lo, 0.0, 0.0], [lo + 0.5, 1.0, 1.0], [n / 2, n, n], sample_grid([lo, 0.0, 0.0], [lo + 0.5, 1.0, 1.0], [n / 2, n, n], &f));
+    let half = |lo: f64| {
+        (
+            0i64,
+            [lo, 0.0, 0.0],
+            [lo + 0.5, 1.0, 1.0],
+            [n / 2, n, n],
+            sample_grid([lo, 0.0, 0.0], [lo + 0.5, 1.0, 1.0], [n / 2, n, n], &f),
+        )
+    };
     write_grid_file(path, [n as i64; 3], &[half(0.0), half(0.5)]);
 }
 
@@ -440,10 +502,26 @@ fn lit_args(file: &Path, extra: &[&str]) -> Vec<String> {
     // Width 0.97: no pixel's ray runs exactly along a cell face, where the
     // trilinear gradient's normal component steps (left and right rays
     // would then fall into cells on different sides of their faces).
-    let mut a: Vec<String> = ["render", file.to_str().unwrap(), "--normal=0,0,-1", "--north", "0,1,0", "--width", "0.97", "--resolution", "48", "--linear", "--bounds", "0,1.2", "--tf", "layers n=6 w=0.004 cmap=gray alpha=1/1/1/1/1/1", "--light"]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
+    let mut a: Vec<String> = [
+        "render",
+        file.to_str().unwrap(),
+        "--normal=0,0,-1",
+        "--north",
+        "0,1,0",
+        "--width",
+        "0.97",
+        "--resolution",
+        "48",
+        "--linear",
+        "--bounds",
+        "0,1.2",
+        "--tf",
+        "layers n=6 w=0.004 cmap=gray alpha=1/1/1/1/1/1",
+        "--light",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
     a.extend(extra.iter().map(|s| s.to_string()));
     a
 }
@@ -547,9 +625,12 @@ fn the_helper_histograms_the_finest_data_once_for_any_rank_count() {
     // u128, counted: every one of the 128^3 cells, in range.
     let csv = dir.path().join("u.csv");
     let png = dir.path().join("u.png");
-    let out = brickcast_cmd(0, &["tf", u.to_str().unwrap(), "--weight", "count", "--csv", csv.to_str().unwrap(), "-o", png.to_str().unwrap()])
-        .output()
-        .unwrap();
+    let out = brickcast_cmd(
+        0,
+        &["tf", u.to_str().unwrap(), "--weight", "count", "--csv", csv.to_str().unwrap(), "-o", png.to_str().unwrap()],
+    )
+    .output()
+    .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let bins = csv_bins(&csv);
@@ -569,7 +650,13 @@ fn the_helper_histograms_the_finest_data_once_for_any_rank_count() {
     let mut runs = Vec::new();
     for p in [0, 3] {
         let csv = dir.path().join(format!("e{p}.csv"));
-        let run = run_bounded(brickcast_cmd(p, &["tf", enzo.to_str().unwrap(), "--field", "Density", "--csv", csv.to_str().unwrap(), "-q"]), 120.0);
+        let run = run_bounded(
+            brickcast_cmd(
+                p,
+                &["tf", enzo.to_str().unwrap(), "--field", "Density", "--csv", csv.to_str().unwrap(), "-q"],
+            ),
+            120.0,
+        );
         assert_eq!(run.code, Some(0), "{}", run.stderr);
         runs.push(csv_bins(&csv));
     }
@@ -587,7 +674,10 @@ fn render_tf_plot_is_written_beside_an_unchanged_render() {
     let (a, b, plot) = (dir.path().join("a.npy"), dir.path().join("b.npy"), dir.path().join("tf.png"));
     let base = ["render", "demo", "--resolution", "32", "-q"];
     let r1 = run_bounded(brickcast_cmd(0, &[&base[..], &["--raw", a.to_str().unwrap()]].concat()), 120.0);
-    let r2 = run_bounded(brickcast_cmd(0, &[&base[..], &["--raw", b.to_str().unwrap(), "--tf-plot", plot.to_str().unwrap()]].concat()), 120.0);
+    let r2 = run_bounded(
+        brickcast_cmd(0, &[&base[..], &["--raw", b.to_str().unwrap(), "--tf-plot", plot.to_str().unwrap()]].concat()),
+        120.0,
+    );
     assert_eq!((r1.code, r2.code), (Some(0), Some(0)), "{} {}", r1.stderr, r2.stderr);
     assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(), "--tf-plot changed the render");
     assert_eq!(image::open(&plot).unwrap().to_rgb8().dimensions(), (900, 540));
@@ -653,7 +743,19 @@ fn interpolated_projections_integrate_the_trilinear_field() {
     let f = file.to_str().unwrap();
     // 24 columns over the middle half in x (rays off the cell centres) and
     // depth 0.5 in z about the middle: no domain face is sampled.
-    let view = ["--normal=0,0,-1", "--north", "0,1,0", "--center", "0.5,0.5,0.5", "--width", "0.5", "--depth", "0.5", "--resolution", "24"];
+    let view = [
+        "--normal=0,0,-1",
+        "--north",
+        "0,1,0",
+        "--center",
+        "0.5,0.5,0.5",
+        "--width",
+        "0.5",
+        "--depth",
+        "0.5",
+        "--resolution",
+        "24",
+    ];
     let (_, interp) = project_raw(&[&[f][..], &view[..], &["--interpolate"]].concat(), 0);
     let (_, cells) = project_raw(&[&[f][..], &view[..]].concat(), 0);
     let mut cell_err = 0.0f64;
@@ -675,7 +777,25 @@ fn interpolated_projections_integrate_the_trilinear_field() {
 fn exr_png_text_and_the_metadata_sidecar_record_the_run_and_round_trip() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).display().to_string();
-    let args = ["render", "demo", "--resolution", "40x32", "--lens", "perspective", "--fov", "40", "-o", &p("a.png"), "--raw", &p("a.npy"), "--exr", &p("a.exr"), "--metadata", &p("a.json"), "-q"];
+    let args = [
+        "render",
+        "demo",
+        "--resolution",
+        "40x32",
+        "--lens",
+        "perspective",
+        "--fov",
+        "40",
+        "-o",
+        &p("a.png"),
+        "--raw",
+        &p("a.npy"),
+        "--exr",
+        &p("a.exr"),
+        "--metadata",
+        &p("a.json"),
+        "-q",
+    ];
     let run = run_bounded(brickcast_cmd(2, &args), 120.0);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     // EXR: float RGBA equal to the raw array, bit for bit.
@@ -709,7 +829,20 @@ fn exr_png_text_and_the_metadata_sidecar_record_the_run_and_round_trip() {
     // The PNG still decodes.
     assert_eq!(image::open(p("a.png")).unwrap().to_rgb8().dimensions(), (40, 32));
     // --scene SIDECAR.json reproduces the render (new outputs given).
-    let again = ["render", "--scene", &p("a.json"), "-o", &p("b.png"), "--raw", &p("b.npy"), "--exr", &p("b.exr"), "--metadata", &p("b.json"), "-q"];
+    let again = [
+        "render",
+        "--scene",
+        &p("a.json"),
+        "-o",
+        &p("b.png"),
+        "--raw",
+        &p("b.npy"),
+        "--exr",
+        &p("b.exr"),
+        "--metadata",
+        &p("b.json"),
+        "-q",
+    ];
     let run = run_bounded(brickcast_cmd(0, &again), 120.0);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let (_, b) = read_npy(Path::new(&p("b.npy")));
@@ -721,7 +854,19 @@ fn exr_png_text_and_the_metadata_sidecar_record_the_run_and_round_trip() {
 fn a_fits_projection_reads_back_as_the_raw_array_with_its_header() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).display().to_string();
-    let args = ["project", "demo", "--resolution", "24x16", "--method", "max", "--raw", &p("a.npy"), "--fits", &p("a.fits"), "-q"];
+    let args = [
+        "project",
+        "demo",
+        "--resolution",
+        "24x16",
+        "--method",
+        "max",
+        "--raw",
+        &p("a.npy"),
+        "--fits",
+        &p("a.fits"),
+        "-q",
+    ];
     let run = run_bounded(brickcast_cmd(0, &args), 120.0);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let (shape, raw) = read_npy(Path::new(&p("a.npy")));
@@ -757,7 +902,8 @@ fn the_projection_transfer_function_integrates_each_channel_s_field() {
     // Render with R = density, B = temperature; project each with the
     // trilinear interpolant at the same samples.
     let (rp, pp, r3p) = (p("r.npy"), p("p.npy"), p("r3.npy"));
-    let r = [&["render", "demo", "--tf", "projection R=density B=temperature", "--raw", &rp, "-q"][..], &view[..]].concat();
+    let r =
+        [&["render", "demo", "--tf", "projection R=density B=temperature", "--raw", &rp, "-q"][..], &view[..]].concat();
     let run = run_bounded(brickcast_cmd(0, &r), 120.0);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let (_, rgba) = read_npy(Path::new(&rp));
@@ -794,7 +940,13 @@ fn a_projection_colorbar_shows_the_colormap_on_the_png_only() {
         if bar {
             args.push("--colorbar");
         }
-        let run = run_bounded(brickcast_cmd(0, &args.iter().map(|s| s.to_string()).collect::<Vec<_>>().iter().map(String::as_str).collect::<Vec<_>>()), 120.0);
+        let run = run_bounded(
+            brickcast_cmd(
+                0,
+                &args.iter().map(|s| s.to_string()).collect::<Vec<_>>().iter().map(String::as_str).collect::<Vec<_>>(),
+            ),
+            120.0,
+        );
         assert_eq!(run.code, Some(0), "{}", run.stderr);
     }
     assert!(std::fs::read(p("a.npy")).unwrap() == std::fs::read(p("b.npy")).unwrap(), "--colorbar changed --raw");
@@ -842,11 +994,17 @@ fn colormap_operations_place_colours_on_a_linear_or_log_scale() {
     assert_eq!(lin, cmap.rgb(9.0 / 99.0));
     assert_eq!(log, cmap.rgb(0.5));
     // Layers: the colours of n layers step evenly in decades.
-    let tf = parse_spec("nbins 1000; layers n=3 mi=1.5 ma=60 w=1 cmap=viridis cscale=log alpha=1/1/1", (1.0, 100.0), false).unwrap();
+    let tf =
+        parse_spec("nbins 1000; layers n=3 mi=1.5 ma=60 w=1 cmap=viridis cscale=log alpha=1/1/1", (1.0, 100.0), false)
+            .unwrap();
     for v in [1.5f64, (1.5f64 + 60.0) / 2.0, 60.0] {
         let i = tf.x().iter().enumerate().min_by(|a, b| (a.1 - v).abs().total_cmp(&(b.1 - v).abs())).unwrap().0;
         let want = cmap.rgb(v.log10() / 2.0);
-        assert!((0..3).all(|c| (tf.tables[c][i] - want[c]).abs() < 0.02), "layer at {v}: {:?} vs {want:?}", [tf.tables[0][i], tf.tables[1][i], tf.tables[2][i]]);
+        assert!(
+            (0..3).all(|c| (tf.tables[c][i] - want[c]).abs() < 0.02),
+            "layer at {v}: {:?} vs {want:?}",
+            [tf.tables[0][i], tf.tables[1][i], tf.tables[2][i]]
+        );
     }
     // A log colour scale needs positive colour bounds.
     let e = parse_spec("sample v=0.5 w=0.1 cscale=log", (-1.0, 1.0), false).unwrap_err().to_string();
@@ -866,15 +1024,34 @@ fn projection_modes_and_multivariate_functions_come_from_scene_files_and_tf_too(
     let (sp, cp) = (p("p.toml"), p("c.npy"));
     let run = run_bounded(brickcast_cmd(0, &["project", "--scene", &sp, "-q"]), 120.0);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
-    let flags = ["project", "demo", "--resolution", "40x30", "--normal", "1,0.5,0.2", "--method", "max", "--interpolate", "--raw", &cp, "-q"];
+    let flags = [
+        "project",
+        "demo",
+        "--resolution",
+        "40x30",
+        "--normal",
+        "1,0.5,0.2",
+        "--method",
+        "max",
+        "--interpolate",
+        "--raw",
+        &cp,
+        "-q",
+    ];
     let run = run_bounded(brickcast_cmd(0, &flags), 120.0);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
-    assert!(std::fs::read(p("s.npy")).unwrap() == std::fs::read(&cp).unwrap(), "the scene's projection differs from the flags'");
+    assert!(
+        std::fs::read(p("s.npy")).unwrap() == std::fs::read(&cp).unwrap(),
+        "the scene's projection differs from the flags'"
+    );
     // A multivariate function by --tf-file, by --tf "multivariate file=", and from a render scene's tf_file.
     let mv = p("mv.toml");
     std::fs::write(&mv, "fields = [{ field = \"density\", log = true }]\n[[table]]\nfield = 0\nbounds = [-4.0, 2.0]\nops = \"gaussian x=-1 w=0.5 h=3\"\n").unwrap();
     let raw = |args: &[&str], out: &str| {
-        let run = run_bounded(brickcast_cmd(0, &[&["render", "demo", "--resolution", "24", "-q", "--raw", out][..], args].concat()), 120.0);
+        let run = run_bounded(
+            brickcast_cmd(0, &[&["render", "demo", "--resolution", "24", "-q", "--raw", out][..], args].concat()),
+            120.0,
+        );
         assert_eq!(run.code, Some(0), "{}", run.stderr);
         std::fs::read(out).unwrap()
     };
@@ -891,7 +1068,23 @@ fn projections_record_their_metadata_and_round_trip_through_the_sidecar() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).display().to_string();
     let (png, raw, side, raw2) = (p("a.png"), p("a.npy"), p("a.json"), p("b.npy"));
-    let args = ["project", "demo", "--resolution", "30x20", "--method", "max", "--tile-size", "16", "-o", &png, "--raw", &raw, "--metadata", &side, "-q"];
+    let args = [
+        "project",
+        "demo",
+        "--resolution",
+        "30x20",
+        "--method",
+        "max",
+        "--tile-size",
+        "16",
+        "-o",
+        &png,
+        "--raw",
+        &raw,
+        "--metadata",
+        &side,
+        "-q",
+    ];
     let run = run_bounded(brickcast_cmd(0, &args), 120.0);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&side).unwrap()).unwrap();
@@ -912,7 +1105,10 @@ fn a_field_list_feeds_the_transfer_functions_of_several_fields() {
     let dir = tempfile::tempdir().unwrap();
     let p = |n: &str| dir.path().join(n).display().to_string();
     let raw = |args: &[&str], out: &str| {
-        let run = run_bounded(brickcast_cmd(0, &[&["render", "demo", "--resolution", "24", "-q", "--raw", out][..], args].concat()), 120.0);
+        let run = run_bounded(
+            brickcast_cmd(0, &[&["render", "demo", "--resolution", "24", "-q", "--raw", out][..], args].concat()),
+            120.0,
+        );
         assert_eq!(run.code, Some(0), "{}", run.stderr);
         std::fs::read(out).unwrap()
     };
@@ -923,11 +1119,16 @@ fn a_field_list_feeds_the_transfer_functions_of_several_fields() {
     let d = raw(&["--tf", "projection R=density G=temperature"], &p("d.npy"));
     assert!(c == d, "--field A,B must fill R and G");
     // Where one field is meant, a list is refused with the reason.
-    let run = run_bounded(brickcast_cmd(0, &["project", "demo", "--field", "density,temperature", "-o", &p("x.png")]), 60.0);
+    let run =
+        run_bounded(brickcast_cmd(0, &["project", "demo", "--field", "density,temperature", "-o", &p("x.png")]), 60.0);
     assert!(run.failed_cleanly(), "{}", run.stderr);
     assert!(run.stderr.contains("--field density,temperature: a projection takes one field"), "{}", run.stderr);
-    let run = run_bounded(brickcast_cmd(0, &["render", "demo", "--field", "density,temperature", "-o", &p("y.png")]), 60.0);
+    let run =
+        run_bounded(brickcast_cmd(0, &["render", "demo", "--field", "density,temperature", "-o", &p("y.png")]), 60.0);
     assert!(run.stderr.contains("this transfer function takes one field"), "{}", run.stderr);
-    let run = run_bounded(brickcast_cmd(0, &["render", "demo", "--field", "density,nosuch", "--tf", "planck", "-o", &p("z.png")]), 60.0);
+    let run = run_bounded(
+        brickcast_cmd(0, &["render", "demo", "--field", "density,nosuch", "--tf", "planck", "-o", &p("z.png")]),
+        60.0,
+    );
     assert!(run.failed_cleanly() && run.stderr.contains("nosuch"), "{}", run.stderr);
 }
