@@ -729,8 +729,11 @@ impl RenderArgs {
 impl ProjectArgs {
     pub fn settings(&self) -> Result<ProjectSettings> {
         crate::transfer::Colormap::by_name(&self.cmap)?;
+        let mut data = self.data.settings()?;
+        // The scene file is an input: no output may replace it.
+        data.scene_file = self.scene.clone();
         Ok(ProjectSettings {
-            data: self.data.settings()?,
+            data,
             camera: self.camera.settings()?,
             weight: self.weight.clone(),
             output: self.output.clone(),

@@ -1010,8 +1010,7 @@ fn multi_spec(s: &RenderSettings) -> Result<Option<MultiSpec>> {
         let mut p = p?;
         // `--field T,RHO` names the Planck fields unless the spec does.
         let list = field_list(&s.data);
-        let spec = s.tf.as_deref().unwrap_or("");
-        if list.len() == 2 && !spec.contains(" T=") && !spec.contains(" rho=") {
+        if list.len() == 2 && !p.fields_named {
             (p.temperature, p.density) = (list[0].clone(), list[1].clone());
         } else if list.len() > 1 {
             return Err(Error::invalid(format!(

@@ -460,6 +460,8 @@ pub struct PlanckSpec {
     pub filters: [String; 3],
     pub anorm: f64,
     pub scattering: Scattering,
+    /// The spec names its fields (`T=` or `rho=`), so `--field` does not.
+    pub fields_named: bool,
 }
 
 impl PlanckSpec {
@@ -482,6 +484,7 @@ impl PlanckSpec {
             filters: ["R".into(), "V".into(), "B".into()],
             anorm: 1e6,
             scattering: Scattering::Extinction,
+            fields_named: false,
         };
         let pair = |k: &str, v: &str| -> Result<(f64, f64)> {
             let xs: Vec<f64> = v
@@ -502,8 +505,8 @@ impl PlanckSpec {
             }
             seen.push(k);
             match k {
-                "T" => p.temperature = v.to_string(),
-                "rho" => p.density = v.to_string(),
+                "T" => (p.temperature, p.fields_named) = (v.to_string(), true),
+                "rho" => (p.density, p.fields_named) = (v.to_string(), true),
                 "T_bounds" => p.t_bounds = Some(pair(k, v)?),
                 "rho_bounds" => p.rho_bounds = Some(pair(k, v)?),
                 "filters" => {

@@ -1098,6 +1098,12 @@ fn projections_record_their_metadata_and_round_trip_through_the_sidecar() {
     let run = run_bounded(brickcast_cmd(0, &again), 120.0);
     assert_eq!(run.code, Some(0), "{}", run.stderr);
     assert!(std::fs::read(&raw).unwrap() == std::fs::read(&raw2).unwrap(), "the sidecar's projection differs");
+    // The sidecar read as a scene is an input: no output may replace it.
+    let before = std::fs::read(&side).unwrap();
+    let clash = ["project", "--scene", &side, "--raw", &p("c.npy"), "--metadata", &side, "-q"];
+    let run = run_bounded(brickcast_cmd(0, &clash), 120.0);
+    assert!(run.failed_cleanly(), "{}", run.stderr);
+    assert!(std::fs::read(&side).unwrap() == before, "the scene file was replaced");
 }
 
 #[test]
