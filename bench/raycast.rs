@@ -62,9 +62,8 @@ fn main() {
     let march_s = t.elapsed().as_secs_f64();
     let lookup = tf.lookup();
     let opts = RenderOptions {
-        samples_per_cell: ns,
-        path_unit: PathUnit::Depth,
         portable: std::env::var("BRICKCAST_SIMD").map(|v| v == "baseline").unwrap_or(false),
+        ..RenderOptions::new(ns, PathUnit::Depth)
     };
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
     let rev = std::process::Command::new("git")
@@ -82,18 +81,25 @@ fn main() {
         }
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         let mut best = f64::INFINITY;
+        let mut best_cpu = f64::INFINITY;
         for _ in 0..if only1 { 1 } else { 3 } {
-            let t = Instant::now();
+            let (t, c) = (Instant::now(), cpu_seconds());
             let img = pool.install(|| raycast::render(&vol, &cam as &dyn Lens, &lookup, &opts, rect).unwrap());
             best = best.min(t.elapsed().as_secs_f64());
+            best_cpu = best_cpu.min(cpu_seconds() - c);
             std::hint::black_box(img);
         }
         let rate = samples as f64 / best;
         per_core.push(rate / threads as f64);
+        // CPU time is what a busy machine disturbs least: cycles per sample
+        // at the nominal clock.
+        let ghz = nominal_ghz();
         println!(
-            "threads {threads}: {best:.3} s, {:.1} M samples/s, {:.1} M samples/s per core",
+            "threads {threads}: {best:.3} s wall, {best_cpu:.3} s CPU, {:.1} M samples/s, {:.1} M samples/s per core (wall), {:.1} per CPU-second, {:.2} cycles/sample at {ghz:.2} GHz",
             rate / 1e6,
-            rate / 1e6 / threads as f64
+            rate / 1e6 / threads as f64,
+            samples as f64 / best_cpu / 1e6,
+            best_cpu * ghz * 1e9 / samples as f64
         );
     }
     // The same view through a perspective lens (eye 1.5 from the centre,
@@ -126,4 +132,26 @@ fn main() {
         prate / per_core[0]
     );
     println!("yt 4.4.3 on this machine class: ~46 M samples/s per core (../shared/reference/yt-harness/TIMINGS.md); ratio (1 thread) {:.1}x", per_core[0] / 46e6);
+}
+
+/// User + system CPU seconds of this process (all threads).
+fn cpu_seconds() -> f64 {
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
+
+/// The CPU's clock from /proc/cpuinfo (GHz; 0 when unknown).
+fn nominal_ghz() -> f64 {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines().find_map(|l| {
+                l.strip_prefix("cpu MHz")
+                    .and_then(|v| v.trim_start_matches([' ', '\t', ':']).trim().parse::<f64>().ok())
+            })
+        })
+        .unwrap_or(0.0)
+        / 1000.0
 }

@@ -30,6 +30,67 @@ pub enum Command {
     /// Transfer-function helper: the finest data's extrema and histogram,
     /// recommended bounds, and a plot of the transfer function over it.
     Tf(TfArgs),
+    /// Scaling studies from --metrics records: `report` (CSV, plots and a
+    /// summary of the runs) and `predict` (a cost model calibrated on the
+    /// runs, extrapolated to other rank counts and images; docs/tuning.md).
+    Scaling(ScalingArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ScalingArgs {
+    #[command(subcommand)]
+    pub action: ScalingAction,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ScalingAction {
+    /// Tabulate and plot runs: DIR/scaling.csv, phases.png, speedup.png,
+    /// hybrid.png (for a ranks x threads sweep) and summary.md.
+    Report(ScalingReportArgs),
+    /// Fit the cost model to measured runs and predict the phases' times and
+    /// the memory per rank at other rank counts and resolutions.
+    Predict(ScalingPredictArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ScalingReportArgs {
+    /// `--metrics` JSONL files (one record per rank per run), or directories
+    /// of them (*.jsonl, searched recursively).
+    #[arg(required = true)]
+    pub results: Vec<PathBuf>,
+    /// The output directory (created if absent; never an existing file).
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+#[derive(Args, Debug)]
+pub struct ScalingPredictArgs {
+    /// The measured runs to fit: `--metrics` JSONL files or directories of them.
+    #[arg(long, required = true, num_args = 1..)]
+    pub calibrate: Vec<PathBuf>,
+    /// Rank counts to predict, comma-separated.
+    #[arg(long, default_value = "1,8,64,512,4096")]
+    pub ranks: String,
+    /// Images to predict: N (N x N) or WxH, comma-separated.
+    #[arg(long, default_value = "2048,16384")]
+    pub resolution: String,
+    /// Threads per rank (default: the calibration runs' most common).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Bricks of the dataset to predict for: the data read scales with them
+    /// (default: the calibration dataset's).
+    #[arg(long)]
+    pub bricks: Option<u64>,
+    /// Tile size of the predicted renders (as render --tile-size).
+    #[arg(long, default_value_t = 2048)]
+    pub tile_size: usize,
+    /// The dataset to calibrate on, when the runs are of several.
+    #[arg(long)]
+    pub dataset: Option<String>,
+    /// Fix the composite latency alpha (seconds per binary-swap round)
+    /// instead of fitting it.
+    #[arg(long)]
+    pub alpha: Option<f64>,
 }
 
 #[derive(Args, Debug, Clone)]
@@ -245,6 +306,19 @@ pub struct RenderArgs {
     /// Unit of the path length in the opacity update.
     #[arg(long, value_enum, default_value_t = PathUnitArg::Code)]
     pub path_unit: PathUnitArg,
+    /// Sample every brick and cell, also those whose values the transfer
+    /// function maps to nothing (empty-space skipping is exact; this is for
+    /// measuring it).
+    #[arg(long)]
+    pub no_skip_empty: bool,
+    /// Integrate every ray to its end, however opaque.
+    #[arg(long)]
+    pub no_early_termination: bool,
+    /// Early termination: stop a ray once every channel's transmittance is
+    /// below EPS / max(1, largest colour value); what it leaves out is at
+    /// most EPS per channel and rank.
+    #[arg(long, default_value_t = crate::raycast::RenderOptions::DEFAULT_TERMINATION)]
+    pub termination: f64,
     /// Output PNG.
     #[arg(short, long)]
     pub output: Option<PathBuf>,
@@ -623,6 +697,9 @@ impl RenderArgs {
                 self.samples_per_cell
             )));
         }
+        if !(self.termination > 0.0 && self.termination < 1.0) {
+            return Err(Error::invalid(format!("--termination {}: must be above 0 and below 1", self.termination)));
+        }
         let bounds = self.bounds.as_deref().map(|b| parse_pair("bounds", b, false)).transpose()?;
         if let Some((a, b)) = bounds {
             if !(b > a) {
@@ -710,6 +787,8 @@ impl RenderArgs {
                 PathUnitArg::Code => PathUnit::Code,
                 PathUnitArg::Depth => PathUnit::Depth,
             },
+            skip_empty: !self.no_skip_empty,
+            early_termination: (!self.no_early_termination).then_some(self.termination),
             output: self.output.clone(),
             raw: self.raw.clone(),
             tf_plot: self.tf_plot.clone(),

@@ -228,6 +228,23 @@ impl KdTree {
     /// back, with the ray's parameter interval inside each brick.
     #[inline]
     pub fn traverse(&self, o: DVec3, d: DVec3, inv_d: DVec3, t0: f64, t1: f64, mut visit: impl FnMut(usize, f64, f64)) {
+        self.traverse_while(o, d, inv_d, t0, t1, |b, a, c| {
+            visit(b, a, c);
+            true
+        })
+    }
+
+    /// [`KdTree::traverse`] until `visit` returns false.
+    #[inline]
+    pub fn traverse_while(
+        &self,
+        o: DVec3,
+        d: DVec3,
+        inv_d: DVec3,
+        t0: f64,
+        t1: f64,
+        mut visit: impl FnMut(usize, f64, f64) -> bool,
+    ) {
         let (mut t0, mut t1) = (t0, t1);
         // Clip to the region box.
         for a in 0..3 {
@@ -255,7 +272,9 @@ impl KdTree {
             match &self.nodes[n] {
                 Node::Leaf { brick } => {
                     if let Some(id) = brick {
-                        visit(*id, a, b);
+                        if !visit(*id, a, b) {
+                            return;
+                        }
                     }
                 }
                 &Node::Split { axis, pos, left, right } => {

@@ -27,6 +27,7 @@ pub mod overlay;
 pub mod pipeline;
 pub mod progress;
 pub mod raycast;
+pub mod scaling;
 pub mod scene;
 pub mod telemetry;
 pub mod tfhelper;

@@ -65,6 +65,8 @@ fn run(
         }
         Command::Info(a) => (Job::Info(a), None),
         Command::Tf(a) => (Job::Tf(a.settings()?), a.data.threads),
+        // Run by main before MPI starts.
+        Command::Scaling(_) => return Ok(()),
     };
     let outputs: Option<Vec<std::path::PathBuf>> = match &job {
         Job::Render(s) => Some(pipeline::render_outputs(s).into_iter().map(|o| o.1).collect()),
@@ -201,7 +203,7 @@ fn main() {
         Command::Movie(a) => a.render.data.quiet,
         Command::Project(a) => a.data.quiet,
         Command::Tf(a) => a.data.quiet,
-        Command::Info(_) => false,
+        Command::Info(_) | Command::Scaling(_) => false,
     };
     brickcast::progress::set_quiet(quiet);
     let default_level = if quiet { "warn" } else { "info" };
@@ -213,6 +215,15 @@ fn main() {
         .without_time()
         .init();
     brickcast::output::plan::temps::install_signal_handlers();
+    // Scaling studies read metrics files only: no MPI, no thread pool.
+    if let Command::Scaling(a) = &cli.command {
+        if let Err(e) = brickcast::scaling::run(a) {
+            brickcast::output::plan::temps::remove_all();
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+        return;
+    }
     // Collective reads need MPI even for one process started without a
     // launcher (an MPI singleton).
     let collective = match &cli.command {
@@ -220,7 +231,7 @@ fn main() {
         Command::Movie(a) => a.render.data.io == "collective",
         Command::Project(a) => a.data.io == "collective",
         Command::Tf(a) => a.data.io == "collective",
-        Command::Info(_) => false,
+        Command::Info(_) | Command::Scaling(_) => false,
     };
     // Open MPI 4.1's own MPI-IO (OMPIO) returned wrong values in a
     // collective read of small Enzo grids at 3 ranks (docs/performance.md);

@@ -305,6 +305,10 @@ pub struct RenderSettings {
     pub light: Option<LightSettings>,
     pub samples_per_cell: usize,
     pub path_unit: PathUnit,
+    /// Empty-space skipping (`--no-skip-empty` turns it off).
+    pub skip_empty: bool,
+    /// Early termination's threshold (`None`: `--no-early-termination`).
+    pub early_termination: Option<f64>,
     pub output: Option<PathBuf>,
     pub raw: Option<PathBuf>,
     /// The transfer function over the field's histogram (`--tf-plot`).
@@ -1190,7 +1194,11 @@ fn render_frames(
     let (nx, ny) = cams[0].resolution();
     let full = PixelRect::full(nx, ny);
     let (lo_b, hi_b) = region_bounds(&sh.volume().tree);
-    let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit, portable: false };
+    let opts = RenderOptions {
+        skip_empty: s.skip_empty,
+        early_termination: s.early_termination,
+        ..RenderOptions::new(s.samples_per_cell, s.path_unit)
+    };
     let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
     let mut frames: Vec<RgbaImage> = Vec::new();
     for (cam, order) in cams.iter().zip(orders) {
@@ -1305,7 +1313,11 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let rect = cam.footprint(lo_b, hi_b);
     tel.bricks = vol.tree.bricks.len();
     tel.cells = vol.tree.num_cells();
-    let opts = RenderOptions { samples_per_cell: s.samples_per_cell, path_unit: s.path_unit, portable: false };
+    let opts = RenderOptions {
+        skip_empty: s.skip_empty,
+        early_termination: s.early_termination,
+        ..RenderOptions::new(s.samples_per_cell, s.path_unit)
+    };
     if me == 0 {
         tracing::debug!("sampling kernel: {}", raycast::kernel_name(&opts));
     }
@@ -1423,6 +1435,17 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tel.bytes_read = ds.source.bytes_read();
     tel.os_bytes_read = crate::telemetry::os_bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
+    tel.kernel = crate::raycast::kernel_counts();
+    tel.samples = tel.kernel[0] * s.samples_per_cell as u64;
+    tracing::info!(
+        "rank {}: kernel sampled {} cell crossings ({} samples); skipped as empty {} cells and {} bricks; {} rays stopped early",
+        comm.rank(),
+        tel.kernel[0],
+        tel.samples,
+        tel.kernel[1],
+        tel.kernel[2],
+        tel.kernel[3]
+    );
     write_metrics(comm, metrics, "render", &s.data, (nx, ny), tile, &tel)?;
     Ok(RenderOutcome { image, telemetry: tel, tf: scene.color_tf().cloned() })
 }
@@ -1966,6 +1989,13 @@ fn write_metrics(
     let Some(mut out) = out else { return Ok(()) };
     let mut v = tel.to_vec();
     v.extend([peak_rss_bytes() as f64, rayon::current_num_threads() as f64]);
+    v.extend([
+        tel.samples as f64,
+        tel.kernel[0] as f64,
+        tel.kernel[1] as f64,
+        tel.kernel[2] as f64,
+        tel.kernel[3] as f64,
+    ]);
     let rows = comm.gather(bytemuck::cast_slice(&v))?;
     if let Some(rows) = rows {
         let mpi = comm.describe();
@@ -1994,6 +2024,11 @@ fn write_metrics(
                 "peak_rss_bytes": x[14] as u64,
                 "bricks": x[7] as u64,
                 "cells": x[8] as u64,
+                "samples": x[16] as u64,
+                "crossings_sampled": x[17] as u64,
+                "cells_skipped": x[18] as u64,
+                "bricks_skipped": x[19] as u64,
+                "rays_stopped": x[20] as u64,
             });
             text += &rec.to_string();
             text.push('\n');

@@ -40,11 +40,48 @@ pub struct RenderOptions {
     pub path_unit: PathUnit,
     /// Force the portable kernel (the SIMD one differs by rounding only).
     pub portable: bool,
+    /// Skip bricks and cells whose vertex values all lie outside the
+    /// transfer function's support (exact: such samples change nothing).
+    pub skip_empty: bool,
+    /// Stop a ray once every channel's transmittance is below
+    /// `eps / max(1, largest colour value)` (`None`: never). What a stopped
+    /// ray leaves out is at most `eps` per channel while each sample's
+    /// `j = e ds` stays below 1.
+    pub early_termination: Option<f64>,
+}
+
+impl RenderOptions {
+    /// The default threshold of early termination: what it leaves out is at
+    /// most 1e-7 per channel, well inside both the 1e-4 promised and yt's
+    /// agreement of 1e-6 (see [`RenderOptions::early_termination`]).
+    pub const DEFAULT_TERMINATION: f64 = 1e-7;
+
+    /// Samples per cell and path unit, with empty-space skipping and early
+    /// termination on (their defaults).
+    pub fn new(samples_per_cell: usize, path_unit: PathUnit) -> Self {
+        RenderOptions {
+            samples_per_cell,
+            path_unit,
+            portable: false,
+            skip_empty: true,
+            early_termination: Some(Self::DEFAULT_TERMINATION),
+        }
+    }
 }
 
 /// Rows rendered by this process so far (all renders): what progress
 /// reports watch.
 pub static ROWS_RENDERED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+/// What the sampling kernel did in this process so far (all renders):
+/// cell crossings sampled, cells skipped as empty, bricks skipped as empty,
+/// rays stopped early. Counted per row, so they cost nothing per sample.
+pub static KERNEL_COUNTS: [std::sync::atomic::AtomicU64; 4] = [const { std::sync::atomic::AtomicU64::new(0) }; 4];
+
+/// [`KERNEL_COUNTS`] as numbers.
+pub fn kernel_counts() -> [u64; 4] {
+    KERNEL_COUNTS.each_ref().map(|c| c.load(std::sync::atomic::Ordering::Relaxed))
+}
 
 /// Render the volume's bricks into a partial image over `rect`.
 pub fn render(
@@ -86,23 +123,34 @@ pub fn render_counted(
     if rect.is_empty() || (volume.tree.bricks.is_empty() && lines.is_none()) {
         return Ok(img);
     }
-    let ns = opt.samples_per_cell.max(1);
-    let inv_ns = 1.0 / ns as f64;
+    let kernel = Kernel::new(volume, tf, opt);
     let simd = if opt.portable { Simd::Baseline } else { simd_level() };
     let simd_rows = std::sync::atomic::AtomicUsize::new(0);
     let portable_rows = std::sync::atomic::AtomicUsize::new(0);
     img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
-        let job = RowJob { volume, lens, tf, opt, rect, ns, inv_ns, lines };
-        match simd {
+        let job = RowJob { volume, lens, tf, opt, rect, k: &kernel, lines };
+        let mut counts = [0u64; 4];
+        match (simd, tf.grey) {
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx2Fma => {
+            (Simd::Avx2Fma, grey) => {
                 simd_rows.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                unsafe { render_row_avx2(&job, rect.y0 + r, row) }
+                if grey {
+                    unsafe { render_row_avx2::<true>(&job, rect.y0 + r, row, &mut counts) }
+                } else {
+                    unsafe { render_row_avx2::<false>(&job, rect.y0 + r, row, &mut counts) }
+                }
             }
-            _ => {
+            (_, true) => {
                 portable_rows.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                render_row::<false>(&job, rect.y0 + r, row)
+                render_row::<false, true>(&job, rect.y0 + r, row, &mut counts)
             }
+            (_, false) => {
+                portable_rows.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                render_row::<false, false>(&job, rect.y0 + r, row, &mut counts)
+            }
+        }
+        for (a, n) in KERNEL_COUNTS.iter().zip(counts) {
+            a.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
         }
         ROWS_RENDERED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     });
@@ -148,68 +196,361 @@ struct RowJob<'a> {
     tf: &'a TfLookup,
     opt: &'a RenderOptions,
     rect: PixelRect,
-    ns: usize,
-    inv_ns: f64,
+    k: &'a Kernel,
     lines: Option<&'a crate::annotate::LineSet>,
+}
+
+/// How a brick's vertex values meet the transfer function's support.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Coverage {
+    /// Every value lies outside: the brick is skipped.
+    Empty,
+    /// Every value lies inside: no per-cell test.
+    Full,
+    /// Cells are tested one by one (their 8 corners' range).
+    Partial,
+}
+
+/// Per-render constants of the sampling kernel.
+///
+/// Per cell crossing the trilinear interpolant along the ray is a cubic in
+/// the sample index; it is evaluated at 4 nodes (`0, h, 2h, 3h`,
+/// `h = (n - 1)/3`) and every sample is the Lagrange combination of those 4
+/// values (weights tabulated once per render), so the samples are
+/// independent of each other and computed 4 at a time. Per sample the bin
+/// `floor(x)` of `x = (v - x0)/dbin + 1` (clamped to `[0, nbins]`, rows 0 and
+/// `nbins` zero) and the position `w = x - floor(x)` select the emission and
+/// absorption as quadratics in `w` ([`crate::transfer::KernelRow`]). The
+/// samples of a crossing are composited in two interleaved chains of
+/// transmittance products and gathered emission, joined at the end, so the
+/// ray's own dependency chain is two operations per crossing.
+pub(crate) struct Kernel {
+    ns: usize,
+    /// `lag[i * ns4 + k]`: the weight of node `i` at sample `k`.
+    lag: Vec<f64>,
+    ns4: usize,
+    nodes: [f64; 4],
+    xs: f64,
+    xoff: f64,
+    top: f64,
+    /// Per brick (empty-space skipping), or `None` when it is off.
+    coverage: Option<Vec<Coverage>>,
+    support: (f64, f64),
+    /// A ray stops once every channel's transmittance is below this (0: never).
+    t_stop: f64,
+    /// Zero lies inside the table: zero and subnormal values must be
+    /// excluded explicitly (yt's `isnormal` test).
+    zero_inside: bool,
+}
+
+impl Kernel {
+    fn new(volume: &Volume, tf: &TfLookup, opt: &RenderOptions) -> Kernel {
+        let ns = opt.samples_per_cell.max(1);
+        let ns4 = ns.div_ceil(4) * 4;
+        let h = if ns >= 4 { (ns - 1) as f64 / 3.0 } else { 1.0 };
+        let nodes = [0.0, h, 2.0 * h, 3.0 * h];
+        let mut lag = vec![0.0; 4 * ns4];
+        for i in 0..4 {
+            for k in 0..ns4 {
+                let mut l = 1.0;
+                for j in 0..4 {
+                    if j != i {
+                        l *= (k as f64 - nodes[j]) / (nodes[i] - nodes[j]);
+                    }
+                }
+                lag[i * ns4 + k] = l;
+            }
+        }
+        let support = tf.support.unwrap_or((f64::INFINITY, f64::NEG_INFINITY));
+        let coverage = opt.skip_empty.then(|| {
+            volume
+                .data
+                .par_iter()
+                .map(|d| {
+                    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
+                    let mut nan = false;
+                    for &v in &d.verts {
+                        nan |= v.is_nan();
+                        lo = lo.min(v);
+                        hi = hi.max(v);
+                    }
+                    let (lo, hi) = (lo as f64, hi as f64);
+                    if nan {
+                        Coverage::Partial
+                    } else if hi < support.0 || lo > support.1 {
+                        Coverage::Empty
+                    } else if lo >= support.0 && hi <= support.1 {
+                        Coverage::Full
+                    } else {
+                        Coverage::Partial
+                    }
+                })
+                .collect()
+        });
+        let t_stop = match opt.early_termination {
+            Some(eps) if eps > 0.0 => eps / tf.max_rgb.max(1.0),
+            _ => 0.0,
+        };
+        Kernel {
+            ns,
+            lag,
+            ns4,
+            nodes,
+            xs: tf.idbin,
+            xoff: 1.0 - tf.x0 * tf.idbin,
+            top: tf.nbins as f64,
+            coverage,
+            support,
+            t_stop,
+            zero_inside: tf.x0 < 0.0 && 0.0 < tf.x1,
+        }
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn render_row_avx2(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
-    render_row::<true>(job, image_row, row)
+unsafe fn render_row_avx2<const GREY: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel], counts: &mut [u64; 4]) {
+    render_row::<true, GREY>(job, image_row, row, counts)
 }
 
-/// One image row, ray by ray, in three passes per ray: walk the cells,
-/// evaluate every sample (independent work), accumulate (sequential).
+/// Crossings prepared ahead of their compositing: the bins and positions of
+/// their samples, their path length per sample and where they start.
+/// Preparing a batch is independent work (the CPU overlaps it); only the
+/// compositing is a chain along the ray.
+const BATCH: usize = 8;
+
+struct Batch {
+    w: Vec<f64>,
+    off: Vec<i32>,
+    ds: [f64; BATCH],
+    t0: [f64; BATCH],
+    n: usize,
+}
+
+/// One image row, ray by ray: walk the bricks front to back and their cells,
+/// preparing crossings in batches and compositing each batch, until the ray
+/// leaves the region or (early termination) is opaque.
 #[inline(always)]
-fn render_row<const AVX: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel]) {
-    let RowJob { volume, lens, tf, opt, rect, ns, inv_ns, lines } = *job;
-    let mut crossings: Vec<Crossing> = Vec::with_capacity(1024);
+fn render_row<const AVX: bool, const GREY: bool>(
+    job: &RowJob,
+    image_row: usize,
+    row: &mut [Pixel],
+    counts: &mut [u64; 4],
+) {
+    let RowJob { volume, lens, tf, opt, rect, k, lines } = *job;
     let mut events: Vec<(f64, f64, [f64; 3])> = Vec::new();
+    let ns4 = k.ns4;
+    let mut bt =
+        Batch { w: vec![0.0; BATCH * ns4], off: vec![0; BATCH * ns4], ds: [0.0; BATCH], t0: [0.0; BATCH], n: 0 };
     for (c, px) in row.iter_mut().enumerate() {
         let ray = lens.ray(image_row, rect.x0 + c);
         let inv_unit = match opt.path_unit {
             PathUnit::Code => 1.0,
             PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
         };
-        // 1. Walk the bricks and cells; per crossing, the interpolant along
-        //    the ray as a cubic in the sample index.
-        crossings.clear();
-        let inv_d = DVec3::ONE / ray.dir;
-        volume.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
-            let info = &volume.tree.bricks[b];
-            let data = &volume.data[b];
-            let geo = BrickGeometry::new(&volume.tree, info, ray.origin, ray.dir);
-            march(&volume.tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                crossings.push(crossing(data, &geo, cell, ta, tb, inv_ns, inv_unit));
-            });
-        });
-        // 2. Per crossing: evaluate its samples (forward differences of the
-        //    cubic), look them up and accumulate them front to back; lines
-        //    go in at their depth, before the crossing they lie in.
         if let Some(l) = lines {
             l.events(lens, image_row, rect.x0 + c, &mut events);
         }
         let mut ev = 0;
         let mut acc = Acc::START;
-        for x in &crossings {
-            while ev < events.len() && events[ev].0 <= x.t0 {
-                acc.line(events[ev].1, events[ev].2, tf.grey);
-                ev += 1;
+        let inv_d = DVec3::ONE / ray.dir;
+        let tree = &volume.tree;
+        let mut go = true;
+        bt.n = 0;
+        tree.traverse_while(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+            let cov = k.coverage.as_ref().map_or(Coverage::Full, |c| c[b]);
+            if cov == Coverage::Empty {
+                counts[2] += 1;
+                return true;
             }
-            #[cfg(target_arch = "x86_64")]
-            if AVX {
-                // SAFETY: AVX is true only in the AVX2+FMA instance, which
-                // runs after the CPU check in `simd_level`.
-                unsafe { avx::sample_crossing(&mut acc, x, ns, tf) };
-                continue;
-            }
-            sample_crossing(&mut acc, x, ns, tf);
+            let info = &tree.bricks[b];
+            let data = &volume.data[b];
+            let geo = BrickGeometry::new(tree, info, ray.origin, ray.dir);
+            march_while(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                let base = cell[0] + geo.sx * cell[1] + geo.sy * cell[2];
+                let corners = corners(data, &geo, base);
+                if cov == Coverage::Partial {
+                    let (lo, hi) = range8(&corners);
+                    if hi < k.support.0 || lo > k.support.1 {
+                        counts[1] += 1;
+                        return true;
+                    }
+                }
+                counts[0] += 1;
+                let dt = (tb - ta) / k.ns as f64;
+                let tm = ta + 0.5 * dt;
+                let p = [0, 1, 2].map(|a| geo.a0[a] - cell[a] as f64 + tm * geo.bd[a]);
+                let q = [0, 1, 2].map(|a| dt * geo.bd[a]);
+                let j = bt.n;
+                let (w, off) = (&mut bt.w[j * ns4..(j + 1) * ns4], &mut bt.off[j * ns4..(j + 1) * ns4]);
+                #[cfg(target_arch = "x86_64")]
+                if AVX {
+                    // SAFETY: AVX is true only in the AVX2+FMA instance, which
+                    // runs after the CPU check in `simd_level`.
+                    unsafe { avx::prepare(&corners, p, q, k, w, off) };
+                } else {
+                    prepare(&corners, p, q, k, w, off);
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                prepare(&corners, p, q, k, w, off);
+                bt.ds[j] = dt * inv_unit;
+                bt.t0[j] = ta;
+                bt.n += 1;
+                if bt.n == BATCH {
+                    go = flush::<AVX, GREY>(&mut acc, &mut bt, k, tf, &events, &mut ev);
+                }
+                go
+            });
+            go
+        });
+        if go {
+            go = flush::<AVX, GREY>(&mut acc, &mut bt, k, tf, &events, &mut ev);
+        }
+        if !go {
+            counts[3] += 1;
         }
         for e in &events[ev..] {
-            acc.line(e.1, e.2, tf.grey);
+            acc.line(e.1, e.2, GREY);
         }
         *px = acc.pixel();
+    }
+}
+
+/// Composite the batch's crossings in order (annotation lines go in at
+/// their depth); false once the ray is opaque (the rest is dropped).
+#[inline(always)]
+fn flush<const AVX: bool, const GREY: bool>(
+    acc: &mut Acc,
+    bt: &mut Batch,
+    k: &Kernel,
+    tf: &TfLookup,
+    events: &[(f64, f64, [f64; 3])],
+    ev: &mut usize,
+) -> bool {
+    let n = bt.n;
+    bt.n = 0;
+    let ns4 = k.ns4;
+    for j in 0..n {
+        while *ev < events.len() && events[*ev].0 <= bt.t0[j] {
+            acc.line(events[*ev].1, events[*ev].2, GREY);
+            *ev += 1;
+        }
+        let (w, off) = (&bt.w[j * ns4..(j + 1) * ns4], &bt.off[j * ns4..(j + 1) * ns4]);
+        #[cfg(target_arch = "x86_64")]
+        if AVX {
+            // SAFETY: as in `render_row`.
+            unsafe { avx::composite::<GREY>(acc, bt.ds[j], k, tf, w, off) };
+        } else {
+            composite::<GREY>(acc, bt.ds[j], k, tf, w, off);
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        composite::<GREY>(acc, bt.ds[j], k, tf, w, off);
+        if !go_ray(acc, GREY, k.t_stop) {
+            return false;
+        }
+    }
+    true
+}
+
+/// Whether a ray still transmits more than `t_stop` in some channel.
+#[inline(always)]
+fn go_ray(acc: &Acc, grey: bool, t_stop: f64) -> bool {
+    let n = if grey { 1 } else { 3 };
+    !acc.t[..n].iter().all(|&t| t < t_stop)
+}
+
+/// A cell's 8 vertex values (order 000, 100, 010, 110, 001, 101, 011, 111).
+#[inline(always)]
+fn corners(data: &BrickData, g: &BrickGeometry, base: usize) -> [f64; 8] {
+    let v = &data.verts[base..base + g.sy + g.sx + 2];
+    let (sx, sy) = (g.sx, g.sy);
+    [v[0], v[1], v[sx], v[sx + 1], v[sy], v[sy + 1], v[sy + sx], v[sy + sx + 1]].map(|x| x as f64)
+}
+
+#[inline(always)]
+fn range8(c: &[f64; 8]) -> (f64, f64) {
+    let mut lo = c[0];
+    let mut hi = c[0];
+    for &x in &c[1..] {
+        lo = fmin(lo, x);
+        hi = if x > hi { x } else { hi };
+    }
+    (lo, hi)
+}
+
+/// Prepare one crossing (portable; the AVX one in scalar form without fused
+/// multiply-adds): per sample the position `w` in its bin and the offset of
+/// the bin's row (in f64s) in the kernel table.
+#[inline(always)]
+fn prepare(c: &[f64; 8], p: [f64; 3], q: [f64; 3], k: &Kernel, wbuf: &mut [f64], obuf: &mut [i32]) {
+    let tri = |u: f64| {
+        let (fx, fy, fz) = (p[0] + u * q[0], p[1] + u * q[1], p[2] + u * q[2]);
+        let c00 = c[0] + (c[1] - c[0]) * fx;
+        let c10 = c[2] + (c[3] - c[2]) * fx;
+        let c01 = c[4] + (c[5] - c[4]) * fx;
+        let c11 = c[6] + (c[7] - c[6]) * fx;
+        let c0 = c00 + (c10 - c00) * fy;
+        let c1 = c01 + (c11 - c01) * fy;
+        c0 + (c1 - c0) * fz
+    };
+    // The bin coordinate x = v / dbin + 1 - x0 / dbin is linear in v, so
+    // it is interpolated from the nodes' (the weights sum to 1).
+    // Where zero lies inside the table the values themselves are needed
+    // (exactly 0 in a cell of zeros).
+    let (a, b) = if k.zero_inside { (1.0, 0.0) } else { (k.xs, k.xoff) };
+    let v = k.nodes.map(|u| tri(u) * a + b);
+    for s in 0..k.ns {
+        let mut x =
+            k.lag[s] * v[0] + k.lag[k.ns4 + s] * v[1] + k.lag[2 * k.ns4 + s] * v[2] + k.lag[3 * k.ns4 + s] * v[3];
+        let zero = k.zero_inside && x.abs() < f64::MIN_POSITIVE;
+        if k.zero_inside {
+            x = x * k.xs + k.xoff;
+        }
+        // At or below x0 (and NaN): row 0; at or above x1: row nbins.
+        x = if x > 1.0 && !zero { x } else { 0.0 };
+        x = if x < k.top { x } else { k.top };
+        let f = x.floor();
+        wbuf[s] = x - f;
+        obuf[s] = (f * 12.0) as i32;
+    }
+}
+
+/// Composite one prepared crossing (portable): two interleaved chains of
+/// transmittance products `P` and gathered emission `S = sum P e`, joined,
+/// then `C += T S ds`, `T *= P`.
+#[inline(always)]
+fn composite<const GREY: bool>(acc: &mut Acc, ds: f64, k: &Kernel, tf: &TfLookup, wbuf: &[f64], obuf: &[i32]) {
+    let rows = tf.rows.as_ptr() as *const f64;
+    let step = |pr: &mut [f64; 4], sm: &mut [f64; 4], s: usize| {
+        let w = wbuf[s];
+        // SAFETY: offsets are 12 x a row index in [0, nbins] (`prepare`).
+        let r = unsafe { std::slice::from_raw_parts(rows.add(obuf[s] as usize), 12) };
+        let mut m = [0.0; 4];
+        for ch in 0..4 {
+            let e = (r[8 + ch] * w + r[4 + ch]) * w + r[ch];
+            sm[ch] += pr[ch] * e;
+            m[ch] = pos(1.0 - e * ds);
+        }
+        if GREY {
+            m = [m[3]; 4];
+        }
+        for ch in 0..4 {
+            pr[ch] *= m[ch];
+        }
+    };
+    let (nb, na) = (k.ns / 2, k.ns - k.ns / 2);
+    let (mut pa, mut sa, mut pb, mut sb) = ([1.0; 4], [0.0; 4], [1.0; 4], [0.0; 4]);
+    for s in 0..nb {
+        step(&mut pa, &mut sa, s);
+        step(&mut pb, &mut sb, na + s);
+    }
+    if na > nb {
+        step(&mut pa, &mut sa, nb);
+    }
+    for ch in 0..4 {
+        let sum = (sa[ch] + pa[ch] * sb[ch]) * ds;
+        acc.c[ch] += acc.t[ch] * sum;
+        acc.t[ch] *= pa[ch] * pb[ch];
     }
 }
 
@@ -553,88 +894,132 @@ impl Acc {
     }
 }
 
-/// The portable sampler of one crossing.
-#[inline(always)]
-fn sample_crossing(acc: &mut Acc, x: &Crossing, ns: usize, tf: &TfLookup) {
-    let (mut v, mut d1, mut d2, d3) = (x.a[0], x.a[1], x.a[2], x.a[3]);
-    for _ in 0..ns {
-        let e = tf.eval4(v);
-        v += d1;
-        d1 += d2;
-        d2 += d3;
-        if tf.grey {
-            let w = acc.t[0] * x.ds;
-            for ch in 0..3 {
-                acc.c[ch] += w * e[ch];
-            }
-            let a = pos(1.0 - e[3] * x.ds);
-            for ch in 0..4 {
-                acc.t[ch] *= a;
-            }
-        } else {
-            let mut j = [0.0; 4];
-            for ch in 0..4 {
-                j[ch] = e[ch] * x.ds;
-            }
-            for ch in 0..4 {
-                acc.c[ch] += acc.t[ch] * j[ch];
-            }
-            for ch in 0..4 {
-                acc.t[ch] *= pos(1.0 - j[ch]);
-            }
-        }
-    }
-}
-
-/// AVX2 + FMA sampler: the four lanes of a transfer-function bin and of the
-/// accumulator live in one 256-bit register. The same arithmetic as the
-/// portable path except that multiply-adds are fused (rounding only).
+/// AVX2 + FMA kernel: the four lanes of a transfer-function row and of the
+/// accumulator live in one 256-bit register, and the samples' bins are found
+/// 4 at a time. The same arithmetic as the portable path except that
+/// multiply-adds are fused (rounding only). Macros, not closures: the
+/// intrinsics must inline into the AVX2 functions.
 #[cfg(target_arch = "x86_64")]
 mod avx {
-    use super::{Acc, Crossing};
+    use super::{Acc, Kernel};
     use crate::transfer::TfLookup;
     use std::arch::x86_64::*;
 
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn sample_crossing(acc: &mut Acc, x: &Crossing, ns: usize, tf: &TfLookup) {
-        let (x0, x1, idbin, last) = (tf.x0, tf.x1, tf.idbin, tf.nbins - 2);
-        let bins = tf.bins.as_ptr();
-        let mut c = _mm256_load_pd(acc.c.as_ptr());
-        let mut t = _mm256_load_pd(acc.t.as_ptr());
-        let ds = _mm256_set1_pd(x.ds);
+    #[inline]
+    pub(super) unsafe fn prepare(
+        c: &[f64; 8],
+        p: [f64; 3],
+        q: [f64; 3],
+        k: &Kernel,
+        wbuf: &mut [f64],
+        obuf: &mut [i32],
+    ) {
+        // The interpolant at the 4 nodes, one node per lane.
+        let u = _mm256_loadu_pd(k.nodes.as_ptr());
+        let fx = _mm256_fmadd_pd(u, _mm256_set1_pd(q[0]), _mm256_set1_pd(p[0]));
+        let fy = _mm256_fmadd_pd(u, _mm256_set1_pd(q[1]), _mm256_set1_pd(p[1]));
+        let fz = _mm256_fmadd_pd(u, _mm256_set1_pd(q[2]), _mm256_set1_pd(p[2]));
+        macro_rules! lerp {
+            ($a:expr, $b:expr, $f:expr) => {
+                _mm256_fmadd_pd(_mm256_set1_pd($b - $a), $f, _mm256_set1_pd($a))
+            };
+        }
+        let c00 = lerp!(c[0], c[1], fx);
+        let c10 = lerp!(c[2], c[3], fx);
+        let c01 = lerp!(c[4], c[5], fx);
+        let c11 = lerp!(c[6], c[7], fx);
+        let c0 = _mm256_fmadd_pd(_mm256_sub_pd(c10, c00), fy, c00);
+        let c1 = _mm256_fmadd_pd(_mm256_sub_pd(c11, c01), fy, c01);
+        let (xs, xoff, top) = (_mm256_set1_pd(k.xs), _mm256_set1_pd(k.xoff), _mm256_set1_pd(k.top));
+        // Bin coordinates at the nodes (see the portable `prepare`).
+        // (Where zero lies inside the table the values themselves are
+        // needed: exactly 0 in a cell of zeros.)
+        let v = _mm256_fmadd_pd(_mm256_sub_pd(c1, c0), fz, c0);
+        let v = if k.zero_inside { v } else { _mm256_fmadd_pd(v, xs, xoff) };
+        let v0 = _mm256_permute4x64_pd(v, 0x00);
+        let v1 = _mm256_permute4x64_pd(v, 0x55);
+        let v2 = _mm256_permute4x64_pd(v, 0xAA);
+        let v3 = _mm256_permute4x64_pd(v, 0xFF);
+        let one = _mm256_set1_pd(1.0);
+        let twelve = _mm256_set1_pd(12.0);
+        let lag = k.lag.as_ptr();
+        let ns4 = k.ns4;
+        let mut s = 0;
+        while s < ns4 {
+            macro_rules! l {
+                ($i:expr) => {
+                    _mm256_loadu_pd(lag.add($i * ns4 + s))
+                };
+            }
+            let mut x = _mm256_fmadd_pd(
+                l!(3),
+                v3,
+                _mm256_fmadd_pd(l!(2), v2, _mm256_fmadd_pd(l!(1), v1, _mm256_mul_pd(l!(0), v0))),
+            );
+            let mut small = _mm256_setzero_pd();
+            if k.zero_inside {
+                let absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
+                small = _mm256_cmp_pd(_mm256_and_pd(x, absmask), _mm256_set1_pd(f64::MIN_POSITIVE), _CMP_LT_OQ);
+                x = _mm256_fmadd_pd(x, xs, xoff);
+            }
+            // At or below x0 (and NaN): row 0; at or above x1: row nbins.
+            x = _mm256_and_pd(_mm256_cmp_pd(x, one, _CMP_GT_OQ), x);
+            x = _mm256_andnot_pd(small, _mm256_min_pd(x, top));
+            let f = _mm256_floor_pd(x);
+            _mm256_storeu_pd(wbuf.as_mut_ptr().add(s), _mm256_sub_pd(x, f));
+            _mm_storeu_si128(obuf.as_mut_ptr().add(s) as *mut __m128i, _mm256_cvttpd_epi32(_mm256_mul_pd(f, twelve)));
+            s += 4;
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn composite<const GREY: bool>(
+        acc: &mut Acc,
+        ds: f64,
+        k: &Kernel,
+        tf: &TfLookup,
+        wbuf: &[f64],
+        obuf: &[i32],
+    ) {
+        let rows = tf.rows.as_ptr() as *const f64;
+        let dsv = _mm256_set1_pd(ds);
         let one = _mm256_set1_pd(1.0);
         let zero = _mm256_setzero_pd();
-        let (mut v, mut d1, mut d2, d3) = (x.a[0], x.a[1], x.a[2], x.a[3]);
-        for _ in 0..ns {
-            let val = v;
-            v += d1;
-            d1 += d2;
-            d2 += d3;
-            let inside = x0 < val && val < x1 && val.abs() >= f64::MIN_POSITIVE;
-            if !inside {
-                continue; // zero emission and absorption: the ray is unchanged
-            }
-            // val is finite and x0 < val < x1: the bin index is in range.
-            let b: usize = ((val - x0) * idbin).to_int_unchecked();
-            let b = if b > last { last } else { b };
-            let row = bins.add(b) as *const f64;
-            let dx = _mm256_set1_pd(val - *row.add(8));
-            let f = _mm256_fmadd_pd(dx, _mm256_loadu_pd(row.add(4)), _mm256_loadu_pd(row));
-            let a = _mm256_permute4x64_pd(f, 0xFF);
-            // Lanes R, G, B: table * alpha; lane 3: alpha itself.
-            let e = _mm256_blend_pd(_mm256_mul_pd(f, a), a, 0b1000);
-            let j = _mm256_mul_pd(e, ds);
-            let m = _mm256_max_pd(_mm256_sub_pd(one, j), zero);
-            if tf.grey {
-                c = _mm256_fmadd_pd(t, j, c);
-                t = _mm256_mul_pd(t, _mm256_permute4x64_pd(m, 0xFF));
-            } else {
-                c = _mm256_fmadd_pd(t, j, c);
-                t = _mm256_mul_pd(t, m);
-            }
+        macro_rules! step {
+            ($pr:ident, $sm:ident, $s:expr) => {{
+                let s: usize = $s;
+                let w = _mm256_set1_pd(*wbuf.get_unchecked(s));
+                let r = rows.add(*obuf.get_unchecked(s) as usize);
+                let e = _mm256_fmadd_pd(
+                    _mm256_fmadd_pd(_mm256_load_pd(r.add(8)), w, _mm256_load_pd(r.add(4))),
+                    w,
+                    _mm256_load_pd(r),
+                );
+                let mut m = _mm256_max_pd(_mm256_fnmadd_pd(e, dsv, one), zero);
+                if GREY {
+                    m = _mm256_permute4x64_pd(m, 0xFF);
+                }
+                $sm = _mm256_fmadd_pd($pr, e, $sm);
+                $pr = _mm256_mul_pd($pr, m);
+            }};
         }
-        _mm256_store_pd(acc.c.as_mut_ptr(), c);
-        _mm256_store_pd(acc.t.as_mut_ptr(), t);
+        let (nb, na) = (k.ns / 2, k.ns - k.ns / 2);
+        let (mut pa, mut sa, mut pb, mut sb) = (one, zero, one, zero);
+        for s in 0..nb {
+            step!(pa, sa, s);
+            step!(pb, sb, na + s);
+        }
+        if na > nb {
+            step!(pa, sa, nb);
+        }
+        let mut ct = _mm256_load_pd(acc.c.as_ptr());
+        let mut tt = _mm256_load_pd(acc.t.as_ptr());
+        ct = _mm256_fmadd_pd(tt, _mm256_mul_pd(_mm256_fmadd_pd(pa, sb, sa), dsv), ct);
+        tt = _mm256_mul_pd(tt, _mm256_mul_pd(pa, pb));
+        _mm256_store_pd(acc.c.as_mut_ptr(), ct);
+        _mm256_store_pd(acc.t.as_mut_ptr(), tt);
     }
 }
 
@@ -776,6 +1161,25 @@ fn march(
     tb: f64,
     mut visit: impl FnMut([usize; 3], f64, f64),
 ) {
+    march_while(tree, b, o, d, inv_d, ta, tb, |c, t0, t1| {
+        visit(c, t0, t1);
+        true
+    })
+}
+
+/// [`march`] until `visit` returns false.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn march_while(
+    tree: &KdTree,
+    b: &BrickInfo,
+    o: DVec3,
+    d: DVec3,
+    inv_d: DVec3,
+    ta: f64,
+    tb: f64,
+    mut visit: impl FnMut([usize; 3], f64, f64) -> bool,
+) {
     let f = tree.fine_per_cell[b.level as usize];
     let lat = &tree.lattice;
     let n = [0, 1, 2].map(|a| b.cells.extent(a));
@@ -810,8 +1214,8 @@ fn march(
     let mut t = ta;
     loop {
         let t1 = fmin(fmin(t_next[0], t_next[1]), fmin(t_next[2], tb));
-        if t1 > t {
-            visit([idx[0] as usize, idx[1] as usize, idx[2] as usize], t, t1);
+        if t1 > t && !visit([idx[0] as usize, idx[1] as usize, idx[2] as usize], t, t1) {
+            return;
         }
         if t1 >= tb {
             break;

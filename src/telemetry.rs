@@ -21,6 +21,9 @@ pub struct Telemetry {
     pub builds: u64,
     /// Frames rendered (one per image, eye or movie frame).
     pub frames: u64,
+    /// The sampling kernel's counts ([`crate::raycast::kernel_counts`]):
+    /// crossings sampled, cells and bricks skipped as empty, rays stopped early.
+    pub kernel: [u64; 4],
 }
 
 /// This process's `rchar` from `/proc/self/io` (0 where there is none).

@@ -272,9 +272,46 @@ impl ColorTransferFunction {
             let s = |c: usize| (yn(c) - y(c)) * idbin;
             bins.push([y(0), y(1), y(2), y(3), s(0), s(1), s(2), s(3), x0 + i as f64 * dbin]);
         }
-        TfLookup { x0, x1, idbin, nbins: self.nbins, bins, grey: self.grey_opacity }
+        // The kernel's rows (see [`KernelRow`]): row 0 and row nbins are
+        // zero (values below and above the table), row b + 1 is bin b.
+        let mut rows = vec![KernelRow([0.0; 12]); self.nbins + 1];
+        let mut support: Option<(usize, usize)> = None;
+        let mut max_rgb = 0.0f64;
+        for b in 0..self.nbins - 1 {
+            let y = |c: usize| self.tables[c][b];
+            let s = |c: usize| self.tables[c][b + 1] - self.tables[c][b];
+            let r = &mut rows[b + 1].0;
+            for c in 0..3 {
+                r[c] = y(c) * y(3);
+                r[4 + c] = y(c) * s(3) + s(c) * y(3);
+                r[8 + c] = s(c) * s(3);
+            }
+            r[3] = y(3);
+            r[7] = s(3);
+            if y(3) != 0.0 || self.tables[3][b + 1] != 0.0 {
+                support = Some(support.map_or((b, b), |(lo, _)| (lo, b)));
+            }
+            for c in 0..3 {
+                max_rgb = max_rgb.max(y(c).abs()).max(self.tables[c][b + 1].abs());
+            }
+        }
+        // Values in the support's bins can have emission or absorption;
+        // padded so that rounding in the interpolant never matters.
+        let support = support.map(|(lo, hi)| {
+            let pad = 1e-9 * (x0.abs().max(x1.abs()) + dbin);
+            ((x0 + lo as f64 * dbin).max(x0) - pad, (x0 + (hi + 1) as f64 * dbin).min(x1) + pad)
+        });
+        TfLookup { x0, x1, idbin, nbins: self.nbins, bins, grey: self.grey_opacity, rows, support, max_rgb }
     }
 }
+
+/// One transfer-function bin as the sampling kernel reads it: the emission
+/// (R, G, B) and absorption lanes as quadratics `q0 + w q1 + w^2 q2` in the
+/// position `w` in [0, 1) inside the bin (`emission = colour * alpha`, both
+/// linear in the bin). 96 bytes, aligned to 32.
+#[derive(Clone, Copy, Debug)]
+#[repr(C, align(32))]
+pub struct KernelRow(pub [f64; 12]);
 
 /// A flattened copy of the tables for the inner loop: per bin the four values
 /// and their differences to the next bin, so one lookup touches one cache line.
@@ -288,6 +325,15 @@ pub struct TfLookup {
     /// Per bin: values R, G, B, A; slopes per unit x; the bin's left edge.
     pub(crate) bins: Vec<[f64; 9]>,
     pub grey: bool,
+    /// The kernel's table: `nbins + 1` rows, zero at both ends.
+    pub(crate) rows: Vec<KernelRow>,
+    /// The values whose samples can emit or absorb (padded), `None` when
+    /// the whole table is zero: a cell whose corner values all lie outside
+    /// is skipped, which leaves the ray exactly as sampling it would.
+    pub support: Option<(f64, f64)>,
+    /// The largest colour-table value (bounds what a ray behind an almost
+    /// opaque point can still gather, for early termination).
+    pub max_rgb: f64,
 }
 
 impl TfLookup {

@@ -220,6 +220,8 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         grey_opacity: false,
         samples_per_cell: 5,
         path_unit: PathUnit::Code,
+        skip_empty: true,
+        early_termination: Some(brickcast::raycast::RenderOptions::DEFAULT_TERMINATION),
         output: None,
         raw: None,
         tf_plot: None,

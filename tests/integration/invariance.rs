@@ -152,7 +152,7 @@ fn simd_and_portable_kernels_agree() {
         cpu_has || allow_portable,
         "this CPU lacks AVX2+FMA, so the SIMD kernel cannot be tested (set BRICKCAST_ALLOW_PORTABLE=1 to accept)"
     );
-    let fast_opt = RenderOptions { samples_per_cell: 5, path_unit: PathUnit::Code, portable: false };
+    let fast_opt = RenderOptions::new(5, PathUnit::Code);
     let port_opt = RenderOptions { portable: true, ..fast_opt };
     if cpu_has && std::env::var("BRICKCAST_SIMD").is_err() {
         assert_eq!(raycast::kernel_name(&fast_opt), "avx2+fma");

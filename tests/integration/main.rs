@@ -15,6 +15,7 @@ mod lenses;
 mod measures;
 mod movies;
 mod orientation;
+mod scaling;
 mod scenes;
 mod soak;
 mod toolbox;
