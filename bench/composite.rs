@@ -35,16 +35,40 @@ fn main() {
         }
         comm.allreduce(&mut bw, ReduceOp::Max).unwrap();
     }
+    // Concurrent exchange bandwidth: every rank swaps 16 MiB messages with
+    // a partner at once (rank ^ 1; an odd last rank with rank 0's partner
+    // idle), as binary swap's rounds do: bytes sent per rank per second.
+    // With more ranks than cores this is what the cores can move, the
+    // honest bound for an oversubscribed run.
+    let mut bx = [0.0];
+    if p > 1 {
+        let partner = rank ^ 1;
+        comm.barrier().unwrap();
+        let iters = 10;
+        let t = Instant::now();
+        if partner < p {
+            for _ in 0..iters {
+                comm.sendrecv(partner, 10, &msg).unwrap();
+            }
+        }
+        let mut el = [t.elapsed().as_secs_f64()];
+        comm.allreduce(&mut el, ReduceOp::Max).unwrap();
+        bx[0] = (iters * msg.len()) as f64 / el[0];
+    }
     let b = std::mem::size_of::<Pixel>() as f64;
     if rank == 0 {
         println!("# brickcast compositing benchmark: P = {p}, {}", comm.describe());
         println!(
-            "# ping-pong bandwidth {:.2} GB/s; pixel = {b} bytes; every partial image covers the screen",
-            bw[0] / 1e9
+            "# ping-pong bandwidth {:.2} GB/s, concurrent pairwise exchange {:.2} GB/s per rank; pixel = {b} bytes; every partial image covers the screen",
+            bw[0] / 1e9,
+            bx[0] / 1e9
         );
         println!(
-            "{:>6} {:>4} {:>12} {:>10} {:>12} {:>12} {:>8}",
-            "N", "P", "strategy", "time_s", "MB_sent/rank", "bound_s", "t/bound"
+            "# bound = 2 N b (1 - 1/P) / ping-pong; xbound = N b (1 - 1/P) / exchange (sends and receives overlap)"
+        );
+        println!(
+            "{:>6} {:>4} {:>12} {:>10} {:>12} {:>10} {:>8} {:>10} {:>8}",
+            "N", "P", "strategy", "time_s", "MB_sent/rank", "bound_s", "t/bound", "xbound_s", "t/xbound"
         );
     }
     let order: Vec<usize> = (0..p).collect();
@@ -67,14 +91,17 @@ fn main() {
             let mut sent = [stats.bytes_sent as f64];
             comm.allreduce(&mut sent, ReduceOp::Max).unwrap();
             let bound = if bw[0] > 0.0 { 2.0 * (n * n) as f64 * b * (1.0 - 1.0 / p as f64) / bw[0] } else { 0.0 };
+            let xbound = if bx[0] > 0.0 { (n * n) as f64 * b * (1.0 - 1.0 / p as f64) / bx[0] } else { 0.0 };
             if rank == 0 {
                 println!(
-                    "{n:>6} {p:>4} {:>12} {:>10.4} {:>12.1} {:>12.4} {:>8.2}",
+                    "{n:>6} {p:>4} {:>12} {:>10.4} {:>12.1} {:>10.4} {:>8.2} {:>10.4} {:>8.2}",
                     format!("{strat:?}"),
                     el[0],
                     sent[0] / 1e6,
                     bound,
-                    if bound > 0.0 { el[0] / bound } else { 0.0 }
+                    if bound > 0.0 { el[0] / bound } else { 0.0 },
+                    xbound,
+                    if xbound > 0.0 { el[0] / xbound } else { 0.0 }
                 );
             }
         }

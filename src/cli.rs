@@ -317,7 +317,7 @@ pub struct RenderArgs {
     /// Early termination: stop a ray once every channel's transmittance is
     /// below EPS / max(1, largest colour value); what it leaves out is at
     /// most EPS per channel and rank.
-    #[arg(long, default_value_t = crate::raycast::RenderOptions::DEFAULT_TERMINATION)]
+    #[arg(long, default_value_t = crate::raycast::RenderOptions::DEFAULT_TERMINATION, allow_negative_numbers = true)]
     pub termination: f64,
     /// Output PNG.
     #[arg(short, long)]

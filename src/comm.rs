@@ -11,6 +11,7 @@
 //! implementations over point-to-point messages that backends may override.
 
 use crate::error::{Error, Result};
+use mpi::datatype::Equivalence;
 use std::collections::HashMap;
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::Mutex;
@@ -61,6 +62,21 @@ pub trait Comm {
         }
         self.send(to, tag, data)?;
         self.recv(from, tag)
+    }
+    /// [`Comm::sendrecv_pair`] into a buffer whose size the caller knows
+    /// (it must equal the incoming message's): MPI receives in place, with
+    /// no allocation or copy.
+    fn sendrecv_into(&self, to: usize, from: usize, tag: u32, data: &[u8], into: &mut [u8]) -> Result<()> {
+        let got = self.sendrecv_pair(to, from, tag, data)?;
+        if got.len() != into.len() {
+            return Err(crate::error::Error::invalid(format!(
+                "message from rank {from}: {} bytes where {} were expected",
+                got.len(),
+                into.len()
+            )));
+        }
+        into.copy_from_slice(&got);
+        Ok(())
     }
     /// Element-wise reduction of `vals` over all ranks, result on every rank.
     fn allreduce(&self, vals: &mut [f64], op: ReduceOp) -> Result<()> {
@@ -273,6 +289,23 @@ impl Comm for MpiComm {
         });
         Ok(out)
     }
+    fn sendrecv_into(&self, to: usize, from: usize, tag: u32, data: &[u8], into: &mut [u8]) -> Result<()> {
+        use mpi::traits::{Communicator, Destination, Source};
+        let st = mpi::request::scope(|scope| {
+            let req = self.world.process_at_rank(to as i32).immediate_send_with_tag(scope, data, tag as i32);
+            let st = self.world.process_at_rank(from as i32).receive_into_with_tag(into, tag as i32);
+            req.wait();
+            st
+        });
+        let n = st.count(u8::equivalent_datatype()) as usize;
+        if n != into.len() {
+            return Err(crate::error::Error::invalid(format!(
+                "message from rank {from}: {n} bytes where {} were expected",
+                into.len()
+            )));
+        }
+        Ok(())
+    }
     fn allreduce(&self, vals: &mut [f64], op: ReduceOp) -> Result<()> {
         use mpi::collective::SystemOperation;
         use mpi::traits::CommunicatorCollectives;
@@ -349,6 +382,9 @@ impl Comm for SubComm<'_> {
     }
     fn sendrecv_pair(&self, to: usize, from: usize, tag: u32, data: &[u8]) -> Result<Vec<u8>> {
         self.parent.sendrecv_pair(self.members[to], self.members[from], tag, data)
+    }
+    fn sendrecv_into(&self, to: usize, from: usize, tag: u32, data: &[u8], into: &mut [u8]) -> Result<()> {
+        self.parent.sendrecv_into(self.members[to], self.members[from], tag, data, into)
     }
     fn abort(&self, code: i32) -> ! {
         self.parent.abort(code)

@@ -218,29 +218,40 @@ pub fn composite(
                 let group = plan.group(p, r);
                 let k = group.len();
                 let d = plan.digit(p, r);
+                // Exchange: the band each peer keeps goes straight from this
+                // image's rows (no copy when they are whole rows), and each
+                // incoming band is received into its own buffer, which then
+                // serves as the blend's destination.
                 let mut parts: Vec<Option<PartialImage>> = vec![None; k];
                 for step in 1..k {
                     let to = (d + step) % k;
                     let from = (d + k - step) % k;
-                    let bytes = encode_clip(&img, &rows_rect(&full, &band(&piece, k, to)));
-                    stats.bytes_sent += bytes.len() as u64;
-                    let got = comm.sendrecv_pair(order[group[to]], order[group[from]], TAG_ROUND + r as u32, &bytes)?;
-                    parts[from] = Some(decode(&got));
+                    let v = View::of(&img, &rows_rect(&full, &band(&piece, k, to)));
+                    let tag = TAG_ROUND + r as u32;
+                    let hdr = comm.sendrecv_pair(order[group[to]], order[group[from]], tag, &rect_bytes(&v.rect))?;
+                    let rect = rect_from(&hdr)?;
+                    let mut got = PartialImage { rect, pixels: bytemuck::zeroed_vec(rect.area()) };
+                    let owned;
+                    let body: &[u8] = match v.contiguous() {
+                        Some(p) => bytemuck::cast_slice(p),
+                        None => {
+                            owned = v.to_vec();
+                            bytemuck::cast_slice(&owned)
+                        }
+                    };
+                    stats.bytes_sent += (body.len() + 32) as u64;
+                    comm.sendrecv_into(
+                        order[group[to]],
+                        order[group[from]],
+                        tag,
+                        body,
+                        bytemuck::cast_slice_mut(&mut got.pixels),
+                    )?;
+                    parts[from] = Some(got);
                 }
                 let held: usize = parts.iter().flatten().map(|x| x.pixels.len()).sum::<usize>() + img.pixels.len();
                 stats.peak_pixels = stats.peak_pixels.max(held);
-                // Own band, then the others in digit order: nearer ones over
-                // it, farther ones under it.
-                let mut acc = clip(&img, &rows_rect(&full, &band(&piece, k, d)));
-                drop(img);
-                for e in (0..d).rev() {
-                    let front = parts[e].take().unwrap();
-                    acc = over(front, &acc);
-                }
-                for part in parts.into_iter().skip(d + 1).flatten() {
-                    acc = over(acc, &part);
-                }
-                img = acc;
+                img = blend_band(img, parts, d, &rows_rect(&full, &band(&piece, k, d)));
             }
             Ok((offset(&plan.final_rows(me), full.y0), img))
         }
@@ -269,6 +280,114 @@ pub fn composite(
             Ok((rows_all, img))
         }
     }
+}
+
+/// A rectangle of an image's pixels, in place.
+struct View<'a> {
+    rect: PixelRect,
+    /// From the rect's first pixel to its last, rows `stride` apart.
+    pixels: &'a [Pixel],
+    stride: usize,
+}
+
+impl<'a> View<'a> {
+    fn of(img: &'a PartialImage, clip: &PixelRect) -> View<'a> {
+        let r = img.rect.intersect(clip);
+        if r.is_empty() {
+            return View { rect: PixelRect::default(), pixels: &[], stride: 0 };
+        }
+        let a = (r.y0 - img.rect.y0) * img.rect.w + (r.x0 - img.rect.x0);
+        let end = a + (r.h - 1) * img.rect.w + r.w;
+        View { rect: r, pixels: &img.pixels[a..end], stride: img.rect.w }
+    }
+    /// The pixels as one slice when the rows are adjacent.
+    fn contiguous(&self) -> Option<&'a [Pixel]> {
+        (self.rect.w == self.stride || self.rect.h <= 1).then_some(self.pixels)
+    }
+    fn row(&self, i: usize) -> &'a [Pixel] {
+        &self.pixels[i * self.stride..i * self.stride + self.rect.w]
+    }
+    fn to_vec(&self) -> Vec<Pixel> {
+        let mut out = Vec::with_capacity(self.rect.area());
+        for i in 0..self.rect.h {
+            out.extend_from_slice(self.row(i));
+        }
+        out
+    }
+}
+
+fn rect_bytes(r: &PixelRect) -> [u8; 32] {
+    let mut out = [0u8; 32];
+    for (i, v) in [r.x0, r.y0, r.w, r.h].into_iter().enumerate() {
+        out[i * 8..i * 8 + 8].copy_from_slice(&(v as u64).to_le_bytes());
+    }
+    out
+}
+
+fn rect_from(b: &[u8]) -> Result<PixelRect> {
+    if b.len() != 32 {
+        return Err(crate::error::Error::invalid(format!("compositing: a header of {} bytes, not 32", b.len())));
+    }
+    let u = |i: usize| u64::from_le_bytes(b[i * 8..i * 8 + 8].try_into().unwrap()) as usize;
+    Ok(PixelRect { x0: u(0), y0: u(1), w: u(2), h: u(3) })
+}
+
+/// Blend `src` into `dst` where they overlap: `dst` over `src` when
+/// `dst_in_front`, else `src` over `dst`.
+fn blend_view(dst: &mut PartialImage, src: &View, dst_in_front: bool) {
+    let o = dst.rect.intersect(&src.rect);
+    if o.is_empty() {
+        return;
+    }
+    for row in o.y0..o.y0 + o.h {
+        let a0 = (row - dst.rect.y0) * dst.rect.w + (o.x0 - dst.rect.x0);
+        let s = &src.row(row - src.rect.y0)[o.x0 - src.rect.x0..o.x0 - src.rect.x0 + o.w];
+        let d = &mut dst.pixels[a0..a0 + o.w];
+        if dst_in_front {
+            for (d, s) in d.iter_mut().zip(s) {
+                *d = d.over(s);
+            }
+        } else {
+            for (d, s) in d.iter_mut().zip(s) {
+                *d = s.over(d);
+            }
+        }
+    }
+}
+
+/// One round's blend of the band `keep`: this rank's image (digit `d`) and
+/// the parts received (all other digits), front (digit 0) to back. When a
+/// received part covers all the others it is the destination and nothing
+/// is copied; otherwise the parts go onto their bounding rectangle.
+fn blend_band(img: PartialImage, mut parts: Vec<Option<PartialImage>>, d: usize, keep: &PixelRect) -> PartialImage {
+    let own = View::of(&img, keep);
+    let rects: Vec<PixelRect> =
+        (0..parts.len()).map(|e| if e == d { own.rect } else { parts[e].as_ref().unwrap().rect }).collect();
+    let covers = |j: usize| rects.iter().all(|r| r.is_empty() || rects[j].intersect(r) == *r);
+    let dest = (0..parts.len()).find(|&j| j != d && !rects[j].is_empty() && covers(j));
+    let Some(j) = dest else {
+        // The general case: own band first, the others over and under it.
+        let mut acc = clip(&img, keep);
+        drop(own);
+        drop(img);
+        for e in (0..d).rev() {
+            acc = over(parts[e].take().unwrap(), &acc);
+        }
+        for part in parts.into_iter().skip(d + 1).flatten() {
+            acc = over(acc, &part);
+        }
+        return acc;
+    };
+    let mut acc = parts[j].take().unwrap();
+    for (e, part) in parts.iter().enumerate().skip(j + 1) {
+        let v = if e == d { View::of(&img, keep) } else { View::of(part.as_ref().unwrap(), &rects[e]) };
+        blend_view(&mut acc, &v, true);
+    }
+    for e in (0..j).rev() {
+        let v = if e == d { View::of(&img, keep) } else { View::of(parts[e].as_ref().unwrap(), &rects[e]) };
+        blend_view(&mut acc, &v, false);
+    }
+    acc
 }
 
 fn offset(r: &Range<usize>, y0: usize) -> Range<usize> {

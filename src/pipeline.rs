@@ -1438,7 +1438,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tel.kernel = crate::raycast::kernel_counts();
     tel.samples = tel.kernel[0] * s.samples_per_cell as u64;
     tracing::info!(
-        "rank {}: kernel sampled {} cell crossings ({} samples); skipped as empty {} cells and {} bricks; {} rays stopped early",
+        "rank {}: kernel sampled {} cell crossings ({} samples); skipped as empty {} cell crossings and {} brick visits; {} rays stopped early",
         comm.rank(),
         tel.kernel[0],
         tel.samples,

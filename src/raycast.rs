@@ -74,8 +74,10 @@ impl RenderOptions {
 pub static ROWS_RENDERED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
 
 /// What the sampling kernel did in this process so far (all renders):
-/// cell crossings sampled, cells skipped as empty, bricks skipped as empty,
-/// rays stopped early. Counted per row, so they cost nothing per sample.
+/// cell crossings prepared for sampling (a ray that stops may leave up to 7
+/// of its last batch unused), cell crossings skipped as empty, ray-brick
+/// visits skipped as empty (their crossings are not counted), rays stopped
+/// early. Counted per row, so they cost nothing per sample.
 pub static KERNEL_COUNTS: [std::sync::atomic::AtomicU64; 4] = [const { std::sync::atomic::AtomicU64::new(0) }; 4];
 
 /// [`KERNEL_COUNTS`] as numbers.

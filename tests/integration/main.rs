@@ -11,6 +11,7 @@ mod distributed;
 mod faults;
 mod fuzz;
 mod invariance;
+mod kernel_work;
 mod lenses;
 mod measures;
 mod movies;
