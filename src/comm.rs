@@ -262,28 +262,24 @@ impl Comm for MpiComm {
     }
     fn recv(&self, from: usize, tag: u32) -> Result<Vec<u8>> {
         use mpi::traits::{Communicator, Source};
-        let (v, _) = self.world.process_at_rank(from as i32).receive_vec_with_tag::<u8>(tag as i32);
+        let p = self.world.process_at_rank(from as i32);
+        wait_for_message(&p, tag);
+        let (v, _) = p.receive_vec_with_tag::<u8>(tag as i32);
         Ok(v)
     }
     fn sendrecv(&self, peer: usize, tag: u32, data: &[u8]) -> Result<Vec<u8>> {
-        use mpi::traits::{Communicator, Destination, Source};
         if peer == self.rank() {
             return Ok(data.to_vec());
         }
-        let p = self.world.process_at_rank(peer as i32);
-        let out = mpi::request::scope(|scope| {
-            let req = p.immediate_send_with_tag(scope, data, tag as i32);
-            let (v, _) = p.receive_vec_with_tag::<u8>(tag as i32);
-            req.wait();
-            v
-        });
-        Ok(out)
+        self.sendrecv_pair(peer, peer, tag, data)
     }
     fn sendrecv_pair(&self, to: usize, from: usize, tag: u32, data: &[u8]) -> Result<Vec<u8>> {
         use mpi::traits::{Communicator, Destination, Source};
         let out = mpi::request::scope(|scope| {
             let req = self.world.process_at_rank(to as i32).immediate_send_with_tag(scope, data, tag as i32);
-            let (v, _) = self.world.process_at_rank(from as i32).receive_vec_with_tag::<u8>(tag as i32);
+            let p = self.world.process_at_rank(from as i32);
+            wait_for_message(&p, tag);
+            let (v, _) = p.receive_vec_with_tag::<u8>(tag as i32);
             req.wait();
             v
         });
@@ -291,17 +287,20 @@ impl Comm for MpiComm {
     }
     fn sendrecv_into(&self, to: usize, from: usize, tag: u32, data: &[u8], into: &mut [u8]) -> Result<()> {
         use mpi::traits::{Communicator, Destination, Source};
+        let expected = into.len();
         let st = mpi::request::scope(|scope| {
-            let req = self.world.process_at_rank(to as i32).immediate_send_with_tag(scope, data, tag as i32);
-            let st = self.world.process_at_rank(from as i32).receive_into_with_tag(into, tag as i32);
-            req.wait();
+            let s = self.world.process_at_rank(to as i32).immediate_send_with_tag(scope, data, tag as i32);
+            let r = self.world.process_at_rank(from as i32).immediate_receive_into_with_tag(scope, into, tag as i32);
+            // The peer is here (the header came first): the bytes flow at
+            // once, and blocking waits keep the transport progressing.
+            let st = r.wait();
+            s.wait();
             st
         });
         let n = st.count(u8::equivalent_datatype()) as usize;
-        if n != into.len() {
+        if n != expected {
             return Err(crate::error::Error::invalid(format!(
-                "message from rank {from}: {n} bytes where {} were expected",
-                into.len()
+                "message from rank {from}: {n} bytes where {expected} were expected"
             )));
         }
         Ok(())
@@ -335,6 +334,43 @@ impl Comm for MpiComm {
         let lib = lib.lines().next().unwrap_or("").trim().trim_end_matches(',').to_string();
         let (maj, min) = mpi::environment::version();
         format!("MPI {maj}.{min}, {lib}, thread level {:?}", self.threading)
+    }
+}
+
+/// Wait until a message with `tag` from `p` has arrived, testing and
+/// sleeping between tests: a blocking MPI call spins on its core, which
+/// would take the core from this rank's own render threads (tiles are
+/// rendered while earlier ones composite). Only the wait for a message's
+/// arrival sleeps; moving the bytes then uses blocking calls, which keep the
+/// transport progressing at full speed.
+fn wait_for_message(p: &mpi::topology::Process<'_>, tag: u32) {
+    use mpi::traits::Source;
+    let mut spins = 0u32;
+    let t = std::time::Instant::now();
+    while p.immediate_probe_with_tag(tag as i32).is_none() {
+        backoff(&mut spins);
+    }
+    WAIT_NS.fetch_add(t.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Nanoseconds this process has spent waiting for messages to arrive
+/// (point-to-point calls of [`MpiComm`]): time a peer was not ready.
+pub static WAIT_NS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
+/// [`WAIT_NS`] in seconds.
+pub fn wait_seconds() -> f64 {
+    WAIT_NS.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9
+}
+
+/// Spin briefly (a message that is about to arrive costs no sleep), then
+/// sleep 50 microseconds per test.
+#[inline]
+fn backoff(spins: &mut u32) {
+    *spins += 1;
+    if *spins < 200 {
+        std::hint::spin_loop();
+    } else {
+        std::thread::sleep(std::time::Duration::from_micros(50));
     }
 }
 

@@ -1391,23 +1391,80 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             })
             .collect();
         let mut progress = crate::progress::Progress::new(tiles.len() as u64, "tile", String::new(), me == 0);
-        for (i, trect) in tiles.iter().enumerate() {
-            let r = rect.intersect(trect);
-            fault::enter("render", me)?;
-            let part = tel.time("render", || raycast::render_shaded(&sh, &cam, &opts, r, None))?;
-            let mut tstats = composite::Stats::default();
-            let (rows, piece) = tel.time("composite", || {
-                composite::composite(comm, part, *trect, &order_of_ranks, s.composite, &mut tstats)
-            })?;
-            // This rank owns every pixel of its rows of the tile, drawn or
-            // not, so the written image has no holes (tiled == untiled).
-            let band = PixelRect { x0: trect.x0, y0: rows.start, w: trect.w, h: rows.len() };
-            let piece = if band.is_empty() { piece } else { piece.crop(band) };
-            stats.bytes_sent += tstats.bytes_sent;
-            owned += piece.pixels.len() as u64 * pixel_bytes;
-            tel.peak_image_bytes = tel.peak_image_bytes.max(tstats.peak_pixels as u64 * pixel_bytes + owned);
-            pieces.push(piece);
-            progress.done(i as u64 + 1);
+        // No lock-step: a helper thread renders the tiles in order on the
+        // rayon pool, up to AHEAD tiles ahead of the main thread, which
+        // composites them as they come (MPI stays on it; its waits sleep,
+        // see `comm::poll`). A rank that waits for a slower peer on one tile
+        // spends the wait rendering the next ones, so per-tile imbalance
+        // cancels over the tiles instead of adding up. "render" is the main
+        // thread's wait for a tile, "composite" its time compositing (wall).
+        const AHEAD: usize = 2;
+        let render_ns = std::sync::atomic::AtomicU64::new(0);
+        let render_tile = |i: usize| {
+            let t = std::time::Instant::now();
+            let r = raycast::render_shaded(&sh, &cam, &opts, rect.intersect(&tiles[i]), None);
+            render_ns.fetch_add(t.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
+            r
+        };
+        let (wait0, comp0) = (crate::comm::wait_seconds(), tel.get("composite"));
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        std::thread::scope(|sc| -> Result<()> {
+            let (tx, rx) = std::sync::mpsc::sync_channel::<Result<crate::image::PartialImage>>(AHEAD);
+            let stop = &stop;
+            let render_tile = &render_tile;
+            let n_tiles = tiles.len();
+            sc.spawn(move || {
+                for i in 0..n_tiles {
+                    if stop.load(std::sync::atomic::Ordering::Relaxed) || tx.send(render_tile(i)).is_err() {
+                        break;
+                    }
+                }
+            });
+            let mut run = || -> Result<()> {
+                for (i, trect) in tiles.iter().enumerate() {
+                    fault::enter("render", me)?;
+                    let t_wait = std::time::Instant::now();
+                    let part =
+                        rx.recv().map_err(|_| Error::invalid("the tile renderer stopped (a render panicked)"))??;
+                    tel.wait_s += t_wait.elapsed().as_secs_f64();
+                    let mut tstats = composite::Stats::default();
+                    let composited = tel.time("composite", || {
+                        composite::composite(comm, part, *trect, &order_of_ranks, s.composite, &mut tstats)
+                    });
+                    let (rows, piece) = composited?;
+                    // This rank owns every pixel of its rows of the tile, drawn or
+                    // not, so the written image has no holes (tiled == untiled).
+                    let band = PixelRect { x0: trect.x0, y0: rows.start, w: trect.w, h: rows.len() };
+                    let piece = if band.is_empty() { piece } else { piece.crop(band) };
+                    stats.bytes_sent += tstats.bytes_sent;
+                    owned += piece.pixels.len() as u64 * pixel_bytes;
+                    tel.peak_image_bytes = tel.peak_image_bytes.max(tstats.peak_pixels as u64 * pixel_bytes + owned);
+                    pieces.push(piece);
+                    progress.done(i as u64 + 1);
+                }
+                Ok(())
+            };
+            let r = run();
+            // On an error the renderer stops after its current tile.
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            drop(rx);
+            r
+        })?;
+        // Tiled phases: "render" is the tiles' render time (in the helper
+        // thread, overlapped), "composite" the compositing work, "wait" the
+        // main thread's waits for its renderer and for peers.
+        let peer_wait = crate::comm::wait_seconds() - wait0;
+        tel.wait_s += peer_wait;
+        let render_s = render_ns.load(std::sync::atomic::Ordering::Relaxed) as f64 * 1e-9;
+        for ph in tel.phases.iter_mut() {
+            match ph.0 {
+                "render" => ph.1 += render_s,
+                "composite" => ph.1 = comp0 + (ph.1 - comp0 - peer_wait).max(0.0),
+                _ => {}
+            }
+        }
+        if !tel.phases.iter().any(|p| p.0 == "render") {
+            tel.phases.push(("render", render_s));
         }
         let share = output::distributed::Share { pieces: &pieces, width: nx, height: ny, grey: sh.grey() };
         if me == 0 && s.output.is_some() {
@@ -1996,6 +2053,7 @@ fn write_metrics(
         tel.kernel[2] as f64,
         tel.kernel[3] as f64,
     ]);
+    v.push(tel.wait_s);
     let rows = comm.gather(bytemuck::cast_slice(&v))?;
     if let Some(rows) = rows {
         let mpi = comm.describe();
@@ -2029,6 +2087,7 @@ fn write_metrics(
                 "cells_skipped": x[18] as u64,
                 "bricks_skipped": x[19] as u64,
                 "rays_stopped": x[20] as u64,
+                "wait_s": x[21],
             });
             text += &rec.to_string();
             text.push('\n');

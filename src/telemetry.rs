@@ -24,6 +24,8 @@ pub struct Telemetry {
     /// The sampling kernel's counts ([`crate::raycast::kernel_counts`]):
     /// crossings sampled, cells and bricks skipped as empty, rays stopped early.
     pub kernel: [u64; 4],
+    /// Seconds the main thread waited for peers' messages (in "composite").
+    pub wait_s: f64,
 }
 
 /// This process's `rchar` from `/proc/self/io` (0 where there is none).
