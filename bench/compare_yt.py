@@ -242,11 +242,13 @@ def ensure_data(a, notes):
         if not os.path.exists(p):
             p = os.path.join(gen_dir, f"{name}.h5")
         man = os.path.join(gen_dir, "DATA_MANIFEST.json")
-        if not os.path.exists(p) or not os.path.exists(man):
+        if not os.path.exists(p):
             gen = os.path.join(a.harness, "gen_data.py")
             print(f"== {name}.h5 is not in {shared_data}: generating it with {gen} into {gen_dir}", flush=True)
             subprocess.run([sys.executable, gen, "--data-dir", gen_dir, "--manifest", man], check=True)
-        if p.startswith(gen_dir + os.sep) and not any(n.startswith("gen_data.py") for n in notes):
+        if p.startswith(gen_dir + os.sep) and not os.path.exists(man):
+            notes.append(f"{p} has no {man} beside it: not checked against the shared hashes")
+        elif p.startswith(gen_dir + os.sep) and not any(n.startswith("gen_data.py") for n in notes):
             # the generator is deterministic: its u128/amr3 must match the shared files' hashes
             shared_man = json.load(open(os.path.join(a.shared, "reference", "DATA_MANIFEST.json")))["files"]
             ours = json.load(open(man))
@@ -288,6 +290,7 @@ def orchestrate(a):
     notes = []
     paths = ensure_data(a, notes)
     started = datetime.datetime.now(datetime.timezone.utc)
+    rev_start = git_rev()
     rows = []
     yt_info = {}
     bc_rev = None
@@ -362,9 +365,14 @@ def orchestrate(a):
                 print(f"   yt {r['yt_warm_median_s']:.3f} s, brickcast render {r['bc_render_s']:.3f} s / wall {r['bc_wall_s']:.3f} s, "
                       f"max|d|/peak {max(errs):.2e} {'PASS' if r['pass'] else 'FAIL'}", flush=True)
     finished = datetime.datetime.now(datetime.timezone.utc)
+    rev_end = git_rev()
+    if rev_end != rev_start:
+        notes.append(f"the repository moved from {rev_start} to {rev_end} during the run (the binary was copied at the start)")
+    if bc_rev and rev_start.split("-")[0][:12] != bc_rev.split("-")[0][:12]:
+        notes.append(f"the binary reports git {bc_rev}, the repository was at {rev_start}: rebuild to measure the checkout")
     meta = {
         "started_utc": started.strftime("%Y-%m-%d %H:%M:%S"), "finished_utc": finished.strftime("%H:%M:%S"),
-        "machine": machine_info(), "git_revision": git_rev(), "brickcast_binary": a.bin_orig,
+        "machine": machine_info(), "git_revision": rev_start, "brickcast_binary": a.bin_orig,
         "brickcast_binary_sha256_16": file_sha(a.bin), "brickcast_binary_mtime": datetime.datetime.fromtimestamp(os.path.getmtime(a.bin)).strftime("%Y-%m-%d %H:%M:%S"),
         "brickcast_git_revision": bc_rev, **yt_info, "harness": os.path.abspath(a.harness), "datasets": paths,
         "command": a.command, "reps": a.reps, "extra_tries": a.extra_tries, "tol": a.tol, "loadavg_at_end": open("/proc/loadavg").read().split()[:3],

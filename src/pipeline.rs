@@ -1714,28 +1714,50 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     // Sums add over ranks (order does not matter for a line integral): each
     // rank sends only its footprint's sums; rank 0 adds them into the image.
     let full = tel.time("composite", || -> Result<Option<Vec<f64>>> {
-        let mut msg: Vec<f64> = vec![rect.x0 as f64, rect.y0 as f64, rect.w as f64, rect.h as f64];
-        msg.extend(sums.iter().flatten());
-        let parts = if comm.size() == 1 {
-            Some(vec![bytemuck::cast_slice(&msg).to_vec()])
-        } else {
-            comm.gather(bytemuck::cast_slice(&msg))?
-        };
-        Ok(parts.map(|parts| {
-            let mut full = vec![0.0f64; 2 * nx * ny];
-            for p in parts {
-                let v: Vec<f64> = bytemuck::pod_collect_to_vec(&p);
-                let (x0, y0, w, h) = (v[0] as usize, v[1] as usize, v[2] as usize, v[3] as usize);
-                for r in 0..h {
-                    for c in 0..w {
-                        let i = (y0 + r) * nx + x0 + c;
-                        let (a, n) = (v[4 + 2 * (r * w + c)], v[4 + 2 * (r * w + c) + 1]);
-                        combine_projection(&mut full[2 * i..2 * i + 2], a, n, po.method);
+        // Rank 0 starts from its own sums (no copy when they cover the
+        // image); the others' footprints are added in place from the
+        // received bytes, row by row.
+        let add = |full: &mut [f64], x0: usize, y0: usize, w: usize, h: usize, v: &[f64]| {
+            for r in 0..h {
+                let dst = &mut full[2 * ((y0 + r) * nx + x0)..2 * ((y0 + r) * nx + x0 + w)];
+                let src = &v[2 * r * w..2 * (r + 1) * w];
+                if po.method == raycast::ProjectMethod::Integrate {
+                    for (d, s) in dst.iter_mut().zip(src) {
+                        *d += s;
+                    }
+                } else {
+                    for (d, s) in dst.chunks_exact_mut(2).zip(src.chunks_exact(2)) {
+                        combine_projection(d, s[0], s[1], po.method);
                     }
                 }
             }
-            full
-        }))
+        };
+        let own = sums.as_flattened();
+        if comm.rank() == 0 {
+            let mut full = if rect == PixelRect::full(nx, ny) {
+                sums
+            } else {
+                let mut f = vec![0.0f64; 2 * nx * ny];
+                add(&mut f, rect.x0, rect.y0, rect.w, rect.h, own);
+                f.chunks_exact(2).map(|c| [c[0], c[1]]).collect()
+            };
+            for r in 1..comm.size() {
+                let b = comm.recv(r, TAG_PROJECT)?;
+                let v: std::borrow::Cow<[f64]> = match bytemuck::try_cast_slice(&b) {
+                    Ok(v) => std::borrow::Cow::Borrowed(v),
+                    Err(_) => std::borrow::Cow::Owned(bytemuck::pod_collect_to_vec(&b)),
+                };
+                let (x0, y0, w, h) = (v[0] as usize, v[1] as usize, v[2] as usize, v[3] as usize);
+                add(full.as_flattened_mut(), x0, y0, w, h, &v[4..]);
+            }
+            Ok(Some(full.into_flattened()))
+        } else {
+            let mut msg: Vec<f64> = Vec::with_capacity(4 + own.len());
+            msg.extend([rect.x0 as f64, rect.y0 as f64, rect.w as f64, rect.h as f64]);
+            msg.extend_from_slice(own);
+            comm.send(0, TAG_PROJECT, bytemuck::cast_slice(&msg))?;
+            Ok(None)
+        }
     })?;
     if comm.rank() != 0 {
         tel.bytes_sent = (8 * (4 + 2 * rect.area())) as u64;
@@ -1791,6 +1813,9 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
 
 /// Fold one rank's `(a, n)` of a pixel into `acc`: sums add; extremes
 /// take the extreme over the ranks that saw data (`n > 0`).
+/// The tag of projection sums sent to rank 0.
+const TAG_PROJECT: u32 = 0x510;
+
 fn combine_projection(acc: &mut [f64], a: f64, n: f64, method: raycast::ProjectMethod) {
     match method {
         raycast::ProjectMethod::Integrate => {
