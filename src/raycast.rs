@@ -1086,6 +1086,10 @@ pub fn project_with(
     if rect.is_empty() {
         return out;
     }
+    if po.method == ProjectMethod::Integrate && po.interpolate.is_none() {
+        project_cells(field, weight, lens, rect, &mut out);
+        return out;
+    }
     out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
         for (c, px) in row.iter_mut().enumerate() {
             let ray = lens.ray(rect.y0 + r, rect.x0 + c);
@@ -1147,6 +1151,61 @@ pub fn project_with(
         }
     });
     out
+}
+
+/// The exact line integral of the cells (the default projection): per
+/// crossing `f w dl` and `w dl`; a brick with no non-finite value (counted
+/// when it was built) is summed without per-cell tests.
+fn project_cells(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect, out: &mut [[f64; 2]]) {
+    let counted = field.options.contents.stats;
+    out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
+        for (c, px) in row.iter_mut().enumerate() {
+            let ray = lens.ray(rect.y0 + r, rect.x0 + c);
+            let inv_d = DVec3::ONE / ray.dir;
+            let (mut num, mut den) = (0.0f64, 0.0f64);
+            let tree = &field.tree;
+            tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+                let info = &tree.bricks[b];
+                let f = &field.data[b];
+                let (n0, n1) = (info.cells.extent(0) as usize, info.cells.extent(1) as usize);
+                let cells = &f.cells[..];
+                // Brick-local sums: they stay in registers along the march.
+                let (mut bn, mut bd) = (0.0f64, 0.0f64);
+                match weight.map(|w| &w.data[b]) {
+                    None if counted && f.nonfinite == 0 => {
+                        march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                            let dl = tb - ta;
+                            bn += cells[cell[0] + n0 * (cell[1] + n1 * cell[2])] as f64 * dl;
+                            bd += dl;
+                        })
+                    }
+                    None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                        let v = cells[cell[0] + n0 * (cell[1] + n1 * cell[2])];
+                        if v.is_finite() {
+                            let dl = tb - ta;
+                            bn += v as f64 * dl;
+                            bd += dl;
+                        }
+                    }),
+                    Some(w) => {
+                        let wc = &w.cells[..];
+                        march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                            let i = cell[0] + n0 * (cell[1] + n1 * cell[2]);
+                            let (v, wv) = (cells[i], wc[i]);
+                            if v.is_finite() && wv.is_finite() {
+                                let wdl = wv as f64 * (tb - ta);
+                                bn += v as f64 * wdl;
+                                bd += wdl;
+                            }
+                        })
+                    }
+                }
+                num += bn;
+                den += bd;
+            });
+            *px = [num, den];
+        }
+    });
 }
 
 /// Step through the cells of one brick for `t` in `[ta, tb]`, calling
