@@ -218,6 +218,36 @@ pub fn composite(
                 let group = plan.group(p, r);
                 let k = group.len();
                 let d = plan.digit(p, r);
+                let keep = rows_rect(&full, &band(&piece, k, d));
+                if k == 2 && img.rect.intersect(&keep) == keep && !keep.is_empty() {
+                    // A pair whose image holds the whole band it keeps: the
+                    // peer's version arrives in chunks into one small buffer
+                    // and is blended into this image's rows in place; then
+                    // the image shrinks to the band (one move, no allocation).
+                    let peer = order[group[1 - d]];
+                    let tag = TAG_ROUND + r as u32;
+                    // The two bands are disjoint rows of the image: split it.
+                    let (w, y0) = (img.rect.w, img.rect.y0);
+                    let held = img.pixels.len();
+                    let cut = if d == 0 { keep.y0 + keep.h } else { keep.y0 };
+                    let (a, b) = img.pixels.split_at_mut((cut - y0) * w);
+                    let (mine, theirs, mine_rect, theirs_rect) = if d == 0 {
+                        let (ra, rb) =
+                            (rows_span(&img.rect, y0, cut), rows_span(&img.rect, cut, img.rect.y0 + img.rect.h));
+                        (a, &*b, ra, rb)
+                    } else {
+                        let (ra, rb) =
+                            (rows_span(&img.rect, y0, cut), rows_span(&img.rect, cut, img.rect.y0 + img.rect.h));
+                        (b, &*a, rb, ra)
+                    };
+                    let src = PartialView { rect: theirs_rect, pixels: theirs };
+                    let v = src.view(&rows_rect(&full, &band(&piece, k, 1 - d)));
+                    let rect = rect_from(&comm.sendrecv_pair(peer, peer, tag, &rect_bytes(&v.rect))?)?;
+                    stats.bytes_sent += 32;
+                    exchange_blend(comm, peer, tag, &v.to_rows(), rect, mine_rect, mine, d == 0, held, stats)?;
+                    img = img_shrunk(img, keep);
+                    continue;
+                }
                 // Exchange: the band each peer keeps goes straight from this
                 // image's rows (no copy when they are whole rows), and each
                 // incoming band is received into its own buffer, which then
@@ -282,6 +312,114 @@ pub fn composite(
     }
 }
 
+/// Pixels per chunk of a streamed exchange (4 MiB of 24-byte pixels).
+const CHUNK_PIXELS: usize = (4 << 20) / std::mem::size_of::<Pixel>();
+
+/// Rows per chunk of a `w`-pixel-wide part.
+fn chunk_rows(w: usize) -> usize {
+    (CHUNK_PIXELS / w.max(1)).max(1)
+}
+
+/// Send `out` (rows of a part, in chunks of [`chunk_rows`]) to `peer` while
+/// receiving its part `rect` the same way, blending each incoming chunk into
+/// `img` (which holds `rect`): `img` over it when `img_in_front`.
+#[allow(clippy::too_many_arguments)]
+fn exchange_blend(
+    comm: &dyn Comm,
+    peer: usize,
+    tag: u32,
+    out: &Rows,
+    rect: PixelRect,
+    dst_rect: PixelRect,
+    dst: &mut [Pixel],
+    img_in_front: bool,
+    held: usize,
+    stats: &mut Stats,
+) -> Result<()> {
+    let (cs, cr) = (chunk_rows(out.rect.w), chunk_rows(rect.w));
+    let ns = if out.rect.is_empty() { 0 } else { out.rect.h.div_ceil(cs) };
+    let nr = if rect.is_empty() { 0 } else { rect.h.div_ceil(cr) };
+    let mut buf: Vec<Pixel> = bytemuck::zeroed_vec(if nr > 0 { cr.min(rect.h) * rect.w } else { 0 });
+    stats.peak_pixels = stats.peak_pixels.max(held + buf.len());
+    let mut scratch = Vec::new();
+    for i in 0..ns.max(nr) {
+        let send: &[Pixel] = if i < ns { out.chunk(i * cs, ((i + 1) * cs).min(out.rect.h), &mut scratch) } else { &[] };
+        let rows = if i < nr { (i * cr)..((i + 1) * cr).min(rect.h) } else { 0..0 };
+        let got = &mut buf[..rows.len() * rect.w];
+        stats.bytes_sent += std::mem::size_of_val(send) as u64;
+        comm.sendrecv_into(peer, peer, tag, bytemuck::cast_slice(send), bytemuck::cast_slice_mut(got))?;
+        if !rows.is_empty() {
+            let part = View {
+                rect: PixelRect { x0: rect.x0, y0: rect.y0 + rows.start, w: rect.w, h: rows.len() },
+                pixels: got,
+                stride: rect.w,
+            };
+            blend_into(dst_rect, dst, &part, img_in_front);
+        }
+    }
+    Ok(())
+}
+
+/// Rows `y0..y1` of an image of rect `r`.
+fn rows_span(r: &PixelRect, y0: usize, y1: usize) -> PixelRect {
+    PixelRect { x0: r.x0, y0, w: r.w, h: y1 - y0 }
+}
+
+/// Whole rows of an image, borrowed.
+struct PartialView<'a> {
+    rect: PixelRect,
+    pixels: &'a [Pixel],
+}
+
+impl<'a> PartialView<'a> {
+    fn view(&self, clip: &PixelRect) -> View<'a> {
+        let r = self.rect.intersect(clip);
+        if r.is_empty() {
+            return View { rect: PixelRect::default(), pixels: &[], stride: 0 };
+        }
+        let a = (r.y0 - self.rect.y0) * self.rect.w + (r.x0 - self.rect.x0);
+        let end = a + (r.h - 1) * self.rect.w + r.w;
+        View { rect: r, pixels: &self.pixels[a..end], stride: self.rect.w }
+    }
+}
+
+/// `img` cut down to `keep` (which it holds), moving the rows in place.
+fn img_shrunk(mut img: PartialImage, keep: PixelRect) -> PartialImage {
+    if img.rect == keep {
+        return img;
+    }
+    let w = img.rect.w;
+    for r in 0..keep.h {
+        let src = (keep.y0 + r - img.rect.y0) * w + (keep.x0 - img.rect.x0);
+        img.pixels.copy_within(src..src + keep.w, r * keep.w);
+    }
+    img.pixels.truncate(keep.area());
+    img.pixels.shrink_to_fit();
+    img.rect = keep;
+    img
+}
+
+/// The rows of a part to send: in place, copied chunk by chunk when the
+/// part is narrower than its image.
+struct Rows<'a> {
+    rect: PixelRect,
+    view: View<'a>,
+}
+
+impl Rows<'_> {
+    fn chunk<'s>(&'s self, r0: usize, r1: usize, scratch: &'s mut Vec<Pixel>) -> &'s [Pixel] {
+        let w = self.rect.w;
+        if self.view.stride == w {
+            return &self.view.pixels[r0 * w..r1 * w];
+        }
+        scratch.clear();
+        for r in r0..r1 {
+            scratch.extend_from_slice(self.view.row(r));
+        }
+        scratch
+    }
+}
+
 /// A rectangle of an image's pixels, in place.
 struct View<'a> {
     rect: PixelRect,
@@ -306,6 +444,9 @@ impl<'a> View<'a> {
     }
     fn row(&self, i: usize) -> &'a [Pixel] {
         &self.pixels[i * self.stride..i * self.stride + self.rect.w]
+    }
+    fn to_rows(&self) -> Rows<'a> {
+        Rows { rect: self.rect, view: View { rect: self.rect, pixels: self.pixels, stride: self.stride } }
     }
     fn to_vec(&self) -> Vec<Pixel> {
         let mut out = Vec::with_capacity(self.rect.area());
@@ -335,14 +476,19 @@ fn rect_from(b: &[u8]) -> Result<PixelRect> {
 /// Blend `src` into `dst` where they overlap: `dst` over `src` when
 /// `dst_in_front`, else `src` over `dst`.
 fn blend_view(dst: &mut PartialImage, src: &View, dst_in_front: bool) {
-    let o = dst.rect.intersect(&src.rect);
+    blend_into(dst.rect, &mut dst.pixels, src, dst_in_front)
+}
+
+/// [`blend_view`] into whole rows `dst` of rect `dst_rect`.
+fn blend_into(dst_rect: PixelRect, dst: &mut [Pixel], src: &View, dst_in_front: bool) {
+    let o = dst_rect.intersect(&src.rect);
     if o.is_empty() {
         return;
     }
     for row in o.y0..o.y0 + o.h {
-        let a0 = (row - dst.rect.y0) * dst.rect.w + (o.x0 - dst.rect.x0);
+        let a0 = (row - dst_rect.y0) * dst_rect.w + (o.x0 - dst_rect.x0);
         let s = &src.row(row - src.rect.y0)[o.x0 - src.rect.x0..o.x0 - src.rect.x0 + o.w];
-        let d = &mut dst.pixels[a0..a0 + o.w];
+        let d = &mut dst[a0..a0 + o.w];
         if dst_in_front {
             for (d, s) in d.iter_mut().zip(s) {
                 *d = d.over(s);
