@@ -261,6 +261,15 @@ pub fn composite(
                     let hdr = comm.sendrecv_pair(order[group[to]], order[group[from]], tag, &rect_bytes(&v.rect))?;
                     let rect = rect_from(&hdr)?;
                     let mut got = PartialImage { rect, pixels: bytemuck::zeroed_vec(rect.area()) };
+                    if k == 2 {
+                        // Pairs always speak the chunked protocol (the peer
+                        // may be blending in place, see above).
+                        let peer = order[group[to]];
+                        stats.bytes_sent += 32;
+                        exchange_chunks_into(comm, peer, tag, &v.to_rows(), rect, &mut got.pixels, stats)?;
+                        parts[from] = Some(got);
+                        continue;
+                    }
                     let owned;
                     let body: &[u8] = match v.contiguous() {
                         Some(p) => bytemuck::cast_slice(p),
@@ -381,6 +390,31 @@ impl<'a> PartialView<'a> {
         let end = a + (r.h - 1) * self.rect.w + r.w;
         View { rect: r, pixels: &self.pixels[a..end], stride: self.rect.w }
     }
+}
+
+/// [`exchange_blend`]'s protocol, receiving the peer's part `rect` into
+/// `got` (its pixels, row-major) instead of blending it.
+fn exchange_chunks_into(
+    comm: &dyn Comm,
+    peer: usize,
+    tag: u32,
+    out: &Rows,
+    rect: PixelRect,
+    got: &mut [Pixel],
+    stats: &mut Stats,
+) -> Result<()> {
+    let (cs, cr) = (chunk_rows(out.rect.w), chunk_rows(rect.w));
+    let ns = if out.rect.is_empty() { 0 } else { out.rect.h.div_ceil(cs) };
+    let nr = if rect.is_empty() { 0 } else { rect.h.div_ceil(cr) };
+    let mut scratch = Vec::new();
+    for i in 0..ns.max(nr) {
+        let send: &[Pixel] = if i < ns { out.chunk(i * cs, ((i + 1) * cs).min(out.rect.h), &mut scratch) } else { &[] };
+        let rows = if i < nr { (i * cr)..((i + 1) * cr).min(rect.h) } else { 0..0 };
+        let dst = &mut got[rows.start * rect.w..rows.end * rect.w];
+        stats.bytes_sent += std::mem::size_of_val(send) as u64;
+        comm.sendrecv_into(peer, peer, tag, bytemuck::cast_slice(send), bytemuck::cast_slice_mut(dst))?;
+    }
+    Ok(())
 }
 
 /// `img` cut down to `keep` (which it holds), moving the rows in place.

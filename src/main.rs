@@ -251,6 +251,8 @@ fn main() {
     } else {
         Box::new(SingleComm)
     };
+    // Every log line of the main thread names its rank (`rank{r=N}:`).
+    let _rank_span = tracing::info_span!("rank", r = comm.rank()).entered();
     // --dump-scene: the settings as a scene file, before anything else,
     // written by rank 0 (every rank checks the settings alike).
     if let Some((name, sub)) = matches.subcommand() {

@@ -310,3 +310,50 @@ fn distributed_projections_match_single_process() {
         }
     }
 }
+
+/// Under real MPI, tiles with ranks whose images hold their bands (blended
+/// in place, chunk by chunk) next to ranks whose images do not (received
+/// whole): both sides speak one protocol, and P = 2 and 3 equal one rank.
+/// (A mismatch of protocols aborted with MPI_ERR_TRUNCATE.)
+#[test]
+fn mpi_tiles_mixing_in_place_and_general_blends_match_one_rank() {
+    let dir = tempfile::tempdir().unwrap();
+    let one = dir.path().join("one.npy");
+    let args = |raw: &std::path::Path| -> Vec<String> {
+        // (2048^2 in tiles of 1024 is where the demo's footprints leave one
+        // rank of a pair without its whole band.)
+        [
+            "render",
+            "demo",
+            "--resolution",
+            "2048",
+            "--tile-size",
+            "1024",
+            "--samples-per-cell",
+            "1",
+            "--threads",
+            "1",
+            "-q",
+            "--raw",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .chain([raw.display().to_string()])
+        .collect()
+    };
+    let a1 = args(&one);
+    let st = brickcast_cmd(0, &a1.iter().map(String::as_str).collect::<Vec<_>>()).status().unwrap();
+    assert!(st.success());
+    let (shape, a) = read_npy(&one);
+    let peak = a.iter().cloned().fold(0.0, f64::max);
+    for p in [2usize, 3] {
+        let raw = dir.path().join(format!("p{p}.npy"));
+        let ap = args(&raw);
+        let out = brickcast_cmd(p, &ap.iter().map(String::as_str).collect::<Vec<_>>()).output().unwrap();
+        assert!(out.status.success(), "P={p}: {}", String::from_utf8_lossy(&out.stderr));
+        let (s2, b) = read_npy(&raw);
+        assert_eq!(shape, s2);
+        let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+        assert!(err <= 1e-6 * peak, "P={p}: tiled raw differs from one rank by {err:e} (peak {peak})");
+    }
+}
