@@ -119,7 +119,9 @@ pub fn image_bytes(nx: usize, ny: usize, tile: usize, ranks: usize, rank0: bool)
         // A rank owns at most ceil(h / P) rows of each tile row.
         let p = ranks.max(1) as u64;
         let rows: u64 = (0..ny).step_by(tile as usize).map(|ty| tile.min(ny - ty).div_ceil(p)).sum();
-        3 * PIXEL * tile * tile + PIXEL * nx * rows + if rank0 { 6 * nx * tile } else { 0 }
+        // Tiles: up to 3 rendered ahead or rendering (pipeline: no
+        // lock-step), the one compositing and its received parts.
+        5 * PIXEL * tile * tile + PIXEL * nx * rows + if rank0 { 6 * nx * tile } else { 0 }
     }
 }
 

@@ -1438,7 +1438,11 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
                     let piece = if band.is_empty() { piece } else { piece.crop(band) };
                     stats.bytes_sent += tstats.bytes_sent;
                     owned += piece.pixels.len() as u64 * pixel_bytes;
-                    tel.peak_image_bytes = tel.peak_image_bytes.max(tstats.peak_pixels as u64 * pixel_bytes + owned);
+                    // Tiles in flight: up to AHEAD rendered and waiting, one being
+                    // rendered, besides the one compositing (in tstats).
+                    let ahead = (AHEAD as u64 + 1) * (tile * tile) as u64 * pixel_bytes;
+                    tel.peak_image_bytes =
+                        tel.peak_image_bytes.max(tstats.peak_pixels as u64 * pixel_bytes + owned + ahead);
                     pieces.push(piece);
                     progress.done(i as u64 + 1);
                 }

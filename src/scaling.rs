@@ -497,7 +497,9 @@ pub fn image_bytes(ranks: usize, image: (usize, usize), tile: usize) -> (f64, f6
     let p = ranks as f64;
     if tiles_of(image, tile) > 1 {
         let t2 = (tile as f64).min(w) * (tile as f64).min(h);
-        let other = 2.0 * PIXEL_BYTES * t2 + PIXEL_BYTES * n / p;
+        // Tiles in flight (up to 3 rendered ahead or rendering, one
+        // compositing with its parts: `budget::image_bytes`).
+        let other = 5.0 * PIXEL_BYTES * t2 + PIXEL_BYTES * n / p;
         (other + 6.0 * w * (tile as f64).min(h), other)
     } else {
         let rank0 = PIXEL_BYTES * n / p + FULL_IMAGE_BYTES_PER_PIXEL * n;

@@ -134,7 +134,7 @@ fn model_run(path: &Path, t: &Truth, ranks: usize, threads: usize, image: (usize
     // Image buffers of rank 0 (docs/tuning.md).
     let img0 = if tiled {
         let t2 = (tile as f64).min(w) * (tile as f64).min(h);
-        2.0 * 24.0 * t2 + 24.0 * n / p + 6.0 * w * (tile as f64).min(h)
+        5.0 * 24.0 * t2 + 24.0 * n / p + 6.0 * w * (tile as f64).min(h)
     } else {
         24.0 * n / p + 59.0 * n
     };
@@ -346,7 +346,7 @@ fn predict_recovers_the_constants_of_synthetic_runs() {
     assert!(close(pr.composite, t.alpha * 12.0 * 64.0 + t.beta * bytes, 1e-6), "tiled: no gather");
     // 4096 ranks, 4096 bricks: one each.
     assert!(close(pr.render, n / (4096.0 * t.rate), 1e-6));
-    let img0 = 2.0 * 24.0 * 2048.0 * 2048.0 + 24.0 * n / 4096.0 + 6.0 * 16384.0 * 2048.0;
+    let img0 = 5.0 * 24.0 * 2048.0 * 2048.0 + 24.0 * n / 4096.0 + 6.0 * 16384.0 * 2048.0;
     assert!(close(pr.mem_rank0.unwrap(), t.m0 + t.k * t.data / 4096.0 + img0, 1e-6));
     assert_eq!(PIXEL_BYTES, 24.0, "f32 RGB + 3 f32 transmittances (src/image.rs)");
 
@@ -530,9 +530,12 @@ fn image_buffer_model_matches_the_documented_bounds() {
     let (r0, r1) = scaling::image_bytes(2, (128, 128), 2048);
     assert_eq!(r0, 24.0 * n / 2.0 + 59.0 * n);
     assert!(close(r1, 1.5 * 24.0 * n * 2f64.powf(-2.0 / 3.0), 1e-12));
-    // Tiled 16384^2 at P = 64, tile 2048 (docs/performance.md: about 200 MB + 100 MB per rank).
+    // Tiled 16384^2 at P = 64, tile 2048: 5 tiles in flight (503 MB) + its
+    // share (101 MB), as brickcast's own estimate.
     let (_, r1) = scaling::image_bytes(64, (16384, 16384), 2048);
-    assert!((300e6..310e6).contains(&r1), "{r1}");
+    assert!((600e6..610e6).contains(&r1), "{r1}");
+    let est = brickcast::budget::image_bytes(16384, 16384, 2048, 64, false) as f64;
+    assert!((r1 - est).abs() <= 1e-3 * est, "model {r1} against the budget's {est}");
     assert_eq!(scaling::tiles_of((4096, 2048), 2048), 2);
     assert_eq!(scaling::tiles_of((2048, 2048), 2048), 1);
 }
