@@ -266,7 +266,11 @@ pub fn composite(
                         // may be blending in place, see above).
                         let peer = order[group[to]];
                         stats.bytes_sent += 32;
-                        exchange_chunks_into(comm, peer, tag, &v.to_rows(), rect, &mut got.pixels, stats)?;
+                        let held = img.pixels.len() + got.pixels.len();
+                        let w = rect.w;
+                        exchange_chunks(comm, peer, tag, &v.to_rows(), rect, held, stats, |rows, chunk| {
+                            got.pixels[rows.start * w..rows.end * w].copy_from_slice(chunk)
+                        })?;
                         parts[from] = Some(got);
                         continue;
                     }
@@ -330,20 +334,18 @@ fn chunk_rows(w: usize) -> usize {
 }
 
 /// Send `out` (rows of a part, in chunks of [`chunk_rows`]) to `peer` while
-/// receiving its part `rect` the same way, blending each incoming chunk into
-/// `img` (which holds `rect`): `img` over it when `img_in_front`.
-#[allow(clippy::too_many_arguments)]
-fn exchange_blend(
+/// receiving its part `rect` the same way into one chunk-sized buffer,
+/// handing each incoming chunk (rows of `rect`, relative) to `sink`. Both
+/// sides of a pair always use this protocol.
+fn exchange_chunks(
     comm: &dyn Comm,
     peer: usize,
     tag: u32,
     out: &Rows,
     rect: PixelRect,
-    dst_rect: PixelRect,
-    dst: &mut [Pixel],
-    img_in_front: bool,
     held: usize,
     stats: &mut Stats,
+    mut sink: impl FnMut(Range<usize>, &[Pixel]),
 ) -> Result<()> {
     let (cs, cr) = (chunk_rows(out.rect.w), chunk_rows(rect.w));
     let ns = if out.rect.is_empty() { 0 } else { out.rect.h.div_ceil(cs) };
@@ -358,15 +360,35 @@ fn exchange_blend(
         stats.bytes_sent += std::mem::size_of_val(send) as u64;
         comm.sendrecv_into(peer, peer, tag, bytemuck::cast_slice(send), bytemuck::cast_slice_mut(got))?;
         if !rows.is_empty() {
-            let part = View {
-                rect: PixelRect { x0: rect.x0, y0: rect.y0 + rows.start, w: rect.w, h: rows.len() },
-                pixels: got,
-                stride: rect.w,
-            };
-            blend_into(dst_rect, dst, &part, img_in_front);
+            sink(rows, got);
         }
     }
     Ok(())
+}
+
+/// [`exchange_chunks`], blending each incoming chunk into `dst` (whole rows
+/// of `dst_rect`, which holds `rect`): `dst` over it when `dst_in_front`.
+#[allow(clippy::too_many_arguments)]
+fn exchange_blend(
+    comm: &dyn Comm,
+    peer: usize,
+    tag: u32,
+    out: &Rows,
+    rect: PixelRect,
+    dst_rect: PixelRect,
+    dst: &mut [Pixel],
+    dst_in_front: bool,
+    held: usize,
+    stats: &mut Stats,
+) -> Result<()> {
+    exchange_chunks(comm, peer, tag, out, rect, held, stats, |rows, got| {
+        let part = View {
+            rect: PixelRect { x0: rect.x0, y0: rect.y0 + rows.start, w: rect.w, h: rows.len() },
+            pixels: got,
+            stride: rect.w,
+        };
+        blend_into(dst_rect, dst, &part, dst_in_front);
+    })
 }
 
 /// Rows `y0..y1` of an image of rect `r`.
@@ -390,31 +412,6 @@ impl<'a> PartialView<'a> {
         let end = a + (r.h - 1) * self.rect.w + r.w;
         View { rect: r, pixels: &self.pixels[a..end], stride: self.rect.w }
     }
-}
-
-/// [`exchange_blend`]'s protocol, receiving the peer's part `rect` into
-/// `got` (its pixels, row-major) instead of blending it.
-fn exchange_chunks_into(
-    comm: &dyn Comm,
-    peer: usize,
-    tag: u32,
-    out: &Rows,
-    rect: PixelRect,
-    got: &mut [Pixel],
-    stats: &mut Stats,
-) -> Result<()> {
-    let (cs, cr) = (chunk_rows(out.rect.w), chunk_rows(rect.w));
-    let ns = if out.rect.is_empty() { 0 } else { out.rect.h.div_ceil(cs) };
-    let nr = if rect.is_empty() { 0 } else { rect.h.div_ceil(cr) };
-    let mut scratch = Vec::new();
-    for i in 0..ns.max(nr) {
-        let send: &[Pixel] = if i < ns { out.chunk(i * cs, ((i + 1) * cs).min(out.rect.h), &mut scratch) } else { &[] };
-        let rows = if i < nr { (i * cr)..((i + 1) * cr).min(rect.h) } else { 0..0 };
-        let dst = &mut got[rows.start * rect.w..rows.end * rect.w];
-        stats.bytes_sent += std::mem::size_of_val(send) as u64;
-        comm.sendrecv_into(peer, peer, tag, bytemuck::cast_slice(send), bytemuck::cast_slice_mut(dst))?;
-    }
-    Ok(())
 }
 
 /// `img` cut down to `keep` (which it holds), moving the rows in place.

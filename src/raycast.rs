@@ -461,6 +461,19 @@ fn go_ray(acc: &Acc, grey: bool, t_stop: f64) -> bool {
     !acc.t[..n].iter().all(|&t| t < t_stop)
 }
 
+/// The trilinear interpolant of corner values `c` (order 000, 100, 010,
+/// 110, 001, 101, 011, 111) at fractional coordinates `(x, y, z)`.
+#[inline(always)]
+fn trilinear(c: &[f64; 8], x: f64, y: f64, z: f64) -> f64 {
+    let c00 = c[0] + (c[1] - c[0]) * x;
+    let c10 = c[2] + (c[3] - c[2]) * x;
+    let c01 = c[4] + (c[5] - c[4]) * x;
+    let c11 = c[6] + (c[7] - c[6]) * x;
+    let c0 = c00 + (c10 - c00) * y;
+    let c1 = c01 + (c11 - c01) * y;
+    c0 + (c1 - c0) * z
+}
+
 /// A cell's 8 vertex values (order 000, 100, 010, 110, 001, 101, 011, 111).
 #[inline(always)]
 fn corners(data: &BrickData, g: &BrickGeometry, base: usize) -> [f64; 8] {
@@ -485,16 +498,7 @@ fn range8(c: &[f64; 8]) -> (f64, f64) {
 /// the bin's row (in f64s) in the kernel table.
 #[inline(always)]
 fn prepare(c: &[f64; 8], p: [f64; 3], q: [f64; 3], k: &Kernel, wbuf: &mut [f64], obuf: &mut [i32]) {
-    let tri = |u: f64| {
-        let (fx, fy, fz) = (p[0] + u * q[0], p[1] + u * q[1], p[2] + u * q[2]);
-        let c00 = c[0] + (c[1] - c[0]) * fx;
-        let c10 = c[2] + (c[3] - c[2]) * fx;
-        let c01 = c[4] + (c[5] - c[4]) * fx;
-        let c11 = c[6] + (c[7] - c[6]) * fx;
-        let c0 = c00 + (c10 - c00) * fy;
-        let c1 = c01 + (c11 - c01) * fy;
-        c0 + (c1 - c0) * fz
-    };
+    let tri = |u: f64| trilinear(c, p[0] + u * q[0], p[1] + u * q[1], p[2] + u * q[2]);
     // The bin coordinate x = v / dbin + 1 - x0 / dbin is linear in v, so
     // it is interpolated from the nodes' (the weights sum to 1).
     // Where zero lies inside the table the values themselves are needed
@@ -586,15 +590,7 @@ impl Light {
     /// coordinates `f`; `ih` are the inverse cell widths.
     #[inline]
     fn normal(&self, c: &[f64; 8], f: [f64; 3], ih: [f64; 3]) -> DVec3 {
-        let tri = |x: f64, y: f64, z: f64| {
-            let c00 = c[0] + (c[1] - c[0]) * x;
-            let c10 = c[2] + (c[3] - c[2]) * x;
-            let c01 = c[4] + (c[5] - c[4]) * x;
-            let c11 = c[6] + (c[7] - c[6]) * x;
-            let c0 = c00 + (c10 - c00) * y;
-            let c1 = c01 + (c11 - c01) * y;
-            c0 + (c1 - c0) * z
-        };
+        let tri = |x: f64, y: f64, z: f64| trilinear(c, x, y, z);
         let g = if self.yt {
             // yt's eval_gradient: steps of 0.05 in the cell's fractions; at
             // the lower edge the lower point is 0, not f - 0.05.
