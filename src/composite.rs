@@ -306,16 +306,41 @@ pub fn composite(
             while step < n {
                 crate::fault::enter(&format!("composite.{round}"), me)?;
                 round += 1;
+                // The back image streams to the front one in chunks (the
+                // pairs' protocol, one way): blended in place when the front
+                // image holds it, else received whole and put over it.
+                let none = PixelRect::default();
                 if p % (2 * step) == 0 {
                     if p + step < n {
-                        let got = decode(&comm.recv(order[p + step], TAG_TREE)?);
-                        stats.peak_pixels = stats.peak_pixels.max(img.pixels.len() + got.pixels.len());
-                        img = over(img, &got);
+                        let peer = order[p + step];
+                        let rect = rect_from(&comm.sendrecv_pair(peer, peer, TAG_TREE, &rect_bytes(&none))?)?;
+                        let empty = Rows { rect: none, view: View { rect: none, pixels: &[], stride: 0 } };
+                        let held = img.pixels.len();
+                        if img.rect.intersect(&rect) == rect {
+                            let r = img.rect;
+                            exchange_blend(comm, peer, TAG_TREE, &empty, rect, r, &mut img.pixels, true, held, stats)?;
+                        } else {
+                            let mut got = PartialImage { rect, pixels: bytemuck::zeroed_vec(rect.area()) };
+                            let w = rect.w;
+                            exchange_chunks(
+                                comm,
+                                peer,
+                                TAG_TREE,
+                                &empty,
+                                rect,
+                                held + rect.area(),
+                                stats,
+                                |rows, c| got.pixels[rows.start * w..rows.end * w].copy_from_slice(c),
+                            )?;
+                            img = over(img, &got);
+                        }
                     }
                 } else if p % (2 * step) == step {
-                    let bytes = encode(&img);
-                    stats.bytes_sent += bytes.len() as u64;
-                    comm.send(order[p - step], TAG_TREE, &bytes)?;
+                    let peer = order[p - step];
+                    let v = View::of(&img, &img.rect);
+                    comm.sendrecv_pair(peer, peer, TAG_TREE, &rect_bytes(&v.rect))?;
+                    stats.bytes_sent += 32;
+                    exchange_chunks(comm, peer, TAG_TREE, &v.to_rows(), none, img.pixels.len(), stats, |_, _| {})?;
                     return Ok((0..0, PartialImage { rect: PixelRect::default(), pixels: Vec::new() }));
                 }
                 step *= 2;
@@ -583,17 +608,23 @@ pub fn gather_to_root(
     }
     if comm.rank() == 0 {
         let mut out = PartialImage::try_clear(full)?;
-        let mut place = |p: &PartialImage| {
-            for row in 0..p.rect.h {
-                for col in 0..p.rect.w {
-                    let (r, c) = (p.rect.y0 + row, p.rect.x0 + col);
-                    out.pixels[(r - full.y0) * full.w + (c - full.x0)] = p.pixels[row * p.rect.w + col];
-                }
+        let place = |out: &mut PartialImage, rect: PixelRect, pixels: &[Pixel]| {
+            for row in 0..rect.h {
+                let a = (rect.y0 + row - full.y0) * full.w + (rect.x0 - full.x0);
+                out.pixels[a..a + rect.w].copy_from_slice(&pixels[row * rect.w..(row + 1) * rect.w]);
             }
         };
-        place(piece);
+        place(&mut out, piece.rect, &piece.pixels);
         for r in 1..comm.size() {
-            place(&decode(&comm.recv(r, TAG_FINAL)?));
+            let b = comm.recv(r, TAG_FINAL)?;
+            match view(&b) {
+                // In place when the buffer is aligned for pixels.
+                (rect, Some(pixels)) => place(&mut out, rect, pixels),
+                _ => {
+                    let p = decode(&b);
+                    place(&mut out, p.rect, &p.pixels)
+                }
+            }
         }
         Ok(Some(out))
     } else {
