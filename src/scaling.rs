@@ -1362,26 +1362,9 @@ pub fn report(inputs: &[PathBuf], dir: &Path) -> Result<(Analysis, Vec<PathBuf>)
 // ---------------------------------------------------------------------------
 // Plots
 
-/// A regular font for the plots' text (as the transfer-function plot's):
-/// DejaVu Sans; without it the plots have no text.
+/// The plots' font (DejaVu Sans, registered once for all plots).
 fn font() -> bool {
-    static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *ONCE.get_or_init(|| {
-        for p in [
-            "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
-            "/usr/share/fonts/TTF/DejaVuSans.ttf",
-            "/usr/share/fonts/dejavu/DejaVuSans.ttf",
-        ] {
-            if let Ok(bytes) = std::fs::read(p) {
-                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-                if plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, bytes).is_ok() {
-                    return true;
-                }
-            }
-        }
-        tracing::warn!("no DejaVuSans.ttf found (Debian: fonts-dejavu-core): the scaling plots have no text");
-        false
-    })
+    crate::tfhelper::font()
 }
 
 fn save_png(tmp: &Path, buf: &[u8], w: u32, h: u32) -> Result<()> {

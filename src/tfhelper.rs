@@ -133,10 +133,10 @@ pub fn histogram(vol: &Volume, scaling: Scaling, lo: f64, hi: f64, bins: usize, 
     h
 }
 
-/// A regular font for the plot's text: DejaVu Sans (Debian's
-/// fonts-dejavu-core, which the set-up installs), read once. Without it the
-/// plot has no text.
-fn font() -> bool {
+/// A regular font for plots' text (the transfer-function plot, the scaling
+/// report): DejaVu Sans (Debian's fonts-dejavu-core, which the set-up
+/// installs), read once. Without it the plots have no text.
+pub(crate) fn font() -> bool {
     static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *ONCE.get_or_init(|| {
         for p in [
@@ -151,7 +151,7 @@ fn font() -> bool {
                 }
             }
         }
-        tracing::warn!("no DejaVuSans.ttf found (Debian: fonts-dejavu-core): the transfer-function plot has no text");
+        tracing::warn!("no DejaVuSans.ttf found (Debian: fonts-dejavu-core): plots have no text");
         false
     })
 }
