@@ -69,27 +69,27 @@ pub struct ScalingPredictArgs {
     #[arg(long, required = true, num_args = 1..)]
     pub calibrate: Vec<PathBuf>,
     /// Rank counts to predict, comma-separated.
-    #[arg(long, default_value = "1,8,64,512,4096")]
+    #[arg(long, default_value = "1,8,64,512,4096", allow_hyphen_values = true)]
     pub ranks: String,
     /// Images to predict: N (N x N) or WxH, comma-separated.
-    #[arg(long, default_value = "2048,16384")]
+    #[arg(long, default_value = "2048,16384", allow_hyphen_values = true)]
     pub resolution: String,
     /// Threads per rank (default: the calibration runs' most common).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub threads: Option<usize>,
     /// Bricks of the dataset to predict for: the data read scales with them
     /// (default: the calibration dataset's).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub bricks: Option<u64>,
     /// Tile size of the predicted renders (as render --tile-size).
-    #[arg(long, default_value_t = 2048)]
+    #[arg(long, default_value_t = 2048, allow_negative_numbers = true)]
     pub tile_size: usize,
     /// The dataset to calibrate on, when the runs are of several.
     #[arg(long)]
     pub dataset: Option<String>,
     /// Fix the composite latency alpha (seconds per binary-swap round)
     /// instead of fitting it.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub alpha: Option<f64>,
 }
 

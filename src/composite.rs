@@ -108,21 +108,6 @@ const TAG_ROUND: u32 = 0x200;
 const TAG_FINAL: u32 = 0x300;
 const TAG_TREE: u32 = 0x400;
 
-/// Serialise the part of `img` inside `clip` without an intermediate copy.
-pub fn encode_clip(img: &PartialImage, clip: &PixelRect) -> Vec<u8> {
-    let r = img.rect.intersect(clip);
-    let r = if r.is_empty() { PixelRect::default() } else { r };
-    let mut out = Vec::with_capacity(32 + r.area() * std::mem::size_of::<Pixel>());
-    for v in [r.x0, r.y0, r.w, r.h] {
-        out.extend_from_slice(&(v as u64).to_le_bytes());
-    }
-    for row in r.y0..r.y0 + r.h {
-        let a = (row - img.rect.y0) * img.rect.w + (r.x0 - img.rect.x0);
-        out.extend_from_slice(bytemuck::cast_slice(&img.pixels[a..a + r.w]));
-    }
-    out
-}
-
 /// Serialise a partial image: rect as 4 u64, then pixels.
 pub fn encode(img: &PartialImage) -> Vec<u8> {
     let mut out = Vec::with_capacity(32 + img.pixels.len() * std::mem::size_of::<Pixel>());

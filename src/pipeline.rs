@@ -1379,17 +1379,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         // bands of each; write in parallel (no rank holds the image).
         let mut pieces = Vec::new();
         let mut owned = 0u64;
-        let tiles: Vec<PixelRect> = (0..ny)
-            .step_by(tile)
-            .flat_map(|ty| {
-                (0..nx).step_by(tile).map(move |tx| PixelRect {
-                    x0: tx,
-                    y0: ty,
-                    w: tile.min(nx - tx),
-                    h: tile.min(ny - ty),
-                })
-            })
-            .collect();
+        let tiles = tile_rects(nx, ny, tile);
         let mut progress = crate::progress::Progress::new(tiles.len() as u64, "tile", String::new(), me == 0);
         // No lock-step: a helper thread renders the tiles in order on the
         // rayon pool, up to AHEAD tiles ahead of the main thread, which
@@ -1817,6 +1807,21 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
 
 /// Fold one rank's `(a, n)` of a pixel into `acc`: sums add; extremes
 /// take the extreme over the ranks that saw data (`n > 0`).
+/// The tiles of an `nx x ny` image, row by row (the last ones cut short).
+fn tile_rects(nx: usize, ny: usize, tile: usize) -> Vec<PixelRect> {
+    (0..ny)
+        .step_by(tile)
+        .flat_map(|ty| {
+            (0..nx).step_by(tile).map(move |tx| PixelRect {
+                x0: tx,
+                y0: ty,
+                w: tile.min(nx - tx),
+                h: tile.min(ny - ty),
+            })
+        })
+        .collect()
+}
+
 /// The tag of projection sums sent to rank 0.
 const TAG_PROJECT: u32 = 0x510;
 
@@ -1903,17 +1908,7 @@ fn project_tiled(
     };
     let header_len = npy_f32_header(ny, nx).len() as u64;
     let (mut lo_pos, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-    let tiles: Vec<PixelRect> = (0..ny)
-        .step_by(tile)
-        .flat_map(|ty| {
-            (0..nx).step_by(tile).map(move |tx| PixelRect {
-                x0: tx,
-                y0: ty,
-                w: tile.min(nx - tx),
-                h: tile.min(ny - ty),
-            })
-        })
-        .collect();
+    let tiles = tile_rects(nx, ny, tile);
     let mut progress = crate::progress::Progress::new(tiles.len() as u64, "tile", String::new(), me == 0);
     let mut sent = 0u64;
     for (k, trect) in tiles.iter().enumerate() {

@@ -516,6 +516,15 @@ fn bad_inputs_are_refused_naming_the_file_and_line() {
     // Bad predict flags.
     fails(&["predict", "--calibrate", &s(&f("good.jsonl")), "--ranks", "1,0"], &["--ranks '1,0'"]);
     fails(&["predict", "--calibrate", &s(&f("good.jsonl")), "--resolution", "2048,x"], &["--resolution"]);
+    // Negative numbers reach the checks that name their flag.
+    fails(&["predict", "--calibrate", &s(&f("good.jsonl")), "--ranks", "-1"], &["--ranks '-1'"]);
+    fails(&["predict", "--calibrate", &s(&f("good.jsonl")), "--alpha", "-1"], &["--alpha -1"]);
+    fails(&["predict", "--calibrate", &s(&f("good.jsonl")), "--alpha", "nan"], &["--alpha NaN"]);
+    for flag in ["--threads", "--tile-size", "--bricks"] {
+        let o = scaling(&["predict", "--calibrate", &s(&f("good.jsonl")), flag, "-2"]);
+        let err = String::from_utf8_lossy(&o.stderr).to_string();
+        assert!(!o.status.success() && err.contains(&format!("'{flag} <")), "{flag} -2: {err}");
+    }
     // Runs of two datasets need --dataset.
     uniform_run(&f("other.jsonl"), "other.h5", 2, 1, (64, 64), 1.0);
     fails(&["predict", "--calibrate", &s(&f("good.jsonl")), &s(&f("other.jsonl"))], &["several datasets", "--dataset"]);
