@@ -132,6 +132,77 @@ fn main() {
         prate / per_core[0]
     );
     println!("yt 4.4.3 on this machine class: ~46 M samples/s per core (../shared/reference/yt-harness/TIMINGS.md); ratio (1 thread) {:.1}x", per_core[0] / 46e6);
+    project_bench(&ds, &pool1);
+}
+
+/// The exact projection of density (the compare_yt scene at
+/// `BENCH_PROJ_N`², default 2048, 1 thread): the slab walk against the
+/// cell-by-cell walk, run side by side, in cycles per cell crossing.
+fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
+    use brickcast::raycast::Walk;
+    let n: usize = std::env::var("BENCH_PROJ_N").ok().and_then(|v| v.parse().ok()).unwrap_or(2048);
+    if n == 0 {
+        return;
+    }
+    let w = n as f64 / (n - 1) as f64;
+    let cam = CameraSettings {
+        center: Some(DVec3::splat(0.5)),
+        normal: DVec3::ONE,
+        north: DVec3::Z,
+        width: Some((w, w)),
+        depth: Some(1.0),
+        resolution: (n, n),
+        ..Default::default()
+    }
+    .resolve(&ds.hierarchy)
+    .unwrap();
+    let brick: i64 = std::env::var("BENCH_PROJ_BRICK").ok().and_then(|v| v.parse().ok()).unwrap_or(32);
+    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), brick);
+    let vol = Volume::build(
+        ds,
+        tree,
+        VolumeOptions {
+            field: "density".into(),
+            scaling: Scaling::Linear,
+            ghost_zones: false,
+            contents: Contents { vertices: false, cells: true, stats: true },
+        },
+    )
+    .unwrap();
+    let rect = PixelRect::full(n, n);
+    let crossings = pool1.install(|| raycast::count_crossings(&vol, &cam, rect));
+    let ghz = nominal_ghz();
+    let mut cpu = Vec::new();
+    let mut imgs = Vec::new();
+    let walks = match std::env::var("BENCH_PROJ_WALK").as_deref() {
+        Ok("slabs") => vec![Walk::Slabs],
+        _ => vec![Walk::Cells, Walk::Slabs],
+    };
+    for &walk in &walks {
+        let mut best = f64::INFINITY;
+        let mut img = Vec::new();
+        for _ in 0..3 {
+            let c = cpu_seconds();
+            img = pool1.install(|| raycast::project_cells_walk(&vol, &cam, rect, walk, false));
+            best = best.min(cpu_seconds() - c);
+        }
+        println!(
+            "projection {n}^2, 1 thread, {walk:?} walk: {best:.3} s CPU, {crossings} crossings, {:.2} cycles/crossing at {ghz:.2} GHz",
+            best * ghz * 1e9 / crossings as f64
+        );
+        cpu.push(best);
+        imgs.push(img);
+    }
+    if imgs.len() < 2 {
+        return;
+    }
+    let peak = imgs[0].iter().map(|p| p[0].abs()).fold(0.0, f64::max);
+    let diff = imgs[0].iter().zip(&imgs[1]).map(|(a, b)| (a[0] - b[0]).abs()).fold(0.0, f64::max);
+    println!(
+        "projection: slab walk {:.2}x the cell walk's speed; max |difference| / peak {:.1e}",
+        cpu[0] / cpu[1],
+        diff / peak
+    );
 }
 
 /// User + system CPU seconds of this process (all threads).

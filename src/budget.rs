@@ -25,6 +25,13 @@ pub const MAX_TF_LAYERS: usize = 4096;
 pub const MAX_IMAGE_SIDE: usize = 1 << 20;
 pub const MAX_THREADS: usize = 4096;
 pub const MAX_BRICK_SIZE: i64 = 1024;
+/// The default largest brick edge (cells) of renders: bricks with their
+/// vertices and ghost layer stay in a core's L2 cache.
+pub const BRICK_SIZE: i64 = 32;
+/// The default of exact projections: their bricks hold cells only, and
+/// the per-brick cost of each ray (entering, setting up its slabs) is what
+/// larger bricks save (docs/performance.md).
+pub const PROJECT_BRICK_SIZE: i64 = 256;
 
 /// Bytes per cell of a render's or projection's volume, per field.
 pub const VOLUME_BYTES_PER_CELL: u64 = 16;

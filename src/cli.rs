@@ -178,9 +178,10 @@ pub struct DataArgs {
     /// Input format, instead of detecting it: demo, enzo, athena, flash, chombo, grids, plain.
     #[arg(long)]
     pub format: Option<String>,
-    /// Largest brick edge, in cells.
-    #[arg(long, default_value_t = 32)]
-    pub brick_size: i64,
+    /// Largest brick edge, in cells (default 32 for renders, 256 for
+    /// exact projections, whose bricks hold no vertices).
+    #[arg(long)]
+    pub brick_size: Option<i64>,
     /// Threads per rank (default: all cores given to this rank).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -575,12 +576,11 @@ fn parse_resolution(s: &str) -> Result<(usize, usize)> {
 
 impl DataArgs {
     pub fn settings(&self) -> Result<DataSettings> {
-        use crate::budget::{MAX_BRICK_SIZE, MAX_THREADS};
-        if !(1..=MAX_BRICK_SIZE).contains(&self.brick_size) {
-            return Err(Error::invalid(format!(
-                "--brick-size {}: must be from 1 to {MAX_BRICK_SIZE} cells",
-                self.brick_size
-            )));
+        use crate::budget::{BRICK_SIZE, MAX_BRICK_SIZE, MAX_THREADS};
+        if let Some(b) = self.brick_size {
+            if !(1..=MAX_BRICK_SIZE).contains(&b) {
+                return Err(Error::invalid(format!("--brick-size {b}: must be from 1 to {MAX_BRICK_SIZE} cells")));
+            }
         }
         if let Some(t) = self.threads {
             if !(1..=MAX_THREADS).contains(&t) {
@@ -596,7 +596,7 @@ impl DataArgs {
             field: self.field.clone(),
             max_level: self.max_level,
             ghost_zones: !self.no_ghost,
-            brick_size: self.brick_size,
+            brick_size: self.brick_size.unwrap_or(BRICK_SIZE),
             format: self.format.as_deref().map(str::parse).transpose()?,
             scene_file: None,
             io: self.io.parse()?,
@@ -809,6 +809,9 @@ impl ProjectArgs {
     pub fn settings(&self) -> Result<ProjectSettings> {
         crate::transfer::Colormap::by_name(&self.cmap)?;
         let mut data = self.data.settings()?;
+        if self.data.brick_size.is_none() && !self.interpolate {
+            data.brick_size = crate::budget::PROJECT_BRICK_SIZE;
+        }
         // The scene file is an input: no output may replace it.
         data.scene_file = self.scene.clone();
         Ok(ProjectSettings {

@@ -266,7 +266,8 @@ impl KdTree {
         if !(t1 > t0) {
             return;
         }
-        let mut stack: Vec<(usize, f64, f64)> = Vec::with_capacity(32);
+        // On the stack for trees up to 32 deep (no allocation per ray).
+        let mut stack: smallvec::SmallVec<[(usize, f64, f64); 32]> = smallvec::SmallVec::new();
         stack.push((self.root, t0, t1));
         while let Some((n, a, b)) = stack.pop() {
             match &self.nodes[n] {

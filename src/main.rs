@@ -141,6 +141,12 @@ fn fail(comm: &dyn Comm, line: &str) -> ! {
     brickcast::output::plan::temps::mark_failing();
     if comm.rank() == 0 {
         eprintln!("{line}");
+        if comm.size() > 1 {
+            // The others meet the same bad input a moment later (later
+            // still on a loaded node): the abort's SIGTERM should find
+            // them failing quietly, not at work.
+            std::thread::sleep(std::time::Duration::from_millis(700));
+        }
     } else {
         // Let rank 0 report it and abort the job.
         std::thread::sleep(std::time::Duration::from_millis(2500));

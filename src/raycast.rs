@@ -1153,55 +1153,457 @@ pub fn project_with(
 /// crossing `f w dl` and `w dl`; a brick with no non-finite value (counted
 /// when it was built) is summed without per-cell tests.
 fn project_cells(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect, out: &mut [[f64; 2]]) {
+    // The slab walk pays off with AVX-512 (8 slabs per instruction); its
+    // scalar form is slower than the cell walk (docs/performance.md).
+    let simd = proj_simd();
+    let walk = match simd {
+        #[cfg(target_arch = "x86_64")]
+        ProjSimd::Avx512 => Walk::Slabs,
+        _ => Walk::Cells,
+    };
+    project_cells_by(field, weight, lens, rect, out, walk, simd)
+}
+
+/// How the exact projection walks a brick.
+#[doc(hidden)]
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub enum Walk {
+    /// Cell by cell ([`march`]): the reference, and the path for weighted
+    /// projections and bricks with non-finite values.
+    Cells,
+    /// Slab by slab along the dominant axis ([`slab_sum`]), branch-free;
+    /// partial slabs at the brick's faces cell by cell.
+    Slabs,
+}
+
+/// The exact projection with a chosen walk, compiled for this CPU or
+/// (`portable`) not (for the benchmark's side-by-side figure and the tests
+/// that compare the walks).
+#[doc(hidden)]
+pub fn project_cells_walk(
+    field: &Volume,
+    lens: &dyn Lens,
+    rect: PixelRect,
+    walk: Walk,
+    portable: bool,
+) -> Vec<[f64; 2]> {
+    let mut out = vec![[0.0f64; 2]; rect.area()];
+    if !rect.is_empty() {
+        let simd = if portable { ProjSimd::Baseline } else { proj_simd() };
+        project_cells_by(field, None, lens, rect, &mut out, walk, simd);
+    }
+    out
+}
+
+fn project_cells_by(
+    field: &Volume,
+    weight: Option<&Volume>,
+    lens: &dyn Lens,
+    rect: PixelRect,
+    out: &mut [[f64; 2]],
+    walk: Walk,
+    simd: ProjSimd,
+) {
+    let job = ProjRow { field, weight, lens, rect, walk };
+    out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| match simd {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `proj_simd` checked that the CPU has these instructions.
+        ProjSimd::Avx512 => unsafe { project_row_avx512(&job, r, row) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        ProjSimd::Avx2 => unsafe { project_row_avx2(&job, r, row) },
+        ProjSimd::Baseline => project_row::<0>(&job, r, row),
+    });
+}
+
+/// The instructions the exact projection is compiled for on this CPU
+/// (`BRICKCAST_SIMD=avx2` leaves AVX-512 out, `baseline` both).
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum ProjSimd {
+    Baseline,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+}
+
+fn proj_simd() -> ProjSimd {
+    match simd_level() {
+        Simd::Baseline => ProjSimd::Baseline,
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2Fma => {
+            let avx2_only = std::env::var("BRICKCAST_SIMD").map(|v| v == "avx2").unwrap_or(false);
+            if !avx2_only && is_x86_feature_detected!("avx512f") && is_x86_feature_detected!("avx512dq") {
+                ProjSimd::Avx512
+            } else {
+                ProjSimd::Avx2
+            }
+        }
+    }
+}
+
+struct ProjRow<'a> {
+    field: &'a Volume,
+    weight: Option<&'a Volume>,
+    lens: &'a dyn Lens,
+    rect: PixelRect,
+    walk: Walk,
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+unsafe fn project_row_avx512(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
+    project_row::<2>(job, r, row)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn project_row_avx2(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
+    project_row::<1>(job, r, row)
+}
+
+/// One row of the exact projection; `L`: 0 portable, 1 AVX2, 2 AVX-512
+/// (the full slabs 8 at a time).
+#[inline(always)]
+fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
+    let ProjRow { field, weight, lens, rect, walk } = *job;
     let counted = field.options.contents.stats;
-    out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
-        for (c, px) in row.iter_mut().enumerate() {
-            let ray = lens.ray(rect.y0 + r, rect.x0 + c);
-            let inv_d = DVec3::ONE / ray.dir;
-            let (mut num, mut den) = (0.0f64, 0.0f64);
-            let tree = &field.tree;
-            tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
-                let info = &tree.bricks[b];
-                let f = &field.data[b];
-                let (n0, n1) = (info.cells.extent(0) as usize, info.cells.extent(1) as usize);
-                let cells = &f.cells[..];
-                // Brick-local sums: they stay in registers along the march.
-                let (mut bn, mut bd) = (0.0f64, 0.0f64);
-                match weight.map(|w| &w.data[b]) {
-                    None if counted && f.nonfinite == 0 => {
-                        march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+    for (c, px) in row.iter_mut().enumerate() {
+        let ray = lens.ray(rect.y0 + r, rect.x0 + c);
+        let inv_d = DVec3::ONE / ray.dir;
+        let (mut num, mut den) = (0.0f64, 0.0f64);
+        let tree = &field.tree;
+        tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+            let info = &tree.bricks[b];
+            let f = &field.data[b];
+            let (n0, n1) = (info.cells.extent(0) as usize, info.cells.extent(1) as usize);
+            let cells = &f.cells[..];
+            // Brick-local sums: they stay in registers along the march.
+            let (mut bn, mut bd) = (0.0f64, 0.0f64);
+            match weight.map(|w| &w.data[b]) {
+                None if counted && f.nonfinite == 0 => {
+                    let geo = BrickGeometry::new(tree, info, ray.origin, ray.dir);
+                    let n = [0, 1, 2].map(|a| info.cells.extent(a));
+                    match slabs(&geo, n, t0, t1).filter(|_| walk == Walk::Slabs) {
+                        Some(sl) => {
+                            bn += slab_sum::<L>(&sl, cells);
+                            bd += t1 - t0;
+                        }
+                        None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
                             let dl = tb - ta;
                             bn += cells[cell[0] + n0 * (cell[1] + n1 * cell[2])] as f64 * dl;
                             bd += dl;
-                        })
-                    }
-                    None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                        let v = cells[cell[0] + n0 * (cell[1] + n1 * cell[2])];
-                        if v.is_finite() {
-                            let dl = tb - ta;
-                            bn += v as f64 * dl;
-                            bd += dl;
-                        }
-                    }),
-                    Some(w) => {
-                        let wc = &w.cells[..];
-                        march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                            let i = cell[0] + n0 * (cell[1] + n1 * cell[2]);
-                            let (v, wv) = (cells[i], wc[i]);
-                            if v.is_finite() && wv.is_finite() {
-                                let wdl = wv as f64 * (tb - ta);
-                                bn += v as f64 * wdl;
-                                bd += wdl;
-                            }
-                        })
+                        }),
                     }
                 }
-                num += bn;
-                den += bd;
-            });
-            *px = [num, den];
+                None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                    let v = cells[cell[0] + n0 * (cell[1] + n1 * cell[2])];
+                    if v.is_finite() {
+                        let dl = tb - ta;
+                        bn += v as f64 * dl;
+                        bd += dl;
+                    }
+                }),
+                Some(w) => {
+                    let wc = &w.cells[..];
+                    march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                        let i = cell[0] + n0 * (cell[1] + n1 * cell[2]);
+                        let (v, wv) = (cells[i], wc[i]);
+                        if v.is_finite() && wv.is_finite() {
+                            let wdl = wv as f64 * (tb - ta);
+                            bn += v as f64 * wdl;
+                            bd += wdl;
+                        }
+                    })
+                }
+            }
+            num += bn;
+            den += bd;
+        });
+        *px = [num, den];
+    }
+}
+
+/// One ray's path through one brick in slabs of its dominant axis `m` (the
+/// axis it crosses fastest in cell units, so in one slab it crosses at most
+/// one cell boundary of each other axis): a piece of a slab where it enters,
+/// `count` full slabs, and a piece where it leaves.
+struct Slabs {
+    m: usize,
+    u: usize,
+    v: usize,
+    /// +1 or -1: the direction along `m`.
+    kstep: i64,
+    /// Coordinates on `m` (cell units) where the ray enters and leaves, and
+    /// where the full slabs begin and end (`None`: the ray stays in one slab).
+    z0: f64,
+    z1: f64,
+    full: Option<(f64, f64)>,
+    count: i64,
+    /// Path length per unit of `m`.
+    dt: f64,
+    /// The other axes' fractional coordinates at `m`-coordinate `z`:
+    /// `o[a] + z * r[a]`, and their cell counts.
+    o: [f64; 2],
+    r: [f64; 2],
+    n: [i64; 3],
+    /// Index strides of `m`, `u`, `v` in the brick's cells.
+    stride: [i64; 3],
+}
+
+/// The slabs of `[t0, t1]` (None for a ray that does not move in cell units).
+#[inline(always)]
+fn slabs(g: &BrickGeometry, n: [i64; 3], t0: f64, t1: f64) -> Option<Slabs> {
+    let b = g.bd;
+    let (ax, ay, az) = (b[0].abs(), b[1].abs(), b[2].abs());
+    let m = if ax >= ay && ax >= az {
+        0
+    } else if ay >= az {
+        1
+    } else {
+        2
+    };
+    let (u, v) = ((m + 1) % 3, (m + 2) % 3);
+    if b[m] == 0.0 || !b[m].is_finite() {
+        return None;
+    }
+    let (z0, z1) = (g.a0[m] + t0 * b[m], g.a0[m] + t1 * b[m]);
+    let nm = n[m] as f64;
+    // Boundaries crossed: ze (entry of the first full slab) .. zx (exit of the last).
+    let (ze, zx, kstep) = if b[m] > 0.0 {
+        (z0.ceil().clamp(0.0, nm), z1.floor().clamp(0.0, nm), 1)
+    } else {
+        (z0.floor().clamp(0.0, nm), z1.ceil().clamp(0.0, nm), -1)
+    };
+    let count = ((zx - ze) * kstep as f64) as i64;
+    let inv = 1.0 / b[m];
+    let stride_of = |a: usize| [1, n[0], n[0] * n[1]][a];
+    Some(Slabs {
+        m,
+        u,
+        v,
+        kstep,
+        z0,
+        z1,
+        full: (count >= 0).then_some((ze, zx)),
+        count: count.max(0),
+        dt: inv.abs(),
+        o: [u, v].map(|a| g.a0[a] - g.a0[m] * inv * b[a]),
+        r: [u, v].map(|a| b[a] * inv),
+        n: [n[m], n[u], n[v]],
+        stride: [stride_of(m), stride_of(u), stride_of(v)],
+    })
+}
+
+/// The cells at entry `xe` and exit `xx` on one of the other axes (moving
+/// in direction `dir`; `ceil(x) - 1` on the side the ray leaves through, so
+/// a boundary is never a crossing of zero length) and the fraction before
+/// the boundary (1: none), `inv = 1 / (xx - xe)`. Coordinates are within a
+/// rounding error of [0, n]: truncation is floor there, after the clamp.
+#[inline(always)]
+fn slab_side(dir: f64, top: i64, xe: f64, xx: f64, inv: f64) -> (i64, i64, f64) {
+    #[inline(always)]
+    fn below(x: f64) -> i64 {
+        let f = x as i64;
+        f - (f as f64 == x) as i64
+    }
+    let (ie, ix) = if dir > 0.0 {
+        (xe as i64, below(xx))
+    } else if dir < 0.0 {
+        (below(xe), xx as i64)
+    } else {
+        (xe as i64, xe as i64)
+    };
+    let (ie, ix) = (ie.max(0).min(top), ix.max(0).min(top));
+    let f = ((ie.max(ix) as f64 - xe) * inv).max(0.0).min(1.0);
+    (ie, ix, if ie == ix { 1.0 } else { f })
+}
+
+/// The mean over a slab of `m`-cell `k` (see [`slab_sum`]).
+#[inline(always)]
+fn slab_mean(s: &Slabs, cells: &[f32], k: i64, (ie, ix, fx): (i64, i64, f64), (je, jx, fy): (i64, i64, f64)) -> f64 {
+    let base = k * s.stride[0];
+    let (su, sv) = (s.stride[1], s.stride[2]);
+    let a = cells[(base + ie * su + je * sv) as usize] as f64;
+    let x = cells[(base + ix * su + je * sv) as usize] as f64;
+    let y = cells[(base + ie * su + jx * sv) as usize] as f64;
+    let c = cells[(base + ix * su + jx * sv) as usize] as f64;
+    a + (x - a) * (1.0 - fx) + (y - a) * (1.0 - fy) + ((c - x) - (y - a)) * (1.0 - fx.max(fy))
+}
+
+/// `sum f dl` over a piece of a slab from `m`-coordinate `za` to `zb`.
+#[inline(always)]
+fn slab_piece(s: &Slabs, cells: &[f32], za: f64, zb: f64) -> f64 {
+    let len = (zb - za) * s.kstep as f64;
+    if len <= 0.0 {
+        return 0.0;
+    }
+    let k = ((0.5 * (za + zb)) as i64).max(0).min(s.n[0] - 1);
+    let (xe, xx) = (s.o[0] + za * s.r[0], s.o[0] + zb * s.r[0]);
+    let (ye, yx) = (s.o[1] + za * s.r[1], s.o[1] + zb * s.r[1]);
+    let inv = |a: f64, b: f64| if a != b { 1.0 / (b - a) } else { 0.0 };
+    let dx = s.r[0] * s.kstep as f64;
+    let dy = s.r[1] * s.kstep as f64;
+    let sx = slab_side(dx, s.n[1] - 1, xe, xx, inv(xe, xx));
+    let sy = slab_side(dy, s.n[2] - 1, ye, yx, inv(ye, yx));
+    slab_mean(s, cells, k, sx, sy) * len * s.dt
+}
+
+/// `sum f dl` of the cells along the ray's path through the brick.
+///
+/// In a slab (or a piece of one) the ray passes through the cells
+/// `A = (i, j)`, then `X = (i', j)` or `Y = (i, j')`, then `C = (i', j')`
+/// (any of them absent), where `i`, `i'` (`j`, `j'`) are the cells at the
+/// entry and exit on the other two axes and `fx`, `fy` the fractions of the
+/// slab before their boundary (1 if there is none). The value along the
+/// slab is bilinear in the two step functions, so its mean is
+/// `A + (X - A)(1 - fx) + (Y - A)(1 - fy) + ((C - X) - (Y - A))(1 - max(fx, fy))`
+/// (exactly `A` where no boundary is crossed). Full slabs have constant
+/// steps, so their loop has no division and no data-dependent branch.
+#[inline(always)]
+fn slab_sum<const L: u8>(s: &Slabs, cells: &[f32]) -> f64 {
+    debug_assert!(s.u != s.m && s.v != s.m);
+    #[cfg(target_arch = "x86_64")]
+    if L == 2 && cells.len() <= i32::MAX as usize {
+        // SAFETY: L = 2 only in the AVX-512 instance (`proj_simd`).
+        return unsafe { avx512::slab_lanes(s, cells) };
+    }
+    let Some((ze, zx)) = s.full else {
+        return slab_piece(s, cells, s.z0, s.z1);
+    };
+    let dx = s.r[0] * s.kstep as f64;
+    let dy = s.r[1] * s.kstep as f64;
+    let ix = if dx != 0.0 { 1.0 / dx } else { 0.0 };
+    let iy = if dy != 0.0 { 1.0 / dy } else { 0.0 };
+    let (tx, ty) = (s.n[1] - 1, s.n[2] - 1);
+    let mut total = 0.0;
+    let half = if s.kstep > 0 { 0.0 } else { -1.0 };
+    let mut z = ze;
+    for _ in 0..s.count {
+        // Slab k lies between z and z + kstep.
+        let k = (z + half) as i64;
+        let xe = s.o[0] + z * s.r[0];
+        let ye = s.o[1] + z * s.r[1];
+        let sx = slab_side(dx, tx, xe, xe + dx, ix);
+        let sy = slab_side(dy, ty, ye, ye + dy, iy);
+        total += slab_mean(s, cells, k, sx, sy);
+        z += s.kstep as f64;
+    }
+    slab_piece(s, cells, s.z0, ze) + total * s.dt + slab_piece(s, cells, zx, s.z1)
+}
+
+/// [`slab_sum`] 8 slabs at a time, one per lane of a 512-bit register: the
+/// entry piece, the full slabs and the exit piece are all lanes, each with
+/// its entry coordinate `za` and its length `len` on the dominant axis (1
+/// for a full slab), so a brick is a few iterations of one branch-free
+/// loop. Per lane the integral is the slab formula in lengths,
+/// `A len + (X - A)(len - lx) + (Y - A)(len - ly) + ((C - X) - (Y - A))(len - max(lx, ly))`
+/// with `lx`, `ly` the lengths before the boundaries (no division); floor
+/// and ceil stand for the scalar loop's truncation (equal after the clamp);
+/// the 4 cells per lane are gathered, the lanes summed at the end.
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::Slabs;
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn slab_lanes(s: &Slabs, cells: &[f32]) -> f64 {
+        let ks = s.kstep as f64;
+        let set = _mm512_set1_pd;
+        let (zero, one) = (_mm512_setzero_pd(), set(1.0));
+        // Lanes: 0 = the entry piece, 1..=count the full slabs, count + 1
+        // the exit piece (one lane only when the ray stays in one slab).
+        let (ze, zx, lanes, len0) = match s.full {
+            Some((ze, zx)) => (ze, zx, s.count as usize + 2, (ze - s.z0) * ks),
+            None => (s.z0, s.z1, 1, (s.z1 - s.z0) * ks),
+        };
+        let len_last = (s.z1 - zx) * ks;
+        let lane = _mm512_set_pd(7.0, 6.0, 5.0, 4.0, 3.0, 2.0, 1.0, 0.0);
+        let (vks, vze, last) = (set(ks), set(ze), set(lanes as f64 - 1.0));
+        let (first_za, first_len) = (set(s.z0), set(len0.max(0.0)));
+        let (last_za, last_len) = (set(zx), set(len_last.max(0.0)));
+        let top_m = set((s.n[0] - 1) as f64);
+        let (sm, su, sv) = (set(s.stride[0] as f64), set(s.stride[1] as f64), set(s.stride[2] as f64));
+        // Per other axis: origin, rate, step per unit length, its
+        // reciprocal, the top cell, and which side the ray moves to.
+        let axis = |a: usize| {
+            let d = s.r[a] * ks;
+            let inv = if d != 0.0 { 1.0 / d } else { 0.0 };
+            (set(s.o[a]), set(s.r[a]), set(d), set(inv), set((s.n[a + 1] - 1) as f64), d)
+        };
+        let (ox, rx, dx, ivx, tx, sdx) = axis(0);
+        let (oy, ry, dy, ivy, ty, sdy) = axis(1);
+        let all = |c: bool| if c { 0xffu8 } else { 0 };
+        let (negx, posx, negy, posy) = (all(sdx < 0.0), all(sdx > 0.0), all(sdy < 0.0), all(sdy > 0.0));
+        const FLOOR: i32 = _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC;
+        const CEIL: i32 = _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC;
+        let clamp = |x: __m512d, top: __m512d| _mm512_min_pd(_mm512_max_pd(x, zero), top);
+        // Entry and exit cells (clamped) and the length before the boundary.
+        let side = |za: __m512d, len: __m512d, o, r, d, inv, top, neg: u8, pos: u8| {
+            let xe = _mm512_fmadd_pd(za, r, o);
+            let xx = _mm512_fmadd_pd(d, len, xe);
+            let ie = _mm512_mask_blend_pd(
+                neg,
+                _mm512_roundscale_pd::<FLOOR>(xe),
+                _mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xe), one),
+            );
+            let ix = _mm512_mask_blend_pd(
+                pos,
+                _mm512_roundscale_pd::<FLOOR>(xx),
+                _mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xx), one),
+            );
+            let (ie, ix) = (clamp(ie, top), clamp(ix, top));
+            let l = _mm512_mul_pd(_mm512_sub_pd(_mm512_max_pd(ie, ix), xe), inv);
+            let l = _mm512_min_pd(_mm512_max_pd(l, zero), len);
+            let same = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(ie, ix);
+            (ie, ix, _mm512_mask_blend_pd(same, l, len))
+        };
+        let base = cells.as_ptr();
+        let gather = |idx: __m512d, m: u8| {
+            let i = _mm512_cvttpd_epi32(_mm512_maskz_mov_pd(m, idx));
+            _mm512_cvtps_pd(_mm256_i32gather_ps::<4>(base, i))
+        };
+        let mut acc = zero;
+        let mut j = 0;
+        while j < lanes {
+            let rem = lanes - j;
+            let m: u8 = if rem >= 8 { 0xff } else { (1u8 << rem) - 1 };
+            let i = _mm512_add_pd(lane, set(j as f64));
+            let mut za = _mm512_fmadd_pd(_mm512_sub_pd(i, one), vks, vze);
+            let mut len = one;
+            let is_first = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(i, zero);
+            let is_last = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(i, last) & !is_first;
+            za = _mm512_mask_blend_pd(is_first, za, first_za);
+            len = _mm512_mask_blend_pd(is_first, len, first_len);
+            za = _mm512_mask_blend_pd(is_last, za, last_za);
+            len = _mm512_mask_blend_pd(is_last, len, last_len);
+            // The lane's cell on the dominant axis: the one holding its midpoint.
+            let k = clamp(_mm512_roundscale_pd::<FLOOR>(_mm512_fmadd_pd(_mm512_mul_pd(len, vks), set(0.5), za)), top_m);
+            let (ie, ix, lx) = side(za, len, ox, rx, dx, ivx, tx, negx, posx);
+            let (je, jx, ly) = side(za, len, oy, ry, dy, ivy, ty, negy, posy);
+            // Cell indices (exact in f64): A, X = A + (i' - i) su,
+            // Y = A + (j' - j) sv, C = X + (j' - j) sv.
+            let ia = _mm512_fmadd_pd(k, sm, _mm512_fmadd_pd(ie, su, _mm512_mul_pd(je, sv)));
+            let ddx = _mm512_mul_pd(_mm512_sub_pd(ix, ie), su);
+            let ddy = _mm512_mul_pd(_mm512_sub_pd(jx, je), sv);
+            let ixx = _mm512_add_pd(ia, ddx);
+            let a = gather(ia, m);
+            let x = gather(ixx, m);
+            let y = gather(_mm512_add_pd(ia, ddy), m);
+            let c = gather(_mm512_add_pd(ixx, ddy), m);
+            let xa = _mm512_sub_pd(x, a);
+            let ya = _mm512_sub_pd(y, a);
+            let cross = _mm512_sub_pd(_mm512_sub_pd(c, x), ya);
+            let mut v = _mm512_mul_pd(a, len);
+            v = _mm512_fmadd_pd(xa, _mm512_sub_pd(len, lx), v);
+            v = _mm512_fmadd_pd(ya, _mm512_sub_pd(len, ly), v);
+            v = _mm512_fmadd_pd(cross, _mm512_sub_pd(len, _mm512_max_pd(lx, ly)), v);
+            acc = _mm512_mask_add_pd(acc, m, acc, v);
+            j += 8;
         }
-    });
+        _mm512_reduce_add_pd(acc) * s.dt
+    }
 }
 
 /// Step through the cells of one brick for `t` in `[ta, tb]`, calling

@@ -16,6 +16,7 @@ mod lenses;
 mod measures;
 mod movies;
 mod orientation;
+mod projection_walk;
 mod scaling;
 mod scenes;
 mod soak;

@@ -1,0 +1,135 @@
+//! The exact projection's slab walk (issue 9): per brick it integrates the
+//! cells slab by slab along the ray's dominant axis (8 slabs per AVX-512
+//! instruction where the CPU has it), where the reference walk steps cell
+//! by cell. Both must give the same line integrals, to rounding, on real
+//! AMR data, for views that enter bricks through every kind of face, that
+//! run along an axis or in a lattice plane, and that end inside bricks.
+//! And exact projections default to large bricks (cells only), which must
+//! not change the image either.
+
+use crate::common::*;
+use brickcast::camera::{PixelRect, PlaneParallel};
+use brickcast::kdtree::{self, KdTree};
+use brickcast::raycast::{self, Walk};
+use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
+use glam::DVec3;
+
+fn cell_volume(spec: &str, brick: i64) -> Volume {
+    let ds = brickcast::data::open(spec).unwrap();
+    let field = ds.hierarchy.fields[0].clone();
+    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), brick);
+    let opts = VolumeOptions {
+        field,
+        scaling: Scaling::Linear,
+        ghost_zones: false,
+        contents: Contents { vertices: false, cells: true, stats: true },
+    };
+    Volume::build(&ds, tree, opts).unwrap()
+}
+
+/// (normal, north, centre, width, depth): views chosen to exercise the
+/// slab walk's cases.
+fn views() -> Vec<(DVec3, DVec3, DVec3, f64, f64)> {
+    let c = DVec3::splat(0.5);
+    vec![
+        // yt's off-axis view: all three axes equally fast.
+        (DVec3::ONE, DVec3::Z, c, 1.0, 1.0),
+        // Dominant x, both others moving, negative components.
+        (DVec3::new(-1.0, 0.45, -0.3), DVec3::Z, c, 1.2, 1.5),
+        // Along an axis: no crossing of the other two.
+        (DVec3::Z, DVec3::Y, c, 1.0, 1.0),
+        (DVec3::new(0.0, -1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
+        // In a lattice plane (one component zero) at 45 degrees.
+        (DVec3::new(1.0, 1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
+        // Off centre, small: rays enter bricks through their side faces.
+        (DVec3::new(0.3, -0.8, 0.5), DVec3::X, DVec3::new(0.37, 0.61, 0.45), 0.4, 1.7),
+        // A thin slab: rays start and end inside bricks.
+        (DVec3::new(0.2, 0.5, -0.9), DVec3::X, DVec3::new(0.52, 0.47, 0.5), 0.9, 0.13),
+    ]
+}
+
+fn compare(spec: &str, brick: i64, n: usize) {
+    let vol = cell_volume(spec, brick);
+    for (k, &(normal, north, center, width, depth)) in views().iter().enumerate() {
+        let cam = PlaneParallel::new(center, normal, north, (width, width), depth, n, n).unwrap();
+        let rect = PixelRect::full(n, n);
+        let cells = raycast::project_cells_walk(&vol, &cam, rect, Walk::Cells, false);
+        let peak = cells.iter().map(|p| p[0].abs()).fold(0.0, f64::max);
+        let len = cells.iter().map(|p| p[1]).fold(0.0, f64::max);
+        assert!(peak > 0.0 && len > 0.0, "{spec} view {k}: an empty projection tests nothing");
+        let hit = cells.iter().filter(|p| p[1] > 0.0).count();
+        assert!(hit > n * n / 10, "{spec} view {k}: only {hit} of {} rays meet the data", n * n);
+        for portable in [false, true] {
+            let slabs = raycast::project_cells_walk(&vol, &cam, rect, Walk::Slabs, portable);
+            for (i, (a, b)) in cells.iter().zip(&slabs).enumerate() {
+                let (dn, dd) = ((a[0] - b[0]).abs(), (a[1] - b[1]).abs());
+                assert!(
+                    dn <= 1e-12 * peak && dd <= 1e-12 * len,
+                    "{spec} brick {brick} view {k} pixel {i} (portable {portable}): cell walk {a:?}, slab walk {b:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn slab_walk_matches_cell_walk_on_amr_data() {
+    let Some(p) = shared_path("reference/data/amr3.h5") else { return };
+    let spec = p.to_str().unwrap();
+    // Small bricks (many faces, short slab runs) and the projection default.
+    compare(spec, 8, 96);
+    compare(spec, 256, 96);
+}
+
+#[test]
+fn slab_walk_matches_cell_walk_on_a_uniform_grid() {
+    let Some(p) = shared_path("reference/data/u128.h5") else { return };
+    let spec = p.to_str().unwrap();
+    compare(spec, 32, 80);
+    compare(spec, 256, 80);
+}
+
+/// `brickcast project` builds bricks of up to 256 cells unless told
+/// otherwise (the log's brick count says which), and the image is the
+/// one the render default's 32-cell bricks give, to rounding.
+#[test]
+fn projections_default_to_large_bricks_with_the_same_image() {
+    let Some(p) = shared_path("reference/data/u128.h5") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let run = |extra: &[&str], name: &str| {
+        let raw = dir.path().join(name);
+        let mut args = vec![
+            "project",
+            p.to_str().unwrap(),
+            "--normal",
+            "1,0.6,0.3",
+            "--resolution",
+            "128x128",
+            "--threads",
+            "2",
+            "--raw",
+            raw.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let out = brickcast_cmd(0, &args).output().unwrap();
+        let log = String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{log}");
+        (read_npy(&raw).1, log)
+    };
+    let bricks = |log: &str| -> u64 {
+        // The summary table: a header with "bricks", then rank 0's row.
+        let lines: Vec<&str> = log.lines().collect();
+        let h = lines.iter().position(|l| l.contains("bricks") && l.contains("rank")).expect("summary table");
+        let col = lines[h].split_whitespace().position(|c| c == "bricks").unwrap();
+        lines[h + 1].split_whitespace().nth(col).unwrap().parse().unwrap()
+    };
+    let (big, log_big) = run(&[], "big.npy");
+    let (small, log_small) = run(&["--brick-size", "32"], "small.npy");
+    // u128 is one 128^3 grid: one brick at the default, 4^3 at 32.
+    assert_eq!(bricks(&log_big), 1, "{log_big}");
+    assert_eq!(bricks(&log_small), 64, "{log_small}");
+    let peak = small.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(peak > 0.0);
+    let diff = big.iter().zip(&small).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+    assert!(diff <= 1e-12 * peak, "brick size changed the projection by {diff} (peak {peak})");
+}
