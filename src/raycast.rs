@@ -266,16 +266,9 @@ impl Kernel {
         let support = tf.support.unwrap_or((f64::INFINITY, f64::NEG_INFINITY));
         let coverage = opt.skip_empty.then(|| {
             volume
-                .data
-                .par_iter()
-                .map(|d| {
-                    let (mut lo, mut hi) = (f32::INFINITY, f32::NEG_INFINITY);
-                    let mut nan = false;
-                    for &v in &d.verts {
-                        nan |= v.is_nan();
-                        lo = lo.min(v);
-                        hi = hi.max(v);
-                    }
+                .vertex_ranges()
+                .iter()
+                .map(|&(lo, hi, nan)| {
                     let (lo, hi) = (lo as f64, hi as f64);
                     if nan {
                         Coverage::Partial

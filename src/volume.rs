@@ -90,6 +90,10 @@ pub struct Volume {
     pub tree: KdTree,
     pub data: Vec<BrickData>,
     pub options: VolumeOptions,
+    /// Per brick the range of its vertex values, and whether one is NaN:
+    /// scanned once, on first use (every render and movie frame tests its
+    /// transfer function's support against it).
+    vertex_ranges: std::sync::OnceLock<Vec<(f32, f32, bool)>>,
 }
 
 const CHUNK: i64 = 8;
@@ -666,7 +670,7 @@ impl Volume {
         let loaded: Vec<Result<()>> = pieces.par_iter().map(|&(g, i)| cache.load_piece(g, i)).collect();
         loaded.into_iter().collect::<Result<()>>()?;
         let data: Result<Vec<BrickData>> = tree.bricks.par_iter().map(|b| fill_brick(cache, b, &options)).collect();
-        Ok(Volume { tree, data: data?, options })
+        Ok(Volume { tree, data: data?, options, vertex_ranges: Default::default() })
     }
 
     /// [`Volume::build_with_cache`] for the last build from `cache`: bricks
@@ -691,7 +695,7 @@ impl Volume {
             cache.release(st);
         }
         let data = data.into_iter().map(|d| d.expect("every brick is in one stage")).collect();
-        Ok(Volume { tree, data, options })
+        Ok(Volume { tree, data, options, vertex_ranges: Default::default() })
     }
 
     /// Cells holding NaN or an infinity (rendered as empty, left out of projections).
@@ -700,6 +704,26 @@ impl Volume {
     }
 
     /// Extrema over all bricks: (min, max, min positive).
+    /// Per brick `(min, max, any NaN)` of its vertex values (scanned on
+    /// the first call, in parallel).
+    pub fn vertex_ranges(&self) -> &[(f32, f32, bool)] {
+        self.vertex_ranges.get_or_init(|| {
+            use rayon::prelude::*;
+            self.data
+                .par_iter()
+                .map(|d| {
+                    let (mut lo, mut hi, mut nan) = (f32::INFINITY, f32::NEG_INFINITY, false);
+                    for &v in &d.verts {
+                        nan |= v.is_nan();
+                        lo = lo.min(v);
+                        hi = hi.max(v);
+                    }
+                    (lo, hi, nan)
+                })
+                .collect()
+        })
+    }
+
     pub fn extrema(&self) -> (f64, f64, f64) {
         self.data.iter().fold((f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY), |a, d| {
             (a.0.min(d.extrema.0), a.1.max(d.extrema.1), a.2.min(d.extrema.2))

@@ -264,14 +264,6 @@ impl ColorTransferFunction {
         let (x0, x1) = self.x_bounds;
         let dbin = (x1 - x0) / (self.nbins - 1) as f64;
         let idbin = 1.0 / dbin;
-        let mut bins = Vec::with_capacity(self.nbins);
-        for i in 0..self.nbins {
-            let y = |c: usize| self.tables[c][i];
-            let yn = |c: usize| self.tables[c][(i + 1).min(self.nbins - 1)];
-            // The same operations as `eval_table`: slope = (y1 - y0) * (1/dbin).
-            let s = |c: usize| (yn(c) - y(c)) * idbin;
-            bins.push([y(0), y(1), y(2), y(3), s(0), s(1), s(2), s(3), x0 + i as f64 * dbin]);
-        }
         // The kernel's rows (see [`KernelRow`]): row 0 and row nbins are
         // zero (values below and above the table), row b + 1 is bin b.
         let mut rows = vec![KernelRow([0.0; 12]); self.nbins + 1];
@@ -301,7 +293,7 @@ impl ColorTransferFunction {
             let pad = 1e-9 * (x0.abs().max(x1.abs()) + dbin);
             ((x0 + lo as f64 * dbin).max(x0) - pad, (x0 + (hi + 1) as f64 * dbin).min(x1) + pad)
         });
-        TfLookup { x0, x1, idbin, nbins: self.nbins, bins, grey: self.grey_opacity, rows, support, max_rgb }
+        TfLookup { x0, x1, idbin, nbins: self.nbins, grey: self.grey_opacity, rows, support, max_rgb }
     }
 }
 
@@ -313,17 +305,15 @@ impl ColorTransferFunction {
 #[repr(C, align(32))]
 pub struct KernelRow(pub [f64; 12]);
 
-/// A flattened copy of the tables for the inner loop: per bin the four values
-/// and their differences to the next bin, so one lookup touches one cache line.
-/// Computes exactly what [`ColorTransferFunction::eval`] does.
+/// The tables laid out for the sampling kernel: per bin one row of
+/// quadratics ([`KernelRow`]), found without a branch. Computes what
+/// [`ColorTransferFunction::eval`] does, to rounding.
 #[derive(Clone, Debug)]
 pub struct TfLookup {
     pub(crate) x0: f64,
     pub(crate) x1: f64,
     pub(crate) idbin: f64,
     pub(crate) nbins: usize,
-    /// Per bin: values R, G, B, A; slopes per unit x; the bin's left edge.
-    pub(crate) bins: Vec<[f64; 9]>,
     pub grey: bool,
     /// The kernel's table: `nbins + 1` rows, zero at both ends.
     pub(crate) rows: Vec<KernelRow>,
@@ -337,25 +327,19 @@ pub struct TfLookup {
 }
 
 impl TfLookup {
-    /// Emission (R, G, B) and absorption as four lanes, zero outside the
-    /// table (such a sample leaves a ray exactly unchanged); the same
-    /// arithmetic as [`ColorTransferFunction::eval`].
-    #[inline(always)]
-    pub fn eval4(&self, x: f64) -> [f64; 4] {
-        let inside = self.x0 < x && x < self.x1 && x.abs() >= f64::MIN_POSITIVE;
-        let xi = if inside { x } else { self.x0 };
-        // SAFETY: xi is finite and x0 <= xi < x1, so the product lies in
-        // [0, nbins - 1]: representable as usize.
-        let b: usize = unsafe { ((xi - self.x0) * self.idbin).to_int_unchecked() };
-        let b = if b > self.nbins - 2 { self.nbins - 2 } else { b };
-        let e = &self.bins[b];
-        let dx = xi - e[8];
-        let mut f = [0.0; 4];
-        for c in 0..4 {
-            f[c] = e[c] + dx * e[c + 4];
-        }
-        let a = if inside { f[3] } else { 0.0 };
-        [f[0] * a, f[1] * a, f[2] * a, a]
+    /// Emission (R, G, B) and absorption at value `v` as the kernel finds
+    /// them (its bin coordinate, clamp and row), zero outside the table
+    /// and, where zero lies inside it, at zero and subnormal values (yt's
+    /// `isnormal` test): for tests of the table against
+    /// [`ColorTransferFunction::eval`].
+    pub fn kernel_eval(&self, v: f64) -> [f64; 4] {
+        let zero = self.x0 < 0.0 && 0.0 < self.x1 && v.abs() < f64::MIN_POSITIVE;
+        let mut x = v * self.idbin + (1.0 - self.x0 * self.idbin);
+        x = if x > 1.0 && !zero { x } else { 0.0 };
+        x = if x < self.nbins as f64 { x } else { self.nbins as f64 };
+        let f = x.floor();
+        let (r, w) = (&self.rows[f as usize].0, x - f);
+        std::array::from_fn(|c| (r[8 + c] * w + r[4 + c]) * w + r[c])
     }
 }
 

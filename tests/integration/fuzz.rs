@@ -89,8 +89,21 @@ fn tf_specs_never_panic_and_accepted_ones_are_finite() {
             Ok(tf) => {
                 let lk = tf.lookup();
                 for i in 0..=40 {
-                    let v = lk.eval4(-2.5 + i as f64 * 0.15);
+                    let x = -2.5 + i as f64 * 0.15;
+                    let v = lk.kernel_eval(x);
                     prop_assert!(v.iter().all(|x| x.is_finite()), "'{spec}' evaluates to {v:?}");
+                    // Inside the bounds the kernel's rows are the tables'
+                    // interpolation; outside they are zero.
+                    if -2.0 < x && x < 3.0 {
+                        let e = tf.eval(x);
+                        let want = [e.emission[0], e.emission[1], e.emission[2], e.alpha];
+                        for c in 0..4 {
+                            let tol = 1e-12 * (1.0 + want[c].abs());
+                            prop_assert!((v[c] - want[c]).abs() <= tol, "'{spec}' at {x}: kernel {v:?}, table {want:?}");
+                        }
+                    } else {
+                        prop_assert!(v == [0.0; 4], "'{spec}' at {x} (outside): {v:?}");
+                    }
                 }
             }
             Err(e) => prop_assert!(
