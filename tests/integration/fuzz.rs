@@ -99,7 +99,10 @@ fn tf_specs_never_panic_and_accepted_ones_are_finite() {
                         let want = [e.emission[0], e.emission[1], e.emission[2], e.alpha];
                         for c in 0..4 {
                             let tol = 1e-12 * (1.0 + want[c].abs());
-                            prop_assert!((v[c] - want[c]).abs() <= tol, "'{spec}' at {x}: kernel {v:?}, table {want:?}");
+                            prop_assert!(
+                                (v[c] - want[c]).abs() <= tol,
+                                "'{spec}' at {x}: kernel {v:?}, table {want:?}"
+                            );
                         }
                     } else {
                         prop_assert!(v == [0.0; 4], "'{spec}' at {x} (outside): {v:?}");

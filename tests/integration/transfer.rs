@@ -78,3 +78,41 @@ fn building_blocks_follow_yt_semantics() {
     assert_eq!(nipy.rgb(0.0), [0.0, 0.0, 0.0]);
     assert!((nipy.rgb(1.0)[0] - 0.8).abs() < 1e-9);
 }
+
+/// The kernel's table (a quadratic per bin in the position inside the bin,
+/// found without a branch) is the tables' interpolation: emission =
+/// colour x alpha, absorption = alpha, at values across bins, at bin
+/// edges, and zero outside the bounds and (bounds around zero) at zero.
+#[test]
+fn kernel_rows_evaluate_the_tables() {
+    for (spec, bounds, grey) in [
+        ("layers n=8 w=0.01 mi=-3.75 ma=-0.25 cmap=viridis", (-4.5, 0.5), false),
+        ("layers n=5 w=0.05 cmap=plasma alpha=1/5/10/20/40", (-2.0, 3.0), true),
+        ("gaussian x=0.3 w=0.02 rgba=1/0.5/0.2/3; step lo=-0.5 hi=0.1 rgba=0.2/0.9/0.4/1.5", (-1.0, 1.0), false),
+        ("nbins 64; colormap lo=10 hi=90 scale=2 cmap=inferno", (0.0, 100.0), false),
+    ] {
+        let tf = parse_spec(spec, bounds, grey).unwrap();
+        let lk = tf.lookup();
+        let (x0, x1) = bounds;
+        let mut nonzero = 0;
+        for i in 0..=2000 {
+            let x = x0 - 0.1 * (x1 - x0) + 1.2 * (x1 - x0) * i as f64 / 2000.0;
+            let got = lk.kernel_eval(x);
+            if x <= x0 || x >= x1 || x == 0.0 && x0 < 0.0 && 0.0 < x1 {
+                assert_eq!(got, [0.0; 4], "'{spec}' at {x} (outside or zero)");
+                continue;
+            }
+            let e = tf.eval(x);
+            let want = [e.emission[0], e.emission[1], e.emission[2], e.alpha];
+            nonzero += usize::from(want.iter().any(|&v| v != 0.0));
+            for c in 0..4 {
+                let tol = 1e-12 * (1.0 + want[c].abs());
+                assert!(
+                    (got[c] - want[c]).abs() <= tol,
+                    "'{spec}' at {x}, channel {c}: kernel {got:?}, tables {want:?}"
+                );
+            }
+        }
+        assert!(nonzero > 100, "'{spec}': only {nonzero} samples with emission or absorption");
+    }
+}
