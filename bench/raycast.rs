@@ -18,7 +18,9 @@ use std::time::Instant;
 fn main() {
     let shared =
         std::env::var("BRICKCAST_SHARED").unwrap_or_else(|_| format!("{}/../shared", env!("CARGO_MANIFEST_DIR")));
-    let data = format!("{shared}/reference/data/u128.h5");
+    // BENCH_DATA: another dataset (the projection figures; the render's
+    // transfer function is u128's).
+    let data = std::env::var("BENCH_DATA").unwrap_or_else(|_| format!("{shared}/reference/data/u128.h5"));
     let params = format!("{shared}/reference/yt/u128_vr_rgba_params.json");
     if !std::path::Path::new(&data).exists() {
         eprintln!("SKIPPED: {data} not found");
@@ -156,7 +158,10 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
     }
     .resolve(&ds.hierarchy)
     .unwrap();
-    let brick: i64 = std::env::var("BENCH_PROJ_BRICK").ok().and_then(|v| v.parse().ok()).unwrap_or(32);
+    let brick: i64 = std::env::var("BENCH_PROJ_BRICK")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(brickcast::budget::PROJECT_BRICK_SIZE);
     let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), brick);
     let vol = Volume::build(
         ds,
