@@ -1197,7 +1197,14 @@ fn project_cells_by(
     walk: Walk,
     simd: ProjSimd,
 ) {
-    let job = ProjRow { field, weight, lens, rect, walk };
+    let lat = &field.tree.lattice;
+    let widths = (field.tree.fine_per_cell.iter())
+        .map(|&f| {
+            let h = [0, 1, 2].map(|a| f as f64 * lat.fine_width[a]);
+            (h, h.map(|x| 1.0 / x))
+        })
+        .collect();
+    let job = ProjRow { field, weight, lens, rect, walk, widths };
     out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| match simd {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `proj_simd` checked that the CPU has these instructions.
@@ -1241,6 +1248,8 @@ struct ProjRow<'a> {
     lens: &'a dyn Lens,
     rect: PixelRect,
     walk: Walk,
+    /// Per level: cell widths and their inverses (code length).
+    widths: Vec<([f64; 3], [f64; 3])>,
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -1259,7 +1268,7 @@ unsafe fn project_row_avx2(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
 /// (the full slabs 8 at a time).
 #[inline(always)]
 fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
-    let ProjRow { field, weight, lens, rect, walk } = *job;
+    let ProjRow { field, weight, lens, rect, walk, ref widths } = *job;
     let counted = field.options.contents.stats;
     for (c, px) in row.iter_mut().enumerate() {
         let ray = lens.ray(rect.y0 + r, rect.x0 + c);
@@ -1275,9 +1284,10 @@ fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
             let (mut bn, mut bd) = (0.0f64, 0.0f64);
             match weight.map(|w| &w.data[b]) {
                 None if counted && f.nonfinite == 0 => {
-                    let geo = BrickGeometry::new(tree, info, ray.origin, ray.dir);
+                    let (h, ih) = widths[info.level as usize];
+                    let geo = BrickGeometry::with_widths(tree, info, ray.origin, ray.dir, ih);
                     let n = [0, 1, 2].map(|a| info.cells.extent(a));
-                    match slabs(&geo, n, t0, t1).filter(|_| walk == Walk::Slabs) {
+                    match slabs(&geo, n, t0, t1, inv_d, h).filter(|_| walk == Walk::Slabs) {
                         Some(sl) => {
                             bn += slab_sum::<L>(&sl, cells);
                             bd += t1 - t0;
@@ -1339,6 +1349,8 @@ struct Slabs {
     /// `o[a] + z * r[a]`, and their cell counts.
     o: [f64; 2],
     r: [f64; 2],
+    /// `1 / r` (0 where `r` is 0).
+    inv_r: [f64; 2],
     n: [i64; 3],
     /// Index strides of `m`, `u`, `v` in the brick's cells.
     stride: [i64; 3],
@@ -1346,7 +1358,7 @@ struct Slabs {
 
 /// The slabs of `[t0, t1]` (None for a ray that does not move in cell units).
 #[inline(always)]
-fn slabs(g: &BrickGeometry, n: [i64; 3], t0: f64, t1: f64) -> Option<Slabs> {
+fn slabs(g: &BrickGeometry, n: [i64; 3], t0: f64, t1: f64, inv_d: DVec3, h: [f64; 3]) -> Option<Slabs> {
     let b = g.bd;
     let (ax, ay, az) = (b[0].abs(), b[1].abs(), b[2].abs());
     let m = if ax >= ay && ax >= az {
@@ -1369,7 +1381,9 @@ fn slabs(g: &BrickGeometry, n: [i64; 3], t0: f64, t1: f64) -> Option<Slabs> {
         (z0.floor().clamp(0.0, nm), z1.ceil().clamp(0.0, nm), -1)
     };
     let count = ((zx - ze) * kstep as f64) as i64;
-    let inv = 1.0 / b[m];
+    // 1 / b[m] and 1 / r[a] from the ray's inverse direction and the cell
+    // widths (b = d / h): no division per brick.
+    let inv = inv_d[m] * h[m];
     let stride_of = |a: usize| [1, n[0], n[0] * n[1]][a];
     Some(Slabs {
         m,
@@ -1383,6 +1397,7 @@ fn slabs(g: &BrickGeometry, n: [i64; 3], t0: f64, t1: f64) -> Option<Slabs> {
         dt: inv.abs(),
         o: [u, v].map(|a| g.a0[a] - g.a0[m] * inv * b[a]),
         r: [u, v].map(|a| b[a] * inv),
+        inv_r: [u, v].map(|a| if b[a] != 0.0 { b[m] * inv_d[a] * h[a] } else { 0.0 }),
         n: [n[m], n[u], n[v]],
         stride: [stride_of(m), stride_of(u), stride_of(v)],
     })
@@ -1466,8 +1481,8 @@ fn slab_sum<const L: u8>(s: &Slabs, cells: &[f32]) -> f64 {
     };
     let dx = s.r[0] * s.kstep as f64;
     let dy = s.r[1] * s.kstep as f64;
-    let ix = if dx != 0.0 { 1.0 / dx } else { 0.0 };
-    let iy = if dy != 0.0 { 1.0 / dy } else { 0.0 };
+    let ix = s.inv_r[0] * s.kstep as f64;
+    let iy = s.inv_r[1] * s.kstep as f64;
     let (tx, ty) = (s.n[1] - 1, s.n[2] - 1);
     let mut total = 0.0;
     let half = if s.kstep > 0 { 0.0 } else { -1.0 };
@@ -1522,8 +1537,7 @@ mod avx512 {
         // reciprocal, the top cell, and which side the ray moves to.
         let axis = |a: usize| {
             let d = s.r[a] * ks;
-            let inv = if d != 0.0 { 1.0 / d } else { 0.0 };
-            (set(s.o[a]), set(s.r[a]), set(d), set(inv), set((s.n[a + 1] - 1) as f64), d)
+            (set(s.o[a]), set(s.r[a]), set(d), set(s.inv_r[a] * ks), set((s.n[a + 1] - 1) as f64), d)
         };
         let (ox, rx, dx, ivx, tx, sdx) = axis(0);
         let (oy, ry, dy, ivy, ty, sdy) = axis(1);
@@ -1702,6 +1716,23 @@ struct BrickGeometry {
 }
 
 impl BrickGeometry {
+    /// [`BrickGeometry::new`] with the inverse cell widths of the brick's
+    /// level given (the same values, computed once per image).
+    #[inline(always)]
+    fn with_widths(tree: &KdTree, b: &BrickInfo, o: DVec3, d: DVec3, ih: [f64; 3]) -> Self {
+        let f = tree.fine_per_cell[b.level as usize];
+        let lat = &tree.lattice;
+        let mut a0 = [0.0; 3];
+        let mut bd = [0.0; 3];
+        for ax in 0..3 {
+            a0[ax] = (o[ax] - lat.plane(ax, b.cells.lo[ax] * f)) * ih[ax];
+            bd[ax] = d[ax] * ih[ax];
+        }
+        let nx = b.cells.extent(0) as usize + 1;
+        let ny = b.cells.extent(1) as usize + 1;
+        BrickGeometry { sx: nx, sy: nx * ny, ih, a0, bd }
+    }
+
     #[inline(always)]
     fn new(tree: &KdTree, b: &BrickInfo, o: DVec3, d: DVec3) -> Self {
         let f = tree.fine_per_cell[b.level as usize];
