@@ -25,11 +25,9 @@ pub const MAX_TF_LAYERS: usize = 4096;
 pub const MAX_IMAGE_SIDE: usize = 1 << 20;
 pub const MAX_THREADS: usize = 4096;
 pub const MAX_BRICK_SIZE: i64 = 1024;
-/// The default largest brick edge (cells) of renders: a brick's vertices
-/// (65^3 float32, 1.1 MB) stay in a core's L2 cache, and a ray enters
-/// fewer bricks than at 32 (renders 14-25% faster on the yt scenes,
-/// docs/tuning.md).
-pub const BRICK_SIZE: i64 = 64;
+/// The default largest brick edge (cells) of renders: bricks with their
+/// vertices and ghost layer stay in a core's L2 cache.
+pub const BRICK_SIZE: i64 = 32;
 /// The default of exact projections: their bricks hold cells only, and
 /// the per-brick cost of each ray (entering, setting up its slabs) is what
 /// larger bricks save (docs/performance.md).

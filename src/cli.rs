@@ -178,7 +178,7 @@ pub struct DataArgs {
     /// Input format, instead of detecting it: demo, enzo, athena, flash, chombo, grids, plain.
     #[arg(long)]
     pub format: Option<String>,
-    /// Largest brick edge, in cells (default 64 for renders, 256 for
+    /// Largest brick edge, in cells (default 32 for renders, 256 for
     /// exact projections, whose bricks hold no vertices).
     #[arg(long)]
     pub brick_size: Option<i64>,
