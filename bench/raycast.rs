@@ -42,7 +42,10 @@ fn main() {
     }
     .resolve(&ds.hierarchy)
     .unwrap();
-    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), 32);
+    // BENCH_BRICK: the render's largest brick edge (default: the CLI's).
+    let brick: i64 =
+        std::env::var("BENCH_BRICK").ok().and_then(|v| v.parse().ok()).unwrap_or(brickcast::budget::BRICK_SIZE);
+    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), brick);
     let t = Instant::now();
     let vol = Volume::build(
         &ds,
@@ -74,7 +77,7 @@ fn main() {
         .ok()
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         .unwrap_or_default();
-    println!("brickcast raycast bench: u128 512^2, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, brick build {build_s:.3} s, traversal alone (1 thread) {march_s:.3} s");
+    println!("brickcast raycast bench: u128 512^2, bricks of {brick}, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, brick build {build_s:.3} s, traversal alone (1 thread) {march_s:.3} s");
     let mut per_core = Vec::new();
     let only1 = std::env::var("BENCH_ONE").is_ok();
     for threads in [1, cores] {
