@@ -195,7 +195,7 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
             best = best.min(cpu_seconds() - c);
         }
         println!(
-            "projection {n}^2, 1 thread, {walk:?} walk: {best:.3} s CPU, {crossings} crossings, {:.2} cycles/crossing at {ghz:.2} GHz",
+            "projection {n}^2, bricks of {brick}, 1 thread, {walk:?} walk: {best:.3} s CPU, {crossings} crossings, {:.2} cycles/crossing at {ghz:.2} GHz",
             best * ghz * 1e9 / crossings as f64
         );
         cpu.push(best);
