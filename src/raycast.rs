@@ -1361,12 +1361,14 @@ struct Slabs {
 fn slabs(g: &BrickGeometry, n: [i64; 3], t0: f64, t1: f64, inv_d: DVec3, h: [f64; 3]) -> Option<Slabs> {
     let b = g.bd;
     let (ax, ay, az) = (b[0].abs(), b[1].abs(), b[2].abs());
-    let m = if ax >= ay && ax >= az {
-        0
-    } else if ay >= az {
+    // Ties go to z, then y: the other axes then include x, whose cells
+    // are adjacent in memory.
+    let m = if az >= ax && az >= ay {
+        2
+    } else if ay >= ax {
         1
     } else {
-        2
+        0
     };
     let (u, v) = ((m + 1) % 3, (m + 2) % 3);
     if b[m] == 0.0 || !b[m].is_finite() {
