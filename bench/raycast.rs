@@ -191,7 +191,7 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
         let mut img = Vec::new();
         for _ in 0..3 {
             let c = cpu_seconds();
-            img = pool1.install(|| raycast::project_cells_walk(&vol, &cam, rect, walk, false));
+            img = pool1.install(|| raycast::project_cells_walk(&vol, None, &cam, rect, walk, false));
             best = best.min(cpu_seconds() - c);
         }
         println!(

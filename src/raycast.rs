@@ -1175,6 +1175,7 @@ pub enum Walk {
 #[doc(hidden)]
 pub fn project_cells_walk(
     field: &Volume,
+    weight: Option<&Volume>,
     lens: &dyn Lens,
     rect: PixelRect,
     walk: Walk,
@@ -1183,7 +1184,7 @@ pub fn project_cells_walk(
     let mut out = vec![[0.0f64; 2]; rect.area()];
     if !rect.is_empty() {
         let simd = if portable { ProjSimd::Baseline } else { proj_simd() };
-        project_cells_by(field, None, lens, rect, &mut out, walk, simd);
+        project_cells_by(field, weight, lens, rect, &mut out, walk, simd);
     }
     out
 }
@@ -1309,6 +1310,29 @@ fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
                 }),
                 Some(w) => {
                     let wc = &w.cells[..];
+                    // The slab walk where neither brick has a non-finite
+                    // value (AVX-512 only: its lanes gather both fields).
+                    #[cfg(target_arch = "x86_64")]
+                    if L == 2
+                        && walk == Walk::Slabs
+                        && counted
+                        && weight.is_some_and(|v| v.options.contents.stats)
+                        && f.nonfinite == 0
+                        && w.nonfinite == 0
+                        && wc.len() == cells.len()
+                        && cells.len() <= i32::MAX as usize
+                    {
+                        let (h, ih) = widths[info.level as usize];
+                        let geo = BrickGeometry::with_widths(tree, info, ray.origin, ray.dir, ih);
+                        let n = [0, 1, 2].map(|a| info.cells.extent(a));
+                        if let Some(sl) = slabs(&geo, n, t0, t1, inv_d, h) {
+                            // SAFETY: L = 2 only in the AVX-512 instance (`proj_simd`).
+                            let (fw, ww) = unsafe { avx512::slab_lanes_weighted(&sl, cells, wc) };
+                            num += fw;
+                            den += ww;
+                            return;
+                        }
+                    }
                     march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
                         let i = cell[0] + n0 * (cell[1] + n1 * cell[2]);
                         let (v, wv) = (cells[i], wc[i]);
@@ -1519,6 +1543,20 @@ mod avx512 {
     #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
     #[inline]
     pub(super) unsafe fn slab_lanes(s: &Slabs, cells: &[f32]) -> f64 {
+        slab_lanes_by::<false>(s, cells, &[]).0
+    }
+
+    /// `(sum f w dl, sum w dl)` over the brick (the weight's cells `w` on
+    /// the same lattice; the products `f w` per cell are exact in f64).
+    #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn slab_lanes_weighted(s: &Slabs, cells: &[f32], w: &[f32]) -> (f64, f64) {
+        slab_lanes_by::<true>(s, cells, w)
+    }
+
+    #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+    #[inline]
+    unsafe fn slab_lanes_by<const W: bool>(s: &Slabs, cells: &[f32], weights: &[f32]) -> (f64, f64) {
         let ks = s.kstep as f64;
         let set = _mm512_set1_pd;
         let (zero, one) = (_mm512_setzero_pd(), set(1.0));
@@ -1568,12 +1606,23 @@ mod avx512 {
             let same = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(ie, ix);
             (ie, ix, _mm512_mask_blend_pd(same, l, len))
         };
-        let base = cells.as_ptr();
-        let gather = |idx: __m512d, m: u8| {
+        let gather = |base: *const f32, idx: __m512d, m: u8| {
             let i = _mm512_cvttpd_epi32(_mm512_maskz_mov_pd(m, idx));
             _mm512_cvtps_pd(_mm256_i32gather_ps::<4>(base, i))
         };
+        let (fb, wb) = (cells.as_ptr(), weights.as_ptr());
+        // The slab formula in lengths for one lane's 4 cell values.
+        let integral = |a: __m512d, x: __m512d, y: __m512d, c: __m512d, len: __m512d, lx: __m512d, ly: __m512d| {
+            let xa = _mm512_sub_pd(x, a);
+            let ya = _mm512_sub_pd(y, a);
+            let cross = _mm512_sub_pd(_mm512_sub_pd(c, x), ya);
+            let mut v = _mm512_mul_pd(a, len);
+            v = _mm512_fmadd_pd(xa, _mm512_sub_pd(len, lx), v);
+            v = _mm512_fmadd_pd(ya, _mm512_sub_pd(len, ly), v);
+            _mm512_fmadd_pd(cross, _mm512_sub_pd(len, _mm512_max_pd(lx, ly)), v)
+        };
         let mut acc = zero;
+        let mut acc_w = zero;
         let mut j = 0;
         while j < lanes {
             let rem = lanes - j;
@@ -1597,21 +1646,20 @@ mod avx512 {
             let ddx = _mm512_mul_pd(_mm512_sub_pd(ix, ie), su);
             let ddy = _mm512_mul_pd(_mm512_sub_pd(jx, je), sv);
             let ixx = _mm512_add_pd(ia, ddx);
-            let a = gather(ia, m);
-            let x = gather(ixx, m);
-            let y = gather(_mm512_add_pd(ia, ddy), m);
-            let c = gather(_mm512_add_pd(ixx, ddy), m);
-            let xa = _mm512_sub_pd(x, a);
-            let ya = _mm512_sub_pd(y, a);
-            let cross = _mm512_sub_pd(_mm512_sub_pd(c, x), ya);
-            let mut v = _mm512_mul_pd(a, len);
-            v = _mm512_fmadd_pd(xa, _mm512_sub_pd(len, lx), v);
-            v = _mm512_fmadd_pd(ya, _mm512_sub_pd(len, ly), v);
-            v = _mm512_fmadd_pd(cross, _mm512_sub_pd(len, _mm512_max_pd(lx, ly)), v);
-            acc = _mm512_mask_add_pd(acc, m, acc, v);
+            let (iy, ic) = (_mm512_add_pd(ia, ddy), _mm512_add_pd(ixx, ddy));
+            let (a, x, y, c) = (gather(fb, ia, m), gather(fb, ixx, m), gather(fb, iy, m), gather(fb, ic, m));
+            if W {
+                let (wa, wx, wy, wc) = (gather(wb, ia, m), gather(wb, ixx, m), gather(wb, iy, m), gather(wb, ic, m));
+                let (pa, px, py, pc) =
+                    (_mm512_mul_pd(a, wa), _mm512_mul_pd(x, wx), _mm512_mul_pd(y, wy), _mm512_mul_pd(c, wc));
+                acc = _mm512_mask_add_pd(acc, m, acc, integral(pa, px, py, pc, len, lx, ly));
+                acc_w = _mm512_mask_add_pd(acc_w, m, acc_w, integral(wa, wx, wy, wc, len, lx, ly));
+            } else {
+                acc = _mm512_mask_add_pd(acc, m, acc, integral(a, x, y, c, len, lx, ly));
+            }
             j += 8;
         }
-        _mm512_reduce_add_pd(acc) * s.dt
+        (_mm512_reduce_add_pd(acc) * s.dt, _mm512_reduce_add_pd(acc_w) * s.dt)
     }
 }
 

@@ -50,17 +50,35 @@ fn views() -> Vec<(DVec3, DVec3, DVec3, f64, f64)> {
 
 fn compare(spec: &str, brick: i64, n: usize) {
     let vol = cell_volume(spec, brick);
+    // The weight: the same field on the same bricks (a density-weighted
+    // projection: sums of f w dl and w dl, not of f dl).
+    let wvol = cell_volume(spec, brick);
     for (k, &(normal, north, center, width, depth)) in views().iter().enumerate() {
         let cam = PlaneParallel::new(center, normal, north, (width, width), depth, n, n).unwrap();
         let rect = PixelRect::full(n, n);
-        let cells = raycast::project_cells_walk(&vol, &cam, rect, Walk::Cells, false);
+        let cells = raycast::project_cells_walk(&vol, None, &cam, rect, Walk::Cells, false);
         let peak = cells.iter().map(|p| p[0].abs()).fold(0.0, f64::max);
         let len = cells.iter().map(|p| p[1]).fold(0.0, f64::max);
         assert!(peak > 0.0 && len > 0.0, "{spec} view {k}: an empty projection tests nothing");
         let hit = cells.iter().filter(|p| p[1] > 0.0).count();
         assert!(hit > n * n / 10, "{spec} view {k}: only {hit} of {} rays meet the data", n * n);
+        // Weighted (the AVX-512 slab lanes gather both fields; elsewhere
+        // both walks are the cell walk).
+        let wc = raycast::project_cells_walk(&vol, Some(&wvol), &cam, rect, Walk::Cells, false);
+        let ws = raycast::project_cells_walk(&vol, Some(&wvol), &cam, rect, Walk::Slabs, false);
+        let (wpeak, wlen) = wc.iter().fold((0.0f64, 0.0f64), |m, p| (m.0.max(p[0].abs()), m.1.max(p[1].abs())));
+        assert!(
+            wpeak > 0.0 && wlen > 0.0 && wc.iter().zip(&cells).any(|(a, b)| a[0] != b[0]),
+            "{spec} view {k}: the weight changes nothing"
+        );
+        for (i, (a, b)) in wc.iter().zip(&ws).enumerate() {
+            assert!(
+                (a[0] - b[0]).abs() <= 1e-12 * wpeak && (a[1] - b[1]).abs() <= 1e-12 * wlen,
+                "{spec} brick {brick} view {k} pixel {i} (weighted): cell walk {a:?}, slab walk {b:?}"
+            );
+        }
         for portable in [false, true] {
-            let slabs = raycast::project_cells_walk(&vol, &cam, rect, Walk::Slabs, portable);
+            let slabs = raycast::project_cells_walk(&vol, None, &cam, rect, Walk::Slabs, portable);
             for (i, (a, b)) in cells.iter().zip(&slabs).enumerate() {
                 let (dn, dd) = ((a[0] - b[0]).abs(), (a[1] - b[1]).abs());
                 assert!(
