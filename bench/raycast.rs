@@ -30,18 +30,7 @@ fn main() {
     let tf = ColorTransferFunction::from_json(&v, false).unwrap();
     let ds = brickcast::data::open(&data).unwrap();
     let n = 512;
-    let w = n as f64 / (n - 1) as f64;
-    let cam = CameraSettings {
-        center: Some(DVec3::splat(0.5)),
-        normal: DVec3::ONE,
-        north: DVec3::Z,
-        width: Some((w, w)),
-        depth: Some(1.0),
-        resolution: (n, n),
-        ..Default::default()
-    }
-    .resolve(&ds.hierarchy)
-    .unwrap();
+    let cam = yt_view(&ds, n);
     // BENCH_BRICK: the render's largest brick edge (default: the CLI's).
     let brick: i64 =
         std::env::var("BENCH_BRICK").ok().and_then(|v| v.parse().ok()).unwrap_or(brickcast::budget::BRICK_SIZE);
@@ -149,18 +138,7 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
     if n == 0 {
         return;
     }
-    let w = n as f64 / (n - 1) as f64;
-    let cam = CameraSettings {
-        center: Some(DVec3::splat(0.5)),
-        normal: DVec3::ONE,
-        north: DVec3::Z,
-        width: Some((w, w)),
-        depth: Some(1.0),
-        resolution: (n, n),
-        ..Default::default()
-    }
-    .resolve(&ds.hierarchy)
-    .unwrap();
+    let cam = yt_view(ds, n);
     let brick: i64 = std::env::var("BENCH_PROJ_BRICK")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -211,6 +189,23 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
         cpu[0] / cpu[1],
         diff / peak
     );
+}
+
+/// The yt harness's view at `n`^2: centre 0.5, normal (1, 1, 1), north z,
+/// width and depth 1 (yt spaces pixels by W/(N-1): our width is W N/(N-1)).
+fn yt_view(ds: &brickcast::amr::Dataset, n: usize) -> brickcast::camera::Camera {
+    let w = n as f64 / (n - 1) as f64;
+    CameraSettings {
+        center: Some(DVec3::splat(0.5)),
+        normal: DVec3::ONE,
+        north: DVec3::Z,
+        width: Some((w, w)),
+        depth: Some(1.0),
+        resolution: (n, n),
+        ..Default::default()
+    }
+    .resolve(&ds.hierarchy)
+    .unwrap()
 }
 
 /// User + system CPU seconds of this process (all threads).

@@ -90,21 +90,22 @@ fn compare(spec: &str, brick: i64, n: usize) {
     }
 }
 
+fn compare_shared(rel: &str, bricks: &[i64], n: usize) {
+    let Some(p) = shared_path(rel) else { return };
+    for &b in bricks {
+        compare(p.to_str().unwrap(), b, n);
+    }
+}
+
 #[test]
 fn slab_walk_matches_cell_walk_on_amr_data() {
-    let Some(p) = shared_path("reference/data/amr3.h5") else { return };
-    let spec = p.to_str().unwrap();
     // Small bricks (many faces, short slab runs) and the projection default.
-    compare(spec, 8, 96);
-    compare(spec, 256, 96);
+    compare_shared("reference/data/amr3.h5", &[8, 256], 96);
 }
 
 #[test]
 fn slab_walk_matches_cell_walk_on_a_uniform_grid() {
-    let Some(p) = shared_path("reference/data/u128.h5") else { return };
-    let spec = p.to_str().unwrap();
-    compare(spec, 32, 80);
-    compare(spec, 256, 80);
+    compare_shared("reference/data/u128.h5", &[32, 256], 80);
 }
 
 /// `brickcast project` builds bricks of up to 256 cells unless told
