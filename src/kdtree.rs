@@ -226,7 +226,9 @@ impl KdTree {
 
     /// Visit the bricks a ray `o + t d` crosses for `t` in `[t0, t1]`, front to
     /// back, with the ray's parameter interval inside each brick.
-    #[inline]
+    // Inlined into the caller, so the visit runs with the caller's
+    // instruction set (the SIMD instances of the ray caster).
+    #[inline(always)]
     pub fn traverse(&self, o: DVec3, d: DVec3, inv_d: DVec3, t0: f64, t1: f64, mut visit: impl FnMut(usize, f64, f64)) {
         self.traverse_while(o, d, inv_d, t0, t1, |b, a, c| {
             visit(b, a, c);
@@ -235,7 +237,7 @@ impl KdTree {
     }
 
     /// [`KdTree::traverse`] until `visit` returns false.
-    #[inline]
+    #[inline(always)]
     pub fn traverse_while(
         &self,
         o: DVec3,
@@ -245,6 +247,20 @@ impl KdTree {
         t1: f64,
         mut visit: impl FnMut(usize, f64, f64) -> bool,
     ) {
+        for (b, ta, tb) in self.bricks_along(o, d, inv_d, t0, t1) {
+            if !visit(b, ta, tb) {
+                return;
+            }
+        }
+    }
+
+    /// The bricks a ray crosses for `t` in `[t0, t1]`, front to back, with
+    /// the parameter interval in each: [`KdTree::traverse`] as an iterator,
+    /// so a caller's per-brick work is its own code (compiled with its
+    /// instruction set), not a closure's.
+    #[inline(always)]
+    pub fn bricks_along(&self, o: DVec3, d: DVec3, inv_d: DVec3, t0: f64, t1: f64) -> BricksAlong<'_> {
+        let mut walk = BricksAlong { tree: self, o, d, inv_d, stack: smallvec::SmallVec::new() };
         let (mut t0, mut t1) = (t0, t1);
         // Clip to the region box.
         for a in 0..3 {
@@ -252,7 +268,7 @@ impl KdTree {
             let hi = self.lattice.plane(a, self.region.hi[a]);
             if d[a] == 0.0 {
                 if o[a] < lo || o[a] >= hi {
-                    return;
+                    return walk;
                 }
             } else {
                 let (mut ta, mut tb) = ((lo - o[a]) * inv_d[a], (hi - o[a]) * inv_d[a]);
@@ -263,42 +279,10 @@ impl KdTree {
                 t1 = t1.min(tb);
             }
         }
-        if !(t1 > t0) {
-            return;
+        if t1 > t0 {
+            walk.stack.push((self.root, t0, t1));
         }
-        // On the stack for trees up to 32 deep (no allocation per ray).
-        let mut stack: smallvec::SmallVec<[(usize, f64, f64); 32]> = smallvec::SmallVec::new();
-        stack.push((self.root, t0, t1));
-        while let Some((n, a, b)) = stack.pop() {
-            match &self.nodes[n] {
-                Node::Leaf { brick } => {
-                    if let Some(id) = brick {
-                        if !visit(*id, a, b) {
-                            return;
-                        }
-                    }
-                }
-                &Node::Split { axis, pos, left, right } => {
-                    let x = self.lattice.plane(axis, pos);
-                    let (oa, da) = (o[axis], d[axis]);
-                    if da == 0.0 {
-                        stack.push((if oa < x { left } else { right }, a, b));
-                        continue;
-                    }
-                    let near_left = oa < x || (oa == x && da > 0.0);
-                    let (near, far) = if near_left { (left, right) } else { (right, left) };
-                    let ts = (x - oa) * inv_d[axis];
-                    if ts < 0.0 || ts >= b {
-                        stack.push((near, a, b));
-                    } else if ts <= a {
-                        stack.push((far, a, b));
-                    } else {
-                        stack.push((far, ts, b));
-                        stack.push((near, a, ts));
-                    }
-                }
-            }
-        }
+        walk
     }
 
     /// Total cells over all bricks.
@@ -325,4 +309,53 @@ impl KdTree {
 /// The whole domain in fine units.
 pub fn domain_fine(h: &Hierarchy) -> IBox {
     h.domain_cells(h.max_level())
+}
+
+/// The iterator of [`KdTree::bricks_along`]: `(brick, t0, t1)`.
+pub struct BricksAlong<'a> {
+    tree: &'a KdTree,
+    o: DVec3,
+    d: DVec3,
+    inv_d: DVec3,
+    /// Nodes still to visit with their parameter intervals, nearest on
+    /// top; on the stack for trees up to 32 deep (no allocation per ray).
+    stack: smallvec::SmallVec<[(usize, f64, f64); 32]>,
+}
+
+impl Iterator for BricksAlong<'_> {
+    type Item = (usize, f64, f64);
+
+    #[inline(always)]
+    fn next(&mut self) -> Option<(usize, f64, f64)> {
+        let (o, d, inv_d) = (self.o, self.d, self.inv_d);
+        while let Some((n, a, b)) = self.stack.pop() {
+            match &self.tree.nodes[n] {
+                Node::Leaf { brick } => {
+                    if let Some(id) = brick {
+                        return Some((*id, a, b));
+                    }
+                }
+                &Node::Split { axis, pos, left, right } => {
+                    let x = self.tree.lattice.plane(axis, pos);
+                    let (oa, da) = (o[axis], d[axis]);
+                    if da == 0.0 {
+                        self.stack.push((if oa < x { left } else { right }, a, b));
+                        continue;
+                    }
+                    let near_left = oa < x || (oa == x && da > 0.0);
+                    let (near, far) = if near_left { (left, right) } else { (right, left) };
+                    let ts = (x - oa) * inv_d[axis];
+                    if ts < 0.0 || ts >= b {
+                        self.stack.push((near, a, b));
+                    } else if ts <= a {
+                        self.stack.push((far, a, b));
+                    } else {
+                        self.stack.push((far, ts, b));
+                        self.stack.push((near, a, ts));
+                    }
+                }
+            }
+        }
+        None
+    }
 }

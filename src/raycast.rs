@@ -1276,7 +1276,7 @@ fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
         let inv_d = DVec3::ONE / ray.dir;
         let (mut num, mut den) = (0.0f64, 0.0f64);
         let tree = &field.tree;
-        tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+        for (b, t0, t1) in tree.bricks_along(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max) {
             let info = &tree.bricks[b];
             let f = &field.data[b];
             let (n0, n1) = (info.cells.extent(0) as usize, info.cells.extent(1) as usize);
@@ -1330,7 +1330,7 @@ fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
                             let (fw, ww) = unsafe { avx512::slab_lanes_weighted(&sl, cells, wc) };
                             num += fw;
                             den += ww;
-                            return;
+                            continue;
                         }
                     }
                     march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
@@ -1346,7 +1346,7 @@ fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
             }
             num += bn;
             den += bd;
-        });
+        }
         *px = [num, den];
     }
 }
