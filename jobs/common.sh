@@ -12,7 +12,7 @@
 #   OUT/NAME.log      the run's stderr+stdout (rank 0's phase table)
 #   OUT/KIND.log      provenance header, then each launch line with its wall time and exit code
 #   OUT/KIND-runs.tsv one row per run: name kind ranks threads resolution wall_s rc metrics load1_before load1_after
-# Images go to IMAGES (default /tmp/brickcast-images/KIND), not to OUT, so
+# Images go to IMAGES (default ${TMPDIR:-/tmp}/brickcast-images/KIND), not to OUT, so
 # result directories stay small.
 
 # shellcheck disable=SC2034  # the variables set here are read by the scripts that source this file
@@ -32,7 +32,7 @@ usage: $BC_SCRIPT [flags] [-- extra brickcast render flags]
   --base-resolution N weak: resolution at P=1; P ranks get round(N*sqrt(P)) (default: $BASE_RES)
   --repeat K          run every configuration K times (names get -r1..-rK when K > 1) (default: $REPEAT)
   --out DIR           metrics (.jsonl), logs, runs table (default: $OUT)
-  --images DIR        PNGs (default: /tmp/brickcast-images/KIND)
+  --images DIR        PNGs (default: ${TMPDIR:-/tmp}/brickcast-images/KIND)
   --bin PATH          brickcast binary (default: the repository's target/release/brickcast)
   --launcher L        Slurm scripts: srun (default) or mpirun inside the allocation
   --srun-mpi TYPE     srun --mpi=TYPE (default: $SRUN_MPI; Debian's Open MPI 4.1 needs pmix)
@@ -87,7 +87,7 @@ bc_parse_args() {
     esac
   done
   case "$LAUNCHER" in srun|mpirun) ;; *) echo "error: --launcher must be srun or mpirun" >&2; exit 2 ;; esac
-  IMAGES="${IMAGES:-/tmp/brickcast-images/$KIND}"
+  IMAGES="${IMAGES:-${TMPDIR:-/tmp}/brickcast-images/$KIND}"
   if [ "$DRY_RUN" = 0 ]; then
     [ -x "$BIN" ] || { echo "error: brickcast binary '$BIN' not found or not executable (build it, or pass --bin PATH)" >&2; exit 1; }
     mkdir -p "$OUT" "$IMAGES"

@@ -414,13 +414,7 @@ struct PartialView<'a> {
 
 impl<'a> PartialView<'a> {
     fn view(&self, clip: &PixelRect) -> View<'a> {
-        let r = self.rect.intersect(clip);
-        if r.is_empty() {
-            return View { rect: PixelRect::default(), pixels: &[], stride: 0 };
-        }
-        let a = (r.y0 - self.rect.y0) * self.rect.w + (r.x0 - self.rect.x0);
-        let end = a + (r.h - 1) * self.rect.w + r.w;
-        View { rect: r, pixels: &self.pixels[a..end], stride: self.rect.w }
+        View::clipped(&self.rect, self.pixels, clip)
     }
 }
 
@@ -471,13 +465,18 @@ struct View<'a> {
 
 impl<'a> View<'a> {
     fn of(img: &'a PartialImage, clip: &PixelRect) -> View<'a> {
-        let r = img.rect.intersect(clip);
+        View::clipped(&img.rect, &img.pixels, clip)
+    }
+
+    /// The part of whole rows `pixels` (covering `rect`) inside `clip`.
+    fn clipped(rect: &PixelRect, pixels: &'a [Pixel], clip: &PixelRect) -> View<'a> {
+        let r = rect.intersect(clip);
         if r.is_empty() {
             return View { rect: PixelRect::default(), pixels: &[], stride: 0 };
         }
-        let a = (r.y0 - img.rect.y0) * img.rect.w + (r.x0 - img.rect.x0);
-        let end = a + (r.h - 1) * img.rect.w + r.w;
-        View { rect: r, pixels: &img.pixels[a..end], stride: img.rect.w }
+        let a = (r.y0 - rect.y0) * rect.w + (r.x0 - rect.x0);
+        let end = a + (r.h - 1) * rect.w + r.w;
+        View { rect: r, pixels: &pixels[a..end], stride: rect.w }
     }
     /// The pixels as one slice when the rows are adjacent.
     fn contiguous(&self) -> Option<&'a [Pixel]> {

@@ -1805,8 +1805,6 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     Ok(ProjectOutcome { image, telemetry: tel })
 }
 
-/// Fold one rank's `(a, n)` of a pixel into `acc`: sums add; extremes
-/// take the extreme over the ranks that saw data (`n > 0`).
 /// The tiles of an `nx x ny` image, row by row (the last ones cut short).
 fn tile_rects(nx: usize, ny: usize, tile: usize) -> Vec<PixelRect> {
     (0..ny)
@@ -1825,6 +1823,8 @@ fn tile_rects(nx: usize, ny: usize, tile: usize) -> Vec<PixelRect> {
 /// The tag of projection sums sent to rank 0.
 const TAG_PROJECT: u32 = 0x510;
 
+/// Fold one rank's `(a, n)` of a pixel into `acc`: sums add; extremes
+/// take the extreme over the ranks that saw data (`n > 0`).
 fn combine_projection(acc: &mut [f64], a: f64, n: f64, method: raycast::ProjectMethod) {
     match method {
         raycast::ProjectMethod::Integrate => {

@@ -505,11 +505,8 @@ fn prepare(c: &[f64; 8], p: [f64; 3], q: [f64; 3], k: &Kernel, wbuf: &mut [f64],
         if k.zero_inside {
             x = x * k.xs + k.xoff;
         }
-        // At or below x0 (and NaN): row 0; at or above x1: row nbins.
-        x = if x > 1.0 && !zero { x } else { 0.0 };
-        x = if x < k.top { x } else { k.top };
-        let f = x.floor();
-        wbuf[s] = x - f;
+        let (f, w) = crate::transfer::kernel_bin(x, zero, k.top);
+        wbuf[s] = w;
         obuf[s] = (f * 12.0) as i32;
     }
 }
@@ -521,12 +518,12 @@ fn prepare(c: &[f64; 8], p: [f64; 3], q: [f64; 3], k: &Kernel, wbuf: &mut [f64],
 fn composite<const GREY: bool>(acc: &mut Acc, ds: f64, k: &Kernel, tf: &TfLookup, wbuf: &[f64], obuf: &[i32]) {
     let rows = tf.rows.as_ptr() as *const f64;
     let step = |pr: &mut [f64; 4], sm: &mut [f64; 4], s: usize| {
-        let w = wbuf[s];
-        // SAFETY: offsets are 12 x a row index in [0, nbins] (`prepare`).
-        let r = unsafe { std::slice::from_raw_parts(rows.add(obuf[s] as usize), 12) };
+        // SAFETY: offsets are 12 x a row index in [0, nbins] (`prepare`),
+        // so they point at a whole row.
+        let e = unsafe { &*(rows.add(obuf[s] as usize) as *const crate::transfer::KernelRow) }.eval(wbuf[s]);
         let mut m = [0.0; 4];
         for ch in 0..4 {
-            let e = (r[8 + ch] * w + r[4 + ch]) * w + r[ch];
+            let e = e[ch];
             sm[ch] += pr[ch] * e;
             m[ch] = pos(1.0 - e * ds);
         }
@@ -1161,11 +1158,12 @@ fn project_cells(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect:
 #[doc(hidden)]
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
 pub enum Walk {
-    /// Cell by cell ([`march`]): the reference, and the path for weighted
-    /// projections and bricks with non-finite values.
+    /// Cell by cell ([`march`]): the reference, and the path for bricks
+    /// with non-finite values (and for weighted projections without
+    /// AVX-512).
     Cells,
-    /// Slab by slab along the dominant axis ([`slab_sum`]), branch-free;
-    /// partial slabs at the brick's faces cell by cell.
+    /// Slab by slab along the dominant axis ([`slab_sum`]), branch-free,
+    /// the pieces where the ray enters and leaves included.
     Slabs,
 }
 
@@ -1270,7 +1268,8 @@ unsafe fn project_row_avx2(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
 #[inline(always)]
 fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
     let ProjRow { field, weight, lens, rect, walk, ref widths } = *job;
-    let counted = field.options.contents.stats;
+    // Non-finite values counted in every brick, of the field and the weight.
+    let counted = field.options.contents.stats && weight.is_none_or(|w| w.options.contents.stats);
     for (c, px) in row.iter_mut().enumerate() {
         let ray = lens.ray(rect.y0 + r, rect.x0 + c);
         let inv_d = DVec3::ONE / ray.dir;
@@ -1285,10 +1284,8 @@ fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
             let (mut bn, mut bd) = (0.0f64, 0.0f64);
             match weight.map(|w| &w.data[b]) {
                 None if counted && f.nonfinite == 0 => {
-                    let (h, ih) = widths[info.level as usize];
-                    let geo = BrickGeometry::with_widths(tree, info, ray.origin, ray.dir, ih);
-                    let n = [0, 1, 2].map(|a| info.cells.extent(a));
-                    match slabs(&geo, n, t0, t1, inv_d, h).filter(|_| walk == Walk::Slabs) {
+                    let slabs = (walk == Walk::Slabs).then(|| brick_slabs(tree, info, &ray, inv_d, widths, t0, t1));
+                    match slabs.flatten() {
                         Some(sl) => {
                             bn += slab_sum::<L>(&sl, cells);
                             bd += t1 - t0;
@@ -1316,16 +1313,12 @@ fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
                     if L == 2
                         && walk == Walk::Slabs
                         && counted
-                        && weight.is_some_and(|v| v.options.contents.stats)
                         && f.nonfinite == 0
                         && w.nonfinite == 0
                         && wc.len() == cells.len()
                         && cells.len() <= i32::MAX as usize
                     {
-                        let (h, ih) = widths[info.level as usize];
-                        let geo = BrickGeometry::with_widths(tree, info, ray.origin, ray.dir, ih);
-                        let n = [0, 1, 2].map(|a| info.cells.extent(a));
-                        if let Some(sl) = slabs(&geo, n, t0, t1, inv_d, h) {
+                        if let Some(sl) = brick_slabs(tree, info, &ray, inv_d, widths, t0, t1) {
                             // SAFETY: L = 2 only in the AVX-512 instance (`proj_simd`).
                             let (fw, ww) = unsafe { avx512::slab_lanes_weighted(&sl, cells, wc) };
                             num += fw;
@@ -1356,9 +1349,6 @@ fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
 /// one cell boundary of each other axis): a piece of a slab where it enters,
 /// `count` full slabs, and a piece where it leaves.
 struct Slabs {
-    m: usize,
-    u: usize,
-    v: usize,
     /// +1 or -1: the direction along `m`.
     kstep: i64,
     /// Coordinates on `m` (cell units) where the ray enters and leaves, and
@@ -1378,6 +1368,23 @@ struct Slabs {
     n: [i64; 3],
     /// Index strides of `m`, `u`, `v` in the brick's cells.
     stride: [i64; 3],
+}
+
+/// The slabs of a ray's `[t0, t1]` in brick `info` (`widths`: per level the
+/// cell widths and their inverses).
+#[inline(always)]
+fn brick_slabs(
+    tree: &KdTree,
+    info: &BrickInfo,
+    ray: &crate::camera::Ray,
+    inv_d: DVec3,
+    widths: &[([f64; 3], [f64; 3])],
+    t0: f64,
+    t1: f64,
+) -> Option<Slabs> {
+    let (h, ih) = widths[info.level as usize];
+    let geo = BrickGeometry::with_widths(tree, info, ray.origin, ray.dir, ih);
+    slabs(&geo, [0, 1, 2].map(|a| info.cells.extent(a)), t0, t1, inv_d, h)
 }
 
 /// The slabs of `[t0, t1]` (None for a ray that does not move in cell units).
@@ -1412,9 +1419,6 @@ fn slabs(g: &BrickGeometry, n: [i64; 3], t0: f64, t1: f64, inv_d: DVec3, h: [f64
     let inv = inv_d[m] * h[m];
     let stride_of = |a: usize| [1, n[0], n[0] * n[1]][a];
     Some(Slabs {
-        m,
-        u,
-        v,
         kstep,
         z0,
         z1,
@@ -1496,7 +1500,6 @@ fn slab_piece(s: &Slabs, cells: &[f32], za: f64, zb: f64) -> f64 {
 /// steps, so their loop has no division and no data-dependent branch.
 #[inline(always)]
 fn slab_sum<const L: u8>(s: &Slabs, cells: &[f32]) -> f64 {
-    debug_assert!(s.u != s.m && s.v != s.m);
     #[cfg(target_arch = "x86_64")]
     if L == 2 && cells.len() <= i32::MAX as usize {
         // SAFETY: L = 2 only in the AVX-512 instance (`proj_simd`).
@@ -1785,20 +1788,9 @@ impl BrickGeometry {
 
     #[inline(always)]
     fn new(tree: &KdTree, b: &BrickInfo, o: DVec3, d: DVec3) -> Self {
-        let f = tree.fine_per_cell[b.level as usize];
-        let lat = &tree.lattice;
-        let mut a0 = [0.0; 3];
-        let mut bd = [0.0; 3];
-        let mut ihs = [0.0; 3];
-        for ax in 0..3 {
-            let ih = 1.0 / (f as f64 * lat.fine_width[ax]);
-            a0[ax] = (o[ax] - lat.plane(ax, b.cells.lo[ax] * f)) * ih;
-            bd[ax] = d[ax] * ih;
-            ihs[ax] = ih;
-        }
-        let nx = b.cells.extent(0) as usize + 1;
-        let ny = b.cells.extent(1) as usize + 1;
-        BrickGeometry { sx: nx, sy: nx * ny, ih: ihs, a0, bd }
+        let f = tree.fine_per_cell[b.level as usize] as f64;
+        let ih = [0, 1, 2].map(|ax| 1.0 / (f * tree.lattice.fine_width[ax]));
+        Self::with_widths(tree, b, o, d, ih)
     }
 }
 

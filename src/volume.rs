@@ -703,7 +703,6 @@ impl Volume {
         self.data.iter().map(|d| d.nonfinite).sum()
     }
 
-    /// Extrema over all bricks: (min, max, min positive).
     /// Per brick `(min, max, any NaN)` of its vertex values (scanned on
     /// the first call, in parallel).
     pub fn vertex_ranges(&self) -> &[(f32, f32, bool)] {
@@ -724,6 +723,7 @@ impl Volume {
         })
     }
 
+    /// Extrema over all bricks: (min, max, min positive).
     pub fn extrema(&self) -> (f64, f64, f64) {
         self.data.iter().fold((f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY), |a, d| {
             (a.0.min(d.extrema.0), a.1.max(d.extrema.1), a.2.min(d.extrema.2))

@@ -7,11 +7,11 @@
 #   bash jobs/slurm/cluster.sh env      # print the export line clients need (SLURM_CONF)
 #
 # Everything (slurm.conf, state, spool, logs, pid files, the munge socket) lives
-# under $BRICKCAST_SLURM_DIR (default /tmp/brickcast-slurm); nothing is
+# under $BRICKCAST_SLURM_DIR (default ${TMPDIR:-/tmp}/brickcast-slurm); nothing is
 # written to /etc except what the Debian packages install. Clients (sbatch,
 # squeue, sinfo, srun) find the config through SLURM_CONF:
 #
-#   export SLURM_CONF=/tmp/brickcast-slurm/etc/slurm.conf
+#   export SLURM_CONF=${TMPDIR:-/tmp}/brickcast-slurm/etc/slurm.conf
 #
 # The node is declared with BRICKCAST_SLURM_CPUS (default 4) CPUs even on a
 # 2-core machine (SlurmdParameters=config_overrides), so that jobs of up to 4
@@ -21,7 +21,7 @@
 # and task/none, since containers rarely give slurmd a usable cgroup tree.
 set -euo pipefail
 
-DIR="${BRICKCAST_SLURM_DIR:-/tmp/brickcast-slurm}"
+DIR="${BRICKCAST_SLURM_DIR:-${TMPDIR:-/tmp}/brickcast-slurm}"
 CPUS="${BRICKCAST_SLURM_CPUS:-4}"
 NODE="$(hostname -s)"
 CONF="$DIR/etc/slurm.conf"

@@ -23,8 +23,8 @@ while [ $# -gt 0 ]; do
     *) echo "error: unknown flag '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
-if [ -z "${SLURM_CONF:-}" ] && [ -f "${BRICKCAST_SLURM_DIR:-/tmp/brickcast-slurm}/etc/slurm.conf" ]; then
-  export SLURM_CONF="${BRICKCAST_SLURM_DIR:-/tmp/brickcast-slurm}/etc/slurm.conf"
+if [ -z "${SLURM_CONF:-}" ] && [ -f "${BRICKCAST_SLURM_DIR:-${TMPDIR:-/tmp}/brickcast-slurm}/etc/slurm.conf" ]; then
+  export SLURM_CONF="${BRICKCAST_SLURM_DIR:-${TMPDIR:-/tmp}/brickcast-slurm}/etc/slurm.conf"
 fi
 mkdir -p "$OUT"            # sbatch does not create the -o directory (the job then dies: "Slurmd could not connect IO")
 OUT=$(cd "$OUT" && pwd)

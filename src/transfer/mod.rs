@@ -305,6 +305,27 @@ impl ColorTransferFunction {
 #[repr(C, align(32))]
 pub struct KernelRow(pub [f64; 12]);
 
+impl KernelRow {
+    /// Emission (R, G, B) and absorption at position `w` in the bin.
+    #[inline(always)]
+    pub fn eval(&self, w: f64) -> [f64; 4] {
+        let r = &self.0;
+        std::array::from_fn(|c| (r[8 + c] * w + r[4 + c]) * w + r[c])
+    }
+}
+
+/// The kernel's row and the position in it for bin coordinate
+/// `x = v / dbin + 1 - x0 / dbin`: at or below `x0` (and NaN, and `zero`:
+/// a zero or subnormal value where zero lies inside the table) row 0, at
+/// or above `x1` row `top` (= nbins), both zero.
+#[inline(always)]
+pub(crate) fn kernel_bin(x: f64, zero: bool, top: f64) -> (f64, f64) {
+    let x = if x > 1.0 && !zero { x } else { 0.0 };
+    let x = if x < top { x } else { top };
+    let f = x.floor();
+    (f, x - f)
+}
+
 /// The tables laid out for the sampling kernel: per bin one row of
 /// quadratics ([`KernelRow`]), found without a branch. Computes what
 /// [`ColorTransferFunction::eval`] does, to rounding.
@@ -334,12 +355,9 @@ impl TfLookup {
     /// [`ColorTransferFunction::eval`].
     pub fn kernel_eval(&self, v: f64) -> [f64; 4] {
         let zero = self.x0 < 0.0 && 0.0 < self.x1 && v.abs() < f64::MIN_POSITIVE;
-        let mut x = v * self.idbin + (1.0 - self.x0 * self.idbin);
-        x = if x > 1.0 && !zero { x } else { 0.0 };
-        x = if x < self.nbins as f64 { x } else { self.nbins as f64 };
-        let f = x.floor();
-        let (r, w) = (&self.rows[f as usize].0, x - f);
-        std::array::from_fn(|c| (r[8 + c] * w + r[4 + c]) * w + r[c])
+        let x = v * self.idbin + (1.0 - self.x0 * self.idbin);
+        let (f, w) = kernel_bin(x, zero, self.nbins as f64);
+        self.rows[f as usize].eval(w)
     }
 }
 
