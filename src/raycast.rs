@@ -219,7 +219,10 @@ enum Coverage {
 /// the sample index; it is evaluated at 4 nodes (`0, h, 2h, 3h`,
 /// `h = (n - 1)/3`) and every sample is the Lagrange combination of those 4
 /// values (weights tabulated once per render), so the samples are
-/// independent of each other and computed 4 at a time. Per sample the bin
+/// independent of each other. The cell walk only records crossings; a
+/// batch of 8 is prepared together, one crossing per SIMD lane (no
+/// branches, so the CPU overlaps the crossings' long dependency chains),
+/// then composited in order. Per sample the bin
 /// `floor(x)` of `x = (v - x0)/dbin + 1` (clamped to `[0, nbins]`, rows 0 and
 /// `nbins` zero) and the position `w = x - floor(x)` select the emission and
 /// absorption as quadratics in `w` ([`crate::transfer::KernelRow`]). The
@@ -228,6 +231,8 @@ enum Coverage {
 /// ray's own dependency chain is two operations per crossing.
 pub(crate) struct Kernel {
     ns: usize,
+    /// `1 / ns`.
+    inv_ns: f64,
     /// `lag[i * ns4 + k]`: the weight of node `i` at sample `k`.
     lag: Vec<f64>,
     ns4: usize,
@@ -288,6 +293,7 @@ impl Kernel {
         };
         Kernel {
             ns,
+            inv_ns: 1.0 / ns as f64,
             lag,
             ns4,
             nodes,
@@ -315,8 +321,17 @@ unsafe fn render_row_avx2<const GREY: bool>(job: &RowJob, image_row: usize, row:
 const BATCH: usize = 8;
 
 struct Batch {
+    /// `w[s * BATCH + j]`, `off[s * BATCH + j]`: sample `s` of crossing `j`.
     w: Vec<f64>,
     off: Vec<i32>,
+    /// Per crossing `j` (lane `j` of each array): its corner values and
+    /// the fractional coordinates of its first sample and their step
+    /// ([`prepare_batch`]'s inputs), recorded by the cell walk and prepared
+    /// together at the flush, one crossing per SIMD lane, so the walk's
+    /// branches never wait on the preparation's long dependency chain.
+    c: [[f32; BATCH]; 8],
+    p: [[f64; BATCH]; 3],
+    q: [[f64; BATCH]; 3],
     ds: [f64; BATCH],
     t0: [f64; BATCH],
     n: usize,
@@ -334,9 +349,16 @@ fn render_row<const AVX: bool, const GREY: bool>(
 ) {
     let RowJob { volume, lens, tf, opt, rect, k, lines } = *job;
     let mut events: Vec<(f64, f64, [f64; 3])> = Vec::new();
-    let ns4 = k.ns4;
-    let mut bt =
-        Batch { w: vec![0.0; BATCH * ns4], off: vec![0; BATCH * ns4], ds: [0.0; BATCH], t0: [0.0; BATCH], n: 0 };
+    let mut bt = Batch {
+        w: vec![0.0; BATCH * k.ns],
+        off: vec![0; BATCH * k.ns],
+        c: [[0.0; BATCH]; 8],
+        p: [[0.0; BATCH]; 3],
+        q: [[0.0; BATCH]; 3],
+        ds: [0.0; BATCH],
+        t0: [0.0; BATCH],
+        n: 0,
+    };
     for (c, px) in row.iter_mut().enumerate() {
         let ray = lens.ray(image_row, rect.x0 + c);
         let inv_unit = match opt.path_unit {
@@ -365,29 +387,26 @@ fn render_row<const AVX: bool, const GREY: bool>(
                 let base = cell[0] + geo.sx * cell[1] + geo.sy * cell[2];
                 let corners = corners(data, &geo, base);
                 if cov == Coverage::Partial {
-                    let (lo, hi) = range8(&corners);
+                    let (lo, hi) = range8(&corners.map(f64::from));
                     if hi < k.support.0 || lo > k.support.1 {
                         counts[1] += 1;
                         return true;
                     }
                 }
                 counts[0] += 1;
-                let dt = (tb - ta) / k.ns as f64;
+                let dt = (tb - ta) * k.inv_ns;
                 let tm = ta + 0.5 * dt;
-                let p = [0, 1, 2].map(|a| geo.a0[a] - cell[a] as f64 + tm * geo.bd[a]);
+                // (Through i64: one conversion instruction, not usize's four.)
+                let p = [0, 1, 2].map(|a| geo.a0[a] - cell[a] as i64 as f64 + tm * geo.bd[a]);
                 let q = [0, 1, 2].map(|a| dt * geo.bd[a]);
                 let j = bt.n;
-                let (w, off) = (&mut bt.w[j * ns4..(j + 1) * ns4], &mut bt.off[j * ns4..(j + 1) * ns4]);
-                #[cfg(target_arch = "x86_64")]
-                if AVX {
-                    // SAFETY: AVX is true only in the AVX2+FMA instance, which
-                    // runs after the CPU check in `simd_level`.
-                    unsafe { avx::prepare(&corners, p, q, k, w, off) };
-                } else {
-                    prepare(&corners, p, q, k, w, off);
+                for (m, &c) in corners.iter().enumerate() {
+                    bt.c[m][j] = c;
                 }
-                #[cfg(not(target_arch = "x86_64"))]
-                prepare(&corners, p, q, k, w, off);
+                for a in 0..3 {
+                    bt.p[a][j] = p[a];
+                    bt.q[a][j] = q[a];
+                }
                 bt.ds[j] = dt * inv_unit;
                 bt.t0[j] = ta;
                 bt.n += 1;
@@ -411,8 +430,9 @@ fn render_row<const AVX: bool, const GREY: bool>(
     }
 }
 
-/// Composite the batch's crossings in order (annotation lines go in at
-/// their depth); false once the ray is opaque (the rest is dropped).
+/// Prepare the batch's crossings, then composite them in order (annotation
+/// lines go in at their depth); false once the ray is opaque (the rest is
+/// dropped).
 #[inline(always)]
 fn flush<const AVX: bool, const GREY: bool>(
     acc: &mut Acc,
@@ -424,16 +444,38 @@ fn flush<const AVX: bool, const GREY: bool>(
 ) -> bool {
     let n = bt.n;
     bt.n = 0;
-    let ns4 = k.ns4;
+    #[cfg(target_arch = "x86_64")]
+    if AVX {
+        // SAFETY: AVX is true only in the AVX2+FMA instance, which runs
+        // after the CPU check in `simd_level`.
+        unsafe {
+            if k.zero_inside {
+                avx::prepare_batch::<true>(bt, k)
+            } else {
+                avx::prepare_batch::<false>(bt, k)
+            }
+        }
+    } else if k.zero_inside {
+        prepare_batch::<true>(bt, k);
+    } else {
+        prepare_batch::<false>(bt, k);
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    if k.zero_inside {
+        prepare_batch::<true>(bt, k);
+    } else {
+        prepare_batch::<false>(bt, k);
+    }
     for j in 0..n {
         while *ev < events.len() && events[*ev].0 <= bt.t0[j] {
             acc.line(events[*ev].1, events[*ev].2, GREY);
             *ev += 1;
         }
-        let (w, off) = (&bt.w[j * ns4..(j + 1) * ns4], &bt.off[j * ns4..(j + 1) * ns4]);
+        let (w, off) = (&bt.w[j..], &bt.off[j..]);
         #[cfg(target_arch = "x86_64")]
         if AVX {
-            // SAFETY: as in `render_row`.
+            // SAFETY: AVX is true only in the AVX2+FMA instance, which
+            // runs after the CPU check in `simd_level`.
             unsafe { avx::composite::<GREY>(acc, bt.ds[j], k, tf, w, off) };
         } else {
             composite::<GREY>(acc, bt.ds[j], k, tf, w, off);
@@ -469,10 +511,10 @@ fn trilinear(c: &[f64; 8], x: f64, y: f64, z: f64) -> f64 {
 
 /// A cell's 8 vertex values (order 000, 100, 010, 110, 001, 101, 011, 111).
 #[inline(always)]
-fn corners(data: &BrickData, g: &BrickGeometry, base: usize) -> [f64; 8] {
+fn corners(data: &BrickData, g: &BrickGeometry, base: usize) -> [f32; 8] {
     let v = &data.verts[base..base + g.sy + g.sx + 2];
     let (sx, sy) = (g.sx, g.sy);
-    [v[0], v[1], v[sx], v[sx + 1], v[sy], v[sy + 1], v[sy + sx], v[sy + sx + 1]].map(|x| x as f64)
+    [v[0], v[1], v[sx], v[sx + 1], v[sy], v[sy + 1], v[sy + sx], v[sy + sx + 1]]
 }
 
 #[inline(always)]
@@ -486,29 +528,57 @@ fn range8(c: &[f64; 8]) -> (f64, f64) {
     (lo, hi)
 }
 
-/// Prepare one crossing (portable; the AVX one in scalar form without fused
-/// multiply-adds): per sample the position `w` in its bin and the offset of
-/// the bin's row (in f64s) in the kernel table.
+/// Prepare every lane of a batch (lanes past `bt.n` hold stale crossings,
+/// computed and never used), one crossing per lane: the interpolant at the
+/// 4 nodes, then per sample the position `w` in its bin and the offset of
+/// the bin's row (in f64s) in the kernel table (portable; the AVX one, 4
+/// lanes per register, in scalar form without fused multiply-adds).
+/// `ZERO`: zero lies inside the table, so the values themselves are needed
+/// (exactly 0 in a cell of zeros, yt's `isnormal`).
 #[inline(always)]
-fn prepare(c: &[f64; 8], p: [f64; 3], q: [f64; 3], k: &Kernel, wbuf: &mut [f64], obuf: &mut [i32]) {
-    let tri = |u: f64| trilinear(c, p[0] + u * q[0], p[1] + u * q[1], p[2] + u * q[2]);
-    // The bin coordinate x = v / dbin + 1 - x0 / dbin is linear in v, so
-    // it is interpolated from the nodes' (the weights sum to 1).
-    // Where zero lies inside the table the values themselves are needed
-    // (exactly 0 in a cell of zeros).
-    let (a, b) = if k.zero_inside { (1.0, 0.0) } else { (k.xs, k.xoff) };
-    let v = k.nodes.map(|u| tri(u) * a + b);
-    for s in 0..k.ns {
-        let mut x =
-            k.lag[s] * v[0] + k.lag[k.ns4 + s] * v[1] + k.lag[2 * k.ns4 + s] * v[2] + k.lag[3 * k.ns4 + s] * v[3];
-        let zero = k.zero_inside && x.abs() < f64::MIN_POSITIVE;
-        if k.zero_inside {
-            x = x * k.xs + k.xoff;
+fn prepare_batch<const ZERO: bool>(bt: &mut Batch, k: &Kernel) {
+    const B: usize = BATCH;
+    let c = bt.c.map(|cm| cm.map(f64::from));
+    let (p, q) = (&bt.p, &bt.q);
+    let mut v = [[0.0; B]; 4];
+    for (vi, &u) in v.iter_mut().zip(&k.nodes) {
+        for j in 0..B {
+            let fx = fmadd(u, q[0][j], p[0][j]);
+            let fy = fmadd(u, q[1][j], p[1][j]);
+            let fz = fmadd(u, q[2][j], p[2][j]);
+            let lerp = |a: f64, b: f64, f: f64| fmadd(b - a, f, a);
+            let c00 = lerp(c[0][j], c[1][j], fx);
+            let c10 = lerp(c[2][j], c[3][j], fx);
+            let c01 = lerp(c[4][j], c[5][j], fx);
+            let c11 = lerp(c[6][j], c[7][j], fx);
+            let val = lerp(lerp(c00, c10, fy), lerp(c01, c11, fy), fz);
+            // The bin coordinate x = v / dbin + 1 - x0 / dbin is linear in
+            // v, so it is interpolated from the nodes' (the weights sum to
+            // 1), unless the values themselves are needed.
+            vi[j] = if ZERO { val } else { fmadd(val, k.xs, k.xoff) };
         }
-        let (f, w) = crate::transfer::kernel_bin(x, zero, k.top);
-        wbuf[s] = w;
-        obuf[s] = (f * 12.0) as i32;
     }
+    for s in 0..k.ns {
+        let l = [0, 1, 2, 3].map(|i| k.lag[i * k.ns4 + s]);
+        let (w, off) = (&mut bt.w[s * B..(s + 1) * B], &mut bt.off[s * B..(s + 1) * B]);
+        for j in 0..B {
+            let mut x = fmadd(l[3], v[3][j], fmadd(l[2], v[2][j], fmadd(l[1], v[1][j], l[0] * v[0][j])));
+            let zero = ZERO && x.abs() < f64::MIN_POSITIVE;
+            if ZERO {
+                x = fmadd(x, k.xs, k.xoff);
+            }
+            let (f, wf) = crate::transfer::kernel_bin(x, zero, k.top);
+            w[j] = wf;
+            // SAFETY: f is an integer in [0, nbins] (`kernel_bin`).
+            off[j] = unsafe { (f * 12.0).to_int_unchecked::<i32>() };
+        }
+    }
+}
+
+/// `a b + c`, unfused (the portable kernel).
+#[inline(always)]
+fn fmadd(a: f64, b: f64, c: f64) -> f64 {
+    a * b + c
 }
 
 /// Composite one prepared crossing (portable): two interleaved chains of
@@ -518,9 +588,10 @@ fn prepare(c: &[f64; 8], p: [f64; 3], q: [f64; 3], k: &Kernel, wbuf: &mut [f64],
 fn composite<const GREY: bool>(acc: &mut Acc, ds: f64, k: &Kernel, tf: &TfLookup, wbuf: &[f64], obuf: &[i32]) {
     let rows = tf.rows.as_ptr() as *const f64;
     let step = |pr: &mut [f64; 4], sm: &mut [f64; 4], s: usize| {
-        // SAFETY: offsets are 12 x a row index in [0, nbins] (`prepare`),
-        // so they point at a whole row.
-        let e = unsafe { &*(rows.add(obuf[s] as usize) as *const crate::transfer::KernelRow) }.eval(wbuf[s]);
+        // SAFETY: offsets are 12 x a row index in [0, nbins]
+        // (`prepare_batch`), so they point at a whole row.
+        let e = unsafe { &*(rows.add(obuf[s * BATCH] as usize) as *const crate::transfer::KernelRow) }
+            .eval(wbuf[s * BATCH]);
         let mut m = [0.0; 4];
         for ch in 0..4 {
             let e = e[ch];
@@ -882,82 +953,76 @@ impl Acc {
     }
 }
 
-/// AVX2 + FMA kernel: the four lanes of a transfer-function row and of the
-/// accumulator live in one 256-bit register, and the samples' bins are found
-/// 4 at a time. The same arithmetic as the portable path except that
-/// multiply-adds are fused (rounding only). Macros, not closures: the
-/// intrinsics must inline into the AVX2 functions.
+/// AVX2 + FMA compositing: the four lanes of a transfer-function row and of
+/// the accumulator live in one 256-bit register. The same arithmetic as the
+/// portable path except that multiply-adds are fused (rounding only).
+/// Macros, not closures: the intrinsics must inline into the AVX2
+/// functions.
 #[cfg(target_arch = "x86_64")]
 mod avx {
-    use super::{Acc, Kernel};
+    use super::{Acc, Batch, Kernel, BATCH};
     use crate::transfer::TfLookup;
     use std::arch::x86_64::*;
 
+    /// The portable `prepare_batch` with 4 crossings per register.
     #[target_feature(enable = "avx2,fma")]
     #[inline]
-    pub(super) unsafe fn prepare(
-        c: &[f64; 8],
-        p: [f64; 3],
-        q: [f64; 3],
-        k: &Kernel,
-        wbuf: &mut [f64],
-        obuf: &mut [i32],
-    ) {
-        // The interpolant at the 4 nodes, one node per lane.
-        let u = _mm256_loadu_pd(k.nodes.as_ptr());
-        let fx = _mm256_fmadd_pd(u, _mm256_set1_pd(q[0]), _mm256_set1_pd(p[0]));
-        let fy = _mm256_fmadd_pd(u, _mm256_set1_pd(q[1]), _mm256_set1_pd(p[1]));
-        let fz = _mm256_fmadd_pd(u, _mm256_set1_pd(q[2]), _mm256_set1_pd(p[2]));
-        macro_rules! lerp {
-            ($a:expr, $b:expr, $f:expr) => {
-                _mm256_fmadd_pd(_mm256_set1_pd($b - $a), $f, _mm256_set1_pd($a))
-            };
-        }
-        let c00 = lerp!(c[0], c[1], fx);
-        let c10 = lerp!(c[2], c[3], fx);
-        let c01 = lerp!(c[4], c[5], fx);
-        let c11 = lerp!(c[6], c[7], fx);
-        let c0 = _mm256_fmadd_pd(_mm256_sub_pd(c10, c00), fy, c00);
-        let c1 = _mm256_fmadd_pd(_mm256_sub_pd(c11, c01), fy, c01);
+    pub(super) unsafe fn prepare_batch<const ZERO: bool>(bt: &mut Batch, k: &Kernel) {
         let (xs, xoff, top) = (_mm256_set1_pd(k.xs), _mm256_set1_pd(k.xoff), _mm256_set1_pd(k.top));
-        // Bin coordinates at the nodes (see the portable `prepare`).
-        // (Where zero lies inside the table the values themselves are
-        // needed: exactly 0 in a cell of zeros.)
-        let v = _mm256_fmadd_pd(_mm256_sub_pd(c1, c0), fz, c0);
-        let v = if k.zero_inside { v } else { _mm256_fmadd_pd(v, xs, xoff) };
-        let v0 = _mm256_permute4x64_pd(v, 0x00);
-        let v1 = _mm256_permute4x64_pd(v, 0x55);
-        let v2 = _mm256_permute4x64_pd(v, 0xAA);
-        let v3 = _mm256_permute4x64_pd(v, 0xFF);
         let one = _mm256_set1_pd(1.0);
         let twelve = _mm256_set1_pd(12.0);
-        let lag = k.lag.as_ptr();
-        let ns4 = k.ns4;
-        let mut s = 0;
-        while s < ns4 {
-            macro_rules! l {
-                ($i:expr) => {
-                    _mm256_loadu_pd(lag.add($i * ns4 + s))
+        let absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
+        let tiny = _mm256_set1_pd(f64::MIN_POSITIVE);
+        let (w, off) = (bt.w.as_mut_ptr(), bt.off.as_mut_ptr());
+        for o in (0..BATCH).step_by(4) {
+            macro_rules! ld {
+                ($a:expr) => {
+                    _mm256_loadu_pd($a.as_ptr().add(o))
                 };
             }
-            let mut x = _mm256_fmadd_pd(
-                l!(3),
-                v3,
-                _mm256_fmadd_pd(l!(2), v2, _mm256_fmadd_pd(l!(1), v1, _mm256_mul_pd(l!(0), v0))),
-            );
-            let mut small = _mm256_setzero_pd();
-            if k.zero_inside {
-                let absmask = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
-                small = _mm256_cmp_pd(_mm256_and_pd(x, absmask), _mm256_set1_pd(f64::MIN_POSITIVE), _CMP_LT_OQ);
-                x = _mm256_fmadd_pd(x, xs, xoff);
+            let c = [0, 1, 2, 3, 4, 5, 6, 7].map(|m| _mm256_cvtps_pd(_mm_loadu_ps(bt.c[m].as_ptr().add(o))));
+            let (p, q) = ([ld!(bt.p[0]), ld!(bt.p[1]), ld!(bt.p[2])], [ld!(bt.q[0]), ld!(bt.q[1]), ld!(bt.q[2])]);
+            let d = [
+                _mm256_sub_pd(c[1], c[0]),
+                _mm256_sub_pd(c[3], c[2]),
+                _mm256_sub_pd(c[5], c[4]),
+                _mm256_sub_pd(c[7], c[6]),
+            ];
+            let mut v = [_mm256_setzero_pd(); 4];
+            for (vi, &u) in v.iter_mut().zip(&k.nodes) {
+                let u = _mm256_set1_pd(u);
+                let fx = _mm256_fmadd_pd(u, q[0], p[0]);
+                let fy = _mm256_fmadd_pd(u, q[1], p[1]);
+                let fz = _mm256_fmadd_pd(u, q[2], p[2]);
+                let c00 = _mm256_fmadd_pd(d[0], fx, c[0]);
+                let c10 = _mm256_fmadd_pd(d[1], fx, c[2]);
+                let c01 = _mm256_fmadd_pd(d[2], fx, c[4]);
+                let c11 = _mm256_fmadd_pd(d[3], fx, c[6]);
+                let c0 = _mm256_fmadd_pd(_mm256_sub_pd(c10, c00), fy, c00);
+                let c1 = _mm256_fmadd_pd(_mm256_sub_pd(c11, c01), fy, c01);
+                let val = _mm256_fmadd_pd(_mm256_sub_pd(c1, c0), fz, c0);
+                *vi = if ZERO { val } else { _mm256_fmadd_pd(val, xs, xoff) };
             }
-            // At or below x0 (and NaN): row 0; at or above x1: row nbins.
-            x = _mm256_and_pd(_mm256_cmp_pd(x, one, _CMP_GT_OQ), x);
-            x = _mm256_andnot_pd(small, _mm256_min_pd(x, top));
-            let f = _mm256_floor_pd(x);
-            _mm256_storeu_pd(wbuf.as_mut_ptr().add(s), _mm256_sub_pd(x, f));
-            _mm_storeu_si128(obuf.as_mut_ptr().add(s) as *mut __m128i, _mm256_cvttpd_epi32(_mm256_mul_pd(f, twelve)));
-            s += 4;
+            for s in 0..k.ns {
+                let l = |i: usize| _mm256_set1_pd(*k.lag.get_unchecked(i * k.ns4 + s));
+                let mut x = _mm256_fmadd_pd(
+                    l(3),
+                    v[3],
+                    _mm256_fmadd_pd(l(2), v[2], _mm256_fmadd_pd(l(1), v[1], _mm256_mul_pd(l(0), v[0]))),
+                );
+                let mut small = _mm256_setzero_pd();
+                if ZERO {
+                    small = _mm256_cmp_pd(_mm256_and_pd(x, absmask), tiny, _CMP_LT_OQ);
+                    x = _mm256_fmadd_pd(x, xs, xoff);
+                }
+                // At or below x0 (and NaN): row 0; at or above x1: row nbins.
+                x = _mm256_and_pd(_mm256_cmp_pd(x, one, _CMP_GT_OQ), x);
+                x = _mm256_andnot_pd(small, _mm256_min_pd(x, top));
+                let f = _mm256_floor_pd(x);
+                let at = s * BATCH + o;
+                _mm256_storeu_pd(w.add(at), _mm256_sub_pd(x, f));
+                _mm_storeu_si128(off.add(at) as *mut __m128i, _mm256_cvttpd_epi32(_mm256_mul_pd(f, twelve)));
+            }
         }
     }
 
@@ -978,8 +1043,8 @@ mod avx {
         macro_rules! step {
             ($pr:ident, $sm:ident, $s:expr) => {{
                 let s: usize = $s;
-                let w = _mm256_set1_pd(*wbuf.get_unchecked(s));
-                let r = rows.add(*obuf.get_unchecked(s) as usize);
+                let w = _mm256_set1_pd(*wbuf.get_unchecked(s * BATCH));
+                let r = rows.add(*obuf.get_unchecked(s * BATCH) as usize);
                 let e = _mm256_fmadd_pd(
                     _mm256_fmadd_pd(_mm256_load_pd(r.add(8)), w, _mm256_load_pd(r.add(4))),
                     w,
@@ -1542,7 +1607,6 @@ fn slab_sum<const L: u8>(s: &Slabs, cells: &[f32]) -> f64 {
 mod avx512 {
     use super::Slabs;
     use std::arch::x86_64::*;
-
     #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
     #[inline]
     pub(super) unsafe fn slab_lanes(s: &Slabs, cells: &[f32]) -> f64 {
