@@ -728,11 +728,131 @@ pub fn render_shaded(
     }
 }
 
+/// One table a multivariate sample reads, as empty-space skipping tests it:
+/// the table is 0 where its field's values miss its live interval, or
+/// where its weight table's field misses that table's.
+#[derive(Clone, Copy, Debug)]
+struct TableTest {
+    field: usize,
+    live: Option<(f64, f64)>,
+    weight: Option<(usize, Option<(f64, f64)>)>,
+}
+
+impl TableTest {
+    /// The table is exactly 0 wherever field `f` lies in `range(f)`.
+    fn dead(&self, range: &impl Fn(usize) -> (f64, f64)) -> bool {
+        let miss = |f: usize, live: Option<(f64, f64)>| {
+            let (lo, hi) = range(f);
+            live.is_none_or(|(a, b)| hi <= a || lo >= b)
+        };
+        miss(self.field, self.live) || self.weight.is_some_and(|(f, l)| miss(f, l))
+    }
+
+    /// No cell inside these ranges can find the table dead.
+    fn inside(&self, range: &impl Fn(usize) -> (f64, f64)) -> bool {
+        let within = |f: usize, live: Option<(f64, f64)>| {
+            let (lo, hi) = range(f);
+            live.is_some_and(|(a, b)| lo > a && hi < b)
+        };
+        within(self.field, self.live) && self.weight.is_none_or(|(f, l)| within(f, l))
+    }
+}
+
+/// Empty-space skipping and early termination of a multivariate render.
+///
+/// **Skipping** (exact): a sample whose read tables (R, G, B, plus A with
+/// grey opacity or channels 3-5 with extinction) are all 0 changes
+/// nothing, lit or not. A table is 0 where its field misses its
+/// [`FieldTable::live`](crate::transfer::multi::FieldTable::live) interval
+/// or its weight table's does; the samples of a cell lie in its 8 corners'
+/// range (trilinear interpolation). Bricks where any field has a NaN or
+/// infinite vertex value are never skipped (`0 * NaN` is NaN).
+///
+/// **Termination** (bounded): with per-channel absorption, non-negative
+/// tables and weight fields, and each sample's `j = e ds` below 1, what the
+/// rest of a ray adds to channel `c` is at most `T_c` (times the largest
+/// shading factor `1 + |rgb|` of a sound-model light), so a ray stops once
+/// every `T_c` is below `eps` over that factor. Grey opacity (emission and
+/// absorption from independent tables: no bound), emission-only functions
+/// and yt's light model never stop early.
+struct MultiWork {
+    coverage: Option<Vec<Coverage>>,
+    tests: Vec<TableTest>,
+    /// The fields the tests read.
+    fields: Vec<usize>,
+    t_stop: f64,
+}
+
+impl MultiWork {
+    fn new(
+        fields: &[&Volume],
+        tf: &crate::transfer::multi::MultiVariate,
+        light: Option<&Light>,
+        opt: &RenderOptions,
+    ) -> Self {
+        let mut chans = vec![0, 1, 2];
+        if tf.grey_opacity {
+            chans.push(3);
+        } else if tf.extinction {
+            chans.extend([3, 4, 5]);
+        }
+        let mut tables: Vec<usize> = chans.iter().map(|&c| tf.channels[c]).collect();
+        tables.sort_unstable();
+        tables.dedup();
+        let tests: Vec<TableTest> = tables
+            .iter()
+            .map(|&t| {
+                let ft = &tf.tables[t];
+                TableTest {
+                    field: ft.field,
+                    live: ft.live(),
+                    weight: ft.weight_table.map(|w| (tf.tables[w].field, tf.tables[w].live())),
+                }
+            })
+            .collect();
+        let mut used: Vec<usize> =
+            tests.iter().flat_map(|t| [Some(t.field), t.weight.map(|w| w.0)]).flatten().collect();
+        used.sort_unstable();
+        used.dedup();
+        let ranges: Vec<&[(f32, f32, bool)]> = fields.iter().map(|f| f.vertex_ranges()).collect();
+        let finite_tables = tf.tables.iter().all(|t| t.y.iter().all(|y| y.is_finite()));
+        let coverage = (opt.skip_empty && finite_tables).then(|| {
+            (0..fields[0].data.len())
+                .map(|b| {
+                    let finite = ranges.iter().all(|r| !r[b].2 && r[b].0.is_finite() && r[b].1.is_finite());
+                    let range = |f: usize| (ranges[f][b].0 as f64, ranges[f][b].1 as f64);
+                    if !finite || tests.iter().any(|t| t.inside(&range)) {
+                        Coverage::Full
+                    } else if tests.iter().all(|t| t.dead(&range)) {
+                        Coverage::Empty
+                    } else {
+                        Coverage::Partial
+                    }
+                })
+                .collect()
+        });
+        let non_negative = tf.tables.iter().all(|t| t.y.iter().all(|&y| y >= 0.0))
+            && tf.tables.iter().filter_map(|t| t.weight_field).all(|w| ranges[w].iter().all(|r| !r.2 && r.0 >= 0.0));
+        let bounded = !tf.emission_only && !tf.grey_opacity && non_negative && !light.is_some_and(|l| l.yt);
+        let shade = light.map_or(1.0, |l| 1.0 + l.rgb.iter().fold(0.0f64, |m, c| m.max(c.abs())));
+        let t_stop = match opt.early_termination {
+            Some(eps) if eps > 0.0 && bounded => eps / shade,
+            _ => 0.0,
+        };
+        MultiWork { coverage, tests, fields: used, t_stop }
+    }
+}
+
+/// Crossings a multivariate ray records before compositing them (then, if
+/// the ray is not yet opaque, the walk goes on).
+const MULTI_CHUNK: usize = 16;
+
 /// Render with a multivariate transfer function ([`crate::transfer::multi`]):
 /// `fields[i]` holds the vertex values of the function's field `i`, all
 /// built on one kd-tree. The traversal and the cell crossings are the
 /// single-field path's; per crossing every field's interpolant is a cubic
-/// along the ray, and every sample evaluates the tables. Portable code
+/// along the ray, and every sample evaluates the tables. Empty-space
+/// skipping and early termination as [`MultiWork`] states. Portable code
 /// (no SIMD path): bit-identical for any thread count.
 pub fn render_multi(
     fields: &[&Volume],
@@ -754,109 +874,188 @@ pub fn render_multi(
     if rect.is_empty() || (first.tree.bricks.is_empty() && lines.is_none()) {
         return Ok(img);
     }
+    let work = MultiWork::new(fields, tf, light, opt);
     let ns = opt.samples_per_cell.max(1);
     let inv_ns = 1.0 / ns as f64;
     let nf = fields.len();
     let grey = tf.grey_opacity;
     img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
         let image_row = rect.y0 + r;
-        let mut crossings: Vec<Crossing> = Vec::with_capacity(1024 * nf);
-        let mut events: Vec<(f64, f64, [f64; 3])> = Vec::new();
-        let mut dvs = vec![0.0; nf];
-        let mut d = vec![[0.0f64; 3]; nf];
-        let mut v = vec![0.0; tf.tables.len()];
-        let mut e = [0.0f64; 6];
-        // Lit renders: per crossing, field 0's corners, the fractional
-        // coordinates of sample 0 and their step, and the inverse cell widths.
-        let mut lit: Vec<([f64; 8], [f64; 3], [f64; 3], [f64; 3])> = Vec::new();
+        let mut counts = [0u64; 4];
+        let mut st = MultiRay {
+            crossings: Vec::with_capacity(MULTI_CHUNK * nf),
+            lit: Vec::new(),
+            events: Vec::new(),
+            ev: 0,
+            dvs: vec![0.0; nf],
+            d: vec![[0.0f64; 3]; nf],
+            v: vec![0.0; tf.tables.len()],
+            acc: Acc::START,
+        };
+        let mut cell_ranges = vec![(0.0, 0.0); nf];
         for (c, px) in row.iter_mut().enumerate() {
             let ray = lens.ray(image_row, rect.x0 + c);
             let inv_unit = match opt.path_unit {
                 PathUnit::Code => 1.0,
                 PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
             };
-            crossings.clear();
-            lit.clear();
+            st.crossings.clear();
+            st.lit.clear();
+            st.events.clear();
+            if let Some(l) = lines {
+                l.events(lens, image_row, rect.x0 + c, &mut st.events);
+            }
+            st.ev = 0;
+            st.acc = Acc::START;
+            let mut go = true;
             let inv_d = DVec3::ONE / ray.dir;
             let tree = &first.tree;
-            tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+            tree.traverse_while(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+                let cov = work.coverage.as_ref().map_or(Coverage::Full, |c| c[b]);
+                if cov == Coverage::Empty {
+                    counts[2] += 1;
+                    return true;
+                }
                 let info = &tree.bricks[b];
                 let geo = BrickGeometry::new(tree, info, ray.origin, ray.dir);
-                march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                march_while(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                    if cov == Coverage::Partial {
+                        let base = cell[0] + geo.sx * cell[1] + geo.sy * cell[2];
+                        for &f in &work.fields {
+                            cell_ranges[f] = range8(&corners(&fields[f].data[b], &geo, base).map(f64::from));
+                        }
+                        if work.tests.iter().all(|t| t.dead(&|f| cell_ranges[f])) {
+                            counts[1] += 1;
+                            return true;
+                        }
+                    }
                     for f in fields {
-                        crossings.push(crossing(&f.data[b], &geo, cell, ta, tb, inv_ns, inv_unit));
+                        st.crossings.push(crossing(&f.data[b], &geo, cell, ta, tb, inv_ns, inv_unit));
                     }
                     if light.is_some() {
-                        lit.push(cell_frame(&first.data[b], &geo, cell, ta, tb, inv_ns));
+                        st.lit.push(cell_frame(&first.data[b], &geo, cell, ta, tb, inv_ns));
                     }
+                    if st.crossings.len() == MULTI_CHUNK * nf {
+                        go = st.composite(tf, light, ns, grey, work.t_stop, &mut counts[0]);
+                    }
+                    go
                 });
+                go
             });
-            if let Some(l) = lines {
-                l.events(lens, image_row, rect.x0 + c, &mut events);
+            if go {
+                go = st.composite(tf, light, ns, grey, work.t_stop, &mut counts[0]);
             }
-            let mut ev = 0;
-            let mut acc = Acc::START;
-            for (gi, group) in crossings.chunks_exact(nf).enumerate() {
-                let x0 = &group[0];
-                while ev < events.len() && events[ev].0 <= x0.t0 {
-                    acc.line(events[ev].1, events[ev].2, grey);
-                    ev += 1;
-                }
-                for (f, x) in group.iter().enumerate() {
-                    dvs[f] = x.a[0];
-                    d[f] = [x.a[1], x.a[2], x.a[3]];
-                }
-                let ds = x0.ds;
-                for u in 0..ns {
-                    tf.eval(&dvs, &mut v, &mut e);
-                    for f in 0..nf {
-                        dvs[f] += d[f][0];
-                        d[f][0] += d[f][1];
-                        d[f][1] += d[f][2];
-                    }
-                    if let Some(l) = light {
-                        let (corners, p, q, ih) = &lit[gi];
-                        let fr = [0, 1, 2].map(|a| p[a] + u as f64 * q[a]);
-                        let dot = l.dir.dot(l.normal(corners, fr, *ih));
-                        lit_sample(&mut acc, &e, ds, dot, l, grey);
-                        continue;
-                    }
-                    if tf.emission_only {
-                        for ch in 0..3 {
-                            acc.c[ch] += e[ch] * ds;
-                        }
-                        continue;
-                    }
-                    if grey {
-                        let w = acc.t[0] * ds;
-                        for ch in 0..3 {
-                            acc.c[ch] += w * e[ch];
-                        }
-                        let a = pos(1.0 - e[3] * ds);
-                        for ch in 0..4 {
-                            acc.t[ch] *= a;
-                        }
-                    } else {
-                        for ch in 0..3 {
-                            let j = e[ch] * ds;
-                            // Extinction never amplifies: a negative density
-                            // (extrapolated vertex values without ghost
-                            // zones) gives no scattering, not gain.
-                            let k = if tf.extinction { ((e[ch] + e[ch + 3].max(0.0)) * ds).max(0.0) } else { j };
-                            acc.c[ch] += acc.t[ch] * j;
-                            acc.t[ch] *= pos(1.0 - k);
-                        }
-                    }
-                }
+            if !go {
+                counts[3] += 1;
             }
-            for ev in &events[ev..] {
-                acc.line(ev.1, ev.2, grey);
+            for ev in &st.events[st.ev..] {
+                st.acc.line(ev.1, ev.2, grey);
             }
-            *px = acc.pixel();
+            *px = st.acc.pixel();
+        }
+        for (a, n) in KERNEL_COUNTS.iter().zip(counts) {
+            a.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
         }
         ROWS_RENDERED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     });
     Ok(img)
+}
+
+/// One multivariate ray's state: the crossings recorded and not yet
+/// composited (every field's per crossing), the lit frames, the annotation
+/// events and the accumulator.
+struct MultiRay {
+    crossings: Vec<Crossing>,
+    /// Lit renders: per crossing, field 0's corners, the fractional
+    /// coordinates of sample 0 and their step, and the inverse cell widths.
+    lit: Vec<([f64; 8], [f64; 3], [f64; 3], [f64; 3])>,
+    events: Vec<(f64, f64, [f64; 3])>,
+    ev: usize,
+    dvs: Vec<f64>,
+    d: Vec<[f64; 3]>,
+    v: Vec<f64>,
+    acc: Acc,
+}
+
+impl MultiRay {
+    /// Composite the recorded crossings in order (adding them to
+    /// `sampled`) and clear them; false once every channel's transmittance
+    /// is below `t_stop` (the rest is dropped).
+    fn composite(
+        &mut self,
+        tf: &crate::transfer::multi::MultiVariate,
+        light: Option<&Light>,
+        ns: usize,
+        grey: bool,
+        t_stop: f64,
+        sampled: &mut u64,
+    ) -> bool {
+        let nf = self.dvs.len();
+        let mut e = [0.0f64; 6];
+        let MultiRay { crossings, lit, events, ev, dvs, d, v, acc } = self;
+        let mut go = true;
+        for (gi, group) in crossings.chunks_exact(nf).enumerate() {
+            let x0 = &group[0];
+            while *ev < events.len() && events[*ev].0 <= x0.t0 {
+                acc.line(events[*ev].1, events[*ev].2, grey);
+                *ev += 1;
+            }
+            for (f, x) in group.iter().enumerate() {
+                dvs[f] = x.a[0];
+                d[f] = [x.a[1], x.a[2], x.a[3]];
+            }
+            let ds = x0.ds;
+            *sampled += 1;
+            for u in 0..ns {
+                tf.eval(dvs, v, &mut e);
+                for f in 0..nf {
+                    dvs[f] += d[f][0];
+                    d[f][0] += d[f][1];
+                    d[f][1] += d[f][2];
+                }
+                if let Some(l) = light {
+                    let (corners, p, q, ih) = &lit[gi];
+                    let fr = [0, 1, 2].map(|a| p[a] + u as f64 * q[a]);
+                    let dot = l.dir.dot(l.normal(corners, fr, *ih));
+                    lit_sample(acc, &e, ds, dot, l, grey);
+                    continue;
+                }
+                if tf.emission_only {
+                    for ch in 0..3 {
+                        acc.c[ch] += e[ch] * ds;
+                    }
+                    continue;
+                }
+                if grey {
+                    let w = acc.t[0] * ds;
+                    for ch in 0..3 {
+                        acc.c[ch] += w * e[ch];
+                    }
+                    let a = pos(1.0 - e[3] * ds);
+                    for ch in 0..4 {
+                        acc.t[ch] *= a;
+                    }
+                } else {
+                    for ch in 0..3 {
+                        let j = e[ch] * ds;
+                        // Extinction never amplifies: a negative density
+                        // (extrapolated vertex values without ghost
+                        // zones) gives no scattering, not gain.
+                        let k = if tf.extinction { ((e[ch] + e[ch + 3].max(0.0)) * ds).max(0.0) } else { j };
+                        acc.c[ch] += acc.t[ch] * j;
+                        acc.t[ch] *= pos(1.0 - k);
+                    }
+                }
+            }
+            if !go_ray(acc, grey, t_stop) {
+                go = false;
+                break;
+            }
+        }
+        crossings.clear();
+        lit.clear();
+        go
+    }
 }
 
 /// One lit sample (see [`Light`]), front to back.

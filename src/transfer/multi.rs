@@ -97,6 +97,23 @@ impl FieldTable {
         }
     }
 
+    /// The open interval of values whose lookup can be non-zero, `None`
+    /// when every lookup gives 0. Outside it [`FieldTable::eval`] gives
+    /// `None` or exactly 0: between two zero bin values the interpolant is
+    /// `0 + f * 0`. Padded by 1e-9 of the bounds for the rounding of the
+    /// bin index and of the sampled values (what empty-space skipping
+    /// compares cells' value ranges with).
+    pub fn live(&self) -> Option<(f64, f64)> {
+        let first = self.y.iter().position(|&y| y != 0.0)?;
+        let last = self.y.iter().rposition(|&y| y != 0.0)?;
+        let (x0, x1) = self.x_bounds;
+        let xs = self.x();
+        let lo = if first == 0 { x0 } else { xs[first - 1] };
+        let hi = xs.get(last + 1).copied().unwrap_or(x1);
+        let pad = 1e-9 * (x0.abs().max(x1.abs()) + (x1 - x0));
+        Some((lo - pad, hi + pad))
+    }
+
     /// The table at `x` with yt's rule (as [`super::ColorTransferFunction::eval_table`]):
     /// `None` unless `x0 < x < x1` and `x` is a normal float.
     #[inline]

@@ -318,6 +318,103 @@ fn a_default_render_stops_no_ray_and_is_unchanged_by_termination() {
     }
 }
 
+/// A multivariate function (`--tf-file`) in a temporary directory.
+fn mv_file(dir: &tempfile::TempDir, name: &str, toml: &str) -> String {
+    let p = dir.path().join(name);
+    std::fs::write(&p, toml).unwrap();
+    p.display().to_string()
+}
+
+#[test]
+fn multivariate_skipping_is_bit_identical_and_its_counts_add_up() {
+    let Some(amr3) = shared_path(AMR3) else { return };
+    let amr3 = amr3.display().to_string();
+    let Some(enzo) = shared_path(ENZO) else { return };
+    let enzo = enzo.display().to_string();
+    let dir = tempfile::tempdir().unwrap();
+    let view = ["--resolution", "128"];
+    // amr3 (log10 in [-4.0, 0.0]): R and A read table 0 (log density in
+    // [-1.5, 0.1]); G and B table 1, a Gaussian of log density weighted by
+    // the linear density and by table 0. Every table is 0 below -1.5, so
+    // the outer bricks go whole and cells inside the rest.
+    let amr = mv_file(
+        &dir,
+        "amr3.toml",
+        "fields = [{ field = \"density\", log = true }, { field = \"density\", log = false }]\n\
+         channels = [0, 1, 1, 0, 0, 0]\n\
+         [[table]]\nfield = 0\nbounds = [-4.0, 0.1]\nops = \"step lo=-1.5 hi=0.1 h=3\"\n\
+         [[table]]\nfield = 0\nbounds = [-4.0, 0.1]\nops = \"gaussian x=-0.5 w=0.2 h=20\"\nweight_field = 1\nweight_table = 0\n",
+    );
+    let (w, _) = skipping_is_exact("amr3 multivariate", &amr3, &[&view[..], &["--tf-file", &amr]].concat());
+    assert!(w.cells_skipped > 0 && w.bricks_skipped > 0, "amr3 multivariate [-1.5, 0.1]: {w:?}");
+    // The same with grey opacity (A absorbs for all) and a light.
+    let grey = std::fs::read_to_string(&amr).unwrap().replacen("fields", "grey_opacity = true\nfields", 1);
+    let grey = mv_file(&dir, "grey.toml", &grey);
+    let lit = [&view[..], &["--tf-file", &grey, "--light", "--light-dir", "1,1,1"]].concat();
+    let (w, _) = skipping_is_exact("amr3 multivariate grey lit", &amr3, &lit);
+    assert!(w.cells_skipped > 0 && w.bricks_skipped > 0, "amr3 grey lit: {w:?}");
+    // Enzo DD0018: R and B read log density in [0.5, 3.1], G log
+    // temperature weighted by that table: only the dense gas emits.
+    let enz = mv_file(
+        &dir,
+        "enzo.toml",
+        "fields = [{ field = \"Density\", log = true }, { field = \"Temperature\", log = true }]\n\
+         channels = [0, 1, 0, 0, 0, 0]\n\
+         [[table]]\nfield = 0\nbounds = [-2.0, 3.1]\nops = \"step lo=0.5 hi=3.1 h=1\"\n\
+         [[table]]\nfield = 1\nbounds = [2.0, 7.2]\nops = \"step lo=3 hi=7.2 h=0.5\"\nweight_table = 0\n",
+    );
+    let (w, _) = skipping_is_exact("enzo multivariate", &enzo, &[&view[..], &["--tf-file", &enz]].concat());
+    assert!(w.bricks_skipped > 0, "enzo multivariate [0.5, 3.1]: {w:?}");
+}
+
+#[test]
+fn multivariate_termination_stays_within_eps_and_never_stops_grey_rays() {
+    let Some(amr3) = shared_path(AMR3) else { return };
+    let amr3 = amr3.display().to_string();
+    let dir = tempfile::tempdir().unwrap();
+    // THICK's view with a multivariate function: every channel emits and
+    // absorbs 100 per code length over the whole range (per-channel
+    // absorption: what a stopped ray leaves out is at most T per channel).
+    let thick = "fields = [{ field = \"density\", log = true }]\n\
+                 [[table]]\nfield = 0\nbounds = [-4.0, 0.1]\nops = \"step lo=-4 hi=0.1 h=100\"\n";
+    let mv = mv_file(&dir, "thick.toml", thick);
+    let view = [&THICK[..4], &["--tf-file", &mv, "--samples-per-cell", "5"]].concat();
+    let full = render(0, &amr3, &[&view[..], &["--no-early-termination"]].concat());
+    let loose = render(0, &amr3, &[&view[..], &["--termination", "1e-4"]].concat());
+    let default = render(0, &amr3, &view);
+    let (f, l, d) = (full.total(), loose.total(), default.total());
+    let n = pixels(&full);
+    println!(
+        "amr3 thick multivariate {n} px: {} crossings without termination; 1e-4: {} ({} rays stopped, max |d| {:?}); default: {} ({} stopped, max |d| {:?})",
+        f.crossings,
+        l.crossings,
+        l.rays_stopped,
+        max_diff(&loose, &full),
+        d.crossings,
+        d.rays_stopped,
+        max_diff(&default, &full)
+    );
+    assert_eq!(f.rays_stopped, 0, "--no-early-termination stopped rays: {f:?}");
+    assert!(l.rays_stopped >= n * 9 / 10, "most rays should go opaque: {} of {n} stopped", l.rays_stopped);
+    assert!(
+        l.crossings * 10 < f.crossings * 7,
+        "termination should save crossings: {} of {}",
+        l.crossings,
+        f.crossings
+    );
+    within(&loose, &full, 1e-4).unwrap_or_else(|e| panic!("multivariate --termination 1e-4: {e}"));
+    assert!(max_diff(&loose, &full).iter().any(|&x| x > 0.0), "--termination 1e-4 changed nothing");
+    assert!(d.rays_stopped >= n * 9 / 10 && d.crossings < f.crossings, "default threshold: {d:?} vs {f:?}");
+    within(&default, &full, 1e-7).unwrap_or_else(|e| panic!("multivariate default termination, its bound 1e-7: {e}"));
+    // Grey opacity takes emission and absorption from independent tables
+    // (no bound on what a ray behind an opaque point gathers): no ray stops,
+    // though the same rays go opaque.
+    let grey = mv_file(&dir, "grey.toml", &format!("grey_opacity = true\n{thick}"));
+    let g = render(0, &amr3, &[&THICK[..4], &["--tf-file", &grey, "--samples-per-cell", "5"]].concat());
+    assert_eq!(g.total().rays_stopped, 0, "a grey multivariate render stopped rays: {:?}", g.total());
+    assert_eq!(g.total().crossings, f.crossings, "the grey render samples every crossing");
+}
+
 /// A bad `--termination` fails alone: one line naming the flag, a clean
 /// non-zero exit, nothing written.
 fn refused(args: &[&str]) {

@@ -413,14 +413,25 @@ fn planck_and_multivariate_renders_are_the_same_for_any_rank_count() {
     ] {
         let mut args: Vec<String> = ["render", "demo", "--resolution", "48"].iter().map(|s| s.to_string()).collect();
         args.extend(tf.clone());
-        let (_, one) = render_raw(&args, 0);
+        // Without early termination the distribution changes rounding only.
+        let full: Vec<String> = args.iter().cloned().chain(["--no-early-termination".to_string()]).collect();
+        let (_, one) = render_raw(&full, 0);
         let peak = one.iter().fold(0.0f64, |m, &x| m.max(x));
         assert!(peak > 1e-4, "{tf:?}: an empty image");
         for p in [2, 3] {
-            let (_, many) = render_raw(&args, p);
+            let (_, many) = render_raw(&full, p);
             let errs = max_rel_to_peak(&many, &one, 4);
             eprintln!("{tf:?} P={p}: {errs:?}");
             assert!(errs.iter().all(|&e| e < 1e-6), "{tf:?}: P={p} differs from one process by {errs:?}");
+        }
+        // With it (the default) each rank stops its own rays: what P ranks
+        // leave out is at most P x 1e-7 per channel (plus float32 storage).
+        for p in [0, 2, 3] {
+            let (_, d) = render_raw(&args, p);
+            let worst = d.iter().zip(&one).map(|(x, y)| (x - y).abs() - f32::EPSILON as f64 * x.abs().max(y.abs()));
+            let worst = worst.fold(0.0f64, f64::max);
+            eprintln!("{tf:?} P={p} with early termination: max |d| beyond float32 rounding {worst:e}");
+            assert!(worst <= p.max(1) as f64 * 1e-7, "{tf:?}: P={p} with termination leaves out {worst:e}");
         }
     }
 }
