@@ -129,32 +129,40 @@ pub fn render_counted(
     let simd = if opt.portable { Simd::Baseline } else { simd_level() };
     let simd_rows = std::sync::atomic::AtomicUsize::new(0);
     let portable_rows = std::sync::atomic::AtomicUsize::new(0);
-    img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
+    // A task renders TILE_ROWS rows, TILE_COLS columns at a time, so
+    // neighbouring rays (which read the same cells) run close together and
+    // find them in cache.
+    img.pixels.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
         let job = RowJob { volume, lens, tf, opt, rect, k: &kernel, lines };
         let mut counts = [0u64; 4];
-        match (simd, tf.grey) {
+        let nrows = rows.len() / rect.w;
+        match simd {
             #[cfg(target_arch = "x86_64")]
-            (Simd::Avx2Fma, grey) => {
-                simd_rows.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                if grey {
-                    unsafe { render_row_avx2::<true>(&job, rect.y0 + r, row, &mut counts) }
-                } else {
-                    unsafe { render_row_avx2::<false>(&job, rect.y0 + r, row, &mut counts) }
+            Simd::Avx2Fma => simd_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
+            _ => portable_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
+        };
+        for c0 in (0..rect.w).step_by(TILE_COLS) {
+            let c1 = (c0 + TILE_COLS).min(rect.w);
+            for rr in 0..nrows {
+                let image_row = rect.y0 + t * TILE_ROWS + rr;
+                let seg = &mut rows[rr * rect.w + c0..rr * rect.w + c1];
+                match (simd, tf.grey) {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: Avx2Fma only after the CPU check in `simd_level`.
+                    (Simd::Avx2Fma, true) => unsafe { render_row_avx2::<true>(&job, image_row, c0, seg, &mut counts) },
+                    #[cfg(target_arch = "x86_64")]
+                    (Simd::Avx2Fma, false) => unsafe {
+                        render_row_avx2::<false>(&job, image_row, c0, seg, &mut counts)
+                    },
+                    (_, true) => render_row::<false, true>(&job, image_row, c0, seg, &mut counts),
+                    (_, false) => render_row::<false, false>(&job, image_row, c0, seg, &mut counts),
                 }
-            }
-            (_, true) => {
-                portable_rows.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                render_row::<false, true>(&job, rect.y0 + r, row, &mut counts)
-            }
-            (_, false) => {
-                portable_rows.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                render_row::<false, false>(&job, rect.y0 + r, row, &mut counts)
             }
         }
         for (a, n) in KERNEL_COUNTS.iter().zip(counts) {
             a.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
         }
-        ROWS_RENDERED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        ROWS_RENDERED.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed);
     });
     if let Some(k) = kernel_rows {
         *k = [simd_rows.into_inner(), portable_rows.into_inner()];
@@ -310,9 +318,19 @@ impl Kernel {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn render_row_avx2<const GREY: bool>(job: &RowJob, image_row: usize, row: &mut [Pixel], counts: &mut [u64; 4]) {
-    render_row::<true, GREY>(job, image_row, row, counts)
+unsafe fn render_row_avx2<const GREY: bool>(
+    job: &RowJob,
+    image_row: usize,
+    col0: usize,
+    row: &mut [Pixel],
+    counts: &mut [u64; 4],
+) {
+    render_row::<true, GREY>(job, image_row, col0, row, counts)
 }
+
+/// The rows and columns of a render task's tiles ([`render_counted`]).
+const TILE_ROWS: usize = 16;
+const TILE_COLS: usize = 32;
 
 /// Crossings prepared ahead of their compositing: the bins and positions of
 /// their samples, their path length per sample and where they start.
@@ -344,6 +362,7 @@ struct Batch {
 fn render_row<const AVX: bool, const GREY: bool>(
     job: &RowJob,
     image_row: usize,
+    col0: usize,
     row: &mut [Pixel],
     counts: &mut [u64; 4],
 ) {
@@ -360,13 +379,13 @@ fn render_row<const AVX: bool, const GREY: bool>(
         n: 0,
     };
     for (c, px) in row.iter_mut().enumerate() {
-        let ray = lens.ray(image_row, rect.x0 + c);
+        let ray = lens.ray(image_row, rect.x0 + col0 + c);
         let inv_unit = match opt.path_unit {
             PathUnit::Code => 1.0,
             PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
         };
         if let Some(l) = lines {
-            l.events(lens, image_row, rect.x0 + c, &mut events);
+            l.events(lens, image_row, rect.x0 + col0 + c, &mut events);
         }
         let mut ev = 0;
         let mut acc = Acc::START;
