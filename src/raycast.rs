@@ -1487,14 +1487,23 @@ fn project_cells_by(
         })
         .collect();
     let job = ProjRow { field, weight, lens, rect, walk, widths };
-    out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| match simd {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `proj_simd` checked that the CPU has these instructions.
-        ProjSimd::Avx512 => unsafe { project_row_avx512(&job, r, row) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        ProjSimd::Avx2 => unsafe { project_row_avx2(&job, r, row) },
-        ProjSimd::Baseline => project_row::<0>(&job, r, row),
+    // Tiles of rays, as in `render_counted`.
+    out.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
+        for c0 in (0..rect.w).step_by(TILE_COLS) {
+            let c1 = (c0 + TILE_COLS).min(rect.w);
+            for rr in 0..rows.len() / rect.w {
+                let (r, seg) = (t * TILE_ROWS + rr, &mut rows[rr * rect.w + c0..rr * rect.w + c1]);
+                match simd {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: `proj_simd` checked that the CPU has these instructions.
+                    ProjSimd::Avx512 => unsafe { project_row_avx512(&job, r, c0, seg) },
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: as above.
+                    ProjSimd::Avx2 => unsafe { project_row_avx2(&job, r, c0, seg) },
+                    ProjSimd::Baseline => project_row::<0>(&job, r, c0, seg),
+                }
+            }
+        }
     });
 }
 
@@ -1536,25 +1545,25 @@ struct ProjRow<'a> {
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
-unsafe fn project_row_avx512(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
-    project_row::<2>(job, r, row)
+unsafe fn project_row_avx512(job: &ProjRow, r: usize, col0: usize, row: &mut [[f64; 2]]) {
+    project_row::<2>(job, r, col0, row)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn project_row_avx2(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
-    project_row::<1>(job, r, row)
+unsafe fn project_row_avx2(job: &ProjRow, r: usize, col0: usize, row: &mut [[f64; 2]]) {
+    project_row::<1>(job, r, col0, row)
 }
 
 /// One row of the exact projection; `L`: 0 portable, 1 AVX2, 2 AVX-512
 /// (the full slabs 8 at a time).
 #[inline(always)]
-fn project_row<const L: u8>(job: &ProjRow, r: usize, row: &mut [[f64; 2]]) {
+fn project_row<const L: u8>(job: &ProjRow, r: usize, col0: usize, row: &mut [[f64; 2]]) {
     let ProjRow { field, weight, lens, rect, walk, ref widths } = *job;
     // Non-finite values counted in every brick, of the field and the weight.
     let counted = field.options.contents.stats && weight.is_none_or(|w| w.options.contents.stats);
     for (c, px) in row.iter_mut().enumerate() {
-        let ray = lens.ray(rect.y0 + r, rect.x0 + c);
+        let ray = lens.ray(rect.y0 + r, rect.x0 + col0 + c);
         let inv_d = DVec3::ONE / ray.dir;
         let (mut num, mut den) = (0.0f64, 0.0f64);
         let tree = &field.tree;
