@@ -117,6 +117,27 @@ fn pixels(r: &Run) -> u64 {
     (r.shape[0] * r.shape[1]) as u64
 }
 
+/// A thick render without termination (`full`), with `--termination 1e-4`
+/// (`loose`) and with the default (1e-7): no ray stopped without it, most
+/// rays stopped with either, crossings saved, and each within its bound of
+/// the full render (1e-4 changing something).
+fn termination_within_its_bounds(name: &str, full: &Run, loose: &Run, default: &Run) {
+    let (f, l, d) = (full.total(), loose.total(), default.total());
+    let n = pixels(full);
+    assert_eq!(f.rays_stopped, 0, "{name}: --no-early-termination stopped rays: {f:?}");
+    assert!(l.rays_stopped >= n * 9 / 10, "{name}: most rays should go opaque: {} of {n} stopped", l.rays_stopped);
+    assert!(
+        l.crossings * 10 < f.crossings * 7,
+        "{name}: termination should save crossings: {} of {}",
+        l.crossings,
+        f.crossings
+    );
+    within(loose, full, 1e-4).unwrap_or_else(|e| panic!("{name}: --termination 1e-4 against the full render: {e}"));
+    assert!(max_diff(loose, full).iter().any(|&x| x > 0.0), "{name}: --termination 1e-4 changed nothing");
+    assert!(d.rays_stopped >= n * 9 / 10 && d.crossings < f.crossings, "{name}: default threshold: {d:?} vs {f:?}");
+    within(default, full, 1e-7).unwrap_or_else(|e| panic!("{name}: default termination, its own bound 1e-7: {e}"));
+}
+
 /// Skipping on (`with`) against off (`without`), both without early
 /// termination: the same image to the bit, something skipped, nothing
 /// skipped when off, and the crossings accounted for: every cell skipped
@@ -235,23 +256,9 @@ fn early_termination_of_a_thick_grey_render_stays_within_eps() {
         d.rays_stopped,
         max_diff(&default, &full)
     );
-    assert_eq!(f.rays_stopped, 0, "--no-early-termination stopped rays: {f:?}");
     // Nothing is empty here: the counts differ by termination alone.
     assert_eq!((l.cells_skipped, l.bricks_skipped, f.cells_skipped, f.bricks_skipped), (0, 0, 0, 0));
-    assert!(l.rays_stopped >= n * 9 / 10, "most rays should go opaque: {} of {n} stopped", l.rays_stopped);
-    assert!(
-        l.crossings * 10 < f.crossings * 7,
-        "termination should save crossings: {} of {}",
-        l.crossings,
-        f.crossings
-    );
-    within(&loose, &full, 1e-4).unwrap_or_else(|e| panic!("--termination 1e-4 against the full render: {e}"));
-    assert!(max_diff(&loose, &full).iter().any(|&x| x > 0.0), "--termination 1e-4 changed nothing");
-    // The default threshold: below 1e-6 (its own bound is 1e-7), and still
-    // work saved.
-    assert!(d.rays_stopped >= n * 9 / 10 && d.crossings < f.crossings, "default threshold: {d:?} vs {f:?}");
-    within(&default, &full, 1e-6).unwrap_or_else(|e| panic!("default termination against the full render: {e}"));
-    within(&default, &full, 1e-7).unwrap_or_else(|e| panic!("default termination, its own bound 1e-7: {e}"));
+    termination_within_its_bounds("amr3 thick grey", &full, &loose, &default);
 }
 
 #[test]
@@ -394,18 +401,7 @@ fn multivariate_termination_stays_within_eps_and_never_stops_grey_rays() {
         d.rays_stopped,
         max_diff(&default, &full)
     );
-    assert_eq!(f.rays_stopped, 0, "--no-early-termination stopped rays: {f:?}");
-    assert!(l.rays_stopped >= n * 9 / 10, "most rays should go opaque: {} of {n} stopped", l.rays_stopped);
-    assert!(
-        l.crossings * 10 < f.crossings * 7,
-        "termination should save crossings: {} of {}",
-        l.crossings,
-        f.crossings
-    );
-    within(&loose, &full, 1e-4).unwrap_or_else(|e| panic!("multivariate --termination 1e-4: {e}"));
-    assert!(max_diff(&loose, &full).iter().any(|&x| x > 0.0), "--termination 1e-4 changed nothing");
-    assert!(d.rays_stopped >= n * 9 / 10 && d.crossings < f.crossings, "default threshold: {d:?} vs {f:?}");
-    within(&default, &full, 1e-7).unwrap_or_else(|e| panic!("multivariate default termination, its bound 1e-7: {e}"));
+    termination_within_its_bounds("amr3 thick multivariate", &full, &loose, &default);
     // Grey opacity takes emission and absorption from independent tables
     // (no bound on what a ray behind an opaque point gathers): no ray stops,
     // though the same rays go opaque.
