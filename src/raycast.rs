@@ -129,36 +129,29 @@ pub fn render_counted(
     let simd = if opt.portable { Simd::Baseline } else { simd_level() };
     let simd_rows = std::sync::atomic::AtomicUsize::new(0);
     let portable_rows = std::sync::atomic::AtomicUsize::new(0);
-    // A task renders TILE_ROWS rows, TILE_COLS columns at a time, so
-    // neighbouring rays (which read the same cells) run close together and
-    // find them in cache.
     img.pixels.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
         let job = RowJob { volume, lens, tf, opt, rect, k: &kernel, lines };
         let mut counts = [0u64; 4];
+        let mut bt = Batch::new(kernel.ns);
         let nrows = rows.len() / rect.w;
         match simd {
             #[cfg(target_arch = "x86_64")]
             Simd::Avx2Fma => simd_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
             _ => portable_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
         };
-        for c0 in (0..rect.w).step_by(TILE_COLS) {
-            let c1 = (c0 + TILE_COLS).min(rect.w);
-            for rr in 0..nrows {
-                let image_row = rect.y0 + t * TILE_ROWS + rr;
-                let seg = &mut rows[rr * rect.w + c0..rr * rect.w + c1];
-                match (simd, tf.grey) {
-                    #[cfg(target_arch = "x86_64")]
-                    // SAFETY: Avx2Fma only after the CPU check in `simd_level`.
-                    (Simd::Avx2Fma, true) => unsafe { render_row_avx2::<true>(&job, image_row, c0, seg, &mut counts) },
-                    #[cfg(target_arch = "x86_64")]
-                    (Simd::Avx2Fma, false) => unsafe {
-                        render_row_avx2::<false>(&job, image_row, c0, seg, &mut counts)
-                    },
-                    (_, true) => render_row::<false, true>(&job, image_row, c0, seg, &mut counts),
-                    (_, false) => render_row::<false, false>(&job, image_row, c0, seg, &mut counts),
-                }
+        tile_segments(rows, rect.w, t, |r, c0, seg| {
+            let (image_row, bt, counts) = (rect.y0 + r, &mut bt, &mut counts);
+            match (simd, tf.grey) {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: Avx2Fma only after the CPU check in `simd_level`.
+                (Simd::Avx2Fma, true) => unsafe { render_row_avx2::<true>(&job, image_row, c0, seg, bt, counts) },
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: as above.
+                (Simd::Avx2Fma, false) => unsafe { render_row_avx2::<false>(&job, image_row, c0, seg, bt, counts) },
+                (_, true) => render_row::<false, true>(&job, image_row, c0, seg, bt, counts),
+                (_, false) => render_row::<false, false>(&job, image_row, c0, seg, bt, counts),
             }
-        }
+        });
         for (a, n) in KERNEL_COUNTS.iter().zip(counts) {
             a.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
         }
@@ -323,14 +316,29 @@ unsafe fn render_row_avx2<const GREY: bool>(
     image_row: usize,
     col0: usize,
     row: &mut [Pixel],
+    bt: &mut Batch,
     counts: &mut [u64; 4],
 ) {
-    render_row::<true, GREY>(job, image_row, col0, row, counts)
+    render_row::<true, GREY>(job, image_row, col0, row, bt, counts)
 }
 
-/// The rows and columns of a render task's tiles ([`render_counted`]).
+/// The rows and columns of a ray-casting task's tiles ([`tile_segments`]).
 const TILE_ROWS: usize = 16;
 const TILE_COLS: usize = 32;
+
+/// One task's rows of an image `w` pixels wide (task `t` of
+/// `par_chunks_mut(w * TILE_ROWS)`), TILE_COLS columns at a time, so
+/// neighbouring rays (which read the same cells) run close together and find
+/// them in cache: `f(row within the image rectangle, first column, pixels)`.
+#[inline(always)]
+fn tile_segments<P>(rows: &mut [P], w: usize, t: usize, mut f: impl FnMut(usize, usize, &mut [P])) {
+    for c0 in (0..w).step_by(TILE_COLS) {
+        let c1 = (c0 + TILE_COLS).min(w);
+        for rr in 0..rows.len() / w {
+            f(t * TILE_ROWS + rr, c0, &mut rows[rr * w + c0..rr * w + c1]);
+        }
+    }
+}
 
 /// Crossings prepared ahead of their compositing: the bins and positions of
 /// their samples, their path length per sample and where they start.
@@ -355,6 +363,22 @@ struct Batch {
     n: usize,
 }
 
+impl Batch {
+    /// An empty batch for `ns` samples per crossing.
+    fn new(ns: usize) -> Self {
+        Batch {
+            w: vec![0.0; BATCH * ns],
+            off: vec![0; BATCH * ns],
+            c: [[0.0; BATCH]; 8],
+            p: [[0.0; BATCH]; 3],
+            q: [[0.0; BATCH]; 3],
+            ds: [0.0; BATCH],
+            t0: [0.0; BATCH],
+            n: 0,
+        }
+    }
+}
+
 /// One image row, ray by ray: walk the bricks front to back and their cells,
 /// preparing crossings in batches and compositing each batch, until the ray
 /// leaves the region or (early termination) is opaque.
@@ -364,20 +388,11 @@ fn render_row<const AVX: bool, const GREY: bool>(
     image_row: usize,
     col0: usize,
     row: &mut [Pixel],
+    bt: &mut Batch,
     counts: &mut [u64; 4],
 ) {
     let RowJob { volume, lens, tf, opt, rect, k, lines } = *job;
     let mut events: Vec<(f64, f64, [f64; 3])> = Vec::new();
-    let mut bt = Batch {
-        w: vec![0.0; BATCH * k.ns],
-        off: vec![0; BATCH * k.ns],
-        c: [[0.0; BATCH]; 8],
-        p: [[0.0; BATCH]; 3],
-        q: [[0.0; BATCH]; 3],
-        ds: [0.0; BATCH],
-        t0: [0.0; BATCH],
-        n: 0,
-    };
     for (c, px) in row.iter_mut().enumerate() {
         let ray = lens.ray(image_row, rect.x0 + col0 + c);
         let inv_unit = match opt.path_unit {
@@ -430,14 +445,14 @@ fn render_row<const AVX: bool, const GREY: bool>(
                 bt.t0[j] = ta;
                 bt.n += 1;
                 if bt.n == BATCH {
-                    go = flush::<AVX, GREY>(&mut acc, &mut bt, k, tf, &events, &mut ev);
+                    go = flush::<AVX, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
                 }
                 go
             });
             go
         });
         if go {
-            go = flush::<AVX, GREY>(&mut acc, &mut bt, k, tf, &events, &mut ev);
+            go = flush::<AVX, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
         }
         if !go {
             counts[3] += 1;
@@ -463,10 +478,11 @@ fn flush<const AVX: bool, const GREY: bool>(
 ) -> bool {
     let n = bt.n;
     bt.n = 0;
+    // (AVX is true only in the AVX2+FMA instance, which runs after the CPU
+    // check in `simd_level`; elsewhere it is always false.)
     #[cfg(target_arch = "x86_64")]
     if AVX {
-        // SAFETY: AVX is true only in the AVX2+FMA instance, which runs
-        // after the CPU check in `simd_level`.
+        // SAFETY: as said.
         unsafe {
             if k.zero_inside {
                 avx::prepare_batch::<true>(bt, k)
@@ -474,16 +490,13 @@ fn flush<const AVX: bool, const GREY: bool>(
                 avx::prepare_batch::<false>(bt, k)
             }
         }
-    } else if k.zero_inside {
-        prepare_batch::<true>(bt, k);
-    } else {
-        prepare_batch::<false>(bt, k);
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    if k.zero_inside {
-        prepare_batch::<true>(bt, k);
-    } else {
-        prepare_batch::<false>(bt, k);
+    if !AVX {
+        if k.zero_inside {
+            prepare_batch::<true>(bt, k);
+        } else {
+            prepare_batch::<false>(bt, k);
+        }
     }
     for j in 0..n {
         while *ev < events.len() && events[*ev].0 <= bt.t0[j] {
@@ -493,14 +506,12 @@ fn flush<const AVX: bool, const GREY: bool>(
         let (w, off) = (&bt.w[j..], &bt.off[j..]);
         #[cfg(target_arch = "x86_64")]
         if AVX {
-            // SAFETY: AVX is true only in the AVX2+FMA instance, which
-            // runs after the CPU check in `simd_level`.
+            // SAFETY: as said.
             unsafe { avx::composite::<GREY>(acc, bt.ds[j], k, tf, w, off) };
-        } else {
+        }
+        if !AVX {
             composite::<GREY>(acc, bt.ds[j], k, tf, w, off);
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        composite::<GREY>(acc, bt.ds[j], k, tf, w, off);
         if !go_ray(acc, GREY, k.t_stop) {
             return false;
         }
@@ -1487,23 +1498,16 @@ fn project_cells_by(
         })
         .collect();
     let job = ProjRow { field, weight, lens, rect, walk, widths };
-    // Tiles of rays, as in `render_counted`.
     out.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
-        for c0 in (0..rect.w).step_by(TILE_COLS) {
-            let c1 = (c0 + TILE_COLS).min(rect.w);
-            for rr in 0..rows.len() / rect.w {
-                let (r, seg) = (t * TILE_ROWS + rr, &mut rows[rr * rect.w + c0..rr * rect.w + c1]);
-                match simd {
-                    #[cfg(target_arch = "x86_64")]
-                    // SAFETY: `proj_simd` checked that the CPU has these instructions.
-                    ProjSimd::Avx512 => unsafe { project_row_avx512(&job, r, c0, seg) },
-                    #[cfg(target_arch = "x86_64")]
-                    // SAFETY: as above.
-                    ProjSimd::Avx2 => unsafe { project_row_avx2(&job, r, c0, seg) },
-                    ProjSimd::Baseline => project_row::<0>(&job, r, c0, seg),
-                }
-            }
-        }
+        tile_segments(rows, rect.w, t, |r, c0, seg| match simd {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `proj_simd` checked that the CPU has these instructions.
+            ProjSimd::Avx512 => unsafe { project_row_avx512(&job, r, c0, seg) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            ProjSimd::Avx2 => unsafe { project_row_avx2(&job, r, c0, seg) },
+            ProjSimd::Baseline => project_row::<0>(&job, r, c0, seg),
+        })
     });
 }
 

@@ -4,7 +4,7 @@
 # --exclusive, so the jobs queue behind each other and never share the node.
 #
 #   bash jobs/slurm/submit.sh [--kinds "smoke strong weak hybrid"] [--out DIR] [--wait] [-- FLAGS for every script]
-#   e.g. bash jobs/slurm/submit.sh --wait -- --bin /tmp/bc-bin/brickcast --repeat 3
+#   e.g. bash jobs/slurm/submit.sh --wait -- --bin target/release/brickcast --repeat 3
 #
 # Run from anywhere; jobs are submitted from the repository root (their
 # SLURM_SUBMIT_DIR), job logs go to OUT/bc-KIND-JOBID.out and the metrics
