@@ -130,8 +130,9 @@ fn main() {
 }
 
 /// The exact projection of density (the compare_yt scene at
-/// `BENCH_PROJ_N`², default 2048, 1 thread): the slab walk against the
-/// cell-by-cell walk, run side by side, in cycles per cell crossing.
+/// `BENCH_PROJ_N`², default 2048, 1 thread): the cell-by-cell walk, the
+/// slab walk and the brick-by-brick packets of rays, run side by side, in
+/// cycles per cell crossing.
 fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
     use brickcast::raycast::Walk;
     let n: usize = std::env::var("BENCH_PROJ_N").ok().and_then(|v| v.parse().ok()).unwrap_or(2048);
@@ -162,7 +163,8 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
     let mut imgs = Vec::new();
     let walks = match std::env::var("BENCH_PROJ_WALK").as_deref() {
         Ok("slabs") => vec![Walk::Slabs],
-        _ => vec![Walk::Cells, Walk::Slabs],
+        Ok("packets") => vec![Walk::Packets],
+        _ => vec![Walk::Cells, Walk::Slabs, Walk::Packets],
     };
     for &walk in &walks {
         let mut best = f64::INFINITY;
@@ -183,12 +185,14 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
         return;
     }
     let peak = imgs[0].iter().map(|p| p[0].abs()).fold(0.0, f64::max);
-    let diff = imgs[0].iter().zip(&imgs[1]).map(|(a, b)| (a[0] - b[0]).abs()).fold(0.0, f64::max);
-    println!(
-        "projection: slab walk {:.2}x the cell walk's speed; max |difference| / peak {:.1e}",
-        cpu[0] / cpu[1],
-        diff / peak
-    );
+    for (k, walk) in walks.iter().enumerate().skip(1) {
+        let diff = imgs[0].iter().zip(&imgs[k]).map(|(a, b)| (a[0] - b[0]).abs()).fold(0.0, f64::max);
+        println!(
+            "projection: {walk:?} walk {:.2}x the cell walk's speed; max |difference| / peak {:.1e}",
+            cpu[0] / cpu[k],
+            diff / peak
+        );
+    }
 }
 
 /// The yt harness's view at `n`^2: centre 0.5, normal (1, 1, 1), north z,

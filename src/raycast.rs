@@ -24,6 +24,8 @@ use crate::volume::{BrickData, Volume};
 use glam::DVec3;
 use rayon::prelude::*;
 
+mod packets;
+
 /// Unit of the path length `ds` in the opacity update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PathUnit {
@@ -1442,7 +1444,7 @@ fn project_cells(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect:
     let simd = proj_simd();
     let walk = match simd {
         #[cfg(target_arch = "x86_64")]
-        ProjSimd::Avx512 => Walk::Slabs,
+        ProjSimd::Avx512 => Walk::Packets,
         _ => Walk::Cells,
     };
     project_cells_by(field, weight, lens, rect, out, walk, simd)
@@ -1459,6 +1461,11 @@ pub enum Walk {
     /// Slab by slab along the dominant axis ([`slab_sum`]), branch-free,
     /// the pieces where the ray enters and leaves included.
     Slabs,
+    /// Brick by brick for a plane-parallel view, 8 rays per AVX-512
+    /// register through the slabs (the `packets` module); other lenses go
+    /// ray by ray with the slab walk, and without AVX-512 bricks are
+    /// summed ray by ray with the cell walk.
+    Packets,
 }
 
 /// The exact projection with a chosen walk, compiled for this CPU or
@@ -1497,6 +1504,18 @@ fn project_cells_by(
             (h, h.map(|x| 1.0 / x))
         })
         .collect();
+    if walk == Walk::Packets {
+        // Where rays go one by one: the slab walk with AVX-512, else cells.
+        #[cfg(target_arch = "x86_64")]
+        let single = if simd == ProjSimd::Avx512 { Walk::Slabs } else { Walk::Cells };
+        #[cfg(not(target_arch = "x86_64"))]
+        let single = Walk::Cells;
+        let job = ProjRow { field, weight, lens, rect, walk: single, widths };
+        if !packets::project(&job, out, simd) {
+            project_cells_by(field, weight, lens, rect, out, single, simd);
+        }
+        return;
+    }
     let job = ProjRow { field, weight, lens, rect, walk, widths };
     out.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
         tile_segments(rows, rect.w, t, |r, c0, seg| match simd {
@@ -1563,81 +1582,103 @@ unsafe fn project_row_avx2(job: &ProjRow, r: usize, col0: usize, row: &mut [[f64
 /// (the full slabs 8 at a time).
 #[inline(always)]
 fn project_row<const L: u8>(job: &ProjRow, r: usize, col0: usize, row: &mut [[f64; 2]]) {
-    let ProjRow { field, weight, lens, rect, walk, ref widths } = *job;
-    // Non-finite values counted in every brick, of the field and the weight.
-    let counted = field.options.contents.stats && weight.is_none_or(|w| w.options.contents.stats);
+    let ProjRow { field, lens, rect, .. } = *job;
+    let counted = job.counted();
     for (c, px) in row.iter_mut().enumerate() {
         let ray = lens.ray(rect.y0 + r, rect.x0 + col0 + c);
         let inv_d = DVec3::ONE / ray.dir;
         let (mut num, mut den) = (0.0f64, 0.0f64);
-        let tree = &field.tree;
-        for (b, t0, t1) in tree.bricks_along(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max) {
-            let info = &tree.bricks[b];
-            let f = &field.data[b];
-            let (n0, n1) = (info.cells.extent(0) as usize, info.cells.extent(1) as usize);
-            let cells = &f.cells[..];
-            // Brick-local sums: they stay in registers along the march.
-            let (mut bn, mut bd) = (0.0f64, 0.0f64);
-            match weight.map(|w| &w.data[b]) {
-                None if counted && f.nonfinite == 0 => {
-                    let slabs = (walk == Walk::Slabs).then(|| brick_slabs(tree, info, &ray, inv_d, widths, t0, t1));
-                    match slabs.flatten() {
-                        Some(sl) => {
-                            bn += slab_sum::<L>(&sl, cells);
-                            bd += t1 - t0;
-                        }
-                        None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                            let dl = tb - ta;
-                            bn += cells[cell[0] + n0 * (cell[1] + n1 * cell[2])] as f64 * dl;
-                            bd += dl;
-                        }),
-                    }
-                }
-                None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                    let v = cells[cell[0] + n0 * (cell[1] + n1 * cell[2])];
-                    if v.is_finite() {
-                        let dl = tb - ta;
-                        bn += v as f64 * dl;
-                        bd += dl;
-                    }
-                }),
-                Some(w) => {
-                    let wc = &w.cells[..];
-                    // The slab walk where neither brick has a non-finite
-                    // value (AVX-512 only: its lanes gather both fields).
-                    #[cfg(target_arch = "x86_64")]
-                    if L == 2
-                        && walk == Walk::Slabs
-                        && counted
-                        && f.nonfinite == 0
-                        && w.nonfinite == 0
-                        && wc.len() == cells.len()
-                        && cells.len() <= i32::MAX as usize
-                    {
-                        if let Some(sl) = brick_slabs(tree, info, &ray, inv_d, widths, t0, t1) {
-                            // SAFETY: L = 2 only in the AVX-512 instance (`proj_simd`).
-                            let (fw, ww) = unsafe { avx512::slab_lanes_weighted(&sl, cells, wc) };
-                            num += fw;
-                            den += ww;
-                            continue;
-                        }
-                    }
-                    march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                        let i = cell[0] + n0 * (cell[1] + n1 * cell[2]);
-                        let (v, wv) = (cells[i], wc[i]);
-                        if v.is_finite() && wv.is_finite() {
-                            let wdl = wv as f64 * (tb - ta);
-                            bn += v as f64 * wdl;
-                            bd += wdl;
-                        }
-                    })
-                }
-            }
+        for (b, t0, t1) in field.tree.bricks_along(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max) {
+            let (bn, bd) = brick_sums::<L>(job, job.walk, counted, b, &ray, inv_d, t0, t1);
             num += bn;
             den += bd;
         }
         *px = [num, den];
     }
+}
+
+impl ProjRow<'_> {
+    /// Whether every brick's non-finite values were counted when it was
+    /// built (of the field and the weight).
+    fn counted(&self) -> bool {
+        self.field.options.contents.stats && self.weight.is_none_or(|w| w.options.contents.stats)
+    }
+}
+
+/// One ray's `(sum f w dl, sum w dl)` over `[t0, t1]` in brick `b`, by
+/// `walk` (`Cells` or `Slabs`); `counted`: [`ProjRow::counted`].
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn brick_sums<const L: u8>(
+    job: &ProjRow,
+    walk: Walk,
+    counted: bool,
+    b: usize,
+    ray: &crate::camera::Ray,
+    inv_d: DVec3,
+    t0: f64,
+    t1: f64,
+) -> (f64, f64) {
+    let tree = &job.field.tree;
+    let info = &tree.bricks[b];
+    let f = &job.field.data[b];
+    let (n0, n1) = (info.cells.extent(0) as usize, info.cells.extent(1) as usize);
+    let cells = &f.cells[..];
+    // Brick-local sums: they stay in registers along the march.
+    let (mut bn, mut bd) = (0.0f64, 0.0f64);
+    match job.weight.map(|w| &w.data[b]) {
+        None if counted && f.nonfinite == 0 => {
+            let slabs = (walk == Walk::Slabs).then(|| brick_slabs(tree, info, ray, inv_d, &job.widths, t0, t1));
+            match slabs.flatten() {
+                Some(sl) => {
+                    bn += slab_sum::<L>(&sl, cells);
+                    bd += t1 - t0;
+                }
+                None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                    let dl = tb - ta;
+                    bn += cells[cell[0] + n0 * (cell[1] + n1 * cell[2])] as f64 * dl;
+                    bd += dl;
+                }),
+            }
+        }
+        None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+            let v = cells[cell[0] + n0 * (cell[1] + n1 * cell[2])];
+            if v.is_finite() {
+                let dl = tb - ta;
+                bn += v as f64 * dl;
+                bd += dl;
+            }
+        }),
+        Some(w) => {
+            let wc = &w.cells[..];
+            // The slab walk where neither brick has a non-finite
+            // value (AVX-512 only: its lanes gather both fields).
+            #[cfg(target_arch = "x86_64")]
+            if L == 2
+                && walk == Walk::Slabs
+                && counted
+                && f.nonfinite == 0
+                && w.nonfinite == 0
+                && wc.len() == cells.len()
+                && cells.len() <= i32::MAX as usize
+            {
+                if let Some(sl) = brick_slabs(tree, info, ray, inv_d, &job.widths, t0, t1) {
+                    // SAFETY: L = 2 only in the AVX-512 instance (`proj_simd`).
+                    return unsafe { avx512::slab_lanes_weighted(&sl, cells, wc) };
+                }
+            }
+            march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                let i = cell[0] + n0 * (cell[1] + n1 * cell[2]);
+                let (v, wv) = (cells[i], wc[i]);
+                if v.is_finite() && wv.is_finite() {
+                    let wdl = wv as f64 * (tb - ta);
+                    bn += v as f64 * wdl;
+                    bd += wdl;
+                }
+            })
+        }
+    }
+    (bn, bd)
 }
 
 /// One ray's path through one brick in slabs of its dominant axis `m` (the
@@ -1683,20 +1724,26 @@ fn brick_slabs(
     slabs(&geo, [0, 1, 2].map(|a| info.cells.extent(a)), t0, t1, inv_d, h)
 }
 
-/// The slabs of `[t0, t1]` (None for a ray that does not move in cell units).
+/// The axis a ray with direction `b` (cell units) crosses fastest. Ties go
+/// to z, then y: the other axes then include x, whose cells are adjacent in
+/// memory.
 #[inline(always)]
-fn slabs(g: &BrickGeometry, n: [i64; 3], t0: f64, t1: f64, inv_d: DVec3, h: [f64; 3]) -> Option<Slabs> {
-    let b = g.bd;
+fn dominant_axis(b: [f64; 3]) -> usize {
     let (ax, ay, az) = (b[0].abs(), b[1].abs(), b[2].abs());
-    // Ties go to z, then y: the other axes then include x, whose cells
-    // are adjacent in memory.
-    let m = if az >= ax && az >= ay {
+    if az >= ax && az >= ay {
         2
     } else if ay >= ax {
         1
     } else {
         0
-    };
+    }
+}
+
+/// The slabs of `[t0, t1]` (None for a ray that does not move in cell units).
+#[inline(always)]
+fn slabs(g: &BrickGeometry, n: [i64; 3], t0: f64, t1: f64, inv_d: DVec3, h: [f64; 3]) -> Option<Slabs> {
+    let b = g.bd;
+    let m = dominant_axis(b);
     let (u, v) = ((m + 1) % 3, (m + 2) % 3);
     if b[m] == 0.0 || !b[m].is_finite() {
         return None;
@@ -1838,6 +1885,125 @@ fn slab_sum<const L: u8>(s: &Slabs, cells: &[f32]) -> f64 {
 mod avx512 {
     use super::Slabs;
     use std::arch::x86_64::*;
+
+    const FLOOR: i32 = _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC;
+    const CEIL: i32 = _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC;
+
+    /// One of the two other axes of a slab walk, broadcast: its rate per
+    /// unit of the dominant axis, its step per unit of length travelled
+    /// (`r * kstep`), that step's reciprocal (0 where it is 0), its top
+    /// cell, and which side the ray moves to (lane masks).
+    #[derive(Clone, Copy)]
+    pub(super) struct Side {
+        pub(super) r: __m512d,
+        d: __m512d,
+        inv: __m512d,
+        top: __m512d,
+        neg: u8,
+        pos: u8,
+    }
+
+    impl Side {
+        #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+        #[inline]
+        pub(super) unsafe fn new(r: f64, ks: f64, inv_r: f64, cells: i64) -> Side {
+            let d = r * ks;
+            let all = |c: bool| if c { 0xffu8 } else { 0 };
+            Side {
+                r: _mm512_set1_pd(r),
+                d: _mm512_set1_pd(d),
+                inv: _mm512_set1_pd(inv_r * ks),
+                top: _mm512_set1_pd((cells - 1) as f64),
+                neg: all(d < 0.0),
+                pos: all(d > 0.0),
+            }
+        }
+
+        /// The entry and exit cells (clamped) of a piece starting at `xe`
+        /// with length `len` on the dominant axis, and the length before
+        /// the boundary between them (`len` where there is none).
+        #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+        #[inline]
+        pub(super) unsafe fn cells(&self, xe: __m512d, len: __m512d) -> (__m512d, __m512d, __m512d) {
+            let one = _mm512_set1_pd(1.0);
+            let xx = _mm512_fmadd_pd(self.d, len, xe);
+            let ie = _mm512_mask_blend_pd(
+                self.neg,
+                _mm512_roundscale_pd::<FLOOR>(xe),
+                _mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xe), one),
+            );
+            let ix = _mm512_mask_blend_pd(
+                self.pos,
+                _mm512_roundscale_pd::<FLOOR>(xx),
+                _mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xx), one),
+            );
+            let (ie, ix) = (clamp(ie, self.top), clamp(ix, self.top));
+            let l = _mm512_mul_pd(_mm512_sub_pd(_mm512_max_pd(ie, ix), xe), self.inv);
+            let l = _mm512_min_pd(_mm512_max_pd(l, _mm512_setzero_pd()), len);
+            let same = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(ie, ix);
+            (ie, ix, _mm512_mask_blend_pd(same, l, len))
+        }
+    }
+
+    /// `x` clamped to `[0, top]`.
+    #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn clamp(x: __m512d, top: __m512d) -> __m512d {
+        _mm512_min_pd(_mm512_max_pd(x, _mm512_setzero_pd()), top)
+    }
+
+    /// The slab integral of the lanes `m` of one piece each: cell `k` on
+    /// the dominant axis (strides `st`), entry and exit cells and lengths
+    /// before the boundaries from [`Side::cells`], added to `acc` (and, for
+    /// a weighted projection, `f w` to `acc` and `w` to `acc_w`).
+    #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn piece<const W: bool>(
+        (acc, acc_w): (&mut __m512d, &mut __m512d),
+        m: u8,
+        st: [__m512d; 3],
+        k: __m512d,
+        (ie, ix, lx): (__m512d, __m512d, __m512d),
+        (je, jx, ly): (__m512d, __m512d, __m512d),
+        len: __m512d,
+        (cells, weights): (&[f32], &[f32]),
+    ) {
+        // Cell indices (exact in f64): A, X = A + (i' - i) su,
+        // Y = A + (j' - j) sv, C = X + (j' - j) sv.
+        let ia = _mm512_fmadd_pd(k, st[0], _mm512_fmadd_pd(ie, st[1], _mm512_mul_pd(je, st[2])));
+        let ddx = _mm512_mul_pd(_mm512_sub_pd(ix, ie), st[1]);
+        let ddy = _mm512_mul_pd(_mm512_sub_pd(jx, je), st[2]);
+        let ixx = _mm512_add_pd(ia, ddx);
+        let (iy, ic) = (_mm512_add_pd(ia, ddy), _mm512_add_pd(ixx, ddy));
+        let gather = |base: *const f32, idx: __m512d| {
+            let i = _mm512_cvttpd_epi32(_mm512_maskz_mov_pd(m, idx));
+            _mm512_cvtps_pd(_mm256_i32gather_ps::<4>(base, i))
+        };
+        // The slab formula in lengths for one lane's 4 cell values.
+        let integral = |a: __m512d, x: __m512d, y: __m512d, c: __m512d| {
+            let xa = _mm512_sub_pd(x, a);
+            let ya = _mm512_sub_pd(y, a);
+            let cross = _mm512_sub_pd(_mm512_sub_pd(c, x), ya);
+            let mut v = _mm512_mul_pd(a, len);
+            v = _mm512_fmadd_pd(xa, _mm512_sub_pd(len, lx), v);
+            v = _mm512_fmadd_pd(ya, _mm512_sub_pd(len, ly), v);
+            _mm512_fmadd_pd(cross, _mm512_sub_pd(len, _mm512_max_pd(lx, ly)), v)
+        };
+        let fb = cells.as_ptr();
+        let (a, x, y, c) = (gather(fb, ia), gather(fb, ixx), gather(fb, iy), gather(fb, ic));
+        if W {
+            let wb = weights.as_ptr();
+            let (wa, wx, wy, wc) = (gather(wb, ia), gather(wb, ixx), gather(wb, iy), gather(wb, ic));
+            let (pa, px, py, pc) =
+                (_mm512_mul_pd(a, wa), _mm512_mul_pd(x, wx), _mm512_mul_pd(y, wy), _mm512_mul_pd(c, wc));
+            *acc = _mm512_mask_add_pd(*acc, m, *acc, integral(pa, px, py, pc));
+            *acc_w = _mm512_mask_add_pd(*acc_w, m, *acc_w, integral(wa, wx, wy, wc));
+        } else {
+            *acc = _mm512_mask_add_pd(*acc, m, *acc, integral(a, x, y, c));
+        }
+    }
+
     #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
     #[inline]
     pub(super) unsafe fn slab_lanes(s: &Slabs, cells: &[f32]) -> f64 {
@@ -1870,55 +2036,10 @@ mod avx512 {
         let (first_za, first_len) = (set(s.z0), set(len0.max(0.0)));
         let (last_za, last_len) = (set(zx), set(len_last.max(0.0)));
         let top_m = set((s.n[0] - 1) as f64);
-        let (sm, su, sv) = (set(s.stride[0] as f64), set(s.stride[1] as f64), set(s.stride[2] as f64));
-        // Per other axis: origin, rate, step per unit length, its
-        // reciprocal, the top cell, and which side the ray moves to.
-        let axis = |a: usize| {
-            let d = s.r[a] * ks;
-            (set(s.o[a]), set(s.r[a]), set(d), set(s.inv_r[a] * ks), set((s.n[a + 1] - 1) as f64), d)
-        };
-        let (ox, rx, dx, ivx, tx, sdx) = axis(0);
-        let (oy, ry, dy, ivy, ty, sdy) = axis(1);
-        let all = |c: bool| if c { 0xffu8 } else { 0 };
-        let (negx, posx, negy, posy) = (all(sdx < 0.0), all(sdx > 0.0), all(sdy < 0.0), all(sdy > 0.0));
-        const FLOOR: i32 = _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC;
-        const CEIL: i32 = _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC;
-        let clamp = |x: __m512d, top: __m512d| _mm512_min_pd(_mm512_max_pd(x, zero), top);
-        // Entry and exit cells (clamped) and the length before the boundary.
-        let side = |za: __m512d, len: __m512d, o, r, d, inv, top, neg: u8, pos: u8| {
-            let xe = _mm512_fmadd_pd(za, r, o);
-            let xx = _mm512_fmadd_pd(d, len, xe);
-            let ie = _mm512_mask_blend_pd(
-                neg,
-                _mm512_roundscale_pd::<FLOOR>(xe),
-                _mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xe), one),
-            );
-            let ix = _mm512_mask_blend_pd(
-                pos,
-                _mm512_roundscale_pd::<FLOOR>(xx),
-                _mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xx), one),
-            );
-            let (ie, ix) = (clamp(ie, top), clamp(ix, top));
-            let l = _mm512_mul_pd(_mm512_sub_pd(_mm512_max_pd(ie, ix), xe), inv);
-            let l = _mm512_min_pd(_mm512_max_pd(l, zero), len);
-            let same = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(ie, ix);
-            (ie, ix, _mm512_mask_blend_pd(same, l, len))
-        };
-        let gather = |base: *const f32, idx: __m512d, m: u8| {
-            let i = _mm512_cvttpd_epi32(_mm512_maskz_mov_pd(m, idx));
-            _mm512_cvtps_pd(_mm256_i32gather_ps::<4>(base, i))
-        };
-        let (fb, wb) = (cells.as_ptr(), weights.as_ptr());
-        // The slab formula in lengths for one lane's 4 cell values.
-        let integral = |a: __m512d, x: __m512d, y: __m512d, c: __m512d, len: __m512d, lx: __m512d, ly: __m512d| {
-            let xa = _mm512_sub_pd(x, a);
-            let ya = _mm512_sub_pd(y, a);
-            let cross = _mm512_sub_pd(_mm512_sub_pd(c, x), ya);
-            let mut v = _mm512_mul_pd(a, len);
-            v = _mm512_fmadd_pd(xa, _mm512_sub_pd(len, lx), v);
-            v = _mm512_fmadd_pd(ya, _mm512_sub_pd(len, ly), v);
-            _mm512_fmadd_pd(cross, _mm512_sub_pd(len, _mm512_max_pd(lx, ly)), v)
-        };
+        let st = s.stride.map(|x| set(x as f64));
+        let sx = Side::new(s.r[0], ks, s.inv_r[0], s.n[1]);
+        let sy = Side::new(s.r[1], ks, s.inv_r[1], s.n[2]);
+        let (ox, oy) = (set(s.o[0]), set(s.o[1]));
         let mut acc = zero;
         let mut acc_w = zero;
         let mut j = 0;
@@ -1936,25 +2057,9 @@ mod avx512 {
             len = _mm512_mask_blend_pd(is_last, len, last_len);
             // The lane's cell on the dominant axis: the one holding its midpoint.
             let k = clamp(_mm512_roundscale_pd::<FLOOR>(_mm512_fmadd_pd(_mm512_mul_pd(len, vks), set(0.5), za)), top_m);
-            let (ie, ix, lx) = side(za, len, ox, rx, dx, ivx, tx, negx, posx);
-            let (je, jx, ly) = side(za, len, oy, ry, dy, ivy, ty, negy, posy);
-            // Cell indices (exact in f64): A, X = A + (i' - i) su,
-            // Y = A + (j' - j) sv, C = X + (j' - j) sv.
-            let ia = _mm512_fmadd_pd(k, sm, _mm512_fmadd_pd(ie, su, _mm512_mul_pd(je, sv)));
-            let ddx = _mm512_mul_pd(_mm512_sub_pd(ix, ie), su);
-            let ddy = _mm512_mul_pd(_mm512_sub_pd(jx, je), sv);
-            let ixx = _mm512_add_pd(ia, ddx);
-            let (iy, ic) = (_mm512_add_pd(ia, ddy), _mm512_add_pd(ixx, ddy));
-            let (a, x, y, c) = (gather(fb, ia, m), gather(fb, ixx, m), gather(fb, iy, m), gather(fb, ic, m));
-            if W {
-                let (wa, wx, wy, wc) = (gather(wb, ia, m), gather(wb, ixx, m), gather(wb, iy, m), gather(wb, ic, m));
-                let (pa, px, py, pc) =
-                    (_mm512_mul_pd(a, wa), _mm512_mul_pd(x, wx), _mm512_mul_pd(y, wy), _mm512_mul_pd(c, wc));
-                acc = _mm512_mask_add_pd(acc, m, acc, integral(pa, px, py, pc, len, lx, ly));
-                acc_w = _mm512_mask_add_pd(acc_w, m, acc_w, integral(wa, wx, wy, wc, len, lx, ly));
-            } else {
-                acc = _mm512_mask_add_pd(acc, m, acc, integral(a, x, y, c, len, lx, ly));
-            }
+            let cx = sx.cells(_mm512_fmadd_pd(za, sx.r, ox), len);
+            let cy = sy.cells(_mm512_fmadd_pd(za, sy.r, oy), len);
+            piece::<W>((&mut acc, &mut acc_w), m, st, k, cx, cy, len, (cells, weights));
             j += 8;
         }
         (_mm512_reduce_add_pd(acc) * s.dt, _mm512_reduce_add_pd(acc_w) * s.dt)

@@ -1,7 +1,8 @@
 //! The exact projection's slab walk (issue 9): per brick it integrates the
 //! cells slab by slab along the ray's dominant axis (8 slabs per AVX-512
 //! instruction where the CPU has it), where the reference walk steps cell
-//! by cell. Both must give the same line integrals, to rounding, on real
+//! by cell; and its packets, which take plane-parallel views brick by
+//! brick, 8 rays per instruction. All must give the same line integrals, to rounding, on real
 //! AMR data, for views that enter bricks through every kind of face, that
 //! run along an axis or in a lattice plane, and that end inside bricks.
 //! And exact projections default to large bricks (cells only), which must
@@ -65,29 +66,66 @@ fn compare(spec: &str, brick: i64, n: usize) {
         // Weighted (the AVX-512 slab lanes gather both fields; elsewhere
         // both walks are the cell walk).
         let wc = raycast::project_cells_walk(&vol, Some(&wvol), &cam, rect, Walk::Cells, false);
-        let ws = raycast::project_cells_walk(&vol, Some(&wvol), &cam, rect, Walk::Slabs, false);
         let (wpeak, wlen) = wc.iter().fold((0.0f64, 0.0f64), |m, p| (m.0.max(p[0].abs()), m.1.max(p[1].abs())));
         assert!(
             wpeak > 0.0 && wlen > 0.0 && wc.iter().zip(&cells).any(|(a, b)| a[0] != b[0]),
             "{spec} view {k}: the weight changes nothing"
         );
-        for (i, (a, b)) in wc.iter().zip(&ws).enumerate() {
-            assert!(
-                (a[0] - b[0]).abs() <= 1e-12 * wpeak && (a[1] - b[1]).abs() <= 1e-12 * wlen,
-                "{spec} brick {brick} view {k} pixel {i} (weighted): cell walk {a:?}, slab walk {b:?}"
-            );
-        }
-        for portable in [false, true] {
-            let slabs = raycast::project_cells_walk(&vol, None, &cam, rect, Walk::Slabs, portable);
-            for (i, (a, b)) in cells.iter().zip(&slabs).enumerate() {
-                let (dn, dd) = ((a[0] - b[0]).abs(), (a[1] - b[1]).abs());
+        for walk in [Walk::Slabs, Walk::Packets] {
+            let ws = raycast::project_cells_walk(&vol, Some(&wvol), &cam, rect, walk, false);
+            for (i, (a, b)) in wc.iter().zip(&ws).enumerate() {
                 assert!(
-                    dn <= 1e-12 * peak && dd <= 1e-12 * len,
-                    "{spec} brick {brick} view {k} pixel {i} (portable {portable}): cell walk {a:?}, slab walk {b:?}"
+                    (a[0] - b[0]).abs() <= 1e-12 * wpeak && (a[1] - b[1]).abs() <= 1e-12 * wlen,
+                    "{spec} brick {brick} view {k} pixel {i} (weighted): cell walk {a:?}, {walk:?} walk {b:?}"
                 );
             }
         }
+        for (walk, portable) in
+            [(Walk::Slabs, false), (Walk::Slabs, true), (Walk::Packets, false), (Walk::Packets, true)]
+        {
+            let other = raycast::project_cells_walk(&vol, None, &cam, rect, walk, portable);
+            for (i, (a, b)) in cells.iter().zip(&other).enumerate() {
+                let (dn, dd) = ((a[0] - b[0]).abs(), (a[1] - b[1]).abs());
+                assert!(
+                    dn <= 1e-12 * peak && dd <= 1e-12 * len,
+                    "{spec} brick {brick} view {k} pixel {i} ({walk:?}, portable {portable}): cell walk {a:?}, other {b:?}"
+                );
+            }
+        }
+        // A rectangle off the corner (as a rank's footprint or a tile is):
+        // the same sums as the full image's pixels there.
+        let sub = PixelRect { x0: n / 5, y0: n / 3, w: n / 2 + 3, h: n / 2 - 1 };
+        let part = raycast::project_cells_walk(&vol, None, &cam, sub, Walk::Packets, false);
+        for (i, p) in part.iter().enumerate() {
+            let (r, c) = (sub.y0 + i / sub.w, sub.x0 + i % sub.w);
+            let a = cells[r * n + c];
+            assert!(
+                (a[0] - p[0]).abs() <= 1e-12 * peak && (a[1] - p[1]).abs() <= 1e-12 * len,
+                "{spec} brick {brick} view {k} pixel ({r}, {c}) of a sub-rectangle: {p:?}, full image {a:?}"
+            );
+        }
     }
+}
+
+/// Brick by brick, each pixel still adds its bricks in one order: the
+/// sums are bit-identical on 1 and 3 threads (and the view is one where
+/// many bricks overlap each pixel).
+#[test]
+fn packet_projection_is_bit_identical_for_any_thread_count() {
+    let Some(p) = shared_path("reference/data/amr3.h5") else { return };
+    let vol = cell_volume(p.to_str().unwrap(), 8);
+    assert!(vol.tree.bricks.len() > 50, "{} bricks: too few to overlap", vol.tree.bricks.len());
+    let n = 150;
+    let cam =
+        PlaneParallel::new(DVec3::splat(0.5), DVec3::new(0.7, -0.4, 1.0), DVec3::Z, (1.1, 1.1), 1.4, n, n).unwrap();
+    let rect = PixelRect::full(n, n);
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| raycast::project_cells_walk(&vol, None, &cam, rect, Walk::Packets, false))
+    };
+    let (one, three) = (run(1), run(3));
+    assert!(one.iter().any(|p| p[1] > 0.0));
+    assert!(one == three, "the projection depends on the thread count");
 }
 
 fn compare_shared(rel: &str, bricks: &[i64], n: usize) {

@@ -1,0 +1,385 @@
+//! The exact projection of a plane-parallel view brick by brick
+//! ([`Walk::Packets`]): all rays share one direction, so what a ray needs
+//! of a brick (its dominant axis, strides, rates and the slab geometry) is
+//! the same for every ray and is worked out once per image, and no ray
+//! walks the kd-tree.
+//!
+//! The image rectangle is cut into sub-tiles of [`TILE_ROWS`] x
+//! [`SUB_COLS`] pixels. Each brick is listed on the sub-tiles its
+//! footprint covers, in brick order, so a pixel adds its bricks in one
+//! fixed order whatever the thread count. In a sub-tile, rows of up to 8
+//! rays go through a brick together, one ray per lane of a 512-bit
+//! register (AVX-512): each lane clips its ray to the brick's box, and the
+//! packet steps through the slabs of the dominant axis that any of its
+//! rays crosses. Per lane, slab `k` is the piece of the ray between the
+//! slab's faces and the ray's own entry and exit, so the pieces where a ray
+//! enters and leaves are slabs like the others; the slab formula is
+//! [`slab_sum`](super::slab_sum)'s, in lengths. Bricks the lanes cannot
+//! take (non-finite values, or no AVX-512) are summed ray by ray with the
+//! same per-brick code as the ray-by-ray walk, over the same intervals.
+
+use super::{brick_sums, dominant_axis, project_row, ProjRow, ProjSimd, TILE_ROWS};
+use crate::camera::Ray;
+use glam::DVec3;
+use rayon::prelude::*;
+
+/// Columns of a sub-tile.
+const SUB_COLS: usize = 64;
+
+/// What every ray of the view needs of one brick.
+struct Beam {
+    /// The brick's box (code length): rays are clipped to it as the
+    /// kd-tree's traversal clips them at its split planes.
+    lo: [f64; 3],
+    hi: [f64; 3],
+    /// The rays' direction and its inverse.
+    dir: [f64; 3],
+    inv_d: [f64; 3],
+    /// Inverse cell widths and the direction in cell units.
+    ih: [f64; 3],
+    bd: [f64; 3],
+    /// The dominant axis and the other two.
+    m: usize,
+    u: usize,
+    v: usize,
+    /// `1 / bd[m]` (from the ray's inverse direction, as the slab walk).
+    inv: f64,
+    /// +1 or -1: the direction along `m`.
+    kstep: f64,
+    /// The other axes' rates per unit of `m` and their inverses (0 where the
+    /// rate is 0).
+    r: [f64; 2],
+    inv_r: [f64; 2],
+    /// Cells along `m`, `u`, `v`, and their index strides.
+    n: [i64; 3],
+    stride: [i64; 3],
+    /// Path length per unit of `m`.
+    dt: f64,
+    /// Whether the lanes take this brick (else: ray by ray).
+    lanes: bool,
+}
+
+impl Beam {
+    fn new(job: &ProjRow, b: usize, d: DVec3, inv_d: DVec3, counted: bool) -> Beam {
+        let tree = &job.field.tree;
+        let info = &tree.bricks[b];
+        let (lo, hi) = tree.brick_bounds(info);
+        let (h, ih) = job.widths[info.level as usize];
+        let bd = [0, 1, 2].map(|a| d[a] * ih[a]);
+        let m = dominant_axis(bd);
+        let (u, v) = ((m + 1) % 3, (m + 2) % 3);
+        let inv = inv_d[m] * h[m];
+        let ext = [0, 1, 2].map(|a| info.cells.extent(a));
+        let stride_of = |a: usize| [1, ext[0], ext[0] * ext[1]][a];
+        let f = &job.field.data[b];
+        let weight_ok = job.weight.is_none_or(|w| {
+            let w = &w.data[b];
+            w.nonfinite == 0 && w.cells.len() == f.cells.len()
+        });
+        Beam {
+            lo: lo.to_array(),
+            hi: hi.to_array(),
+            dir: d.to_array(),
+            inv_d: inv_d.to_array(),
+            ih,
+            bd,
+            m,
+            u,
+            v,
+            inv,
+            kstep: if bd[m] > 0.0 { 1.0 } else { -1.0 },
+            r: [u, v].map(|a| bd[a] * inv),
+            inv_r: [u, v].map(|a| if bd[a] != 0.0 { bd[m] * inv_d[a] * h[a] } else { 0.0 }),
+            n: [ext[m], ext[u], ext[v]],
+            stride: [stride_of(m), stride_of(u), stride_of(v)],
+            dt: inv.abs(),
+            lanes: counted
+                && f.nonfinite == 0
+                && weight_ok
+                && bd[m] != 0.0
+                && bd[m].is_finite()
+                && !f.cells.is_empty()
+                && f.cells.len() <= i32::MAX as usize,
+        }
+    }
+
+    /// The ray's parameter interval in the brick (empty if `t1 <= t0`).
+    #[inline(always)]
+    fn clip(&self, o: [f64; 3], t0: f64, t1: f64) -> (f64, f64) {
+        let (mut t0, mut t1) = (t0, t1);
+        let (d, inv_d) = (self.dir, self.inv_d);
+        for a in 0..3 {
+            if d[a] == 0.0 {
+                if o[a] < self.lo[a] || o[a] >= self.hi[a] {
+                    return (0.0, 0.0);
+                }
+            } else {
+                let (ta, tb) = ((self.lo[a] - o[a]) * inv_d[a], (self.hi[a] - o[a]) * inv_d[a]);
+                t0 = t0.max(ta.min(tb));
+                t1 = t1.min(ta.max(tb));
+            }
+        }
+        (t0, t1)
+    }
+}
+
+/// One sub-tile's rays, by component (lane loads).
+struct Rays {
+    o: [Vec<f64>; 3],
+    t0: Vec<f64>,
+    t1: Vec<f64>,
+}
+
+/// The exact projection of `job.rect` into `out`, brick by brick; false
+/// (nothing written) if the lens has no common direction.
+pub(super) fn project(job: &ProjRow, out: &mut [[f64; 2]], simd: ProjSimd) -> bool {
+    let rect = job.rect;
+    if job.lens.common_direction().is_none() || rect.is_empty() {
+        return false;
+    }
+    // The direction as the rays carry it; a sub-tile with another one goes
+    // ray by ray.
+    let d = job.lens.ray(rect.y0, rect.x0).dir;
+    let inv_d = DVec3::ONE / d;
+    let tree = &job.field.tree;
+    let counted = job.counted();
+    let (nty, ntx) = (rect.h.div_ceil(TILE_ROWS), rect.w.div_ceil(SUB_COLS));
+    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); nty * ntx];
+    let mut beams = Vec::with_capacity(tree.bricks.len());
+    let mut feet = Vec::with_capacity(tree.bricks.len());
+    for (b, info) in tree.bricks.iter().enumerate() {
+        let (lo, hi) = tree.brick_bounds(info);
+        let fp = job.lens.footprint(lo, hi).intersect(&rect);
+        beams.push(Beam::new(job, b, d, inv_d, counted));
+        // In rect's coordinates: columns x0..x1, rows y0..y1.
+        let (x0, y0) = (fp.x0.saturating_sub(rect.x0), fp.y0.saturating_sub(rect.y0));
+        feet.push((x0, x0 + fp.w, y0, y0 + fp.h));
+        if fp.is_empty() {
+            continue;
+        }
+        for ty in y0 / TILE_ROWS..=(y0 + fp.h - 1) / TILE_ROWS {
+            for tx in x0 / SUB_COLS..=(x0 + fp.w - 1) / SUB_COLS {
+                bins[ty * ntx + tx].push(b as u32);
+            }
+        }
+    }
+    let plan = Plan { job, d, inv_d, counted, beams, feet, bins, ntx };
+    out.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(ty, rows)| match simd {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `proj_simd` checked that the CPU has these instructions.
+        ProjSimd::Avx512 => unsafe { tile_row_avx512(&plan, ty, rows) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        ProjSimd::Avx2 => unsafe { tile_row_avx2(&plan, ty, rows) },
+        ProjSimd::Baseline => tile_row::<0>(&plan, ty, rows),
+    });
+    true
+}
+
+/// What every task shares: the bricks' constants, their footprints (in the
+/// rectangle's coordinates: columns, then rows, each `lo..hi`) and the
+/// bricks listed per sub-tile.
+struct Plan<'a> {
+    job: &'a ProjRow<'a>,
+    d: DVec3,
+    inv_d: DVec3,
+    counted: bool,
+    beams: Vec<Beam>,
+    feet: Vec<(usize, usize, usize, usize)>,
+    bins: Vec<Vec<u32>>,
+    ntx: usize,
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+unsafe fn tile_row_avx512(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
+    tile_row::<2>(plan, ty, rows)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn tile_row_avx2(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
+    tile_row::<1>(plan, ty, rows)
+}
+
+/// One task: rows `ty * TILE_ROWS..` of the rectangle (`rows`), sub-tile
+/// by sub-tile.
+#[inline(always)]
+fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
+    let job = plan.job;
+    let w = job.rect.w;
+    let nrows = rows.len() / w;
+    let mut rays = Rays {
+        o: std::array::from_fn(|_| vec![0.0; TILE_ROWS * SUB_COLS]),
+        t0: vec![0.0; TILE_ROWS * SUB_COLS],
+        t1: vec![0.0; TILE_ROWS * SUB_COLS],
+    };
+    for tx in 0..plan.ntx {
+        let bricks = &plan.bins[ty * plan.ntx + tx];
+        let (c0, c1) = (tx * SUB_COLS, ((tx + 1) * SUB_COLS).min(w));
+        let mut same = true;
+        for rr in 0..nrows {
+            for c in c0..c1 {
+                let ray = job.lens.ray(job.rect.y0 + ty * TILE_ROWS + rr, job.rect.x0 + c);
+                same &= ray.dir == plan.d;
+                let i = rr * SUB_COLS + c - c0;
+                for a in 0..3 {
+                    rays.o[a][i] = ray.origin[a];
+                }
+                (rays.t0[i], rays.t1[i]) = (ray.t_min, ray.t_max);
+            }
+        }
+        if !same {
+            for rr in 0..nrows {
+                project_row::<L>(job, ty * TILE_ROWS + rr, c0, &mut rows[rr * w + c0..rr * w + c1]);
+            }
+            continue;
+        }
+        for &b in bricks {
+            let b = b as usize;
+            let beam = &plan.beams[b];
+            let (x0, x1, y0, y1) = plan.feet[b];
+            let (xa, xb) = (x0.max(c0), x1.min(c1));
+            let (ya, yb) = (y0.max(ty * TILE_ROWS), y1.min(ty * TILE_ROWS + nrows));
+            for y in ya..yb {
+                let rr = y - ty * TILE_ROWS;
+                let px = &mut rows[rr * w..(rr + 1) * w];
+                let at = rr * SUB_COLS - c0;
+                #[cfg(target_arch = "x86_64")]
+                if L == 2 && beam.lanes {
+                    let data = &plan.job.field.data[b].cells[..];
+                    let wdata = plan.job.weight.map_or(&[][..], |wv| &wv.data[b].cells[..]);
+                    let mut x = xa;
+                    while x < xb {
+                        let k = (xb - x).min(8);
+                        // SAFETY: L = 2 only in the AVX-512 instance; the
+                        // lanes read rays at..at + k within the sub-tile.
+                        unsafe {
+                            if plan.job.weight.is_some() {
+                                avx512::packet::<true>(beam, &rays, at + x, k, (data, wdata), &mut px[x..x + k])
+                            } else {
+                                avx512::packet::<false>(beam, &rays, at + x, k, (data, wdata), &mut px[x..x + k])
+                            }
+                        }
+                        x += k;
+                    }
+                    continue;
+                }
+                // Ray by ray, with the walk the ray-by-ray projection uses
+                // on this CPU.
+                let walk = job.walk;
+                for x in xa..xb {
+                    let i = at + x;
+                    let o = [rays.o[0][i], rays.o[1][i], rays.o[2][i]];
+                    let (t0, t1) = beam.clip(o, rays.t0[i], rays.t1[i]);
+                    if t1 > t0 {
+                        let ray =
+                            Ray { origin: DVec3::from_array(o), dir: plan.d, t_min: rays.t0[i], t_max: rays.t1[i] };
+                        let (bn, bd) = brick_sums::<L>(job, walk, plan.counted, b, &ray, plan.inv_d, t0, t1);
+                        px[x][0] += bn;
+                        px[x][1] += bd;
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::super::avx512::{piece, Side};
+    use super::{Beam, Rays};
+    use std::arch::x86_64::*;
+
+    /// Rays `at..at + k` (k <= 8) through one brick, one per lane: their
+    /// `(sum f w dl, sum w dl)` added to `out`.
+    #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn packet<const W: bool>(
+        bm: &Beam,
+        rays: &Rays,
+        at: usize,
+        k: usize,
+        data: (&[f32], &[f32]),
+        out: &mut [[f64; 2]],
+    ) {
+        let set = _mm512_set1_pd;
+        let valid: u8 = if k >= 8 { 0xff } else { (1u8 << k) - 1 };
+        let ld = |v: &[f64]| _mm512_maskz_loadu_pd(valid, v.as_ptr().add(at));
+        let o = [ld(&rays.o[0]), ld(&rays.o[1]), ld(&rays.o[2])];
+        let (mut t0, mut t1) = (ld(&rays.t0), ld(&rays.t1));
+        let mut live = valid;
+        // The clip of `Beam::clip`, per lane.
+        for a in 0..3 {
+            let (lo, hi) = (set(bm.lo[a]), set(bm.hi[a]));
+            if bm.dir[a] == 0.0 {
+                live &= _mm512_cmp_pd_mask::<_CMP_GE_OQ>(o[a], lo) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(o[a], hi);
+            } else {
+                let inv_d = set(bm.inv_d[a]);
+                let ta = _mm512_mul_pd(_mm512_sub_pd(lo, o[a]), inv_d);
+                let tb = _mm512_mul_pd(_mm512_sub_pd(hi, o[a]), inv_d);
+                t0 = _mm512_max_pd(t0, _mm512_min_pd(ta, tb));
+                t1 = _mm512_min_pd(t1, _mm512_max_pd(ta, tb));
+            }
+        }
+        live &= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t1, t0);
+        if live == 0 {
+            return;
+        }
+        // Cell coordinates: a = (o - lo) / h; on m, z = a_m + t b_m; on the
+        // other axes at m-coordinate z, o' + z r.
+        let (m, u, v) = (bm.m, bm.u, bm.v);
+        let cell = |a: usize| _mm512_mul_pd(_mm512_sub_pd(o[a], set(bm.lo[a])), set(bm.ih[a]));
+        let am = cell(m);
+        let bmm = set(bm.bd[m]);
+        let z0 = _mm512_add_pd(am, _mm512_mul_pd(t0, bmm));
+        let z1 = _mm512_add_pd(am, _mm512_mul_pd(t1, bmm));
+        let am_inv = _mm512_mul_pd(am, set(bm.inv));
+        let ou = _mm512_sub_pd(cell(u), _mm512_mul_pd(am_inv, set(bm.bd[u])));
+        let ov = _mm512_sub_pd(cell(v), _mm512_mul_pd(am_inv, set(bm.bd[v])));
+        // The slabs any lane crosses.
+        let zlo = _mm512_mask_reduce_min_pd(live, _mm512_min_pd(z0, z1));
+        let zhi = _mm512_mask_reduce_max_pd(live, _mm512_max_pd(z0, z1));
+        let top = bm.n[0] - 1;
+        let klo = (zlo.floor() as i64).clamp(0, top);
+        let khi = (zhi.floor() as i64).clamp(0, top);
+        let sx = Side::new(bm.r[0], bm.kstep, bm.inv_r[0], bm.n[1]);
+        let sy = Side::new(bm.r[1], bm.kstep, bm.inv_r[1], bm.n[2]);
+        let st = bm.stride.map(|x| set(x as f64));
+        let zero = _mm512_setzero_pd();
+        let (mut acc, mut acc_w) = (zero, zero);
+        for kk in klo..=khi {
+            // The slab's faces; the first and last slabs take what rounding
+            // leaves of the ray beyond the brick's faces.
+            let lower = set(if kk == 0 { f64::NEG_INFINITY } else { kk as f64 });
+            let upper = set(if kk == top { f64::INFINITY } else { (kk + 1) as f64 });
+            // Entry on m and length travelled along m, per lane.
+            let (za, len) = if bm.kstep > 0.0 {
+                let za = _mm512_max_pd(lower, z0);
+                (za, _mm512_max_pd(_mm512_sub_pd(_mm512_min_pd(upper, z1), za), zero))
+            } else {
+                let za = _mm512_min_pd(upper, z0);
+                (za, _mm512_max_pd(_mm512_sub_pd(za, _mm512_max_pd(lower, z1)), zero))
+            };
+            let lm = live & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(len, zero);
+            if lm == 0 {
+                continue;
+            }
+            let cx = sx.cells(_mm512_fmadd_pd(za, sx.r, ou), len);
+            let cy = sy.cells(_mm512_fmadd_pd(za, sy.r, ov), len);
+            piece::<W>((&mut acc, &mut acc_w), lm, st, set(kk as f64), cx, cy, len, data);
+        }
+        let dt = set(bm.dt);
+        let num = _mm512_mul_pd(acc, dt);
+        let den = if W { _mm512_mul_pd(acc_w, dt) } else { _mm512_sub_pd(t1, t0) };
+        let (mut nv, mut dv) = ([0.0f64; 8], [0.0f64; 8]);
+        _mm512_storeu_pd(nv.as_mut_ptr(), num);
+        _mm512_storeu_pd(dv.as_mut_ptr(), den);
+        for (j, px) in out.iter_mut().enumerate() {
+            if live & (1 << j) != 0 {
+                px[0] += nv[j];
+                px[1] += dv[j];
+            }
+        }
+    }
+}
