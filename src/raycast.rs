@@ -1943,6 +1943,35 @@ mod avx512 {
             let same = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(ie, ix);
             (ie, ix, _mm512_mask_blend_pd(same, l, len))
         }
+
+        /// [`Side::cells`] for every lane moving one way, `D`: +1, -1 or
+        /// 0 (not moving). Where the entry and exit cells are the same the
+        /// length before the boundary is left as it comes: the slab
+        /// formula's terms that use it are then 0.
+        #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+        #[inline]
+        pub(super) unsafe fn cells_one_way<const D: i8>(
+            &self,
+            xe: __m512d,
+            len: __m512d,
+        ) -> (__m512d, __m512d, __m512d) {
+            let one = _mm512_set1_pd(1.0);
+            if D == 0 {
+                let i = clamp(_mm512_roundscale_pd::<FLOOR>(xe), self.top);
+                return (i, i, len);
+            }
+            let xx = _mm512_fmadd_pd(self.d, len, xe);
+            let (ie, ix) = if D > 0 {
+                (_mm512_roundscale_pd::<FLOOR>(xe), _mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xx), one))
+            } else {
+                (_mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xe), one), _mm512_roundscale_pd::<FLOOR>(xx))
+            };
+            let (ie, ix) = (clamp(ie, self.top), clamp(ix, self.top));
+            // The boundary between them: the far side of the entry cell.
+            let b = if D > 0 { ix } else { ie };
+            let l = _mm512_mul_pd(_mm512_sub_pd(b, xe), self.inv);
+            (ie, ix, _mm512_min_pd(_mm512_max_pd(l, _mm512_setzero_pd()), len))
+        }
     }
 
     /// `x` clamped to `[0, top]`.

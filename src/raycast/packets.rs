@@ -249,18 +249,17 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
                 if L == 2 && beam.lanes {
                     let data = &plan.job.field.data[b].cells[..];
                     let wdata = plan.job.weight.map_or(&[][..], |wv| &wv.data[b].cells[..]);
+                    let kernel = if plan.job.weight.is_some() {
+                        avx512::kernel::<true>(beam)
+                    } else {
+                        avx512::kernel::<false>(beam)
+                    };
                     let mut x = xa;
                     while x < xb {
                         let k = (xb - x).min(8);
                         // SAFETY: L = 2 only in the AVX-512 instance; the
                         // lanes read rays at..at + k within the sub-tile.
-                        unsafe {
-                            if plan.job.weight.is_some() {
-                                avx512::packet::<true>(beam, &rays, at + x, k, (data, wdata), &mut px[x..x + k])
-                            } else {
-                                avx512::packet::<false>(beam, &rays, at + x, k, (data, wdata), &mut px[x..x + k])
-                            }
-                        }
+                        unsafe { kernel(beam, &rays, at + x, k, (data, wdata), &mut px[x..x + k]) };
                         x += k;
                     }
                     continue;
@@ -291,11 +290,30 @@ mod avx512 {
     use super::{Beam, Rays};
     use std::arch::x86_64::*;
 
+    /// [`packet`] for a brick: its instance for the directions the rays
+    /// move in on the other two axes, weighted (`W`) or not.
+    pub(super) type Kernel = unsafe fn(&Beam, &Rays, usize, usize, (&[f32], &[f32]), &mut [[f64; 2]]);
+
+    pub(super) fn kernel<const W: bool>(bm: &Beam) -> Kernel {
+        let sign = |x: f64| (x > 0.0) as i8 - (x < 0.0) as i8;
+        match (sign(bm.r[0] * bm.kstep), sign(bm.r[1] * bm.kstep)) {
+            (1, 1) => packet::<W, 1, 1>,
+            (1, -1) => packet::<W, 1, -1>,
+            (1, _) => packet::<W, 1, 0>,
+            (-1, 1) => packet::<W, -1, 1>,
+            (-1, -1) => packet::<W, -1, -1>,
+            (-1, _) => packet::<W, -1, 0>,
+            (_, 1) => packet::<W, 0, 1>,
+            (_, -1) => packet::<W, 0, -1>,
+            _ => packet::<W, 0, 0>,
+        }
+    }
+
     /// Rays `at..at + k` (k <= 8) through one brick, one per lane: their
-    /// `(sum f w dl, sum w dl)` added to `out`.
+    /// `(sum f w dl, sum w dl)` added to `out`. `DU`, `DV`: the direction
+    /// all rays move in on the other two axes.
     #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
-    #[inline]
-    pub(super) unsafe fn packet<const W: bool>(
+    pub(super) unsafe fn packet<const W: bool, const DU: i8, const DV: i8>(
         bm: &Beam,
         rays: &Rays,
         at: usize,
@@ -365,8 +383,8 @@ mod avx512 {
             if lm == 0 {
                 continue;
             }
-            let cx = sx.cells(_mm512_fmadd_pd(za, sx.r, ou), len);
-            let cy = sy.cells(_mm512_fmadd_pd(za, sy.r, ov), len);
+            let cx = sx.cells_one_way::<DU>(_mm512_fmadd_pd(za, sx.r, ou), len);
+            let cy = sy.cells_one_way::<DV>(_mm512_fmadd_pd(za, sy.r, ov), len);
             piece::<W>((&mut acc, &mut acc_w), lm, st, set(kk as f64), cx, cy, len, data);
         }
         let dt = set(bm.dt);
