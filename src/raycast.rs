@@ -1989,7 +1989,7 @@ mod avx512 {
     #[inline]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn piece<const W: bool>(
-        (acc, acc_w): (&mut __m512d, &mut __m512d),
+        acc: (&mut __m512d, &mut __m512d),
         m: u8,
         st: [__m512d; 3],
         k: __m512d,
@@ -2005,12 +2005,31 @@ mod avx512 {
         let ddy = _mm512_mul_pd(_mm512_sub_pd(jx, je), st[2]);
         let ixx = _mm512_add_pd(ia, ddx);
         let (iy, ic) = (_mm512_add_pd(ia, ddy), _mm512_add_pd(ixx, ddy));
-        let gather = |base: *const f32, idx: __m512d| {
-            let i = _mm512_cvttpd_epi32(_mm512_maskz_mov_pd(m, idx));
-            _mm512_cvtps_pd(_mm256_i32gather_ps::<4>(base, i))
+        let gather = |base: *const f32| {
+            let g = |idx: __m512d| {
+                let i = _mm512_cvttpd_epi32(_mm512_maskz_mov_pd(m, idx));
+                _mm512_cvtps_pd(_mm256_i32gather_ps::<4>(base, i))
+            };
+            [g(ia), g(ixx), g(iy), g(ic)]
         };
-        // The slab formula in lengths for one lane's 4 cell values.
-        let integral = |a: __m512d, x: __m512d, y: __m512d, c: __m512d| {
+        let w = if W { gather(weights.as_ptr()) } else { [_mm512_setzero_pd(); 4] };
+        add_piece::<W>(acc, m, gather(cells.as_ptr()), w, len, lx, ly);
+    }
+
+    /// The slab formula in lengths for the lanes `m`, from the values of
+    /// their cells A, X, Y, C (`f`, and `w` if weighted), added up.
+    #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn add_piece<const W: bool>(
+        (acc, acc_w): (&mut __m512d, &mut __m512d),
+        m: u8,
+        f: [__m512d; 4],
+        w: [__m512d; 4],
+        len: __m512d,
+        lx: __m512d,
+        ly: __m512d,
+    ) {
+        let integral = |[a, x, y, c]: [__m512d; 4]| {
             let xa = _mm512_sub_pd(x, a);
             let ya = _mm512_sub_pd(y, a);
             let cross = _mm512_sub_pd(_mm512_sub_pd(c, x), ya);
@@ -2019,17 +2038,12 @@ mod avx512 {
             v = _mm512_fmadd_pd(ya, _mm512_sub_pd(len, ly), v);
             _mm512_fmadd_pd(cross, _mm512_sub_pd(len, _mm512_max_pd(lx, ly)), v)
         };
-        let fb = cells.as_ptr();
-        let (a, x, y, c) = (gather(fb, ia), gather(fb, ixx), gather(fb, iy), gather(fb, ic));
         if W {
-            let wb = weights.as_ptr();
-            let (wa, wx, wy, wc) = (gather(wb, ia), gather(wb, ixx), gather(wb, iy), gather(wb, ic));
-            let (pa, px, py, pc) =
-                (_mm512_mul_pd(a, wa), _mm512_mul_pd(x, wx), _mm512_mul_pd(y, wy), _mm512_mul_pd(c, wc));
-            *acc = _mm512_mask_add_pd(*acc, m, *acc, integral(pa, px, py, pc));
-            *acc_w = _mm512_mask_add_pd(*acc_w, m, *acc_w, integral(wa, wx, wy, wc));
+            let p = [0, 1, 2, 3].map(|i| _mm512_mul_pd(f[i], w[i]));
+            *acc = _mm512_mask_add_pd(*acc, m, *acc, integral(p));
+            *acc_w = _mm512_mask_add_pd(*acc_w, m, *acc_w, integral(w));
         } else {
-            *acc = _mm512_mask_add_pd(*acc, m, *acc, integral(a, x, y, c));
+            *acc = _mm512_mask_add_pd(*acc, m, *acc, integral(f));
         }
     }
 

@@ -55,6 +55,10 @@ struct Beam {
     stride: [i64; 3],
     /// Path length per unit of `m`.
     dt: f64,
+    /// Which of `u` (false) and `v` (true) is x, whose cells are adjacent
+    /// in memory (None: neither, `m` is x): a packet's cells in a slab are
+    /// then read as rows along it (see `avx512::packet`).
+    rows_along_v: Option<bool>,
     /// Whether the lanes take this brick (else: ray by ray).
     lanes: bool,
 }
@@ -93,6 +97,13 @@ impl Beam {
             n: [ext[m], ext[u], ext[v]],
             stride: [stride_of(m), stride_of(u), stride_of(v)],
             dt: inv.abs(),
+            rows_along_v: if u == 0 {
+                Some(false)
+            } else if v == 0 {
+                Some(true)
+            } else {
+                None
+            },
             lanes: counted
                 && f.nonfinite == 0
                 && weight_ok
@@ -286,7 +297,7 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::super::avx512::{piece, Side};
+    use super::super::avx512::{add_piece, piece, Side};
     use super::{Beam, Rays};
     use std::arch::x86_64::*;
 
@@ -359,8 +370,16 @@ mod avx512 {
         let zlo = _mm512_mask_reduce_min_pd(live, _mm512_min_pd(z0, z1));
         let zhi = _mm512_mask_reduce_max_pd(live, _mm512_max_pd(z0, z1));
         let top = bm.n[0] - 1;
-        let klo = (zlo.floor() as i64).clamp(0, top);
-        let khi = (zhi.floor() as i64).clamp(0, top);
+        // Truncation is floor after the clamp (no libm call).
+        let klo = (zlo as i64).clamp(0, top);
+        let khi = (zhi as i64).clamp(0, top);
+        // The live lanes' positions on u and v at m = 0, bounded, and how
+        // far a ray moves on each in one slab: the bounds of the cells
+        // they can meet in any slab.
+        let bounds = |o: __m512d, r: f64| {
+            (_mm512_mask_reduce_min_pd(live, o) + r.min(0.0), _mm512_mask_reduce_max_pd(live, o) + r.max(0.0))
+        };
+        let (bu, bv) = (bounds(ou, bm.r[0]), bounds(ov, bm.r[1]));
         let sx = Side::new(bm.r[0], bm.kstep, bm.inv_r[0], bm.n[1]);
         let sy = Side::new(bm.r[1], bm.kstep, bm.inv_r[1], bm.n[2]);
         let st = bm.stride.map(|x| set(x as f64));
@@ -385,6 +404,55 @@ mod avx512 {
             }
             let cx = sx.cells_one_way::<DU>(_mm512_fmadd_pd(za, sx.r, ou), len);
             let cy = sy.cells_one_way::<DV>(_mm512_fmadd_pd(za, sy.r, ov), len);
+            if let Some(along_v) = bm.rows_along_v {
+                // The cells any lane can meet in this slab, on each axis.
+                let kf = kk as f64;
+                let span = |(lo, hi): (f64, f64), r: f64, top: i64| {
+                    const EPS: f64 = 1e-9;
+                    let c = |x: f64| ((x + kf * r).floor() as i64).clamp(0, top);
+                    (c(lo - EPS), c(hi + EPS))
+                };
+                let (su, sv) = (span(bu, bm.r[0], bm.n[1] - 1), span(bv, bm.r[1], bm.n[2] - 1));
+                // Rows along x: 8 cells wide, 4 rows.
+                let ((p0, p1), (q0, q1), top_p, top_q, sq) = if along_v {
+                    (sv, su, bm.n[2] - 1, bm.n[1] - 1, bm.stride[1])
+                } else {
+                    (su, sv, bm.n[1] - 1, bm.n[2] - 1, bm.stride[2])
+                };
+                if p1 - p0 < 8 && q1 - q0 < 4 {
+                    let at0 = kk * bm.stride[0] + q0 * sq + p0;
+                    let width = (top_p - p0 + 1).min(8) as u32;
+                    let row_mask = ((1u32 << width) - 1) as u16;
+                    let rows = |base: *const f32| {
+                        // Rows q0..q0 + 3 (those in the brick), in two
+                        // registers of two rows each.
+                        let row = |j: i64| base.wrapping_offset((at0 + j * sq) as isize);
+                        let m = |j: i64| if q0 + j <= top_q { row_mask } else { 0 };
+                        let lo01 = _mm512_maskz_loadu_ps(m(0), row(0));
+                        let t01 = _mm512_mask_loadu_ps(lo01, m(1) << 8, row(1).wrapping_sub(8));
+                        let lo23 = _mm512_maskz_loadu_ps(m(2), row(2));
+                        let t23 = _mm512_mask_loadu_ps(lo23, m(3) << 8, row(3).wrapping_sub(8));
+                        (t01, t23)
+                    };
+                    // A = (ie, je), X = (ix, je), Y = (ie, jx), C = (ix, jx)
+                    // in (u, v); in the table, (p - p0) + 8 (q - q0).
+                    let ((ie, ix, lx), (je, jx, ly)) = (cx, cy);
+                    let base = set(-((p0 + 8 * q0) as f64));
+                    let eight = set(8.0);
+                    let at = |pu: __m512d, qv: __m512d| {
+                        let (p, q) = if along_v { (qv, pu) } else { (pu, qv) };
+                        _mm512_castsi256_si512(_mm512_cvttpd_epi32(_mm512_add_pd(_mm512_fmadd_pd(q, eight, p), base)))
+                    };
+                    let idx = [at(ie, je), at(ix, je), at(ie, jx), at(ix, jx)];
+                    let look = |(t01, t23): (__m512, __m512)| {
+                        idx.map(|i| _mm512_cvtps_pd(_mm512_castps512_ps256(_mm512_permutex2var_ps(t01, i, t23))))
+                    };
+                    let f = look(rows(data.0.as_ptr()));
+                    let w = if W { look(rows(data.1.as_ptr())) } else { [zero; 4] };
+                    add_piece::<W>((&mut acc, &mut acc_w), lm, f, w, len, lx, ly);
+                    continue;
+                }
+            }
             piece::<W>((&mut acc, &mut acc_w), lm, st, set(kk as f64), cx, cy, len, data);
         }
         let dt = set(bm.dt);
