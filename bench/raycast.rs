@@ -181,6 +181,29 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
         cpu.push(best);
         imgs.push(img);
     }
+    // The default walk on all cores: wall time against one thread's, and
+    // the image bit for bit.
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    if cores > 1 {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(cores).build().unwrap();
+        let walk = *walks.last().unwrap();
+        let wall = |pool: &rayon::ThreadPool| {
+            let mut best = f64::INFINITY;
+            let mut img = Vec::new();
+            for _ in 0..3 {
+                let t = Instant::now();
+                img = pool.install(|| raycast::project_cells_walk(&vol, None, &cam, rect, walk, false));
+                best = best.min(t.elapsed().as_secs_f64());
+            }
+            (best, img)
+        };
+        let ((w1, i1), (wn, i_n)) = (wall(pool1), wall(&pool));
+        println!(
+            "projection {n}^2, {walk:?} walk: 1 thread {w1:.3} s wall, {cores} threads {wn:.3} s wall ({:.2}x); images bit-identical: {}",
+            w1 / wn,
+            i1 == i_n
+        );
+    }
     if imgs.len() < 2 {
         return;
     }

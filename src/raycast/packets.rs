@@ -220,6 +220,10 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
     let job = plan.job;
     let w = job.rect.w;
     let nrows = rows.len() / w;
+    // Written before it is read: a fresh zeroed buffer's first touch is
+    // then a write (a read first maps the shared zero page, and the write
+    // after it costs a second fault and a TLB shoot-down on every core).
+    rows.fill([0.0; 2]);
     let mut rays = Rays {
         o: std::array::from_fn(|_| vec![0.0; TILE_ROWS * SUB_COLS]),
         t0: vec![0.0; TILE_ROWS * SUB_COLS],
@@ -405,20 +409,28 @@ mod avx512 {
             let cx = sx.cells_one_way::<DU>(_mm512_fmadd_pd(za, sx.r, ou), len);
             let cy = sy.cells_one_way::<DV>(_mm512_fmadd_pd(za, sy.r, ov), len);
             if let Some(along_v) = bm.rows_along_v {
-                // The cells any lane can meet in this slab, on each axis.
-                let kf = kk as f64;
-                let span = |(lo, hi): (f64, f64), r: f64, top: i64| {
-                    const EPS: f64 = 1e-9;
-                    let c = |x: f64| ((x + kf * r).floor() as i64).clamp(0, top);
-                    (c(lo - EPS), c(hi + EPS))
+                // The cells any lane can meet in slab `kk`, on the axis
+                // along the rows (p) and across them (q).
+                let window = |kk: i64| {
+                    let kf = kk as f64;
+                    let span = |(lo, hi): (f64, f64), r: f64, top: i64| {
+                        const EPS: f64 = 1e-9;
+                        let c = |x: f64| ((x + kf * r).floor() as i64).clamp(0, top);
+                        (c(lo - EPS), c(hi + EPS))
+                    };
+                    let (su, sv) = (span(bu, bm.r[0], bm.n[1] - 1), span(bv, bm.r[1], bm.n[2] - 1));
+                    if along_v {
+                        (sv, su)
+                    } else {
+                        (su, sv)
+                    }
                 };
-                let (su, sv) = (span(bu, bm.r[0], bm.n[1] - 1), span(bv, bm.r[1], bm.n[2] - 1));
-                // Rows along x: 8 cells wide, 4 rows.
-                let ((p0, p1), (q0, q1), top_p, top_q, sq) = if along_v {
-                    (sv, su, bm.n[2] - 1, bm.n[1] - 1, bm.stride[1])
+                let (top_p, top_q, sq) = if along_v {
+                    (bm.n[2] - 1, bm.n[1] - 1, bm.stride[1])
                 } else {
-                    (su, sv, bm.n[1] - 1, bm.n[2] - 1, bm.stride[2])
+                    (bm.n[1] - 1, bm.n[2] - 1, bm.stride[2])
                 };
+                let ((p0, p1), (q0, q1)) = window(kk);
                 if p1 - p0 < 8 && q1 - q0 < 4 {
                     let at0 = kk * bm.stride[0] + q0 * sq + p0;
                     let width = (top_p - p0 + 1).min(8) as u32;
