@@ -1439,15 +1439,13 @@ pub fn project_with(
 /// crossing `f w dl` and `w dl`; a brick with no non-finite value (counted
 /// when it was built) is summed without per-cell tests.
 fn project_cells(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect, out: &mut [[f64; 2]]) {
-    // The slab walk pays off with AVX-512 (8 slabs per instruction); its
-    // scalar form is slower than the cell walk (docs/performance.md).
-    let simd = proj_simd();
-    let walk = match simd {
-        #[cfg(target_arch = "x86_64")]
-        ProjSimd::Avx512 => Walk::Packets,
-        _ => Walk::Cells,
-    };
-    project_cells_by(field, weight, lens, rect, out, walk, simd)
+    // Plane-parallel views go brick by brick (8 rays per AVX-512
+    // instruction; without AVX-512 each ray through a brick by the cell
+    // walk, still faster than walking the tree per ray); other lenses ray
+    // by ray, by the slab walk with AVX-512 (8 slabs per instruction) and
+    // else by the cell walk, the slab walk's scalar form being slower
+    // (docs/performance.md).
+    project_cells_by(field, weight, lens, rect, out, Walk::Packets, proj_simd())
 }
 
 /// How the exact projection walks a brick.
@@ -1462,9 +1460,9 @@ pub enum Walk {
     /// the pieces where the ray enters and leaves included.
     Slabs,
     /// Brick by brick for a plane-parallel view, 8 rays per AVX-512
-    /// register through the slabs (the `packets` module); other lenses go
-    /// ray by ray with the slab walk, and without AVX-512 bricks are
-    /// summed ray by ray with the cell walk.
+    /// register through the slabs (the `packets` module); without AVX-512
+    /// the rays through a brick one by one with the cell walk. Other lenses
+    /// go ray by ray: the slab walk with AVX-512, else the cell walk.
     Packets,
 }
 

@@ -1,5 +1,5 @@
 //! The exact projection of a plane-parallel view brick by brick
-//! ([`Walk::Packets`]): all rays share one direction, so what a ray needs
+//! ([`Walk::Packets`](super::Walk::Packets)): all rays share one direction, so what a ray needs
 //! of a brick (its dominant axis, strides, rates and the slab geometry) is
 //! the same for every ray and is worked out once per image, and no ray
 //! walks the kd-tree.
