@@ -1890,15 +1890,14 @@ mod avx512 {
     /// One of the two other axes of a slab walk, broadcast: its rate per
     /// unit of the dominant axis, its step per unit of length travelled
     /// (`r * kstep`), that step's reciprocal (0 where it is 0), its top
-    /// cell, and which side the ray moves to (lane masks).
+    /// cell, and the side all rays move to (+1, -1 or 0).
     #[derive(Clone, Copy)]
     pub(super) struct Side {
         pub(super) r: __m512d,
         d: __m512d,
         inv: __m512d,
         top: __m512d,
-        neg: u8,
-        pos: u8,
+        pub(super) dir: i8,
     }
 
     impl Side {
@@ -1906,46 +1905,33 @@ mod avx512 {
         #[inline]
         pub(super) unsafe fn new(r: f64, ks: f64, inv_r: f64, cells: i64) -> Side {
             let d = r * ks;
-            let all = |c: bool| if c { 0xffu8 } else { 0 };
             Side {
                 r: _mm512_set1_pd(r),
                 d: _mm512_set1_pd(d),
                 inv: _mm512_set1_pd(inv_r * ks),
                 top: _mm512_set1_pd((cells - 1) as f64),
-                neg: all(d < 0.0),
-                pos: all(d > 0.0),
+                dir: (d > 0.0) as i8 - (d < 0.0) as i8,
+            }
+        }
+
+        /// [`Side::cells_one_way`] for this side's direction.
+        #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
+        #[inline]
+        pub(super) unsafe fn cells(&self, xe: __m512d, len: __m512d) -> (__m512d, __m512d, __m512d) {
+            match self.dir {
+                1 => self.cells_one_way::<1>(xe, len),
+                -1 => self.cells_one_way::<-1>(xe, len),
+                _ => self.cells_one_way::<0>(xe, len),
             }
         }
 
         /// The entry and exit cells (clamped) of a piece starting at `xe`
-        /// with length `len` on the dominant axis, and the length before
-        /// the boundary between them (`len` where there is none).
-        #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
-        #[inline]
-        pub(super) unsafe fn cells(&self, xe: __m512d, len: __m512d) -> (__m512d, __m512d, __m512d) {
-            let one = _mm512_set1_pd(1.0);
-            let xx = _mm512_fmadd_pd(self.d, len, xe);
-            let ie = _mm512_mask_blend_pd(
-                self.neg,
-                _mm512_roundscale_pd::<FLOOR>(xe),
-                _mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xe), one),
-            );
-            let ix = _mm512_mask_blend_pd(
-                self.pos,
-                _mm512_roundscale_pd::<FLOOR>(xx),
-                _mm512_sub_pd(_mm512_roundscale_pd::<CEIL>(xx), one),
-            );
-            let (ie, ix) = (clamp(ie, self.top), clamp(ix, self.top));
-            let l = _mm512_mul_pd(_mm512_sub_pd(_mm512_max_pd(ie, ix), xe), self.inv);
-            let l = _mm512_min_pd(_mm512_max_pd(l, _mm512_setzero_pd()), len);
-            let same = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(ie, ix);
-            (ie, ix, _mm512_mask_blend_pd(same, l, len))
-        }
-
-        /// [`Side::cells`] for every lane moving one way, `D`: +1, -1 or
-        /// 0 (not moving). Where the entry and exit cells are the same the
-        /// length before the boundary is left as it comes: the slab
-        /// formula's terms that use it are then 0.
+        /// with length `len` on the dominant axis, every lane moving one
+        /// way, `D`: +1, -1 or 0 (not moving); and the length before the
+        /// boundary between them (`len` where the ray does not move). Where
+        /// the entry and exit cells are the same that length is left as it
+        /// comes: the slab formula's terms that use it are then exactly 0
+        /// (`X = A`, `C = Y`).
         #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
         #[inline]
         pub(super) unsafe fn cells_one_way<const D: i8>(

@@ -256,19 +256,16 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
             let (x0, x1, y0, y1) = plan.feet[b];
             let (xa, xb) = (x0.max(c0), x1.min(c1));
             let (ya, yb) = (y0.max(ty * TILE_ROWS), y1.min(ty * TILE_ROWS + nrows));
-            for y in ya..yb {
-                let rr = y - ty * TILE_ROWS;
-                let px = &mut rows[rr * w..(rr + 1) * w];
-                let at = rr * SUB_COLS - c0;
-                #[cfg(target_arch = "x86_64")]
-                if L == 2 && beam.lanes {
-                    let data = &plan.job.field.data[b].cells[..];
-                    let wdata = plan.job.weight.map_or(&[][..], |wv| &wv.data[b].cells[..]);
-                    let kernel = if plan.job.weight.is_some() {
-                        avx512::kernel::<true>(beam)
-                    } else {
-                        avx512::kernel::<false>(beam)
-                    };
+            #[cfg(target_arch = "x86_64")]
+            if L == 2 && beam.lanes {
+                let data = &job.field.data[b].cells[..];
+                let wdata = job.weight.map_or(&[][..], |wv| &wv.data[b].cells[..]);
+                let kernel =
+                    if job.weight.is_some() { avx512::kernel::<true>(beam) } else { avx512::kernel::<false>(beam) };
+                for y in ya..yb {
+                    let rr = y - ty * TILE_ROWS;
+                    let px = &mut rows[rr * w..(rr + 1) * w];
+                    let at = rr * SUB_COLS - c0;
                     let mut x = xa;
                     while x < xb {
                         let k = (xb - x).min(8);
@@ -277,11 +274,15 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
                         unsafe { kernel(beam, &rays, at + x, k, (data, wdata), &mut px[x..x + k]) };
                         x += k;
                     }
-                    continue;
                 }
-                // Ray by ray, with the walk the ray-by-ray projection uses
-                // on this CPU.
-                let walk = job.walk;
+                continue;
+            }
+            // Ray by ray, with the walk the ray-by-ray projection uses on
+            // this CPU.
+            for y in ya..yb {
+                let rr = y - ty * TILE_ROWS;
+                let px = &mut rows[rr * w..(rr + 1) * w];
+                let at = rr * SUB_COLS - c0;
                 for x in xa..xb {
                     let i = at + x;
                     let o = [rays.o[0][i], rays.o[1][i], rays.o[2][i]];
@@ -289,7 +290,7 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
                     if t1 > t0 {
                         let ray =
                             Ray { origin: DVec3::from_array(o), dir: plan.d, t_min: rays.t0[i], t_max: rays.t1[i] };
-                        let (bn, bd) = brick_sums::<L>(job, walk, plan.counted, b, &ray, plan.inv_d, t0, t1);
+                        let (bn, bd) = brick_sums::<L>(job, job.walk, plan.counted, b, &ray, plan.inv_d, t0, t1);
                         px[x][0] += bn;
                         px[x][1] += bd;
                     }
@@ -310,6 +311,7 @@ mod avx512 {
     pub(super) type Kernel = unsafe fn(&Beam, &Rays, usize, usize, (&[f32], &[f32]), &mut [[f64; 2]]);
 
     pub(super) fn kernel<const W: bool>(bm: &Beam) -> Kernel {
+        // As `Side::new` gives them.
         let sign = |x: f64| (x > 0.0) as i8 - (x < 0.0) as i8;
         match (sign(bm.r[0] * bm.kstep), sign(bm.r[1] * bm.kstep)) {
             (1, 1) => packet::<W, 1, 1>,
@@ -387,6 +389,15 @@ mod avx512 {
         let sx = Side::new(bm.r[0], bm.kstep, bm.inv_r[0], bm.n[1]);
         let sy = Side::new(bm.r[1], bm.kstep, bm.inv_r[1], bm.n[2]);
         let st = bm.stride.map(|x| set(x as f64));
+        // Rows along x (p), across them (q): their top cells, the stride
+        // across, and the bounds and rates of the lanes' positions on each.
+        let rows_axes = bm.rows_along_v.map(|along_v| {
+            if along_v {
+                (along_v, (bm.n[2] - 1, bm.n[1] - 1), bm.stride[1], (bv, bm.r[1]), (bu, bm.r[0]))
+            } else {
+                (along_v, (bm.n[1] - 1, bm.n[2] - 1), bm.stride[2], (bu, bm.r[0]), (bv, bm.r[1]))
+            }
+        });
         let zero = _mm512_setzero_pd();
         let (mut acc, mut acc_w) = (zero, zero);
         for kk in klo..=khi {
@@ -408,29 +419,16 @@ mod avx512 {
             }
             let cx = sx.cells_one_way::<DU>(_mm512_fmadd_pd(za, sx.r, ou), len);
             let cy = sy.cells_one_way::<DV>(_mm512_fmadd_pd(za, sy.r, ov), len);
-            if let Some(along_v) = bm.rows_along_v {
-                // The cells any lane can meet in slab `kk`, on the axis
-                // along the rows (p) and across them (q).
-                let window = |kk: i64| {
-                    let kf = kk as f64;
-                    let span = |(lo, hi): (f64, f64), r: f64, top: i64| {
-                        const EPS: f64 = 1e-9;
-                        let c = |x: f64| ((x + kf * r).floor() as i64).clamp(0, top);
-                        (c(lo - EPS), c(hi + EPS))
-                    };
-                    let (su, sv) = (span(bu, bm.r[0], bm.n[1] - 1), span(bv, bm.r[1], bm.n[2] - 1));
-                    if along_v {
-                        (sv, su)
-                    } else {
-                        (su, sv)
-                    }
+            if let Some((along_v, (top_p, top_q), sq, bp, bq)) = rows_axes {
+                // The cells any lane can meet in slab `kk`, along the rows
+                // (p0..=p1) and across them (q0..=q1).
+                let kf = kk as f64;
+                let span = |((lo, hi), r): ((f64, f64), f64), top: i64| {
+                    const EPS: f64 = 1e-9;
+                    let c = |x: f64| ((x + kf * r).floor() as i64).clamp(0, top);
+                    (c(lo - EPS), c(hi + EPS))
                 };
-                let (top_p, top_q, sq) = if along_v {
-                    (bm.n[2] - 1, bm.n[1] - 1, bm.stride[1])
-                } else {
-                    (bm.n[1] - 1, bm.n[2] - 1, bm.stride[2])
-                };
-                let ((p0, p1), (q0, q1)) = window(kk);
+                let ((p0, p1), (q0, q1)) = (span(bp, top_p), span(bq, top_q));
                 if p1 - p0 < 8 && q1 - q0 < 4 {
                     let at0 = kk * bm.stride[0] + q0 * sq + p0;
                     let width = (top_p - p0 + 1).min(8) as u32;
