@@ -56,7 +56,11 @@ fn main() {
     let march_s = t.elapsed().as_secs_f64();
     let lookup = tf.lookup();
     let opts = RenderOptions {
-        portable: std::env::var("BRICKCAST_SIMD").map(|v| v == "baseline").unwrap_or(false),
+        simd: match std::env::var("BRICKCAST_SIMD").as_deref() {
+            Ok("baseline") => raycast::SimdChoice::Portable,
+            Ok("avx2") => raycast::SimdChoice::Avx2,
+            _ => raycast::SimdChoice::Auto,
+        },
         ..RenderOptions::new(ns, PathUnit::Depth)
     };
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
@@ -66,7 +70,7 @@ fn main() {
         .ok()
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         .unwrap_or_default();
-    println!("brickcast raycast bench: u128 512^2, bricks of {brick}, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, brick build {build_s:.3} s, traversal alone (1 thread) {march_s:.3} s");
+    println!("brickcast raycast bench: u128 512^2, bricks of {brick}, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, {} kernel, brick build {build_s:.3} s, traversal alone (1 thread) {march_s:.3} s", raycast::kernel_name(&opts));
     let mut per_core = Vec::new();
     let only1 = std::env::var("BENCH_ONE").is_ok();
     for threads in [1, cores] {
@@ -126,7 +130,10 @@ fn main() {
         prate / per_core[0]
     );
     println!("yt 4.4.3 on this machine class: ~46 M samples/s per core (../shared/reference/yt-harness/TIMINGS.md); ratio (1 thread) {:.1}x", per_core[0] / 46e6);
-    project_bench(&ds, &pool1);
+    // BENCH_RENDER_ONLY: skip the projection figures.
+    if std::env::var("BENCH_RENDER_ONLY").is_err() {
+        project_bench(&ds, &pool1);
+    }
 }
 
 /// The exact projection of density (the compare_yt scene at

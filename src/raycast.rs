@@ -40,8 +40,9 @@ pub enum PathUnit {
 pub struct RenderOptions {
     pub samples_per_cell: usize,
     pub path_unit: PathUnit,
-    /// Force the portable kernel (the SIMD one differs by rounding only).
-    pub portable: bool,
+    /// Which sampling kernel may run: the widest this CPU has (default), at
+    /// most AVX2, or the portable one (they differ by rounding only).
+    pub simd: SimdChoice,
     /// Skip bricks and cells whose vertex values all lie outside the
     /// transfer function's support (exact: such samples change nothing).
     pub skip_empty: bool,
@@ -64,11 +65,23 @@ impl RenderOptions {
         RenderOptions {
             samples_per_cell,
             path_unit,
-            portable: false,
+            simd: SimdChoice::Auto,
             skip_empty: true,
             early_termination: Some(Self::DEFAULT_TERMINATION),
         }
     }
+}
+
+/// The instruction sets a render's sampling kernel may use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum SimdChoice {
+    /// The widest kernel this CPU has (AVX-512, else AVX2+FMA, else portable).
+    #[default]
+    Auto,
+    /// At most AVX2+FMA (same bits as AVX-512: the same operations per lane).
+    Avx2,
+    /// The portable kernel (no fused multiply-adds).
+    Portable,
 }
 
 /// Rows rendered by this process so far (all renders): what progress
@@ -128,7 +141,7 @@ pub fn render_counted(
         return Ok(img);
     }
     let kernel = Kernel::new(volume, tf, opt);
-    let simd = if opt.portable { Simd::Baseline } else { simd_level() };
+    let simd = render_simd(opt.simd);
     let simd_rows = std::sync::atomic::AtomicUsize::new(0);
     let portable_rows = std::sync::atomic::AtomicUsize::new(0);
     img.pixels.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
@@ -138,7 +151,7 @@ pub fn render_counted(
         let nrows = rows.len() / rect.w;
         match simd {
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx2Fma => simd_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
+            Simd::Avx2Fma | Simd::Avx512 => simd_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
             _ => portable_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
         };
         tile_segments(rows, rect.w, t, |r, c0, seg| {
@@ -150,8 +163,14 @@ pub fn render_counted(
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: as above.
                 (Simd::Avx2Fma, false) => unsafe { render_row_avx2::<false>(&job, image_row, c0, seg, bt, counts) },
-                (_, true) => render_row::<false, true>(&job, image_row, c0, seg, bt, counts),
-                (_, false) => render_row::<false, false>(&job, image_row, c0, seg, bt, counts),
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: Avx512 only after the CPU check in `render_simd`.
+                (Simd::Avx512, true) => unsafe { render_row_avx512::<true>(&job, image_row, c0, seg, bt, counts) },
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: as above.
+                (Simd::Avx512, false) => unsafe { render_row_avx512::<false>(&job, image_row, c0, seg, bt, counts) },
+                (_, true) => render_row::<0, true>(&job, image_row, c0, seg, bt, counts),
+                (_, false) => render_row::<0, false>(&job, image_row, c0, seg, bt, counts),
             }
         });
         for (a, n) in KERNEL_COUNTS.iter().zip(counts) {
@@ -170,15 +189,36 @@ enum Simd {
     Baseline,
     #[cfg(target_arch = "x86_64")]
     Avx2Fma,
+    /// The render kernel only ([`render_simd`]).
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
 }
 
 /// The name of the sampling kernel [`render`] runs with `opt` on this CPU:
-/// `"avx2+fma"` or `"portable"`.
+/// `"avx512"`, `"avx2+fma"` or `"portable"`.
 pub fn kernel_name(opt: &RenderOptions) -> &'static str {
-    match if opt.portable { Simd::Baseline } else { simd_level() } {
+    match render_simd(opt.simd) {
         Simd::Baseline => "portable",
         #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => "avx512",
+        #[cfg(target_arch = "x86_64")]
         Simd::Avx2Fma => "avx2+fma",
+    }
+}
+
+/// The render kernel for `choice` on this CPU: AVX-512 where the CPU has it
+/// (and neither `choice` nor `BRICKCAST_SIMD=avx2|baseline` caps it).
+fn render_simd(choice: SimdChoice) -> Simd {
+    match (choice, simd_level()) {
+        (SimdChoice::Portable, _) | (_, Simd::Baseline) => Simd::Baseline,
+        #[cfg(target_arch = "x86_64")]
+        (SimdChoice::Auto, Simd::Avx2Fma)
+            if std::env::var("BRICKCAST_SIMD").map(|v| v != "avx2").unwrap_or(true)
+                && is_x86_feature_detected!("avx512f") =>
+        {
+            Simd::Avx512
+        }
+        (_, level) => level,
     }
 }
 
@@ -321,7 +361,20 @@ unsafe fn render_row_avx2<const GREY: bool>(
     bt: &mut Batch,
     counts: &mut [u64; 4],
 ) {
-    render_row::<true, GREY>(job, image_row, col0, row, bt, counts)
+    render_row::<1, GREY>(job, image_row, col0, row, bt, counts)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn render_row_avx512<const GREY: bool>(
+    job: &RowJob,
+    image_row: usize,
+    col0: usize,
+    row: &mut [Pixel],
+    bt: &mut Batch,
+    counts: &mut [u64; 4],
+) {
+    render_row::<2, GREY>(job, image_row, col0, row, bt, counts)
 }
 
 /// The rows and columns of a ray-casting task's tiles ([`tile_segments`]).
@@ -369,7 +422,9 @@ impl Batch {
     /// An empty batch for `ns` samples per crossing.
     fn new(ns: usize) -> Self {
         Batch {
-            w: vec![0.0; BATCH * ns],
+            // (One sample over: the AVX-512 compositing reads 8 lanes from a
+            // crossing's own, [`avx512_vr::composite_pair`].)
+            w: vec![0.0; BATCH * (ns + 1)],
             off: vec![0; BATCH * ns],
             c: [[0.0; BATCH]; 8],
             p: [[0.0; BATCH]; 3],
@@ -385,7 +440,7 @@ impl Batch {
 /// preparing crossings in batches and compositing each batch, until the ray
 /// leaves the region or (early termination) is opaque.
 #[inline(always)]
-fn render_row<const AVX: bool, const GREY: bool>(
+fn render_row<const L: u8, const GREY: bool>(
     job: &RowJob,
     image_row: usize,
     col0: usize,
@@ -447,14 +502,14 @@ fn render_row<const AVX: bool, const GREY: bool>(
                 bt.t0[j] = ta;
                 bt.n += 1;
                 if bt.n == BATCH {
-                    go = flush::<AVX, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
+                    go = flush::<L, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
                 }
                 go
             });
             go
         });
         if go {
-            go = flush::<AVX, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
+            go = flush::<L, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
         }
         if !go {
             counts[3] += 1;
@@ -468,9 +523,10 @@ fn render_row<const AVX: bool, const GREY: bool>(
 
 /// Prepare the batch's crossings, then composite them in order (annotation
 /// lines go in at their depth); false once the ray is opaque (the rest is
-/// dropped).
+/// dropped). `L`: the kernel (0 portable, 1 AVX2+FMA, 2 AVX-512), never
+/// above what `render_simd` found on this CPU.
 #[inline(always)]
-fn flush<const AVX: bool, const GREY: bool>(
+fn flush<const L: u8, const GREY: bool>(
     acc: &mut Acc,
     bt: &mut Batch,
     k: &Kernel,
@@ -480,11 +536,39 @@ fn flush<const AVX: bool, const GREY: bool>(
 ) -> bool {
     let n = bt.n;
     bt.n = 0;
-    // (AVX is true only in the AVX2+FMA instance, which runs after the CPU
-    // check in `simd_level`; elsewhere it is always false.)
+    let mut lines = |acc: &mut Acc, t0: f64| {
+        while *ev < events.len() && events[*ev].0 <= t0 {
+            acc.line(events[*ev].1, events[*ev].2, GREY);
+            *ev += 1;
+        }
+    };
     #[cfg(target_arch = "x86_64")]
-    if AVX {
-        // SAFETY: as said.
+    if L == 2 {
+        // SAFETY: L is 2 only in the AVX-512 instance, which runs after the
+        // CPU check in `render_simd`.
+        unsafe {
+            if k.zero_inside {
+                avx512_vr::prepare_batch::<true>(bt, k)
+            } else {
+                avx512_vr::prepare_batch::<false>(bt, k)
+            }
+            for j in (0..n).step_by(2) {
+                let pair = avx512_vr::composite_pair::<GREY>(bt, j, k, tf);
+                for (h, jj) in [j, j + 1].into_iter().enumerate().take(n - j) {
+                    lines(acc, bt.t0[jj]);
+                    avx512_vr::join(acc, pair, h);
+                    if !go_ray(acc, GREY, k.t_stop) {
+                        return false;
+                    }
+                }
+            }
+        }
+        return true;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if L == 1 {
+        // SAFETY: L is 1 only in the AVX2+FMA instance, which runs after the
+        // CPU check in `simd_level`.
         unsafe {
             if k.zero_inside {
                 avx::prepare_batch::<true>(bt, k)
@@ -493,7 +577,7 @@ fn flush<const AVX: bool, const GREY: bool>(
             }
         }
     }
-    if !AVX {
+    if L == 0 {
         if k.zero_inside {
             prepare_batch::<true>(bt, k);
         } else {
@@ -501,17 +585,14 @@ fn flush<const AVX: bool, const GREY: bool>(
         }
     }
     for j in 0..n {
-        while *ev < events.len() && events[*ev].0 <= bt.t0[j] {
-            acc.line(events[*ev].1, events[*ev].2, GREY);
-            *ev += 1;
-        }
+        lines(acc, bt.t0[j]);
         let (w, off) = (&bt.w[j..], &bt.off[j..]);
         #[cfg(target_arch = "x86_64")]
-        if AVX {
+        if L == 1 {
             // SAFETY: as said.
             unsafe { avx::composite::<GREY>(acc, bt.ds[j], k, tf, w, off) };
         }
-        if !AVX {
+        if L == 0 {
             composite::<GREY>(acc, bt.ds[j], k, tf, w, off);
         }
         if !go_ray(acc, GREY, k.t_stop) {
@@ -1307,6 +1388,141 @@ mod avx {
     }
 }
 
+/// The AVX-512 kernel: the batch's 8 crossings in one register for the
+/// preparation, and two crossings at a time in the compositing (crossing j
+/// in the low 4 lanes, j + 1 in the high 4), with per lane the same
+/// operations as [`avx`], so the same bits: half the instructions.
+#[cfg(target_arch = "x86_64")]
+mod avx512_vr {
+    use super::{Acc, Batch, Kernel, BATCH};
+    use crate::transfer::TfLookup;
+    use std::arch::x86_64::*;
+
+    /// [`super::avx::prepare_batch`] with the batch's 8 crossings in one
+    /// register.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn prepare_batch<const ZERO: bool>(bt: &mut Batch, k: &Kernel) {
+        let (xs, xoff, top) = (_mm512_set1_pd(k.xs), _mm512_set1_pd(k.xoff), _mm512_set1_pd(k.top));
+        let one = _mm512_set1_pd(1.0);
+        let twelve = _mm512_set1_pd(12.0);
+        let tiny = _mm512_set1_pd(f64::MIN_POSITIVE);
+        let (w, off) = (bt.w.as_mut_ptr(), bt.off.as_mut_ptr());
+        let c = [0, 1, 2, 3, 4, 5, 6, 7].map(|m| _mm512_cvtps_pd(_mm256_loadu_ps(bt.c[m].as_ptr())));
+        let ld = |a: &[f64; BATCH]| _mm512_loadu_pd(a.as_ptr());
+        let (p, q) = ([ld(&bt.p[0]), ld(&bt.p[1]), ld(&bt.p[2])], [ld(&bt.q[0]), ld(&bt.q[1]), ld(&bt.q[2])]);
+        let d = [
+            _mm512_sub_pd(c[1], c[0]),
+            _mm512_sub_pd(c[3], c[2]),
+            _mm512_sub_pd(c[5], c[4]),
+            _mm512_sub_pd(c[7], c[6]),
+        ];
+        let mut v = [_mm512_setzero_pd(); 4];
+        for (vi, &u) in v.iter_mut().zip(&k.nodes) {
+            let u = _mm512_set1_pd(u);
+            let fx = _mm512_fmadd_pd(u, q[0], p[0]);
+            let fy = _mm512_fmadd_pd(u, q[1], p[1]);
+            let fz = _mm512_fmadd_pd(u, q[2], p[2]);
+            let c00 = _mm512_fmadd_pd(d[0], fx, c[0]);
+            let c10 = _mm512_fmadd_pd(d[1], fx, c[2]);
+            let c01 = _mm512_fmadd_pd(d[2], fx, c[4]);
+            let c11 = _mm512_fmadd_pd(d[3], fx, c[6]);
+            let c0 = _mm512_fmadd_pd(_mm512_sub_pd(c10, c00), fy, c00);
+            let c1 = _mm512_fmadd_pd(_mm512_sub_pd(c11, c01), fy, c01);
+            let val = _mm512_fmadd_pd(_mm512_sub_pd(c1, c0), fz, c0);
+            *vi = if ZERO { val } else { _mm512_fmadd_pd(val, xs, xoff) };
+        }
+        for s in 0..k.ns {
+            let l = |i: usize| _mm512_set1_pd(*k.lag.get_unchecked(i * k.ns4 + s));
+            let mut x = _mm512_fmadd_pd(
+                l(3),
+                v[3],
+                _mm512_fmadd_pd(l(2), v[2], _mm512_fmadd_pd(l(1), v[1], _mm512_mul_pd(l(0), v[0]))),
+            );
+            let mut keep: __mmask8 = 0xFF;
+            if ZERO {
+                keep = _mm512_cmp_pd_mask(_mm512_abs_pd(x), tiny, _CMP_NLT_UQ);
+                x = _mm512_fmadd_pd(x, xs, xoff);
+            }
+            // At or below x0 (and NaN): row 0; at or above x1: row nbins.
+            x = _mm512_maskz_mov_pd(_mm512_cmp_pd_mask(x, one, _CMP_GT_OQ), x);
+            x = _mm512_maskz_min_pd(keep, x, top);
+            let f = _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(x);
+            let at = s * BATCH;
+            _mm512_storeu_pd(w.add(at), _mm512_sub_pd(x, f));
+            _mm256_storeu_si256(off.add(at) as *mut __m256i, _mm512_cvttpd_epi32(_mm512_mul_pd(f, twelve)));
+        }
+    }
+
+    /// Composite crossings `j` and `j + 1` of a prepared batch (`j + 1`
+    /// may be a stale lane, computed and never joined): per half the two
+    /// interleaved chains of [`super::avx::composite`], returned as
+    /// (gathered emission x ds, transmittance) for [`join`].
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn composite_pair<const GREY: bool>(
+        bt: &Batch,
+        j: usize,
+        k: &Kernel,
+        tf: &TfLookup,
+    ) -> (__m512d, __m512d) {
+        let rows = tf.rows.as_ptr() as *const f64;
+        let (wbuf, obuf) = (bt.w.as_ptr().add(j), bt.off.as_ptr().add(j));
+        let dsv = _mm512_insertf64x4::<1>(_mm512_set1_pd(bt.ds[j]), _mm256_set1_pd(bt.ds[j + 1]));
+        let one = _mm512_set1_pd(1.0);
+        let zero = _mm512_setzero_pd();
+        let spread = _mm512_set_epi64(1, 1, 1, 1, 0, 0, 0, 0);
+        macro_rules! step {
+            ($pr:ident, $sm:ident, $s:expr) => {{
+                let s: usize = $s;
+                // Lanes 0 and 1 of the 8 read (the batch has a sample of
+                // padding) are crossings j and j + 1.
+                let w = _mm512_permutexvar_pd(spread, _mm512_loadu_pd(wbuf.add(s * BATCH)));
+                let ra = rows.add(*obuf.add(s * BATCH) as usize);
+                let rb = rows.add(*obuf.add(s * BATCH + 1) as usize);
+                let row = |o: usize| {
+                    _mm512_insertf64x4::<1>(
+                        _mm512_castpd256_pd512(_mm256_load_pd(ra.add(o))),
+                        _mm256_load_pd(rb.add(o)),
+                    )
+                };
+                let e = _mm512_fmadd_pd(_mm512_fmadd_pd(row(8), w, row(4)), w, row(0));
+                let mut m = _mm512_max_pd(_mm512_fnmadd_pd(e, dsv, one), zero);
+                if GREY {
+                    m = _mm512_permutex_pd::<0xFF>(m);
+                }
+                $sm = _mm512_fmadd_pd($pr, e, $sm);
+                $pr = _mm512_mul_pd($pr, m);
+            }};
+        }
+        let (nb, na) = (k.ns / 2, k.ns - k.ns / 2);
+        let (mut pa, mut sa, mut pb, mut sb) = (one, zero, one, zero);
+        for s in 0..nb {
+            step!(pa, sa, s);
+            step!(pb, sb, na + s);
+        }
+        if na > nb {
+            step!(pa, sa, nb);
+        }
+        (_mm512_mul_pd(_mm512_fmadd_pd(pa, sb, sa), dsv), _mm512_mul_pd(pa, pb))
+    }
+
+    /// `C += T S`, `T *= P` with half `h` of a [`composite_pair`].
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[inline]
+    pub(super) unsafe fn join(acc: &mut Acc, (sum, prod): (__m512d, __m512d), h: usize) {
+        let (sum, prod) = if h == 0 {
+            (_mm512_castpd512_pd256(sum), _mm512_castpd512_pd256(prod))
+        } else {
+            (_mm512_extractf64x4_pd::<1>(sum), _mm512_extractf64x4_pd::<1>(prod))
+        };
+        let ct = _mm256_load_pd(acc.c.as_ptr());
+        let tt = _mm256_load_pd(acc.t.as_ptr());
+        _mm256_store_pd(acc.c.as_mut_ptr(), _mm256_fmadd_pd(tt, sum, ct));
+        _mm256_store_pd(acc.t.as_mut_ptr(), _mm256_mul_pd(tt, prod));
+    }
+}
+
 /// One cell crossing: the interpolated value at sample 0 and its first,
 /// second and third forward differences (the interpolant is a cubic along
 /// the ray); `ds` is the path length per sample.
@@ -1551,6 +1767,9 @@ fn proj_simd() -> ProjSimd {
                 ProjSimd::Avx2
             }
         }
+        // (`simd_level` never says AVX-512; `render_simd` does.)
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => ProjSimd::Avx512,
     }
 }
 

@@ -153,9 +153,12 @@ fn simd_and_portable_kernels_agree() {
         "this CPU lacks AVX2+FMA, so the SIMD kernel cannot be tested (set BRICKCAST_ALLOW_PORTABLE=1 to accept)"
     );
     let fast_opt = RenderOptions::new(5, PathUnit::Code);
-    let port_opt = RenderOptions { portable: true, ..fast_opt };
+    let port_opt = RenderOptions { simd: raycast::SimdChoice::Portable, ..fast_opt.clone() };
+    let avx2_opt = RenderOptions { simd: raycast::SimdChoice::Avx2, ..fast_opt.clone() };
+    let has_512 = std::arch::is_x86_feature_detected!("avx512f");
     if cpu_has && std::env::var("BRICKCAST_SIMD").is_err() {
-        assert_eq!(raycast::kernel_name(&fast_opt), "avx2+fma");
+        assert_eq!(raycast::kernel_name(&fast_opt), if has_512 { "avx512" } else { "avx2+fma" });
+        assert_eq!(raycast::kernel_name(&avx2_opt), "avx2+fma");
     }
     assert_eq!(raycast::kernel_name(&port_opt), "portable");
     for grey in [false, true] {
@@ -165,8 +168,18 @@ fn simd_and_portable_kernels_agree() {
         let fast = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, Some(&mut fast_rows), None).unwrap();
         let port = raycast::render_counted(&vol, &cam, &tf, &port_opt, rect, Some(&mut port_rows), None).unwrap();
         assert_eq!(port_rows, [0, 64], "the portable render ran the portable kernel on every row");
-        if raycast::kernel_name(&fast_opt) == "avx2+fma" {
-            assert_eq!(fast_rows, [64, 0], "the default render ran the AVX2+FMA kernel on every row");
+        if raycast::kernel_name(&fast_opt) != "portable" {
+            assert_eq!(fast_rows, [64, 0], "the default render ran a SIMD kernel on every row");
+        }
+        // AVX-512 does per lane what AVX2 does: the same bits.
+        let avx2 = raycast::render(&vol, &cam, &tf, &avx2_opt, rect).unwrap();
+        assert!(fast.pixels.iter().any(|p| p.c[0] > 0.0));
+        for (i, (a, b)) in fast.pixels.iter().zip(&avx2.pixels).enumerate() {
+            assert!(
+                a.c.iter().chain(&a.t).map(|x| x.to_bits()).eq(b.c.iter().chain(&b.t).map(|x| x.to_bits())),
+                "grey {grey} pixel {i}: {} kernel {a:?}, avx2+fma {b:?}",
+                raycast::kernel_name(&fast_opt)
+            );
         }
         let peak = port.pixels.iter().flat_map(|p| p.c).fold(0.0f32, f32::max);
         assert!(peak > 0.0);
