@@ -450,6 +450,9 @@ fn render_row<const L: u8, const GREY: bool>(
 ) {
     let RowJob { volume, lens, tf, opt, rect, k, lines } = *job;
     let mut events: Vec<(f64, f64, [f64; 3])> = Vec::new();
+    // (Counted in locals, not through `counts`: the walk's stores were
+    // kept in memory.)
+    let (mut sampled, mut skipped_cells, mut skipped_bricks) = (0u64, 0u64, 0u64);
     for (c, px) in row.iter_mut().enumerate() {
         let ray = lens.ray(image_row, rect.x0 + col0 + c);
         let inv_unit = match opt.path_unit {
@@ -468,7 +471,7 @@ fn render_row<const L: u8, const GREY: bool>(
         tree.traverse_while(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
             let cov = k.coverage.as_ref().map_or(Coverage::Full, |c| c[b]);
             if cov == Coverage::Empty {
-                counts[2] += 1;
+                skipped_bricks += 1;
                 return true;
             }
             let info = &tree.bricks[b];
@@ -480,17 +483,19 @@ fn render_row<const L: u8, const GREY: bool>(
                 if cov == Coverage::Partial {
                     let (lo, hi) = range8(&corners.map(f64::from));
                     if hi < k.support.0 || lo > k.support.1 {
-                        counts[1] += 1;
+                        skipped_cells += 1;
                         return true;
                     }
                 }
-                counts[0] += 1;
+                sampled += 1;
                 let dt = (tb - ta) * k.inv_ns;
                 let tm = ta + 0.5 * dt;
                 // (Through i64: one conversion instruction, not usize's four.)
                 let p = [0, 1, 2].map(|a| geo.a0[a] - cell[a] as i64 as f64 + tm * geo.bd[a]);
                 let q = [0, 1, 2].map(|a| dt * geo.bd[a]);
-                let j = bt.n;
+                // (bt.n < BATCH here: a full batch is flushed at once; the
+                // mask drops the bounds checks.)
+                let j = bt.n & (BATCH - 1);
                 for (m, &c) in corners.iter().enumerate() {
                     bt.c[m][j] = c;
                 }
@@ -519,6 +524,9 @@ fn render_row<const L: u8, const GREY: bool>(
         }
         *px = acc.pixel();
     }
+    counts[0] += sampled;
+    counts[1] += skipped_cells;
+    counts[2] += skipped_bricks;
 }
 
 /// Prepare the batch's crossings, then composite them in order (annotation
@@ -625,9 +633,11 @@ fn trilinear(c: &[f64; 8], x: f64, y: f64, z: f64) -> f64 {
 /// A cell's 8 vertex values (order 000, 100, 010, 110, 001, 101, 011, 111).
 #[inline(always)]
 fn corners(data: &BrickData, g: &BrickGeometry, base: usize) -> [f32; 8] {
-    let v = &data.verts[base..base + g.sy + g.sx + 2];
     let (sx, sy) = (g.sx, g.sy);
-    [v[0], v[1], v[sx], v[sx + 1], v[sy], v[sy + 1], v[sy + sx], v[sy + sx + 1]]
+    // One check for the cell's far corner, not one per corner.
+    let v = &data.verts[base..base + sy + sx + 2];
+    // SAFETY: every index is below the slice's length, sy + sx + 2.
+    unsafe { [0, 1, sx, sx + 1, sy, sy + 1, sy + sx, sy + sx + 1].map(|i| *v.get_unchecked(i)) }
 }
 
 #[inline(always)]
