@@ -429,20 +429,25 @@ mod avx512 {
                     (c(lo - EPS), c(hi + EPS))
                 };
                 let ((p0, p1), (q0, q1)) = (span(bp, top_p), span(bq, top_q));
-                if p1 - p0 < 8 && q1 - q0 < 4 {
+                if p1 - p0 < 8 && q1 - q0 < 8 {
+                    // 4 rows (two registers) or, where the lanes spread
+                    // wider across the rows, 8 (four).
+                    let tall = q1 - q0 >= 4;
                     let at0 = kk * bm.stride[0] + q0 * sq + p0;
                     let width = (top_p - p0 + 1).min(8) as u32;
                     let row_mask = ((1u32 << width) - 1) as u16;
                     let rows = |base: *const f32| {
-                        // Rows q0..q0 + 3 (those in the brick), in two
-                        // registers of two rows each.
+                        // Rows q0..q0 + 3 or + 7 (those in the brick), two
+                        // rows a register.
                         let row = |j: i64| base.wrapping_offset((at0 + j * sq) as isize);
                         let m = |j: i64| if q0 + j <= top_q { row_mask } else { 0 };
-                        let lo01 = _mm512_maskz_loadu_ps(m(0), row(0));
-                        let t01 = _mm512_mask_loadu_ps(lo01, m(1) << 8, row(1).wrapping_sub(8));
-                        let lo23 = _mm512_maskz_loadu_ps(m(2), row(2));
-                        let t23 = _mm512_mask_loadu_ps(lo23, m(3) << 8, row(3).wrapping_sub(8));
-                        (t01, t23)
+                        let pair = |j: i64| {
+                            let lo = _mm512_maskz_loadu_ps(m(j), row(j));
+                            _mm512_mask_loadu_ps(lo, m(j + 1) << 8, row(j + 1).wrapping_sub(8))
+                        };
+                        let zero = _mm512_setzero_ps();
+                        let (t45, t67) = if tall { (pair(4), pair(6)) } else { (zero, zero) };
+                        [pair(0), pair(2), t45, t67]
                     };
                     // A = (ie, je), X = (ix, je), Y = (ie, jx), C = (ix, jx)
                     // in (u, v); in the table, (p - p0) + 8 (q - q0).
@@ -454,8 +459,16 @@ mod avx512 {
                         _mm512_castsi256_si512(_mm512_cvttpd_epi32(_mm512_add_pd(_mm512_fmadd_pd(q, eight, p), base)))
                     };
                     let idx = [at(ie, je), at(ix, je), at(ie, jx), at(ix, jx)];
-                    let look = |(t01, t23): (__m512, __m512)| {
-                        idx.map(|i| _mm512_cvtps_pd(_mm512_castps512_ps256(_mm512_permutex2var_ps(t01, i, t23))))
+                    let upper = _mm512_set1_epi32(32);
+                    let look = |t: [__m512; 4]| {
+                        idx.map(|i| {
+                            let mut x = _mm512_permutex2var_ps(t[0], i, t[1]);
+                            if tall {
+                                let hi = _mm512_permutex2var_ps(t[2], i, t[3]);
+                                x = _mm512_mask_blend_ps(_mm512_test_epi32_mask(i, upper), x, hi);
+                            }
+                            _mm512_cvtps_pd(_mm512_castps512_ps256(x))
+                        })
                     };
                     let f = look(rows(data.0.as_ptr()));
                     let w = if W { look(rows(data.1.as_ptr())) } else { [zero; 4] };
