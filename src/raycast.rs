@@ -25,6 +25,8 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 mod packets;
+#[cfg(target_arch = "x86_64")]
+mod vr_packets;
 
 /// Unit of the path length `ds` in the opacity update.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,6 +45,10 @@ pub struct RenderOptions {
     /// Which sampling kernel may run: the widest this CPU has (default), at
     /// most AVX2, or the portable one (they differ by rounding only).
     pub simd: SimdChoice,
+    /// Plane-parallel views with the AVX-512 kernel: 8 rays at a time
+    /// through each brick (`raycast/vr_packets.rs`; the same image to the
+    /// bit). False: ray by ray.
+    pub packets: bool,
     /// Skip bricks and cells whose vertex values all lie outside the
     /// transfer function's support (exact: such samples change nothing).
     pub skip_empty: bool,
@@ -66,6 +72,7 @@ impl RenderOptions {
             samples_per_cell,
             path_unit,
             simd: SimdChoice::Auto,
+            packets: true,
             skip_empty: true,
             early_termination: Some(Self::DEFAULT_TERMINATION),
         }
@@ -144,6 +151,12 @@ pub fn render_counted(
     let simd = render_simd(opt.simd);
     let simd_rows = std::sync::atomic::AtomicUsize::new(0);
     let portable_rows = std::sync::atomic::AtomicUsize::new(0);
+    #[cfg(target_arch = "x86_64")]
+    let vr_plan = if simd == Simd::Avx512 && opt.packets && lines.is_none() {
+        vr_packets::VrPlan::new(&RowJob { volume, lens, tf, opt, rect, k: &kernel, lines })
+    } else {
+        None
+    };
     img.pixels.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
         let job = RowJob { volume, lens, tf, opt, rect, k: &kernel, lines };
         let mut counts = [0u64; 4];
@@ -154,25 +167,43 @@ pub fn render_counted(
             Simd::Avx2Fma | Simd::Avx512 => simd_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
             _ => portable_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
         };
-        tile_segments(rows, rect.w, t, |r, c0, seg| {
-            let (image_row, bt, counts) = (rect.y0 + r, &mut bt, &mut counts);
-            match (simd, tf.grey) {
-                #[cfg(target_arch = "x86_64")]
-                // SAFETY: Avx2Fma only after the CPU check in `simd_level`.
-                (Simd::Avx2Fma, true) => unsafe { render_row_avx2::<true>(&job, image_row, c0, seg, bt, counts) },
-                #[cfg(target_arch = "x86_64")]
-                // SAFETY: as above.
-                (Simd::Avx2Fma, false) => unsafe { render_row_avx2::<false>(&job, image_row, c0, seg, bt, counts) },
-                #[cfg(target_arch = "x86_64")]
-                // SAFETY: Avx512 only after the CPU check in `render_simd`.
-                (Simd::Avx512, true) => unsafe { render_row_avx512::<true>(&job, image_row, c0, seg, bt, counts) },
-                #[cfg(target_arch = "x86_64")]
-                // SAFETY: as above.
-                (Simd::Avx512, false) => unsafe { render_row_avx512::<false>(&job, image_row, c0, seg, bt, counts) },
-                (_, true) => render_row::<0, true>(&job, image_row, c0, seg, bt, counts),
-                (_, false) => render_row::<0, false>(&job, image_row, c0, seg, bt, counts),
+        #[cfg(target_arch = "x86_64")]
+        let packed = vr_plan.as_ref().map(|plan| {
+            // SAFETY: a plan is made only for the AVX-512 kernel, after the
+            // CPU check in `render_simd`.
+            unsafe {
+                if tf.grey {
+                    vr_packets::tile::<true>(plan, &job, t, rows, &mut bt, &mut counts)
+                } else {
+                    vr_packets::tile::<false>(plan, &job, t, rows, &mut bt, &mut counts)
+                }
             }
         });
+        #[cfg(not(target_arch = "x86_64"))]
+        let packed: Option<()> = None;
+        if packed.is_none() {
+            tile_segments(rows, rect.w, t, |r, c0, seg| {
+                let (image_row, bt, counts) = (rect.y0 + r, &mut bt, &mut counts);
+                match (simd, tf.grey) {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: Avx2Fma only after the CPU check in `simd_level`.
+                    (Simd::Avx2Fma, true) => unsafe { render_row_avx2::<true>(&job, image_row, c0, seg, bt, counts) },
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: as above.
+                    (Simd::Avx2Fma, false) => unsafe { render_row_avx2::<false>(&job, image_row, c0, seg, bt, counts) },
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: Avx512 only after the CPU check in `render_simd`.
+                    (Simd::Avx512, true) => unsafe { render_row_avx512::<true>(&job, image_row, c0, seg, bt, counts) },
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: as above.
+                    (Simd::Avx512, false) => unsafe {
+                        render_row_avx512::<false>(&job, image_row, c0, seg, bt, counts)
+                    },
+                    (_, true) => render_row::<0, true>(&job, image_row, c0, seg, bt, counts),
+                    (_, false) => render_row::<0, false>(&job, image_row, c0, seg, bt, counts),
+                }
+            });
+        }
         for (a, n) in KERNEL_COUNTS.iter().zip(counts) {
             a.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
         }
@@ -2358,34 +2389,8 @@ fn march_while(
     let f = tree.fine_per_cell[b.level as usize];
     let lat = &tree.lattice;
     let n = [0, 1, 2].map(|a| b.cells.extent(a));
-    let mut idx = [0i64; 3];
-    let mut t_next = [f64::INFINITY; 3];
-    let mut step = [0i64; 3];
     let plane = |a: usize, i: i64| lat.plane(a, (b.cells.lo[a] + i) * f);
-    for a in 0..3 {
-        let h = f as f64 * lat.fine_width[a];
-        let p = o[a] + ta * d[a];
-        let mut i = ((p - plane(a, 0)) / h).floor() as i64;
-        i = i.clamp(0, n[a] - 1);
-        if d[a] > 0.0 {
-            step[a] = 1;
-            let mut tn = (plane(a, i + 1) - o[a]) * inv_d[a];
-            while tn <= ta && i < n[a] - 1 {
-                i += 1;
-                tn = (plane(a, i + 1) - o[a]) * inv_d[a];
-            }
-            t_next[a] = tn;
-        } else if d[a] < 0.0 {
-            step[a] = -1;
-            let mut tn = (plane(a, i) - o[a]) * inv_d[a];
-            while tn <= ta && i > 0 {
-                i -= 1;
-                tn = (plane(a, i) - o[a]) * inv_d[a];
-            }
-            t_next[a] = tn;
-        }
-        idx[a] = i;
-    }
+    let (mut idx, mut t_next, step) = march_init(tree, b, o, d, inv_d, ta);
     let mut t = ta;
     loop {
         let t1 = fmin(fmin(t_next[0], t_next[1]), fmin(t_next[2], tb));
@@ -2410,6 +2415,52 @@ fn march_while(
         }
         t = t1;
     }
+}
+
+/// Where a ray entering brick `b` at `ta` starts its cell walk: the cell
+/// (clamped into the brick), the parameter of the next cell plane on each
+/// axis (infinite on an axis it does not move along) and the step on each.
+#[inline(always)]
+fn march_init(
+    tree: &KdTree,
+    b: &BrickInfo,
+    o: DVec3,
+    d: DVec3,
+    inv_d: DVec3,
+    ta: f64,
+) -> ([i64; 3], [f64; 3], [i64; 3]) {
+    let f = tree.fine_per_cell[b.level as usize];
+    let lat = &tree.lattice;
+    let n = [0, 1, 2].map(|a| b.cells.extent(a));
+    let plane = |a: usize, i: i64| lat.plane(a, (b.cells.lo[a] + i) * f);
+    let mut idx = [0i64; 3];
+    let mut t_next = [f64::INFINITY; 3];
+    let mut step = [0i64; 3];
+    for a in 0..3 {
+        let h = f as f64 * lat.fine_width[a];
+        let p = o[a] + ta * d[a];
+        let mut i = ((p - plane(a, 0)) / h).floor() as i64;
+        i = i.clamp(0, n[a] - 1);
+        if d[a] > 0.0 {
+            step[a] = 1;
+            let mut tn = (plane(a, i + 1) - o[a]) * inv_d[a];
+            while tn <= ta && i < n[a] - 1 {
+                i += 1;
+                tn = (plane(a, i + 1) - o[a]) * inv_d[a];
+            }
+            t_next[a] = tn;
+        } else if d[a] < 0.0 {
+            step[a] = -1;
+            let mut tn = (plane(a, i) - o[a]) * inv_d[a];
+            while tn <= ta && i > 0 {
+                i -= 1;
+                tn = (plane(a, i) - o[a]) * inv_d[a];
+            }
+            t_next[a] = tn;
+        }
+        idx[a] = i;
+    }
+    (idx, t_next, step)
 }
 
 /// What one ray needs of one brick: vertex strides and the linear map from

@@ -17,6 +17,7 @@ mod measures;
 mod movies;
 mod orientation;
 mod projection_walk;
+mod render_packets;
 mod scaling;
 mod scenes;
 mod soak;

@@ -1,0 +1,111 @@
+//! Volume renders of plane-parallel views 8 rays at a time (issue 9,
+//! `src/raycast/vr_packets.rs`): each lane does what the ray-by-ray kernel
+//! does for its ray, so the image must be the same to the bit. Checked on
+//! real AMR data and a uniform grid, for views that enter bricks through
+//! every kind of face, run along an axis or in a lattice plane, start and
+//! end inside bricks, with bricks of 8 to 64 cells, ghost zones on and
+//! off, grey and per-channel opacity, both path units, empty-space
+//! skipping of cells and of bricks, and early termination.
+
+use crate::common::*;
+use brickcast::camera::{PixelRect, PlaneParallel};
+use brickcast::kdtree::{self, KdTree};
+use brickcast::raycast::{self, PathUnit, RenderOptions};
+use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
+use glam::DVec3;
+
+fn vertex_volume(path: &std::path::Path, brick: i64, ghost: bool) -> Volume {
+    let ds = brickcast::data::open(path.to_str().unwrap()).unwrap();
+    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), brick);
+    let opts = VolumeOptions {
+        field: "density".into(),
+        scaling: Scaling::Log10,
+        ghost_zones: ghost,
+        contents: Contents { vertices: true, cells: false, stats: true },
+    };
+    Volume::build(&ds, tree, opts).unwrap()
+}
+
+/// (normal, north, centre, width, depth), as the projection walk's tests.
+fn views() -> Vec<(DVec3, DVec3, DVec3, f64, f64)> {
+    let c = DVec3::splat(0.5);
+    vec![
+        (DVec3::ONE, DVec3::Z, c, 1.0, 1.0),
+        (DVec3::new(-1.0, 0.45, -0.3), DVec3::Z, c, 1.2, 1.5),
+        (DVec3::Z, DVec3::Y, c, 1.0, 1.0),
+        (DVec3::new(0.0, -1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
+        (DVec3::new(1.0, 1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
+        (DVec3::new(0.3, -0.8, 0.5), DVec3::X, DVec3::new(0.37, 0.61, 0.45), 0.4, 1.7),
+        (DVec3::new(0.2, 0.5, -0.9), DVec3::X, DVec3::new(0.52, 0.47, 0.5), 0.9, 0.13),
+    ]
+}
+
+fn bits(p: &brickcast::image::Pixel) -> [u32; 6] {
+    [p.c[0], p.c[1], p.c[2], p.t[0], p.t[1], p.t[2]].map(f32::to_bits)
+}
+
+/// Packets against ray by ray on `rel` for every view; returns the kernel
+/// counts' differences seen (cells and bricks skipped, rays stopped) so
+/// the caller can check the features were exercised.
+fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: Option<f64>) -> [u64; 3] {
+    let Some(path) = shared_path(rel) else { return [1; 3] };
+    if !std::arch::is_x86_feature_detected!("avx512f") {
+        eprintln!("SKIPPED: this CPU has no AVX-512 (the packets need it)");
+        return [1; 3];
+    }
+    let mut seen = [0u64; 3];
+    let mut lit = 0;
+    for &brick in bricks {
+        for ghost in [false, true] {
+            let vol = vertex_volume(&path, brick, ghost);
+            for grey in [false, true] {
+                let tf = brickcast::pipeline::default_tf(range, grey).unwrap().lookup();
+                for (k, &(normal, north, center, width, depth)) in views().iter().enumerate() {
+                    let unit = if k % 2 == 0 { PathUnit::Depth } else { PathUnit::Code };
+                    let cam = PlaneParallel::new(center, normal, north, (width, width), depth, n, n + 3).unwrap();
+                    let rect = PixelRect::full(n, n + 3);
+                    let on = RenderOptions {
+                        early_termination: termination.or(RenderOptions::new(7, unit).early_termination),
+                        ..RenderOptions::new(7, unit)
+                    };
+                    let off = RenderOptions { packets: false, ..on.clone() };
+                    let c0 = raycast::kernel_counts();
+                    let a = raycast::render(&vol, &cam, &tf, &on, rect).unwrap();
+                    let c1 = raycast::kernel_counts();
+                    let b = raycast::render(&vol, &cam, &tf, &off, rect).unwrap();
+                    lit += b.pixels.iter().filter(|p| p.c.iter().any(|&c| c > 0.0)).count();
+                    for (i, (pa, pb)) in a.pixels.iter().zip(&b.pixels).enumerate() {
+                        assert_eq!(
+                            bits(pa),
+                            bits(pb),
+                            "{rel} bricks {brick} ghost {ghost} grey {grey} view {k} pixel {i}: packets {pa:?}, ray by ray {pb:?}"
+                        );
+                    }
+                    // (Other tests may render meanwhile: the counts are a
+                    // lower bound of this render's.)
+                    for (s, j) in seen.iter_mut().zip(1..4) {
+                        *s += c1[j] - c0[j];
+                    }
+                }
+            }
+        }
+    }
+    let all = bricks.len() * 4 * views().len() * n * (n + 3);
+    assert!(lit > all / 10, "{rel}: only {lit} of {all} pixels lit: this tests little");
+    seen
+}
+
+#[test]
+fn packets_equal_ray_by_ray_on_amr_data() {
+    // A narrow table: many cells and whole bricks lie outside it.
+    let seen = compare("reference/data/amr3.h5", &[8, 32], 61, (-1.5, 0.5), None);
+    assert!(seen[0] > 0 && seen[1] > 0, "no cell or brick was skipped: {seen:?}");
+}
+
+#[test]
+fn packets_equal_ray_by_ray_on_a_uniform_grid() {
+    // A wide table on a dense grid, and a high termination threshold: many
+    // rays stop early, in the middle of bricks and of batches.
+    let seen = compare("reference/data/u128.h5", &[64], 45, (-4.5, 0.5), Some(0.6));
+    assert!(seen[2] > 0, "no ray stopped early: {seen:?}");
+}
