@@ -171,7 +171,6 @@ unsafe fn packet<const GREY: bool>(
     let zero = _mm512_setzero_pd();
     let (mut alive, mut stopped) = (valid, 0u8);
     let (mut sampled, mut skipped_cells, mut skipped_bricks) = (0u32, 0u32, 0u32);
-    let lane_bits = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
     for &b in bricks {
         if alive == 0 {
             break;
@@ -226,7 +225,9 @@ unsafe fn packet<const GREY: bool>(
         let bd = [0, 1, 2].map(|a| set(d[a] * ih[a]));
         let n = [0, 1, 2].map(|a| info.cells.extent(a));
         let (sx, sy) = (n[0] + 1, (n[0] + 1) * (n[1] + 1));
-        let corner_at = [0, 1, sx, sx + 1, sy, sy + 1, sy + sx, sy + sx + 1].map(|x| _mm256_set1_epi32(x as i32));
+        // The corners in adjacent pairs (000, 100), (010, 110), ...: one
+        // 64-bit gather a pair.
+        let pair_at = [0, sx, sy, sy + sx].map(|x| _mm256_set1_epi32(x as i32));
         let verts = job.volume.data[b].verts.as_ptr();
         let (sxv, syv) = (set(sx as f64), set(sy as f64));
         let top = n.map(|x| set(x as f64));
@@ -239,13 +240,13 @@ unsafe fn packet<const GREY: bool>(
             let mut e = act & _mm512_cmp_pd_mask::<_CMP_GT_OQ>(t1, t);
             if e != 0 {
                 let base = _mm512_cvttpd_epi32(_mm512_fmadd_pd(idx[2], syv, _mm512_fmadd_pd(idx[1], sxv, idx[0])));
-                let gmask = _mm256_castsi256_ps(_mm256_cmpeq_epi32(
-                    _mm256_and_si256(_mm256_set1_epi32(e as i32), lane_bits),
-                    lane_bits,
-                ));
-                let c = corner_at.map(|at| {
-                    _mm256_mask_i32gather_ps::<4>(_mm256_setzero_ps(), verts, _mm256_add_epi32(base, at), gmask)
+                let pairs = pair_at.map(|at| {
+                    _mm512_mask_i32gather_epi64::<4>(_mm512_setzero_si512(), e, _mm256_add_epi32(base, at), verts as _)
                 });
+                let lo32 = |g: __m512i| _mm256_castsi256_ps(_mm512_cvtepi64_epi32(g));
+                let hi32 = |g: __m512i| _mm256_castsi256_ps(_mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(g)));
+                let c =
+                    [0, 1, 2, 3, 4, 5, 6, 7].map(|m| if m % 2 == 0 { lo32(pairs[m / 2]) } else { hi32(pairs[m / 2]) });
                 if cov == Coverage::Partial {
                     // range8's order and comparisons (in f32: the same).
                     let (mut clo, mut chi) = (c[0], c[0]);
