@@ -61,6 +61,8 @@ fn main() {
             Ok("avx2") => raycast::SimdChoice::Avx2,
             _ => raycast::SimdChoice::Auto,
         },
+        // BENCH_RENDER_PACKETS=0: ray by ray (the packets' side-by-side).
+        packets: std::env::var("BENCH_RENDER_PACKETS").map(|v| v != "0").unwrap_or(true),
         ..RenderOptions::new(ns, PathUnit::Depth)
     };
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
@@ -70,7 +72,7 @@ fn main() {
         .ok()
         .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
         .unwrap_or_default();
-    println!("brickcast raycast bench: u128 512^2, bricks of {brick}, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, {} kernel, brick build {build_s:.3} s, traversal alone (1 thread) {march_s:.3} s", raycast::kernel_name(&opts));
+    println!("brickcast raycast bench: u128 512^2, bricks of {brick}, {ns} samples/crossing, {samples} samples, git {rev}, {cores} cores, {} kernel{}, brick build {build_s:.3} s, traversal alone (1 thread) {march_s:.3} s", raycast::kernel_name(&opts), if opts.packets { "" } else { " (ray by ray)" });
     let mut per_core = Vec::new();
     let only1 = std::env::var("BENCH_ONE").is_ok();
     for threads in [1, cores] {
