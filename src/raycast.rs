@@ -1306,6 +1306,36 @@ impl Acc {
     }
 }
 
+/// The interpolant of a register of crossings at the kernel's 4 nodes
+/// (`c`: corner values, `p`: first-sample coordinates, `q`: their step),
+/// as bin coordinates unless `ZERO`, with one vector width's intrinsics:
+/// the AVX2 and AVX-512 preparations' common part.
+#[cfg(target_arch = "x86_64")]
+macro_rules! node_values {
+    ($fmadd:ident, $sub:ident, $set1:ident, $c:expr, $p:expr, $q:expr, $k:expr, $xs:expr, $xoff:expr, $zero:expr) => {{
+        let (c, p, q) = (&$c, &$p, &$q);
+        let d = [$sub(c[1], c[0]), $sub(c[3], c[2]), $sub(c[5], c[4]), $sub(c[7], c[6])];
+        $k.nodes.map(|u| {
+            let u = $set1(u);
+            let fx = $fmadd(u, q[0], p[0]);
+            let fy = $fmadd(u, q[1], p[1]);
+            let fz = $fmadd(u, q[2], p[2]);
+            let c00 = $fmadd(d[0], fx, c[0]);
+            let c10 = $fmadd(d[1], fx, c[2]);
+            let c01 = $fmadd(d[2], fx, c[4]);
+            let c11 = $fmadd(d[3], fx, c[6]);
+            let c0 = $fmadd($sub(c10, c00), fy, c00);
+            let c1 = $fmadd($sub(c11, c01), fy, c01);
+            let val = $fmadd($sub(c1, c0), fz, c0);
+            if $zero {
+                val
+            } else {
+                $fmadd(val, $xs, $xoff)
+            }
+        })
+    }};
+}
+
 /// AVX2 + FMA compositing: the four lanes of a transfer-function row and of
 /// the accumulator live in one 256-bit register. The same arithmetic as the
 /// portable path except that multiply-adds are fused (rounding only).
@@ -1335,27 +1365,7 @@ mod avx {
             }
             let c = [0, 1, 2, 3, 4, 5, 6, 7].map(|m| _mm256_cvtps_pd(_mm_loadu_ps(bt.c[m].as_ptr().add(o))));
             let (p, q) = ([ld!(bt.p[0]), ld!(bt.p[1]), ld!(bt.p[2])], [ld!(bt.q[0]), ld!(bt.q[1]), ld!(bt.q[2])]);
-            let d = [
-                _mm256_sub_pd(c[1], c[0]),
-                _mm256_sub_pd(c[3], c[2]),
-                _mm256_sub_pd(c[5], c[4]),
-                _mm256_sub_pd(c[7], c[6]),
-            ];
-            let mut v = [_mm256_setzero_pd(); 4];
-            for (vi, &u) in v.iter_mut().zip(&k.nodes) {
-                let u = _mm256_set1_pd(u);
-                let fx = _mm256_fmadd_pd(u, q[0], p[0]);
-                let fy = _mm256_fmadd_pd(u, q[1], p[1]);
-                let fz = _mm256_fmadd_pd(u, q[2], p[2]);
-                let c00 = _mm256_fmadd_pd(d[0], fx, c[0]);
-                let c10 = _mm256_fmadd_pd(d[1], fx, c[2]);
-                let c01 = _mm256_fmadd_pd(d[2], fx, c[4]);
-                let c11 = _mm256_fmadd_pd(d[3], fx, c[6]);
-                let c0 = _mm256_fmadd_pd(_mm256_sub_pd(c10, c00), fy, c00);
-                let c1 = _mm256_fmadd_pd(_mm256_sub_pd(c11, c01), fy, c01);
-                let val = _mm256_fmadd_pd(_mm256_sub_pd(c1, c0), fz, c0);
-                *vi = if ZERO { val } else { _mm256_fmadd_pd(val, xs, xoff) };
-            }
+            let v = node_values!(_mm256_fmadd_pd, _mm256_sub_pd, _mm256_set1_pd, c, p, q, k, xs, xoff, ZERO);
             for s in 0..k.ns {
                 let l = |i: usize| _mm256_set1_pd(*k.lag.get_unchecked(i * k.ns4 + s));
                 let mut x = _mm256_fmadd_pd(
@@ -1452,27 +1462,7 @@ mod avx512_vr {
         let c = [0, 1, 2, 3, 4, 5, 6, 7].map(|m| _mm512_cvtps_pd(_mm256_loadu_ps(bt.c[m].as_ptr())));
         let ld = |a: &[f64; BATCH]| _mm512_loadu_pd(a.as_ptr());
         let (p, q) = ([ld(&bt.p[0]), ld(&bt.p[1]), ld(&bt.p[2])], [ld(&bt.q[0]), ld(&bt.q[1]), ld(&bt.q[2])]);
-        let d = [
-            _mm512_sub_pd(c[1], c[0]),
-            _mm512_sub_pd(c[3], c[2]),
-            _mm512_sub_pd(c[5], c[4]),
-            _mm512_sub_pd(c[7], c[6]),
-        ];
-        let mut v = [_mm512_setzero_pd(); 4];
-        for (vi, &u) in v.iter_mut().zip(&k.nodes) {
-            let u = _mm512_set1_pd(u);
-            let fx = _mm512_fmadd_pd(u, q[0], p[0]);
-            let fy = _mm512_fmadd_pd(u, q[1], p[1]);
-            let fz = _mm512_fmadd_pd(u, q[2], p[2]);
-            let c00 = _mm512_fmadd_pd(d[0], fx, c[0]);
-            let c10 = _mm512_fmadd_pd(d[1], fx, c[2]);
-            let c01 = _mm512_fmadd_pd(d[2], fx, c[4]);
-            let c11 = _mm512_fmadd_pd(d[3], fx, c[6]);
-            let c0 = _mm512_fmadd_pd(_mm512_sub_pd(c10, c00), fy, c00);
-            let c1 = _mm512_fmadd_pd(_mm512_sub_pd(c11, c01), fy, c01);
-            let val = _mm512_fmadd_pd(_mm512_sub_pd(c1, c0), fz, c0);
-            *vi = if ZERO { val } else { _mm512_fmadd_pd(val, xs, xoff) };
-        }
+        let v = node_values!(_mm512_fmadd_pd, _mm512_sub_pd, _mm512_set1_pd, c, p, q, k, xs, xoff, ZERO);
         for s in 0..k.ns {
             let l = |i: usize| _mm512_set1_pd(*k.lag.get_unchecked(i * k.ns4 + s));
             let mut x = _mm512_fmadd_pd(

@@ -340,3 +340,43 @@ pub const RENDERABLE_3D: [&str; 8] = [
     "data/flashx_sedov3d_amr/sedov3d_hdf5_plt_cnt_0001",
     "data/chombo_explosion3d_amr/explosion.000010.3d.hdf5",
 ];
+
+/// The volume of `spec`'s `field` (its first field if None) on bricks of
+/// at most `brick` cells a side.
+pub fn brick_volume(
+    spec: &str,
+    field: Option<&str>,
+    brick: i64,
+    scaling: brickcast::volume::Scaling,
+    ghost_zones: bool,
+    contents: brickcast::volume::Contents,
+) -> brickcast::volume::Volume {
+    use brickcast::kdtree::{self, KdTree};
+    let ds = brickcast::data::open(spec).unwrap();
+    let field = field.map_or_else(|| ds.hierarchy.fields[0].clone(), str::to_string);
+    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), brick);
+    let opts = brickcast::volume::VolumeOptions { field, scaling, ghost_zones, contents };
+    brickcast::volume::Volume::build(&ds, tree, opts).unwrap()
+}
+
+/// (normal, north, centre, width, depth): views that enter bricks through
+/// every kind of face, run along an axis or in a lattice plane, and start
+/// and end inside bricks (the walks' cases).
+pub fn walk_views() -> Vec<(DVec3, DVec3, DVec3, f64, f64)> {
+    let c = DVec3::splat(0.5);
+    vec![
+        // yt's off-axis view: all three axes equally fast.
+        (DVec3::ONE, DVec3::Z, c, 1.0, 1.0),
+        // Dominant x, both others moving, negative components.
+        (DVec3::new(-1.0, 0.45, -0.3), DVec3::Z, c, 1.2, 1.5),
+        // Along an axis: no crossing of the other two.
+        (DVec3::Z, DVec3::Y, c, 1.0, 1.0),
+        (DVec3::new(0.0, -1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
+        // In a lattice plane (one component zero) at 45 degrees.
+        (DVec3::new(1.0, 1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
+        // Off centre, small: rays enter bricks through their side faces.
+        (DVec3::new(0.3, -0.8, 0.5), DVec3::X, DVec3::new(0.37, 0.61, 0.45), 0.4, 1.7),
+        // A thin slab: rays start and end inside bricks.
+        (DVec3::new(0.2, 0.5, -0.9), DVec3::X, DVec3::new(0.52, 0.47, 0.5), 0.9, 0.13),
+    ]
+}

@@ -10,43 +10,13 @@
 
 use crate::common::*;
 use brickcast::camera::{PixelRect, PlaneParallel};
-use brickcast::kdtree::{self, KdTree};
 use brickcast::raycast::{self, Walk};
-use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
+use brickcast::volume::{Contents, Scaling, Volume};
 use glam::DVec3;
 
 fn cell_volume(spec: &str, brick: i64) -> Volume {
-    let ds = brickcast::data::open(spec).unwrap();
-    let field = ds.hierarchy.fields[0].clone();
-    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), brick);
-    let opts = VolumeOptions {
-        field,
-        scaling: Scaling::Linear,
-        ghost_zones: false,
-        contents: Contents { vertices: false, cells: true, stats: true },
-    };
-    Volume::build(&ds, tree, opts).unwrap()
-}
-
-/// (normal, north, centre, width, depth): views chosen to exercise the
-/// slab walk's cases.
-fn views() -> Vec<(DVec3, DVec3, DVec3, f64, f64)> {
-    let c = DVec3::splat(0.5);
-    vec![
-        // yt's off-axis view: all three axes equally fast.
-        (DVec3::ONE, DVec3::Z, c, 1.0, 1.0),
-        // Dominant x, both others moving, negative components.
-        (DVec3::new(-1.0, 0.45, -0.3), DVec3::Z, c, 1.2, 1.5),
-        // Along an axis: no crossing of the other two.
-        (DVec3::Z, DVec3::Y, c, 1.0, 1.0),
-        (DVec3::new(0.0, -1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
-        // In a lattice plane (one component zero) at 45 degrees.
-        (DVec3::new(1.0, 1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
-        // Off centre, small: rays enter bricks through their side faces.
-        (DVec3::new(0.3, -0.8, 0.5), DVec3::X, DVec3::new(0.37, 0.61, 0.45), 0.4, 1.7),
-        // A thin slab: rays start and end inside bricks.
-        (DVec3::new(0.2, 0.5, -0.9), DVec3::X, DVec3::new(0.52, 0.47, 0.5), 0.9, 0.13),
-    ]
+    let contents = Contents { vertices: false, cells: true, stats: true };
+    brick_volume(spec, None, brick, Scaling::Linear, false, contents)
 }
 
 fn compare(spec: &str, brick: i64, n: usize) {
@@ -54,7 +24,7 @@ fn compare(spec: &str, brick: i64, n: usize) {
     // The weight: the same field on the same bricks (a density-weighted
     // projection: sums of f w dl and w dl, not of f dl).
     let wvol = cell_volume(spec, brick);
-    for (k, &(normal, north, center, width, depth)) in views().iter().enumerate() {
+    for (k, &(normal, north, center, width, depth)) in walk_views().iter().enumerate() {
         let cam = PlaneParallel::new(center, normal, north, (width, width), depth, n, n).unwrap();
         let rect = PixelRect::full(n, n);
         let cells = raycast::project_cells_walk(&vol, None, &cam, rect, Walk::Cells, false);

@@ -9,35 +9,12 @@
 
 use crate::common::*;
 use brickcast::camera::{PixelRect, PlaneParallel};
-use brickcast::kdtree::{self, KdTree};
 use brickcast::raycast::{self, PathUnit, RenderOptions};
-use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
-use glam::DVec3;
+use brickcast::volume::{Contents, Scaling, Volume};
 
 fn vertex_volume(path: &std::path::Path, brick: i64, ghost: bool) -> Volume {
-    let ds = brickcast::data::open(path.to_str().unwrap()).unwrap();
-    let tree = KdTree::build(&ds.hierarchy, kdtree::domain_fine(&ds.hierarchy), brick);
-    let opts = VolumeOptions {
-        field: "density".into(),
-        scaling: Scaling::Log10,
-        ghost_zones: ghost,
-        contents: Contents { vertices: true, cells: false, stats: true },
-    };
-    Volume::build(&ds, tree, opts).unwrap()
-}
-
-/// (normal, north, centre, width, depth), as the projection walk's tests.
-fn views() -> Vec<(DVec3, DVec3, DVec3, f64, f64)> {
-    let c = DVec3::splat(0.5);
-    vec![
-        (DVec3::ONE, DVec3::Z, c, 1.0, 1.0),
-        (DVec3::new(-1.0, 0.45, -0.3), DVec3::Z, c, 1.2, 1.5),
-        (DVec3::Z, DVec3::Y, c, 1.0, 1.0),
-        (DVec3::new(0.0, -1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
-        (DVec3::new(1.0, 1.0, 0.0), DVec3::Z, c, 1.0, 1.0),
-        (DVec3::new(0.3, -0.8, 0.5), DVec3::X, DVec3::new(0.37, 0.61, 0.45), 0.4, 1.7),
-        (DVec3::new(0.2, 0.5, -0.9), DVec3::X, DVec3::new(0.52, 0.47, 0.5), 0.9, 0.13),
-    ]
+    let contents = Contents { vertices: true, cells: false, stats: true };
+    brick_volume(path.to_str().unwrap(), Some("density"), brick, Scaling::Log10, ghost, contents)
 }
 
 fn bits(p: &brickcast::image::Pixel) -> [u32; 6] {
@@ -60,7 +37,7 @@ fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: 
             let vol = vertex_volume(&path, brick, ghost);
             for grey in [false, true] {
                 let tf = brickcast::pipeline::default_tf(range, grey).unwrap().lookup();
-                for (k, &(normal, north, center, width, depth)) in views().iter().enumerate() {
+                for (k, &(normal, north, center, width, depth)) in walk_views().iter().enumerate() {
                     let unit = if k % 2 == 0 { PathUnit::Depth } else { PathUnit::Code };
                     let cam = PlaneParallel::new(center, normal, north, (width, width), depth, n, n + 3).unwrap();
                     let rect = PixelRect::full(n, n + 3);
@@ -90,7 +67,7 @@ fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: 
             }
         }
     }
-    let all = bricks.len() * 4 * views().len() * n * (n + 3);
+    let all = bricks.len() * 4 * walk_views().len() * n * (n + 3);
     assert!(lit > all / 10, "{rel}: only {lit} of {all} pixels lit: this tests little");
     seen
 }
