@@ -26,8 +26,8 @@ fn bits(p: &brickcast::image::Pixel) -> [u32; 6] {
 /// the caller can check the features were exercised.
 fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: Option<f64>) -> [u64; 3] {
     let Some(path) = shared_path(rel) else { return [1; 3] };
-    if !std::arch::is_x86_feature_detected!("avx512f") {
-        eprintln!("SKIPPED: this CPU has no AVX-512 (the packets need it)");
+    if raycast::kernel_name(&RenderOptions::new(7, PathUnit::Code)) != "avx512" {
+        eprintln!("SKIPPED: the AVX-512 kernel does not run here (no AVX-512, or BRICKCAST_SIMD caps it): the packets need it");
         return [1; 3];
     }
     let mut seen = [0u64; 3];
