@@ -61,10 +61,15 @@ struct Beam {
     rows_along_v: Option<bool>,
     /// Whether the lanes take this brick (else: ray by ray).
     lanes: bool,
+    /// Packets of 4 x 2 pixels, not 8 x 1: where 8 pixels of a row span
+    /// an eighth of a cell or more, the squarer packet keeps the cells its
+    /// lanes meet in a slab within the row window.
+    square: bool,
 }
 
 impl Beam {
     fn new(job: &ProjRow, b: usize, d: DVec3, inv_d: DVec3, counted: bool) -> Beam {
+        let pixel = job.lens.pixel_size(0.0);
         let tree = &job.field.tree;
         let info = &tree.bricks[b];
         let (lo, hi) = tree.brick_bounds(info);
@@ -104,6 +109,7 @@ impl Beam {
             } else {
                 None
             },
+            square: pixel * ih.iter().fold(0.0f64, |m, &x| m.max(x)) >= 0.125,
             lanes: counted
                 && f.nonfinite == 0
                 && weight_ok
@@ -262,16 +268,29 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
                 let wdata = job.weight.map_or(&[][..], |wv| &wv.data[b].cells[..]);
                 let kernel =
                     if job.weight.is_some() { avx512::kernel::<true>(beam) } else { avx512::kernel::<false>(beam) };
-                for y in ya..yb {
+                // Rows y and y + 1 (4 x 2 packets) or y alone (8 x 1).
+                let tall = if beam.square { 2 } else { 1 };
+                let wide = 8 / tall;
+                for y in (ya..yb).step_by(tall) {
                     let rr = y - ty * TILE_ROWS;
-                    let px = &mut rows[rr * w..(rr + 1) * w];
+                    let two = tall == 2 && y + 1 < yb;
+                    let (px, below) = rows[rr * w..].split_at_mut(w);
                     let at = rr * SUB_COLS - c0;
                     let mut x = xa;
                     while x < xb {
-                        let k = (xb - x).min(8);
+                        let k = (xb - x).min(wide);
+                        // Lanes 0-3 and 4-7: the next 4 pixels of this row,
+                        // or the same 4 of the row below.
+                        let (lanes, k2, out): ([usize; 2], [usize; 2], [&mut [[f64; 2]]; 2]) = if tall == 2 {
+                            let (k1, down) = if two { (k, &mut below[x..x + k]) } else { (0, &mut [][..]) };
+                            ([at + x, at + SUB_COLS + x], [k, k1], [&mut px[x..x + k], down])
+                        } else {
+                            let (a, b) = px[x..x + k].split_at_mut(k.min(4));
+                            ([at + x, at + x + 4], [k.min(4), k - k.min(4)], [a, b])
+                        };
                         // SAFETY: L = 2 only in the AVX-512 instance; the
-                        // lanes read rays at..at + k within the sub-tile.
-                        unsafe { kernel(beam, &rays, at + x, k, (data, wdata), &mut px[x..x + k]) };
+                        // lanes read rays of the sub-tile only.
+                        unsafe { kernel(beam, &rays, lanes, k2, (data, wdata), out) };
                         x += k;
                     }
                 }
@@ -308,7 +327,7 @@ mod avx512 {
 
     /// [`packet`] for a brick: its instance for the directions the rays
     /// move in on the other two axes, weighted (`W`) or not.
-    pub(super) type Kernel = unsafe fn(&Beam, &Rays, usize, usize, (&[f32], &[f32]), &mut [[f64; 2]]);
+    pub(super) type Kernel = unsafe fn(&Beam, &Rays, [usize; 2], [usize; 2], (&[f32], &[f32]), [&mut [[f64; 2]]; 2]);
 
     pub(super) fn kernel<const W: bool>(bm: &Beam) -> Kernel {
         // As `Side::new` gives them.
@@ -326,21 +345,29 @@ mod avx512 {
         }
     }
 
-    /// Rays `at..at + k` (k <= 8) through one brick, one per lane: their
-    /// `(sum f w dl, sum w dl)` added to `out`. `DU`, `DV`: the direction
+    /// Rays `at[h]..at[h] + k[h]` (k[h] <= 4) in lanes `4h..`, through one
+    /// brick: their `(sum f w dl, sum w dl)` added to `out[h]`. `DU`, `DV`: the direction
     /// all rays move in on the other two axes.
     #[target_feature(enable = "avx512f,avx512dq,avx2,fma")]
     pub(super) unsafe fn packet<const W: bool, const DU: i8, const DV: i8>(
         bm: &Beam,
         rays: &Rays,
-        at: usize,
-        k: usize,
+        at: [usize; 2],
+        k: [usize; 2],
         data: (&[f32], &[f32]),
-        out: &mut [[f64; 2]],
+        out: [&mut [[f64; 2]]; 2],
     ) {
         let set = _mm512_set1_pd;
-        let valid: u8 = if k >= 8 { 0xff } else { (1u8 << k) - 1 };
-        let ld = |v: &[f64]| _mm512_maskz_loadu_pd(valid, v.as_ptr().add(at));
+        let (v0, v1) = (((1u32 << k[0]) - 1) as u8, ((1u32 << k[1]) - 1) as u8);
+        let valid: u8 = v0 | (v1 << 4);
+        let ld = |v: &[f64]| {
+            let p = v.as_ptr();
+            _mm512_mask_loadu_pd(
+                _mm512_maskz_loadu_pd(v0, p.add(at[0])),
+                v1 << 4,
+                p.wrapping_add(at[1]).wrapping_sub(4),
+            )
+        };
         let o = [ld(&rays.o[0]), ld(&rays.o[1]), ld(&rays.o[2])];
         let (mut t0, mut t1) = (ld(&rays.t0), ld(&rays.t1));
         let mut live = valid;
@@ -484,10 +511,13 @@ mod avx512 {
         let (mut nv, mut dv) = ([0.0f64; 8], [0.0f64; 8]);
         _mm512_storeu_pd(nv.as_mut_ptr(), num);
         _mm512_storeu_pd(dv.as_mut_ptr(), den);
-        for (j, px) in out.iter_mut().enumerate() {
-            if live & (1 << j) != 0 {
-                px[0] += nv[j];
-                px[1] += dv[j];
+        for (h, out) in out.into_iter().enumerate() {
+            for (j, px) in out.iter_mut().enumerate() {
+                let lane = 4 * h + j;
+                if live & (1 << lane) != 0 {
+                    px[0] += nv[lane];
+                    px[1] += dv[lane];
+                }
             }
         }
     }

@@ -378,5 +378,8 @@ pub fn walk_views() -> Vec<(DVec3, DVec3, DVec3, f64, f64)> {
         (DVec3::new(0.3, -0.8, 0.5), DVec3::X, DVec3::new(0.37, 0.61, 0.45), 0.4, 1.7),
         // A thin slab: rays start and end inside bricks.
         (DVec3::new(0.2, 0.5, -0.9), DVec3::X, DVec3::new(0.52, 0.47, 0.5), 0.9, 0.13),
+        // Narrow: pixels much smaller than cells (the projection packets'
+        // 8 x 1 shape; the wider views take 4 x 2).
+        (DVec3::new(0.6, 0.3, -0.74), DVec3::Z, DVec3::new(0.47, 0.52, 0.5), 0.06, 1.0),
     ]
 }
