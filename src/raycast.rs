@@ -131,15 +131,24 @@ pub fn render_annotated(
     render_counted(volume, lens, tf, opt, rect, None, lines)
 }
 
-/// [`render`], also reporting how many rows each kernel rendered
-/// (`[avx2+fma, portable]`): what the kernel tests assert.
+/// What one render's kernel did (what the kernel tests assert; the
+/// process-wide [`KERNEL_COUNTS`] also add other renders).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RenderStats {
+    /// Rows rendered by a SIMD kernel and by the portable one.
+    pub rows: [usize; 2],
+    /// As [`KERNEL_COUNTS`], for this render alone.
+    pub counts: [u64; 4],
+}
+
+/// [`render`], also reporting what its kernel did into `stats`.
 pub fn render_counted(
     volume: &Volume,
     lens: &dyn Lens,
     tf: &TfLookup,
     opt: &RenderOptions,
     rect: PixelRect,
-    kernel_rows: Option<&mut [usize; 2]>,
+    stats: Option<&mut RenderStats>,
     lines: Option<&crate::annotate::LineSet>,
 ) -> crate::error::Result<PartialImage> {
     let mut img = PartialImage::try_clear(rect)?;
@@ -151,6 +160,7 @@ pub fn render_counted(
     let simd = render_simd(opt.simd);
     let simd_rows = std::sync::atomic::AtomicUsize::new(0);
     let portable_rows = std::sync::atomic::AtomicUsize::new(0);
+    let own_counts: [std::sync::atomic::AtomicU64; 4] = Default::default();
     #[cfg(target_arch = "x86_64")]
     let vr_plan = if simd == Simd::Avx512 && opt.packets && lines.is_none() {
         vr_packets::VrPlan::new(&RowJob { volume, lens, tf, opt, rect, k: &kernel, lines })
@@ -204,13 +214,17 @@ pub fn render_counted(
                 }
             });
         }
-        for (a, n) in KERNEL_COUNTS.iter().zip(counts) {
+        for ((a, o), n) in KERNEL_COUNTS.iter().zip(&own_counts).zip(counts) {
             a.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+            o.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
         }
         ROWS_RENDERED.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed);
     });
-    if let Some(k) = kernel_rows {
-        *k = [simd_rows.into_inner(), portable_rows.into_inner()];
+    if let Some(st) = stats {
+        *st = RenderStats {
+            rows: [simd_rows.into_inner(), portable_rows.into_inner()],
+            counts: own_counts.map(|c| c.into_inner()),
+        };
     }
     Ok(img)
 }

@@ -19,12 +19,54 @@
 //! same per-brick code as the ray-by-ray walk, over the same intervals.
 
 use super::{brick_sums, dominant_axis, project_row, ProjRow, ProjSimd, TILE_ROWS};
-use crate::camera::Ray;
+use crate::camera::{Lens, PixelRect, Ray};
 use glam::DVec3;
 use rayon::prelude::*;
 
 /// Columns of a sub-tile.
-const SUB_COLS: usize = 64;
+pub(super) const SUB_COLS: usize = 64;
+
+/// Sub-tiles of a rectangle and the bricks listed on each.
+pub(super) struct Bins {
+    /// Per sub-tile (row of sub-tiles first), the bricks whose footprint
+    /// covers it, in the order `order` gave them.
+    pub(super) bins: Vec<Vec<u32>>,
+    /// Per brick, its footprint in the rectangle's coordinates: columns
+    /// `x0..x1`, rows `y0..y1` (empty where it misses the rectangle).
+    pub(super) feet: Vec<(usize, usize, usize, usize)>,
+    /// Sub-tiles across.
+    pub(super) ntx: usize,
+}
+
+impl Bins {
+    /// The bricks of `order` binned by their footprints through `lens`
+    /// on the sub-tiles of `rect` ([`TILE_ROWS`] x [`SUB_COLS`] pixels).
+    pub(super) fn new(
+        tree: &crate::kdtree::KdTree,
+        lens: &dyn Lens,
+        rect: PixelRect,
+        order: impl Iterator<Item = usize>,
+    ) -> Bins {
+        let (nty, ntx) = (rect.h.div_ceil(TILE_ROWS), rect.w.div_ceil(SUB_COLS));
+        let mut bins: Vec<Vec<u32>> = vec![Vec::new(); nty * ntx];
+        let mut feet = vec![(0, 0, 0, 0); tree.bricks.len()];
+        for b in order {
+            let (lo, hi) = tree.brick_bounds(&tree.bricks[b]);
+            let fp = lens.footprint(lo, hi).intersect(&rect);
+            let (x0, y0) = (fp.x0.saturating_sub(rect.x0), fp.y0.saturating_sub(rect.y0));
+            feet[b] = (x0, x0 + fp.w, y0, y0 + fp.h);
+            if fp.is_empty() {
+                continue;
+            }
+            for ty in y0 / TILE_ROWS..=(y0 + fp.h - 1) / TILE_ROWS {
+                for tx in x0 / SUB_COLS..=(x0 + fp.w - 1) / SUB_COLS {
+                    bins[ty * ntx + tx].push(b as u32);
+                }
+            }
+        }
+        Bins { bins, feet, ntx }
+    }
+}
 
 /// What every ray of the view needs of one brick.
 struct Beam {
@@ -160,26 +202,8 @@ pub(super) fn project(job: &ProjRow, out: &mut [[f64; 2]], simd: ProjSimd) -> bo
     let inv_d = DVec3::ONE / d;
     let tree = &job.field.tree;
     let counted = job.counted();
-    let (nty, ntx) = (rect.h.div_ceil(TILE_ROWS), rect.w.div_ceil(SUB_COLS));
-    let mut bins: Vec<Vec<u32>> = vec![Vec::new(); nty * ntx];
-    let mut beams = Vec::with_capacity(tree.bricks.len());
-    let mut feet = Vec::with_capacity(tree.bricks.len());
-    for (b, info) in tree.bricks.iter().enumerate() {
-        let (lo, hi) = tree.brick_bounds(info);
-        let fp = job.lens.footprint(lo, hi).intersect(&rect);
-        beams.push(Beam::new(job, b, d, inv_d, counted));
-        // In rect's coordinates: columns x0..x1, rows y0..y1.
-        let (x0, y0) = (fp.x0.saturating_sub(rect.x0), fp.y0.saturating_sub(rect.y0));
-        feet.push((x0, x0 + fp.w, y0, y0 + fp.h));
-        if fp.is_empty() {
-            continue;
-        }
-        for ty in y0 / TILE_ROWS..=(y0 + fp.h - 1) / TILE_ROWS {
-            for tx in x0 / SUB_COLS..=(x0 + fp.w - 1) / SUB_COLS {
-                bins[ty * ntx + tx].push(b as u32);
-            }
-        }
-    }
+    let beams = (0..tree.bricks.len()).map(|b| Beam::new(job, b, d, inv_d, counted)).collect();
+    let Bins { bins, feet, ntx } = Bins::new(tree, job.lens, rect, 0..tree.bricks.len());
     let plan = Plan { job, d, inv_d, counted, beams, feet, bins, ntx };
     out.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(ty, rows)| match simd {
         #[cfg(target_arch = "x86_64")]

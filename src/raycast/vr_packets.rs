@@ -20,15 +20,13 @@
 //! image is the same to the bit (`tests/integration/invariance.rs`).
 //! Empty-space skipping and early termination are per lane, as per ray.
 
+use super::packets::{Bins, SUB_COLS};
 use super::{avx512_vr, march_init, Acc, Batch, Coverage, RowJob, TILE_ROWS};
 use crate::camera::Ray;
 use crate::image::Pixel;
 use crate::kdtree::{KdTree, Node};
 use glam::DVec3;
 use std::arch::x86_64::*;
-
-/// Columns of a sub-tile.
-const SUB_COLS: usize = 64;
 
 /// What every task shares: the rays' direction and, per sub-tile, the
 /// bricks whose footprint covers it, front to back.
@@ -47,21 +45,7 @@ impl VrPlan {
         // goes ray by ray.
         let d = job.lens.ray(rect.y0, rect.x0).dir;
         let tree = &job.volume.tree;
-        let (nty, ntx) = (rect.h.div_ceil(TILE_ROWS), rect.w.div_ceil(SUB_COLS));
-        let mut bins: Vec<Vec<u32>> = vec![Vec::new(); nty * ntx];
-        for b in front_to_back(tree, d) {
-            let (lo, hi) = tree.brick_bounds(&tree.bricks[b]);
-            let fp = job.lens.footprint(lo, hi).intersect(&rect);
-            if fp.is_empty() {
-                continue;
-            }
-            let (x0, y0) = (fp.x0.saturating_sub(rect.x0), fp.y0.saturating_sub(rect.y0));
-            for ty in y0 / TILE_ROWS..=(y0 + fp.h - 1) / TILE_ROWS {
-                for tx in x0 / SUB_COLS..=(x0 + fp.w - 1) / SUB_COLS {
-                    bins[ty * ntx + tx].push(b as u32);
-                }
-            }
-        }
+        let Bins { bins, ntx, .. } = Bins::new(tree, job.lens, rect, front_to_back(tree, d).into_iter());
         Some(VrPlan { d, bins, ntx })
     }
 }
@@ -290,8 +274,9 @@ unsafe fn packet<const GREY: bool>(
                         tt[i] = _mm512_mask_mov_pd(tt[i], kk, _mm512_mul_pd(tt[i], prod));
                         // go_ray's test, per ray.
                         let below = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(tt[i], t_stop);
-                        let op =
-                            ((below & need == need) as u8 & two) | ((((below >> 4) & need) == need) as u8) << 1 & two;
+                        // Rays 2i and 2i + 1 (bits 0 and 1) that turned opaque.
+                        let stops = |bits: u8| (bits & need == need) as u8;
+                        let op = (stops(below) | stops(below >> 4) << 1) & two;
                         if op != 0 {
                             let op = op << (2 * i);
                             stopped |= op;

@@ -164,9 +164,10 @@ fn simd_and_portable_kernels_agree() {
     for grey in [false, true] {
         let tf = brickcast::pipeline::default_tf((-3.5, 2.1), grey).unwrap().lookup();
         let rect = brickcast::camera::PixelRect::full(80, 64);
-        let (mut fast_rows, mut port_rows) = ([0usize; 2], [0usize; 2]);
-        let fast = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, Some(&mut fast_rows), None).unwrap();
-        let port = raycast::render_counted(&vol, &cam, &tf, &port_opt, rect, Some(&mut port_rows), None).unwrap();
+        let (mut fast_st, mut port_st) = (raycast::RenderStats::default(), raycast::RenderStats::default());
+        let fast = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, Some(&mut fast_st), None).unwrap();
+        let port = raycast::render_counted(&vol, &cam, &tf, &port_opt, rect, Some(&mut port_st), None).unwrap();
+        let (fast_rows, port_rows) = (fast_st.rows, port_st.rows);
         assert_eq!(port_rows, [0, 64], "the portable render ran the portable kernel on every row");
         if raycast::kernel_name(&fast_opt) != "portable" {
             assert_eq!(fast_rows, [64, 0], "the default render ran a SIMD kernel on every row");

@@ -21,9 +21,9 @@ fn bits(p: &brickcast::image::Pixel) -> [u32; 6] {
     [p.c[0], p.c[1], p.c[2], p.t[0], p.t[1], p.t[2]].map(f32::to_bits)
 }
 
-/// Packets against ray by ray on `rel` for every view; returns the kernel
-/// counts' differences seen (cells and bricks skipped, rays stopped) so
-/// the caller can check the features were exercised.
+/// Packets against ray by ray on `rel` for every view; returns the
+/// packet renders' own kernel counts summed (cells and bricks skipped,
+/// rays stopped), so the caller can check the features were exercised.
 fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: Option<f64>) -> [u64; 3] {
     let Some(path) = shared_path(rel) else { return [1; 3] };
     if raycast::kernel_name(&RenderOptions::new(7, PathUnit::Code)) != "avx512" {
@@ -46,9 +46,8 @@ fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: 
                         ..RenderOptions::new(7, unit)
                     };
                     let off = RenderOptions { packets: false, ..on.clone() };
-                    let c0 = raycast::kernel_counts();
-                    let a = raycast::render(&vol, &cam, &tf, &on, rect).unwrap();
-                    let c1 = raycast::kernel_counts();
+                    let mut st = raycast::RenderStats::default();
+                    let a = raycast::render_counted(&vol, &cam, &tf, &on, rect, Some(&mut st), None).unwrap();
                     let b = raycast::render(&vol, &cam, &tf, &off, rect).unwrap();
                     lit += b.pixels.iter().filter(|p| p.c.iter().any(|&c| c > 0.0)).count();
                     for (i, (pa, pb)) in a.pixels.iter().zip(&b.pixels).enumerate() {
@@ -58,10 +57,9 @@ fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: 
                             "{rel} bricks {brick} ghost {ghost} grey {grey} view {k} pixel {i}: packets {pa:?}, ray by ray {pb:?}"
                         );
                     }
-                    // (Other tests may render meanwhile: the counts are a
-                    // lower bound of this render's.)
+                    // The packets' own counts (this render's alone).
                     for (s, j) in seen.iter_mut().zip(1..4) {
-                        *s += c1[j] - c0[j];
+                        *s += st.counts[j];
                     }
                 }
             }
