@@ -29,6 +29,12 @@ fn main() {
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&params).unwrap()).unwrap();
     let tf = ColorTransferFunction::from_json(&v, false).unwrap();
     let ds = brickcast::data::open(&data).unwrap();
+    // BENCH_PROJ_ONLY: the projection figures alone.
+    if std::env::var("BENCH_PROJ_ONLY").is_ok() {
+        let pool1 = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        project_bench(&ds, &pool1);
+        return;
+    }
     let n = 512;
     let cam = yt_view(&ds, n);
     // BENCH_BRICK: the render's largest brick edge (default: the CLI's).

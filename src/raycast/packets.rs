@@ -487,12 +487,22 @@ mod avx512 {
                     let at0 = kk * bm.stride[0] + q0 * sq + p0;
                     let width = (top_p - p0 + 1).min(8) as u32;
                     let row_mask = ((1u32 << width) - 1) as u16;
+                    // Where 8 floats from every row of the window are in
+                    // the brick's data, plain loads (masked loads cost far
+                    // more here; the floats beyond the brick's rows are
+                    // finite and never picked); else masked ones.
+                    let last_row = if tall { 7 } else { 3 };
+                    let plain = (at0 + last_row * sq + 8) as usize <= data.0.len();
                     let rows = |base: *const f32| {
                         // Rows q0..q0 + 3 or + 7 (those in the brick), two
                         // rows a register.
                         let row = |j: i64| base.wrapping_offset((at0 + j * sq) as isize);
                         let m = |j: i64| if q0 + j <= top_q { row_mask } else { 0 };
                         let pair = |j: i64| {
+                            if plain {
+                                let lo = _mm512_castps256_ps512(_mm256_loadu_ps(row(j)));
+                                return _mm512_insertf32x8::<1>(lo, _mm256_loadu_ps(row(j + 1)));
+                            }
                             let lo = _mm512_maskz_loadu_ps(m(j), row(j));
                             _mm512_mask_loadu_ps(lo, m(j + 1) << 8, row(j + 1).wrapping_sub(8))
                         };
