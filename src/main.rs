@@ -42,6 +42,7 @@ fn run(
 ) -> anyhow::Result<()> {
     // Every flag is validated first: nothing, not even the thread pool, is
     // built from an unchecked value.
+    brickcast::raycast::check_simd_env()?;
     let (job, threads_req) = match &cli.command {
         Command::Render(a) => {
             let mut s = a.settings()?;

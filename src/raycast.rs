@@ -267,6 +267,20 @@ fn render_simd(choice: SimdChoice) -> Simd {
     }
 }
 
+/// Checks `BRICKCAST_SIMD` (unset, empty or `auto`: the widest kernels this
+/// CPU has; `avx2`: no AVX-512; `baseline`: the portable kernels), so a
+/// misspelt value is refused rather than silently taken as `auto`.
+pub fn check_simd_env() -> anyhow::Result<()> {
+    match std::env::var("BRICKCAST_SIMD") {
+        Err(std::env::VarError::NotPresent) => Ok(()),
+        Ok(v) if matches!(v.as_str(), "" | "auto" | "avx2" | "baseline") => Ok(()),
+        Ok(v) => anyhow::bail!("BRICKCAST_SIMD '{v}': expected auto, avx2 or baseline (or unset)"),
+        Err(std::env::VarError::NotUnicode(v)) => {
+            anyhow::bail!("BRICKCAST_SIMD {v:?}: expected auto, avx2 or baseline (or unset)")
+        }
+    }
+}
+
 /// The widest instruction set this CPU has that the kernel is compiled for
 /// (checked at run time; `BRICKCAST_SIMD=baseline` forces the portable path).
 fn simd_level() -> Simd {
