@@ -89,12 +89,21 @@ pub(super) unsafe fn tile<const GREY: bool>(
     let rect = job.rect;
     let w = rect.w;
     let nrows = rows.len() / w;
-    let mut rays = [Ray { origin: DVec3::ZERO, dir: plan.d, t_min: 0.0, t_max: 0.0 }; 8];
+    let blank = Ray { origin: DVec3::ZERO, dir: plan.d, t_min: 0.0, t_max: 0.0 };
+    // The sub-tile's rays, made once: rows of SUB_COLS, then 8 more so the
+    // last packet of a row can take 8 (its lanes past `k` are unused).
+    let mut made = vec![blank; TILE_ROWS * SUB_COLS + 8];
     for tx in 0..plan.ntx {
         let (c0, c1) = (tx * SUB_COLS, ((tx + 1) * SUB_COLS).min(w));
         let bricks = &plan.bins[t * plan.ntx + tx];
-        let same = (0..nrows)
-            .all(|rr| (c0..c1).all(|c| job.lens.ray(rect.y0 + t * TILE_ROWS + rr, rect.x0 + c).dir == plan.d));
+        let mut same = true;
+        for rr in 0..nrows {
+            for c in c0..c1 {
+                let ray = job.lens.ray(rect.y0 + t * TILE_ROWS + rr, rect.x0 + c);
+                same &= ray.dir == plan.d;
+                made[rr * SUB_COLS + c - c0] = ray;
+            }
+        }
         for rr in 0..nrows {
             let image_row = rect.y0 + t * TILE_ROWS + rr;
             let row = &mut rows[rr * w..(rr + 1) * w];
@@ -104,10 +113,9 @@ pub(super) unsafe fn tile<const GREY: bool>(
             }
             for x in (c0..c1).step_by(8) {
                 let k = (c1 - x).min(8);
-                for (j, ray) in rays.iter_mut().enumerate().take(k) {
-                    *ray = job.lens.ray(image_row, rect.x0 + x + j);
-                }
-                packet::<GREY>(job, bricks, &rays, k, &mut row[x..x + k], bt, counts);
+                let at = rr * SUB_COLS + x - c0;
+                let rays: &[Ray; 8] = made[at..at + 8].try_into().expect("8 rays");
+                packet::<GREY>(job, bricks, rays, k, &mut row[x..x + k], bt, counts);
             }
         }
     }
