@@ -1,7 +1,9 @@
 //! Compositing benchmark, run under MPI (`bash jobs/bench-composite.sh`):
 //! for 1024^2, 2048^2 and 4096^2 images where every rank's partial image
-//! covers the whole screen (the worst case), times binary swap and the tree
-//! reduction, counts bytes sent per rank, and compares with the bandwidth
+//! covers the whole screen (the worst case), drawn everywhere ("dense") or
+//! in 1/P of its columns ("sparse"), times binary swap and the tree
+//! reduction with and without the run-length encoding of clear pixels,
+//! counts bytes sent per rank, and compares with the bandwidth
 //! lower bound `2 N b (1 - 1/P) / B` (N pixels, b bytes per pixel, B the
 //! point-to-point bandwidth measured by a ping-pong in the same run).
 
@@ -59,7 +61,7 @@ fn main() {
     if rank == 0 {
         println!("# brickcast compositing benchmark: P = {p}, {}", comm.describe());
         println!(
-            "# ping-pong bandwidth {:.2} GB/s, concurrent pairwise exchange {:.2} GB/s per rank; pixel = {b} bytes; every partial image covers the screen",
+            "# ping-pong bandwidth {:.2} GB/s, concurrent pairwise exchange {:.2} GB/s per rank; pixel = {b} bytes; every partial image covers the screen (sparse: drawn in 1/P of its columns)",
             bw[0] / 1e9,
             bx[0] / 1e9
         );
@@ -67,8 +69,8 @@ fn main() {
             "# bound = 2 N b (1 - 1/P) / ping-pong; xbound = N b (1 - 1/P) / exchange (sends and receives overlap)"
         );
         println!(
-            "{:>6} {:>4} {:>12} {:>10} {:>12} {:>10} {:>8} {:>10} {:>8}",
-            "N", "P", "strategy", "time_s", "MB_sent/rank", "bound_s", "t/bound", "xbound_s", "t/xbound"
+            "{:>6} {:>4} {:>7} {:>14} {:>10} {:>12} {:>10} {:>8} {:>10} {:>8}",
+            "N", "P", "case", "strategy", "time_s", "MB_sent/rank", "bound_s", "t/bound", "xbound_s", "t/xbound"
         );
     }
     let order: Vec<usize> = (0..p).collect();
@@ -76,16 +78,31 @@ fn main() {
         .ok()
         .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
         .unwrap_or(vec![1024, 2048, 4096]);
+    // Two cases: "dense", every pixel of every partial image drawn; and
+    // "sparse", each rank's pixels clear outside a band of columns 1/P of
+    // the width (its own), as a slab decomposition seen side-on, so the
+    // run-length encoding of clear pixels has something to skip. Each
+    // strategy runs with it (the default) and without ("/raw").
     for n in sizes {
         let full = PixelRect::full(n, n);
         let v = 0.01 * (rank + 1) as f32;
-        let local = PartialImage { rect: full, pixels: vec![Pixel { c: [v, v, v], t: [0.9, 0.9, 0.9] }; n * n] };
-        for strat in [Strategy::BinarySwap, Strategy::Tree] {
+        let drawn = Pixel { c: [v, v, v], t: [0.9, 0.9, 0.9] };
+        let dense = PartialImage { rect: full, pixels: vec![drawn; n * n] };
+        let (c0, c1) = (rank * n / p, (rank + 1) * n / p);
+        let sparse = PartialImage {
+            rect: full,
+            pixels: (0..n * n).map(|i| if (c0..c1).contains(&(i % n)) { drawn } else { Pixel::CLEAR }).collect(),
+        };
+        let cases =
+            [("dense", &dense, false), ("dense", &dense, true), ("sparse", &sparse, false), ("sparse", &sparse, true)];
+        for (strat, (case, local, rle)) in
+            [Strategy::BinarySwap, Strategy::Tree].into_iter().flat_map(|s| cases.map(|c| (s, c)))
+        {
             let mut stats = composite::Stats::default();
             let input = local.clone();
             comm.barrier().unwrap();
             let t = Instant::now();
-            let _piece = composite::composite(&comm, input, full, &order, strat, &mut stats).unwrap();
+            let _piece = composite::composite_with(&comm, input, full, &order, strat, rle, &mut stats).unwrap();
             let mut el = [t.elapsed().as_secs_f64()];
             comm.allreduce(&mut el, ReduceOp::Max).unwrap();
             let mut sent = [stats.bytes_sent as f64];
@@ -94,8 +111,8 @@ fn main() {
             let xbound = if bx[0] > 0.0 { (n * n) as f64 * b * (1.0 - 1.0 / p as f64) / bx[0] } else { 0.0 };
             if rank == 0 {
                 println!(
-                    "{n:>6} {p:>4} {:>12} {:>10.4} {:>12.1} {:>10.4} {:>8.2} {:>10.4} {:>8.2}",
-                    format!("{strat:?}"),
+                    "{n:>6} {p:>4} {case:>7} {:>14} {:>10.4} {:>12.1} {:>10.4} {:>8.2} {:>10.4} {:>8.2}",
+                    format!("{strat:?}{}", if rle { "" } else { "/raw" }),
                     el[0],
                     sent[0] / 1e6,
                     bound,

@@ -78,6 +78,17 @@ pub trait Comm {
         into.copy_from_slice(&got);
         Ok(())
     }
+    /// [`Comm::sendrecv_pair`] into a buffer that holds at least the
+    /// incoming message, whose size the caller knows only a bound of;
+    /// returns its length. MPI probes for the length and receives in place.
+    fn sendrecv_upto(&self, to: usize, from: usize, tag: u32, data: &[u8], into: &mut [u8]) -> Result<usize> {
+        let got = self.sendrecv_pair(to, from, tag, data)?;
+        if got.len() > into.len() {
+            return Err(too_long(from, got.len(), into.len()));
+        }
+        into[..got.len()].copy_from_slice(&got);
+        Ok(got.len())
+    }
     /// Element-wise reduction of `vals` over all ranks, result on every rank.
     fn allreduce(&self, vals: &mut [f64], op: ReduceOp) -> Result<()> {
         let n = self.size();
@@ -305,6 +316,24 @@ impl Comm for MpiComm {
         }
         Ok(())
     }
+    fn sendrecv_upto(&self, to: usize, from: usize, tag: u32, data: &[u8], into: &mut [u8]) -> Result<usize> {
+        use mpi::traits::{Communicator, Destination, Source};
+        let cap = into.len();
+        let n = mpi::request::scope(|scope| {
+            let s = self.world.process_at_rank(to as i32).immediate_send_with_tag(scope, data, tag as i32);
+            let p = self.world.process_at_rank(from as i32);
+            let n = wait_for_message(&p, tag).count(u8::equivalent_datatype()) as usize;
+            if n <= cap {
+                p.receive_into_with_tag(&mut into[..n], tag as i32);
+            }
+            s.wait();
+            n
+        });
+        if n > cap {
+            return Err(too_long(from, n, cap));
+        }
+        Ok(n)
+    }
     fn allreduce(&self, vals: &mut [f64], op: ReduceOp) -> Result<()> {
         use mpi::collective::SystemOperation;
         use mpi::traits::CommunicatorCollectives;
@@ -343,14 +372,23 @@ impl Comm for MpiComm {
 /// rendered while earlier ones composite). Only the wait for a message's
 /// arrival sleeps; moving the bytes then uses blocking calls, which keep the
 /// transport progressing at full speed.
-fn wait_for_message(p: &mpi::topology::Process<'_>, tag: u32) {
+fn wait_for_message(p: &mpi::topology::Process<'_>, tag: u32) -> mpi::point_to_point::Status {
     use mpi::traits::Source;
     let mut spins = 0u32;
     let t = std::time::Instant::now();
-    while p.immediate_probe_with_tag(tag as i32).is_none() {
+    let st = loop {
+        if let Some(st) = p.immediate_probe_with_tag(tag as i32) {
+            break st;
+        }
         backoff(&mut spins);
-    }
+    };
     WAIT_NS.fetch_add(t.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
+    st
+}
+
+/// A message longer than the buffer its receiver holds for it.
+fn too_long(from: usize, n: usize, cap: usize) -> crate::error::Error {
+    crate::error::Error::invalid(format!("message from rank {from}: {n} bytes where at most {cap} were expected"))
 }
 
 /// Nanoseconds this process has spent waiting for messages to arrive
@@ -421,6 +459,9 @@ impl Comm for SubComm<'_> {
     }
     fn sendrecv_into(&self, to: usize, from: usize, tag: u32, data: &[u8], into: &mut [u8]) -> Result<()> {
         self.parent.sendrecv_into(self.members[to], self.members[from], tag, data, into)
+    }
+    fn sendrecv_upto(&self, to: usize, from: usize, tag: u32, data: &[u8], into: &mut [u8]) -> Result<usize> {
+        self.parent.sendrecv_upto(self.members[to], self.members[from], tag, data, into)
     }
     fn abort(&self, code: i32) -> ! {
         self.parent.abort(code)

@@ -186,6 +186,20 @@ pub fn composite(
     strategy: Strategy,
     stats: &mut Stats,
 ) -> Result<(Range<usize>, PartialImage)> {
+    composite_with(comm, local, full, order, strategy, true, stats)
+}
+
+/// [`composite`], with the run-length encoding of clear pixels on (`rle`,
+/// the default) or off: the same image either way, bit for bit.
+pub fn composite_with(
+    comm: &dyn Comm,
+    local: PartialImage,
+    full: PixelRect,
+    order: &[usize],
+    strategy: Strategy,
+    rle: bool,
+    stats: &mut Stats,
+) -> Result<(Range<usize>, PartialImage)> {
     let me = comm.rank();
     let mut img = if full.intersect(&local.rect) == local.rect { local } else { clip(&local, &full) };
     stats.peak_pixels = stats.peak_pixels.max(img.pixels.len());
@@ -229,7 +243,7 @@ pub fn composite(
                     let v = src.view(&rows_rect(&full, &band(&piece, k, 1 - d)));
                     let rect = rect_from(&comm.sendrecv_pair(peer, peer, tag, &rect_bytes(&v.rect))?)?;
                     stats.bytes_sent += 32;
-                    exchange_blend(comm, peer, tag, &v.to_rows(), rect, mine_rect, mine, d == 0, held, stats)?;
+                    exchange_blend(comm, peer, tag, rle, &v.to_rows(), rect, mine_rect, mine, d == 0, held, stats)?;
                     img = img_shrunk(img, keep);
                     continue;
                 }
@@ -253,8 +267,8 @@ pub fn composite(
                         stats.bytes_sent += 32;
                         let held = img.pixels.len() + got.pixels.len();
                         let w = rect.w;
-                        exchange_chunks(comm, peer, tag, &v.to_rows(), rect, held, stats, |rows, chunk| {
-                            got.pixels[rows.start * w..rows.end * w].copy_from_slice(chunk)
+                        exchange_chunks(comm, peer, tag, rle, &v.to_rows(), rect, held, stats, |rows, chunk| {
+                            chunk.place(&mut got.pixels[rows.start * w..rows.end * w])
                         })?;
                         parts[from] = Some(got);
                         continue;
@@ -299,11 +313,13 @@ pub fn composite(
                     if p + step < n {
                         let peer = order[p + step];
                         let rect = rect_from(&comm.sendrecv_pair(peer, peer, TAG_TREE, &rect_bytes(&none))?)?;
+                        stats.bytes_sent += 32;
                         let empty = Rows { rect: none, view: View { rect: none, pixels: &[], stride: 0 } };
                         let held = img.pixels.len();
                         if img.rect.intersect(&rect) == rect {
                             let r = img.rect;
-                            exchange_blend(comm, peer, TAG_TREE, &empty, rect, r, &mut img.pixels, true, held, stats)?;
+                            let px = &mut img.pixels;
+                            exchange_blend(comm, peer, TAG_TREE, rle, &empty, rect, r, px, true, held, stats)?;
                         } else {
                             let mut got = PartialImage { rect, pixels: bytemuck::zeroed_vec(rect.area()) };
                             let w = rect.w;
@@ -311,11 +327,12 @@ pub fn composite(
                                 comm,
                                 peer,
                                 TAG_TREE,
+                                rle,
                                 &empty,
                                 rect,
                                 held + rect.area(),
                                 stats,
-                                |rows, c| got.pixels[rows.start * w..rows.end * w].copy_from_slice(c),
+                                |rows, c| c.place(&mut got.pixels[rows.start * w..rows.end * w]),
                             )?;
                             img = over(img, &got);
                         }
@@ -325,7 +342,8 @@ pub fn composite(
                     let v = View::of(&img, &img.rect);
                     comm.sendrecv_pair(peer, peer, TAG_TREE, &rect_bytes(&v.rect))?;
                     stats.bytes_sent += 32;
-                    exchange_chunks(comm, peer, TAG_TREE, &v.to_rows(), none, img.pixels.len(), stats, |_, _| {})?;
+                    let held = img.pixels.len();
+                    exchange_chunks(comm, peer, TAG_TREE, rle, &v.to_rows(), none, held, stats, |_, _| Ok(()))?;
                     return Ok((0..0, PartialImage { rect: PixelRect::default(), pixels: Vec::new() }));
                 }
                 step *= 2;
@@ -346,16 +364,20 @@ fn chunk_rows(w: usize) -> usize {
 /// Send `out` (rows of a part, in chunks of [`chunk_rows`]) to `peer` while
 /// receiving its part `rect` the same way into one chunk-sized buffer,
 /// handing each incoming chunk (rows of `rect`, relative) to `sink`. Both
-/// sides of a pair always use this protocol.
+/// sides of a pair always use this protocol. With `rle`, a chunk whose clear
+/// pixels make it worth it goes run-length encoded ([`encode_runs`]); the
+/// receiver tells the two apart by length.
+#[allow(clippy::too_many_arguments)]
 fn exchange_chunks(
     comm: &dyn Comm,
     peer: usize,
     tag: u32,
+    rle: bool,
     out: &Rows,
     rect: PixelRect,
     held: usize,
     stats: &mut Stats,
-    mut sink: impl FnMut(Range<usize>, &[Pixel]),
+    mut sink: impl FnMut(Range<usize>, Chunk<'_>) -> Result<()>,
 ) -> Result<()> {
     let (cs, cr) = (chunk_rows(out.rect.w), chunk_rows(rect.w));
     let ns = if out.rect.is_empty() { 0 } else { out.rect.h.div_ceil(cs) };
@@ -363,26 +385,154 @@ fn exchange_chunks(
     let mut buf: Vec<Pixel> = bytemuck::zeroed_vec(if nr > 0 { cr.min(rect.h) * rect.w } else { 0 });
     stats.peak_pixels = stats.peak_pixels.max(held + buf.len());
     let mut scratch = Vec::new();
+    let mut enc = Vec::new();
     for i in 0..ns.max(nr) {
         let send: &[Pixel] = if i < ns { out.chunk(i * cs, ((i + 1) * cs).min(out.rect.h), &mut scratch) } else { &[] };
+        let bytes: &[u8] = if rle && encode_runs(send, &mut enc) { &enc } else { bytemuck::cast_slice(send) };
         let rows = if i < nr { (i * cr)..((i + 1) * cr).min(rect.h) } else { 0..0 };
         let got = &mut buf[..rows.len() * rect.w];
-        stats.bytes_sent += std::mem::size_of_val(send) as u64;
-        comm.sendrecv_into(peer, peer, tag, bytemuck::cast_slice(send), bytemuck::cast_slice_mut(got))?;
+        stats.bytes_sent += bytes.len() as u64;
+        let n = comm.sendrecv_upto(peer, peer, tag, bytes, bytemuck::cast_slice_mut(got))?;
         if !rows.is_empty() {
-            sink(rows, got);
+            let chunk = if n == std::mem::size_of_val(got) {
+                Chunk::Raw(got)
+            } else {
+                Chunk::Runs(&bytemuck::cast_slice(got)[..n], got.len())
+            };
+            sink(rows, chunk)?;
+        } else if n != 0 {
+            return Err(crate::error::Error::invalid(format!(
+                "compositing: {n} bytes from rank {peer} where none were expected"
+            )));
         }
+    }
+    stats.peak_pixels = stats.peak_pixels.max(held + buf.len() + enc.capacity().div_ceil(std::mem::size_of::<Pixel>()));
+    Ok(())
+}
+
+/// A chunk as it arrived: its pixels, or their runs ([`encode_runs`]) and
+/// how many pixels they stand for.
+enum Chunk<'a> {
+    Raw(&'a [Pixel]),
+    Runs(&'a [u8], usize),
+}
+
+impl Chunk<'_> {
+    /// Each run of pixels that are not clear, with its offset in the chunk.
+    fn runs(&self, mut f: impl FnMut(usize, &[Pixel])) -> Result<()> {
+        match *self {
+            Chunk::Raw(px) => {
+                f(0, px);
+                Ok(())
+            }
+            Chunk::Runs(b, n) => decode_runs(b, n, f),
+        }
+    }
+
+    /// The chunk's pixels into `dst` (as many as it stands for).
+    fn place(&self, dst: &mut [Pixel]) -> Result<()> {
+        if let Chunk::Runs(..) = self {
+            dst.fill(Pixel::CLEAR);
+        }
+        self.runs(|at, px| dst[at..at + px.len()].copy_from_slice(px))
+    }
+}
+
+/// The bit pattern of [`Pixel::CLEAR`]: a pixel is clear when it has
+/// exactly these bits (so -0.0 is not clear, and skipping a clear pixel is
+/// exactly what blending it would do: `x + t * 0 = x`, `t * 1 = t`).
+fn is_clear(p: &Pixel) -> bool {
+    bytemuck::cast::<Pixel, [u32; 6]>(*p) == bytemuck::cast::<Pixel, [u32; 6]>(Pixel::CLEAR)
+}
+
+/// Run-length encoding of clear pixels (IceT's active-pixel encoding): per
+/// run of pixels that are not clear, the clear pixels before it and its
+/// length (two little-endian u32s), then its pixels; clear pixels at the
+/// end are implied by the chunk's length. Writes `out` and returns true
+/// only when that is shorter than the pixels themselves. A sample of 64
+/// pixels first: with fewer than 8 of them clear the chunk goes raw
+/// without a full scan (a dense chunk costs no pass over its bytes; one
+/// under 1/8 clear would save little).
+pub fn encode_runs(px: &[Pixel], out: &mut Vec<u8>) -> bool {
+    const SAMPLE: usize = 64;
+    if px.is_empty() {
+        return false;
+    }
+    // The sample at golden-ratio steps, so it spreads over the columns of
+    // rows of any width (evenly spaced samples may all fall in one column).
+    let at = |k: usize| ((k as f64 * 0.618_033_988_749_894_9).fract() * px.len() as f64) as usize;
+    if (0..SAMPLE).filter(|&k| is_clear(&px[at(k).min(px.len() - 1)])).count() * 8 < SAMPLE {
+        return false;
+    }
+    let (mut runs, mut active, mut prev_clear) = (0usize, 0usize, true);
+    for p in px {
+        let c = is_clear(p);
+        active += !c as usize;
+        runs += (!c && prev_clear) as usize;
+        prev_clear = c;
+    }
+    let size = 8 * runs + std::mem::size_of::<Pixel>() * active;
+    if size >= std::mem::size_of_val(px) || px.len() > u32::MAX as usize {
+        return false;
+    }
+    out.clear();
+    out.reserve(size);
+    let mut i = 0;
+    while i < px.len() {
+        let s = i;
+        while i < px.len() && is_clear(&px[i]) {
+            i += 1;
+        }
+        if i == px.len() {
+            break;
+        }
+        let a = i;
+        while i < px.len() && !is_clear(&px[i]) {
+            i += 1;
+        }
+        out.extend_from_slice(&((a - s) as u32).to_le_bytes());
+        out.extend_from_slice(&((i - a) as u32).to_le_bytes());
+        out.extend_from_slice(bytemuck::cast_slice(&px[a..i]));
+    }
+    debug_assert_eq!(out.len(), size);
+    true
+}
+
+/// The runs of an [`encode_runs`] encoding of `n` pixels, with their
+/// offsets; an error if the bytes are not such an encoding. `b` must be
+/// aligned for pixels (it is the receive buffer, a `Vec<Pixel>`).
+pub fn decode_runs(b: &[u8], n: usize, mut f: impl FnMut(usize, &[Pixel])) -> Result<()> {
+    let bad = |what: &str| crate::error::Error::invalid(format!("compositing: a run-length encoded chunk {what}"));
+    let (mut at, mut pos) = (0usize, 0usize);
+    while at < b.len() {
+        let word = |i: usize| b.get(i..i + 4).map(|w| u32::from_le_bytes(w.try_into().unwrap()) as usize);
+        let (Some(skip), Some(take)) = (word(at), word(at + 4)) else {
+            return Err(bad("ends inside a run's header"));
+        };
+        at += 8;
+        pos = pos.checked_add(skip).filter(|&p| p <= n).ok_or_else(|| bad("skips past its pixels"))?;
+        let end = pos.checked_add(take).filter(|&e| e <= n).ok_or_else(|| bad("runs past its pixels"))?;
+        let len = take * std::mem::size_of::<Pixel>();
+        let bytes = b.get(at..at + len).ok_or_else(|| bad("ends inside a run"))?;
+        let px: &[Pixel] = bytemuck::try_cast_slice(bytes).map_err(|_| bad("is not aligned for pixels"))?;
+        if take == 0 {
+            return Err(bad("has an empty run"));
+        }
+        f(pos, px);
+        (pos, at) = (end, at + len);
     }
     Ok(())
 }
 
 /// [`exchange_chunks`], blending each incoming chunk into `dst` (whole rows
 /// of `dst_rect`, which holds `rect`): `dst` over it when `dst_in_front`.
+/// Clear pixels are skipped (blending them changes nothing).
 #[allow(clippy::too_many_arguments)]
 fn exchange_blend(
     comm: &dyn Comm,
     peer: usize,
     tag: u32,
+    rle: bool,
     out: &Rows,
     rect: PixelRect,
     dst_rect: PixelRect,
@@ -391,13 +541,32 @@ fn exchange_blend(
     held: usize,
     stats: &mut Stats,
 ) -> Result<()> {
-    exchange_chunks(comm, peer, tag, out, rect, held, stats, |rows, got| {
-        let part = View {
-            rect: PixelRect { x0: rect.x0, y0: rect.y0 + rows.start, w: rect.w, h: rows.len() },
-            pixels: got,
-            stride: rect.w,
-        };
-        blend_into(dst_rect, dst, &part, dst_in_front);
+    let w = rect.w;
+    exchange_chunks(comm, peer, tag, rle, out, rect, held, stats, |rows, got| {
+        if let Chunk::Raw(px) = got {
+            let part = View {
+                rect: PixelRect { x0: rect.x0, y0: rect.y0 + rows.start, w, h: rows.len() },
+                pixels: px,
+                stride: w,
+            };
+            blend_into(dst_rect, dst, &part, dst_in_front);
+            return Ok(());
+        }
+        // Run by run, cut at row ends.
+        got.runs(|at, px| {
+            let mut done = 0;
+            while done < px.len() {
+                let (r, c) = ((at + done) / w, (at + done) % w);
+                let k = (w - c).min(px.len() - done);
+                let part = View {
+                    rect: PixelRect { x0: rect.x0 + c, y0: rect.y0 + rows.start + r, w: k, h: 1 },
+                    pixels: &px[done..done + k],
+                    stride: k,
+                };
+                blend_into(dst_rect, dst, &part, dst_in_front);
+                done += k;
+            }
+        })
     })
 }
 

@@ -357,3 +357,163 @@ fn mpi_tiles_mixing_in_place_and_general_blends_match_one_rank() {
         assert!(err <= 1e-6 * peak, "P={p}: tiled raw differs from one rank by {err:e} (peak {peak})");
     }
 }
+
+/// A transport that counts the bytes it is handed to send: the count the
+/// compositor's own statistics are checked against.
+struct Counting<'a> {
+    inner: &'a LocalComm,
+    sent: std::cell::Cell<u64>,
+}
+
+impl brickcast::comm::Comm for Counting<'_> {
+    fn rank(&self) -> usize {
+        self.inner.rank()
+    }
+    fn size(&self) -> usize {
+        self.inner.size()
+    }
+    fn send(&self, to: usize, tag: u32, data: &[u8]) -> brickcast::error::Result<()> {
+        self.sent.set(self.sent.get() + data.len() as u64);
+        self.inner.send(to, tag, data)
+    }
+    fn recv(&self, from: usize, tag: u32) -> brickcast::error::Result<Vec<u8>> {
+        self.inner.recv(from, tag)
+    }
+    fn describe(&self) -> String {
+        "counting in-process ranks".into()
+    }
+}
+
+/// Rank `r` of `p` draws its own band of columns of an `n` x `n` image
+/// (colours from its pixel index, never clear) and leaves the rest clear.
+fn banded_partial(r: usize, p: usize, n: usize) -> brickcast::image::PartialImage {
+    use brickcast::image::Pixel;
+    let (c0, c1) = (r * n / p, (r + 1) * n / p);
+    let pixels = (0..n * n)
+        .map(|i| {
+            if !(c0..c1).contains(&(i % n)) {
+                return Pixel::CLEAR;
+            }
+            let h = ((i * 2654435761 + r * 97) % 1000) as f32 / 1000.0;
+            Pixel { c: [h, 0.5 * h, 0.25], t: [0.9 - 0.5 * h, 0.7, 0.5 + 0.3 * h] }
+        })
+        .collect();
+    brickcast::image::PartialImage { rect: brickcast::camera::PixelRect::full(n, n), pixels }
+}
+
+#[test]
+fn run_length_encoding_sends_only_drawn_pixels_and_changes_no_bit() {
+    use brickcast::comm::Comm;
+    use brickcast::composite::{composite_with, Stats};
+    let n = 64;
+    let full = brickcast::camera::PixelRect::full(n, n);
+    for p in 2..=5 {
+        for strat in [Strategy::BinarySwap, Strategy::Tree] {
+            let order: Vec<usize> = (0..p).rev().collect();
+            let run = |rle: bool| {
+                LocalComm::run(p, |c| {
+                    let cc = Counting { inner: c, sent: std::cell::Cell::new(0) };
+                    let mut st = Stats::default();
+                    let img = banded_partial(cc.rank(), p, n);
+                    let (rows, piece) = composite_with(&cc, img, full, &order, strat, rle, &mut st).unwrap();
+                    let bits: Vec<u32> = bytemuck::cast_slice(&piece.pixels).to_vec();
+                    (rows, piece.rect, bits, st.bytes_sent, cc.sent.get())
+                })
+            };
+            let (on, off) = (run(true), run(false));
+            let what = format!("P = {p}, {strat:?}");
+            for (r, (a, b)) in on.iter().zip(&off).enumerate() {
+                assert_eq!((&a.0, &a.1), (&b.0, &b.1), "{what}: rank {r} owns other rows");
+                assert!(a.2 == b.2, "{what}: rank {r}'s pixels differ with the encoding");
+                assert_eq!(a.3, a.4, "{what}: rank {r}'s counted bytes are not the bytes it sent");
+                assert_eq!(b.3, b.4, "{what}: rank {r}'s counted bytes (raw) are not the bytes it sent");
+            }
+            let (sum_on, sum_off): (u64, u64) = (on.iter().map(|x| x.4).sum(), off.iter().map(|x| x.4).sum());
+            // Pairwise rounds (P = 2, 4 and the tree) skip the clear pixels;
+            // radix-3 and -5 rounds send whole bands either way.
+            if strat == Strategy::Tree || p == 2 || p == 4 {
+                assert!(sum_on * 10 < sum_off * 8, "{what}: {sum_on} bytes encoded against {sum_off} raw");
+            } else {
+                assert_eq!(sum_on, sum_off, "{what}");
+            }
+        }
+    }
+    // Exactly: P = 2, binary swap. Each rank sends the 32 rows of the other
+    // band: per row one run (its 32 drawn pixels and their 8-byte header),
+    // after the 32-byte band header; raw, the 32 x 64 pixels.
+    let order = [0usize, 1];
+    let sent = |rle: bool| {
+        LocalComm::run(2, |c| {
+            let cc = Counting { inner: c, sent: std::cell::Cell::new(0) };
+            let img = banded_partial(cc.rank(), 2, n);
+            composite_with(&cc, img, full, &order, Strategy::BinarySwap, rle, &mut Stats::default()).unwrap();
+            cc.sent.get()
+        })
+    };
+    assert_eq!(sent(true), vec![32 + 32 * (8 + 24 * 32); 2]);
+    assert_eq!(sent(false), vec![32 + 32 * 64 * 24; 2]);
+}
+
+#[test]
+fn run_length_codes_round_trip_and_bad_ones_are_refused() {
+    use brickcast::composite::{decode_runs, encode_runs};
+    use brickcast::image::Pixel;
+    let drawn = Pixel { c: [0.5, 0.25, 0.0], t: [0.5; 3] };
+    // -0.0 is not clear: it is sent.
+    let negzero = Pixel { c: [-0.0, 0.0, 0.0], t: [1.0; 3] };
+    let mut rng = 12345u64;
+    for case in 0..200 {
+        let n = 1 + case * 7 % 500;
+        let px: Vec<Pixel> = (0..n)
+            .map(|_| {
+                rng = rng.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                match (rng >> 33) % (2 + case as u64 % 5) {
+                    0 => drawn,
+                    1 if case % 3 == 0 => negzero,
+                    _ => Pixel::CLEAR,
+                }
+            })
+            .collect();
+        let mut enc = Vec::new();
+        let clear = px.iter().filter(|p| bytemuck::bytes_of(*p) == bytemuck::bytes_of(&Pixel::CLEAR)).count();
+        if !encode_runs(&px, &mut enc) {
+            // Raw only when the runs would not be shorter, or when the
+            // sample saw almost no clear pixel.
+            continue;
+        }
+        assert!(enc.len() < n * 24, "case {case}: {} bytes for {n} pixels", enc.len());
+        let least = (n - clear) * 24 + if clear < n { 8 } else { 0 };
+        assert!(enc.len() >= least, "case {case}: {} bytes for {} drawn pixels", enc.len(), n - clear);
+        // Decoded from an aligned buffer, as the receiver does.
+        let mut buf = vec![Pixel::CLEAR; n];
+        bytemuck::cast_slice_mut::<Pixel, u8>(&mut buf)[..enc.len()].copy_from_slice(&enc);
+        let mut out = vec![Pixel::CLEAR; n];
+        decode_runs(&bytemuck::cast_slice(&buf)[..enc.len()], n, |at, run| {
+            out[at..at + run.len()].copy_from_slice(run)
+        })
+        .unwrap();
+        assert!(bytemuck::cast_slice::<Pixel, u8>(&out) == bytemuck::cast_slice::<Pixel, u8>(&px), "case {case}");
+    }
+    // A chunk of clear pixels with one -0.0 pixel: a single run of one.
+    let mut px = vec![Pixel::CLEAR; 100];
+    px[40] = negzero;
+    let mut enc = Vec::new();
+    assert!(encode_runs(&px, &mut enc));
+    assert_eq!(enc.len(), 8 + 24);
+    assert_eq!(&enc[..8], &[40, 0, 0, 0, 1, 0, 0, 0]);
+    // A dense chunk goes raw.
+    assert!(!encode_runs(&vec![drawn; 100], &mut enc));
+    // Bad encodings.
+    let words = |w: &[u32]| -> Vec<u32> { w.to_vec() };
+    let cases: [(Vec<u32>, usize, &str); 4] = [
+        (words(&[3]), 10, "ends inside a run's header"),
+        (words(&[11, 1]), 10, "skips past its pixels"),
+        (words(&[8, 3, 0, 0, 0, 0, 0, 0]), 10, "runs past its pixels"),
+        (words(&[2, 1, 0, 0]), 10, "ends inside a run"),
+    ];
+    for (w, n, needle) in cases {
+        let b: &[u8] = bytemuck::cast_slice(&w);
+        let e = decode_runs(b, n, |_, _| {}).unwrap_err().to_string();
+        assert!(e.contains(needle), "{w:?}: {e}");
+    }
+}
