@@ -102,7 +102,8 @@ fn main() {
             let input = local.clone();
             comm.barrier().unwrap();
             let t = Instant::now();
-            let _piece = composite::composite_with(&comm, input, full, &order, strat, rle, &mut stats).unwrap();
+            let wire = composite::Wire { rle, grey: false };
+            let _piece = composite::composite_with(&comm, input, full, &order, strat, wire, &mut stats).unwrap();
             let mut el = [t.elapsed().as_secs_f64()];
             comm.allreduce(&mut el, ReduceOp::Max).unwrap();
             let mut sent = [stats.bytes_sent as f64];

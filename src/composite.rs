@@ -108,29 +108,6 @@ const TAG_ROUND: u32 = 0x200;
 const TAG_FINAL: u32 = 0x300;
 const TAG_TREE: u32 = 0x400;
 
-/// Serialise a partial image: rect as 4 u64, then pixels.
-pub fn encode(img: &PartialImage) -> Vec<u8> {
-    let mut out = Vec::with_capacity(32 + img.pixels.len() * std::mem::size_of::<Pixel>());
-    for v in [img.rect.x0, img.rect.y0, img.rect.w, img.rect.h] {
-        out.extend_from_slice(&(v as u64).to_le_bytes());
-    }
-    out.extend_from_slice(bytemuck::cast_slice(&img.pixels));
-    out
-}
-
-pub fn decode(b: &[u8]) -> PartialImage {
-    let (rect, pixels) = view(b);
-    PartialImage { rect, pixels: pixels.map(|p| p.to_vec()).unwrap_or_else(|| bytemuck::pod_collect_to_vec(&b[32..])) }
-}
-
-/// The rect of an encoded image and, when the buffer is aligned for
-/// pixels, its pixels in place (no copy).
-pub fn view(b: &[u8]) -> (PixelRect, Option<&[Pixel]>) {
-    let u = |i: usize| u64::from_le_bytes(b[i * 8..i * 8 + 8].try_into().unwrap()) as usize;
-    let rect = PixelRect { x0: u(0), y0: u(1), w: u(2), h: u(3) };
-    (rect, bytemuck::try_cast_slice(&b[32..]).ok())
-}
-
 fn rows_rect(full: &PixelRect, rows: &Range<usize>) -> PixelRect {
     PixelRect { x0: full.x0, y0: rows.start, w: full.w, h: rows.end - rows.start }
 }
@@ -186,18 +163,35 @@ pub fn composite(
     strategy: Strategy,
     stats: &mut Stats,
 ) -> Result<(Range<usize>, PartialImage)> {
-    composite_with(comm, local, full, order, strategy, true, stats)
+    composite_with(comm, local, full, order, strategy, Wire::default(), stats)
 }
 
-/// [`composite`], with the run-length encoding of clear pixels on (`rle`,
-/// the default) or off: the same image either way, bit for bit.
+/// How the streamed chunks travel. Every choice gives the same image, bit
+/// for bit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Wire {
+    /// Run-length encode clear pixels where that is shorter (default on).
+    pub rle: bool,
+    /// Grey opacity: 16 bytes a pixel (colour and one transmittance) for
+    /// each chunk whose pixels all have three equal transmittances, as
+    /// grey-opacity renders make them (default off; the renders set it).
+    pub grey: bool,
+}
+
+impl Default for Wire {
+    fn default() -> Wire {
+        Wire { rle: true, grey: false }
+    }
+}
+
+/// [`composite`], with the chunks sent as `wire` says.
 pub fn composite_with(
     comm: &dyn Comm,
     local: PartialImage,
     full: PixelRect,
     order: &[usize],
     strategy: Strategy,
-    rle: bool,
+    wire: Wire,
     stats: &mut Stats,
 ) -> Result<(Range<usize>, PartialImage)> {
     let me = comm.rank();
@@ -243,7 +237,7 @@ pub fn composite_with(
                     let v = src.view(&rows_rect(&full, &band(&piece, k, 1 - d)));
                     let rect = rect_from(&comm.sendrecv_pair(peer, peer, tag, &rect_bytes(&v.rect))?)?;
                     stats.bytes_sent += 32;
-                    exchange_blend(comm, peer, tag, rle, &v.to_rows(), rect, mine_rect, mine, d == 0, held, stats)?;
+                    exchange_blend(comm, peer, tag, wire, &v.to_rows(), rect, mine_rect, mine, d == 0, held, stats)?;
                     img = img_shrunk(img, keep);
                     continue;
                 }
@@ -267,7 +261,7 @@ pub fn composite_with(
                         stats.bytes_sent += 32;
                         let held = img.pixels.len() + got.pixels.len();
                         let w = rect.w;
-                        exchange_chunks(comm, peer, tag, rle, &v.to_rows(), rect, held, stats, |rows, chunk| {
+                        exchange_chunks(comm, peer, tag, wire, &v.to_rows(), rect, held, stats, |rows, chunk| {
                             chunk.place(&mut got.pixels[rows.start * w..rows.end * w])
                         })?;
                         parts[from] = Some(got);
@@ -319,7 +313,7 @@ pub fn composite_with(
                         if img.rect.intersect(&rect) == rect {
                             let r = img.rect;
                             let px = &mut img.pixels;
-                            exchange_blend(comm, peer, TAG_TREE, rle, &empty, rect, r, px, true, held, stats)?;
+                            exchange_blend(comm, peer, TAG_TREE, wire, &empty, rect, r, px, true, held, stats)?;
                         } else {
                             let mut got = PartialImage { rect, pixels: bytemuck::zeroed_vec(rect.area()) };
                             let w = rect.w;
@@ -327,7 +321,7 @@ pub fn composite_with(
                                 comm,
                                 peer,
                                 TAG_TREE,
-                                rle,
+                                wire,
                                 &empty,
                                 rect,
                                 held + rect.area(),
@@ -343,7 +337,7 @@ pub fn composite_with(
                     comm.sendrecv_pair(peer, peer, TAG_TREE, &rect_bytes(&v.rect))?;
                     stats.bytes_sent += 32;
                     let held = img.pixels.len();
-                    exchange_chunks(comm, peer, TAG_TREE, rle, &v.to_rows(), none, held, stats, |_, _| Ok(()))?;
+                    exchange_chunks(comm, peer, TAG_TREE, wire, &v.to_rows(), none, held, stats, |_, _| Ok(()))?;
                     return Ok((0..0, PartialImage { rect: PixelRect::default(), pixels: Vec::new() }));
                 }
                 step *= 2;
@@ -364,15 +358,14 @@ fn chunk_rows(w: usize) -> usize {
 /// Send `out` (rows of a part, in chunks of [`chunk_rows`]) to `peer` while
 /// receiving its part `rect` the same way into one chunk-sized buffer,
 /// handing each incoming chunk (rows of `rect`, relative) to `sink`. Both
-/// sides of a pair always use this protocol. With `rle`, a chunk whose clear
-/// pixels make it worth it goes run-length encoded ([`encode_runs`]); the
-/// receiver tells the two apart by length.
+/// sides of a pair always use this protocol. Chunks go as `wire` says
+/// ([`encode_chunk`]); the receiver tells the forms apart by length.
 #[allow(clippy::too_many_arguments)]
 fn exchange_chunks(
     comm: &dyn Comm,
     peer: usize,
     tag: u32,
-    rle: bool,
+    wire: Wire,
     out: &Rows,
     rect: PixelRect,
     held: usize,
@@ -386,20 +379,20 @@ fn exchange_chunks(
     stats.peak_pixels = stats.peak_pixels.max(held + buf.len());
     let mut scratch = Vec::new();
     let mut enc = Vec::new();
+    let mut grey = Vec::new();
     for i in 0..ns.max(nr) {
         let send: &[Pixel] = if i < ns { out.chunk(i * cs, ((i + 1) * cs).min(out.rect.h), &mut scratch) } else { &[] };
-        let bytes: &[u8] = if rle && encode_runs(send, &mut enc) { &enc } else { bytemuck::cast_slice(send) };
+        let bytes: &[u8] = encode_chunk(send, wire, &mut enc, &mut grey);
         let rows = if i < nr { (i * cr)..((i + 1) * cr).min(rect.h) } else { 0..0 };
         let got = &mut buf[..rows.len() * rect.w];
         stats.bytes_sent += bytes.len() as u64;
         let n = comm.sendrecv_upto(peer, peer, tag, bytes, bytemuck::cast_slice_mut(got))?;
         if !rows.is_empty() {
-            let chunk = if n == std::mem::size_of_val(got) {
-                Chunk::Raw(got)
-            } else {
-                Chunk::Runs(&bytemuck::cast_slice(got)[..n], got.len())
-            };
-            sink(rows, chunk)?;
+            // Told apart by length: 24 bytes a pixel is raw; in grey,
+            // 16 bytes a pixel is raw grey and anything shorter grey runs;
+            // else anything shorter is runs.
+            let k = got.len();
+            sink(rows, chunk_of(&bytemuck::cast_slice(got)[..n], k, wire)?)?;
         } else if n != 0 {
             return Err(crate::error::Error::invalid(format!(
                 "compositing: {n} bytes from rank {peer} where none were expected"
@@ -410,11 +403,75 @@ fn exchange_chunks(
     Ok(())
 }
 
-/// A chunk as it arrived: its pixels, or their runs ([`encode_runs`]) and
-/// how many pixels they stand for.
+/// Bytes of a pixel on the wire in grey opacity: colour and one
+/// transmittance.
+const GREY_BYTES: usize = 16;
+
+/// The bytes to send for `px`: in grey (where every pixel's transmittances
+/// are equal) 16-byte pixels, run-length encoded where shorter; otherwise
+/// 24-byte pixels, run-length encoded where shorter (`wire.rle`). In grey
+/// a chunk with unequal transmittances goes raw in 24 bytes a pixel (the
+/// one form of that length).
+fn encode_chunk<'a>(px: &'a [Pixel], wire: Wire, enc: &'a mut Vec<u8>, grey: &'a mut Vec<[f32; 4]>) -> &'a [u8] {
+    if wire.grey
+        && !px.is_empty()
+        && px.iter().all(|p| p.t[0].to_bits() == p.t[1].to_bits() && p.t[1].to_bits() == p.t[2].to_bits())
+    {
+        grey.clear();
+        grey.extend(px.iter().map(|p| [p.c[0], p.c[1], p.c[2], p.t[0]]));
+        if wire.rle && encode_runs_of(px, grey, enc) {
+            return enc;
+        }
+        return bytemuck::cast_slice(grey);
+    }
+    if wire.rle && !wire.grey && encode_runs(px, enc) {
+        return enc;
+    }
+    bytemuck::cast_slice(px)
+}
+
+/// A chunk as it arrived: its pixels (24 or 16 bytes each), or their runs
+/// ([`encode_runs`]) and how many pixels they stand for.
 enum Chunk<'a> {
     Raw(&'a [Pixel]),
     Runs(&'a [u8], usize),
+    Grey(&'a [u8]),
+    GreyRuns(&'a [u8], usize),
+}
+
+/// The form of `b`, the bytes sent for `n` pixels, told by its length: 24
+/// bytes a pixel is raw; in grey, 16 bytes a pixel is raw grey and anything
+/// shorter grey runs; else anything shorter is runs. `b` must be aligned for
+/// pixels.
+fn chunk_of(b: &[u8], n: usize, wire: Wire) -> Result<Chunk<'_>> {
+    let px = std::mem::size_of::<Pixel>();
+    Ok(if b.len() == n * px {
+        Chunk::Raw(
+            bytemuck::try_cast_slice(b)
+                .map_err(|_| crate::error::Error::invalid("compositing: a chunk's pixels are not aligned"))?,
+        )
+    } else if b.len() > n * px {
+        return Err(crate::error::Error::invalid(format!(
+            "compositing: {} bytes for {n} pixels, more than their {} raw",
+            b.len(),
+            n * px
+        )));
+    } else if wire.grey && b.len() == n * GREY_BYTES {
+        Chunk::Grey(b)
+    } else if wire.grey {
+        Chunk::GreyRuns(b, n)
+    } else {
+        Chunk::Runs(b, n)
+    })
+}
+
+/// 16-byte grey pixels back to pixels.
+fn ungrey(b: &[u8], out: &mut Vec<Pixel>) -> Result<()> {
+    let g: &[[f32; 4]] = bytemuck::try_cast_slice(b)
+        .map_err(|_| crate::error::Error::invalid("compositing: a grey chunk is not whole 16-byte pixels"))?;
+    out.clear();
+    out.extend(g.iter().map(|g| Pixel { c: [g[0], g[1], g[2]], t: [g[3]; 3] }));
+    Ok(())
 }
 
 impl Chunk<'_> {
@@ -426,12 +483,28 @@ impl Chunk<'_> {
                 Ok(())
             }
             Chunk::Runs(b, n) => decode_runs(b, n, f),
+            Chunk::Grey(b) => {
+                let mut px = Vec::new();
+                ungrey(b, &mut px)?;
+                f(0, &px);
+                Ok(())
+            }
+            Chunk::GreyRuns(b, n) => {
+                let mut px = Vec::new();
+                let mut err = Ok(());
+                decode_runs_of::<GREY_BYTES>(b, n, |at, run| {
+                    if err.is_ok() {
+                        err = ungrey(run, &mut px).map(|_| f(at, &px));
+                    }
+                })?;
+                err
+            }
         }
     }
 
     /// The chunk's pixels into `dst` (as many as it stands for).
     fn place(&self, dst: &mut [Pixel]) -> Result<()> {
-        if let Chunk::Runs(..) = self {
+        if let Chunk::Runs(..) | Chunk::GreyRuns(..) = self {
             dst.fill(Pixel::CLEAR);
         }
         self.runs(|at, px| dst[at..at + px.len()].copy_from_slice(px))
@@ -454,6 +527,12 @@ fn is_clear(p: &Pixel) -> bool {
 /// without a full scan (a dense chunk costs no pass over its bytes; one
 /// under 1/8 clear would save little).
 pub fn encode_runs(px: &[Pixel], out: &mut Vec<u8>) -> bool {
+    encode_runs_of(px, px, out)
+}
+
+/// [`encode_runs`] of `px`, writing `wire[i]` for each drawn pixel `px[i]`
+/// (the pixel itself, or its 16-byte grey form).
+fn encode_runs_of<T: bytemuck::Pod>(px: &[Pixel], wire: &[T], out: &mut Vec<u8>) -> bool {
     const SAMPLE: usize = 64;
     if px.is_empty() {
         return false;
@@ -471,8 +550,8 @@ pub fn encode_runs(px: &[Pixel], out: &mut Vec<u8>) -> bool {
         runs += (!c && prev_clear) as usize;
         prev_clear = c;
     }
-    let size = 8 * runs + std::mem::size_of::<Pixel>() * active;
-    if size >= std::mem::size_of_val(px) || px.len() > u32::MAX as usize {
+    let size = 8 * runs + std::mem::size_of::<T>() * active;
+    if size >= std::mem::size_of_val(wire) || px.len() > u32::MAX as usize {
         return false;
     }
     out.clear();
@@ -492,7 +571,7 @@ pub fn encode_runs(px: &[Pixel], out: &mut Vec<u8>) -> bool {
         }
         out.extend_from_slice(&((a - s) as u32).to_le_bytes());
         out.extend_from_slice(&((i - a) as u32).to_le_bytes());
-        out.extend_from_slice(bytemuck::cast_slice(&px[a..i]));
+        out.extend_from_slice(bytemuck::cast_slice(&wire[a..i]));
     }
     debug_assert_eq!(out.len(), size);
     true
@@ -502,6 +581,13 @@ pub fn encode_runs(px: &[Pixel], out: &mut Vec<u8>) -> bool {
 /// offsets; an error if the bytes are not such an encoding. `b` must be
 /// aligned for pixels (it is the receive buffer, a `Vec<Pixel>`).
 pub fn decode_runs(b: &[u8], n: usize, mut f: impl FnMut(usize, &[Pixel])) -> Result<()> {
+    // Each run is whole pixels at a 4-byte aligned address (checked), and
+    // pixels are 4-byte aligned: the cast cannot fail.
+    decode_runs_of::<{ std::mem::size_of::<Pixel>() }>(b, n, |at, run| f(at, bytemuck::cast_slice(run)))
+}
+
+/// [`decode_runs`] for pixels of `B` bytes on the wire: each run's bytes.
+fn decode_runs_of<const B: usize>(b: &[u8], n: usize, mut f: impl FnMut(usize, &[u8])) -> Result<()> {
     let bad = |what: &str| crate::error::Error::invalid(format!("compositing: a run-length encoded chunk {what}"));
     let (mut at, mut pos) = (0usize, 0usize);
     while at < b.len() {
@@ -512,13 +598,15 @@ pub fn decode_runs(b: &[u8], n: usize, mut f: impl FnMut(usize, &[Pixel])) -> Re
         at += 8;
         pos = pos.checked_add(skip).filter(|&p| p <= n).ok_or_else(|| bad("skips past its pixels"))?;
         let end = pos.checked_add(take).filter(|&e| e <= n).ok_or_else(|| bad("runs past its pixels"))?;
-        let len = take * std::mem::size_of::<Pixel>();
+        let len = take * B;
         let bytes = b.get(at..at + len).ok_or_else(|| bad("ends inside a run"))?;
-        let px: &[Pixel] = bytemuck::try_cast_slice(bytes).map_err(|_| bad("is not aligned for pixels"))?;
         if take == 0 {
             return Err(bad("has an empty run"));
         }
-        f(pos, px);
+        if bytes.as_ptr() as usize % 4 != 0 {
+            return Err(bad("is not aligned for pixels"));
+        }
+        f(pos, bytes);
         (pos, at) = (end, at + len);
     }
     Ok(())
@@ -532,7 +620,7 @@ fn exchange_blend(
     comm: &dyn Comm,
     peer: usize,
     tag: u32,
-    rle: bool,
+    wire: Wire,
     out: &Rows,
     rect: PixelRect,
     dst_rect: PixelRect,
@@ -542,7 +630,7 @@ fn exchange_blend(
     stats: &mut Stats,
 ) -> Result<()> {
     let w = rect.w;
-    exchange_chunks(comm, peer, tag, rle, out, rect, held, stats, |rows, got| {
+    exchange_chunks(comm, peer, tag, wire, out, rect, held, stats, |rows, got| {
         if let Chunk::Raw(px) = got {
             let part = View {
                 rect: PixelRect { x0: rect.x0, y0: rect.y0 + rows.start, w, h: rows.len() },
@@ -749,11 +837,14 @@ fn offset(r: &Range<usize>, y0: usize) -> Range<usize> {
     r.start + y0..r.end + y0
 }
 
-/// Assemble the final pieces on rank 0 (the whole image, CLEAR where no rank drew).
+/// Assemble the final pieces on rank 0 (the whole image, CLEAR where no rank
+/// drew). Each piece travels as one message: its rect (32 bytes), then its
+/// pixels in a form of `wire` ([`encode_chunk`]).
 pub fn gather_to_root(
     comm: &dyn Comm,
     piece: &PartialImage,
     full: PixelRect,
+    wire: Wire,
     stats: &mut Stats,
 ) -> Result<Option<PartialImage>> {
     if comm.size() == 1 {
@@ -761,29 +852,53 @@ pub fn gather_to_root(
     }
     if comm.rank() == 0 {
         let mut out = PartialImage::try_clear(full)?;
-        let place = |out: &mut PartialImage, rect: PixelRect, pixels: &[Pixel]| {
-            for row in 0..rect.h {
-                let a = (rect.y0 + row - full.y0) * full.w + (rect.x0 - full.x0);
-                out.pixels[a..a + rect.w].copy_from_slice(&pixels[row * rect.w..(row + 1) * rect.w]);
+        let place = |out: &mut PartialImage, rect: PixelRect, at: usize, pixels: &[Pixel]| {
+            // Pixels `at..` of `rect`, cut at its rows' ends.
+            let mut done = 0;
+            while done < pixels.len() {
+                let (row, col) = ((at + done) / rect.w, (at + done) % rect.w);
+                let k = (rect.w - col).min(pixels.len() - done);
+                let a = (rect.y0 + row - full.y0) * full.w + (rect.x0 + col - full.x0);
+                out.pixels[a..a + k].copy_from_slice(&pixels[done..done + k]);
+                done += k;
             }
         };
-        place(&mut out, piece.rect, &piece.pixels);
+        if !piece.rect.is_empty() {
+            place(&mut out, piece.rect, 0, &piece.pixels);
+        }
         for r in 1..comm.size() {
             let b = comm.recv(r, TAG_FINAL)?;
-            match view(&b) {
-                // In place when the buffer is aligned for pixels.
-                (rect, Some(pixels)) => place(&mut out, rect, pixels),
-                _ => {
-                    let p = decode(&b);
-                    place(&mut out, p.rect, &p.pixels)
-                }
+            let rect = rect_from(b.get(..32).unwrap_or(&b))?;
+            if full.intersect(&rect) != rect {
+                return Err(crate::error::Error::invalid(format!(
+                    "compositing: rank {r}'s piece {rect:?} is outside the image {full:?}"
+                )));
+            }
+            let body = &b[32..];
+            // In place when the buffer is aligned for pixels, else copied
+            // into an aligned one.
+            let copy: Vec<Pixel>;
+            let body: &[u8] = if body.as_ptr() as usize % std::mem::align_of::<Pixel>() == 0 {
+                body
+            } else {
+                let mut c: Vec<Pixel> = bytemuck::zeroed_vec(body.len().div_ceil(std::mem::size_of::<Pixel>()));
+                bytemuck::cast_slice_mut::<Pixel, u8>(&mut c)[..body.len()].copy_from_slice(body);
+                copy = c;
+                &bytemuck::cast_slice(&copy)[..body.len()]
+            };
+            if !rect.is_empty() {
+                chunk_of(body, rect.area(), wire)?.runs(|at, px| place(&mut out, rect, at, px))?;
             }
         }
         Ok(Some(out))
     } else {
-        let bytes = encode(piece);
-        stats.bytes_sent += bytes.len() as u64;
-        comm.send(0, TAG_FINAL, &bytes)?;
+        let (mut enc, mut grey) = (Vec::new(), Vec::new());
+        let body = encode_chunk(&piece.pixels, wire, &mut enc, &mut grey);
+        let mut msg = Vec::with_capacity(32 + body.len());
+        msg.extend_from_slice(&rect_bytes(&piece.rect));
+        msg.extend_from_slice(body);
+        stats.bytes_sent += msg.len() as u64;
+        comm.send(0, TAG_FINAL, &msg)?;
         Ok(None)
     }
 }

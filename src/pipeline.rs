@@ -1232,9 +1232,10 @@ fn render_frames(
         })?;
         tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * pixel_bytes);
         let full_img = tel.time("composite", || -> Result<_> {
-            let (_rows, piece) = composite::composite(comm, part, full, order, s.composite, stats)?;
+            let wire = composite::Wire { grey: sh.grey(), ..Default::default() };
+            let (_rows, piece) = composite::composite_with(comm, part, full, order, s.composite, wire, stats)?;
             fault::enter("gather", me)?;
-            composite::gather_to_root(comm, &piece, full, stats)
+            composite::gather_to_root(comm, &piece, full, wire, stats)
         })?;
         if let Some(p) = full_img {
             // The gathered image, its RGBA copy and the writers' buffers.
@@ -1419,7 +1420,8 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
                     tel.wait_s += t_wait.elapsed().as_secs_f64();
                     let mut tstats = composite::Stats::default();
                     let composited = tel.time("composite", || {
-                        composite::composite(comm, part, *trect, &order_of_ranks, s.composite, &mut tstats)
+                        let wire = composite::Wire { grey: sh.grey(), ..Default::default() };
+                        composite::composite_with(comm, part, *trect, &order_of_ranks, s.composite, wire, &mut tstats)
                     });
                     let (rows, piece) = composited?;
                     // This rank owns every pixel of its rows of the tile, drawn or

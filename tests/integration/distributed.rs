@@ -404,7 +404,7 @@ fn banded_partial(r: usize, p: usize, n: usize) -> brickcast::image::PartialImag
 #[test]
 fn run_length_encoding_sends_only_drawn_pixels_and_changes_no_bit() {
     use brickcast::comm::Comm;
-    use brickcast::composite::{composite_with, Stats};
+    use brickcast::composite::{composite_with, Stats, Wire};
     let n = 64;
     let full = brickcast::camera::PixelRect::full(n, n);
     for p in 2..=5 {
@@ -415,7 +415,8 @@ fn run_length_encoding_sends_only_drawn_pixels_and_changes_no_bit() {
                     let cc = Counting { inner: c, sent: std::cell::Cell::new(0) };
                     let mut st = Stats::default();
                     let img = banded_partial(cc.rank(), p, n);
-                    let (rows, piece) = composite_with(&cc, img, full, &order, strat, rle, &mut st).unwrap();
+                    let wire = Wire { rle, grey: false };
+                    let (rows, piece) = composite_with(&cc, img, full, &order, strat, wire, &mut st).unwrap();
                     let bits: Vec<u32> = bytemuck::cast_slice(&piece.pixels).to_vec();
                     (rows, piece.rect, bits, st.bytes_sent, cc.sent.get())
                 })
@@ -446,7 +447,8 @@ fn run_length_encoding_sends_only_drawn_pixels_and_changes_no_bit() {
         LocalComm::run(2, |c| {
             let cc = Counting { inner: c, sent: std::cell::Cell::new(0) };
             let img = banded_partial(cc.rank(), 2, n);
-            composite_with(&cc, img, full, &order, Strategy::BinarySwap, rle, &mut Stats::default()).unwrap();
+            let wire = Wire { rle, grey: false };
+            composite_with(&cc, img, full, &order, Strategy::BinarySwap, wire, &mut Stats::default()).unwrap();
             cc.sent.get()
         })
     };
@@ -516,4 +518,78 @@ fn run_length_codes_round_trip_and_bad_ones_are_refused() {
         let e = decode_runs(b, n, |_, _| {}).unwrap_err().to_string();
         assert!(e.contains(needle), "{w:?}: {e}");
     }
+}
+
+#[test]
+fn grey_chunks_travel_in_16_bytes_a_pixel_with_the_same_bits() {
+    use brickcast::comm::Comm;
+    use brickcast::composite::{composite_with, Stats, Wire};
+    let n = 64;
+    let full = brickcast::camera::PixelRect::full(n, n);
+    // Grey opacity: three equal transmittances. `odd`: one pixel of rank
+    // 1's image with unequal ones.
+    let grey_partial = |r: usize, p: usize, odd: bool| {
+        let mut img = banded_partial(r, p, n);
+        for px in img.pixels.iter_mut() {
+            px.t = [px.t[0]; 3];
+        }
+        if odd && r == 1 {
+            let i = (r * n / p) + 5 * n;
+            img.pixels[i].t[2] *= 0.5;
+        }
+        img
+    };
+    let wires = [(false, false), (true, false), (false, true), (true, true)].map(|(rle, grey)| Wire { rle, grey });
+    for p in 2..=5 {
+        for strat in [Strategy::BinarySwap, Strategy::Tree] {
+            let order: Vec<usize> = (0..p).collect();
+            let runs: Vec<Vec<(Vec<u32>, u64, u64)>> = wires
+                .iter()
+                .map(|&wire| {
+                    LocalComm::run(p, |c| {
+                        let cc = Counting { inner: c, sent: std::cell::Cell::new(0) };
+                        let mut st = Stats::default();
+                        let img = grey_partial(cc.rank(), p, false);
+                        let (_, piece) = composite_with(&cc, img, full, &order, strat, wire, &mut st).unwrap();
+                        (bytemuck::cast_slice(&piece.pixels).to_vec(), st.bytes_sent, cc.sent.get())
+                    })
+                })
+                .collect();
+            for (w, run) in wires.iter().zip(&runs) {
+                for (r, x) in run.iter().enumerate() {
+                    assert!(x.0 == runs[0][r].0, "P = {p}, {strat:?}, {w:?}: rank {r}'s pixels differ");
+                    assert_eq!(x.1, x.2, "P = {p}, {strat:?}, {w:?}: rank {r}'s counted bytes are not those it sent");
+                }
+            }
+            let total = |k: usize| runs[k].iter().map(|x| x.2).sum::<u64>();
+            if strat == Strategy::Tree || p == 2 || p == 4 {
+                // Grey: at most 2/3 of the bytes (plus headers); with the
+                // runs, fewer still.
+                assert!(total(2) * 3 <= total(0) * 2 + 3 * 32 * p as u64 * 4, "P = {p}, {strat:?}");
+                assert!(total(3) < total(2) && total(3) < total(1), "P = {p}, {strat:?}");
+            }
+        }
+    }
+    // Exactly, P = 2, binary swap: 32 rows of 64 grey pixels; as runs, 32
+    // runs of 32 pixels and their headers. With one pixel of unequal
+    // transmittances, rank 1's chunk goes as 24-byte pixels (rank 0's
+    // still grey), and the image is the same as with no grey wire.
+    let order = [0usize, 1];
+    let sent = |wire: Wire, odd: bool| {
+        LocalComm::run(2, |c| {
+            let cc = Counting { inner: c, sent: std::cell::Cell::new(0) };
+            let img = grey_partial(cc.rank(), 2, odd);
+            let (_, piece) =
+                composite_with(&cc, img, full, &order, Strategy::BinarySwap, wire, &mut Stats::default()).unwrap();
+            (cc.sent.get(), bytemuck::cast_slice::<_, u32>(&piece.pixels).to_vec())
+        })
+    };
+    let g = Wire { rle: false, grey: true };
+    let gr = Wire { rle: true, grey: true };
+    let raw = Wire { rle: false, grey: false };
+    assert_eq!(sent(g, false).iter().map(|x| x.0).collect::<Vec<_>>(), vec![32 + 32 * 64 * 16; 2]);
+    assert_eq!(sent(gr, false).iter().map(|x| x.0).collect::<Vec<_>>(), vec![32 + 32 * (8 + 16 * 32); 2]);
+    let (odd, plain) = (sent(g, true), sent(raw, true));
+    assert_eq!(odd.iter().map(|x| x.0).collect::<Vec<_>>(), vec![32 + 32 * 64 * 16, 32 + 32 * 64 * 24]);
+    assert!(odd[0].1 == plain[0].1 && odd[1].1 == plain[1].1, "the odd pixel's image differs");
 }
