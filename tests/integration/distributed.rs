@@ -523,7 +523,7 @@ fn run_length_codes_round_trip_and_bad_ones_are_refused() {
 #[test]
 fn grey_chunks_travel_in_16_bytes_a_pixel_with_the_same_bits() {
     use brickcast::comm::Comm;
-    use brickcast::composite::{composite_with, Stats, Wire};
+    use brickcast::composite::{composite_with, gather_to_root, Stats, Wire};
     let n = 64;
     let full = brickcast::camera::PixelRect::full(n, n);
     // Grey opacity: three equal transmittances. `odd`: one pixel of rank
@@ -551,7 +551,13 @@ fn grey_chunks_travel_in_16_bytes_a_pixel_with_the_same_bits() {
                         let mut st = Stats::default();
                         let img = grey_partial(cc.rank(), p, false);
                         let (_, piece) = composite_with(&cc, img, full, &order, strat, wire, &mut st).unwrap();
-                        (bytemuck::cast_slice(&piece.pixels).to_vec(), st.bytes_sent, cc.sent.get())
+                        // And the gather of the pieces to rank 0 (its
+                        // pixels appended to rank 0's piece).
+                        let mut bits: Vec<u32> = bytemuck::cast_slice(&piece.pixels).to_vec();
+                        if let Some(all) = gather_to_root(&cc, &piece, full, wire, &mut st).unwrap() {
+                            bits.extend_from_slice(bytemuck::cast_slice(&all.pixels));
+                        }
+                        (bits, st.bytes_sent, cc.sent.get())
                     })
                 })
                 .collect();
