@@ -2,7 +2,8 @@
 //! for 1024^2, 2048^2 and 4096^2 images where every rank's partial image
 //! covers the whole screen (the worst case), drawn everywhere ("dense") or
 //! in 1/P of its columns ("sparse"), times binary swap and the tree
-//! reduction with and without the run-length encoding of clear pixels,
+//! reduction with raw 24-byte pixels, the run-length encoding of clear
+//! pixels (the default) and 16-byte grey pixels,
 //! counts bytes sent per rank, and compares with the bandwidth
 //! lower bound `2 N b (1 - 1/P) / B` (N pixels, b bytes per pixel, B the
 //! point-to-point bandwidth measured by a ping-pong in the same run).
@@ -93,16 +94,25 @@ fn main() {
             rect: full,
             pixels: (0..n * n).map(|i| if (c0..c1).contains(&(i % n)) { drawn } else { Pixel::CLEAR }).collect(),
         };
-        let cases =
-            [("dense", &dense, false), ("dense", &dense, true), ("sparse", &sparse, false), ("sparse", &sparse, true)];
-        for (strat, (case, local, rle)) in
-            [Strategy::BinarySwap, Strategy::Tree].into_iter().flat_map(|s| cases.map(|c| (s, c)))
+        // Wires: "/raw" (24-byte pixels), the default (run-length encoded
+        // where shorter) and "/grey" (16-byte pixels, as grey-opacity
+        // renders send them: these images' transmittances are equal).
+        let wires = [
+            ("/raw", composite::Wire { rle: false, grey: false }),
+            ("", composite::Wire::default()),
+            ("/grey", composite::Wire { rle: true, grey: true }),
+        ];
+        let cases: Vec<_> = [("dense", &dense), ("sparse", &sparse)]
+            .into_iter()
+            .flat_map(|(c, img)| wires.map(|(w, wire)| (c, img, w, wire)))
+            .collect();
+        for (strat, &(case, local, label, wire)) in
+            [Strategy::BinarySwap, Strategy::Tree].into_iter().flat_map(|s| cases.iter().map(move |c| (s, c)))
         {
             let mut stats = composite::Stats::default();
             let input = local.clone();
             comm.barrier().unwrap();
             let t = Instant::now();
-            let wire = composite::Wire { rle, grey: false };
             let _piece = composite::composite_with(&comm, input, full, &order, strat, wire, &mut stats).unwrap();
             let mut el = [t.elapsed().as_secs_f64()];
             comm.allreduce(&mut el, ReduceOp::Max).unwrap();
@@ -113,7 +123,7 @@ fn main() {
             if rank == 0 {
                 println!(
                     "{n:>6} {p:>4} {case:>7} {:>14} {:>10.4} {:>12.1} {:>10.4} {:>8.2} {:>10.4} {:>8.2}",
-                    format!("{strat:?}{}", if rle { "" } else { "/raw" }),
+                    format!("{strat:?}{label}"),
                     el[0],
                     sent[0] / 1e6,
                     bound,

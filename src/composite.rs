@@ -413,15 +413,16 @@ const GREY_BYTES: usize = 16;
 /// a chunk with unequal transmittances goes raw in 24 bytes a pixel (the
 /// one form of that length).
 fn encode_chunk<'a>(px: &'a [Pixel], wire: Wire, enc: &'a mut Vec<u8>, grey: &'a mut Vec<[f32; 4]>) -> &'a [u8] {
-    if wire.grey
-        && !px.is_empty()
-        && px.iter().all(|p| p.t[0].to_bits() == p.t[1].to_bits() && p.t[1].to_bits() == p.t[2].to_bits())
-    {
-        grey.clear();
-        grey.extend(px.iter().map(|p| [p.c[0], p.c[1], p.c[2], p.t[0]]));
-        if wire.rle && encode_runs_of(px, grey, enc) {
+    let equal = |p: &Pixel| {
+        let t = p.t.map(f32::to_bits);
+        t[0] == t[1] && t[1] == t[2]
+    };
+    if wire.grey && !px.is_empty() && px.iter().fold(true, |all, p| all & equal(p)) {
+        if wire.rle && encode_runs_of::<GREY_BYTES>(px, enc) {
             return enc;
         }
+        grey.clear();
+        grey.extend(px.iter().map(|p| [p.c[0], p.c[1], p.c[2], p.t[0]]));
         return bytemuck::cast_slice(grey);
     }
     if wire.rle && !wire.grey && encode_runs(px, enc) {
@@ -465,39 +466,86 @@ fn chunk_of(b: &[u8], n: usize, wire: Wire) -> Result<Chunk<'_>> {
     })
 }
 
-/// 16-byte grey pixels back to pixels.
-fn ungrey(b: &[u8], out: &mut Vec<Pixel>) -> Result<()> {
-    let g: &[[f32; 4]] = bytemuck::try_cast_slice(b)
-        .map_err(|_| crate::error::Error::invalid("compositing: a grey chunk is not whole 16-byte pixels"))?;
-    out.clear();
-    out.extend(g.iter().map(|g| Pixel { c: [g[0], g[1], g[2]], t: [g[3]; 3] }));
-    Ok(())
+/// Pixels as they arrived: 24-byte pixels, or 16-byte grey ones (colour
+/// and one transmittance).
+#[derive(Clone, Copy)]
+enum Span<'a> {
+    Px(&'a [Pixel]),
+    Grey(&'a [[f32; 4]]),
+}
+
+impl<'a> Span<'a> {
+    fn len(&self) -> usize {
+        match self {
+            Span::Px(p) => p.len(),
+            Span::Grey(g) => g.len(),
+        }
+    }
+    fn slice(&self, a: usize, b: usize) -> Span<'a> {
+        match *self {
+            Span::Px(p) => Span::Px(&p[a..b]),
+            Span::Grey(g) => Span::Grey(&g[a..b]),
+        }
+    }
+    /// Into `dst` (of the same length).
+    fn copy_to(&self, dst: &mut [Pixel]) {
+        match *self {
+            Span::Px(p) => dst.copy_from_slice(p),
+            Span::Grey(g) => {
+                for (d, g) in dst.iter_mut().zip(g) {
+                    *d = Pixel { c: [g[0], g[1], g[2]], t: [g[3]; 3] };
+                }
+            }
+        }
+    }
+    /// Blended into `dst` (of the same length): `dst` over it when
+    /// `dst_in_front`, else it over `dst`.
+    fn blend_to(&self, dst: &mut [Pixel], dst_in_front: bool) {
+        match *self {
+            Span::Px(p) => blend_slices(dst, p.iter().copied(), dst_in_front),
+            Span::Grey(g) => {
+                blend_slices(dst, g.iter().map(|g| Pixel { c: [g[0], g[1], g[2]], t: [g[3]; 3] }), dst_in_front)
+            }
+        }
+    }
+}
+
+/// `dst[i]` over `src[i]` (`dst_in_front`) or under it.
+#[inline(always)]
+fn blend_slices(dst: &mut [Pixel], src: impl Iterator<Item = Pixel>, dst_in_front: bool) {
+    if dst_in_front {
+        for (d, s) in dst.iter_mut().zip(src) {
+            *d = d.over(&s);
+        }
+    } else {
+        for (d, s) in dst.iter_mut().zip(src) {
+            *d = s.over(d);
+        }
+    }
+}
+
+/// 16-byte grey pixels of `b` (whole pixels at a 4-byte aligned address).
+fn grey_of(b: &[u8]) -> Result<&[[f32; 4]]> {
+    bytemuck::try_cast_slice(b)
+        .map_err(|_| crate::error::Error::invalid("compositing: a grey chunk is not whole, aligned 16-byte pixels"))
 }
 
 impl Chunk<'_> {
-    /// Each run of pixels that are not clear, with its offset in the chunk.
-    fn runs(&self, mut f: impl FnMut(usize, &[Pixel])) -> Result<()> {
+    /// Each run of pixels that are not clear (or all pixels, for the raw
+    /// forms), with its offset in the chunk.
+    fn runs(&self, mut f: impl FnMut(usize, Span<'_>)) -> Result<()> {
         match *self {
             Chunk::Raw(px) => {
-                f(0, px);
+                f(0, Span::Px(px));
                 Ok(())
             }
-            Chunk::Runs(b, n) => decode_runs(b, n, f),
+            Chunk::Runs(b, n) => decode_runs(b, n, |at, px| f(at, Span::Px(px))),
             Chunk::Grey(b) => {
-                let mut px = Vec::new();
-                ungrey(b, &mut px)?;
-                f(0, &px);
+                f(0, Span::Grey(grey_of(b)?));
                 Ok(())
             }
             Chunk::GreyRuns(b, n) => {
-                let mut px = Vec::new();
-                let mut err = Ok(());
-                decode_runs_of::<GREY_BYTES>(b, n, |at, run| {
-                    if err.is_ok() {
-                        err = ungrey(run, &mut px).map(|_| f(at, &px));
-                    }
-                })?;
-                err
+                decode_runs_of::<GREY_BYTES>(b, n, |at, run| f(at, Span::Grey(bytemuck::cast_slice(run))))
             }
         }
     }
@@ -507,7 +555,7 @@ impl Chunk<'_> {
         if let Chunk::Runs(..) | Chunk::GreyRuns(..) = self {
             dst.fill(Pixel::CLEAR);
         }
-        self.runs(|at, px| dst[at..at + px.len()].copy_from_slice(px))
+        self.runs(|at, px| px.copy_to(&mut dst[at..at + px.len()]))
     }
 }
 
@@ -527,12 +575,12 @@ fn is_clear(p: &Pixel) -> bool {
 /// without a full scan (a dense chunk costs no pass over its bytes; one
 /// under 1/8 clear would save little).
 pub fn encode_runs(px: &[Pixel], out: &mut Vec<u8>) -> bool {
-    encode_runs_of(px, px, out)
+    encode_runs_of::<{ std::mem::size_of::<Pixel>() }>(px, out)
 }
 
-/// [`encode_runs`] of `px`, writing `wire[i]` for each drawn pixel `px[i]`
-/// (the pixel itself, or its 16-byte grey form).
-fn encode_runs_of<T: bytemuck::Pod>(px: &[Pixel], wire: &[T], out: &mut Vec<u8>) -> bool {
+/// [`encode_runs`] with `B`-byte pixels on the wire: the pixels themselves
+/// (24), or their grey form (16: colour and the first transmittance).
+fn encode_runs_of<const B: usize>(px: &[Pixel], out: &mut Vec<u8>) -> bool {
     const SAMPLE: usize = 64;
     if px.is_empty() {
         return false;
@@ -550,8 +598,8 @@ fn encode_runs_of<T: bytemuck::Pod>(px: &[Pixel], wire: &[T], out: &mut Vec<u8>)
         runs += (!c && prev_clear) as usize;
         prev_clear = c;
     }
-    let size = 8 * runs + std::mem::size_of::<T>() * active;
-    if size >= std::mem::size_of_val(wire) || px.len() > u32::MAX as usize {
+    let size = 8 * runs + B * active;
+    if size >= B * px.len() || px.len() > u32::MAX as usize {
         return false;
     }
     out.clear();
@@ -571,7 +619,13 @@ fn encode_runs_of<T: bytemuck::Pod>(px: &[Pixel], wire: &[T], out: &mut Vec<u8>)
         }
         out.extend_from_slice(&((a - s) as u32).to_le_bytes());
         out.extend_from_slice(&((i - a) as u32).to_le_bytes());
-        out.extend_from_slice(bytemuck::cast_slice(&wire[a..i]));
+        if B == GREY_BYTES {
+            for p in &px[a..i] {
+                out.extend_from_slice(bytemuck::bytes_of(&[p.c[0], p.c[1], p.c[2], p.t[0]]));
+            }
+        } else {
+            out.extend_from_slice(bytemuck::cast_slice(&px[a..i]));
+        }
     }
     debug_assert_eq!(out.len(), size);
     true
@@ -640,18 +694,15 @@ fn exchange_blend(
             blend_into(dst_rect, dst, &part, dst_in_front);
             return Ok(());
         }
-        // Run by run, cut at row ends.
+        // Run by run, cut at row ends (`dst_rect` holds `rect`).
         got.runs(|at, px| {
             let mut done = 0;
             while done < px.len() {
                 let (r, c) = ((at + done) / w, (at + done) % w);
                 let k = (w - c).min(px.len() - done);
-                let part = View {
-                    rect: PixelRect { x0: rect.x0 + c, y0: rect.y0 + rows.start + r, w: k, h: 1 },
-                    pixels: &px[done..done + k],
-                    stride: k,
-                };
-                blend_into(dst_rect, dst, &part, dst_in_front);
+                let (y, x) = (rect.y0 + rows.start + r, rect.x0 + c);
+                let a = (y - dst_rect.y0) * dst_rect.w + (x - dst_rect.x0);
+                px.slice(done, done + k).blend_to(&mut dst[a..a + k], dst_in_front);
                 done += k;
             }
         })
@@ -852,19 +903,19 @@ pub fn gather_to_root(
     }
     if comm.rank() == 0 {
         let mut out = PartialImage::try_clear(full)?;
-        let place = |out: &mut PartialImage, rect: PixelRect, at: usize, pixels: &[Pixel]| {
+        let place = |out: &mut PartialImage, rect: PixelRect, at: usize, pixels: Span| {
             // Pixels `at..` of `rect`, cut at its rows' ends.
             let mut done = 0;
             while done < pixels.len() {
                 let (row, col) = ((at + done) / rect.w, (at + done) % rect.w);
                 let k = (rect.w - col).min(pixels.len() - done);
                 let a = (rect.y0 + row - full.y0) * full.w + (rect.x0 + col - full.x0);
-                out.pixels[a..a + k].copy_from_slice(&pixels[done..done + k]);
+                pixels.slice(done, done + k).copy_to(&mut out.pixels[a..a + k]);
                 done += k;
             }
         };
         if !piece.rect.is_empty() {
-            place(&mut out, piece.rect, 0, &piece.pixels);
+            place(&mut out, piece.rect, 0, Span::Px(&piece.pixels));
         }
         for r in 1..comm.size() {
             let b = comm.recv(r, TAG_FINAL)?;
