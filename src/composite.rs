@@ -657,7 +657,7 @@ fn decode_runs_of<const B: usize>(b: &[u8], n: usize, mut f: impl FnMut(usize, &
         if take == 0 {
             return Err(bad("has an empty run"));
         }
-        if bytes.as_ptr() as usize % 4 != 0 {
+        if !(bytes.as_ptr() as usize).is_multiple_of(4) {
             return Err(bad("is not aligned for pixels"));
         }
         f(pos, bytes);
@@ -929,7 +929,7 @@ pub fn gather_to_root(
             // In place when the buffer is aligned for pixels, else copied
             // into an aligned one.
             let copy: Vec<Pixel>;
-            let body: &[u8] = if body.as_ptr() as usize % std::mem::align_of::<Pixel>() == 0 {
+            let body: &[u8] = if (body.as_ptr() as usize).is_multiple_of(std::mem::align_of::<Pixel>()) {
                 body
             } else {
                 let mut c: Vec<Pixel> = bytemuck::zeroed_vec(body.len().div_ceil(std::mem::size_of::<Pixel>()));
