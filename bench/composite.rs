@@ -67,7 +67,7 @@ fn main() {
             bx[0] / 1e9
         );
         println!(
-            "# bound = 2 N b (1 - 1/P) / ping-pong; xbound = N b (1 - 1/P) / exchange (sends and receives overlap)"
+            "# bound = 2 N b (1 - 1/P) / ping-pong; xbound = N b (1 - 1/P) / exchange (sends and receives overlap); both for raw 24-byte pixels, whatever the wire"
         );
         println!(
             "{:>6} {:>4} {:>7} {:>14} {:>10} {:>12} {:>10} {:>8} {:>10} {:>8}",

@@ -318,21 +318,19 @@ impl Comm for MpiComm {
     }
     fn sendrecv_upto(&self, to: usize, from: usize, tag: u32, data: &[u8], into: &mut [u8]) -> Result<usize> {
         use mpi::traits::{Communicator, Destination, Source};
-        let cap = into.len();
-        let n = mpi::request::scope(|scope| {
+        // Received into the whole buffer: MPI takes a shorter message and
+        // says its length; a longer one is a truncation error, which MPI's
+        // default handler makes fatal to the job (no rank is left waiting
+        // on a message nobody receives).
+        let st = mpi::request::scope(|scope| {
             let s = self.world.process_at_rank(to as i32).immediate_send_with_tag(scope, data, tag as i32);
-            let p = self.world.process_at_rank(from as i32);
-            let n = wait_for_message(&p, tag).count(u8::equivalent_datatype()) as usize;
-            if n <= cap {
-                p.receive_into_with_tag(&mut into[..n], tag as i32);
-            }
+            let r = self.world.process_at_rank(from as i32).immediate_receive_into_with_tag(scope, into, tag as i32);
+            // As in `sendrecv_into`: the peer is here (a header came first).
+            let st = r.wait();
             s.wait();
-            n
+            st
         });
-        if n > cap {
-            return Err(too_long(from, n, cap));
-        }
-        Ok(n)
+        Ok(st.count(u8::equivalent_datatype()) as usize)
     }
     fn allreduce(&self, vals: &mut [f64], op: ReduceOp) -> Result<()> {
         use mpi::collective::SystemOperation;

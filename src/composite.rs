@@ -393,13 +393,10 @@ fn exchange_chunks(
             // else anything shorter is runs.
             let k = got.len();
             sink(rows, chunk_of(&bytemuck::cast_slice(got)[..n], k, wire)?)?;
-        } else if n != 0 {
-            return Err(crate::error::Error::invalid(format!(
-                "compositing: {n} bytes from rank {peer} where none were expected"
-            )));
         }
     }
-    stats.peak_pixels = stats.peak_pixels.max(held + buf.len() + enc.capacity().div_ceil(std::mem::size_of::<Pixel>()));
+    let extra = enc.capacity() + std::mem::size_of_val(grey.as_slice());
+    stats.peak_pixels = stats.peak_pixels.max(held + buf.len() + extra.div_ceil(std::mem::size_of::<Pixel>()));
     Ok(())
 }
 
@@ -417,7 +414,7 @@ fn encode_chunk<'a>(px: &'a [Pixel], wire: Wire, enc: &'a mut Vec<u8>, grey: &'a
         let t = p.t.map(f32::to_bits);
         t[0] == t[1] && t[1] == t[2]
     };
-    if wire.grey && !px.is_empty() && px.iter().fold(true, |all, p| all & equal(p)) {
+    if wire.grey && !px.is_empty() && px.iter().all(equal) {
         if wire.rle && encode_runs_of::<GREY_BYTES>(px, enc) {
             return enc;
         }
@@ -560,8 +557,11 @@ impl Chunk<'_> {
 }
 
 /// The bit pattern of [`Pixel::CLEAR`]: a pixel is clear when it has
-/// exactly these bits (so -0.0 is not clear, and skipping a clear pixel is
-/// exactly what blending it would do: `x + t * 0 = x`, `t * 1 = t`).
+/// exactly these bits (so a -0.0 colour is not clear). Receivers do not
+/// skip clear pixels outright: they blend the destination with CLEAR
+/// there, which is what the raw path does to the bit (it turns a -0.0
+/// colour into +0.0, and a non-finite transmittance in front makes the
+/// colour NaN), without the bytes.
 fn is_clear(p: &Pixel) -> bool {
     bytemuck::cast::<Pixel, [u32; 6]>(*p) == bytemuck::cast::<Pixel, [u32; 6]>(Pixel::CLEAR)
 }
@@ -684,6 +684,26 @@ fn exchange_blend(
     stats: &mut Stats,
 ) -> Result<()> {
     let w = rect.w;
+    if !rect.is_empty() && dst_rect.intersect(&rect) != rect {
+        return Err(crate::error::Error::invalid(format!(
+            "compositing: rank {peer}'s part {rect:?} is not inside this rank's rows {dst_rect:?}"
+        )));
+    }
+    // Pixels `at..at + len` of the rows `rows` of `rect`, cut at row ends:
+    // `f` on each piece's slice of `dst` and its offset among them.
+    let pieces =
+        |dst: &mut [Pixel], rows: &Range<usize>, at: usize, len: usize, f: &mut dyn FnMut(&mut [Pixel], usize)| {
+            let mut done = 0;
+            while done < len {
+                let (r, c) = ((at + done) / w, (at + done) % w);
+                let k = (w - c).min(len - done);
+                let (y, x) = (rect.y0 + rows.start + r, rect.x0 + c);
+                let a = (y - dst_rect.y0) * dst_rect.w + (x - dst_rect.x0);
+                f(&mut dst[a..a + k], done);
+                done += k;
+            }
+        };
+    let clear = [Pixel::CLEAR];
     exchange_chunks(comm, peer, tag, wire, out, rect, held, stats, |rows, got| {
         if let Chunk::Raw(px) = got {
             let part = View {
@@ -694,18 +714,22 @@ fn exchange_blend(
             blend_into(dst_rect, dst, &part, dst_in_front);
             return Ok(());
         }
-        // Run by run, cut at row ends (`dst_rect` holds `rect`).
+        // Run by run; the clear pixels between runs are blended with CLEAR
+        // (see `is_clear`).
+        let n = rows.len() * w;
+        let mut next = 0;
+        let gap = |dst: &mut [Pixel], from: usize, to: usize| {
+            pieces(dst, &rows, from, to - from, &mut |d, _| {
+                blend_slices(d, clear.iter().copied().cycle(), dst_in_front)
+            })
+        };
         got.runs(|at, px| {
-            let mut done = 0;
-            while done < px.len() {
-                let (r, c) = ((at + done) / w, (at + done) % w);
-                let k = (w - c).min(px.len() - done);
-                let (y, x) = (rect.y0 + rows.start + r, rect.x0 + c);
-                let a = (y - dst_rect.y0) * dst_rect.w + (x - dst_rect.x0);
-                px.slice(done, done + k).blend_to(&mut dst[a..a + k], dst_in_front);
-                done += k;
-            }
-        })
+            gap(dst, next, at);
+            pieces(dst, &rows, at, px.len(), &mut |d, done| px.slice(done, done + d.len()).blend_to(d, dst_in_front));
+            next = at + px.len();
+        })?;
+        gap(dst, next, n);
+        Ok(())
     })
 }
 
@@ -920,7 +944,7 @@ pub fn gather_to_root(
         for r in 1..comm.size() {
             let b = comm.recv(r, TAG_FINAL)?;
             let rect = rect_from(b.get(..32).unwrap_or(&b))?;
-            if full.intersect(&rect) != rect {
+            if !rect.is_empty() && full.intersect(&rect) != rect {
                 return Err(crate::error::Error::invalid(format!(
                     "compositing: rank {r}'s piece {rect:?} is outside the image {full:?}"
                 )));

@@ -598,4 +598,101 @@ fn grey_chunks_travel_in_16_bytes_a_pixel_with_the_same_bits() {
     let (odd, plain) = (sent(g, true), sent(raw, true));
     assert_eq!(odd.iter().map(|x| x.0).collect::<Vec<_>>(), vec![32 + 32 * 64 * 16, 32 + 32 * 64 * 24]);
     assert!(odd[0].1 == plain[0].1 && odd[1].1 == plain[1].1, "the odd pixel's image differs");
+    // With runs too: the odd chunk still goes as raw 24-byte pixels (24-byte
+    // runs would be read as grey runs), the other as grey runs.
+    let odd_runs = sent(gr, true);
+    assert_eq!(odd_runs.iter().map(|x| x.0).collect::<Vec<_>>(), vec![32 + 32 * (8 + 16 * 32), 32 + 32 * 64 * 24]);
+    assert!(odd_runs[0].1 == plain[0].1 && odd_runs[1].1 == plain[1].1, "the odd pixel's image differs (runs)");
+}
+
+/// Rank `r`'s image covers only its band of columns (a sub-rectangle, so
+/// binary swap and the tree take their copy-then-blend paths), drawn in
+/// stripes of 8 rows (alternating with the rank) and clear elsewhere.
+fn cropped_partial(r: usize, p: usize, n: usize) -> brickcast::image::PartialImage {
+    let band = banded_partial(r, p, n);
+    let (c0, c1) = (r * n / p, (r + 1) * n / p);
+    let rect = brickcast::camera::PixelRect { x0: c0, y0: 0, w: c1 - c0, h: n };
+    let mut img = band.crop(rect);
+    for (i, px) in img.pixels.iter_mut().enumerate() {
+        if (i / rect.w / 8) % 2 != r % 2 {
+            *px = brickcast::image::Pixel::CLEAR;
+        }
+    }
+    img
+}
+
+#[test]
+fn every_wire_gives_the_same_bits_on_sub_rectangles_and_odd_destinations() {
+    use brickcast::comm::Comm;
+    use brickcast::composite::{composite_with, gather_to_root, Stats, Wire};
+    use brickcast::image::Pixel;
+    let n = 48;
+    let full = brickcast::camera::PixelRect::full(n, n);
+    let wires = [(false, false), (true, false), (false, true), (true, true)].map(|(rle, grey)| Wire { rle, grey });
+    let run =
+        |p: usize, strat: Strategy, wire: Wire, image: &(dyn Fn(usize) -> brickcast::image::PartialImage + Sync)| {
+            let order: Vec<usize> = (0..p).collect();
+            LocalComm::run(p, |c| {
+                let cc = Counting { inner: c, sent: std::cell::Cell::new(0) };
+                let mut st = Stats::default();
+                let (_, piece) = composite_with(&cc, image(cc.rank()), full, &order, strat, wire, &mut st).unwrap();
+                let mut bits: Vec<u32> = bytemuck::cast_slice(&piece.pixels).to_vec();
+                if let Some(all) = gather_to_root(&cc, &piece, full, wire, &mut st).unwrap() {
+                    bits.extend_from_slice(bytemuck::cast_slice(&all.pixels));
+                }
+                (bits, st.bytes_sent, cc.sent.get())
+            })
+        };
+    // Sub-rectangles: each rank's image is only its columns. Grey
+    // transmittances so that every wire applies.
+    let grey_cropped = |r: usize, p: usize| {
+        let mut img = cropped_partial(r, p, n);
+        for px in img.pixels.iter_mut() {
+            px.t = [px.t[0]; 3];
+        }
+        img
+    };
+    for p in 2..=5 {
+        for strat in [Strategy::BinarySwap, Strategy::Tree] {
+            let image = |r: usize| grey_cropped(r, p);
+            let base = run(p, strat, wires[0], &image);
+            for &wire in &wires[1..] {
+                let got = run(p, strat, wire, &image);
+                for (r, (a, b)) in got.iter().zip(&base).enumerate() {
+                    assert!(a.0 == b.0, "P = {p}, {strat:?}, {wire:?}: rank {r}'s pixels differ on sub-rectangles");
+                    assert_eq!(a.1, a.2, "P = {p}, {strat:?}, {wire:?}: rank {r}'s counted bytes");
+                }
+                if p == 2 || p == 4 || strat == Strategy::Tree {
+                    let (s, s0) = (got.iter().map(|x| x.2).sum::<u64>(), base.iter().map(|x| x.2).sum::<u64>());
+                    assert!(s < s0, "P = {p}, {strat:?}, {wire:?}: {s} bytes against {s0} raw");
+                }
+            }
+        }
+    }
+    // Odd destinations: the front rank's own pixels hold -0.0 colours and
+    // non-finite transmittances where the peer's are clear; blending with
+    // CLEAR changes them (+0.0, NaN), and the encodings must do the same.
+    let odd = |r: usize| {
+        let mut img = banded_partial(r, 2, n);
+        if r == 0 {
+            for (i, px) in img.pixels.iter_mut().enumerate() {
+                match i % 7 {
+                    0 => px.c = [-0.0, 0.25, -0.0],
+                    1 => px.t = [f32::INFINITY, 0.5, 0.5],
+                    2 => px.t = [f32::NAN, 0.5, 0.5],
+                    _ if px.t == Pixel::CLEAR.t && px.c == Pixel::CLEAR.c => px.c = [-0.0; 3],
+                    _ => {}
+                }
+            }
+        }
+        img
+    };
+    for strat in [Strategy::BinarySwap, Strategy::Tree] {
+        let base = run(2, strat, wires[0], &odd);
+        let with = run(2, strat, wires[1], &odd);
+        for (r, (a, b)) in with.iter().zip(&base).enumerate() {
+            assert!(a.0 == b.0, "{strat:?}: rank {r}'s pixels differ where the destination is odd");
+        }
+        assert!(with[1].2 < base[1].2, "{strat:?}: rank 1 should have sent runs");
+    }
 }
