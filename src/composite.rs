@@ -668,7 +668,7 @@ fn decode_runs_of<const B: usize>(b: &[u8], n: usize, mut f: impl FnMut(usize, &
 
 /// [`exchange_chunks`], blending each incoming chunk into `dst` (whole rows
 /// of `dst_rect`, which holds `rect`): `dst` over it when `dst_in_front`.
-/// Clear pixels are skipped (blending them changes nothing).
+/// Clear pixels between runs are blended with CLEAR (see `is_clear`).
 #[allow(clippy::too_many_arguments)]
 fn exchange_blend(
     comm: &dyn Comm,
