@@ -229,6 +229,7 @@ fn numeric_flags_reject_nonsense() {
     // The kernel switch is checked like a flag, not taken as `auto`.
     let needle = "BRICKCAST_SIMD 'avx3': expected auto, avx2 or baseline (or unset)";
     refused(&fx, 0, &["render", &u, "-o", &o], &[("BRICKCAST_SIMD", "avx3")], needle);
+    refused(&fx, 2, &["render", &u, "-o", &o], &[("BRICKCAST_SIMD", "avx3")], needle);
     refused(&fx, 0, &["project", &u, "-o", &o], &[("BRICKCAST_SIMD", "AVX2")], "BRICKCAST_SIMD 'AVX2'");
     // Collective reads need HDF5 hyperslabs and the whole MPI world.
     let needle = "--io collective: dataset 'demo' is not read through HDF5 hyperslabs; use --io independent";
