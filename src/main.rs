@@ -311,9 +311,11 @@ fn main() {
         _ => None,
     };
     if let Err(e) = run(&cli, comm.as_ref(), scene.as_ref(), scene_text) {
-        // Partial outputs go first (whichever rank fails), then one line,
-        // in one write so ranks' lines do not interleave.
-        brickcast::output::plan::temps::remove_all();
+        // One line, in one write so ranks' lines do not interleave, then
+        // this rank's partial outputs go (before the abort). The line comes
+        // first: removing a temporary file that other ranks are writing
+        // makes their writes fail, and their errors must not be the only
+        // ones the job prints.
         let chain: Vec<String> =
             e.chain().map(|c| c.to_string()).map(|m| scene.as_ref().map_or(m.clone(), |s| s.explain(&m))).collect();
         let current = brickcast::fault::current();
@@ -333,6 +335,7 @@ fn main() {
         };
         use std::io::Write;
         let _ = std::io::stderr().lock().write_all(line.as_bytes());
+        brickcast::output::plan::temps::remove_all();
         if comm.size() > 1 {
             comm.abort(1);
         }
