@@ -507,6 +507,19 @@ impl<'a> Span<'a> {
     }
 }
 
+/// Pixels `at..at + len` of a rect `w` pixels wide, cut at its rows' ends:
+/// `f(row, col, done, k)` for each piece of `k` pixels from `(row, col)`,
+/// `done` pixels into the span.
+fn row_pieces(w: usize, at: usize, len: usize, mut f: impl FnMut(usize, usize, usize, usize)) {
+    let mut done = 0;
+    while done < len {
+        let (r, c) = ((at + done) / w, (at + done) % w);
+        let k = (w - c).min(len - done);
+        f(r, c, done, k);
+        done += k;
+    }
+}
+
 /// `dst[i]` over `src[i]` (`dst_in_front`) or under it.
 #[inline(always)]
 fn blend_slices(dst: &mut [Pixel], src: impl Iterator<Item = Pixel>, dst_in_front: bool) {
@@ -689,21 +702,6 @@ fn exchange_blend(
             "compositing: rank {peer}'s part {rect:?} is not inside this rank's rows {dst_rect:?}"
         )));
     }
-    // Pixels `at..at + len` of the rows `rows` of `rect`, cut at row ends:
-    // `f` on each piece's slice of `dst` and its offset among them.
-    let pieces =
-        |dst: &mut [Pixel], rows: &Range<usize>, at: usize, len: usize, f: &mut dyn FnMut(&mut [Pixel], usize)| {
-            let mut done = 0;
-            while done < len {
-                let (r, c) = ((at + done) / w, (at + done) % w);
-                let k = (w - c).min(len - done);
-                let (y, x) = (rect.y0 + rows.start + r, rect.x0 + c);
-                let a = (y - dst_rect.y0) * dst_rect.w + (x - dst_rect.x0);
-                f(&mut dst[a..a + k], done);
-                done += k;
-            }
-        };
-    let clear = [Pixel::CLEAR];
     exchange_chunks(comm, peer, tag, wire, out, rect, held, stats, |rows, got| {
         if let Chunk::Raw(px) = got {
             let part = View {
@@ -715,20 +713,25 @@ fn exchange_blend(
             return Ok(());
         }
         // Run by run; the clear pixels between runs are blended with CLEAR
-        // (see `is_clear`).
-        let n = rows.len() * w;
-        let mut next = 0;
+        // (see `is_clear`). `dst_rect` holds `rect` (checked above).
+        let at_dst =
+            |r: usize, c: usize| (rect.y0 + rows.start + r - dst_rect.y0) * dst_rect.w + (rect.x0 + c - dst_rect.x0);
         let gap = |dst: &mut [Pixel], from: usize, to: usize| {
-            pieces(dst, &rows, from, to - from, &mut |d, _| {
-                blend_slices(d, clear.iter().copied().cycle(), dst_in_front)
+            row_pieces(w, from, to - from, |r, c, _, k| {
+                let a = at_dst(r, c);
+                blend_slices(&mut dst[a..a + k], std::iter::repeat(Pixel::CLEAR), dst_in_front)
             })
         };
+        let mut next = 0;
         got.runs(|at, px| {
             gap(dst, next, at);
-            pieces(dst, &rows, at, px.len(), &mut |d, done| px.slice(done, done + d.len()).blend_to(d, dst_in_front));
+            row_pieces(w, at, px.len(), |r, c, done, k| {
+                let a = at_dst(r, c);
+                px.slice(done, done + k).blend_to(&mut dst[a..a + k], dst_in_front)
+            });
             next = at + px.len();
         })?;
-        gap(dst, next, n);
+        gap(dst, next, rows.len() * w);
         Ok(())
     })
 }
@@ -928,15 +931,10 @@ pub fn gather_to_root(
     if comm.rank() == 0 {
         let mut out = PartialImage::try_clear(full)?;
         let place = |out: &mut PartialImage, rect: PixelRect, at: usize, pixels: Span| {
-            // Pixels `at..` of `rect`, cut at its rows' ends.
-            let mut done = 0;
-            while done < pixels.len() {
-                let (row, col) = ((at + done) / rect.w, (at + done) % rect.w);
-                let k = (rect.w - col).min(pixels.len() - done);
+            row_pieces(rect.w, at, pixels.len(), |row, col, done, k| {
                 let a = (rect.y0 + row - full.y0) * full.w + (rect.x0 + col - full.x0);
                 pixels.slice(done, done + k).copy_to(&mut out.pixels[a..a + k]);
-                done += k;
-            }
+            })
         };
         if !piece.rect.is_empty() {
             place(&mut out, piece.rect, 0, Span::Px(&piece.pixels));
