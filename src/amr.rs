@@ -85,6 +85,10 @@ impl IBox {
 pub struct GridMeta {
     /// Index in [`Hierarchy::grids`].
     pub id: usize,
+    /// The grid's index in the hierarchy as its frontend opened it, by which
+    /// the [`FieldSource`] finds its data in the file. [`Hierarchy::truncate_levels`]
+    /// renumbers `id` but never `key`.
+    pub key: usize,
     /// The name the file gives it (for error messages).
     pub name: String,
     pub level: u32,
@@ -216,7 +220,7 @@ impl Hierarchy {
                     ),
                 });
             }
-            h.grids.push(GridMeta { id, name: gname, level, cells: IBox { lo, hi }, left_edge: le, right_edge: re });
+            h.grids.push(GridMeta { id, key: id, name: gname, level, cells: IBox { lo, hi }, left_edge: le, right_edge: re });
         }
         h.build_index();
         Ok(h)
@@ -251,7 +255,7 @@ impl Hierarchy {
                 });
             }
             let (le, re) = (f(cells.lo), f(cells.hi));
-            h.grids.push(GridMeta { id, name: gname, level, cells, left_edge: le, right_edge: re });
+            h.grids.push(GridMeta { id, key: id, name: gname, level, cells, left_edge: le, right_edge: re });
         }
         h.build_index();
         Ok(h)

@@ -130,12 +130,7 @@ impl TfArgs {
         if !(1..=1_000_000).contains(&self.bins) {
             return Err(Error::invalid(format!("--bins {}: must be from 1 to 1000000", self.bins)));
         }
-        let bounds = self.bounds.as_deref().map(|b| parse_pair("bounds", b, false)).transpose()?;
-        if let Some((a, b)) = bounds {
-            if !(b > a) {
-                return Err(Error::invalid(format!("--bounds {a},{b}: LO must be below HI")));
-            }
-        }
+        let bounds = parse_bounds(self.bounds.as_deref())?;
         if let Some(spec) = &self.tf {
             crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
         }
@@ -700,15 +695,7 @@ impl RenderArgs {
         if !(self.termination > 0.0 && self.termination < 1.0) {
             return Err(Error::invalid(format!("--termination {}: must be above 0 and below 1", self.termination)));
         }
-        let bounds = self.bounds.as_deref().map(|b| parse_pair("bounds", b, false)).transpose()?;
-        if let Some((a, b)) = bounds {
-            if !(b > a) {
-                return Err(Error::invalid(format!("--bounds {a},{b}: LO must be below HI")));
-            }
-            if !(b - a).is_finite() {
-                return Err(Error::invalid(format!("--bounds {a},{b}: HI - LO overflows; give a narrower range")));
-            }
-        }
+        let bounds = parse_bounds(self.bounds.as_deref())?;
         // The transfer function's syntax and tables, before any data is read
         // (its final bounds come from the data).
         if let Some(spec) = &self.tf {
@@ -860,4 +847,18 @@ impl ProjectArgs {
             },
         })
     }
+}
+
+/// `--bounds LO,HI`: two finite numbers, LO below HI, whose difference is
+/// finite (one check for `render`, `project`, `movie` and `tf`).
+fn parse_bounds(b: Option<&str>) -> Result<Option<(f64, f64)>> {
+    let Some(text) = b else { return Ok(None) };
+    let (a, b) = parse_pair("bounds", text, false)?;
+    if !(b > a) {
+        return Err(Error::invalid(format!("--bounds {text}: LO must be below HI")));
+    }
+    if !(b - a).is_finite() {
+        return Err(Error::invalid(format!("--bounds {text}: HI - LO overflows; give a narrower range")));
+    }
+    Ok(Some((a, b)))
 }

@@ -479,7 +479,15 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
     let mut v = hist.to_vec();
     comm.allreduce(&mut v, ReduceOp::Sum)?;
     hist.set_from_vec(&v);
-    let (q0, q1) = (hist.quantile(0.001), hist.quantile(0.999));
+    // The quantiles describe the data, not the bounds: they come from a fine
+    // histogram over the data's own range, so bounds far wider than the data
+    // (or holding none of it) cannot blur or invent them.
+    let mut fine = histogram(&vol, scaling, full.0, full.1, QUANTILE_BINS, s.weight);
+    let mut v = fine.to_vec();
+    comm.allreduce(&mut v, ReduceOp::Sum)?;
+    fine.set_from_vec(&v);
+    let (q0, q1) = (fine.quantile(0.001), fine.quantile(0.999));
+    let in_bounds: f64 = hist.bins.iter().sum();
     let flag = match scaling {
         Scaling::Log10 => "--log",
         Scaling::Linear => "--linear",
@@ -520,6 +528,14 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
             ""
         }
     );
+    if s.bounds.is_some() && in_bounds <= 0.0 {
+        summary += &format!(
+            "warning: no cell value lies in --bounds {blo},{bhi}; the data spans [{:.6}, {:.6}] ({})\n",
+            full.0,
+            full.1,
+            if scaling == Scaling::Log10 { "log10" } else { "linear" }
+        );
+    }
     tel.time("write", || -> Result<()> {
         if me == 0 {
             if let Some(p) = &s.output {
@@ -553,6 +569,10 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(TfOutcome { histogram: hist, extrema: (lo, hi, min_pos), summary, telemetry: tel })
 }
+
+/// Bins of the histogram over the data's own range that `tf`'s quantiles
+/// come from (their resolution: 1/4096 of the range).
+const QUANTILE_BINS: usize = 4096;
 
 /// Load a dataset and apply `--max-level`.
 pub fn load(d: &DataSettings) -> Result<Dataset> {

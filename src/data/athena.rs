@@ -55,7 +55,7 @@ impl FieldSource for AthenaSource {
             || shape[2] != d[2]
             || shape[3] != d[1]
             || shape[4] != d[0]
-            || self.blocks[grid.id] >= shape[1]
+            || self.blocks[grid.key] >= shape[1]
             || *vi >= shape[0]
         {
             return Err(err(format!(
@@ -63,7 +63,7 @@ impl FieldSource for AthenaSource {
                 d[2], d[1], d[0]
             )));
         }
-        let v = h5util::read_box_lead_zyx_cells(&ds, &[*vi, self.blocks[grid.id]], &local)
+        let v = h5util::read_box_lead_zyx_cells(&ds, &[*vi, self.blocks[grid.key]], &local)
             .map_err(|e| err(format!("read failed: {e}")))?;
         Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
@@ -75,7 +75,7 @@ impl FieldSource for AthenaSource {
     }
     fn request(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Option<Request> {
         let (_, dname, vi) = self.vars.iter().find(|v| v.0 == field)?;
-        let lead = [*vi as u64, self.blocks[grid.id] as u64];
+        let lead = [*vi as u64, self.blocks[grid.key] as u64];
         Some(crate::amr::zyx_request(&self.path, dname.clone(), &lead, grid, cells))
     }
     fn deliver(&self, _grid: &GridMeta, field: &str, r: &Request, v: Cells) {

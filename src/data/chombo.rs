@@ -59,7 +59,7 @@ impl ChomboSource {
     /// component and the first value's index in `data:datatype=0`.
     fn layout(&self, grid: &GridMeta, field: &str) -> Option<(usize, [i64; 3], u64, u64)> {
         let c = self.comps.iter().position(|n| n == field)?;
-        let b = &self.boxes[grid.id];
+        let b = &self.boxes[grid.key];
         let n = [0, 1, 2].map(|a| b.cells.extent(a) + 2 * b.ghost[a]);
         let per = (n[0] * n[1] * n[2]) as u64;
         Some((c, n, per, b.offset + c as u64 * per))
@@ -67,7 +67,7 @@ impl ChomboSource {
 
     /// Strip the ghost layer of one raw (ghosted) component, cache and return it.
     fn keep_interior(&self, grid: &GridMeta, c: usize, n: [i64; 3], raw: &[f64]) -> Arc<Vec<f64>> {
-        let g = self.boxes[grid.id].ghost;
+        let g = self.boxes[grid.key].ghost;
         let d = grid.dims();
         let mut out = Vec::with_capacity(d[0] * d[1] * d[2]);
         for k in 0..d[2] as i64 {
@@ -88,7 +88,7 @@ impl ChomboSource {
         if let Some(v) = self.cache.lock().unwrap().get(&(grid.id, c)) {
             return Ok(v.clone());
         }
-        let b = &self.boxes[grid.id];
+        let b = &self.boxes[grid.key];
         let raw: Vec<f64> = {
             let f = self.file.lock().unwrap();
             let ds = f.dataset(&format!("level_{}/data:datatype=0", b.level)).map_err(|e| err(e.to_string()))?;
@@ -137,7 +137,7 @@ impl FieldSource for ChomboSource {
         let (_, _, per, start) = self.layout(grid, field)?;
         Some(Request {
             file: self.path.clone(),
-            dataset: format!("level_{}/data:datatype=0", self.boxes[grid.id].level),
+            dataset: format!("level_{}/data:datatype=0", self.boxes[grid.key].level),
             start: vec![start],
             count: vec![per],
             grid: grid.id,

@@ -63,7 +63,7 @@ impl FieldSource for EnzoSource {
         if let Some(v) = self.delivered.take(grid.id, field, cells) {
             return Ok(v);
         }
-        let (gid, file) = &self.grids[grid.id];
+        let (gid, file) = &self.grids[grid.key];
         let err = |m: String| Error::read(&file, &grid.name, field, m);
         let mut files = self.files.lock().unwrap();
         if !files.contains_key(file) {
@@ -92,7 +92,7 @@ impl FieldSource for EnzoSource {
         self.bytes.get()
     }
     fn request(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Option<crate::amr::Request> {
-        let (gid, file) = &self.grids[grid.id];
+        let (gid, file) = &self.grids[grid.key];
         Some(crate::amr::zyx_request(file, format!("/Grid{gid:08}/{field}"), &[], grid, cells))
     }
     fn deliver(&self, _grid: &GridMeta, field: &str, r: &crate::amr::Request, v: Cells) {

@@ -44,7 +44,7 @@ impl FieldSource for FlashSource {
             )));
         }
         let v =
-            h5util::read_box_lead_zyx_cells(&ds, &[grid.id], &local).map_err(|e| err(format!("read failed: {e}")))?;
+            h5util::read_box_lead_zyx_cells(&ds, &[grid.key], &local).map_err(|e| err(format!("read failed: {e}")))?;
         Ok(self.bytes.counted(v, ds.dtype().map(|t| t.size()).unwrap_or(4)))
     }
     fn bytes_read(&self) -> u64 {
@@ -54,7 +54,7 @@ impl FieldSource for FlashSource {
         vec![self.path.clone()]
     }
     fn request(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Option<Request> {
-        Some(crate::amr::zyx_request(&self.path, field.to_string(), &[grid.id as u64], grid, cells))
+        Some(crate::amr::zyx_request(&self.path, field.to_string(), &[grid.key as u64], grid, cells))
     }
     fn deliver(&self, _grid: &GridMeta, field: &str, r: &Request, v: Cells) {
         self.delivered.deliver(field, r, v, &self.bytes);

@@ -28,7 +28,7 @@ impl FieldSource for H5Source {
             return Ok(v);
         }
         let local = cells.local_to(&grid.cells);
-        let dpath = (self.dataset_of)(grid.id, field);
+        let dpath = (self.dataset_of)(grid.key, field);
         let err = |m: String| Error::read(&self.path, &grid.name, field, m);
         let file = self.file.lock().unwrap();
         let ds = file.dataset(&dpath).map_err(|e| err(format!("no dataset {dpath}: {e}")))?;
@@ -50,7 +50,7 @@ impl FieldSource for H5Source {
         vec![self.path.clone()]
     }
     fn request(&self, grid: &GridMeta, field: &str, cells: &IBox) -> Option<Request> {
-        Some(crate::amr::zyx_request(&self.path, (self.dataset_of)(grid.id, field), &[], grid, cells))
+        Some(crate::amr::zyx_request(&self.path, (self.dataset_of)(grid.key, field), &[], grid, cells))
     }
     fn deliver(&self, _grid: &GridMeta, field: &str, r: &Request, v: Cells) {
         self.delivered.deliver(field, r, v, &self.bytes);
