@@ -368,6 +368,11 @@ pub struct RenderArgs {
     /// beside it override its values.
     #[arg(long)]
     pub scene: Option<PathBuf>,
+    /// Write none of the --scene file's outputs (-o, --raw, --exr, ...):
+    /// only those named on the command line. A --metadata sidecar's
+    /// outputs are never replayed.
+    #[arg(long)]
+    pub no_scene_outputs: bool,
     /// Write the scene these flags describe as TOML (docs/scene.md); with
     /// no -o/--raw, only that.
     #[arg(long)]
@@ -504,6 +509,10 @@ pub struct ProjectArgs {
     /// [output] tables; docs/scene.md); flags given beside it override its values.
     #[arg(long)]
     pub scene: Option<PathBuf>,
+    /// Write none of the --scene file's outputs (-o, --raw, --fits, ...):
+    /// only those named on the command line.
+    #[arg(long)]
+    pub no_scene_outputs: bool,
     /// A JSON sidecar of the run's metadata (as `render --metadata`).
     #[arg(long)]
     pub metadata: Option<PathBuf>,
@@ -521,37 +530,40 @@ pub struct InfoArgs {
 }
 
 fn parse_vec(name: &str, s: &str) -> Result<DVec3> {
+    let e = crate::scene::echo(s);
     let v: Vec<f64> = s
         .split(',')
         .map(|x| x.trim().parse::<f64>())
         .collect::<std::result::Result<_, _>>()
-        .map_err(|_| Error::invalid(format!("--{name} '{s}': expected X,Y,Z")))?;
+        .map_err(|_| Error::invalid(format!("--{name} '{e}': expected X,Y,Z")))?;
     if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
-        return Err(Error::invalid(format!("--{name} '{s}': expected three finite numbers X,Y,Z")));
+        return Err(Error::invalid(format!("--{name} '{e}': expected three finite numbers X,Y,Z")));
     }
     Ok(DVec3::new(v[0], v[1], v[2]))
 }
 
 /// `A` or `A,B` (`single` allows the one-number form, meaning `A,A`), finite.
 fn parse_pair(name: &str, s: &str, single: bool) -> Result<(f64, f64)> {
+    let e = crate::scene::echo(s);
     let form = if single { "W or W,H" } else { "LO,HI" };
     let v: Vec<f64> = s
         .split(',')
         .map(|x| x.trim().parse::<f64>())
         .collect::<std::result::Result<_, _>>()
-        .map_err(|_| Error::invalid(format!("--{name} '{s}': expected {form} (numbers)")))?;
+        .map_err(|_| Error::invalid(format!("--{name} '{e}': expected {form} (numbers)")))?;
     if let Some(x) = v.iter().find(|x| !x.is_finite()) {
-        return Err(Error::invalid(format!("--{name} '{s}': {x} is not a finite number")));
+        return Err(Error::invalid(format!("--{name} '{e}': {x} is not a finite number")));
     }
     match v.as_slice() {
         [a] if single => Ok((*a, *a)),
         [a, b] => Ok((*a, *b)),
-        _ => Err(Error::invalid(format!("--{name} '{s}': expected {form}"))),
+        _ => Err(Error::invalid(format!("--{name} '{e}': expected {form}"))),
     }
 }
 
 fn parse_resolution(s: &str) -> Result<(usize, usize)> {
-    let bad = || Error::invalid(format!("--resolution '{s}': expected N or WxH with positive integers"));
+    let e = crate::scene::echo(s);
+    let bad = || Error::invalid(format!("--resolution '{e}': expected N or WxH with positive integers"));
     let (w, h) = match s.split_once(['x', 'X']) {
         Some((a, b)) => (a.trim().parse::<usize>().map_err(|_| bad())?, b.trim().parse::<usize>().map_err(|_| bad())?),
         None => {
@@ -560,11 +572,11 @@ fn parse_resolution(s: &str) -> Result<(usize, usize)> {
         }
     };
     if w == 0 || h == 0 {
-        return Err(Error::invalid(format!("--resolution '{s}': must be at least 1x1")));
+        return Err(Error::invalid(format!("--resolution '{e}': must be at least 1x1")));
     }
     let max = crate::budget::MAX_IMAGE_SIDE;
     if w > max || h > max {
-        return Err(Error::invalid(format!("--resolution '{s}': each side must be at most {max} pixels")));
+        return Err(Error::invalid(format!("--resolution '{e}': each side must be at most {max} pixels")));
     }
     Ok((w, h))
 }

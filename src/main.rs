@@ -8,6 +8,27 @@ use brickcast::pipeline;
 use brickcast::telemetry::Telemetry;
 use clap::{CommandFactory, FromArgMatches};
 
+/// Exit status of a usage error: a flag, its value, a scene file or the
+/// environment refused before anything is opened (docs/usage.md). Every
+/// other failure exits 1; a signal N, 128 + N.
+const USAGE: i32 = 2;
+
+/// An error of the command line or scene file (exit [`USAGE`]).
+#[derive(Debug)]
+struct Usage(String);
+
+impl std::fmt::Display for Usage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Usage {}
+
+fn usage(e: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::Error::new(Usage(e.to_string()))
+}
+
 fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
     if let Some(n) = requested {
         return n;
@@ -42,21 +63,21 @@ fn run(
 ) -> anyhow::Result<()> {
     // Every flag is validated first: nothing, not even the thread pool, is
     // built from an unchecked value.
-    brickcast::raycast::check_simd_env()?;
+    brickcast::raycast::check_simd_env().map_err(usage)?;
     let (job, threads_req) = match &cli.command {
         Command::Render(a) => {
-            let mut s = a.settings()?;
+            let mut s = a.settings().map_err(usage)?;
             s.metadata.command = "render".into();
             s.metadata.scene = scene_text.clone();
             (Job::Render(s), a.data.threads)
         }
         Command::Project(a) => {
-            let mut s = a.settings()?;
+            let mut s = a.settings().map_err(usage)?;
             s.metadata.scene = scene_text.clone();
             (Job::Project(s), a.data.threads)
         }
         Command::Movie(a) => {
-            let (mut r, mut m) = a.settings()?;
+            let (mut r, mut m) = a.settings().map_err(usage)?;
             r.metadata.command = "movie".into();
             r.metadata.scene = scene_text.clone();
             if let Some(sc) = scene {
@@ -65,7 +86,7 @@ fn run(
             (Job::Movie(r, m), a.render.data.threads)
         }
         Command::Info(a) => (Job::Info(a), None),
-        Command::Tf(a) => (Job::Tf(a.settings()?), a.data.threads),
+        Command::Tf(a) => (Job::Tf(a.settings().map_err(usage)?), a.data.threads),
         // Run by main before MPI starts.
         Command::Scaling(_) => return Ok(()),
     };
@@ -88,7 +109,7 @@ fn run(
     }
     if outputs.as_ref().is_some_and(|o| o.is_empty()) {
         if !matches!(job, Job::Tf(_)) {
-            anyhow::bail!("nothing to write: give -o OUT.png and/or --raw OUT.npy");
+            return Err(usage("nothing to write: give -o OUT.png and/or --raw OUT.npy"));
         }
     }
     let threads = threads_per_rank(threads_req, brickcast::budget::local_ranks());
@@ -137,7 +158,7 @@ fn run(
 
 /// Report `line` (rank 0 only under MPI: every rank fails alike) and end
 /// the job: the MPI abort when there are other ranks.
-fn fail(comm: &dyn Comm, line: &str) -> ! {
+fn fail(comm: &dyn Comm, line: &str, code: i32) -> ! {
     // The launcher's SIGTERM that follows an abort needs no second line.
     brickcast::output::plan::temps::mark_failing();
     if comm.rank() == 0 {
@@ -153,9 +174,9 @@ fn fail(comm: &dyn Comm, line: &str) -> ! {
         std::thread::sleep(std::time::Duration::from_millis(2500));
     }
     if comm.size() > 1 {
-        comm.abort(1);
+        comm.abort(code);
     }
-    std::process::exit(1)
+    std::process::exit(code)
 }
 
 fn main() {
@@ -169,13 +190,14 @@ fn main() {
             .mut_subcommand("movie", |c| c.args_override_self(true))
             .mut_subcommand("project", |c| c.args_override_self(true))
     };
-    let (argv, scene) = match brickcast::scene::expand(std::env::args().collect(), &command()) {
-        Ok(x) => x,
-        Err(e) => {
-            eprintln!("error: {e}");
-            std::process::exit(2);
-        }
-    };
+    let brickcast::scene::Expanded { argv, dump_argv, scene } =
+        match brickcast::scene::expand(std::env::args().collect(), &command()) {
+            Ok(x) => x,
+            Err(e) => {
+                eprintln!("error: {e}");
+                std::process::exit(USAGE);
+            }
+        };
     let matches = match command().try_get_matches_from(&argv) {
         Ok(m) => m,
         Err(e) => {
@@ -196,9 +218,15 @@ fn main() {
                 .map(str::trim)
                 .filter(|l| !l.is_empty())
                 .collect();
-            let line = parts.join(" ");
+            let mut line = parts.join(" ");
+            // clap's tip for a value starting with '-' ("use '-- -1'") is
+            // for positional arguments; an option takes it after '='.
+            if let Some(i) = line.find("tip: to pass '") {
+                line.truncate(i);
+                line += "tip: give a value that starts with '-' after '=', as in --normal=-1,0,0";
+            }
             eprintln!("{}", scene.as_ref().map_or(line.clone(), |sc| sc.explain(&line)));
-            std::process::exit(2);
+            std::process::exit(USAGE);
         }
     };
     let cli = match Cli::from_arg_matches(&matches) {
@@ -262,7 +290,9 @@ fn main() {
     let _rank_span = tracing::info_span!("rank", r = comm.rank()).entered();
     // --dump-scene: the settings as a scene file, before anything else,
     // written by rank 0 (every rank checks the settings alike).
-    if let Some((name, sub)) = matches.subcommand() {
+    // The dump keeps the scene file's outputs that this run leaves out.
+    let dump_matches = if dump_argv != argv { command().try_get_matches_from(&dump_argv).ok() } else { None };
+    if let Some((name, sub)) = dump_matches.as_ref().unwrap_or(&matches).subcommand() {
         let (dump, keyframes) = match &cli.command {
             Command::Render(a) => (a.dump_scene.clone(), Vec::new()),
             Command::Movie(a) => {
@@ -281,7 +311,7 @@ fn main() {
                 Ok(d) => d,
                 Err(e) => {
                     let line = scene.as_ref().map_or(e.to_string(), |sc| sc.explain(&e.to_string()));
-                    fail(comm.as_ref(), &format!("error: {line}"));
+                    fail(comm.as_ref(), &format!("error: {line}"), USAGE);
                 }
             };
             let mut inputs: Vec<std::path::PathBuf> = data.scene_file.iter().cloned().collect();
@@ -292,10 +322,10 @@ fn main() {
             let text = brickcast::scene::dump(sub, cmd.find_subcommand(name).expect("subcommand"), &keyframes);
             if comm.rank() == 0 {
                 if let Err(e) = brickcast::scene::write_scene(&path, &text, &inputs) {
-                    fail(comm.as_ref(), &format!("error: {e}"));
+                    fail(comm.as_ref(), &format!("error: {e}"), 1);
                 }
             }
-            comm.barrier().unwrap_or_else(|e| fail(comm.as_ref(), &format!("error: {e}")));
+            comm.barrier().unwrap_or_else(|e| fail(comm.as_ref(), &format!("error: {e}"), 1));
             if !quiet && comm.rank() == 0 {
                 eprintln!("wrote scene {}", path.display());
             }
@@ -336,9 +366,10 @@ fn main() {
         use std::io::Write;
         let _ = std::io::stderr().lock().write_all(line.as_bytes());
         brickcast::output::plan::temps::remove_all();
+        let code = if e.downcast_ref::<Usage>().is_some() { USAGE } else { 1 };
         if comm.size() > 1 {
-            comm.abort(1);
+            comm.abort(code);
         }
-        std::process::exit(1);
+        std::process::exit(code);
     }
 }

@@ -2271,6 +2271,14 @@ pub struct MovieSettings {
     pub frame_groups: usize,
 }
 
+/// Widest frame number a movie pattern may ask for (`%012d`).
+const MAX_FRAME_WIDTH: usize = 12;
+
+/// Longest ffmpeg may take to encode a movie's MP4: 60 s plus 1 s a frame.
+fn ffmpeg_limit(frames: usize) -> std::time::Duration {
+    std::time::Duration::from_secs(60 + frames as u64)
+}
+
 /// `PATTERN` with its `%d` / `%0Nd` replaced by `i`.
 pub fn frame_path(pattern: &Path, i: usize) -> Result<PathBuf> {
     if pattern.parent().is_some_and(|d| d.to_string_lossy().contains('%')) {
@@ -2288,22 +2296,19 @@ pub fn frame_path(pattern: &Path, i: usize) -> Result<PathBuf> {
     if !rest[digits.len()..].starts_with('d') || s[at + 1 + digits.len() + 1..].contains('%') {
         return Err(Error::invalid(format!("{s}: the frame number pattern must be one %d or %0Nd")));
     }
-    let width: usize = digits.trim_start_matches('0').parse().unwrap_or(0);
+    let width_digits = digits.trim_start_matches('0');
+    let width: usize = match width_digits.parse::<usize>() {
+        Ok(w) if w <= MAX_FRAME_WIDTH => w,
+        Err(_) if width_digits.is_empty() => 0,
+        _ => {
+            return Err(Error::invalid(format!(
+                "{}: the frame number's width {width_digits} is too large (at most {MAX_FRAME_WIDTH} digits)",
+                crate::scene::echo(&s)
+            )))
+        }
+    };
     let num = if digits.starts_with('0') { format!("{i:0width$}") } else { format!("{i:width$}") };
     Ok(PathBuf::from(format!("{}{}{}", &s[..at], num, &s[at + 1 + digits.len() + 1..])))
-}
-
-/// Remove `top` and the directories under it if they hold no file (what a
-/// failed movie made).
-fn remove_empty_dirs(top: &Path) {
-    if let Ok(rd) = std::fs::read_dir(top) {
-        for e in rd.flatten() {
-            if e.path().is_dir() {
-                remove_empty_dirs(&e.path());
-            }
-        }
-    }
-    let _ = std::fs::remove_dir(top);
 }
 
 /// The view a camera starts from, for motion.
@@ -2516,22 +2521,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         }),
         _ => None,
     };
-    let mut made: Vec<PathBuf> = Vec::new();
-    if world.rank() == 0 {
-        for p in [&s.output, &s.raw].into_iter().flatten() {
-            if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty() && !d.exists()) {
-                let mut top = dir.to_path_buf();
-                while let Some(up) = top.parent().filter(|u| !u.as_os_str().is_empty() && !u.exists()) {
-                    top = up.to_path_buf();
-                }
-                std::fs::create_dir_all(dir)
-                    .map_err(|e| Error::Io { path: dir.to_path_buf(), message: e.to_string() })?;
-                made.push(top);
-            }
-        }
-    }
-    world.barrier()?;
-    let checked = (|| -> Result<()> {
+    {
         let first = frame_list(frames.first().copied().unwrap_or(0))?;
         let mut list: Vec<(&'static str, &Path, Kind)> = first.iter().map(|(f, p, k)| (*f, p.as_path(), *k)).collect();
         if let Some(x) = &mp4 {
@@ -2539,10 +2529,13 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         }
         crate::output::plan::OutputPlan::new(&list, &inputs, std::process::id() as u64)?.discard();
         // Every frame against the inputs: one canonical directory per
-        // pattern, names compared by path (linear in the frames).
+        // pattern, names compared by path (linear in the frames); a frame
+        // file that exists already (a symlink, a hard link, a read-only
+        // file) is checked in full, as the first frame's were.
         let canon_inputs: std::collections::HashSet<PathBuf> =
             inputs.iter().filter_map(|p| std::fs::canonicalize(p).ok()).collect();
-        for p in [&s.output, &s.raw].into_iter().flatten() {
+        for (flag, kind, p) in [("-o", Kind::Png, &s.output), ("--raw", Kind::Npy, &s.raw)] {
+            let Some(p) = p else { continue };
             let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
             let Ok(cdir) = std::fs::canonicalize(dir) else { continue };
             for &i in &frames {
@@ -2553,15 +2546,13 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
                         f.display()
                     )));
                 }
+                if std::fs::symlink_metadata(&f).is_ok() {
+                    crate::output::plan::OutputPlan::new(&[(flag, f.as_path(), kind)], &inputs, std::process::id() as u64)
+                        .map_err(|e| Error::invalid(format!("frame {i}: {e}")))?
+                        .discard();
+                }
             }
         }
-        Ok(())
-    })();
-    if let Err(e) = checked {
-        for d in &made {
-            remove_empty_dirs(d);
-        }
-        return Err(e);
     }
     let image = |p: usize| crate::budget::image_bytes(nx, ny, tile, p, comm.rank() == 0);
     let spec = multi_spec(s)?;
@@ -2584,6 +2575,14 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     let mut first = None;
     let group = if g_count > 1 { format!(" (frame group {my_group})") } else { String::new() };
     let mut progress = crate::progress::Progress::new(frames.len() as u64, "frame", group, comm.rank() == 0);
+    let total = frames.len();
+    let incomplete = |done: usize| {
+        crate::output::plan::temps::set_incomplete(Some(format!(
+            "the movie is incomplete: {done} of {total} frame(s) written{}",
+            if mp4.is_some() { ", no MP4" } else { "" }
+        )))
+    };
+    incomplete(0);
     for (k, &i) in frames.iter().enumerate() {
         let mut outputs = Outputs::of(comm, &frame_list(i)?, &inputs)?;
         let region = Some(line_region(&ds.hierarchy, vol));
@@ -2623,14 +2622,16 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
             outputs.commit(comm)
         })?;
         progress.done(k as u64 + 1);
+        incomplete(k + 1);
         if first.is_none() {
             first = imgs.into_iter().next();
         }
     }
     world.barrier()?;
     if let (Some(mp4), Some(pattern), 0) = (&mp4, &s.output, me) {
-        make_mp4(pattern, mp4, m.fps, &inputs)?;
+        make_mp4(pattern, mp4, m.fps, &inputs, ffmpeg_limit(total))?;
     }
+    crate::output::plan::temps::set_incomplete(None);
     tel.bytes_sent = stats.bytes_sent;
     tel.bytes_read = ds.source.bytes_read();
     tel.os_bytes_read = crate::telemetry::os_bytes_read();
@@ -2641,7 +2642,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
 /// Encode the PNG frames matching `pattern` into `mp4` with ffmpeg (H.264,
 /// yuv420p, even sides), through a temporary file renamed into place; or,
 /// without ffmpeg on the PATH, print the command.
-fn make_mp4(pattern: &Path, mp4: &Path, fps: f64, inputs: &[PathBuf]) -> Result<()> {
+fn make_mp4(pattern: &Path, mp4: &Path, fps: f64, inputs: &[PathBuf], limit: std::time::Duration) -> Result<()> {
     let plan = crate::output::plan::OutputPlan::new(&[("--mp4", mp4, Kind::Mp4)], inputs, std::process::id() as u64)?;
     let tmp = plan.tmp("--mp4").expect("planned").to_path_buf();
     let args: Vec<String> = vec![
@@ -2677,7 +2678,26 @@ fn make_mp4(pattern: &Path, mp4: &Path, fps: f64, inputs: &[PathBuf]) -> Result<
         return Ok(());
     }
     crate::output::plan::temps::register(&tmp);
-    let st = std::process::Command::new("ffmpeg").args(&args).arg(&tmp).status();
+    // ffmpeg gets a time limit: a stuck encoder must not hold the job.
+    let st = std::process::Command::new("ffmpeg").args(&args).arg(&tmp).stdin(std::process::Stdio::null()).spawn().and_then(
+        |mut child| {
+            let t = std::time::Instant::now();
+            loop {
+                if let Some(st) = child.try_wait()? {
+                    return Ok(st);
+                }
+                if t.elapsed() > limit {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(std::io::Error::other(format!(
+                        "ffmpeg was still encoding after {} s and was stopped",
+                        limit.as_secs()
+                    )));
+                }
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+        },
+    );
     match st {
         Ok(s) if s.success() => {
             plan.commit()?;

@@ -89,7 +89,27 @@ const SECTIONS: &[(&str, &[&str])] = &[
 const VECTORS: &[&str] = &["center", "normal", "north", "position", "width", "bounds", "light_dir", "light_rgb"];
 
 /// Flags that are not scene values.
-const NOT_IN_SCENES: &[&str] = &["scene", "dump_scene", "scene_dataset", "frame", "help", "version"];
+const NOT_IN_SCENES: &[&str] =
+    &["scene", "dump_scene", "scene_dataset", "no_scene_outputs", "frame", "help", "version"];
+
+/// Keys that name output files. A scene file's are written only when the
+/// run renders (not for `--dump-scene` alone, not with `--no-scene-outputs`);
+/// a `--metadata` sidecar's never (they are the earlier run's files).
+const OUTPUT_PATHS: &[&str] = &["output", "raw", "tf_plot", "exr", "metadata", "mp4", "fits"];
+
+/// Longest value of a key (a string, or the numbers of an array, as text)
+/// a scene may hold, and how much of a refused one a message echoes.
+const MAX_VALUE_CHARS: usize = 64 << 10;
+const ECHO_CHARS: usize = 60;
+
+/// `s` cut to [`ECHO_CHARS`] characters for a message.
+pub fn echo(s: &str) -> String {
+    if s.chars().count() <= ECHO_CHARS {
+        s.to_string()
+    } else {
+        format!("{}... ({} characters)", s.chars().take(ECHO_CHARS).collect::<String>(), s.chars().count())
+    }
+}
 
 fn section_of(key: &str) -> Option<&'static str> {
     SECTIONS.iter().find(|(_, keys)| keys.contains(&key)).map(|(s, _)| *s)
@@ -100,8 +120,12 @@ fn section_of(key: &str) -> Option<&'static str> {
 #[derive(Debug, Clone)]
 pub struct SceneFile {
     pub path: PathBuf,
-    /// Flags (and values) in the order of the file.
+    /// A `--metadata` sidecar (JSON) rather than a TOML scene file.
+    pub sidecar: bool,
+    /// Flags (and values) in the order of the file, its outputs left out.
     pub args: Vec<String>,
+    /// The file's output flags (and values): `-o`, `--raw`, `--exr`...
+    pub outputs: Vec<String>,
     pub keyframes: Vec<Keyframe>,
     /// (flag, "table.key", line) of every key.
     keys: Vec<(String, String, usize)>,
@@ -151,12 +175,9 @@ impl SceneFile {
     /// Read `path` for the subcommand `cmd` (its arguments say which keys
     /// exist and which are switches).
     pub fn load(path: &Path, cmd: &clap::Command) -> Result<SceneFile> {
+        let sidecar = path.extension().is_some_and(|e| e == "json");
         let bad = |line: usize, m: String| {
-            Error::invalid(format!(
-                "scene {}{}: {m}",
-                path.display(),
-                if line > 0 { format!(" line {line}") } else { String::new() }
-            ))
+            Error::invalid(format!("scene {}{}: {m}", path.display(), where_in(sidecar, line)))
         };
         let meta = std::fs::metadata(path).map_err(|e| bad(0, format!("cannot read: {e}")))?;
         if !meta.is_file() || meta.len() > 16 << 20 {
@@ -164,9 +185,9 @@ impl SceneFile {
         }
         let mut text = std::fs::read_to_string(path).map_err(|e| bad(0, format!("cannot read: {e}")))?;
         // A run's `--metadata` sidecar: its `scene` entry is the scene file.
-        if path.extension().is_some_and(|e| e == "json") {
-            let v: serde_json::Value =
-                serde_json::from_str(&text).map_err(|e| bad(e.line(), format!("not JSON: {e}")))?;
+        if sidecar {
+            let v: serde_json::Value = serde_json::from_str(&text)
+                .map_err(|e| Error::invalid(format!("scene {} line {}: not JSON: {e}", path.display(), e.line())))?;
             text = v
                 .get("scene")
                 .and_then(|s| s.as_str())
@@ -179,7 +200,15 @@ impl SceneFile {
             let line = e.span().map(|s| text[..s.start.min(text.len())].lines().count().max(1)).unwrap_or(0);
             bad(line, e.message().lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join(": "))
         })?;
-        let mut out = SceneFile { path: path.to_path_buf(), args: Vec::new(), keyframes: Vec::new(), keys: Vec::new() };
+        let mut out = SceneFile {
+            path: path.to_path_buf(),
+            sidecar,
+            args: Vec::new(),
+            outputs: Vec::new(),
+            keyframes: Vec::new(),
+            keys: Vec::new(),
+        };
+        let mut seen: Vec<(String, String)> = Vec::new();
         for (section, body) in &table {
             let Some(body) = body.as_table() else {
                 return Err(bad(
@@ -197,6 +226,11 @@ impl SceneFile {
                 let key = raw_key.replace('-', "_");
                 let line = line_of(&text, section, &key);
                 let here = format!("{section}.{raw_key}");
+                // `samples-per-cell` and `samples_per_cell` are one key.
+                if let Some((_, first)) = seen.iter().find(|(k, _)| *k == key) {
+                    return Err(bad(line, format!("'{here}' and '{first}' are the same setting: give it once")));
+                }
+                seen.push((key.clone(), here.clone()));
                 if key == "keyframe" && section == "movie" {
                     out.keyframes = keyframes(v).map_err(|m| bad(line, format!("{here}: {m}")))?;
                     let kl = text.lines().position(|l| l.trim().starts_with("[[movie.keyframe]]")).map_or(0, |i| i + 1);
@@ -229,8 +263,18 @@ impl SceneFile {
                     }
                 } else {
                     let s = as_flag_value(&key, v).map_err(|m| bad(line, format!("{here}: {m}")))?;
+                    if s.len() > MAX_VALUE_CHARS {
+                        return Err(bad(
+                            line,
+                            format!("{here}: a value of {} characters (at most {MAX_VALUE_CHARS})", s.len()),
+                        ));
+                    }
                     // FLAG=VALUE: a value may start with '-'.
-                    out.args.push(format!("{flag}={s}"));
+                    if OUTPUT_PATHS.contains(&key.as_str()) {
+                        out.outputs.push(format!("{flag}={s}"));
+                    } else {
+                        out.args.push(format!("{flag}={s}"));
+                    }
                 }
                 out.keys.push((flag, here, line));
             }
@@ -257,7 +301,7 @@ impl SceneFile {
                 if after.is_some_and(|c| c.is_ascii_alphanumeric() || c == '-') {
                     out.push_str(flag);
                 } else {
-                    out.push_str(&format!("{key} (scene {} line {line})", self.path.display()));
+                    out.push_str(&format!("{key} (scene {}{})", self.path.display(), where_in(self.sidecar, *line)));
                 }
                 rest = &rest[i + flag.len()..];
             }
@@ -265,6 +309,16 @@ impl SceneFile {
             m = out;
         }
         m
+    }
+}
+
+/// Where in a scene file a key is: its line, which for a `--metadata`
+/// sidecar is a line of the scene its "scene" entry holds.
+fn where_in(sidecar: bool, line: usize) -> String {
+    match (sidecar, line) {
+        (_, 0) => String::new(),
+        (false, l) => format!(" line {l}"),
+        (true, l) => format!(" (its \"scene\" entry, line {l})"),
     }
 }
 
@@ -299,12 +353,27 @@ fn keyframes(v: &toml::Value) -> std::result::Result<Vec<Keyframe>, String> {
     Ok(out)
 }
 
+/// `argv` with `--scene FILE` expanded.
+pub struct Expanded {
+    /// The arguments the command runs with.
+    pub argv: Vec<String>,
+    /// The arguments a `--dump-scene` writes: those of the run plus the
+    /// scene file's outputs that the run leaves out (a dump keeps them).
+    pub dump_argv: Vec<String>,
+    pub scene: Option<SceneFile>,
+}
+
 /// Expand `--scene FILE` in `argv` (`brickcast SUBCOMMAND ...`): the file's
 /// flags go right after the subcommand, before the command line's own, so
-/// those override them.
-pub fn expand(argv: Vec<String>, cli: &clap::Command) -> Result<(Vec<String>, Option<SceneFile>)> {
-    let Some(sub) = argv.get(1).and_then(|s| cli.find_subcommand(s)) else { return Ok((argv, None)) };
+/// those override them. The file's outputs are written only by a run that
+/// renders: not with `--dump-scene` (which then only dumps, unless the
+/// command line names outputs), not with `--no-scene-outputs`, and never
+/// for a `--metadata` sidecar, whose outputs are the earlier run's files.
+pub fn expand(argv: Vec<String>, cli: &clap::Command) -> Result<Expanded> {
+    let unchanged = |argv: Vec<String>| Ok(Expanded { dump_argv: argv.clone(), argv, scene: None });
+    let Some(sub) = argv.get(1).and_then(|s| cli.find_subcommand(s)) else { return unchanged(argv) };
     let mut path = None;
+    let (mut dumping, mut no_outputs) = (false, false);
     for (i, a) in argv.iter().enumerate().skip(2) {
         if a == "--" {
             break;
@@ -314,13 +383,22 @@ pub fn expand(argv: Vec<String>, cli: &clap::Command) -> Result<(Vec<String>, Op
         } else if let Some(p) = a.strip_prefix("--scene=") {
             path = Some(p.to_string());
         }
+        dumping |= a == "--dump-scene" || a.starts_with("--dump-scene=");
+        no_outputs |= a == "--no-scene-outputs";
     }
-    let Some(path) = path else { return Ok((argv, None)) };
+    let Some(path) = path else { return unchanged(argv) };
     let scene = SceneFile::load(Path::new(&path), sub)?;
-    let mut out: Vec<String> = argv[..2].to_vec();
-    out.extend(scene.args.iter().cloned());
-    out.extend(argv[2..].iter().cloned());
-    Ok((out, Some(scene)))
+    let with = |outputs: bool| {
+        let mut out: Vec<String> = argv[..2].to_vec();
+        out.extend(scene.args.iter().cloned());
+        if outputs {
+            out.extend(scene.outputs.iter().cloned());
+        }
+        out.extend(argv[2..].iter().cloned());
+        out
+    };
+    let run_outputs = !scene.sidecar && !no_outputs && !dumping;
+    Ok(Expanded { argv: with(run_outputs), dump_argv: with(!scene.sidecar && !no_outputs), scene: Some(scene) })
 }
 
 /// The scene file of the flags in `m` (the matches of subcommand `cmd`),

@@ -89,6 +89,20 @@ fn dir_writable(dir: &Path) -> bool {
     unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) == 0 }
 }
 
+/// Whether this user may write the file `path` (access(2), W_OK).
+fn writable(path: &Path) -> bool {
+    use std::os::unix::ffi::OsStrExt;
+    let Ok(c) = std::ffi::CString::new(path.as_os_str().as_bytes()) else { return false };
+    // SAFETY: a valid NUL-terminated path; access(2) only reads it.
+    unsafe { libc::access(c.as_ptr(), libc::W_OK) == 0 }
+}
+
+/// The first existing component of `dir` that is not a directory (for
+/// `-o afile/x.png`: `afile`).
+fn first_non_directory(dir: &Path) -> Option<PathBuf> {
+    dir.ancestors().filter(|a| !a.as_os_str().is_empty()).find(|a| a.exists() && !a.is_dir()).map(Path::to_path_buf)
+}
+
 impl OutputPlan {
     /// Validate `outputs` (flag, path, format) against each other and the
     /// run's `inputs`; `id` makes the temporary names (the same on every rank).
@@ -104,7 +118,12 @@ impl OutputPlan {
             let name = path.file_name().ok_or_else(|| bad(flag, path, "not a file name".into()))?;
             let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
             if !dir.is_dir() {
-                return Err(bad(flag, path, format!("directory {} does not exist", dir.display())));
+                // brickcast never creates directories (docs/usage.md).
+                let m = match first_non_directory(dir) {
+                    Some(f) => format!("{} is a file, not a directory", f.display()),
+                    None => format!("directory {} does not exist (create it first: mkdir -p {})", dir.display(), dir.display()),
+                };
+                return Err(bad(flag, path, m));
             }
             if !dir_writable(dir) {
                 return Err(bad(flag, path, format!("directory {} is not writable", dir.display())));
@@ -112,6 +131,19 @@ impl OutputPlan {
             if let Ok(m) = std::fs::metadata(path) {
                 if !m.is_file() {
                     return Err(bad(flag, path, "exists and is not a regular file".into()));
+                }
+                // The file is replaced by a rename, which the directory's
+                // permission allows: refuse a file its owner made read-only.
+                if !writable(path) {
+                    use std::os::unix::fs::PermissionsExt;
+                    return Err(bad(
+                        flag,
+                        path,
+                        format!(
+                            "exists and is not writable by this user (mode {:04o}): refusing to replace it",
+                            m.permissions().mode() & 0o7777
+                        ),
+                    ));
                 }
             }
             let norm = normalised(path).ok_or_else(|| bad(flag, path, "cannot resolve the path".into()))?;
@@ -222,6 +254,14 @@ pub mod temps {
         COMMITTED.load(std::sync::atomic::Ordering::SeqCst)
     }
 
+    static INCOMPLETE: Mutex<Option<String>> = Mutex::new(None);
+
+    /// What a signal now would leave unfinished although some outputs are
+    /// in place (a movie's later frames), or `None` once the run is whole.
+    pub fn set_incomplete(note: Option<String>) {
+        *INCOMPLETE.lock().unwrap_or_else(|e| e.into_inner()) = note;
+    }
+
     static FAILING: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
     /// This process is reporting an error: a signal that follows (the
@@ -270,7 +310,10 @@ pub mod temps {
                     SIGTERM => "SIGTERM",
                     _ => "SIGHUP",
                 };
-                let msg = if committed() {
+                let note = INCOMPLETE.lock().unwrap_or_else(|e| e.into_inner()).clone();
+                let msg = if let Some(note) = note {
+                    format!("brickcast: stopped by {name}; {note}\n")
+                } else if committed() {
                     format!("brickcast: stopped by {name} after its outputs were complete and in place\n")
                 } else {
                     format!("brickcast: stopped by {name}; no output written\n")
