@@ -1142,6 +1142,18 @@ fn build_scene(
                 let e = 1e-9 * (b - a).abs().max(1e-300);
                 (a - e, b + e)
             };
+            if p.t_bounds.is_none() && !(-ext[0]).is_finite() {
+                return Err(Error::invalid(format!(
+                    "--tf planck: the temperature field '{}' has no positive finite value, so it has no log10 T range; give T_bounds=LO,HI (log10 K)",
+                    names[0]
+                )));
+            }
+            if p.rho_bounds.is_none() && !((-ext[2]).is_finite() && ext[3].is_finite()) {
+                return Err(Error::invalid(format!(
+                    "--tf planck: the density field '{}' has no finite value; give rho_bounds=LO,HI",
+                    names[1]
+                )));
+            }
             let tb = p.t_bounds.unwrap_or_else(|| {
                 let (a, b) = widen(-ext[0], ext[1]);
                 (a.max(1.5), b)
@@ -1520,6 +1532,9 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         tel.kernel[3]
     );
     write_metrics(comm, metrics, "render", &s.data, (nx, ny), tile, &tel)?;
+    if let Some(img) = &image {
+        warn_if_empty("the image", &img.data, 4);
+    }
     Ok(RenderOutcome { image, telemetry: tel, tf: scene.color_tf().cloned() })
 }
 
@@ -1824,6 +1839,9 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     })?;
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     write_metrics(comm, metrics, "project", &s.data, (nx, ny), s.tile_size, &tel)?;
+    if let Some(img) = &image {
+        warn_if_empty("the projection", &img.data, 1);
+    }
     Ok(ProjectOutcome { image, telemetry: tel })
 }
 
@@ -2271,6 +2289,36 @@ pub struct MovieSettings {
     pub frame_groups: usize,
 }
 
+/// Warn (rank 0 holds the image) when `what` came out empty: no pixel with
+/// a finite non-zero value in its first three channels (`channels` per
+/// pixel), so a user does not take a black file for a result.
+pub fn warn_if_empty<T: Copy + Into<f64>>(what: &str, data: &[T], channels: usize) -> bool {
+    let shown = channels.min(3);
+    let mut nan = 0usize;
+    let mut drawn = 0usize;
+    for px in data.chunks(channels) {
+        if px[..shown].iter().any(|&v| v.into().is_nan()) {
+            nan += 1;
+        } else if px[..shown].iter().any(|&v| v.into() != 0.0 && v.into().is_finite()) {
+            drawn += 1;
+        }
+    }
+    if drawn > 0 {
+        return false;
+    }
+    let pixels = data.len() / channels.max(1);
+    let why = if nan > 0 {
+        format!("{nan} of {pixels} pixels are not a number (the data may hold NaN)")
+    } else {
+        "every pixel is zero: check --bounds against `brickcast tf`, the transfer function, and the view (--width, --fov, --center)".to_string()
+    };
+    tracing::warn!("{what} is empty: {why}");
+    true
+}
+
+/// The largest `--orbit`, degrees (a million: 2,778 turns).
+const MAX_ORBIT: f64 = 1e6;
+
 /// Widest frame number a movie pattern may ask for (`%012d`).
 const MAX_FRAME_WIDTH: usize = 12;
 
@@ -2387,8 +2435,10 @@ pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Re
         }
     }
     if let Some(o) = m.orbit {
-        if !o.is_finite() {
-            return Err(Error::invalid(format!("--orbit {o}: must be a finite angle in degrees")));
+        if !(o.is_finite() && o.abs() <= MAX_ORBIT) {
+            return Err(Error::invalid(format!(
+                "--orbit {o}: must be a finite angle of at most {MAX_ORBIT:e} degrees either way"
+            )));
         }
     }
     (0..n)
@@ -2406,7 +2456,7 @@ pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Re
                 v = v.zoom(z.powf(u));
             }
             if let Some(o) = m.orbit {
-                v = v.orbit(o * i as f64 / n as f64, None);
+                v = v.orbit(o / n as f64 * i as f64, None);
             }
             view_settings(&v, &s.camera, &base).resolve(h)
         })
@@ -2623,6 +2673,9 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         })?;
         progress.done(k as u64 + 1);
         incomplete(k + 1);
+        if let Some(img) = imgs.first() {
+            warn_if_empty(&format!("frame {i}"), &img.data, 4);
+        }
         if first.is_none() {
             first = imgs.into_iter().next();
         }

@@ -97,6 +97,10 @@ const NOT_IN_SCENES: &[&str] =
 /// a `--metadata` sidecar's never (they are the earlier run's files).
 const OUTPUT_PATHS: &[&str] = &["output", "raw", "tf_plot", "exr", "metadata", "mp4", "fits"];
 
+/// Largest scene file (or `--metadata` sidecar) read, and its longest line.
+const MAX_SCENE_BYTES: u64 = 1 << 20;
+const MAX_LINE_BYTES: usize = 64 << 10;
+
 /// Longest value of a key (a string, or the numbers of an array, as text)
 /// a scene may hold, and how much of a refused one a message echoes.
 const MAX_VALUE_CHARS: usize = 64 << 10;
@@ -180,10 +184,20 @@ impl SceneFile {
             Error::invalid(format!("scene {}{}: {m}", path.display(), where_in(sidecar, line)))
         };
         let meta = std::fs::metadata(path).map_err(|e| bad(0, format!("cannot read: {e}")))?;
-        if !meta.is_file() || meta.len() > 16 << 20 {
-            return Err(bad(0, "not a regular file of at most 16 MiB".into()));
+        if !meta.is_file() || meta.len() > MAX_SCENE_BYTES {
+            return Err(bad(0, format!("not a regular file of at most {} MiB", MAX_SCENE_BYTES >> 20)));
         }
         let mut text = std::fs::read_to_string(path).map_err(|e| bad(0, format!("cannot read: {e}")))?;
+        // Parsing costs about 100 bytes of memory a byte of text: long lines
+        // (a huge array) are refused before it, with the line's length only.
+        if let Some((i, l)) = text.lines().enumerate().find(|(_, l)| l.len() > MAX_LINE_BYTES) {
+            return Err(Error::invalid(format!(
+                "scene {} line {}: {} bytes long (at most {MAX_LINE_BYTES} a line)",
+                path.display(),
+                i + 1,
+                l.len()
+            )));
+        }
         // A run's `--metadata` sidecar: its `scene` entry is the scene file.
         if sidecar {
             let v: serde_json::Value = serde_json::from_str(&text)

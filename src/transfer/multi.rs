@@ -399,6 +399,9 @@ impl MultiVariate {
                     },
                 }
             };
+            if t.contains_key("y") && t.contains_key("ops") {
+                return Err(what("has both y (the table's values) and ops (operations that make them): give one"));
+            }
             let field = index("field")?.ok_or_else(|| what("needs field = INDEX into fields"))?;
             let num = |v: &toml::Value| v.as_float().or_else(|| v.as_integer().map(|n| n as f64));
             let b = t
