@@ -2437,7 +2437,7 @@ pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Re
     if let Some(o) = m.orbit {
         if !(o.is_finite() && o.abs() <= MAX_ORBIT) {
             return Err(Error::invalid(format!(
-                "--orbit {o}: must be a finite angle of at most {MAX_ORBIT:e} degrees either way"
+                "--orbit {o:e}: must be a finite angle of at most {MAX_ORBIT:e} degrees either way"
             )));
         }
     }
