@@ -419,6 +419,10 @@ pub struct MovieArgs {
     /// its ranks and rendering every G-th frame (throughput at scale).
     #[arg(long, default_value_t = 1)]
     pub frame_groups: usize,
+    /// Longest ffmpeg may take for the MP4, seconds (default 60 + 1 a
+    /// frame); it is stopped after that and the run fails.
+    #[arg(long)]
+    pub mp4_timeout: Option<f64>,
 }
 
 impl MovieArgs {
@@ -448,6 +452,11 @@ impl MovieArgs {
                 mp4: self.mp4.clone(),
                 no_mp4: self.no_mp4,
                 frame_groups: self.frame_groups,
+                mp4_timeout: match self.mp4_timeout {
+                    Some(t) if t > 0.0 && t <= 1e6 => Some(std::time::Duration::from_secs_f64(t)),
+                    Some(t) => return Err(Error::invalid(format!("--mp4-timeout {t}: must be in (0, 1e6] seconds"))),
+                    None => None,
+                },
             },
         ))
     }

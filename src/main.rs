@@ -184,8 +184,14 @@ fn main() {
 
     // --scene: the file's flags go in front of the command line's, which
     // override them (args_override_self).
+    // Every option that takes a value takes a negative number after a
+    // space too (`--width -1` reaches the range check, which names it).
     let command = || {
+        let negatives = |c: clap::Command| {
+            c.mut_args(|a| if a.get_long().is_some() && a.get_num_args().is_none_or(|n| n.takes_values()) && !matches!(a.get_action(), clap::ArgAction::SetTrue | clap::ArgAction::Help | clap::ArgAction::Version) { a.allow_negative_numbers(true) } else { a })
+        };
         Cli::command()
+            .mut_subcommands(negatives)
             .mut_subcommand("render", |c| c.args_override_self(true))
             .mut_subcommand("movie", |c| c.args_override_self(true))
             .mut_subcommand("project", |c| c.args_override_self(true))
@@ -222,8 +228,15 @@ fn main() {
             // clap's tip for a value starting with '-' ("use '-- -1'") is
             // for positional arguments; an option takes it after '='.
             if let Some(i) = line.find("tip: to pass '") {
+                // The value, and the flag before it on the command line.
+                let value = line[i + "tip: to pass '".len()..].split('\'').next().unwrap_or("").to_string();
+                let at = argv.iter().skip(2).position(|a| !value.is_empty() && a.starts_with(&value)).map(|k| k + 2);
+                let flag = at.map(|k| (argv[k - 1].clone(), argv[k].clone()));
                 line.truncate(i);
-                line += "tip: give a value that starts with '-' after '=', as in --normal=-1,0,0";
+                line += &match flag.filter(|(f, _)| f.starts_with("--")) {
+                    Some((f, v)) => format!("tip: give a value that starts with '-' after '=': {f}={v}"),
+                    None => "tip: give a value that starts with '-' after '=', as in --normal=-1,0,0".to_string(),
+                };
             }
             eprintln!("{}", scene.as_ref().map_or(line.clone(), |sc| sc.explain(&line)));
             std::process::exit(USAGE);

@@ -2287,6 +2287,8 @@ pub struct MovieSettings {
     /// holds the whole decomposition over its ranks and renders every
     /// G-th frame (1: all ranks render every frame together).
     pub frame_groups: usize,
+    /// Longest ffmpeg may take for the MP4 (`None`: 60 s + 1 s a frame).
+    pub mp4_timeout: Option<std::time::Duration>,
 }
 
 /// Warn (rank 0 holds the image) when `what` came out empty: no pixel with
@@ -2682,7 +2684,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     }
     world.barrier()?;
     if let (Some(mp4), Some(pattern), 0) = (&mp4, &s.output, me) {
-        make_mp4(pattern, mp4, m.fps, &inputs, ffmpeg_limit(total))?;
+        make_mp4(pattern, mp4, m.fps, &inputs, m.mp4_timeout.unwrap_or_else(|| ffmpeg_limit(total)))?;
     }
     crate::output::plan::temps::set_incomplete(None);
     tel.bytes_sent = stats.bytes_sent;

@@ -1814,6 +1814,20 @@ enum ProjSimd {
     Avx512,
 }
 
+/// The instructions the exact projection runs with here: "avx512" (the
+/// slab walk and the packets), "avx2" or "baseline" (both of those fall
+/// back to the cell walk), so tests can say what they compared.
+#[doc(hidden)]
+pub fn projection_kernel_name() -> &'static str {
+    match proj_simd() {
+        ProjSimd::Baseline => "baseline",
+        #[cfg(target_arch = "x86_64")]
+        ProjSimd::Avx2 => "avx2",
+        #[cfg(target_arch = "x86_64")]
+        ProjSimd::Avx512 => "avx512",
+    }
+}
+
 fn proj_simd() -> ProjSimd {
     match simd_level() {
         Simd::Baseline => ProjSimd::Baseline,

@@ -57,6 +57,7 @@ const SECTIONS: &[(&str, &[&str])] = &[
             "tile_size",
             "mp4",
             "no_mp4",
+            "mp4_timeout",
         ],
     ),
     ("movie", &["frames", "orbit", "zoom", "fps", "frame_groups", "keyframe"]),

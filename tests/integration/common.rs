@@ -26,7 +26,7 @@ pub fn shared_path(rel: &str) -> Option<PathBuf> {
     } else if require_shared() {
         panic!("{} is absent and BRICKCAST_REQUIRE_SHARED=1: the reference data must be there", p.display());
     } else {
-        eprintln!("SKIPPED: {} is absent (set BRICKCAST_SHARED to the shared folder)", p.display());
+        note_skip(&format!("{} is absent (set BRICKCAST_SHARED to the shared folder)", p.display()));
         None
     }
 }
@@ -260,26 +260,89 @@ pub fn write_grid_file(
     root_dims: [i64; 3],
     grids: &[(i64, [f64; 3], [f64; 3], [usize; 3], Vec<f64>)],
 ) {
+    let grids: Vec<GridPatch> =
+        grids.iter().map(|(l, le, re, d, v)| GridPatch { level: *l, left: *le, right: *re, dims: *d, values: vec![v.clone()] }).collect();
+    write_grids(path, ([0.0; 3], [1.0; 3]), root_dims, &["density"], &grids);
+}
+
+/// One grid of a [`write_grids`] file: its values of each field, x fastest.
+pub struct GridPatch {
+    pub level: i64,
+    pub left: [f64; 3],
+    pub right: [f64; 3],
+    pub dims: [usize; 3],
+    pub values: Vec<Vec<f64>>,
+}
+
+/// Write a `ytpeer-grids-v1` file of any domain with several fields (the
+/// first is the default), refinement ratio 2.
+pub fn write_grids(
+    path: &std::path::Path,
+    domain: ([f64; 3], [f64; 3]),
+    root_dims: [i64; 3],
+    fields: &[&str],
+    grids: &[GridPatch],
+) {
     brickcast::data::h5util::disable_file_locking();
     let f = hdf5::File::create(path).unwrap();
     let s = |v: &str| v.parse::<hdf5::types::VarLenUnicode>().unwrap();
     f.new_attr::<hdf5::types::VarLenUnicode>().create("format").unwrap().write_scalar(&s("ytpeer-grids-v1")).unwrap();
     f.new_attr::<hdf5::types::VarLenUnicode>().create("array_order").unwrap().write_scalar(&s("zyx")).unwrap();
-    f.new_attr::<hdf5::types::VarLenUnicode>().create("field_name").unwrap().write_scalar(&s("density")).unwrap();
-    f.new_attr::<f64>().shape(3).create("domain_left_edge").unwrap().write(&[0.0, 0.0, 0.0]).unwrap();
-    f.new_attr::<f64>().shape(3).create("domain_right_edge").unwrap().write(&[1.0, 1.0, 1.0]).unwrap();
+    f.new_attr::<hdf5::types::VarLenUnicode>().create("field_name").unwrap().write_scalar(&s(fields[0])).unwrap();
+    if fields.len() > 1 {
+        f.new_attr::<hdf5::types::VarLenUnicode>()
+            .create("field_names")
+            .unwrap()
+            .write_scalar(&s(&fields.join(",")))
+            .unwrap();
+    }
+    f.new_attr::<f64>().shape(3).create("domain_left_edge").unwrap().write(&domain.0).unwrap();
+    f.new_attr::<f64>().shape(3).create("domain_right_edge").unwrap().write(&domain.1).unwrap();
     f.new_attr::<i64>().shape(3).create("domain_dimensions").unwrap().write(&root_dims).unwrap();
     f.new_attr::<i64>().create("refine_by").unwrap().write_scalar(&2i64).unwrap();
     f.new_attr::<i64>().create("num_grids").unwrap().write_scalar(&(grids.len() as i64)).unwrap();
     let g = f.create_group("grids").unwrap();
-    for (i, (level, le, re, dims, vals)) in grids.iter().enumerate() {
+    for (i, p) in grids.iter().enumerate() {
         let gg = g.create_group(&format!("grid_{i:04}")).unwrap();
-        gg.new_attr::<i64>().create("level").unwrap().write_scalar(level).unwrap();
-        gg.new_attr::<f64>().shape(3).create("left_edge").unwrap().write(le).unwrap();
-        gg.new_attr::<f64>().shape(3).create("right_edge").unwrap().write(re).unwrap();
-        gg.new_attr::<i64>().shape(3).create("dimensions").unwrap().write(&dims.map(|d| d as i64)).unwrap();
-        let arr = ndarray::Array3::from_shape_vec((dims[2], dims[1], dims[0]), vals.clone()).unwrap();
-        gg.new_dataset_builder().with_data(&arr).create("density").unwrap();
+        gg.new_attr::<i64>().create("level").unwrap().write_scalar(&p.level).unwrap();
+        gg.new_attr::<f64>().shape(3).create("left_edge").unwrap().write(&p.left).unwrap();
+        gg.new_attr::<f64>().shape(3).create("right_edge").unwrap().write(&p.right).unwrap();
+        gg.new_attr::<i64>().shape(3).create("dimensions").unwrap().write(&p.dims.map(|d| d as i64)).unwrap();
+        assert_eq!(p.values.len(), fields.len(), "one array per field");
+        for (name, vals) in fields.iter().zip(&p.values) {
+            let arr = ndarray::Array3::from_shape_vec((p.dims[2], p.dims[1], p.dims[0]), vals.clone()).unwrap();
+            gg.new_dataset_builder().with_data(&arr).create(*name).unwrap();
+        }
+    }
+}
+
+/// Assert that `a` and `b` are images of one shape (`shape_a`, `shape_b`)
+/// that agree to `tol` of `b`'s peak per channel, and that `b` is not dark
+/// (a comparison of two empty images proves nothing). Returns the errors.
+pub fn assert_same_image(what: &str, shape_a: &[usize], a: &[f64], shape_b: &[usize], b: &[f64], tol: f64) -> Vec<f64> {
+    assert_eq!(shape_a, shape_b, "{what}: the images differ in shape");
+    assert_eq!(a.len(), b.len(), "{what}: the images differ in length");
+    assert!(!b.is_empty(), "{what}: empty images");
+    let channels = *shape_b.last().unwrap_or(&1);
+    let channels = if shape_b.len() == 3 { channels } else { 1 };
+    let peak = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    assert!(peak > 0.0, "{what}: the reference image is all zero, so the comparison cannot fail");
+    let errs = max_rel_to_peak(a, b, channels);
+    assert!(errs.iter().all(|e| *e <= tol), "{what}: differ by {errs:?} of the peak (tolerance {tol:e})");
+    errs
+}
+
+/// Note that this test left a check undone (a missing shared file, a CPU
+/// without an instruction set): printed as `SKIPPED: ...` and appended to
+/// `$BRICKCAST_SKIP_LOG`, which `jobs/test.sh` sums up in one line at the end.
+pub fn note_skip(what: &str) {
+    eprintln!("SKIPPED: {what}");
+    if let Some(p) = std::env::var_os("BRICKCAST_SKIP_LOG") {
+        use std::io::Write;
+        let test = std::thread::current().name().unwrap_or("?").to_string();
+        if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(p) {
+            let _ = writeln!(f, "{test}\t{}", what.replace('\n', " "));
+        }
     }
 }
 

@@ -173,6 +173,12 @@ fn simd_and_portable_kernels_agree() {
             assert_eq!(fast_rows, [64, 0], "the default render ran a SIMD kernel on every row");
         }
         // AVX-512 does per lane what AVX2 does: the same bits.
+        if raycast::kernel_name(&fast_opt) != "avx512" {
+            note_skip(&format!(
+                "grey {grey}: the default kernel here is {}, so 'AVX-512 equals AVX2' compared it with itself",
+                raycast::kernel_name(&fast_opt)
+            ));
+        }
         let avx2 = raycast::render(&vol, &cam, &tf, &avx2_opt, rect).unwrap();
         assert!(fast.pixels.iter().any(|p| p.c[0] > 0.0));
         for (i, (a, b)) in fast.pixels.iter().zip(&avx2.pixels).enumerate() {

@@ -17,6 +17,7 @@ mod measures;
 mod movies;
 mod orientation;
 mod projection_walk;
+mod regressions;
 mod render_packets;
 mod scaling;
 mod scenes;

@@ -20,6 +20,12 @@ fn cell_volume(spec: &str, brick: i64) -> Volume {
 }
 
 fn compare(spec: &str, brick: i64, n: usize) {
+    if raycast::projection_kernel_name() != "avx512" {
+        note_skip(&format!(
+            "{spec}: the projection runs with {} here, where the slab walk and the packets are the cell walk: they were compared with themselves",
+            raycast::projection_kernel_name()
+        ));
+    }
     let vol = cell_volume(spec, brick);
     // The weight: the same field on the same bricks (a density-weighted
     // projection: sums of f w dl and w dl, not of f dl).

@@ -27,7 +27,9 @@ fn bits(p: &brickcast::image::Pixel) -> [u32; 6] {
 fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: Option<f64>) -> [u64; 3] {
     let Some(path) = shared_path(rel) else { return [1; 3] };
     if raycast::kernel_name(&RenderOptions::new(7, PathUnit::Code)) != "avx512" {
-        eprintln!("SKIPPED: the AVX-512 kernel does not run here (no AVX-512, or BRICKCAST_SIMD caps it): the packets need it");
+        note_skip(&format!(
+            "{rel}: the AVX-512 kernel does not run here (no AVX-512, or BRICKCAST_SIMD caps it): packets were not compared with ray by ray"
+        ));
         return [1; 3];
     }
     let mut seen = [0u64; 3];
