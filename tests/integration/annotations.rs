@@ -324,11 +324,9 @@ fn annotated_renders_are_the_same_for_one_and_three_ranks() {
             "--lens",
             lens,
         ];
-        let (_, _, one) = raw(&args, 0);
-        let (_, _, three) = raw(&args, 3);
-        let peak = one.iter().fold(0.0f64, |m, &x| m.max(x));
-        let err = one.iter().zip(&three).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-        assert!(err <= 1e-6 * peak, "{lens}: P=3 differs from one process by {err:e} (peak {peak})");
+        let (w1, h1, one) = raw(&args, 0);
+        let (w3, h3, three) = raw(&args, 3);
+        assert_same_image(&format!("{lens}: P=3 against one process"), &[h3, w3, 4], &three, &[h1, w1, 4], &one, 1e-6);
     }
 }
 

@@ -5,7 +5,9 @@ use crate::common::*;
 use std::process::Command;
 
 fn run(args: &[&str]) -> (bool, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_brickcast")).args(args).output().unwrap();
+    let mut c = Command::new(env!("CARGO_BIN_EXE_brickcast"));
+    c.args(args);
+    let o = output_bounded(c, 120.0);
     (o.status.success(), String::from_utf8_lossy(&o.stderr).to_string())
 }
 
@@ -49,7 +51,9 @@ fn render_project_and_info_work_on_amr3() {
     let dir = tempfile::tempdir().unwrap();
     let (ok, err) = run(&["info", a]);
     assert!(ok, "{err}");
-    let o = Command::new(env!("CARGO_BIN_EXE_brickcast")).args(["info", a]).output().unwrap();
+    let mut c = Command::new(env!("CARGO_BIN_EXE_brickcast"));
+    c.args(["info", a]);
+    let o = output_bounded(c, 120.0);
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("level 2: 1 grids, 262144 cells"), "{text}");
     assert!(text.contains("fields: density"), "{text}");

@@ -112,6 +112,38 @@ pub fn run_bounded(mut c: std::process::Command, limit_s: f64) -> Bounded {
     }
 }
 
+/// `c.output()` with a time limit: a run that overstays is killed (its
+/// whole process group) and the test fails. Every process a test starts
+/// goes through this or [`run_bounded`].
+pub fn output_bounded(mut c: std::process::Command, limit_s: f64) -> std::process::Output {
+    use std::io::Read;
+    use std::os::unix::process::CommandExt;
+    c.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).process_group(0);
+    let t = std::time::Instant::now();
+    let mut child = c.spawn().unwrap_or_else(|e| panic!("spawn {c:?}: {e}"));
+    let (out, err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
+    fn drain(mut r: impl Read + Send + 'static) -> std::thread::JoinHandle<Vec<u8>> {
+        std::thread::spawn(move || {
+            let mut s = Vec::new();
+            let _ = r.read_to_end(&mut s);
+            s
+        })
+    }
+    let (ro, re) = (drain(out), drain(err));
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return std::process::Output { status, stdout: ro.join().unwrap(), stderr: re.join().unwrap() };
+        }
+        if t.elapsed().as_secs_f64() > limit_s {
+            // SAFETY: signalling our own child's process group.
+            unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
+            let _ = child.wait();
+            panic!("hung: still running after {limit_s} s: {c:?}");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 /// Processes whose command line mentions `needle` (e.g. a test's private
 /// directory), waiting up to `grace_s` for them to go.
 pub fn survivors(needle: &str, grace_s: f64) -> Vec<String> {

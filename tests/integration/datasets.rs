@@ -333,7 +333,9 @@ fn mpirun_enzo_and_athena_1_2_3_ranks_identical_with_rank_local_reads() {
 }
 
 fn brickcast(args: &[&str]) -> (bool, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_brickcast")).args(args).output().unwrap();
+    let mut c = Command::new(env!("CARGO_BIN_EXE_brickcast"));
+    c.args(args);
+    let o = output_bounded(c, 300.0);
     (o.status.success(), String::from_utf8_lossy(&o.stderr).to_string())
 }
 

@@ -143,10 +143,6 @@ extern "C" {
     fn libc_geteuid() -> u32;
 }
 
-fn npy_f32(p: &std::path::Path) -> Vec<f64> {
-    read_npy(p).1
-}
-
 #[test]
 fn mpirun_1_to_5_ranks_match_single_process() {
     let dir = tempfile::tempdir().unwrap();
@@ -160,14 +156,11 @@ fn mpirun_1_to_5_ranks_match_single_process() {
     }
     for (ds, extra) in &cases {
         let single = dir.path().join("single.npy");
-        let st = Command::new(bin)
-            .args(["render", ds, "--raw", single.to_str().unwrap(), "--threads", "1"])
-            .args(extra)
-            .output()
-            .unwrap();
+        let mut c = Command::new(bin);
+        c.args(["render", ds, "--raw", single.to_str().unwrap(), "--threads", "1"]).args(extra);
+        let st = output_bounded(c, 300.0);
         assert!(st.status.success(), "single: {}", String::from_utf8_lossy(&st.stderr));
-        let reference = npy_f32(&single);
-        let peak = reference.iter().cloned().fold(0.0, f64::max);
+        let (ref_shape, reference) = read_npy(&single);
         for n in 1..=5 {
             let out = dir.path().join(format!("mpi{n}.npy"));
             let o = mpirun(
@@ -175,9 +168,8 @@ fn mpirun_1_to_5_ranks_match_single_process() {
                 &[&["render", ds, "--raw", out.to_str().unwrap(), "--threads", "1"][..], &extra[..]].concat(),
             );
             assert!(o.status.success(), "mpirun -np {n}: {}", String::from_utf8_lossy(&o.stderr));
-            let img = npy_f32(&out);
-            let err = img.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            assert!(err <= 1e-6 * peak, "{ds}: -np {n} differs from one process by {err:e}");
+            let (shape, img) = read_npy(&out);
+            assert_same_image(&format!("{ds}: -np {n} against one process"), &shape, &img, &ref_shape, &reference, 1e-6);
             if n > 1 {
                 let log = String::from_utf8_lossy(&o.stderr);
                 assert!(log.contains(&format!("{n} rank(s)")), "rank 0 logs the configuration: {log}");
@@ -269,7 +261,9 @@ fn mpirun_tiled_parallel_write_matches_single() {
     let bin = env!("CARGO_BIN_EXE_brickcast");
     let single = dir.path().join("single.npy");
     let args = ["--resolution", "130x90", "--max-level", "2", "--threads", "1"];
-    let st = Command::new(bin).args(["render", "demo", "--raw", single.to_str().unwrap()]).args(args).output().unwrap();
+    let mut c = Command::new(bin);
+    c.args(["render", "demo", "--raw", single.to_str().unwrap()]).args(args);
+    let st = output_bounded(c, 300.0);
     assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let tiled = dir.path().join("tiled.npy");
     let png = dir.path().join("tiled.png");
@@ -282,10 +276,8 @@ fn mpirun_tiled_parallel_write_matches_single() {
         .concat(),
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let (a, b) = (npy_f32(&single), npy_f32(&tiled));
-    let peak = a.iter().cloned().fold(0.0, f64::max);
-    let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-    assert!(err <= 1e-6 * peak, "tiled -np 3 differs by {err:e}");
+    let ((sa, a), (sb, b)) = (read_npy(&single), read_npy(&tiled));
+    assert_same_image("tiled -np 3 against one process", &sb, &b, &sa, &a, 1e-6);
     assert_eq!(image::open(&png).unwrap().width(), 130);
 }
 
@@ -304,6 +296,8 @@ fn distributed_projections_match_single_process() {
                 .unwrap()
                 .unwrap()
                 .data;
+            assert_eq!(one.len(), img.len(), "P={p} weighted {weighted}: the images differ in size");
+            assert!(one.iter().any(|v| *v > 0.0), "weighted {weighted}: an empty projection compares nothing");
             for (a, b) in one.iter().zip(&img) {
                 assert!((a - b).abs() <= 1e-12 * a.abs().max(1e-30), "P={p} weighted {weighted}: {a} vs {b}");
             }
@@ -342,19 +336,16 @@ fn mpi_tiles_mixing_in_place_and_general_blends_match_one_rank() {
         .collect()
     };
     let a1 = args(&one);
-    let st = brickcast_cmd(0, &a1.iter().map(String::as_str).collect::<Vec<_>>()).status().unwrap();
-    assert!(st.success());
+    let st = output_bounded(brickcast_cmd(0, &a1.iter().map(String::as_str).collect::<Vec<_>>()), 300.0);
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
     let (shape, a) = read_npy(&one);
-    let peak = a.iter().cloned().fold(0.0, f64::max);
     for p in [2usize, 3] {
         let raw = dir.path().join(format!("p{p}.npy"));
         let ap = args(&raw);
-        let out = brickcast_cmd(p, &ap.iter().map(String::as_str).collect::<Vec<_>>()).output().unwrap();
+        let out = output_bounded(brickcast_cmd(p, &ap.iter().map(String::as_str).collect::<Vec<_>>()), 300.0);
         assert!(out.status.success(), "P={p}: {}", String::from_utf8_lossy(&out.stderr));
         let (s2, b) = read_npy(&raw);
-        assert_eq!(shape, s2);
-        let err = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
-        assert!(err <= 1e-6 * peak, "P={p}: tiled raw differs from one rank by {err:e} (peak {peak})");
+        assert_same_image(&format!("P={p}: tiled raw against one rank"), &s2, &b, &shape, &a, 1e-6);
     }
 }
 

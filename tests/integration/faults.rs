@@ -1,6 +1,7 @@
 //! The rank-failure matrix (issue 10): one rank fails at each phase, at
-//! P = 1, 2, 3 and 5, as rank 0 and as a non-zero rank; ranks killed by
-//! SIGKILL; SIGTERM and SIGINT to the launcher or the process.
+//! P = 1, 2, 3 and 5, as rank 0, a middle rank and the last; ranks killed
+//! by SIGKILL; SIGTERM and SIGINT to the launcher or the process, each
+//! with the line it must print.
 //!
 //! Every case must show: the job ends (every process) within a bound; the
 //! exit status is non-zero; the error line names the failing rank and the
@@ -67,7 +68,11 @@ fn one_process_fails_cleanly_at_every_phase() {
 
 fn matrix(ranks: usize, tiled: bool) {
     for phase in PHASES {
-        for rank in [0, ranks - 1] {
+        // The first rank, a middle one and the last (P = 3 and 5 have a
+        // middle rank that is neither).
+        let mut ranks_failing = vec![0, ranks / 2, ranks - 1];
+        ranks_failing.dedup();
+        for rank in ranks_failing {
             check_case(&Case { ranks, phase, rank, tiled });
         }
     }
@@ -102,7 +107,7 @@ fn start_stalled(
     cmd.env("BRICKCAST_FAIL_AT", format!("{phase}:{rank}:stall"))
         .env("BRICKCAST_STALL_DIR", dir)
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
         .process_group(0);
     let t = std::time::Instant::now();
     let child = cmd.spawn().unwrap();
@@ -117,10 +122,18 @@ fn start_stalled(
     (child, t, pid)
 }
 
-fn wait_bounded(mut child: std::process::Child, t: std::time::Instant, limit_s: u64) -> std::process::ExitStatus {
+/// Wait for the job, at most `limit_s` from `t`; its status and stderr.
+fn wait_bounded(mut child: std::process::Child, t: std::time::Instant, limit_s: u64) -> (std::process::ExitStatus, String) {
+    use std::io::Read;
+    let mut err = child.stderr.take().expect("stderr piped");
+    let reader = std::thread::spawn(move || {
+        let mut s = Vec::new();
+        let _ = err.read_to_end(&mut s);
+        String::from_utf8_lossy(&s).to_string()
+    });
     loop {
         if let Some(st) = child.try_wait().unwrap() {
-            return st;
+            return (st, reader.join().unwrap());
         }
         if t.elapsed().as_secs() > limit_s {
             // SAFETY: signalling our own child's process group.
@@ -142,8 +155,16 @@ fn a_rank_killed_mid_render_ends_the_job() {
         let (child, t, pid) = start_stalled(dir.path(), ranks, "render", victim, &args);
         // SAFETY: killing the stalled rank this test started.
         assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
-        let st = wait_bounded(child, t, 60);
+        let (st, err) = wait_bounded(child, t, 60);
         assert!(!st.success(), "P={ranks}: a job that lost rank {victim} must fail");
+        // The launcher names the rank and its signal; the ranks it then
+        // stops say that nothing was written.
+        assert!(
+            err.contains(&format!("process rank {victim} with PID")) && err.contains("exited on signal 9 (Killed)"),
+            "P={ranks}: the job's messages should name rank {victim} and signal 9: {err}"
+        );
+        assert!(err.contains("stopped by SIGTERM; no output written"), "P={ranks}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
         assert_nothing_changed(dir.path(), &format!("P={ranks}, rank {victim} killed"));
     }
 }
@@ -172,8 +193,14 @@ fn sigterm_or_sigint_during_the_write_leaves_no_partial_output() {
         // The launcher (mpirun) or the process itself, as a user's Ctrl-C or a scheduler would.
         // SAFETY: signalling our own child.
         assert_eq!(unsafe { libc::kill(child.id() as i32, sig) }, 0);
-        let st = wait_bounded(child, t, 60);
+        let (st, err) = wait_bounded(child, t, 60);
         assert!(!st.success(), "P={ranks} signal {sig}: must exit non-zero");
+        let name = if sig == libc::SIGTERM { "SIGTERM" } else { "SIGINT" };
+        assert!(
+            err.contains(&format!("brickcast: stopped by {name}; no output written")),
+            "P={ranks}: the line for {name} is missing: {err}"
+        );
+        assert!(!err.contains("complete and in place") && !err.contains("panicked"), "{err}");
         assert_nothing_changed(dir.path(), &format!("P={ranks} signal {sig}"));
     }
 }

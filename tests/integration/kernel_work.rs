@@ -9,8 +9,6 @@ use crate::common::*;
 
 const AMR3: &str = "reference/data/amr3.h5";
 const ENZO: &str = "data/enzo_tiny_cosmology_DD0018/DD0018/DD0018";
-/// The samples per cell crossing of every render here (the default).
-const SAMPLES_PER_CELL: u64 = 5;
 
 /// One rank's kernel counts (a `--metrics` record).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -50,8 +48,10 @@ impl Run {
 }
 
 /// `brickcast render DATASET ARGS --raw --metrics` on `ranks` (0: one
-/// process). Checks the run succeeded, one metrics record per rank, each
-/// rank's log line says the record's numbers, and samples = crossings x 5.
+/// process). Checks the run succeeded, one metrics record per rank, and
+/// each rank's log line says the record's numbers (the counts themselves
+/// are checked against a closed form by
+/// `kernel_counts_equal_the_crossings_of_an_axis_view`).
 fn render(ranks: usize, dataset: &str, args: &[&str]) -> Run {
     let dir = tempfile::tempdir().unwrap();
     let (raw, png, jsonl) = (dir.path().join("o.npy"), dir.path().join("o.png"), dir.path().join("m.jsonl"));
@@ -77,7 +77,6 @@ fn render(ranks: usize, dataset: &str, args: &[&str]) -> Run {
                 bricks_skipped: n(r, "bricks_skipped"),
                 rays_stopped: n(r, "rays_stopped"),
             };
-            assert_eq!(c.samples, SAMPLES_PER_CELL * c.crossings, "rank {i}: samples = crossings x samples per cell");
             let line = format!(
                 "rank {i}: kernel sampled {} cell crossings ({} samples); skipped as empty {} cell crossings and {} brick visits; {} rays stopped early",
                 c.crossings, c.samples, c.cells_skipped, c.bricks_skipped, c.rays_stopped
@@ -443,4 +442,42 @@ fn termination_outside_0_1_is_refused_by_name() {
 fn a_negative_termination_is_refused_by_name() {
     refused(&["--termination", "-1"]);
     refused(&["--termination", "-0.5"]);
+}
+
+/// The kernel's counts against an independent count: a uniform N^3 grid
+/// viewed along z by R x R parallel rays that all cross the whole domain,
+/// with nothing skipped or stopped, crosses exactly R^2 N cells and takes
+/// that many times --samples-per-cell samples, on one rank or three.
+#[test]
+fn kernel_counts_equal_the_crossings_of_an_axis_view() {
+    let dir = tempfile::tempdir().unwrap();
+    for (n, res, spc, ranks) in [(8usize, 16usize, 5u64, 0usize), (12, 20, 3, 0), (8, 16, 7, 3)] {
+        let f = dir.path().join(format!("u{n}.h5"));
+        uniform_file(&f, n, &|x, y, z| 1.0 + x + 2.0 * y + 3.0 * z);
+        let (r, spcs) = (res.to_string(), spc.to_string());
+        let args = [
+            "--normal",
+            "0,0,1",
+            "--north",
+            "0,1,0",
+            "--center",
+            "0.5,0.5,0.5",
+            "--width",
+            "1",
+            "--depth",
+            "2",
+            "--resolution",
+            r.as_str(),
+            "--samples-per-cell",
+            spcs.as_str(),
+            "--no-skip-empty",
+            "--no-early-termination",
+        ];
+        let run = render(ranks, f.to_str().unwrap(), &args);
+        let t = run.total();
+        let expect = (res * res * n) as u64;
+        assert_eq!(t.crossings, expect, "{n}^3 at {res}^2 on {ranks} rank(s): {t:?}");
+        assert_eq!(t.samples, spc * expect, "{n}^3 at {res}^2, {spc} samples per cell: {t:?}");
+        assert_eq!((t.cells_skipped, t.bricks_skipped, t.rays_stopped), (0, 0, 0), "{t:?}");
+    }
 }

@@ -348,12 +348,9 @@ fn stereo_pair_split_matches_yt() {
                 want[(r * nx + c) * 4..(r * nx + c) * 4 + 4].copy_from_slice(&v[i..i + 4]);
             }
         }
-        let (_, got) = read_npy(&raw);
-        let errs = max_rel_to_peak(&got, &want, 4);
+        let (got_shape, got) = read_npy(&raw);
+        let errs = assert_same_image(&format!("{name} against yt"), &got_shape, &got, &[ny, nx, 4], &want, 2e-6);
         eprintln!("{name}: max error per channel relative to its peak {errs:?}");
-        for (c, e) in errs.iter().enumerate() {
-            assert!(*e < 2e-6, "{name}: channel {c} differs from yt by {e:.3e} of its peak");
-        }
     }
 }
 
@@ -532,14 +529,12 @@ fn far_perspective_with_a_tiny_fov_equals_plane_parallel() {
     let a = render(&s);
     s.camera = persp;
     let b = render(&s);
+    let (sa, sb) = (vec![a.height, a.width, 4], vec![b.height, b.width, 4]);
     let (a, b): (Vec<f64>, Vec<f64>) =
         (a.data.iter().map(|&x| x as f64).collect(), b.data.iter().map(|&x| x as f64).collect());
-    let errs = max_rel_to_peak(&b, &a, 4);
-    eprintln!("perspective from {dist} away, fov {fov:.2e} deg, vs plane-parallel: {errs:?}");
     // Rays differ in direction by up to w/(2 dist) = 2e-4 rad.
-    for (c, e) in errs.iter().enumerate() {
-        assert!(*e < 2e-3, "channel {c}: {e:e} of the peak");
-    }
+    let errs = assert_same_image("a far perspective against plane-parallel", &sb, &b, &sa, &a, 2e-3);
+    eprintln!("perspective from {dist} away, fov {fov:.2e} deg, vs plane-parallel: {errs:?}");
 }
 
 #[test]

@@ -58,8 +58,6 @@ fn a_movie_equals_its_frames_rendered_one_at_a_time_and_builds_once() {
     let log = movie(dir.path(), &["--frames", "4", "--orbit", "90", "--zoom", "2"]);
     assert_eq!(column(&log, "builds"), 1.0, "one build for the movie: {log}");
     assert_eq!(column(&log, "frames"), 4.0);
-    let whole_read = column(&log, "MB_read");
-    let whole_os = column(&log, "OS_MB");
     for i in [0usize, 2, 3] {
         let one = tempfile::tempdir().unwrap();
         let log1 = movie(one.path(), &["--frames", "4", "--orbit", "90", "--zoom", "2", "--frame", &i.to_string()]);
@@ -68,16 +66,14 @@ fn a_movie_equals_its_frames_rendered_one_at_a_time_and_builds_once() {
         let b = std::fs::read(one.path().join(format!("f_{i:02}.npy"))).unwrap();
         assert_eq!(a, b, "frame {i} alone differs from the movie's");
         assert_eq!(listing(one.path()), vec![format!("f_{i:02}.npy")], "only frame {i} written");
-        // The movie read the field once: what one frame alone reads.
-        assert_eq!(column(&log1, "MB_read"), whole_read, "the movie read the field more than once");
-        let os1 = column(&log1, "OS_MB");
-        assert!(whole_os <= os1 * 1.05 + 0.05, "OS bytes: movie {whole_os} MB, one frame {os1} MB");
     }
-    // And the field was read at all: the demo is generated in memory, so
-    // check on a file too.
-    let Some(amr3) = shared_path("reference/data/amr3.h5") else { return };
+    // The movie reads the field once: what one frame alone reads, by the
+    // sources' count and the OS's. The demo is made in memory (it reads
+    // nothing), so this is a file of 48^3 float64 values (884,736 bytes).
+    let file = dir.path().join("u48.h5");
+    uniform_file(&file, 48, &|x, y, z| 1.0 + x * y + z);
     let pat = dir.path().join("g_%d.npy");
-    let args = ["movie", amr3.to_str().unwrap(), "--resolution", "32", "--no-mp4", "--frames", "6", "--orbit", "360"];
+    let args = ["movie", file.to_str().unwrap(), "--resolution", "32", "--no-mp4", "--frames", "6", "--orbit", "360"];
     let mut a = args.to_vec();
     a.extend(["--raw", pat.to_str().unwrap()]);
     let log6 = run(&a);
@@ -85,10 +81,11 @@ fn a_movie_equals_its_frames_rendered_one_at_a_time_and_builds_once() {
     b.extend(["--raw", pat.to_str().unwrap(), "--frame", "5"]);
     let log1 = run(&b);
     let (r6, r1) = (column(&log6, "MB_read"), column(&log1, "MB_read"));
-    assert!(r1 > 0.5, "amr3 is read: {r1} MB");
+    assert!((r1 - 0.8847).abs() < 0.002, "one frame reads the field's 0.885 MB: {r1} MB");
     assert_eq!(r6, r1, "6 frames read {r6} MB, one frame {r1} MB");
     let (o6, o1) = (column(&log6, "OS_MB"), column(&log1, "OS_MB"));
-    assert!(o6 <= o1 * 1.05 + 0.05 && o6 >= r6, "OS bytes: 6 frames {o6} MB, one frame {o1} MB");
+    assert!(o1 >= r1 && o6 >= r6, "the OS saw fewer bytes than the field's: {o6} and {o1} MB, {r6} MB");
+    assert!(o6 <= o1 * 1.05 + 0.05, "OS bytes: 6 frames {o6} MB, one frame {o1} MB");
 }
 
 #[test]
@@ -117,11 +114,9 @@ fn a_movie_on_two_ranks_equals_one_rank() {
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for i in 0..3 {
-        let (_, a) = read_npy(&dir.path().join(format!("f_{i:02}.npy")));
-        let (_, b) = read_npy(&dir.path().join(format!("m_{i:02}.npy")));
-        let peak = a.iter().fold(0.0f64, |m, &x| m.max(x));
-        let err = a.iter().zip(&b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-        assert!(err <= 1e-6 * peak, "frame {i}: 2 ranks differ by {err:e}");
+        let (sa, a) = read_npy(&dir.path().join(format!("f_{i:02}.npy")));
+        let (sb, b) = read_npy(&dir.path().join(format!("m_{i:02}.npy")));
+        assert_same_image(&format!("frame {i}: 2 ranks against 1"), &sb, &b, &sa, &a, 1e-6);
     }
 }
 
@@ -143,12 +138,12 @@ fn a_movie_makes_an_mp4_with_ffmpeg_or_says_how() {
         let names = listing(dir.path());
         assert_eq!(names.len(), 5, "4 frames and the MP4, no temporary: {names:?}");
         // ffprobe (installed with ffmpeg) counts the frames.
-        if let Ok(o) = std::process::Command::new("ffprobe")
+        let mut probe = std::process::Command::new("ffprobe");
+        probe
             .args(["-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries", "stream=nb_read_frames"])
             .args(["-of", "csv=p=0"])
-            .arg(&mp4)
-            .output()
-        {
+            .arg(&mp4);
+        if let Some(o) = ffmpeg_on_path().then(|| output_bounded(probe, 120.0)) {
             let n = String::from_utf8_lossy(&o.stdout).trim().to_string();
             assert_eq!(n, "4", "frames in the MP4");
         }
@@ -195,11 +190,9 @@ fn frame_groups_on_four_ranks_equal_one_rank() {
     assert!(o.status.success(), "{log}");
     assert!(log.contains("(frame group 1)"), "the second group reports its frames: {log}");
     for i in 0..5 {
-        let (_, x) = read_npy(&dir.path().join(format!("f_{i:02}.npy")));
-        let (_, y) = read_npy(&dir.path().join(format!("g_{i:02}.npy")));
-        let peak = x.iter().fold(0.0f64, |m, &v| m.max(v));
-        let err = x.iter().zip(&y).fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
-        assert!(err <= 1e-6 * peak, "frame {i}: frame groups differ by {err:e}");
+        let (sx, x) = read_npy(&dir.path().join(format!("f_{i:02}.npy")));
+        let (sy, y) = read_npy(&dir.path().join(format!("g_{i:02}.npy")));
+        assert_same_image(&format!("frame {i}: frame groups against one rank"), &sy, &y, &sx, &x, 1e-6);
     }
     // Each rank built its bricks once; every frame was rendered once.
     let mut lines = log.lines().skip_while(|l| !l.starts_with("rank "));

@@ -144,7 +144,7 @@ fn projections_default_to_large_bricks_with_the_same_image() {
             raw.to_str().unwrap(),
         ];
         args.extend_from_slice(extra);
-        let out = brickcast_cmd(0, &args).output().unwrap();
+        let out = output_bounded(brickcast_cmd(0, &args), 300.0);
         let log = String::from_utf8_lossy(&out.stderr).to_string() + &String::from_utf8_lossy(&out.stdout);
         assert!(out.status.success(), "{log}");
         (read_npy(&raw).1, log)

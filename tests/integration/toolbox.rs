@@ -636,12 +636,13 @@ fn the_helper_histograms_the_finest_data_once_for_any_rank_count() {
     // u128, counted: every one of the 128^3 cells, in range.
     let csv = dir.path().join("u.csv");
     let png = dir.path().join("u.png");
-    let out = brickcast_cmd(
-        0,
-        &["tf", u.to_str().unwrap(), "--weight", "count", "--csv", csv.to_str().unwrap(), "-o", png.to_str().unwrap()],
-    )
-    .output()
-    .unwrap();
+    let out = output_bounded(
+        brickcast_cmd(
+            0,
+            &["tf", u.to_str().unwrap(), "--weight", "count", "--csv", csv.to_str().unwrap(), "-o", png.to_str().unwrap()],
+        ),
+        300.0,
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let bins = csv_bins(&csv);
@@ -1055,12 +1056,19 @@ fn projection_modes_and_multivariate_functions_come_from_scene_files_and_tf_too(
         std::fs::read(p("s.npy")).unwrap() == std::fs::read(&cp).unwrap(),
         "the scene's projection differs from the flags'"
     );
-    // A multivariate function by --tf-file, by --tf "multivariate file=", and from a render scene's tf_file.
+    // A multivariate function by --tf-file, by --tf "multivariate file=", and
+    // from a render scene's tf_file: the same bits, and the closed form. On
+    // a constant 8^3 grid viewed along z, emission = absorption = 3 (a
+    // constant table) in every channel, each ray takes 8 x 5 samples of
+    // ds = 1/40: v = 1 - (1 - 3/40)^40 in R, G and B.
+    let u = p("const.h5");
+    uniform_file(std::path::Path::new(&u), 8, &|_, _, _| 2.0);
     let mv = p("mv.toml");
-    std::fs::write(&mv, "fields = [{ field = \"density\", log = true }]\n[[table]]\nfield = 0\nbounds = [-4.0, 2.0]\nops = \"gaussian x=-1 w=0.5 h=3\"\n").unwrap();
+    std::fs::write(&mv, "fields = [{ field = \"density\", log = true }]\n[[table]]\nfield = 0\nbounds = [-4.0, 2.0]\nnbins = 2\ny = [3.0, 3.0]\n").unwrap();
+    let view = ["--normal", "0,0,1", "--north", "0,1,0", "--center", "0.5,0.5,0.5", "--width", "1", "--depth", "2"];
     let raw = |args: &[&str], out: &str| {
         let run = run_bounded(
-            brickcast_cmd(0, &[&["render", "demo", "--resolution", "24", "-q", "--raw", out][..], args].concat()),
+            brickcast_cmd(0, &[&["render", &u, "--resolution", "8", "-q", "--raw", out][..], &view, args].concat()),
             120.0,
         );
         assert_eq!(run.code, Some(0), "{}", run.stderr);
@@ -1072,6 +1080,12 @@ fn projection_modes_and_multivariate_functions_come_from_scene_files_and_tf_too(
     let rs = p("r.toml");
     let c = raw(&["--scene", &rs], &p("c2.npy"));
     assert!(a == b && a == c, "the three ways to give a multivariate function differ");
+    let (shape, v) = read_npy(std::path::Path::new(&p("a.npy")));
+    assert_eq!(shape, [8, 8, 4]);
+    let want = 1.0 - (1.0 - 3.0f64 / 40.0).powi(40);
+    for (i, x) in v.iter().enumerate().filter(|(i, _)| i % 4 < 3) {
+        assert!((x - want).abs() <= 1e-6, "value {i}: {x}, the closed form {want}");
+    }
 }
 
 #[test]
