@@ -437,12 +437,7 @@ impl MovieArgs {
                 self.frames.saturating_sub(1)
             )));
         }
-        if !(self.fps > 0.0 && self.fps <= 1000.0) {
-            return Err(Error::invalid(format!("--fps {}: must be in (0, 1000]", self.fps)));
-        }
-        Ok((
-            r,
-            crate::pipeline::MovieSettings {
+        let m = crate::pipeline::MovieSettings {
                 frames: self.frames,
                 orbit: self.orbit.map(|d| finite("orbit", d)).transpose()?,
                 zoom: self.zoom.map(|d| finite("zoom", d)).transpose()?,
@@ -457,8 +452,9 @@ impl MovieArgs {
                     Some(t) => return Err(Error::invalid(format!("--mp4-timeout {t}: must be in (0, 1e6] seconds"))),
                     None => None,
                 },
-            },
-        ))
+        };
+        m.check()?;
+        Ok((r, m))
     }
 }
 

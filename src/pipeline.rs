@@ -2329,6 +2329,32 @@ fn ffmpeg_limit(frames: usize) -> std::time::Duration {
     std::time::Duration::from_secs(60 + frames as u64)
 }
 
+impl MovieSettings {
+    /// The checks of the movie's own values (frames, zoom, orbit, fps),
+    /// which need no dataset: the CLI makes them before anything is opened.
+    pub fn check(&self) -> Result<()> {
+        if self.frames == 0 || self.frames > 1_000_000 {
+            return Err(Error::invalid(format!("--frames {}: must be from 1 to 1000000", self.frames)));
+        }
+        if let Some(z) = self.zoom {
+            if !(z > 0.0 && z.is_finite()) {
+                return Err(Error::invalid(format!("--zoom {z}: must be a finite positive factor")));
+            }
+        }
+        if let Some(o) = self.orbit {
+            if !(o.is_finite() && o.abs() <= MAX_ORBIT) {
+                return Err(Error::invalid(format!(
+                    "--orbit {o:e}: must be a finite angle of at most {MAX_ORBIT:e} degrees either way"
+                )));
+            }
+        }
+        if !(self.fps > 0.0 && self.fps <= 1000.0) {
+            return Err(Error::invalid(format!("--fps {}: must be in (0, 1000]", self.fps)));
+        }
+        Ok(())
+    }
+}
+
 /// `PATTERN` with its `%d` / `%0Nd` replaced by `i`.
 pub fn frame_path(pattern: &Path, i: usize) -> Result<PathBuf> {
     if pattern.parent().is_some_and(|d| d.to_string_lossy().contains('%')) {
@@ -2411,9 +2437,7 @@ fn view_settings(view: &crate::motion::View, c: &CameraSettings, base: &Camera) 
 
 /// The camera of every frame of movie `m` of scene `s`.
 pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Result<Vec<Camera>> {
-    if m.frames == 0 || m.frames > 1_000_000 {
-        return Err(Error::invalid(format!("--frames {}: must be from 1 to 1000000", m.frames)));
-    }
+    m.check()?;
     let base = s.camera.resolve(h)?;
     let v0 = initial_view(&base, &s.camera, h);
     let n = m.frames;
@@ -2429,18 +2453,6 @@ pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Re
                     )));
                 }
             }
-        }
-    }
-    if let Some(z) = m.zoom {
-        if !(z > 0.0 && z.is_finite()) {
-            return Err(Error::invalid(format!("--zoom {z}: must be a finite positive factor")));
-        }
-    }
-    if let Some(o) = m.orbit {
-        if !(o.is_finite() && o.abs() <= MAX_ORBIT) {
-            return Err(Error::invalid(format!(
-                "--orbit {o:e}: must be a finite angle of at most {MAX_ORBIT:e} degrees either way"
-            )));
         }
     }
     (0..n)
@@ -2559,9 +2571,6 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         Ok(l)
     };
     frame_list(0)?;
-    if !(m.fps > 0.0 && m.fps <= 1000.0) {
-        return Err(Error::invalid(format!("--fps {}: must be in (0, 1000]", m.fps)));
-    }
     let mp4 = match (&s.output, m.no_mp4 || m.only_frame.is_some()) {
         (Some(p), false) => Some(match &m.mp4 {
             Some(x) => x.clone(),

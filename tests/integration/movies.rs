@@ -170,7 +170,7 @@ fn bad_movie_flags_fail_before_any_frame() {
         let mut a = vec!["movie", "demo", "-o", q.to_str().unwrap()];
         a.extend(flags);
         let r = run_bounded(brickcast_cmd(0, &a), 60.0);
-        assert_eq!(r.code, Some(1), "{a:?}");
+        assert_eq!(r.code, Some(2), "{a:?}: a flag refused on its own is a usage error");
         assert!(r.stderr.contains(msg), "{a:?}: {}", r.stderr);
     }
     assert!(listing(dir.path()).is_empty(), "nothing written: {:?}", listing(dir.path()));
@@ -254,7 +254,7 @@ fn a_movie_that_fails_validation_leaves_no_directory_and_checks_its_mp4_first() 
     assert_eq!(r.code, Some(1));
     assert!(r.stderr.contains("belongs in the file name, not the directory"), "{}", r.stderr);
     // An MP4 that cannot be written is refused before any frame.
-    let pat = d.join("made/f_%d.png");
+    let pat = d.join("f_%d.png");
     let r = run_bounded(
         brickcast_cmd(
             0,

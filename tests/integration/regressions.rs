@@ -455,7 +455,7 @@ fn messages_name_the_cause() {
     let r = run_in(p, &["render", "demo", "-o", "afile/x.png"], 30.0);
     refused_with(&r, 1, "afile is a file, not a directory", "-o afile/x.png");
     let r = run_in(p, &["movie", "demo", "--orbit", "1e308", "--no-mp4", "-o", "f_%d.png"], 30.0);
-    refused_with(&r, 1, "--orbit 1e308", "--orbit 1e308");
+    refused_with(&r, 2, "--orbit 1e308", "--orbit 1e308");
     assert!(!r.stderr.contains("view direction"), "{}", r.stderr);
 }
 
