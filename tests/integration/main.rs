@@ -8,6 +8,7 @@ mod cli;
 mod common;
 mod datasets;
 mod distributed;
+mod doc_commands;
 mod faults;
 mod fuzz;
 mod invariance;
