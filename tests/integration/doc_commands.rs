@@ -43,6 +43,15 @@ enum Pat {
 }
 
 impl Pat {
+    /// `exact`, `prefix...`, `...part...`
+    fn short(&self) -> String {
+        match self {
+            Pat::Exact(s) => format!("`{s}`"),
+            Pat::Prefix(s) => format!("`{}...`", s.trim_end()),
+            Pat::Contains(s) => format!("`...{}...`", s.trim()),
+        }
+    }
+
     fn matches(&self, cmd: &str) -> bool {
         match self {
             Pat::Exact(s) => cmd == *s,
@@ -721,9 +730,12 @@ fn every_documented_command_runs() {
     timings.sort_by(|a, b| b.0.total_cmp(&a.0));
     let slowest: Vec<String> = timings.iter().take(5).map(|(s, w)| format!("{w} {s:.1} s")).collect();
     for x in EXCLUDED {
-        println!("doc_commands: excluded {} {:?} (x{}): {}", x.file, x.pat, x.count, x.reason);
+        println!("doc_commands: excluded {} {} (x{}): {}", x.file, x.pat.short(), x.count, x.reason);
     }
-    let short: Vec<String> = EXCLUDED.iter().map(|x| format!("{} {:?}", x.file, x.pat)).collect();
+    let short: Vec<String> = EXCLUDED
+        .iter()
+        .map(|x| format!("{} {}{}", x.file, x.pat.short(), if x.count > 1 { format!(" x{}", x.count) } else { String::new() }))
+        .collect();
     println!(
         "doc_commands: ran {ran} commands from {} files; excluded {}: {}",
         ran_files.len(),
