@@ -43,12 +43,12 @@ enum Pat {
 }
 
 impl Pat {
-    /// `exact`, `prefix...`, `...part...`
+    /// `exact`, `prefix`*, *`part`*
     fn short(&self) -> String {
         match self {
             Pat::Exact(s) => format!("`{s}`"),
-            Pat::Prefix(s) => format!("`{}...`", s.trim_end()),
-            Pat::Contains(s) => format!("`...{}...`", s.trim()),
+            Pat::Prefix(s) => format!("`{}`*", s.trim_end()),
+            Pat::Contains(s) => format!("*`{}`*", s.trim()),
         }
     }
 
@@ -254,7 +254,9 @@ fn blocks(file: &str, text: &str) -> Vec<Block> {
         if indented && prev_blank && !l.trim().is_empty() {
             let start = i + 1;
             let mut body = Vec::new();
-            while i < lines.len() && (lines[i].starts_with("    ") || lines[i].starts_with('\t') || lines[i].trim().is_empty()) {
+            while i < lines.len()
+                && (lines[i].starts_with("    ") || lines[i].starts_with('\t') || lines[i].trim().is_empty())
+            {
                 let raw = lines[i];
                 let cut = if raw.starts_with('\t') { 1 } else { 4.min(raw.len()) };
                 body.push((i + 1, raw[cut..].to_string()));
@@ -625,7 +627,8 @@ fn every_documented_command_runs() {
 
     // The exclusions, each matching exactly its count.
     let mut counts = vec![0usize; EXCLUDED.len()];
-    let excluded_by = |file: &str, text: &str| EXCLUDED.iter().position(|x| (x.file == "*" || x.file == file) && x.pat.matches(text));
+    let excluded_by =
+        |file: &str, text: &str| EXCLUDED.iter().position(|x| (x.file == "*" || x.file == file) && x.pat.matches(text));
     for b in &all {
         for c in b.cmds.iter().filter(|c| !c.assignment) {
             if let Some(k) = excluded_by(&b.file, &c.text) {
@@ -720,7 +723,9 @@ fn every_documented_command_runs() {
     }
     let after = git_status();
     if after != before {
-        problems.push(format!("the commands changed the repository (outputs must land in scratch):\nbefore:\n{before}after:\n{after}"));
+        problems.push(format!(
+            "the commands changed the repository (outputs must land in scratch):\nbefore:\n{before}after:\n{after}"
+        ));
     }
     for (k, used) in limit_used.iter().enumerate() {
         if !used {
@@ -734,7 +739,14 @@ fn every_documented_command_runs() {
     }
     let short: Vec<String> = EXCLUDED
         .iter()
-        .map(|x| format!("{} {}{}", x.file, x.pat.short(), if x.count > 1 { format!(" x{}", x.count) } else { String::new() }))
+        .map(|x| {
+            format!(
+                "{} {}{}",
+                x.file,
+                x.pat.short(),
+                if x.count > 1 { format!(" x{}", x.count) } else { String::new() }
+            )
+        })
         .collect();
     println!(
         "doc_commands: ran {ran} commands from {} files; excluded {}: {}",
@@ -744,7 +756,12 @@ fn every_documented_command_runs() {
     );
     println!("doc_commands: {:.1} s in all; slowest: {}", t0.elapsed().as_secs_f64(), slowest.join(", "));
     failures.extend(problems);
-    assert!(failures.is_empty(), "{} documented command(s) or check(s) failed:\n\n{}", failures.len(), failures.join("\n\n"));
+    assert!(
+        failures.is_empty(),
+        "{} documented command(s) or check(s) failed:\n\n{}",
+        failures.len(),
+        failures.join("\n\n")
+    );
 }
 
 #[test]
