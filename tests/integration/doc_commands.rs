@@ -220,7 +220,7 @@ fn blocks(file: &str, text: &str) -> Vec<Block> {
             let ch = t.chars().next().unwrap();
             let fence_len = t.chars().take_while(|&c| c == ch).count();
             let indent = l.len() - t.len();
-            let lang = t[fence_len..].trim().split_whitespace().next().unwrap_or("").to_ascii_lowercase();
+            let lang = t[fence_len..].split_whitespace().next().unwrap_or("").to_ascii_lowercase();
             let kind = match lang.as_str() {
                 "sh" | "bash" | "shell" => Some(Kind::Shell),
                 "console" => Some(Kind::Console),
