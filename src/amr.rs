@@ -287,6 +287,12 @@ impl Hierarchy {
         }
     }
 
+    /// Entries of the point-location index (grid ids over all bins, all
+    /// levels): what the index costs in memory.
+    pub fn index_entries(&self) -> u64 {
+        self.index.iter().map(|li| li.bins.values().map(|v| v.len() as u64).sum::<u64>()).sum()
+    }
+
     /// Cells of all grids, all levels (covered ones included).
     pub fn total_cells(&self) -> u64 {
         self.grids.iter().fold(0u64, |a, g| a.saturating_add(g.num_cells()))

@@ -75,6 +75,8 @@ pub struct Bounded {
     pub stderr: String,
     /// Wall time of the run.
     pub secs: f64,
+    /// The child's peak resident memory (its own `wait4` rusage), bytes.
+    pub max_rss: u64,
 }
 
 impl Bounded {
@@ -84,7 +86,9 @@ impl Bounded {
 }
 
 /// Run `c` with a time limit; a run that overstays is killed (its whole
-/// process group) and the test fails: a hang is a defect.
+/// process group) and the test fails: a hang is a defect. The child is
+/// reaped with `wait4`, which gives its own peak RSS (not that of the
+/// test's other children, as `RUSAGE_CHILDREN` would).
 pub fn run_bounded(mut c: std::process::Command, limit_s: f64) -> Bounded {
     use std::io::Read;
     use std::os::unix::process::CommandExt;
@@ -97,14 +101,23 @@ pub fn run_bounded(mut c: std::process::Command, limit_s: f64) -> Bounded {
         let _ = err.read_to_end(&mut s);
         String::from_utf8_lossy(&s).to_string()
     });
+    let pid = child.id() as i32;
     loop {
-        if let Some(st) = child.try_wait().unwrap() {
+        let mut status = 0i32;
+        // SAFETY: zeroed rusage is a valid value; wait4 fills it and the status.
+        let mut ru: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: waiting for our own child, which `child` never reaps (we do).
+        let r = unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut ru) };
+        if r == pid {
+            let code = if libc::WIFEXITED(status) { Some(libc::WEXITSTATUS(status)) } else { None };
             let stderr = reader.join().unwrap();
-            return Bounded { code: st.code(), stderr, secs: t.elapsed().as_secs_f64() };
+            let max_rss = ru.ru_maxrss.max(0) as u64 * 1024;
+            return Bounded { code, stderr, secs: t.elapsed().as_secs_f64(), max_rss };
         }
+        assert!(r == 0, "wait4: {}", std::io::Error::last_os_error());
         if t.elapsed().as_secs_f64() > limit_s {
             // SAFETY: signalling our own child's process group.
-            unsafe { libc::kill(-(child.id() as i32), libc::SIGKILL) };
+            unsafe { libc::kill(-pid, libc::SIGKILL) };
             let _ = child.wait();
             panic!("hung: still running after {limit_s} s: {:?}", c);
         }

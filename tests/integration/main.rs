@@ -2,6 +2,7 @@
 
 mod analytic;
 mod annotations;
+mod bad_files;
 mod bad_input;
 mod bricks;
 mod cli;
