@@ -129,6 +129,13 @@ pub struct Hierarchy {
     index: Vec<LevelIndex>,
 }
 
+/// At most this many (bin, grid) entries per grid in a level's index.
+pub const INDEX_ENTRIES_PER_GRID: u64 = 16;
+
+/// Cells of one grid beyond which it is refused as damaged (2^40: 8 TB of
+/// doubles, far beyond any code's patch).
+pub const MAX_GRID_CELLS: u64 = 1 << 40;
+
 /// Bins of grids per level, for point location in O(grids per bin).
 #[derive(Clone, Debug, Default)]
 struct LevelIndex {
@@ -161,6 +168,10 @@ impl Hierarchy {
         if ratios.iter().any(|&r| r < 1) {
             return Err(Error::Format { path: name.clone().into(), message: "refinement ratio < 1".into() });
         }
+        if let Some(m) = lattice_overflow(root_dims, &ratios, max_level) {
+            let deepest = grids.iter().find(|g| g.1 == max_level).map_or_else(String::new, |g| g.0.clone());
+            return Err(Error::Grid { path: name.clone().into(), grid: deepest, message: m });
+        }
         let mut h = Hierarchy {
             name: name.clone(),
             domain_left,
@@ -174,6 +185,16 @@ impl Hierarchy {
             index: Vec::new(),
         };
         for (id, (gname, level, le, re, dims)) in grids.into_iter().enumerate() {
+            let cells = dims.iter().fold(1u64, |n, &d| n.saturating_mul(d as u64));
+            if cells > MAX_GRID_CELLS {
+                return Err(Error::Grid {
+                    path: name.clone().into(),
+                    grid: gname,
+                    message: format!(
+                        "dimensions {dims:?} make {cells} cells, above the {MAX_GRID_CELLS} a grid can plausibly hold (damaged file?)"
+                    ),
+                });
+            }
             let dx = h.cell_width(level);
             let mut lo = [0i64; 3];
             let mut hi = [0i64; 3];
@@ -238,7 +259,12 @@ impl Hierarchy {
         fields: Vec<String>,
     ) -> Result<Self> {
         let mut h = Hierarchy::new(name, domain_left, domain_right, root_dims, ratios, Vec::new(), fields)?;
-        extend_ratios(&mut h.ratios, grids.iter().map(|g| g.1).max().unwrap_or(0));
+        let max_level = grids.iter().map(|g| g.1).max().unwrap_or(0);
+        extend_ratios(&mut h.ratios, max_level);
+        if let Some(m) = lattice_overflow(root_dims, &h.ratios, max_level) {
+            let deepest = grids.iter().find(|g| g.1 == max_level).map_or_else(String::new, |g| g.0.clone());
+            return Err(Error::Grid { path: h.name.clone().into(), grid: deepest, message: m });
+        }
         for (id, (gname, level, cells)) in grids.into_iter().enumerate() {
             let dx = h.cell_width(level);
             let f = |v: [i64; 3]| h.domain_left + DVec3::new(v[0] as f64, v[1] as f64, v[2] as f64) * dx;
@@ -254,6 +280,18 @@ impl Hierarchy {
                     ),
                 });
             }
+            if cells.volume() as u64 > MAX_GRID_CELLS {
+                return Err(Error::Grid {
+                    path: h.name.clone().into(),
+                    grid: gname,
+                    message: format!(
+                        "cells {:?}..{:?} are {} cells, above the {MAX_GRID_CELLS} a grid can plausibly hold (damaged file?)",
+                        cells.lo,
+                        cells.hi,
+                        cells.volume()
+                    ),
+                });
+            }
             let (le, re) = (f(cells.lo), f(cells.hi));
             h.grids.push(GridMeta { id, key: id, name: gname, level, cells, left_edge: le, right_edge: re });
         }
@@ -261,6 +299,11 @@ impl Hierarchy {
         Ok(h)
     }
 
+    /// Bin the grids of each level for point location. The bin edge starts
+    /// at the level's mean grid edge and doubles until the bins the grids
+    /// cover number at most [`INDEX_ENTRIES_PER_GRID`] per grid: one grid
+    /// much larger than the others (a damaged size, or a root grid among
+    /// small patches) would otherwise cover billions of small bins.
     fn build_index(&mut self) {
         let levels = self.max_level() as usize + 1;
         self.index = (0..levels).map(|_| LevelIndex::default()).collect();
@@ -271,7 +314,18 @@ impl Hierarchy {
             } else {
                 gs.iter().map(|g| (g.num_cells() as f64).cbrt()).sum::<f64>() / gs.len() as f64
             };
-            let bin = (mean.ceil() as i64).max(4);
+            let mut bin = (mean.ceil() as i64).max(4);
+            let cap = INDEX_ENTRIES_PER_GRID.saturating_mul(gs.len() as u64);
+            let entries = |bin: i64| -> u64 {
+                gs.iter().fold(0u64, |acc, g| {
+                    let b = g.cells.coarsened(bin);
+                    let n = (0..3).fold(1u64, |n, a| n.saturating_mul(b.extent(a).max(0) as u64));
+                    acc.saturating_add(n)
+                })
+            };
+            while bin < (1i64 << 62) && entries(bin) > cap {
+                bin *= 2;
+            }
             let mut bins: HashMap<[i64; 3], Vec<usize>> = HashMap::default();
             for g in gs {
                 let b = g.cells.coarsened(bin);
@@ -387,6 +441,19 @@ impl Hierarchy {
             return Ok(f.clone());
         }
         Err(Error::UnknownField { dataset: self.name.clone(), field: field.into(), available: self.fields.join(", ") })
+    }
+}
+
+/// Whether the lattice of `max_level` (the root cells times the ratios up
+/// to it) overflows what integer boxes hold (2^62 a side): say so.
+fn lattice_overflow(root_dims: [i64; 3], ratios: &[i64], max_level: u32) -> Option<String> {
+    let refinement = ratios[..max_level as usize].iter().try_fold(1i64, |a, &r| a.checked_mul(r));
+    let side = refinement.and_then(|f| root_dims.iter().try_fold(0i64, |m, &n| n.checked_mul(f).map(|v| m.max(v))));
+    match side {
+        Some(s) if s <= 1 << 62 => None,
+        _ => Some(format!(
+            "level {max_level} is too deep: {root_dims:?} root cells refined by the ratios up to it make more than 2^62 cells a side"
+        )),
     }
 }
 

@@ -2080,6 +2080,32 @@ pub fn peak_rss_bytes() -> u64 {
 }
 
 /// Write one JSON record per rank (gathered to rank 0) into `--metrics`.
+/// This process's node: its cores (`available_parallelism`, which follows
+/// the CPU affinity and cgroup quota), the ranks sharing it (the
+/// launcher's local size; else the ranks over Slurm's node count; 1 for a
+/// single process) and the job's nodes (Slurm's), 0 where unknown.
+fn node_shape(ranks: usize) -> (usize, usize, usize) {
+    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.trim().parse::<usize>().ok()).filter(|&n| n > 0);
+    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let nodes = env("SLURM_NNODES").or_else(|| env("SLURM_JOB_NUM_NODES")).unwrap_or(0);
+    let per_node = ["OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS", "SLURM_NTASKS_PER_NODE"]
+        .iter()
+        .find_map(|k| env(k))
+        .or_else(|| (nodes > 0).then(|| ranks.div_ceil(nodes)))
+        .or_else(|| (ranks == 1).then_some(1))
+        .unwrap_or(0);
+    (cores, per_node, nodes)
+}
+
+/// A gathered count, or null when 0 (unknown).
+fn known(x: f64) -> serde_json::Value {
+    if x >= 1.0 {
+        serde_json::json!(x as u64)
+    } else {
+        serde_json::Value::Null
+    }
+}
+
 fn write_metrics(
     comm: &dyn Comm,
     out: Option<Outputs>,
@@ -2100,6 +2126,10 @@ fn write_metrics(
         tel.kernel[3] as f64,
     ]);
     v.push(tel.wait_s);
+    // This rank's node: its cores, the ranks sharing it and the job's nodes
+    // (0: unknown), so that `scaling report` can tell oversubscribed runs.
+    let (cores, per_node, nodes) = node_shape(comm.size());
+    v.extend([cores as f64, per_node as f64, nodes as f64]);
     let rows = comm.gather(bytemuck::cast_slice(&v))?;
     if let Some(rows) = rows {
         let mpi = comm.describe();
@@ -2134,6 +2164,9 @@ fn write_metrics(
                 "bricks_skipped": x[19] as u64,
                 "rays_stopped": x[20] as u64,
                 "wait_s": x[21],
+                "node_cores": known(x[22]),
+                "ranks_per_node": known(x[23]),
+                "nodes": known(x[24]),
             });
             text += &rec.to_string();
             text.push('\n');

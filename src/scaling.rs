@@ -59,6 +59,13 @@ pub struct Record {
     /// Run under MPI (the record's `mpi` is not "single process ...";
     /// without the field: when there are several ranks).
     pub mpi: bool,
+    /// The cores of the rank's node (`node_cores`; records written before
+    /// the field: unknown).
+    pub node_cores: Option<usize>,
+    /// Ranks sharing the rank's node (`ranks_per_node`), if known.
+    pub ranks_per_node: Option<usize>,
+    /// Nodes of the job (`nodes`, from Slurm), if known.
+    pub nodes: Option<usize>,
 }
 
 type RunKey = (String, String, usize, usize, (usize, usize), usize);
@@ -98,6 +105,16 @@ fn parse_record(text: &str, line: usize) -> std::result::Result<Record, String> 
         }
     };
     const MAX_RANKS: u64 = 1 << 24;
+    // Optional positive counts (absent or null: unknown).
+    let count = |k: &str, max: u64| -> std::result::Result<Option<usize>, String> {
+        match o.get(k) {
+            None | Some(Value::Null) => Ok(None),
+            Some(x) => match x.as_u64() {
+                Some(n) if n >= 1 && n <= max => Ok(Some(n as usize)),
+                _ => Err(format!("field '{k}' is not an integer from 1 to {max}")),
+            },
+        }
+    };
     let ranks = int("ranks")?;
     if ranks == 0 || ranks > MAX_RANKS {
         return Err(format!("field 'ranks' is {ranks}: must be from 1 to {MAX_RANKS}"));
@@ -151,6 +168,9 @@ fn parse_record(text: &str, line: usize) -> std::result::Result<Record, String> 
             Some(Value::String(m)) => !m.starts_with("single process"),
             _ => ranks > 1,
         },
+        node_cores: count("node_cores", 1 << 20)?,
+        ranks_per_node: count("ranks_per_node", MAX_RANKS)?,
+        nodes: count("nodes", MAX_RANKS)?,
     })
 }
 
@@ -179,6 +199,30 @@ impl Run {
     }
     pub fn cores(&self) -> usize {
         self.ranks() * self.threads()
+    }
+    /// The fewest cores of the run's nodes, if its records say.
+    pub fn node_cores(&self) -> Option<usize> {
+        self.recs.iter().filter_map(|r| r.node_cores).min()
+    }
+    /// The most ranks on one node: `ranks_per_node`, else the ranks over
+    /// Slurm's node count, else 1 for a one-rank run; unknown otherwise.
+    pub fn ranks_per_node(&self) -> Option<usize> {
+        self.recs
+            .iter()
+            .filter_map(|r| {
+                r.ranks_per_node.or_else(|| r.nodes.map(|n| r.ranks.div_ceil(n))).or((r.ranks == 1).then_some(1))
+            })
+            .max()
+    }
+    /// Ranks per node x threads above the node's cores: the cores were
+    /// shared, so the run measures contention, not scaling. `None` when
+    /// the records do not say (written before `node_cores`).
+    pub fn oversubscribed(&self) -> Option<bool> {
+        Some(self.ranks_per_node()? * self.threads() > self.node_cores()?)
+    }
+    /// Left out of speed-ups, efficiencies and fits.
+    pub fn excluded(&self) -> bool {
+        self.oversubscribed() == Some(true)
     }
     pub fn image(&self) -> (usize, usize) {
         self.first().image
@@ -281,10 +325,49 @@ fn jsonl_files(dir: &Path, out: &mut Vec<PathBuf>, depth: usize) -> Result<()> {
         if p.is_dir() {
             jsonl_files(&p, out, depth + 1)?;
         } else if p.extension().is_some_and(|e| e.eq_ignore_ascii_case("jsonl")) {
+            regular_file(&p)?;
             out.push(p);
         }
     }
     Ok(())
+}
+
+/// The largest metrics file read (256 MiB: a million-rank run's records
+/// are about 1 KB each), as scenes (16 MiB) and transfer-function files
+/// (64 MiB) are capped.
+pub const MAX_METRICS_BYTES: u64 = 256 << 20;
+
+/// A metrics input must be a regular file (a device or FIFO never ends or
+/// blocks) no larger than [`MAX_METRICS_BYTES`].
+fn regular_file(p: &Path) -> Result<std::fs::Metadata> {
+    let m = std::fs::metadata(p).map_err(|e| io_err(p, format!("cannot read: {e}")))?;
+    if !m.is_file() {
+        return Err(io_err(
+            p,
+            "not a regular file (a device, FIFO or socket): give --metrics .jsonl files or directories of them",
+        ));
+    }
+    if m.len() > MAX_METRICS_BYTES {
+        return Err(io_err(
+            p,
+            format!("{} bytes, above the 256 MiB limit of a metrics file (split the records into several files)", m.len()),
+        ));
+    }
+    Ok(m)
+}
+
+/// Read a metrics file (checked by [`regular_file`]), never more than the
+/// cap even if it grows while being read.
+fn read_capped(p: &Path) -> Result<Vec<u8>> {
+    use std::io::Read;
+    let m = regular_file(p)?;
+    let f = std::fs::File::open(p).map_err(|e| io_err(p, format!("cannot read: {e}")))?;
+    let mut bytes = Vec::with_capacity(m.len() as usize);
+    f.take(MAX_METRICS_BYTES + 1).read_to_end(&mut bytes).map_err(|e| io_err(p, format!("cannot read: {e}")))?;
+    if bytes.len() as u64 > MAX_METRICS_BYTES {
+        return Err(io_err(p, "grew above the 256 MiB limit of a metrics file while being read"));
+    }
+    Ok(bytes)
 }
 
 /// Split a file's records into runs (see the module's documentation).
@@ -334,6 +417,7 @@ pub fn load_runs(inputs: &[PathBuf]) -> Result<(Vec<Run>, Vec<PathBuf>)> {
         if m.is_dir() {
             jsonl_files(p, &mut files, 0)?;
         } else {
+            regular_file(p)?;
             files.push(p.clone());
         }
     }
@@ -342,7 +426,7 @@ pub fn load_runs(inputs: &[PathBuf]) -> Result<(Vec<Run>, Vec<PathBuf>)> {
     files.retain(|f| seen.insert(std::fs::canonicalize(f).unwrap_or_else(|_| f.clone())));
     let mut runs = Vec::new();
     for f in &files {
-        let bytes = std::fs::read(f).map_err(|e| io_err(f, format!("cannot read: {e}")))?;
+        let bytes = read_capped(f)?;
         let mut recs = Vec::new();
         for (i, raw) in bytes.split(|&b| b == b'\n').enumerate() {
             let line = i + 1;
@@ -1032,6 +1116,8 @@ pub struct Hybrid {
     pub threads: Vec<usize>,
     /// `cells[i][j]`: ranks[i] x threads[j], the fastest total.
     pub cells: Vec<Vec<Option<f64>>>,
+    /// `over[i][j]`: that configuration oversubscribed its nodes.
+    pub over: Vec<Vec<bool>>,
 }
 
 /// What the report found.
@@ -1044,8 +1130,8 @@ pub struct Analysis {
     pub hybrid: Option<Hybrid>,
     pub notes: Vec<String>,
     /// Per run: speed-up and efficiency against the fewest-core run of its
-    /// strong series.
-    pub speedup: Vec<(f64, f64)>,
+    /// strong series; `None` for oversubscribed runs (left out).
+    pub speedup: Vec<Option<(f64, f64)>>,
     /// Per run: T_ref / T in its weak-scaling series.
     pub weak_efficiency: Vec<Option<f64>>,
 }
@@ -1100,13 +1186,19 @@ pub fn analyse(mut runs: Vec<Run>) -> Analysis {
         groups.entry((r.command().into(), r.dataset().into(), r.image())).or_default().push(i);
     }
     let mut strong = Vec::new();
-    let mut speedup = vec![(1.0, 1.0); runs.len()];
+    let mut speedup = vec![None; runs.len()];
+    // Oversubscribed runs are shown but not counted.
+    let counted = |idx: &[usize]| -> Vec<usize> { idx.iter().copied().filter(|&i| !runs[i].excluded()).collect() };
     for idx in groups.values() {
-        let pts = best_per_cores(&runs, idx);
+        let kept = counted(idx);
+        if kept.is_empty() {
+            continue;
+        }
+        let pts = best_per_cores(&runs, &kept);
         let (c0, t0) = (pts[0].0, pts[0].1);
-        for &i in idx {
+        for &i in &kept {
             let s = t0 / runs[i].total();
-            speedup[i] = (s, s * c0 as f64 / runs[i].cores() as f64);
+            speedup[i] = Some((s, s * c0 as f64 / runs[i].cores() as f64));
         }
         strong.push(Series { label: label(&runs[idx[0]]), points: pts });
     }
@@ -1120,7 +1212,7 @@ pub fn analyse(mut runs: Vec<Run>) -> Analysis {
     }
     for idx in by_ds.values() {
         let ratio = |i: usize| runs[i].pixels() / runs[i].cores() as f64;
-        let mut sorted = idx.clone();
+        let mut sorted = counted(idx);
         sorted.sort_by(|&a, &b| ratio(a).total_cmp(&ratio(b)));
         let mut k = 0;
         while k < sorted.len() {
@@ -1157,9 +1249,11 @@ pub fn analyse(mut runs: Vec<Run>) -> Analysis {
         let ranks: Vec<usize> = ranks.into_iter().collect();
         let threads: Vec<usize> = threads.into_iter().collect();
         let mut cells = vec![vec![None; threads.len()]; ranks.len()];
+        let mut over = vec![vec![false; threads.len()]; ranks.len()];
         for &i in idx {
             let a = ranks.iter().position(|&p| p == runs[i].ranks()).unwrap();
             let b = threads.iter().position(|&t| t == runs[i].threads()).unwrap();
+            over[a][b] |= runs[i].excluded();
             let t = runs[i].total();
             let c: &mut Option<f64> = &mut cells[a][b];
             if c.is_none_or(|v| t < v) {
@@ -1172,7 +1266,7 @@ pub fn analyse(mut runs: Vec<Run>) -> Analysis {
             Some(h) => filled > h.cells.iter().flatten().filter(|c| c.is_some()).count(),
         };
         if better {
-            hybrid = Some(Hybrid { label: label(&runs[idx[0]]), ranks, threads, cells });
+            hybrid = Some(Hybrid { label: label(&runs[idx[0]]), ranks, threads, cells, over });
         }
     }
     match &hybrid {
@@ -1186,6 +1280,23 @@ pub fn analyse(mut runs: Vec<Run>) -> Analysis {
         }
         Some(_) => {}
     }
+    let over: Vec<String> =
+        runs.iter().enumerate().filter(|(_, r)| r.excluded()).map(|(i, _)| format!("#{}", i + 1)).collect();
+    if !over.is_empty() {
+        notes.push(format!(
+            "{} oversubscribed run(s) left out of the speed-ups, efficiencies, plots' series and fits \
+             (ranks per node x threads above the node's cores): {}",
+            over.len(),
+            over.join(", ")
+        ));
+    }
+    if runs.iter().any(|r| r.oversubscribed().is_none()) {
+        notes.push(
+            "some records do not give the node's cores (written before `node_cores`): whether those runs \
+             oversubscribed their nodes is unknown, and they are counted"
+                .to_string(),
+        );
+    }
     let configs: BTreeSet<_> = runs.iter().map(Run::config).collect();
     if configs.len() < runs.len() {
         notes.push(format!(
@@ -1197,17 +1308,30 @@ pub fn analyse(mut runs: Vec<Run>) -> Analysis {
     Analysis { runs, strong, weak, hybrid, notes, speedup, weak_efficiency: weak_eff }
 }
 
+/// "yes", "no" or "unknown" (records without `node_cores`).
+fn over_text(r: &Run) -> &'static str {
+    match r.oversubscribed() {
+        Some(true) => "yes",
+        Some(false) => "no",
+        None => "unknown",
+    }
+}
+
 fn csv_text(a: &Analysis) -> String {
     let mut s = String::from(
         "run,file,first_line,command,dataset,ranks,threads,cores,image,pixels,tile_size,tiles,load_s,read_build_s,\
          render_s,composite_s,composite_path_s,write_s,total_s,peak_rss_bytes,rank0_rss_bytes,bytes_sent,bytes_read,\
-         bricks,speedup,efficiency,weak_efficiency\n",
+         bricks,speedup,efficiency,weak_efficiency,node_cores,ranks_per_node,oversubscribed\n",
     );
     for (i, r) in a.runs.iter().enumerate() {
-        let (sp, eff) = a.speedup[i];
+        let (sp, eff) = match a.speedup[i] {
+            Some((s, e)) => (format!("{s:.6}"), format!("{e:.6}")),
+            None => (String::new(), String::new()),
+        };
+        let opt = |v: Option<usize>| v.map(|n| n.to_string()).unwrap_or_default();
         let _ = writeln!(
             s,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.0},{:.0},{:.0},{:.0},{:.0},{:.6},{:.6},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.0},{:.0},{:.0},{:.0},{:.0},{},{},{},{},{},{}",
             i + 1,
             csv_field(&r.file.display().to_string()),
             r.first_line(),
@@ -1235,6 +1359,9 @@ fn csv_text(a: &Analysis) -> String {
             sp,
             eff,
             a.weak_efficiency[i].map(|e| format!("{e:.6}")).unwrap_or_default(),
+            opt(r.node_cores()),
+            opt(r.ranks_per_node()),
+            over_text(r),
         );
     }
     s
@@ -1245,25 +1372,32 @@ fn summary_text(a: &Analysis, files: usize) -> String {
     let _ = writeln!(
         s,
         "{} run(s) from {} file(s). Times are the slowest rank's (max over ranks); speed-up and efficiency are \
-         against the fewest-core run of the same dataset and image (efficiency = speed-up x cores_ref / cores).\n",
+         against the fewest-core run of the same dataset and image (efficiency = speed-up x cores_ref / cores). \
+         Oversubscribed runs (ranks per node x threads above the node's cores, marked) are left out of speed-ups \
+         and efficiencies; \"?\" node cores: not recorded.\n",
         a.runs.len(),
         files
     );
     s.push_str(
-        "| # | dataset | image | ranks | threads | cores | total s | read+build s | render s | composite s | speed-up | efficiency | peak RSS MB | MB sent |\n",
+        "| # | dataset | image | ranks | threads | cores | node cores | total s | read+build s | render s | composite s | speed-up | efficiency | peak RSS MB | MB sent |\n",
     );
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for (i, r) in a.runs.iter().enumerate() {
-        let (sp, eff) = a.speedup[i];
+        let (sp, eff) = match a.speedup[i] {
+            Some((s, e)) => (format!("{s:.2}"), format!("{e:.2}")),
+            None => ("left out".to_string(), "left out".to_string()),
+        };
+        let cores = if r.excluded() { format!("{} (oversubscribed)", r.cores()) } else { r.cores().to_string() };
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             i + 1,
             short(r.dataset()),
             r.image_text(),
             r.ranks(),
             r.threads(),
-            r.cores(),
+            cores,
+            r.node_cores().map_or_else(|| "?".to_string(), |c| c.to_string()),
             secs(r.total()),
             secs(r.phase(BUILD)),
             secs(r.phase(RENDER)),
@@ -1425,7 +1559,8 @@ fn plot_phases(tmp: &Path, a: &Analysis) -> Result<()> {
         .map(|r| {
             let (w, h) = r.image();
             let img = if w == h { w.to_string() } else { format!("{w}x{h}") };
-            format!("{}x{} {img}", r.ranks(), r.threads())
+            let mark = if r.excluded() { " (oversub.)" } else { "" };
+            format!("{}x{} {img}{mark}", r.ranks(), r.threads())
         })
         .collect();
     let names = ["load", "read+build", "render", "composite (critical path)", "write"];
@@ -1443,7 +1578,7 @@ fn plot_phases(tmp: &Path, a: &Analysis) -> Result<()> {
         chart.margin(14);
         if text {
             chart
-                .caption("Phase times per run (slowest rank)", ("sans-serif", 20))
+                .caption("Phase times per run (slowest rank; oversub. = cores oversubscribed)", ("sans-serif", 20))
                 .x_label_area_size(44)
                 .y_label_area_size(64);
         }
@@ -1586,6 +1721,30 @@ fn plot_speedup(tmp: &Path, a: &Analysis) -> Result<()> {
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
             }
         }
+        // Oversubscribed runs: grey crosses, not joined (left out of the series).
+        let over: Vec<(f64, f64)> = a
+            .runs
+            .iter()
+            .filter(|r| r.excluded())
+            .filter_map(|r| {
+                let s = strong.iter().find(|s| a.runs[s.points[0].2].config().0 == r.command()
+                    && a.runs[s.points[0].2].dataset() == r.dataset()
+                    && a.runs[s.points[0].2].image() == r.image())?;
+                Some((r.cores() as f64, (s.reference().1 / r.total()).max(1e-9)))
+            })
+            .filter(|p| p.0 > x0 && p.0 < x1 && p.1 > ymin / 1.3 && p.1 < ymax * 1.3)
+            .collect();
+        if !over.is_empty() {
+            let grey = RGBColor(128, 128, 128);
+            let series = chart
+                .draw_series(over.iter().map(|&p| Cross::new(p, 6, grey.stroke_width(2))))
+                .map_err(|e| err(e.to_string()))?;
+            if text {
+                series
+                    .label("oversubscribed (left out)")
+                    .legend(move |(x, y)| Cross::new((x + 8, y), 5, grey.stroke_width(2)));
+            }
+        }
         if text {
             chart
                 .configure_series_labels()
@@ -1680,7 +1839,8 @@ fn plot_hybrid(tmp: &Path, h: &Hybrid) -> Result<()> {
         let mut cb = ChartBuilder::on(&root);
         cb.margin(14);
         if text {
-            cb.caption(format!("Total time, s: {} (ranks x threads)", h.label), ("sans-serif", 20))
+            let note = if h.over.iter().flatten().any(|&o| o) { ", * oversubscribed" } else { "" };
+            cb.caption(format!("Total time, s: {} (ranks x threads{note})", h.label), ("sans-serif", 20))
                 .x_label_area_size(44)
                 .y_label_area_size(64);
         }
@@ -1747,7 +1907,8 @@ fn plot_hybrid(tmp: &Path, h: &Hybrid) -> Result<()> {
                         Some(t) => {
                             let col = shade(t);
                             let lum = 0.299 * col.0 as f64 + 0.587 * col.1 as f64 + 0.114 * col.2 as f64;
-                            (secs(t), lum > 140.0)
+                            let mark = if h.over[i as usize][j as usize] { " *" } else { "" };
+                            (format!("{}{mark}", secs(t)), lum > 140.0)
                         }
                         None => ("-".to_string(), true),
                     };
@@ -1852,7 +2013,17 @@ pub fn predict_text(a: &ScalingPredictArgs) -> Result<String> {
         return Err(Error::invalid("--bricks 0: must be at least 1"));
     }
     let (runs, files) = load_runs(&a.calibrate)?;
-    let mut runs = calibration_runs(runs, a.dataset.as_deref())?;
+    let runs = calibration_runs(runs, a.dataset.as_deref())?;
+    // Oversubscribed runs measure contention for cores, not the model's
+    // costs: the fit leaves them out.
+    let (over, mut runs): (Vec<Run>, Vec<Run>) = runs.into_iter().partition(Run::excluded);
+    if runs.is_empty() {
+        return Err(Error::invalid(format!(
+            "all {} calibration run(s) oversubscribed their nodes (ranks per node x threads above node_cores): \
+             nothing to fit",
+            over.len()
+        )));
+    }
     runs.sort_by_key(|r| (r.ranks(), r.threads(), r.pixels() as u128));
     let m = Model::calibrate(&runs, a.alpha)?;
     let threads = a.threads.unwrap_or(m.threads);
@@ -1884,6 +2055,15 @@ pub fn predict_text(a: &ScalingPredictArgs) -> Result<String> {
         join(&ts),
         ims.into_iter().collect::<Vec<_>>().join(",")
     );
+    if !over.is_empty() {
+        let list: Vec<String> = over.iter().map(|r| format!("{}x{} {}", r.ranks(), r.threads(), r.image_text())).collect();
+        let _ = writeln!(
+            s,
+            "left out of the fit: {} oversubscribed run(s) (ranks per node x threads above the node's cores): {}",
+            over.len(),
+            list.join(", ")
+        );
+    }
     let _ = writeln!(s, "pixel bytes b = {PIXEL_BYTES} (f32 RGB + 3 f32 transmittances, image::Pixel)\n");
     s.push_str("fitted constants (docs/tuning.md):\n");
     let _ = writeln!(s, "  rate  = {:.10e} pixels per core-second   render = N / (P T rate)", m.rate);

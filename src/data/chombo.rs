@@ -34,6 +34,61 @@ struct IntVect3 {
     intvectk: i32,
 }
 
+/// At most this many boxes a level and components (a damaged count is
+/// refused before anything sized by it is allocated).
+const MAX_BOXES: usize = 1 << 24;
+const MAX_COMPONENTS: i64 = 1 << 16;
+
+/// Check that a compound datatype is what `T` reads: exactly the members
+/// `names`, each an integer of at most 8 bytes, inside the compound's size
+/// and not overlapping. HDF5 converts a compound member by member at the
+/// offsets and sizes the file states, without checking them against the
+/// compound's size: a damaged type made `H5Aread` read (and write) out of
+/// bounds. Returns what is wrong.
+fn check_int_compound(dt: hdf5::Result<hdf5::Datatype>, names: &[&str]) -> std::result::Result<(), String> {
+    use hdf5::types::TypeDescriptor;
+    let want = names.join(", ");
+    let dt = dt.map_err(|e| format!("unreadable datatype ({e})"))?;
+    // The raw layout first: the descriptor would itself be built from it.
+    let size = dt.size();
+    let d = dt.to_descriptor().map_err(|e| format!("datatype is not a compound of integers {want} ({e})"))?;
+    let TypeDescriptor::Compound(c) = d else {
+        return Err(format!("datatype is {d}, expected a compound of integers {want}"));
+    };
+    let got: Vec<&str> = c.fields.iter().map(|f| f.name.as_str()).collect();
+    if c.fields.len() != names.len() || names.iter().any(|n| !got.contains(n)) {
+        return Err(format!("compound members are [{}], expected [{want}]", got.join(", ")));
+    }
+    if c.size != size || size > 1024 {
+        return Err(format!("compound size {size} bytes is implausible for {} members", names.len()));
+    }
+    let mut spans = Vec::new();
+    for f in &c.fields {
+        let fsize = match &f.ty {
+            TypeDescriptor::Integer(s) => *s as usize,
+            TypeDescriptor::Unsigned(s) => *s as usize,
+            t => return Err(format!("member '{}' is {t}, expected an integer", f.name)),
+        };
+        if f.offset.checked_add(fsize).is_none_or(|end| end > size) {
+            return Err(format!(
+                "member '{}' at byte {} ({fsize} bytes) lies outside the compound's {size} bytes",
+                f.name, f.offset
+            ));
+        }
+        spans.push((f.offset, f.offset + fsize, f.name.as_str()));
+    }
+    spans.sort();
+    for w in spans.windows(2) {
+        if w[1].0 < w[0].1 {
+            return Err(format!("members '{}' and '{}' overlap", w[0].2, w[1].2));
+        }
+    }
+    Ok(())
+}
+
+const BOX_MEMBERS: [&str; 6] = ["lo_i", "lo_j", "lo_k", "hi_i", "hi_j", "hi_k"];
+const INTVECT_MEMBERS: [&str; 3] = ["intvecti", "intvectj", "intvectk"];
+
 pub fn is_chombo(file: &hdf5::File) -> bool {
     file.group("level_0").is_ok() && file.attr("num_components").is_ok()
 }
@@ -166,6 +221,9 @@ pub fn open(path: &Path) -> Result<Dataset> {
     let ncomp = h5util::i64_attr(&file, "num_components")
         .and_then(|v| v.first().copied())
         .ok_or_else(|| ferr("num_components missing".into()))?;
+    if !(1..=MAX_COMPONENTS).contains(&ncomp) {
+        return Err(ferr(format!("num_components {ncomp} is outside 1..={MAX_COMPONENTS}")));
+    }
     let comps: Vec<String> = (0..ncomp)
         .map(|i| {
             h5util::string_attr(&file, &format!("component_{i}")).ok_or_else(|| ferr(format!("component_{i} missing")))
@@ -176,14 +234,24 @@ pub fn open(path: &Path) -> Result<Dataset> {
         return Err(ferr(format!("num_levels {nlev} is outside 1..=30")));
     }
     let l0 = file.group("level_0").map_err(|_| ferr("level_0 missing".into()))?;
-    let dom: Box3 = l0
-        .attr("prob_domain")
-        .and_then(|a| a.read_scalar::<Box3>())
-        .map_err(|e| ferr(format!("level_0 prob_domain: {e}")))?;
+    let dom_attr = l0.attr("prob_domain").map_err(|e| ferr(format!("level_0 attribute 'prob_domain': {e}")))?;
+    check_int_compound(dom_attr.dtype(), &BOX_MEMBERS)
+        .map_err(|m| ferr(format!("level_0 attribute 'prob_domain': {m} (damaged file?)")))?;
+    if dom_attr.size() != 1 {
+        return Err(ferr(format!("level_0 attribute 'prob_domain' holds {} boxes, expected 1", dom_attr.size())));
+    }
+    let dom: Box3 = dom_attr.read_scalar::<Box3>().map_err(|e| ferr(format!("level_0 attribute 'prob_domain': {e}")))?;
+    drop(dom_attr);
     let dx0 = h5util::f64_attr(&l0, "dx")
         .and_then(|v| v.first().copied())
         .ok_or_else(|| ferr("level_0 dx missing".into()))?;
-    let root = [(dom.hi_i - dom.lo_i + 1) as i64, (dom.hi_j - dom.lo_j + 1) as i64, (dom.hi_k - dom.lo_k + 1) as i64];
+    let root = [0, 1, 2].map(|a| {
+        let (lo, hi) = ([dom.lo_i, dom.lo_j, dom.lo_k][a] as i64, [dom.hi_i, dom.hi_j, dom.hi_k][a] as i64);
+        hi - lo + 1
+    });
+    if root.iter().any(|&n| n < 1) || !(dx0.is_finite() && dx0 > 0.0) {
+        return Err(ferr(format!("level_0 'prob_domain' {dom:?} with dx {dx0} is an empty domain")));
+    }
     let dl = DVec3::new(dom.lo_i as f64, dom.lo_j as f64, dom.lo_k as f64) * dx0;
     let dr = dl + DVec3::new(root[0] as f64, root[1] as f64, root[2] as f64) * dx0;
     let mut ratios = Vec::new();
@@ -193,47 +261,79 @@ pub fn open(path: &Path) -> Result<Dataset> {
         let g = file.group(&format!("level_{l}")).map_err(|_| ferr(format!("level_{l} missing")))?;
         let r = h5util::i64_attr(&g, "ref_ratio").and_then(|v| v.first().copied()).unwrap_or(2);
         ratios.push(r);
-        let boxes: Vec<Box3> =
-            g.dataset("boxes").and_then(|d| d.read_raw::<Box3>()).map_err(|e| ferr(format!("level_{l}/boxes: {e}")))?;
-        let offsets: Vec<i64> = g
-            .dataset("data:offsets=0")
-            .and_then(|d| d.read_raw::<i64>())
-            .map_err(|e| ferr(format!("level_{l}/data:offsets=0: {e}")))?;
-        if offsets.len() < boxes.len() {
-            return Err(ferr(format!("level_{l}: {} offsets for {} boxes", offsets.len(), boxes.len())));
+        let bds = g.dataset("boxes").map_err(|e| ferr(format!("level_{l}/boxes: {e}")))?;
+        check_int_compound(bds.dtype(), &BOX_MEMBERS)
+            .map_err(|m| ferr(format!("level_{l}/boxes: {m} (damaged file?)")))?;
+        let nbox = bds.size();
+        if nbox > MAX_BOXES || bds.ndim() != 1 {
+            return Err(ferr(format!("level_{l}/boxes has shape {:?}: at most {MAX_BOXES} boxes", bds.shape())));
         }
-        let ghost = g
-            .group("data_attributes")
-            .ok()
-            .and_then(|a| a.attr("outputGhost").ok())
-            .and_then(|a| {
-                a.read_scalar::<IntVect3>()
-                    .map(|v| [v.intvecti as i64, v.intvectj as i64, v.intvectk as i64])
-                    .ok()
-                    .or_else(|| {
-                        a.read_raw::<i32>()
-                            .ok()
-                            .filter(|v| v.len() == 3)
-                            .map(|v| [v[0] as i64, v[1] as i64, v[2] as i64])
-                    })
-            })
-            .unwrap_or([0; 3]);
+        let boxes: Vec<Box3> = bds.read_raw::<Box3>().map_err(|e| ferr(format!("level_{l}/boxes: {e}")))?;
+        let ods = g.dataset("data:offsets=0").map_err(|e| ferr(format!("level_{l}/data:offsets=0: {e}")))?;
+        if ods.size() < nbox || ods.size() > nbox + 1 {
+            return Err(ferr(format!("level_{l}: {} offsets (data:offsets=0) for {nbox} boxes", ods.size())));
+        }
+        let offsets: Vec<i64> = ods.read_raw::<i64>().map_err(|e| ferr(format!("level_{l}/data:offsets=0: {e}")))?;
+        let ghost = match g.group("data_attributes").ok().and_then(|a| a.attr("outputGhost").ok()) {
+            None => [0; 3],
+            Some(a) => {
+                let compound = matches!(
+                    a.dtype().and_then(|t| t.to_descriptor()),
+                    Ok(hdf5::types::TypeDescriptor::Compound(_))
+                );
+                let v = if compound {
+                    check_int_compound(a.dtype(), &INTVECT_MEMBERS).map_err(|m| {
+                        ferr(format!("level_{l}/data_attributes attribute 'outputGhost': {m} (damaged file?)"))
+                    })?;
+                    a.read_scalar::<IntVect3>().ok().map(|v| [v.intvecti as i64, v.intvectj as i64, v.intvectk as i64])
+                } else if a.size() == 3 {
+                    a.read_raw::<i32>().ok().map(|v| [v[0] as i64, v[1] as i64, v[2] as i64])
+                } else {
+                    None
+                };
+                v.unwrap_or([0; 3])
+            }
+        };
+        if ghost.iter().any(|g| !(0..=64).contains(g)) {
+            return Err(ferr(format!("level_{l}: outputGhost {ghost:?} is outside 0..=64")));
+        }
         for (i, b) in boxes.iter().enumerate() {
+            let gerr = |m: String| Error::Grid { path: path.to_path_buf(), grid: format!("level_{l} box {i}"), message: m };
             let cells = IBox::new(
                 [b.lo_i as i64, b.lo_j as i64, b.lo_k as i64],
                 [b.hi_i as i64 + 1, b.hi_j as i64 + 1, b.hi_k as i64 + 1],
             );
-            let n = [0, 1, 2].map(|a| cells.extent(a) + 2 * ghost[a]);
-            let expect = n[0] * n[1] * n[2] * ncomp;
-            if i + 1 < offsets.len() && offsets[i + 1] - offsets[i] != expect {
-                return Err(Error::Grid {
-                    path: path.to_path_buf(),
-                    grid: format!("level_{l} box {i}"),
-                    message: format!(
-                        "holds {} values, its box and {ncomp} components with ghost {ghost:?} need {expect}",
-                        offsets[i + 1] - offsets[i]
-                    ),
-                });
+            if cells.is_empty() {
+                return Err(gerr(format!(
+                    "its upper corner {:?} lies below its lower corner {:?} (damaged boxes?)",
+                    [b.hi_i, b.hi_j, b.hi_k],
+                    cells.lo
+                )));
+            }
+            // Values the box needs: its ghosted cells times the components
+            // (i64, checked: a damaged box must not wrap around).
+            let expect = [0, 1, 2]
+                .iter()
+                .try_fold(ncomp, |acc, &a| acc.checked_mul(cells.extent(a) + 2 * ghost[a]))
+                .ok_or_else(|| gerr(format!("box {:?}..{:?} is too large to be stored", cells.lo, cells.hi)))?;
+            if offsets[i] < 0 {
+                return Err(gerr(format!("its offset {} in data:offsets=0 is negative", offsets[i])));
+            }
+            if i + 1 < offsets.len() {
+                if offsets[i + 1] < offsets[i] {
+                    return Err(gerr(format!(
+                        "data:offsets=0 runs backwards: offset {} of the next box is below this box's {}",
+                        offsets[i + 1],
+                        offsets[i]
+                    )));
+                }
+                let held = offsets[i + 1] - offsets[i];
+                if held != expect {
+                    return Err(gerr(format!(
+                        "holds {held} values (data:offsets=0), but its box {:?}..{:?} with {ncomp} components and ghost {ghost:?} needs {expect}",
+                        cells.lo, cells.hi
+                    )));
+                }
             }
             grids.push((format!("level_{l}/box{i}"), l as u32, cells));
             infos.push(BoxInfo { level: l, offset: offsets[i] as u64, ghost, cells });

@@ -172,6 +172,32 @@ pub fn open(path: &Path) -> Result<Dataset> {
             if active.iter().any(|&n| n < 1) {
                 return Err(herr(&name, "GridEndIndex < GridStartIndex".into()));
             }
+            // The active zones lie inside the grid's dimensions (with its
+            // ghost zones): a damaged index must not declare a grid larger
+            // than its stored data, nor one of implausible size.
+            if s.iter().any(|&v| v < 0.0) {
+                return Err(herr(&name, format!("GridStartIndex {s:?} is negative")));
+            }
+            if let Some(dim) = kv.get("GridDimension").and_then(|v| nums::<f64>(v)).filter(|v| v.len() == 3) {
+                if (0..3).any(|a| e[a] >= dim[a]) {
+                    return Err(herr(
+                        &name,
+                        format!(
+                            "GridEndIndex {e:?} lies beyond its GridDimension {dim:?} ({active:?} active zones declared)"
+                        ),
+                    ));
+                }
+            }
+            let cells = active.iter().fold(1u64, |n, &v| n.saturating_mul(v as u64));
+            if cells > crate::amr::MAX_GRID_CELLS {
+                return Err(herr(
+                    &name,
+                    format!(
+                        "GridStartIndex {s:?} and GridEndIndex {e:?} make {active:?} = {cells} active zones, above the {} a grid can plausibly hold",
+                        crate::amr::MAX_GRID_CELLS
+                    ),
+                ));
+            }
             if kv.get("NumberOfBaryonFields").map(|v| v.trim() == "0").unwrap_or(true) {
                 return Ok(()); // a grid without fields (particles only) holds nothing to render
             }

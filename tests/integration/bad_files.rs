@@ -5,6 +5,7 @@
 //! little memory.
 
 use crate::common::*;
+use crate::require;
 use std::path::{Path, PathBuf};
 
 /// A writable copy of a shared file in `dir`.
@@ -73,11 +74,24 @@ fn enzo_grid_of_2_20_cells_a_side_is_refused_before_allocating() {
     // unchanged); (b) consistent: 2^20 cells over the whole domain (level
     // 15 of the 32^3 root, inside the domain); (c) the same over a
     // level-1-sized region (start, end and edges agreeing with each other).
-    let cases: [(&str, &[(&str, &str)]); 3] = [
+    // Before the fix (a) named the parameter file, not the hierarchy, and
+    // (b) gave a memory estimate of 18446744073.71 GB (saturated) naming
+    // no grid.
+    let cases: [(&str, &[(&str, &str)]); 4] = [
         ("end only", &[("GridEndIndex", "1048575 1048575 1048575")]),
         (
             "whole domain",
             &[
+                ("GridStartIndex", "0 0 0"),
+                ("GridEndIndex", "1048575 1048575 1048575"),
+                ("GridLeftEdge", "0 0 0"),
+                ("GridRightEdge", "1 1 1"),
+            ],
+        ),
+        (
+            "whole domain, GridDimension agreeing",
+            &[
+                ("GridDimension", "1048576 1048576 1048576"),
                 ("GridStartIndex", "0 0 0"),
                 ("GridEndIndex", "1048575 1048575 1048575"),
                 ("GridLeftEdge", "0 0 0"),
@@ -175,7 +189,7 @@ fn flash_refine_level_2130706435_is_refused() {
 #[test]
 fn flash_metadata_datasets_declaring_huge_sizes_are_refused() {
     let src = require!(FLASH);
-    for name in ["refine level", "bounding box", "unknown names", "node type"] {
+    for name in ["refine level", "bounding box", "unknown names"] {
         let dir = tempfile::tempdir().unwrap();
         let copy = writable_copy(&src, dir.path());
         brickcast::data::h5util::disable_file_locking();

@@ -35,9 +35,16 @@ pub fn require_shared() -> bool {
     std::env::var("BRICKCAST_REQUIRE_SHARED").map(|v| v == "1").unwrap_or(false)
 }
 
+/// The brickcast binary under test: `$BRICKCAST_BIN` when set (to run a
+/// test against an older build, e.g. to see it fail before a fix), else
+/// the one cargo built.
+pub fn brickcast_exe() -> String {
+    std::env::var("BRICKCAST_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_brickcast").to_string())
+}
+
 /// A command running brickcast on `ranks` MPI ranks (0: directly, no mpirun).
 pub fn brickcast_cmd(ranks: usize, args: &[&str]) -> std::process::Command {
-    mpi_cmd(ranks, env!("CARGO_BIN_EXE_brickcast"), args)
+    mpi_cmd(ranks, &brickcast_exe(), args)
 }
 
 /// `prog args` directly (`ranks` = 0) or under `mpirun -np ranks`.

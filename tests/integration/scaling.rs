@@ -168,7 +168,7 @@ fn csv_rows(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
 }
 
 fn scaling(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(env!("CARGO_BIN_EXE_brickcast")).arg("scaling").args(args).output().unwrap()
+    std::process::Command::new(brickcast_exe()).arg("scaling").args(args).output().unwrap()
 }
 
 fn s(p: &Path) -> String {
@@ -547,4 +547,113 @@ fn image_buffer_model_matches_the_documented_bounds() {
     assert!((r1 - est).abs() <= 1e-3 * est, "model {r1} against the budget's {est}");
     assert_eq!(scaling::tiles_of((4096, 2048), 2048), 2);
     assert_eq!(scaling::tiles_of((2048, 2048), 2048), 1);
+}
+
+/// `brickcast scaling ARGS` bounded in time, with its address space capped
+/// at 4 GiB (so a reader that grows without end fails fast instead of
+/// taking the shared machine's memory).
+fn scaling_bounded(args: &[&str]) -> Bounded {
+    use std::os::unix::process::CommandExt;
+    let mut c = std::process::Command::new(brickcast_exe());
+    c.arg("scaling").args(args);
+    // SAFETY: setrlimit is async-signal-safe; nothing else runs in the child.
+    unsafe {
+        c.pre_exec(|| {
+            let r = libc::rlimit { rlim_cur: 4 << 30, rlim_max: 4 << 30 };
+            libc::setrlimit(libc::RLIMIT_AS, &r);
+            Ok(())
+        });
+    }
+    run_bounded(c, 60.0)
+}
+
+#[test]
+fn report_refuses_devices_fifos_and_files_over_256_mib() {
+    let d = tempfile::tempdir().unwrap();
+    let f = |n: &str| d.path().join(n);
+    let one_line = |b: &Bounded, want: &[&str]| {
+        assert_eq!(b.code, Some(1), "exit {:?}: {}", b.code, b.stderr);
+        assert_eq!(b.stderr.trim_end().lines().count(), 1, "one line: {}", b.stderr);
+        for w in want {
+            assert!(b.stderr.contains(w), "expected '{w}' in: {}", b.stderr);
+        }
+        assert!(b.max_rss < 100 << 20, "peak RSS {} MB", b.max_rss >> 20);
+        eprintln!("refused in {:.2} s, max RSS {} MB: {}", b.secs, b.max_rss >> 20, b.stderr.trim_end());
+    };
+    // A device that never ends.
+    let b = scaling_bounded(&["report", "/dev/zero", "-o", &s(&f("o1"))]);
+    one_line(&b, &["/dev/zero", "not a regular file"]);
+    // A file over the cap (sparse: no disk used).
+    let big = f("big.jsonl");
+    std::fs::File::create(&big).unwrap().set_len((256 << 20) + 1).unwrap();
+    let b = scaling_bounded(&["report", &s(&big), "-o", &s(&f("o2"))]);
+    one_line(&b, &["big.jsonl", "256 MiB"]);
+    // A FIFO named *.jsonl in a directory: refused, not read (which blocks).
+    std::fs::create_dir(f("dir")).unwrap();
+    uniform_run(&f("dir/good.jsonl"), "demo", 1, 1, (64, 64), 1.0);
+    let fifo = std::ffi::CString::new(s(&f("dir/pipe.jsonl"))).unwrap();
+    // SAFETY: a valid C string.
+    assert_eq!(unsafe { libc::mkfifo(fifo.as_ptr(), 0o600) }, 0);
+    let b = scaling_bounded(&["report", &s(&f("dir")), "-o", &s(&f("o3"))]);
+    one_line(&b, &["pipe.jsonl", "not a regular file"]);
+}
+
+/// Add the node's fields to every record of a metrics file.
+fn with_node(path: &Path, node_cores: usize, ranks_per_node: usize) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut out = String::new();
+    for l in text.lines() {
+        let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+        v["node_cores"] = serde_json::json!(node_cores);
+        v["ranks_per_node"] = serde_json::json!(ranks_per_node);
+        out += &v.to_string();
+        out.push('\n');
+    }
+    std::fs::write(path, out).unwrap();
+}
+
+#[test]
+fn oversubscribed_runs_are_marked_and_left_out_of_speedups() {
+    let d = tempfile::tempdir().unwrap();
+    let f = |n: &str| d.path().join(n);
+    // A 2-core node: 1 and 2 ranks fit, 4 ranks (and 2 x 2 threads) do not.
+    for (p, t, total) in [(1, 1, 6.0), (2, 1, 3.2), (4, 1, 4.7), (2, 2, 4.0)] {
+        let n = f(&format!("p{p}x{t}.jsonl"));
+        uniform_run(&n, "demo", p, t, (128, 128), total);
+        with_node(&n, 2, p);
+    }
+    // Old records, without the fields: kept, the node unknown.
+    uniform_run(&f("old1.jsonl"), "old.h5", 1, 1, (64, 64), 4.0);
+    uniform_run(&f("old2.jsonl"), "old.h5", 2, 1, (64, 64), 2.5);
+    let out = f("report");
+    let o = scaling(&["report", &s(d.path()), "-o", &s(&out)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = csv_rows(&out.join("scaling.csv"));
+    let row = |ds: &str, p: &str, t: &str| {
+        rows.iter().find(|r| r["dataset"] == ds && r["ranks"] == p && r["threads"] == t).unwrap().clone()
+    };
+    let r4 = row("demo", "4", "1");
+    assert_eq!((r4["node_cores"].as_str(), r4["oversubscribed"].as_str()), ("2", "yes"));
+    assert_eq!((r4["speedup"].as_str(), r4["efficiency"].as_str()), ("", ""), "left out");
+    assert_eq!(row("demo", "2", "2")["oversubscribed"], "yes");
+    let r2 = row("demo", "2", "1");
+    assert_eq!(r2["oversubscribed"], "no");
+    assert_eq!((r2["speedup"].as_str(), r2["efficiency"].as_str()), ("1.875000", "0.937500"));
+    let old = row("old.h5", "2", "1");
+    assert_eq!((old["node_cores"].as_str(), old["oversubscribed"].as_str()), ("", "unknown"));
+    assert_eq!(old["speedup"], "1.600000", "old records still count");
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("| demo | 128x128 | 4 | 1 | 4 (oversubscribed) | 2 |"), "{md}");
+    assert!(md.contains("| demo | 128x128 | 2 | 1 | 2 | 2 |"), "{md}");
+    assert!(md.contains("| old.h5 | 64x64 | 2 | 1 | 2 | ? |"), "{md}");
+    assert!(md.contains("2 cores: speed-up 1.88 over 1 core(s), parallel efficiency 0.94"), "{md}");
+    assert!(!md.contains("4 cores: speed-up"), "{md}");
+    assert!(md.contains("2 oversubscribed run(s) left out"), "{md}");
+    assert!(md.contains("old.h5 64x64 (strong scaling): 2 cores: speed-up 1.60"), "{md}");
+    nontrivial_png(&out.join("speedup.png"));
+    nontrivial_png(&out.join("phases.png"));
+    // The cost model is not fitted to oversubscribed runs.
+    let o = scaling(&["predict", "--calibrate", &s(&f("p1x1.jsonl")), &s(&f("p4x1.jsonl"))]);
+    let text = String::from_utf8_lossy(&o.stdout).to_string() + &String::from_utf8_lossy(&o.stderr);
+    assert!(text.contains("oversubscribed"), "{text}");
 }
