@@ -2080,13 +2080,35 @@ pub fn peak_rss_bytes() -> u64 {
 }
 
 /// Write one JSON record per rank (gathered to rank 0) into `--metrics`.
-/// This process's node: its cores (`available_parallelism`, which follows
-/// the CPU affinity and cgroup quota), the ranks sharing it (the
+/// The cores the job may use on this node: the CPUs of this process's
+/// cgroup cpuset (what Slurm's task/cgroup grants), else the online CPUs.
+/// Not `available_parallelism`: that follows this rank's CPU affinity,
+/// which mpirun narrows to one core per rank.
+fn node_cores() -> usize {
+    let cpuset = || -> Option<usize> {
+        let text = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+        let rel = text.lines().find_map(|l| l.strip_prefix("0::"))?;
+        let v = std::fs::read_to_string(format!("/sys/fs/cgroup{}/cpuset.cpus.effective", rel.trim())).ok()?;
+        let mut n = 0usize;
+        for part in v.trim().split(',').filter(|p| !p.is_empty()) {
+            n += match part.split_once('-') {
+                Some((a, b)) => b.trim().parse::<usize>().ok()?.checked_sub(a.trim().parse::<usize>().ok()?)? + 1,
+                None => part.trim().parse::<usize>().map(|_| 1).ok()?,
+            };
+        }
+        (n > 0).then_some(n)
+    };
+    // SAFETY: sysconf has no preconditions.
+    let online = unsafe { libc::sysconf(libc::_SC_NPROCESSORS_ONLN) };
+    cpuset().or((online > 0).then_some(online as usize)).unwrap_or(0)
+}
+
+/// This process's node: its cores ([`node_cores`]), the ranks sharing it (the
 /// launcher's local size; else the ranks over Slurm's node count; 1 for a
 /// single process) and the job's nodes (Slurm's), 0 where unknown.
 fn node_shape(ranks: usize) -> (usize, usize, usize) {
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.trim().parse::<usize>().ok()).filter(|&n| n > 0);
-    let cores = std::thread::available_parallelism().map_or(0, |n| n.get());
+    let cores = node_cores();
     let nodes = env("SLURM_NNODES").or_else(|| env("SLURM_JOB_NUM_NODES")).unwrap_or(0);
     let per_node = ["OMPI_COMM_WORLD_LOCAL_SIZE", "MPI_LOCALNRANKS", "SLURM_NTASKS_PER_NODE"]
         .iter()

@@ -2025,7 +2025,16 @@ pub fn predict_text(a: &ScalingPredictArgs) -> Result<String> {
         )));
     }
     runs.sort_by_key(|r| (r.ranks(), r.threads(), r.pixels() as u128));
-    let m = Model::calibrate(&runs, a.alpha)?;
+    let m = Model::calibrate(&runs, a.alpha).map_err(|e| {
+        if over.is_empty() {
+            e
+        } else {
+            Error::invalid(format!(
+                "{e} ({} oversubscribed run(s) were left out of the fit: ranks per node x threads above the node's cores)",
+                over.len()
+            ))
+        }
+    })?;
     let threads = a.threads.unwrap_or(m.threads);
     let data = match a.bricks {
         Some(b) => {

@@ -78,14 +78,51 @@ fn tf_spec() -> impl Strategy<Value = String> {
         let kv: Vec<String> = kv.into_iter().map(|(k, v)| format!("{k}={v}")).collect();
         format!("{n} {}", kv.join(" "))
     });
-    prop::collection::vec(op, 1..4).prop_map(|ops| ops.join("; "))
+    // Valid-looking operations (two in three), so that a stated share of
+    // the specs is accepted and the checks of accepted ones run.
+    let rgba = (0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.0)
+        .prop_map(|(r, g, b, a)| format!("{r:.2}/{g:.2}/{b:.2}/{a:.2}"));
+    let valid = prop_oneof![
+        (1usize..8, 0.001f64..0.05, 0.01f64..1.0)
+            .prop_map(|(n, w, a)| format!("layers n={n} w={w:.4} alpha={a:.2} cmap=inferno")),
+        (-2.0f64..3.0, 0.05f64..1.0, rgba.clone()).prop_map(|(x, w, c)| format!("gaussian x={x:.3} w={w:.3} rgba={c}")),
+        (-2.0f64..0.5, 0.1f64..2.5, rgba).prop_map(|(lo, d, c)| format!("step lo={lo:.3} hi={:.3} rgba={c}", lo + d)),
+        (-2.0f64..0.0, 0.5f64..3.0).prop_map(|(lo, hi)| format!("colormap lo={lo:.3} hi={hi:.3} cmap=magma")),
+        (2usize..1024).prop_map(|n| format!("nbins {n}")),
+    ];
+    let any_op = prop_oneof![2 => valid, 1 => op];
+    prop::collection::vec(any_op, 1..4).prop_map(|ops| ops.join("; "))
 }
+
+/// The words of a `--tf` spec an error may name: its operations' names
+/// and the keys given to them.
+fn spec_words(spec: &str) -> Vec<String> {
+    let mut w = Vec::new();
+    for op in spec.split(';') {
+        let mut it = op.split_whitespace();
+        if let Some(n) = it.next() {
+            w.push(n.to_string());
+        }
+        for kv in it {
+            w.push(kv.split('=').next().unwrap_or(kv).to_string());
+        }
+    }
+    w
+}
+
+/// The share of generated specs that parse, measured over the 512 cases
+/// of seed 1: 0.332 (170; a spec with one random operation among its one
+/// to three is usually refused). The floor is a little below it.
+const TF_ACCEPTED_FLOOR: f64 = 0.28;
 
 #[test]
 fn tf_specs_never_panic_and_accepted_ones_are_finite() {
     let mut r = runner(512, 1);
+    let outcomes = std::sync::Mutex::new([0usize; 2]);
     r.run(&(tf_spec(), any::<bool>()), |(spec, grey)| {
-        match brickcast::transfer::parse_spec(&spec, (-2.0, 3.0), grey) {
+        let got = brickcast::transfer::parse_spec(&spec, (-2.0, 3.0), grey);
+        outcomes.lock().unwrap()[got.is_err() as usize] += 1;
+        match got {
             Ok(tf) => {
                 let lk = tf.lookup();
                 for i in 0..=40 {
@@ -109,19 +146,26 @@ fn tf_specs_never_panic_and_accepted_ones_are_finite() {
                     }
                 }
             }
-            Err(e) => prop_assert!(
-                e.to_string().contains("--tf")
-                    || e.to_string().contains("transfer function")
-                    || e.to_string().contains("colormap")
-                    || e.to_string().contains("add_layers")
-                    || e.to_string().contains("no such file")
-                    || e.to_string().contains("table"),
-                "'{spec}': unhelpful error {e}"
-            ),
+            Err(e) => {
+                // The error names an operation or a key of the spec (the
+                // item at fault), not merely "--tf".
+                let m = e.to_string();
+                let words = spec_words(&spec);
+                prop_assert!(
+                    words.iter().any(|w| m.contains(&format!("'{w}")) || m.contains(&format!("{w}=")) || m.contains(&format!("{w} "))),
+                    "'{spec}': the error names none of {words:?}: {m}"
+                );
+            }
         }
         Ok(())
     })
     .unwrap();
+    let [ok, err] = *outcomes.lock().unwrap();
+    let share = ok as f64 / (ok + err) as f64;
+    eprintln!("--tf specs: {ok} accepted, {err} refused (share accepted {share:.3})");
+    if cases(512) >= 256 {
+        assert!(share >= TF_ACCEPTED_FLOOR, "only {share:.3} of the specs accepted (floor {TF_ACCEPTED_FLOOR})");
+    }
 }
 
 #[test]
@@ -143,16 +187,46 @@ fn vector_and_size_flags_never_panic() {
         (0u64..3_000_000, 0u64..3_000_000).prop_map(|(a, b)| format!("{a}x{b}")),
         number(),
     ];
+    // Valid-looking values for each flag (half the pairs), so that a stated
+    // share of the sets is accepted and the checks of accepted settings run.
+    let unit = || -1.0f64..1.0;
+    let vec3 = move || (unit(), unit(), unit()).prop_map(|(a, b, c)| format!("{a:.3},{b:.3},{c:.3}"));
+    let valid = prop_oneof![
+        vec3().prop_map(|v| ("--normal", v)),
+        vec3().prop_map(|v| ("--north", v)),
+        (0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.0).prop_map(|(a, b, c)| ("--center", format!("{a:.3},{b:.3},{c:.3}"))),
+        (0.01f64..2.0).prop_map(|w| ("--width", format!("{w:.3}"))),
+        (1u64..1024, 1u64..1024).prop_map(|(a, b)| ("--resolution", format!("{a}x{b}"))),
+        (1u64..1024).prop_map(|n| ("--resolution", n.to_string())),
+        (-3.0f64..0.0, 0.1f64..3.0).prop_map(|(lo, w)| ("--bounds", format!("{lo:.3},{:.3}", lo + w))),
+        (0.01f64..2.0).prop_map(|d| ("--depth", format!("{d:.3}"))),
+        (1u64..64).prop_map(|n| ("--samples-per-cell", n.to_string())),
+        (16u64..4096).prop_map(|n| ("--tile-size", n.to_string())),
+        (0.5f64..8.0).prop_map(|x| ("--sigma-clip", format!("{x:.2}"))),
+    ];
+    let pair = prop_oneof![valid, (flag, value)];
     let mut r = runner(512, 2);
-    r.run(&prop::collection::vec((flag, value), 1..4), |flags| {
+    let outcomes = std::sync::Mutex::new([0usize; 2]);
+    r.run(&prop::collection::vec(pair, 1..4), |flags| {
         let mut argv = vec!["brickcast".to_string(), "render".into(), "demo".into(), "-o".into(), "x.png".into()];
         for (f, v) in &flags {
             argv.push(format!("{f}={v}"));
         }
-        // Parsing and validation only (no render): both must return, never panic.
-        if let Ok(cli) = Cli::try_parse_from(&argv) {
-            if let Command::Render(a) = cli.command {
-                if let Ok(s) = a.settings() {
+        // Parsing and validation only (no render): both must return, never
+        // panic; an error names one of the flags given.
+        let names_a_flag = |m: &str| flags.iter().any(|(f, _)| m.contains(f));
+        let settings = match Cli::try_parse_from(&argv) {
+            Err(e) => Err(e.to_string()),
+            Ok(cli) => match cli.command {
+                Command::Render(a) => a.settings().map_err(|e| e.to_string()),
+                _ => unreachable!("parsed as render"),
+            },
+        };
+        outcomes.lock().unwrap()[settings.is_err() as usize] += 1;
+        match settings {
+            Err(m) => prop_assert!(names_a_flag(&m), "{flags:?}: the error names none of the flags: {m}"),
+            Ok(s) => {
+                {
                     prop_assert!(s.samples_per_cell >= 1 && s.tile_size >= 1);
                     let (w, h) = s.camera.resolution;
                     prop_assert!(w >= 1 && h >= 1 && w <= 1 << 20 && h <= 1 << 20);
@@ -169,7 +243,18 @@ fn vector_and_size_flags_never_panic() {
         Ok(())
     })
     .unwrap();
+    let [ok, err] = *outcomes.lock().unwrap();
+    let share = ok as f64 / (ok + err) as f64;
+    eprintln!("vector and size flags: {ok} accepted, {err} refused (share accepted {share:.3})");
+    if cases(512) >= 256 {
+        assert!(share >= FLAGS_ACCEPTED_FLOOR, "only {share:.3} of the flag sets accepted (floor {FLAGS_ACCEPTED_FLOOR})");
+    }
 }
+
+/// The share of generated flag sets accepted, measured over the 512 cases
+/// of seed 2: 0.285 (146; each set holds one to three flags, half of them
+/// with valid-looking values). The floor is a little below.
+const FLAGS_ACCEPTED_FLOOR: f64 = 0.24;
 
 /// A line-level mutation of a text file.
 #[derive(Debug, Clone)]
@@ -280,12 +365,16 @@ fn numeric_attrs(file: &std::path::Path) -> Vec<Target> {
                 Ok(TypeDescriptor::Float(_)) => true,
                 _ => continue,
             };
+            // Only what `mutate` can change: at least one element.
+            if at.size() == 0 {
+                continue;
+            }
             out.push(Target { loc: loc.clone(), name: a, float, dataset: false });
         }
     }
     for n in f.member_names().unwrap_or_default() {
         let Ok(ds) = f.dataset(&n) else { continue };
-        if ds.size() > 100_000 || ds.ndim() > 3 {
+        if ds.size() == 0 || ds.size() > 100_000 || ds.ndim() > 3 {
             continue;
         }
         let float = match ds.dtype().and_then(|t| t.to_descriptor()) {
@@ -298,7 +387,10 @@ fn numeric_attrs(file: &std::path::Path) -> Vec<Target> {
     out
 }
 
-fn mutate(file: &std::path::Path, t: &Target, elem: usize, kind: u8) {
+/// Change element `elem % len` of `t` by `kind`; the value always changes
+/// (a mutation that would leave it, e.g. 0 x 2, adds 1 instead; it is
+/// checked by reading it back). Returns (element, old, new).
+fn mutate(file: &std::path::Path, t: &Target, elem: usize, kind: u8) -> (usize, f64, f64) {
     let (loc, name, float) = (t.loc.as_str(), t.name.as_str(), t.float);
     let f = hdf5::File::open_rw(file).unwrap();
     let g = f.group(loc).unwrap();
@@ -309,10 +401,9 @@ fn mutate(file: &std::path::Path, t: &Target, elem: usize, kind: u8) {
         let a = g.attr(name).unwrap();
         (a.shape(), a.read_raw::<f64>().unwrap())
     };
-    if v.is_empty() {
-        return;
-    }
+    assert!(!v.is_empty(), "{}{}: numeric_attrs picked an empty target", t.loc, t.name);
     let i = elem % v.len();
+    let old = v[i];
     v[i] = match kind % 7 {
         0 => 0.0,
         1 => -1.0,
@@ -328,6 +419,14 @@ fn mutate(file: &std::path::Path, t: &Target, elem: usize, kind: u8) {
         }
         _ => v[i] * 0.5,
     };
+    let same = |a: f64, b: f64| if float { a == b || (a.is_nan() && b.is_nan()) } else { a as i64 == b as i64 };
+    if same(v[i], old) {
+        v[i] = if same(old + 1.0, old) { -old } else { old + 1.0 };
+    }
+    if same(v[i], old) {
+        v[i] = 1.0;
+    }
+    let new = v[i];
     let iv: Vec<i64> = v.iter().map(|&x| x as i64).collect();
     if t.dataset {
         g.unlink(name).unwrap();
@@ -344,9 +443,19 @@ fn mutate(file: &std::path::Path, t: &Target, elem: usize, kind: u8) {
             g.new_attr::<i64>().shape(shape).create(name).unwrap().write_raw(&iv).unwrap();
         }
     }
+    let back: Vec<f64> =
+        if t.dataset { g.dataset(name).unwrap().read_raw().unwrap() } else { g.attr(name).unwrap().read_raw().unwrap() };
+    assert!(!same(back[i], old), "{loc}{name}[{i}]: still {old} after mutation {kind}");
+    (i, old, new)
 }
 
-fn fuzz_hdf5(rel: &str, seed: u8, default_cases: u32) {
+/// Fuzz one file's numeric attributes. At least `ok_floor` of the mutated
+/// files render (most mutations touch values that do not matter or are
+/// repaired, e.g. times and counters) and at least `named_floor` of the
+/// refusals name the mutated attribute or a grid / block / box; every
+/// refusal names the file. The floors are a little below the shares
+/// measured with the default cases (stated at each call).
+fn fuzz_hdf5(rel: &str, seed: u8, default_cases: u32, ok_floor: f64, named_floor: f64) {
     let Some(src) = shared_path(rel) else { return };
     let attrs = numeric_attrs(&src);
     assert!(!attrs.is_empty(), "{rel}: no numeric attributes to mutate");
@@ -355,7 +464,8 @@ fn fuzz_hdf5(rel: &str, seed: u8, default_cases: u32) {
     let copy = dir.path().join(&name);
     let out = dir.path().join("fuzz.npy");
     let mut r = runner(default_cases, seed);
-    let outcomes = std::sync::Mutex::new([0usize; 2]);
+    // (rendered, refused, refusals naming the attribute or a grid)
+    let outcomes = std::sync::Mutex::new([0usize; 3]);
     r.run(&(any::<usize>(), any::<usize>(), any::<u8>()), |(which, elem, kind)| {
         std::fs::copy(&src, &copy).unwrap();
         let mut p = std::fs::metadata(&copy).unwrap().permissions();
@@ -363,7 +473,9 @@ fn fuzz_hdf5(rel: &str, seed: u8, default_cases: u32) {
         p.set_readonly(false);
         std::fs::set_permissions(&copy, p).unwrap();
         let t = &attrs[which % attrs.len()];
-        mutate(&copy, t, elem, kind);
+        let before = std::fs::read(&copy).unwrap();
+        let (i, old, new) = mutate(&copy, t, elem, kind);
+        prop_assert!(std::fs::read(&copy).unwrap() != before, "{rel}: the mutation left the file unchanged");
         let (loc, attr) = (&t.loc, &t.name);
         let _ = std::fs::remove_file(&out);
         let args =
@@ -371,7 +483,7 @@ fn fuzz_hdf5(rel: &str, seed: u8, default_cases: u32) {
         let mut cmd = brickcast_cmd(0, &args);
         cmd.env("BRICKCAST_MEMORY_LIMIT", "2G");
         let run = run_bounded(cmd, 120.0);
-        let what = format!("{rel}: {loc}{attr}[{elem}] mutation {kind}");
+        let what = format!("{rel}: {loc}{attr}[{i}] {old} -> {new} (mutation {kind})");
         prop_assert!(matches!(run.code, Some(0) | Some(1)), "{what}: exit {:?}: {}", run.code, run.stderr);
         prop_assert!(!run.stderr.contains("panicked"), "{what}: {}", run.stderr);
         outcomes.lock().unwrap()[(run.code != Some(0)) as usize] += 1;
@@ -379,32 +491,60 @@ fn fuzz_hdf5(rel: &str, seed: u8, default_cases: u32) {
             let (_, img) = read_npy(&out);
             prop_assert!(img.iter().all(|x| x.is_finite()), "{what}: non-finite pixels");
         } else {
-            prop_assert!(run.stderr.lines().any(|l| l.starts_with("error")), "{what}: no error line: {}", run.stderr);
+            let line = run.stderr.lines().find(|l| l.starts_with("error"));
+            prop_assert!(line.is_some(), "{what}: no error line: {}", run.stderr);
+            let line = line.unwrap();
+            prop_assert!(line.contains(&name), "{what}: the error does not name the file: {line}");
+            let base = attr.rsplit('/').next().unwrap_or(attr);
+            let named = line.contains(base)
+                || ["grid ", "block", "box", "level_", "MeshBlock"].iter().any(|w| line.contains(w));
+            if named {
+                outcomes.lock().unwrap()[2] += 1;
+            } else {
+                eprintln!("{what}: refused without naming the attribute or a grid: {line}");
+            }
         }
         Ok(())
     })
     .unwrap();
-    let [ok, err] = *outcomes.lock().unwrap();
-    eprintln!("{rel}: {} targets; {ok} mutated files rendered, {err} refused with a clean error", attrs.len());
-    assert!(ok + err > 0);
+    let [ok, err, named] = *outcomes.lock().unwrap();
+    let n = (ok + err) as f64;
+    eprintln!(
+        "{rel}: {} targets; {ok} mutated files rendered, {err} refused with a clean error, {named} of them naming the attribute or a grid",
+        attrs.len()
+    );
+    assert_eq!(ok + err, cases(default_cases) as usize, "every case ran");
+    if cases(default_cases) >= default_cases {
+        assert!(ok as f64 / n >= ok_floor, "{rel}: only {ok} of {n} mutated files rendered (floor {ok_floor})");
+        if err > 0 {
+            let share = named as f64 / err as f64;
+            assert!(share >= named_floor, "{rel}: {named} of {err} refusals name the attribute or a grid (floor {named_floor})");
+        }
+    }
 }
 
 #[test]
 fn grid_patch_attributes_fuzzed() {
-    fuzz_hdf5("reference/data/amr3.h5", 4, 16);
+    // Measured: 0 of 16 render (every numeric attribute of a grid file is a
+    // level, edge, dimension or count that must agree), 16 of 16 refusals
+    // name the attribute or grid.
+    fuzz_hdf5("reference/data/amr3.h5", 4, 16, 0.0, 0.9);
 }
 
 #[test]
 fn athena_attributes_fuzzed() {
-    fuzz_hdf5("data/athenapp_blast3d_amr_mb8/Blast.out2.00001.athdf", 5, 8);
+    // Measured: 5 of 8 render, 3 of 3 refusals name the attribute or block.
+    fuzz_hdf5("data/athenapp_blast3d_amr_mb8/Blast.out2.00001.athdf", 5, 8, 0.5, 0.9);
 }
 
 #[test]
 fn flash_attributes_fuzzed() {
-    fuzz_hdf5("data/flashx_sedov3d_amr/sedov3d_hdf5_plt_cnt_0001", 6, 12);
+    // Measured: 8 of 12 render, 4 of 4 refusals name the dataset or block.
+    fuzz_hdf5("data/flashx_sedov3d_amr/sedov3d_hdf5_plt_cnt_0001", 6, 12, 0.5, 0.9);
 }
 
 #[test]
 fn chombo_attributes_fuzzed() {
-    fuzz_hdf5("data/chombo_explosion3d_amr/explosion.000000.3d.hdf5", 7, 12);
+    // Measured: 8 of 12 render, 4 of 4 refusals name the attribute or box.
+    fuzz_hdf5("data/chombo_explosion3d_amr/explosion.000000.3d.hdf5", 7, 12, 0.5, 0.9);
 }
