@@ -593,11 +593,9 @@ fn scratch(root: &Path, with_results: bool) -> (PathBuf, PathBuf) {
 }
 
 fn git_status() -> String {
-    let o = std::process::Command::new("git")
-        .args(["status", "--porcelain", "--untracked-files=all"])
-        .current_dir(REPO)
-        .output()
-        .expect("git status");
+    let mut c = std::process::Command::new("git");
+    c.args(["status", "--porcelain", "--untracked-files=all"]).current_dir(REPO);
+    let o = crate::common::output_bounded(c, 60.0);
     String::from_utf8_lossy(&o.stdout).to_string()
 }
 

@@ -168,7 +168,9 @@ fn csv_rows(path: &Path) -> Vec<std::collections::BTreeMap<String, String>> {
 }
 
 fn scaling(args: &[&str]) -> std::process::Output {
-    std::process::Command::new(brickcast_exe()).arg("scaling").args(args).output().unwrap()
+    let mut c = std::process::Command::new(brickcast_exe());
+    c.arg("scaling").args(args);
+    output_bounded(c, 120.0)
 }
 
 fn s(p: &Path) -> String {
