@@ -148,11 +148,13 @@ fn tf_specs_never_panic_and_accepted_ones_are_finite() {
             }
             Err(e) => {
                 // The error names an operation or a key of the spec (the
-                // item at fault), not merely "--tf".
+                // item at fault), not merely "--tf": quoted ('layers ...',
+                // 'w') or as key= (single letters such as "n" would
+                // otherwise match any word of the message).
                 let m = e.to_string();
                 let words = spec_words(&spec);
                 prop_assert!(
-                    words.iter().any(|w| m.contains(&format!("'{w}")) || m.contains(&format!("{w}=")) || m.contains(&format!("{w} "))),
+                    words.iter().any(|w| m.contains(&format!("'{w}")) || m.contains(&format!("{w}="))),
                     "'{spec}': the error names none of {words:?}: {m}"
                 );
             }
