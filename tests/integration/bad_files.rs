@@ -118,7 +118,7 @@ fn enzo_grid_of_2_20_cells_a_side_is_refused_before_allocating() {
         }
         std::fs::write(d.join("DD0018.hierarchy"), t).unwrap();
         eprintln!("case: {label}");
-        refused(&d.join("DD0018"), &["DD0018.hierarchy", "Grid00000003"], 30.0, 200);
+        refused(&d.join("DD0018"), &["DD0018.hierarchy", "Grid00000003"], 30.0, 1024);
     }
 }
 
@@ -180,7 +180,7 @@ fn flash_refine_level_2130706435_is_refused() {
             f.new_dataset::<i64>().shape(shape).create("refine level").unwrap().write_raw(&v).unwrap();
         }
     }
-    refused(&copy, &["sedov3d_hdf5_plt_cnt_0001", "block6", "refine level 2130706435"], 30.0, 200);
+    refused(&copy, &["sedov3d_hdf5_plt_cnt_0001", "block6", "refine level 2130706435"], 30.0, 1024);
 }
 
 /// A metadata dataset whose dataspace declares 2^60 elements (a damaged
@@ -213,7 +213,7 @@ fn flash_metadata_datasets_declaring_huge_sizes_are_refused() {
             }
         }
         eprintln!("dataset: {name}");
-        refused(&copy, &["sedov3d_hdf5_plt_cnt_0001", &format!("'{name}'")], 30.0, 200);
+        refused(&copy, &["sedov3d_hdf5_plt_cnt_0001", &format!("'{name}'")], 30.0, 1024);
     }
 }
 
@@ -266,7 +266,7 @@ fn chombo_damaged_compound_types_are_refused_naming_the_attribute() {
         assert_ne!(b, orig);
         std::fs::write(&copy, &b).unwrap();
         eprintln!("case: {label}");
-        refused(&copy, &["explosion.000010.3d.hdf5", "prob_domain"], 30.0, 200);
+        refused(&copy, &["explosion.000010.3d.hdf5", "prob_domain"], 30.0, 1024);
     }
 }
 
@@ -318,7 +318,7 @@ fn chombo_inconsistent_boxes_and_offsets_name_the_level_and_box() {
             }
         }
         eprintln!("case: {case}");
-        let run = refused(&copy, &["explosion.000010.3d.hdf5", "level_1", "box 1"], 30.0, 200);
+        let run = refused(&copy, &["explosion.000010.3d.hdf5", "level_1", "box 1"], 30.0, 1024);
         assert!(!run.stderr.contains("need -") && !run.stderr.contains("holds -"), "{case}: {}", run.stderr);
     }
 }

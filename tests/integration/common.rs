@@ -82,7 +82,10 @@ pub struct Bounded {
     pub stderr: String,
     /// Wall time of the run.
     pub secs: f64,
-    /// The child's peak resident memory (its own `wait4` rusage), bytes.
+    /// The child's peak resident memory by its own `wait4` rusage, bytes:
+    /// an upper bound, since Linux counts the test process's memory at the
+    /// spawn in it too (up to a few hundred MB while other tests run), so
+    /// limits on it are set at 1 GiB, against the 3-8 GB of the defects.
     pub max_rss: u64,
 }
 
