@@ -184,6 +184,15 @@ fn absurd_sizes_are_refused_before_allocation() {
     }
     assert!(std::fs::metadata(&sparse).unwrap().len() < 1 << 20);
     let spec = format!("{}:/big", sparse.display());
+    // 10^15 cells in one grid: beyond what a grid can plausibly hold (2^40).
+    r(&fx, &["render", &spec, "-o", &o], "above the 1099511627776 a grid can plausibly hold");
+    // 10^12 cells: plausible, refused by the memory estimate.
+    let real = fx.p("real.h5");
+    {
+        let f = hdf5::File::create(&real).unwrap();
+        f.new_dataset::<f32>().chunk((64, 64, 64)).shape((10000, 10000, 10000)).create("big").unwrap();
+    }
+    let spec = format!("{}:/big", real.display());
     r(&fx, &["render", &spec, "-o", &o], "above the limit");
     r(&fx, &["project", &spec, "-o", &o], "above the limit");
 }
