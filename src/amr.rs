@@ -241,7 +241,15 @@ impl Hierarchy {
                     ),
                 });
             }
-            h.grids.push(GridMeta { id, key: id, name: gname, level, cells: IBox { lo, hi }, left_edge: le, right_edge: re });
+            h.grids.push(GridMeta {
+                id,
+                key: id,
+                name: gname,
+                level,
+                cells: IBox { lo, hi },
+                left_edge: le,
+                right_edge: re,
+            });
         }
         h.build_index();
         Ok(h)

@@ -438,20 +438,20 @@ impl MovieArgs {
             )));
         }
         let m = crate::pipeline::MovieSettings {
-                frames: self.frames,
-                orbit: self.orbit.map(|d| finite("orbit", d)).transpose()?,
-                zoom: self.zoom.map(|d| finite("zoom", d)).transpose()?,
-                keyframes: Vec::new(),
-                only_frame: self.frame,
-                fps: finite("fps", self.fps)?,
-                mp4: self.mp4.clone(),
-                no_mp4: self.no_mp4,
-                frame_groups: self.frame_groups,
-                mp4_timeout: match self.mp4_timeout {
-                    Some(t) if t > 0.0 && t <= 1e6 => Some(std::time::Duration::from_secs_f64(t)),
-                    Some(t) => return Err(Error::invalid(format!("--mp4-timeout {t}: must be in (0, 1e6] seconds"))),
-                    None => None,
-                },
+            frames: self.frames,
+            orbit: self.orbit.map(|d| finite("orbit", d)).transpose()?,
+            zoom: self.zoom.map(|d| finite("zoom", d)).transpose()?,
+            keyframes: Vec::new(),
+            only_frame: self.frame,
+            fps: finite("fps", self.fps)?,
+            mp4: self.mp4.clone(),
+            no_mp4: self.no_mp4,
+            frame_groups: self.frame_groups,
+            mp4_timeout: match self.mp4_timeout {
+                Some(t) if t > 0.0 && t <= 1e6 => Some(std::time::Duration::from_secs_f64(t)),
+                Some(t) => return Err(Error::invalid(format!("--mp4-timeout {t}: must be in (0, 1e6] seconds"))),
+                None => None,
+            },
         };
         m.check()?;
         Ok((r, m))

@@ -188,7 +188,19 @@ fn main() {
     // space too (`--width -1` reaches the range check, which names it).
     let command = || {
         let negatives = |c: clap::Command| {
-            c.mut_args(|a| if a.get_long().is_some() && a.get_num_args().is_none_or(|n| n.takes_values()) && !matches!(a.get_action(), clap::ArgAction::SetTrue | clap::ArgAction::Help | clap::ArgAction::Version) { a.allow_negative_numbers(true) } else { a })
+            c.mut_args(|a| {
+                if a.get_long().is_some()
+                    && a.get_num_args().is_none_or(|n| n.takes_values())
+                    && !matches!(
+                        a.get_action(),
+                        clap::ArgAction::SetTrue | clap::ArgAction::Help | clap::ArgAction::Version
+                    )
+                {
+                    a.allow_negative_numbers(true)
+                } else {
+                    a
+                }
+            })
         };
         Cli::command()
             .mut_subcommands(negatives)

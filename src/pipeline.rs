@@ -2663,9 +2663,13 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
                     )));
                 }
                 if std::fs::symlink_metadata(&f).is_ok() {
-                    crate::output::plan::OutputPlan::new(&[(flag, f.as_path(), kind)], &inputs, std::process::id() as u64)
-                        .map_err(|e| Error::invalid(format!("frame {i}: {e}")))?
-                        .discard();
+                    crate::output::plan::OutputPlan::new(
+                        &[(flag, f.as_path(), kind)],
+                        &inputs,
+                        std::process::id() as u64,
+                    )
+                    .map_err(|e| Error::invalid(format!("frame {i}: {e}")))?
+                    .discard();
                 }
             }
         }
@@ -2798,25 +2802,26 @@ fn make_mp4(pattern: &Path, mp4: &Path, fps: f64, inputs: &[PathBuf], limit: std
     }
     crate::output::plan::temps::register(&tmp);
     // ffmpeg gets a time limit: a stuck encoder must not hold the job.
-    let st = std::process::Command::new("ffmpeg").args(&args).arg(&tmp).stdin(std::process::Stdio::null()).spawn().and_then(
-        |mut child| {
-            let t = std::time::Instant::now();
-            loop {
-                if let Some(st) = child.try_wait()? {
-                    return Ok(st);
+    let st =
+        std::process::Command::new("ffmpeg").args(&args).arg(&tmp).stdin(std::process::Stdio::null()).spawn().and_then(
+            |mut child| {
+                let t = std::time::Instant::now();
+                loop {
+                    if let Some(st) = child.try_wait()? {
+                        return Ok(st);
+                    }
+                    if t.elapsed() > limit {
+                        let _ = child.kill();
+                        let _ = child.wait();
+                        return Err(std::io::Error::other(format!(
+                            "ffmpeg was still encoding after {} s and was stopped",
+                            limit.as_secs()
+                        )));
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(50));
                 }
-                if t.elapsed() > limit {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return Err(std::io::Error::other(format!(
-                        "ffmpeg was still encoding after {} s and was stopped",
-                        limit.as_secs()
-                    )));
-                }
-                std::thread::sleep(std::time::Duration::from_millis(50));
-            }
-        },
-    );
+            },
+        );
     match st {
         Ok(s) if s.success() => {
             plan.commit()?;

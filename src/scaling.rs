@@ -350,7 +350,10 @@ fn regular_file(p: &Path) -> Result<std::fs::Metadata> {
     if m.len() > MAX_METRICS_BYTES {
         return Err(io_err(
             p,
-            format!("{} bytes, above the 256 MiB limit of a metrics file (split the records into several files)", m.len()),
+            format!(
+                "{} bytes, above the 256 MiB limit of a metrics file (split the records into several files)",
+                m.len()
+            ),
         ));
     }
     Ok(m)
@@ -1727,9 +1730,11 @@ fn plot_speedup(tmp: &Path, a: &Analysis) -> Result<()> {
             .iter()
             .filter(|r| r.excluded())
             .filter_map(|r| {
-                let s = strong.iter().find(|s| a.runs[s.points[0].2].config().0 == r.command()
-                    && a.runs[s.points[0].2].dataset() == r.dataset()
-                    && a.runs[s.points[0].2].image() == r.image())?;
+                let s = strong.iter().find(|s| {
+                    a.runs[s.points[0].2].config().0 == r.command()
+                        && a.runs[s.points[0].2].dataset() == r.dataset()
+                        && a.runs[s.points[0].2].image() == r.image()
+                })?;
                 Some((r.cores() as f64, (s.reference().1 / r.total()).max(1e-9)))
             })
             .filter(|p| p.0 > x0 && p.0 < x1 && p.1 > ymin / 1.3 && p.1 < ymax * 1.3)
@@ -2065,7 +2070,8 @@ pub fn predict_text(a: &ScalingPredictArgs) -> Result<String> {
         ims.into_iter().collect::<Vec<_>>().join(",")
     );
     if !over.is_empty() {
-        let list: Vec<String> = over.iter().map(|r| format!("{}x{} {}", r.ranks(), r.threads(), r.image_text())).collect();
+        let list: Vec<String> =
+            over.iter().map(|r| format!("{}x{} {}", r.ranks(), r.threads(), r.image_text())).collect();
         let _ = writeln!(
             s,
             "left out of the fit: {} oversubscribed run(s) (ranks per node x threads above the node's cores): {}",

@@ -240,7 +240,8 @@ pub fn open(path: &Path) -> Result<Dataset> {
     if dom_attr.size() != 1 {
         return Err(ferr(format!("level_0 attribute 'prob_domain' holds {} boxes, expected 1", dom_attr.size())));
     }
-    let dom: Box3 = dom_attr.read_scalar::<Box3>().map_err(|e| ferr(format!("level_0 attribute 'prob_domain': {e}")))?;
+    let dom: Box3 =
+        dom_attr.read_scalar::<Box3>().map_err(|e| ferr(format!("level_0 attribute 'prob_domain': {e}")))?;
     drop(dom_attr);
     let dx0 = h5util::f64_attr(&l0, "dx")
         .and_then(|v| v.first().copied())
@@ -277,10 +278,8 @@ pub fn open(path: &Path) -> Result<Dataset> {
         let ghost = match g.group("data_attributes").ok().and_then(|a| a.attr("outputGhost").ok()) {
             None => [0; 3],
             Some(a) => {
-                let compound = matches!(
-                    a.dtype().and_then(|t| t.to_descriptor()),
-                    Ok(hdf5::types::TypeDescriptor::Compound(_))
-                );
+                let compound =
+                    matches!(a.dtype().and_then(|t| t.to_descriptor()), Ok(hdf5::types::TypeDescriptor::Compound(_)));
                 let v = if compound {
                     check_int_compound(a.dtype(), &INTVECT_MEMBERS).map_err(|m| {
                         ferr(format!("level_{l}/data_attributes attribute 'outputGhost': {m} (damaged file?)"))
@@ -298,7 +297,8 @@ pub fn open(path: &Path) -> Result<Dataset> {
             return Err(ferr(format!("level_{l}: outputGhost {ghost:?} is outside 0..=64")));
         }
         for (i, b) in boxes.iter().enumerate() {
-            let gerr = |m: String| Error::Grid { path: path.to_path_buf(), grid: format!("level_{l} box {i}"), message: m };
+            let gerr =
+                |m: String| Error::Grid { path: path.to_path_buf(), grid: format!("level_{l} box {i}"), message: m };
             let cells = IBox::new(
                 [b.lo_i as i64, b.lo_j as i64, b.lo_k as i64],
                 [b.hi_i as i64 + 1, b.hi_j as i64 + 1, b.hi_k as i64 + 1],

@@ -142,7 +142,8 @@ pub fn open(path: &Path) -> Result<Dataset> {
         });
     }
     let bb = |b: usize, a: usize, m: usize| bbox[b * 6 + a * 2 + m];
-    if let Some(b) = (0..nb).find(|&b| (0..3).any(|a| !(bb(b, a, 0).is_finite() && bb(b, a, 1) > bb(b, a, 0) && bb(b, a, 1).is_finite())))
+    if let Some(b) = (0..nb)
+        .find(|&b| (0..3).any(|a| !(bb(b, a, 0).is_finite() && bb(b, a, 1) > bb(b, a, 0) && bb(b, a, 1).is_finite())))
     {
         return Err(Error::Grid {
             path: path.to_path_buf(),

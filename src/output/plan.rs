@@ -121,7 +121,11 @@ impl OutputPlan {
                 // brickcast never creates directories (docs/usage.md).
                 let m = match first_non_directory(dir) {
                     Some(f) => format!("{} is a file, not a directory", f.display()),
-                    None => format!("directory {} does not exist (create it first: mkdir -p {})", dir.display(), dir.display()),
+                    None => format!(
+                        "directory {} does not exist (create it first: mkdir -p {})",
+                        dir.display(),
+                        dir.display()
+                    ),
                 };
                 return Err(bad(flag, path, m));
             }

@@ -489,8 +489,9 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
             }
             Ok(())
         };
-        let cmap = Colormap::by_name(kv.get("cmap").map(String::as_str).unwrap_or("gist_stern"))
-            .map_err(|e| Error::invalid(format!("--tf: cmap= in '{op}': {}", e.to_string().trim_start_matches("invalid setting: "))))?;
+        let cmap = Colormap::by_name(kv.get("cmap").map(String::as_str).unwrap_or("gist_stern")).map_err(|e| {
+            Error::invalid(format!("--tf: cmap= in '{op}': {}", e.to_string().trim_start_matches("invalid setting: ")))
+        })?;
         tf.color_scale = match kv.get("cscale").map(String::as_str) {
             None | Some("linear") => ColorScale::Linear,
             Some("log") => ColorScale::Log,

@@ -24,7 +24,8 @@ fn writable_copy(src: &Path, dir: &Path) -> PathBuf {
 /// seconds and `max_mb` MB of peak RSS. Returns the run.
 fn refused(spec: &Path, want: &[&str], max_s: f64, max_mb: u64) -> Bounded {
     let out = spec.with_extension("probe.npy");
-    let args = ["render", spec.to_str().unwrap(), "--resolution", "16", "--threads", "1", "--raw", out.to_str().unwrap()];
+    let args =
+        ["render", spec.to_str().unwrap(), "--resolution", "16", "--threads", "1", "--raw", out.to_str().unwrap()];
     let run = run_bounded(brickcast_cmd(0, &args), 120.0);
     let what = format!("{}", spec.display());
     assert_eq!(run.code, Some(1), "{what}: exit {:?} (want 1): {}", run.code, run.stderr);

@@ -315,8 +315,10 @@ pub fn write_grid_file(
     root_dims: [i64; 3],
     grids: &[(i64, [f64; 3], [f64; 3], [usize; 3], Vec<f64>)],
 ) {
-    let grids: Vec<GridPatch> =
-        grids.iter().map(|(l, le, re, d, v)| GridPatch { level: *l, left: *le, right: *re, dims: *d, values: vec![v.clone()] }).collect();
+    let grids: Vec<GridPatch> = grids
+        .iter()
+        .map(|(l, le, re, d, v)| GridPatch { level: *l, left: *le, right: *re, dims: *d, values: vec![v.clone()] })
+        .collect();
     write_grids(path, ([0.0; 3], [1.0; 3]), root_dims, &["density"], &grids);
 }
 

@@ -169,7 +169,14 @@ fn mpirun_1_to_5_ranks_match_single_process() {
             );
             assert!(o.status.success(), "mpirun -np {n}: {}", String::from_utf8_lossy(&o.stderr));
             let (shape, img) = read_npy(&out);
-            assert_same_image(&format!("{ds}: -np {n} against one process"), &shape, &img, &ref_shape, &reference, 1e-6);
+            assert_same_image(
+                &format!("{ds}: -np {n} against one process"),
+                &shape,
+                &img,
+                &ref_shape,
+                &reference,
+                1e-6,
+            );
             if n > 1 {
                 let log = String::from_utf8_lossy(&o.stderr);
                 assert!(log.contains(&format!("{n} rank(s)")), "rank 0 logs the configuration: {log}");

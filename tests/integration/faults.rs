@@ -123,7 +123,11 @@ fn start_stalled(
 }
 
 /// Wait for the job, at most `limit_s` from `t`; its status and stderr.
-fn wait_bounded(mut child: std::process::Child, t: std::time::Instant, limit_s: u64) -> (std::process::ExitStatus, String) {
+fn wait_bounded(
+    mut child: std::process::Child,
+    t: std::time::Instant,
+    limit_s: u64,
+) -> (std::process::ExitStatus, String) {
     use std::io::Read;
     let mut err = child.stderr.take().expect("stderr piped");
     let reader = std::thread::spawn(move || {

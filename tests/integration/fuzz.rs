@@ -228,18 +228,16 @@ fn vector_and_size_flags_never_panic() {
         match settings {
             Err(m) => prop_assert!(names_a_flag(&m), "{flags:?}: the error names none of the flags: {m}"),
             Ok(s) => {
-                {
-                    prop_assert!(s.samples_per_cell >= 1 && s.tile_size >= 1);
-                    let (w, h) = s.camera.resolution;
-                    prop_assert!(w >= 1 && h >= 1 && w <= 1 << 20 && h <= 1 << 20);
-                    if let Some((a, b)) = s.camera.width {
-                        prop_assert!(a.is_finite() && b.is_finite() && a > 0.0 && b > 0.0);
-                    }
-                    if let Some((lo, hi)) = s.bounds {
-                        prop_assert!(lo.is_finite() && hi.is_finite() && hi > lo && (hi - lo).is_finite());
-                    }
-                    prop_assert!(s.camera.normal.is_finite() && s.camera.normal.length() > 0.0);
+                prop_assert!(s.samples_per_cell >= 1 && s.tile_size >= 1);
+                let (w, h) = s.camera.resolution;
+                prop_assert!(w >= 1 && h >= 1 && w <= 1 << 20 && h <= 1 << 20);
+                if let Some((a, b)) = s.camera.width {
+                    prop_assert!(a.is_finite() && b.is_finite() && a > 0.0 && b > 0.0);
                 }
+                if let Some((lo, hi)) = s.bounds {
+                    prop_assert!(lo.is_finite() && hi.is_finite() && hi > lo && (hi - lo).is_finite());
+                }
+                prop_assert!(s.camera.normal.is_finite() && s.camera.normal.length() > 0.0);
             }
         }
         Ok(())
@@ -249,7 +247,10 @@ fn vector_and_size_flags_never_panic() {
     let share = ok as f64 / (ok + err) as f64;
     eprintln!("vector and size flags: {ok} accepted, {err} refused (share accepted {share:.3})");
     if cases(512) >= 256 {
-        assert!(share >= FLAGS_ACCEPTED_FLOOR, "only {share:.3} of the flag sets accepted (floor {FLAGS_ACCEPTED_FLOOR})");
+        assert!(
+            share >= FLAGS_ACCEPTED_FLOOR,
+            "only {share:.3} of the flag sets accepted (floor {FLAGS_ACCEPTED_FLOOR})"
+        );
     }
 }
 
@@ -445,8 +446,11 @@ fn mutate(file: &std::path::Path, t: &Target, elem: usize, kind: u8) -> (usize, 
             g.new_attr::<i64>().shape(shape).create(name).unwrap().write_raw(&iv).unwrap();
         }
     }
-    let back: Vec<f64> =
-        if t.dataset { g.dataset(name).unwrap().read_raw().unwrap() } else { g.attr(name).unwrap().read_raw().unwrap() };
+    let back: Vec<f64> = if t.dataset {
+        g.dataset(name).unwrap().read_raw().unwrap()
+    } else {
+        g.attr(name).unwrap().read_raw().unwrap()
+    };
     assert!(!same(back[i], old), "{loc}{name}[{i}]: still {old} after mutation {kind}");
     (i, old, new)
 }
@@ -520,7 +524,10 @@ fn fuzz_hdf5(rel: &str, seed: u8, default_cases: u32, ok_floor: f64, named_floor
         assert!(ok as f64 / n >= ok_floor, "{rel}: only {ok} of {n} mutated files rendered (floor {ok_floor})");
         if err > 0 {
             let share = named as f64 / err as f64;
-            assert!(share >= named_floor, "{rel}: {named} of {err} refusals name the attribute or a grid (floor {named_floor})");
+            assert!(
+                share >= named_floor,
+                "{rel}: {named} of {err} refusals name the attribute or a grid (floor {named_floor})"
+            );
         }
     }
 }

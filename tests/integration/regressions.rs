@@ -95,10 +95,11 @@ fn max_level_equals_the_levels_below_it_rendered_alone() {
                 ..Default::default()
             };
             // Bounds from the values themselves: a level can be constant.
-            let (lo, hi) = grids.iter().flat_map(|g| g.values[0].iter()).filter(|v| **v > 0.0).fold(
-                (f64::INFINITY, f64::NEG_INFINITY),
-                |(a, b), &v| (a.min(v.log10()), b.max(v.log10())),
-            );
+            let (lo, hi) = grids
+                .iter()
+                .flat_map(|g| g.values[0].iter())
+                .filter(|v| **v > 0.0)
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v.log10()), b.max(v.log10())));
             let bounds = if hi > lo { (lo, hi) } else { (lo - 0.5, lo + 0.5) };
             let mut a = render_settings(&spec, cam.clone());
             a.data.max_level = Some(level);
@@ -267,7 +268,17 @@ fn a_movie_frame_linked_to_the_input_is_refused_first() {
     let r = run_bounded(
         brickcast_cmd(
             0,
-            &["movie", input.to_str().unwrap(), "--frames", "3", "--resolution", "16", "--no-mp4", "-o", pat.to_str().unwrap()],
+            &[
+                "movie",
+                input.to_str().unwrap(),
+                "--frames",
+                "3",
+                "--resolution",
+                "16",
+                "--no-mp4",
+                "-o",
+                pat.to_str().unwrap(),
+            ],
         ),
         60.0,
     );
@@ -300,7 +311,10 @@ fn a_frame_number_too_wide_is_refused_once() {
     let pat = d.path().join("w_%099999d.png");
     for ranks in [0, 2] {
         let r = run_bounded(
-            brickcast_cmd(ranks, &["movie", "demo", "--frames", "2", "--resolution", "16", "--no-mp4", "-o", pat.to_str().unwrap()]),
+            brickcast_cmd(
+                ranks,
+                &["movie", "demo", "--frames", "2", "--resolution", "16", "--no-mp4", "-o", pat.to_str().unwrap()],
+            ),
             120.0,
         );
         refused_with(&r, 1, "width 99999 is too large", &format!("{ranks} ranks"));
@@ -392,7 +406,10 @@ fn an_empty_image_is_warned_about() {
             "every pixel is zero",
         ),
         (vec!["project", "demo", "--resolution", "24", "--bounds", "10,20", "-o", "c.png"], "the projection is empty"),
-        (vec!["render", nan.to_str().unwrap(), "--linear", "--bounds", "0,1", "--resolution", "8", "-o", "d.png"], "is empty"),
+        (
+            vec!["render", nan.to_str().unwrap(), "--linear", "--bounds", "0,1", "--resolution", "8", "-o", "d.png"],
+            "is empty",
+        ),
     ] {
         let r = run_in(p, &args, 60.0);
         if r.code == Some(0) {
@@ -448,7 +465,8 @@ fn messages_name_the_cause() {
     let p = d.path();
     let cold = p.join("cold.h5");
     two_fields(&cold, -5.0, 1.0);
-    let r = run_in(p, &["render", cold.to_str().unwrap(), "--tf", "planck T=temperature rho=density", "-o", "x.png"], 60.0);
+    let r =
+        run_in(p, &["render", cold.to_str().unwrap(), "--tf", "planck T=temperature rho=density", "-o", "x.png"], 60.0);
     refused_with(&r, 1, "the temperature field 'temperature' has no positive finite value", "Planck T <= 0");
     assert!(!r.stderr.contains("NaN") && !r.stderr.contains("inf"), "{}", r.stderr);
     std::fs::write(p.join("afile"), b"x").unwrap();
@@ -507,7 +525,10 @@ fn exit_codes_directories_and_ffmpeg_follow_one_rule() {
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(fake.join("ffmpeg"), std::fs::Permissions::from_mode(0o755)).unwrap();
     let path = format!("{}:{}", fake.display(), std::env::var("PATH").unwrap_or_default());
-    let mut c = brickcast_cmd(0, &["movie", "demo", "--frames", "2", "--resolution", "16", "--mp4-timeout", "1", "-o", "f_%d.png"]);
+    let mut c = brickcast_cmd(
+        0,
+        &["movie", "demo", "--frames", "2", "--resolution", "16", "--mp4-timeout", "1", "-o", "f_%d.png"],
+    );
     c.current_dir(p).env("PATH", path);
     let r = run_bounded(c, 30.0);
     refused_with(&r, 1, "ffmpeg was still encoding after 1 s", "a stuck ffmpeg");

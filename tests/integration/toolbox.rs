@@ -639,7 +639,16 @@ fn the_helper_histograms_the_finest_data_once_for_any_rank_count() {
     let out = output_bounded(
         brickcast_cmd(
             0,
-            &["tf", u.to_str().unwrap(), "--weight", "count", "--csv", csv.to_str().unwrap(), "-o", png.to_str().unwrap()],
+            &[
+                "tf",
+                u.to_str().unwrap(),
+                "--weight",
+                "count",
+                "--csv",
+                csv.to_str().unwrap(),
+                "-o",
+                png.to_str().unwrap(),
+            ],
         ),
         300.0,
     );
