@@ -296,6 +296,7 @@ pub fn render(s: &RenderSettings) -> RgbaImage {
 /// Per-channel comparison: the largest |a - b| relative to the channel's
 /// largest value in `b`, over all pixels.
 pub fn max_rel_to_peak(a: &[f64], b: &[f64], channels: usize) -> Vec<f64> {
+    record_hashes(a, b);
     (0..channels)
         .map(|c| {
             let peak = b.iter().skip(c).step_by(channels).fold(0.0f64, |m, &v| m.max(v.abs()));
@@ -307,6 +308,35 @@ pub fn max_rel_to_peak(a: &[f64], b: &[f64], channels: usize) -> Vec<f64> {
             }
         })
         .collect()
+}
+
+thread_local! {
+    static COMPARISONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// Under `BRICKCAST_IMAGE_HASHES=FILE`, append one line per comparison:
+/// the test, the comparison's number within it, and CRC-32s of the bits of
+/// both images. Two runs of the suite (before and after a refactor) are then
+/// compared line by line for bit-identical images (`jobs/image-hashes.sh`).
+fn record_hashes(a: &[f64], b: &[f64]) {
+    let Some(p) = std::env::var_os("BRICKCAST_IMAGE_HASHES") else { return };
+    let k = COMPARISONS.with(|c| {
+        let k = c.get();
+        c.set(k + 1);
+        k
+    });
+    let crc = |v: &[f64]| {
+        let mut h = crc32fast::Hasher::new();
+        for x in v {
+            h.update(&x.to_bits().to_le_bytes());
+        }
+        h.finalize()
+    };
+    use std::io::Write;
+    let test = std::thread::current().name().unwrap_or("?").to_string();
+    if let Ok(mut f) = std::fs::OpenOptions::new().create(true).append(true).open(p) {
+        let _ = writeln!(f, "{test}#{k}\t{}\t{:08x}\t{:08x}", a.len(), crc(a), crc(b));
+    }
 }
 
 /// Write a `ytpeer-grids-v1` file: grids as (level, left, right, dims, values x-fastest).
