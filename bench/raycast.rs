@@ -8,7 +8,7 @@
 
 use brickcast::camera::{Lens, PixelRect};
 use brickcast::kdtree::{self, KdTree};
-use brickcast::pipeline::CameraSettings;
+use brickcast::settings::CameraSettings;
 use brickcast::raycast::{self, PathUnit, RenderOptions};
 use brickcast::transfer::ColorTransferFunction;
 use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
@@ -113,7 +113,7 @@ fn main() {
     // the plane-parallel figure above (issue 7: perspective should cost
     // about what plane-parallel costs for the same samples).
     let pcam = CameraSettings {
-        lens: brickcast::pipeline::LensKind::Perspective,
+        lens: brickcast::settings::LensKind::Perspective,
         center: Some(DVec3::splat(0.5)),
         position: Some(DVec3::splat(0.5) - 1.5 * DVec3::ONE.normalize()),
         fov: Some(2.0 * (0.5f64 / 1.5).atan().to_degrees()),

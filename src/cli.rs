@@ -2,7 +2,7 @@
 //! into validated pipeline settings; nothing else reads the arguments.
 
 use crate::error::{Error, Result};
-use crate::pipeline::{CameraSettings, DataSettings, LensKind, ProjectSettings, RenderSettings, Stereo, StereoMode};
+use crate::settings::{CameraSettings, DataSettings, LensKind, ProjectSettings, RenderSettings, Stereo, StereoMode};
 use crate::raycast::PathUnit;
 use crate::volume::Scaling;
 use clap::{Args, Parser, Subcommand, ValueEnum};
@@ -126,7 +126,7 @@ pub struct TfArgs {
 }
 
 impl TfArgs {
-    pub fn settings(&self) -> Result<crate::pipeline::TfSettings> {
+    pub fn settings(&self) -> Result<crate::settings::TfSettings> {
         if !(1..=1_000_000).contains(&self.bins) {
             return Err(Error::invalid(format!("--bins {}: must be from 1 to 1000000", self.bins)));
         }
@@ -134,7 +134,7 @@ impl TfArgs {
         if let Some(spec) = &self.tf {
             crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
         }
-        Ok(crate::pipeline::TfSettings {
+        Ok(crate::settings::TfSettings {
             data: self.data.settings()?,
             scaling: if self.log {
                 Some(Scaling::Log10)
@@ -426,7 +426,7 @@ pub struct MovieArgs {
 }
 
 impl MovieArgs {
-    pub fn settings(&self) -> Result<(RenderSettings, crate::pipeline::MovieSettings)> {
+    pub fn settings(&self) -> Result<(RenderSettings, crate::settings::MovieSettings)> {
         let r = self.render.settings()?;
         if self.frame_groups == 0 {
             return Err(Error::invalid("--frame-groups 0: must be at least 1"));
@@ -437,7 +437,7 @@ impl MovieArgs {
                 self.frames.saturating_sub(1)
             )));
         }
-        let m = crate::pipeline::MovieSettings {
+        let m = crate::settings::MovieSettings {
             frames: self.frames,
             orbit: self.orbit.map(|d| finite("orbit", d)).transpose()?,
             zoom: self.zoom.map(|d| finite("zoom", d)).transpose()?,
@@ -535,7 +535,7 @@ pub struct InfoArgs {
 }
 
 fn parse_vec(name: &str, s: &str) -> Result<DVec3> {
-    let e = crate::scene::echo(s);
+    let e = crate::scene_file::echo(s);
     let v: Vec<f64> = s
         .split(',')
         .map(|x| x.trim().parse::<f64>())
@@ -549,7 +549,7 @@ fn parse_vec(name: &str, s: &str) -> Result<DVec3> {
 
 /// `A` or `A,B` (`single` allows the one-number form, meaning `A,A`), finite.
 fn parse_pair(name: &str, s: &str, single: bool) -> Result<(f64, f64)> {
-    let e = crate::scene::echo(s);
+    let e = crate::scene_file::echo(s);
     let form = if single { "W or W,H" } else { "LO,HI" };
     let v: Vec<f64> = s
         .split(',')
@@ -567,7 +567,7 @@ fn parse_pair(name: &str, s: &str, single: bool) -> Result<(f64, f64)> {
 }
 
 fn parse_resolution(s: &str) -> Result<(usize, usize)> {
-    let e = crate::scene::echo(s);
+    let e = crate::scene_file::echo(s);
     let bad = || Error::invalid(format!("--resolution '{e}': expected N or WxH with positive integers"));
     let (w, h) = match s.split_once(['x', 'X']) {
         Some((a, b)) => (a.trim().parse::<usize>().map_err(|_| bad())?, b.trim().parse::<usize>().map_err(|_| bad())?),
@@ -613,6 +613,7 @@ impl DataArgs {
             scene_file: None,
             io: self.io.parse()?,
             metrics: self.metrics.clone(),
+            quiet: self.quiet,
         })
     }
 }
@@ -782,7 +783,7 @@ impl RenderArgs {
                 if rgb.min_element() < 0.0 || rgb.max_element() > 1e6 {
                     return Err(Error::invalid(format!("--light-rgb {}: each must be from 0 to 1e6", self.light_rgb)));
                 }
-                Some(crate::pipeline::LightSettings { dir, rgb: rgb.to_array(), yt: self.yt_light })
+                Some(crate::settings::LightSettings { dir, rgb: rgb.to_array(), yt: self.yt_light })
             } else {
                 None
             },

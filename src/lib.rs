@@ -1,12 +1,19 @@
 //! brickcast: an MPI-first volume renderer for adaptive-mesh-refinement data.
 //!
-//! Pipeline (see [`pipeline`]): a frontend ([`data`]) opens an AMR hierarchy
-//! ([`amr`]); the kd-tree ([`kdtree`]) partitions it into bricks of the finest
-//! data, which [`volume`] fills with vertex-centred values; a lens
-//! ([`camera`]) casts rays that [`raycast`] integrates through a transfer
-//! function ([`transfer`]) into partial images ([`image`]), which
-//! [`composite`] blends across ranks over [`comm`]; [`output`] writes them and
-//! [`telemetry`] times each phase.
+//! The library in one page (see `docs/library.md`):
+//!
+//! - [`Dataset::open`] opens an AMR hierarchy ([`amr`], through a
+//!   frontend of [`data`]): metadata and fields at once, extrema on demand.
+//! - [`scene::Scene::prepare`] decomposes it over the ranks of a [`comm::Comm`]
+//!   ([`decompose`]), and each rank reads only its own subtree into kd-tree
+//!   bricks ([`kdtree`], [`volume`]), once.
+//! - [`scene::Scene::render`] and [`scene::Scene::project`] make a
+//!   [`frame::Frame`] for any camera ([`camera`]) and transfer function
+//!   ([`transfer::TransferFunction`]) with no read and no rebuild: rays
+//!   sampled by [`raycast`], partial images composited over the ranks by
+//!   [`composite`], through one frame executor ([`frame`]).
+//! - [`output`] writes frames; [`commands`] are the CLI's five commands, each
+//!   a thin client of the above, driven by validated [`settings`].
 
 pub mod amr;
 pub mod annotate;
@@ -14,24 +21,30 @@ pub mod budget;
 pub mod camera;
 pub mod cli;
 pub mod comm;
+pub mod commands;
 pub mod composite;
 pub mod data;
+pub mod dataset;
 pub mod decompose;
 pub mod error;
 pub mod fault;
+pub mod frame;
 pub mod image;
 pub mod kdtree;
 pub mod motion;
 pub mod output;
 pub mod overlay;
-pub mod pipeline;
 pub mod progress;
 pub mod raycast;
 pub mod scaling;
 pub mod scene;
+pub mod scene_file;
+pub mod settings;
 pub mod telemetry;
 pub mod tfhelper;
 pub mod transfer;
 pub mod volume;
 
+pub use amr::Dataset;
 pub use error::{Error, Result};
+pub use scene::Scene;

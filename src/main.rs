@@ -4,7 +4,7 @@
 
 use brickcast::cli::{Cli, Command};
 use brickcast::comm::{Comm, MpiComm, SingleComm};
-use brickcast::pipeline;
+use brickcast::{commands, settings};
 use brickcast::telemetry::Telemetry;
 use clap::{CommandFactory, FromArgMatches};
 
@@ -49,16 +49,16 @@ fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
 /// A command with its flags validated.
 enum Job<'a> {
     Info(&'a brickcast::cli::InfoArgs),
-    Render(pipeline::RenderSettings),
-    Movie(pipeline::RenderSettings, pipeline::MovieSettings),
-    Project(pipeline::ProjectSettings),
-    Tf(pipeline::TfSettings),
+    Render(settings::RenderSettings),
+    Movie(settings::RenderSettings, settings::MovieSettings),
+    Project(settings::ProjectSettings),
+    Tf(settings::TfSettings),
 }
 
 fn run(
     cli: &Cli,
     comm: &dyn Comm,
-    scene: Option<&brickcast::scene::SceneFile>,
+    scene: Option<&brickcast::scene_file::SceneFile>,
     scene_text: Option<String>,
 ) -> anyhow::Result<()> {
     // Every flag is validated first: nothing, not even the thread pool, is
@@ -91,7 +91,7 @@ fn run(
         Command::Scaling(_) => return Ok(()),
     };
     let outputs: Option<Vec<std::path::PathBuf>> = match &job {
-        Job::Render(s) => Some(pipeline::render_outputs(s).into_iter().map(|o| o.1).collect()),
+        Job::Render(s) => Some(commands::render_outputs(s).into_iter().map(|o| o.1).collect()),
         Job::Project(s) => {
             Some([&s.output, &s.raw, &s.fits, &s.metadata.sidecar].into_iter().flatten().cloned().collect())
         }
@@ -107,6 +107,12 @@ fn run(
     if dumping && outputs.as_ref().is_some_and(|o| o.is_empty()) {
         return Ok(());
     }
+    let quiet = match &job {
+        Job::Render(s) | Job::Movie(s, _) => s.data.quiet,
+        Job::Project(s) => s.data.quiet,
+        Job::Tf(s) => s.data.quiet,
+        Job::Info(_) => false,
+    };
     if outputs.as_ref().is_some_and(|o| o.is_empty()) {
         if !matches!(job, Job::Tf(_)) {
             return Err(usage("nothing to write: give -o OUT.png and/or --raw OUT.npy"));
@@ -124,7 +130,7 @@ fn run(
         let rows = comm.gather(bytemuck::cast_slice(&v))?;
         if let Some(rows) = rows {
             let rows: Vec<Vec<f64>> = rows.iter().map(|r| bytemuck::pod_collect_to_vec(r)).collect();
-            if brickcast::progress::quiet() {
+            if quiet {
                 return Ok(());
             }
             eprint!("{}", Telemetry::table(&rows));
@@ -139,14 +145,14 @@ fn run(
         Job::Info(a) => {
             if comm.rank() == 0 {
                 let format = a.format.as_deref().map(str::parse).transpose()?;
-                print!("{}", pipeline::info(&a.dataset, format, !a.no_extrema)?);
+                print!("{}", commands::info(&a.dataset, format, !a.no_extrema)?);
             }
         }
-        Job::Render(s) => report(&pipeline::render(comm, s)?.telemetry)?,
-        Job::Project(s) => report(&pipeline::project(comm, s)?.telemetry)?,
-        Job::Movie(s, m) => report(&pipeline::movie(comm, s, m)?.telemetry)?,
+        Job::Render(s) => report(&commands::render(comm, s)?.telemetry)?,
+        Job::Project(s) => report(&commands::project(comm, s)?.telemetry)?,
+        Job::Movie(s, m) => report(&commands::movie(comm, s, m)?.telemetry)?,
         Job::Tf(s) => {
-            let out = pipeline::tf_helper(comm, s)?;
+            let out = commands::tf_helper(comm, s)?;
             if comm.rank() == 0 {
                 print!("{}", out.summary);
             }
@@ -208,8 +214,8 @@ fn main() {
             .mut_subcommand("movie", |c| c.args_override_self(true))
             .mut_subcommand("project", |c| c.args_override_self(true))
     };
-    let brickcast::scene::Expanded { argv, dump_argv, scene } =
-        match brickcast::scene::expand(std::env::args().collect(), &command()) {
+    let brickcast::scene_file::Expanded { argv, dump_argv, scene } =
+        match brickcast::scene_file::expand(std::env::args().collect(), &command()) {
             Ok(x) => x,
             Err(e) => {
                 eprintln!("error: {e}");
@@ -265,7 +271,6 @@ fn main() {
         Command::Tf(a) => a.data.quiet,
         Command::Info(_) | Command::Scaling(_) => false,
     };
-    brickcast::progress::set_quiet(quiet);
     let default_level = if quiet { "warn" } else { "info" };
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -344,9 +349,9 @@ fn main() {
                 inputs.push(brickcast::data::split_spec(&data.dataset).0.into());
             }
             let cmd = command();
-            let text = brickcast::scene::dump(sub, cmd.find_subcommand(name).expect("subcommand"), &keyframes);
+            let text = brickcast::scene_file::dump(sub, cmd.find_subcommand(name).expect("subcommand"), &keyframes);
             if comm.rank() == 0 {
-                if let Err(e) = brickcast::scene::write_scene(&path, &text, &inputs) {
+                if let Err(e) = brickcast::scene_file::write_scene(&path, &text, &inputs) {
                     fail(comm.as_ref(), &format!("error: {e}"), 1);
                 }
             }
@@ -361,7 +366,7 @@ fn main() {
         (Command::Render(_) | Command::Movie(_) | Command::Project(_), Some((name, sub))) => {
             let cmd = command();
             let keyframes = scene.as_ref().map(|s| s.keyframes.clone()).unwrap_or_default();
-            cmd.find_subcommand(name).map(|c| brickcast::scene::dump(sub, c, &keyframes))
+            cmd.find_subcommand(name).map(|c| brickcast::scene_file::dump(sub, c, &keyframes))
         }
         _ => None,
     };

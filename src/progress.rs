@@ -1,6 +1,7 @@
 //! Progress of long runs (movie frames, image tiles) on rank 0: a progress
 //! bar (`indicatif`) when stderr is a terminal, a log line every 2 s and at
-//! the end otherwise, nothing with `--quiet` (or on other ranks).
+//! the end otherwise, nothing with `--quiet` (or on other ranks): the
+//! caller says whether to show it.
 
 use std::io::IsTerminal;
 use std::time::{Duration, Instant};
@@ -14,22 +15,11 @@ pub struct Progress {
     last: Instant,
 }
 
-static QUIET: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
-/// `--quiet`: no progress and no informational log lines.
-pub fn set_quiet(q: bool) {
-    QUIET.store(q, std::sync::atomic::Ordering::Relaxed);
-}
-
-pub fn quiet() -> bool {
-    QUIET.load(std::sync::atomic::Ordering::Relaxed)
-}
-
 impl Progress {
     /// Progress over `total` steps called `what` (e.g. "frame"); `show` is
-    /// false on ranks other than the reporting one.
+    /// false on ranks other than the reporting one and under `--quiet`.
     pub fn new(total: u64, what: &'static str, suffix: String, show: bool) -> Progress {
-        let on = show && !quiet() && total > 1;
+        let on = show && total > 1;
         let bar = (on && std::io::stderr().is_terminal()).then(|| {
             let b = indicatif::ProgressBar::new(total);
             b.set_style(
@@ -67,7 +57,7 @@ impl Progress {
 /// [`crate::raycast::ROWS_RENDERED`]).
 pub fn rows<T: Send>(show: bool, rows: usize, f: impl FnOnce() -> T + Send) -> T {
     use std::sync::atomic::{AtomicBool, Ordering};
-    if !show || quiet() || rows < 2 {
+    if !show || rows < 2 {
         return f();
     }
     let start = crate::raycast::ROWS_RENDERED.load(Ordering::Relaxed);

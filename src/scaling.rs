@@ -2236,7 +2236,7 @@ pub fn run(args: &ScalingArgs) -> Result<()> {
 
 fn run_report(a: &ScalingReportArgs) -> Result<()> {
     let (an, written) = report(&a.results, &a.output)?;
-    if !crate::progress::quiet() {
+    {
         for n in &an.notes {
             eprintln!("note: {n}");
         }

@@ -7,6 +7,7 @@
 
 pub mod distributed;
 pub mod metadata;
+pub mod mp4;
 pub mod plan;
 
 use crate::error::{Error, Result};
@@ -252,4 +253,46 @@ pub fn write_scalar_npy_file(file: &Path, path: &Path, img: &ScalarImage) -> Res
     let v: Vec<f32> = img.data.iter().map(|&x| x as f32).collect();
     let arr = ndarray::ArrayView2::from_shape((img.height, img.width), &v).expect("shape");
     write_npy(file, path, arr)
+}
+
+/// The header of a float32 C-order `.npy` of shape (rows, cols), version
+/// 1.0, padded so the data start on a 64-byte boundary.
+pub fn npy_f32_header(rows: usize, cols: usize) -> Vec<u8> {
+    let dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    let unpadded = 10 + dict.len() + 1;
+    let pad = (64 - unpadded % 64) % 64;
+    let mut h = b"\x93NUMPY\x01\x00".to_vec();
+    let hl = (dict.len() + pad + 1) as u16;
+    h.extend_from_slice(&hl.to_le_bytes());
+    h.extend_from_slice(dict.as_bytes());
+    h.extend(std::iter::repeat_n(b' ', pad));
+    h.push(b'\n');
+    h
+}
+
+/// A projection's float32 `.npy` from float64 rows read `strip` at a time
+/// (`rows(r0, n)`, top first): the image is never held.
+pub fn write_scalar_npy_streamed(
+    file: &Path,
+    path: &Path,
+    nx: usize,
+    ny: usize,
+    strip: usize,
+    rows: &dyn Fn(usize, usize) -> Result<Vec<f64>>,
+) -> Result<()> {
+    use std::io::Write;
+    let io = |e: std::io::Error| Error::Io { path: path.to_path_buf(), message: e.to_string() };
+    let f = std::fs::File::create(file).map_err(io)?;
+    let mut w = std::io::BufWriter::new(f);
+    w.write_all(&npy_f32_header(ny, nx)).map_err(io)?;
+    let mut r0 = 0;
+    while r0 < ny {
+        let n = strip.max(1).min(ny - r0);
+        let v = rows(r0, n)?;
+        let r32: Vec<f32> = v.iter().map(|&x| x as f32).collect();
+        w.write_all(bytemuck::cast_slice(&r32)).map_err(io)?;
+        r0 += n;
+    }
+    w.flush().map_err(io)?;
+    w.get_ref().sync_data().map_err(io)
 }

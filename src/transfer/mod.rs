@@ -13,12 +13,14 @@ pub mod colormap;
 pub mod johnson;
 pub mod luts;
 pub mod multi;
+pub mod spec;
 
 use crate::error::{Error, Result};
 pub use colormap::Colormap;
+pub use spec::{default_tf, TransferFunction};
 
 /// yt's `ColorTransferFunction`.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct ColorTransferFunction {
     pub x_bounds: (f64, f64),
     pub nbins: usize,

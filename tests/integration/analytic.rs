@@ -3,7 +3,7 @@
 
 use crate::common::*;
 use brickcast::comm::SingleComm;
-use brickcast::pipeline;
+use brickcast::commands;
 use glam::DVec3;
 
 const RHO: f64 = 10.0; // log10 = 1
@@ -107,7 +107,7 @@ fn projection_of_constant_is_value_times_chord() {
     let n = DVec3::new(1.0, 2.0, 3.0);
     let cam = camera(n, DVec3::Z, (1.6, 1.4), 1.9, 37, 29);
     let s = project_settings(p.to_str().unwrap(), cam.clone());
-    let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
+    let img = commands::project(&SingleComm, &s).unwrap().image.unwrap();
     let lens = cam.resolve(&brickcast::data::open(p.to_str().unwrap()).unwrap().hierarchy).unwrap();
     use brickcast::camera::Lens;
     let mut nonzero = 0;
@@ -126,7 +126,7 @@ fn projection_of_constant_is_value_times_chord() {
     // Weighted by itself, a constant projects to the constant.
     let mut sw = s.clone();
     sw.weight = Some("density".into());
-    let img = pipeline::project(&SingleComm, &sw).unwrap().image.unwrap();
+    let img = commands::project(&SingleComm, &sw).unwrap().image.unwrap();
     for v in img.data.iter().filter(|v| **v != 0.0) {
         assert!((v - 2.5).abs() < 1e-12, "weighted projection {v}");
     }
@@ -140,7 +140,7 @@ fn default_view_takes_in_the_whole_domain() {
     let mut cam = camera(DVec3::ONE, DVec3::Z, (1.0, 1.0), 1.0, 101, 101);
     (cam.center, cam.width, cam.depth) = (None, None, None);
     let s = project_settings(p.to_str().unwrap(), cam);
-    let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
+    let img = commands::project(&SingleComm, &s).unwrap().image.unwrap();
     // The centre ray runs along the body diagonal, end to end.
     let centre = img.data[50 * 101 + 50];
     assert!((centre - 2.5 * 3f64.sqrt()).abs() < 1e-9, "centre pixel {centre}");

@@ -3,7 +3,8 @@
 
 use brickcast::comm::SingleComm;
 use brickcast::image::RgbaImage;
-use brickcast::pipeline::{self, CameraSettings, DataSettings, RenderSettings};
+use brickcast::commands;
+use brickcast::settings::{CameraSettings, DataSettings, RenderSettings};
 use brickcast::raycast::PathUnit;
 use brickcast::volume::Scaling;
 use glam::DVec3;
@@ -230,6 +231,7 @@ pub fn data_settings(dataset: &str) -> DataSettings {
         scene_file: None,
         io: Default::default(),
         metrics: None,
+        quiet: false,
     }
 }
 
@@ -245,8 +247,8 @@ pub fn camera(normal: DVec3, north: DVec3, width: (f64, f64), depth: f64, nx: us
     }
 }
 
-pub fn project_settings(dataset: &str, cam: CameraSettings) -> brickcast::pipeline::ProjectSettings {
-    brickcast::pipeline::ProjectSettings {
+pub fn project_settings(dataset: &str, cam: CameraSettings) -> brickcast::settings::ProjectSettings {
+    brickcast::settings::ProjectSettings {
         data: data_settings(dataset),
         camera: cam,
         weight: None,
@@ -290,7 +292,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
 }
 
 pub fn render(s: &RenderSettings) -> RgbaImage {
-    pipeline::render(&SingleComm, s).expect("render").image.expect("rank 0 image")
+    commands::render(&SingleComm, s).expect("render").image.expect("rank 0 image")
 }
 
 /// Per-channel comparison: the largest |a - b| relative to the channel's

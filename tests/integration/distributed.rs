@@ -4,7 +4,7 @@
 use crate::common::*;
 use brickcast::comm::LocalComm;
 use brickcast::composite::{band, Plan, Strategy};
-use brickcast::pipeline;
+use brickcast::commands;
 use glam::DVec3;
 use std::process::Command;
 
@@ -63,8 +63,8 @@ fn schedule_is_exact_for_every_rank_count() {
     simulate(12, 5);
 }
 
-fn local_render(p: usize, s: &brickcast::pipeline::RenderSettings) -> Vec<f32> {
-    let out = LocalComm::run(p, |c| pipeline::render(c, s).unwrap().image);
+fn local_render(p: usize, s: &brickcast::settings::RenderSettings) -> Vec<f32> {
+    let out = LocalComm::run(p, |c| commands::render(c, s).unwrap().image);
     out.into_iter().next().unwrap().expect("rank 0 has the image").data
 }
 
@@ -110,7 +110,7 @@ fn bytes_read_per_rank_are_about_a_share() {
     let mut s = render_settings(ds.to_str().unwrap(), camera(DVec3::ONE, DVec3::Z, (1.0, 1.0), 1.0, 32, 32));
     s.bounds = Some((-4.0, 0.0));
     for p in [1usize, 2, 3, 4] {
-        let bytes = LocalComm::run(p, |c| pipeline::render(c, &s).unwrap().telemetry.bytes_read as f64);
+        let bytes = LocalComm::run(p, |c| commands::render(c, &s).unwrap().telemetry.bytes_read as f64);
         let total: f64 = bytes.iter().sum();
         eprintln!("P={p}: bytes read per rank {bytes:?} (data {data})");
         // Nothing skipped; the one-cell ghost shell is read in chunks of 8
@@ -236,14 +236,14 @@ fn tiled_rendering_with_parallel_writes_matches_untiled() {
     let (raw1, png1) = (dir.path().join("one.npy"), dir.path().join("one.png"));
     s.raw = Some(raw1.clone());
     s.output = Some(png1.clone());
-    pipeline::render(&brickcast::comm::SingleComm, &s).unwrap();
+    commands::render(&brickcast::comm::SingleComm, &s).unwrap();
     // Tile 7: many tiles with no partial image from some rank (issue 10 row 9).
     for (p, tile) in [(1usize, 7usize), (3, 7), (1, 40), (3, 40), (4, 64)] {
         let (raw, png) = (dir.path().join(format!("t{p}.npy")), dir.path().join(format!("t{p}.png")));
         s.raw = Some(raw.clone());
         s.output = Some(png.clone());
         s.tile_size = tile;
-        let peaks = LocalComm::run(p, |c| pipeline::render(c, &s).unwrap().telemetry.peak_image_bytes);
+        let peaks = LocalComm::run(p, |c| commands::render(c, &s).unwrap().telemetry.peak_image_bytes);
         let (a, b) = (read_npy(&raw1), read_npy(&raw));
         assert_eq!(a.0, b.0);
         let peak = a.1.iter().cloned().fold(0.0, f64::max);
@@ -295,9 +295,9 @@ fn distributed_projections_match_single_process() {
         project_settings(amr3.to_str().unwrap(), camera(DVec3::new(1.0, 0.3, 0.5), DVec3::Z, (0.9, 0.8), 0.9, 70, 60));
     for weighted in [false, true] {
         s.weight = weighted.then(|| "density".to_string());
-        let one = pipeline::project(&brickcast::comm::SingleComm, &s).unwrap().image.unwrap().data;
+        let one = commands::project(&brickcast::comm::SingleComm, &s).unwrap().image.unwrap().data;
         for p in 2..=4 {
-            let img = LocalComm::run(p, |c| pipeline::project(c, &s).unwrap().image)
+            let img = LocalComm::run(p, |c| commands::project(c, &s).unwrap().image)
                 .into_iter()
                 .next()
                 .unwrap()

@@ -162,7 +162,7 @@ fn simd_and_portable_kernels_agree() {
     }
     assert_eq!(raycast::kernel_name(&port_opt), "portable");
     for grey in [false, true] {
-        let tf = brickcast::pipeline::default_tf((-3.5, 2.1), grey).unwrap().lookup();
+        let tf = brickcast::transfer::default_tf((-3.5, 2.1), grey).unwrap().lookup();
         let rect = brickcast::camera::PixelRect::full(80, 64);
         let (mut fast_st, mut port_st) = (raycast::RenderStats::default(), raycast::RenderStats::default());
         let fast = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, Some(&mut fast_st), None).unwrap();

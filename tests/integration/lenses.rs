@@ -4,7 +4,7 @@
 
 use crate::common::*;
 use brickcast::camera::{Camera, Lens};
-use brickcast::pipeline::{CameraSettings, LensKind};
+use brickcast::settings::{CameraSettings, LensKind};
 use glam::DVec3;
 use std::path::Path;
 
@@ -366,7 +366,7 @@ fn blob_file(dir: &Path, p: DVec3, sigma: f64) -> std::path::PathBuf {
 /// Projection (sum f dl along each ray) through `cam`: (width, height, values).
 fn project(path: &Path, cam: CameraSettings) -> (usize, usize, Vec<f64>) {
     let s = project_settings(path.to_str().unwrap(), cam);
-    let img = brickcast::pipeline::project(&brickcast::comm::SingleComm, &s).unwrap().image.unwrap();
+    let img = brickcast::commands::project(&brickcast::comm::SingleComm, &s).unwrap().image.unwrap();
     (img.width, img.height, img.data)
 }
 

@@ -14,6 +14,7 @@ mod faults;
 mod fuzz;
 mod invariance;
 mod kernel_work;
+mod library;
 mod lenses;
 mod measures;
 mod movies;

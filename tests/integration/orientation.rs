@@ -5,7 +5,7 @@
 
 use crate::common::*;
 use brickcast::comm::SingleComm;
-use brickcast::pipeline;
+use brickcast::commands;
 use glam::DVec3;
 
 fn blobs(x: f64, y: f64, z: f64) -> f64 {
@@ -48,7 +48,7 @@ fn asymmetric_scene_lands_where_the_convention_says() {
     for (normal, north, expect) in cases {
         let cam = camera(normal, north, (1.0, 1.0), 1.0, n, n);
         let s = project_settings(p.to_str().unwrap(), cam);
-        let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap().data;
+        let img = commands::project(&SingleComm, &s).unwrap().image.unwrap().data;
         let mut heights = Vec::new();
         for (k, (r, c)) in expect.iter().enumerate() {
             if (*r, *c) == (30, 30) {

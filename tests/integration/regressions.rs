@@ -5,7 +5,8 @@
 
 use crate::common::*;
 use brickcast::comm::SingleComm;
-use brickcast::pipeline::{self, CameraSettings};
+use brickcast::commands;
+use brickcast::settings::{CameraSettings};
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 
@@ -134,7 +135,7 @@ fn max_level_equals_the_levels_below_it_rendered_alone() {
 /// no data say so.
 #[test]
 fn tf_quantiles_lie_in_the_data_whatever_the_bounds() {
-    use brickcast::pipeline::TfSettings;
+    use brickcast::settings::TfSettings;
     let quantiles = |summary: &str| -> (f64, f64) {
         let at = summary.find("lies in [").expect("a quantile line") + "lies in [".len();
         let rest = &summary[at..];
@@ -153,8 +154,8 @@ fn tf_quantiles_lie_in_the_data_whatever_the_bounds() {
         output: None,
         csv: None,
     };
-    let plain = pipeline::tf_helper(&SingleComm, &settings(None)).unwrap();
-    let wide = pipeline::tf_helper(&SingleComm, &settings(Some((-1e20, 1e20)))).unwrap();
+    let plain = commands::tf_helper(&SingleComm, &settings(None)).unwrap();
+    let wide = commands::tf_helper(&SingleComm, &settings(Some((-1e20, 1e20)))).unwrap();
     let (lo, hi, pos) = plain.extrema;
     let (llo, lhi) = (pos.log10(), hi.log10());
     assert!(lo > 0.0 && lhi > llo);
@@ -165,7 +166,7 @@ fn tf_quantiles_lie_in_the_data_whatever_the_bounds() {
     // The 99.8 % range is narrower than the data's: the quantiles are not
     // the extrema restated.
     assert!(q1 < lhi - 0.1 * (lhi - llo), "q1 {q1}, data up to {lhi}");
-    let none = pipeline::tf_helper(&SingleComm, &settings(Some((10.0, 20.0)))).unwrap();
+    let none = commands::tf_helper(&SingleComm, &settings(Some((10.0, 20.0)))).unwrap();
     assert!(none.summary.contains("no cell value lies in --bounds 10,20"), "{}", none.summary);
     assert!(!none.summary.contains("[1, 1]") && !none.summary.contains("lies in [20"), "{}", none.summary);
 }

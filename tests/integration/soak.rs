@@ -9,7 +9,7 @@
 
 use crate::common::*;
 use brickcast::comm::LocalComm;
-use brickcast::pipeline;
+use brickcast::commands;
 use glam::DVec3;
 
 fn status_kb(key: &str) -> f64 {
@@ -36,7 +36,7 @@ fn soak_fifty_renders_in_one_process() {
         s.output = Some(dir.path().join("soak.png"));
         s.raw = Some(dir.path().join("soak.npy"));
         let p = 1 + i % 3;
-        let ok = LocalComm::run(p, |c| pipeline::render(c, &s).is_ok());
+        let ok = LocalComm::run(p, |c| commands::render(c, &s).is_ok());
         assert!(ok.iter().all(|&x| x), "render {i} failed");
         rss.push(status_kb("VmRSS:"));
     }

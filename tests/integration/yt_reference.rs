@@ -6,7 +6,7 @@
 
 use crate::common::*;
 use brickcast::comm::SingleComm;
-use brickcast::pipeline;
+use brickcast::commands;
 use brickcast::raycast::PathUnit;
 use brickcast::transfer::ColorTransferFunction;
 use glam::DVec3;
@@ -54,7 +54,7 @@ fn load_ref(name: &str, m: Mapping) -> Option<Ref> {
 }
 
 /// The standard camera hitting yt's pixel centres: width W N/(N-1), depth W.
-fn yt_camera(p: &serde_json::Value, nx: usize, ny: usize, reverse: bool) -> brickcast::pipeline::CameraSettings {
+fn yt_camera(p: &serde_json::Value, nx: usize, ny: usize, reverse: bool) -> brickcast::settings::CameraSettings {
     let v = |k: &str| {
         let a = p[k].as_array().unwrap();
         DVec3::new(a[0].as_f64().unwrap(), a[1].as_f64().unwrap(), a[2].as_f64().unwrap())
@@ -85,7 +85,7 @@ fn check_projection(name: &str, data: &str) {
     let Some(ds) = shared_path(data) else { return };
     let (nx, ny) = (r.shape[0], r.shape[1]);
     let s = project_settings(ds.to_str().unwrap(), yt_camera(&r.params, nx, ny, false));
-    let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
+    let img = commands::project(&SingleComm, &s).unwrap().image.unwrap();
     let peak = r.std.iter().fold(0.0f64, |m, v| m.max(*v));
     let mut worst = 0.0f64;
     for (o, y) in img.data.iter().zip(&r.std) {
@@ -201,7 +201,7 @@ fn on_axis_projection_frb_enzo_matches_yt() {
     let n = shape[0];
     // S = F[::-1, :]: standard view with normal (0,0,-1), north (0,1,0).
     let s = project_settings(ds.to_str().unwrap(), camera(DVec3::NEG_Z, DVec3::Y, (1.0, 1.0), 1.0, 2 * n, 2 * n));
-    let img = pipeline::project(&SingleComm, &s).unwrap().image.unwrap();
+    let img = commands::project(&SingleComm, &s).unwrap().image.unwrap();
     let mut worst = 0.0f64;
     for r in 0..n {
         for c in 0..n {

@@ -1,0 +1,168 @@
+//! The five commands (`render`, `project`, `movie`, `tf`, `info`), each a
+//! thin client of the library: validated settings in; the dataset opened,
+//! the outputs checked, a [`Scene`](crate::scene::Scene) prepared, frames
+//! made and written out.
+//!
+//! Phases (as [`fault::enter`] names them): open, metadata, read, build,
+//! render, composite.R, gather, write. Outputs and resources are checked
+//! after `metadata`, before any field data is read.
+
+mod info;
+mod metrics;
+mod movie;
+mod project;
+mod render;
+mod tf;
+
+pub use info::info;
+pub use movie::movie;
+pub use project::{project, ProjectOutcome};
+pub use render::{ineffective_settings, render, render_outputs, RenderOutcome};
+pub use tf::{tf_helper, TfOutcome};
+
+use crate::amr::Dataset;
+use crate::comm::Comm;
+use crate::error::{Error, Result};
+use crate::fault;
+use crate::output::plan::{Kind, OutputPlan};
+use crate::settings::DataSettings;
+use crate::telemetry::Telemetry;
+use std::path::{Path, PathBuf};
+
+/// Open the dataset of `d` and apply `--max-level`.
+pub fn load(d: &DataSettings) -> Result<Dataset> {
+    let mut ds = match d.format {
+        Some(f) => Dataset::open_as(&d.dataset, f)?,
+        None => Dataset::open(&d.dataset)?,
+    };
+    if let Some(l) = d.max_level {
+        ds.hierarchy.truncate_levels(l);
+    }
+    Ok(ds)
+}
+
+/// The phases `open` and `metadata`: the dataset and the resolved field
+/// (the first of `--field A,B,...`; every one of them must exist).
+fn open_dataset(comm: &dyn Comm, d: &DataSettings, tel: &mut Telemetry) -> Result<(Dataset, String)> {
+    let me = comm.rank();
+    fault::enter("open", me)?;
+    let ds = tel.time("load", || load(d))?;
+    fault::enter("metadata", me)?;
+    let list = d.field_list();
+    for f in list.iter().skip(1) {
+        ds.hierarchy.resolve_field(f)?;
+    }
+    let field = ds.hierarchy.resolve_field(list.first().map(String::as_str).unwrap_or(&ds.hierarchy.fields[0]))?;
+    if d.io == crate::settings::IoMode::Collective {
+        if comm.mpi().is_none() {
+            return Err(Error::invalid(
+                "--io collective needs the MPI world: start under mpirun or srun (one rank is fine), without --frame-groups",
+            ));
+        }
+        let g = &ds.hierarchy.grids[0];
+        if ds.source.request(g, &field, &g.cells).is_none() {
+            return Err(Error::invalid(format!(
+                "--io collective: dataset '{}' is not read through HDF5 hyperslabs; use --io independent",
+                d.dataset
+            )));
+        }
+    }
+    Ok((ds, field))
+}
+
+/// Every file a run reads: the dataset's files, the transfer function's
+/// tables and the scene file.
+fn input_files(ds: &Dataset, d: &DataSettings, tf: &[PathBuf]) -> Vec<PathBuf> {
+    let mut v = ds.source.files();
+    let (file, _) = crate::data::split_spec(&d.dataset);
+    if d.dataset != "demo" {
+        v.push(PathBuf::from(file));
+    }
+    v.extend(tf.iter().cloned());
+    v.extend(d.scene_file.iter().cloned());
+    v
+}
+
+/// The outputs of a run, validated (see [`crate::output::plan`]); the
+/// temporary files are removed on drop unless committed.
+struct Outputs {
+    plan: OutputPlan,
+    committed: bool,
+}
+
+impl Outputs {
+    fn of(comm: &dyn Comm, list: &[(&'static str, PathBuf, Kind)], inputs: &[PathBuf]) -> Result<Outputs> {
+        let list: Vec<(&'static str, &Path, Kind)> = list.iter().map(|(f, p, k)| (*f, p.as_path(), *k)).collect();
+        Ok(Outputs { plan: OutputPlan::agreed(comm, &list, inputs)?, committed: false })
+    }
+    fn tmp(&self, flag: &str) -> &Path {
+        self.plan.tmp(flag).expect("validated output")
+    }
+    /// Every rank enters the write phase's end; once all have, rank 0 moves
+    /// every finished file into place.
+    fn commit(&mut self, comm: &dyn Comm) -> Result<()> {
+        fault::enter("write", comm.rank())?;
+        comm.barrier()?;
+        if comm.rank() == 0 {
+            self.plan.commit()?;
+        }
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for Outputs {
+    fn drop(&mut self) {
+        if !self.committed {
+            self.plan.discard();
+        }
+    }
+}
+
+/// Add a frame's telemetry to a run's: its phases (summed by name), frames,
+/// bytes sent, kernel counts and peak image bytes.
+fn absorb(run: &mut Telemetry, frame: &Telemetry) {
+    for (name, s) in &frame.phases {
+        match run.phases.iter_mut().find(|p| p.0 == *name) {
+            Some(p) => p.1 += s,
+            None => run.phases.push((name, *s)),
+        }
+    }
+    run.frames += frame.frames;
+    run.bytes_sent += frame.bytes_sent;
+    run.wait_s += frame.wait_s;
+    run.peak_image_bytes = run.peak_image_bytes.max(frame.peak_image_bytes);
+    for (a, b) in run.kernel.iter_mut().zip(frame.kernel) {
+        *a += b;
+    }
+    run.samples += frame.samples;
+    run.bricks = frame.bricks;
+    run.cells = frame.cells;
+}
+
+/// Warn (rank 0 holds the image) when `what` came out empty: no pixel with
+/// a finite non-zero value in its first three channels (`channels` per
+/// pixel), so a user does not take a black file for a result.
+pub fn warn_if_empty<T: Copy + Into<f64>>(what: &str, data: &[T], channels: usize) -> bool {
+    let shown = channels.min(3);
+    let mut nan = 0usize;
+    let mut drawn = 0usize;
+    for px in data.chunks(channels) {
+        if px[..shown].iter().any(|&v| v.into().is_nan()) {
+            nan += 1;
+        } else if px[..shown].iter().any(|&v| v.into() != 0.0 && v.into().is_finite()) {
+            drawn += 1;
+        }
+    }
+    if drawn > 0 {
+        return false;
+    }
+    let pixels = data.len() / channels.max(1);
+    let why = if nan > 0 {
+        format!("{nan} of {pixels} pixels are not a number (the data may hold NaN)")
+    } else {
+        "every pixel is zero: check --bounds against `brickcast tf`, the transfer function, and the view (--width, --fov, --center)".to_string()
+    };
+    tracing::warn!("{what} is empty: {why}");
+    true
+}

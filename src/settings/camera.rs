@@ -1,0 +1,185 @@
+//! Camera settings: the lens chosen and its parameters as given (`None`
+//! means "from the dataset"), resolved against a hierarchy into a
+//! [`Camera`]. The lens formulas themselves live in [`crate::camera`].
+
+use crate::amr::Hierarchy;
+use crate::camera::{Camera, PlaneParallel};
+use crate::error::{Error, Result};
+use glam::DVec3;
+
+/// Which lens a camera uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum LensKind {
+    #[default]
+    PlaneParallel,
+    Perspective,
+    Fisheye,
+    Spherical,
+}
+
+/// Camera settings; `None` means "from the dataset" (see [`CameraSettings::resolve`]).
+#[derive(Clone, Debug)]
+pub struct CameraSettings {
+    pub center: Option<DVec3>,
+    pub normal: DVec3,
+    pub north: DVec3,
+    pub width: Option<(f64, f64)>,
+    pub depth: Option<f64>,
+    pub resolution: (usize, usize),
+    pub lens: LensKind,
+    /// The eye of a central lens (default: see [`CameraSettings::resolve`]).
+    pub position: Option<DVec3>,
+    /// Field of view in degrees (perspective: horizontal, default 60;
+    /// fisheye: of the disc, default 180).
+    pub fov: Option<f64>,
+    /// Clipping distances of a central lens (default 0 and unbounded).
+    pub near: Option<f64>,
+    pub far: Option<f64>,
+    /// yt 4.4.3's rays for the central lenses (`--yt-lens`): the ray
+    /// length is `depth` (perspective: W2, the image plane's distance, with
+    /// `width` its extent; fisheye: the radius; spherical: W0), the view
+    /// direction is `normal`.
+    pub yt_lens: bool,
+    /// A stereo eye: the eye moved by this much along `right` (perspective)
+    /// or the omni-directional stereo offset (spherical); negative = left.
+    pub eye_offset: f64,
+}
+
+impl Default for CameraSettings {
+    fn default() -> Self {
+        CameraSettings {
+            center: None,
+            normal: DVec3::new(1.0, 1.0, 1.0),
+            north: DVec3::new(0.0, 0.0, 1.0),
+            width: None,
+            depth: None,
+            resolution: (512, 512),
+            lens: LensKind::PlaneParallel,
+            position: None,
+            fov: None,
+            near: None,
+            far: None,
+            yt_lens: false,
+            eye_offset: 0.0,
+        }
+    }
+}
+
+impl CameraSettings {
+    /// The camera these settings describe for the dataset `h`.
+    ///
+    /// Plane-parallel: see [`CameraSettings::resolve_plane`]. Central
+    /// lenses: the eye is `position`; without it, the perspective eye sits
+    /// on the -normal side of the centre at the distance where the default
+    /// width fills the fov, and the fisheye and spherical eyes at the
+    /// centre. They look at `center` (default: the domain centre) when a
+    /// position is given, else along `normal`.
+    pub fn resolve(&self, h: &Hierarchy) -> Result<Camera> {
+        use crate::camera::{Central, CentralKind, Compat};
+        let kind = match self.lens {
+            LensKind::PlaneParallel => {
+                if self.position.is_some() || self.fov.is_some() || self.near.is_some() || self.far.is_some() {
+                    return Err(Error::invalid(
+                        "--position, --fov, --near and --far belong to --lens perspective, fisheye or spherical",
+                    ));
+                }
+                if self.yt_lens {
+                    return Err(Error::invalid("--yt-lens belongs to --lens perspective, fisheye or spherical"));
+                }
+                if self.eye_offset != 0.0 {
+                    return Err(Error::invalid(
+                        "--stereo needs --lens perspective or spherical (yt's plane-parallel pair: see docs/cameras.md)",
+                    ));
+                }
+                return Ok(Camera::PlaneParallel(self.resolve_plane(h)?));
+            }
+            LensKind::Perspective => CentralKind::Perspective,
+            LensKind::Fisheye => CentralKind::Fisheye,
+            LensKind::Spherical => CentralKind::Spherical,
+        };
+        let (nx, mut ny) = self.resolution;
+        if kind == CentralKind::Fisheye && nx != ny {
+            return Err(Error::invalid(format!("--lens fisheye makes a square image: --resolution {nx}x{ny}")));
+        }
+        if kind == CentralKind::Spherical && nx == ny && !self.yt_lens {
+            ny = (nx / 2).max(1); // 2:1 from one number
+        }
+        let fov = self.fov.unwrap_or(if kind == CentralKind::Fisheye { 180.0 } else { 60.0 });
+        crate::camera::check_fov(kind, fov)?;
+        let center = self.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
+        let (eye, forward) = match self.position {
+            Some(p) if self.yt_lens => (p, self.normal),
+            Some(p) => {
+                let d = center - p;
+                if !(d.length() > 1e-12 * (h.domain_right - h.domain_left).length()) {
+                    return Err(Error::invalid(format!(
+                        "--position {:?} is at the focus --center {:?}: the eye needs a direction to look in",
+                        p.to_array(),
+                        center.to_array()
+                    )));
+                }
+                (p, d)
+            }
+            None if kind == CentralKind::Perspective && !self.yt_lens => {
+                let plane = self.resolve_plane(h)?;
+                let dist = 0.5 * plane.width.0 / (fov.to_radians() / 2.0).tan();
+                (plane.center - dist * plane.normal, plane.normal)
+            }
+            None => (center, self.normal),
+        };
+        let near = self.near.unwrap_or(0.0);
+        let far = self.far.unwrap_or(f64::INFINITY);
+        let mut c = Central::new(kind, eye, forward, self.north, fov, near, far, nx, ny)?;
+        if self.yt_lens {
+            let length = self.depth.filter(|d| *d > 0.0 && d.is_finite()).ok_or_else(|| {
+                Error::invalid("--yt-lens needs --depth: yt's ray length (W2, the fisheye radius or W0)")
+            })?;
+            let width = self.width.unwrap_or((1.0, 1.0));
+            c.compat = Compat::Yt { length, width };
+        }
+        match kind {
+            CentralKind::Perspective => c.eye += self.eye_offset * c.right,
+            // yt's left image has the offset +d (its s = +1).
+            CentralKind::Spherical if self.yt_lens => c.ods = -self.eye_offset,
+            CentralKind::Spherical => c.ods = self.eye_offset,
+            CentralKind::Fisheye if self.eye_offset != 0.0 => {
+                return Err(Error::invalid("--stereo needs --lens perspective or spherical, not fisheye"))
+            }
+            CentralKind::Fisheye => {}
+        }
+        Ok(Camera::Central(c))
+    }
+
+    /// The plane-parallel view. Defaults: the centre of the domain, and a
+    /// width, height and depth that take in the whole domain from this
+    /// direction (its projection onto the image plane, widened to square
+    /// pixels; its extent along the normal).
+    pub fn resolve_plane(&self, h: &Hierarchy) -> Result<PlaneParallel> {
+        let (nx, ny) = self.resolution;
+        if let (Some((fc, fw)), None, None) = (h.focus, self.center, self.width) {
+            let aspect = nx.max(1) as f64 / ny.max(1) as f64;
+            return PlaneParallel::new(
+                fc,
+                self.normal,
+                self.north,
+                (fw, fw / aspect),
+                self.depth.unwrap_or(fw),
+                nx,
+                ny,
+            );
+        }
+        let center = self.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
+        // The basis of this view (also validates normal and north).
+        let probe = PlaneParallel::new(center, self.normal, self.north, (1.0, 1.0), 1.0, nx.max(1), ny.max(1))?;
+        let half = 0.5 * (h.domain_right - h.domain_left);
+        let reach = |v: DVec3| half.x * v.x.abs() + half.y * v.y.abs() + half.z * v.z.abs();
+        let (wh, wv) = (2.0 * reach(probe.right), 2.0 * reach(probe.up));
+        let aspect = nx.max(1) as f64 / ny.max(1) as f64;
+        // A small margin so the silhouette does not touch the frame.
+        let w = 1.04 * wh.max(wv * aspect);
+        let width = self.width.unwrap_or((w, w / aspect));
+        let depth = self.depth.unwrap_or(if self.width.is_some() { width.0 } else { 2.0 * reach(probe.normal) });
+        PlaneParallel::new(center, self.normal, self.north, width, depth, nx, ny)
+    }
+}
+

@@ -1,0 +1,207 @@
+//! The library API: a scene prepared once serves any transfer function,
+//! lens and light with no read and no rebuild; only a new field (or
+//! scaling) builds, and only its bricks; two scenes render side by side in
+//! one process; the CLI's render is a client of the same API; and the
+//! example program in docs/examples runs.
+
+use crate::common::*;
+use brickcast::comm::SingleComm;
+use brickcast::scene::{FieldRequest, FrameOptions, PrepareOptions, ProjectRequest, Scene};
+use brickcast::settings::{CameraSettings, LensKind, LightSettings};
+use brickcast::telemetry::os_bytes_read;
+use brickcast::transfer::TransferFunction;
+use brickcast::volume::Scaling;
+use brickcast::Dataset;
+use glam::DVec3;
+use std::sync::Arc;
+
+const ENZO: &str = "data/enzo_tiny_cosmology_DD0018/DD0018/DD0018";
+
+/// Run this test alone in a fresh process of the test binary (so that
+/// `/proc/self/io` counts only its own reads), unless it is that process.
+/// Returns true in the parent, which then has nothing left to do.
+fn in_child(name: &str) -> bool {
+    if std::env::var_os("BRICKCAST_LIBRARY_CHILD").is_some() {
+        return false;
+    }
+    let mut c = std::process::Command::new(std::env::current_exe().unwrap());
+    c.args([name, "--exact", "--nocapture", "--test-threads=1"]).env("BRICKCAST_LIBRARY_CHILD", "1");
+    let out = output_bounded(c, 300.0);
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{name} failed in its own process:\n{text}");
+    assert!(text.contains("1 passed"), "{name} did not run in its own process:\n{text}");
+    true
+}
+
+fn rgba_bits(f: &brickcast::frame::Frame) -> Vec<u32> {
+    f.rgba().expect("rank 0 holds the image").iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn a_second_render_reads_nothing_and_only_a_new_field_builds() {
+    if in_child("library::a_second_render_reads_nothing_and_only_a_new_field_builds") {
+        return;
+    }
+    let Some(path) = shared_path(ENZO) else {
+        note_skip("library: the Enzo dataset is missing");
+        return;
+    };
+    let ds = Arc::new(Dataset::open(path.to_str().unwrap()).unwrap());
+    let comm = SingleComm;
+    let os0 = os_bytes_read();
+    let mut scene = Scene::prepare(ds.clone(), &["Density"], &comm, PrepareOptions::default()).unwrap();
+    let prepared = os_bytes_read() - os0;
+    let ours = scene.telemetry().bytes_read;
+    assert!(ours > 100_000, "the preparation read {ours} bytes of field data");
+    assert!(prepared >= ours, "the OS delivered {prepared} bytes for {ours} read");
+    assert_eq!(scene.telemetry().builds, 1);
+    let plane = CameraSettings { resolution: (96, 96), ..Default::default() }.resolve(&ds.hierarchy).unwrap();
+    let persp = CameraSettings { lens: LensKind::Perspective, resolution: (96, 96), ..Default::default() }
+        .resolve(&ds.hierarchy)
+        .unwrap();
+    let opts = FrameOptions::default();
+    let first = scene.render(&plane, &TransferFunction::default(), &opts).unwrap();
+    // Another transfer function, other bounds, another lens, a light and
+    // grey opacity: nothing read, nothing built.
+    let e = scene.extrema("Density").unwrap();
+    let (lo, hi) = e.range(Scaling::Log10);
+    let tf = TransferFunction::Color {
+        field: None,
+        scaling: None,
+        spec: Some("layers n=4 w=0.01 cmap=viridis".into()),
+        bounds: Some((lo + 0.3 * (hi - lo), hi)),
+        grey_opacity: true,
+    };
+    let lit = FrameOptions {
+        light: Some(LightSettings { dir: DVec3::new(1.0, 1.0, 1.0), rgb: [1.0; 3], yt: false }),
+        ..opts.clone()
+    };
+    let os1 = os_bytes_read();
+    let second = scene.render(&persp, &tf, &lit).unwrap();
+    let os = os_bytes_read() - os1;
+    assert_eq!(second.telemetry.bytes_read, 0, "the second render read field data");
+    // /proc/self/io itself is read twice (a few hundred bytes each).
+    assert!(os < 8192, "the OS delivered {os} bytes during the second render");
+    assert!(second.telemetry.phases.iter().all(|p| p.0 != "read+build"), "{:?}", second.telemetry.phases);
+    assert_eq!(scene.telemetry().builds, 1, "a new transfer function rebuilt the bricks");
+    assert_eq!(scene.telemetry().bytes_read, ours);
+    assert_ne!(rgba_bits(&first), rgba_bits(&second), "the second render is the first again");
+    let t = second.transmittance().unwrap();
+    assert!(t.iter().all(|&x| (0.0..=1.0).contains(&x)) && t.iter().any(|&x| x < 0.99), "grey transmittance");
+    // The same field in the other scaling builds again, from a new read of
+    // that field alone.
+    scene.add_fields(&[FieldRequest::scaled("Density", Scaling::Linear)]).unwrap();
+    assert_eq!(scene.telemetry().builds, 2);
+    let again = scene.telemetry().bytes_read - ours;
+    assert!(again > 0 && again <= ours, "the linear density read {again} bytes (the log10 one {ours})");
+    // Asking again for what the scene holds builds nothing.
+    scene.add_fields(&[FieldRequest::scaled("Density", Scaling::Linear), FieldRequest::new("Density")]).unwrap();
+    assert_eq!(scene.telemetry().builds, 2);
+    // A projection of the cells: built once, then projected from any view.
+    let req = ProjectRequest::new("Density");
+    scene.add_fields(&req.fields()).unwrap();
+    assert_eq!(scene.telemetry().builds, 3);
+    let before = scene.telemetry().bytes_read;
+    let p1 = scene.project(&plane, &req, &opts).unwrap();
+    let p2 = scene.project(&persp, &req, &opts).unwrap();
+    assert_eq!(scene.telemetry().bytes_read, before);
+    assert_eq!(p1.telemetry.bytes_read + p2.telemetry.bytes_read, 0);
+    assert!(p1.values().unwrap().data.iter().any(|&v| v > 0.0));
+    assert_eq!(scene.telemetry().builds, 3);
+}
+
+#[test]
+fn the_cli_render_is_the_library_render() {
+    // `brickcast render` (commands::render) against Scene::render of the
+    // same settings: the same bits.
+    let cam = camera(DVec3::new(1.0, 0.3, 0.2), DVec3::Z, (1.0, 1.0), 1.0, 80, 64);
+    let mut s = render_settings("demo", cam.clone());
+    s.tf = Some("layers n=5 w=0.003 cmap=plasma".into());
+    let cli = render(&s);
+    let ds = Arc::new(Dataset::open("demo").unwrap());
+    let comm = SingleComm;
+    let opts = PrepareOptions::from(&s.data);
+    let scene = Scene::prepare(ds.clone(), &[FieldRequest::new("density")], &comm, opts).unwrap();
+    let tf = s.transfer_function("density").unwrap();
+    let f = scene.render(&cam.resolve(&ds.hierarchy).unwrap(), &tf, &s.frame_options()).unwrap();
+    let lib = f.image().unwrap();
+    assert_eq!((lib.width, lib.height), (cli.width, cli.height));
+    assert!(lib.data.iter().any(|&v| v > 0.0), "an empty image compares nothing");
+    assert!(lib.data.iter().zip(&cli.data).all(|(a, b)| a.to_bits() == b.to_bits()), "library != CLI");
+}
+
+#[test]
+fn two_scenes_render_side_by_side_as_they_do_alone() {
+    // Two scenes in one process, rendered at the same time from two
+    // threads: each image equals its solo render bit for bit.
+    let job = |which: usize| -> Vec<u32> {
+        let ds = Arc::new(Dataset::open("demo").unwrap());
+        let comm = SingleComm;
+        let (field, tf, lens) = if which == 0 {
+            ("density", TransferFunction::default(), LensKind::PlaneParallel)
+        } else {
+            ("temperature", TransferFunction::color("layers n=3 w=0.01 cmap=magma"), LensKind::Perspective)
+        };
+        let scene = Scene::prepare(ds.clone(), &[field], &comm, PrepareOptions::default()).unwrap();
+        let cam = CameraSettings { lens, resolution: (72, 60), normal: DVec3::new(0.3, 1.0, 0.5), ..Default::default() }
+            .resolve(&ds.hierarchy)
+            .unwrap();
+        let mut last = Vec::new();
+        for _ in 0..3 {
+            last = rgba_bits(&scene.render(&cam, &tf, &FrameOptions::default()).unwrap());
+        }
+        last
+    };
+    let solo = [job(0), job(1)];
+    assert_ne!(solo[0], solo[1]);
+    let start = std::sync::Barrier::new(2);
+    let both: Vec<Vec<u32>> = std::thread::scope(|sc| {
+        let hs: Vec<_> = (0..2)
+            .map(|w| {
+                let start = &start;
+                sc.spawn(move || {
+                    start.wait();
+                    job(w)
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert!(both[0] == solo[0], "scene 0 rendered beside scene 1 differs from its solo render");
+    assert!(both[1] == solo[1], "scene 1 rendered beside scene 0 differs from its solo render");
+}
+
+#[test]
+fn the_library_example_runs_and_reads_nothing_after_preparing() {
+    // The example of docs/examples/library.rs, built by `cargo test`.
+    let exe = std::env::current_exe().unwrap();
+    let example = exe.parent().unwrap().parent().unwrap().join("examples").join("library");
+    assert!(example.is_file(), "{} was not built (cargo test builds the examples)", example.display());
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = std::process::Command::new(&example);
+    c.arg(dir.path());
+    let out = output_bounded(c, 120.0);
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    let reads: Vec<&str> = text.lines().filter(|l| l.contains(": read ")).collect();
+    assert_eq!(reads.len(), 6, "{text}");
+    for l in &reads {
+        assert!(l.contains("read 0 bytes (dataset)"), "{l}");
+    }
+    assert!(text.contains("builds: 1"), "{text}");
+    let mut images = Vec::new();
+    for lens in ["plane", "perspective"] {
+        for tf in ["default", "layers", "colormap"] {
+            let p = dir.path().join(format!("library-{lens}-{tf}.png"));
+            let img = image::open(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display())).to_rgb8();
+            assert_eq!(img.dimensions(), (256, 256));
+            assert!(img.pixels().any(|p| p.0 != [0, 0, 0]), "{} is black", p.display());
+            images.push(img.into_raw());
+        }
+    }
+    for i in 0..images.len() {
+        for j in 0..i {
+            assert_ne!(images[i], images[j], "two of the six images are the same");
+        }
+    }
+}
