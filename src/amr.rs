@@ -156,7 +156,8 @@ impl Hierarchy {
         fields: Vec<String>,
     ) -> Result<Self> {
         let name = name.into();
-        if (0..3).any(|a| root_dims[a] < 1 || !(domain_right[a] > domain_left[a])) {
+        // `cmpgt` is false for NaN edges, so they are refused too.
+        if root_dims.iter().any(|&n| n < 1) || !domain_right.cmpgt(domain_left).all() {
             return Err(Error::Format { path: name.clone().into(), message: "empty or inverted domain".into() });
         }
         let max_level = grids.iter().map(|g| g.1).max().unwrap_or(0);

@@ -180,6 +180,8 @@ impl LineSet {
             return;
         }
         let ray = lens.ray(row, col);
+        // Not `<=`: a NaN interval must also end here.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(ray.t_max > ray.t_min) {
             return;
         }
@@ -198,6 +200,8 @@ impl LineSet {
                 }
             }
             let px = lens.pixel_size(t);
+            // Not `<= 0.0`: a NaN pixel size must also be skipped.
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
             if !(px > 0.0) {
                 continue;
             }

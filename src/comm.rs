@@ -166,12 +166,15 @@ impl Comm for SingleComm {
 
 type Msg = (usize, u32, Vec<u8>);
 
+/// Messages received while waiting for another, by (source rank, tag), oldest first.
+type Pending = HashMap<(usize, u32), Vec<Vec<u8>>>;
+
 /// A fake rank of an in-process group (threads and channels).
 pub struct LocalComm {
     rank: usize,
     size: usize,
     senders: Vec<Sender<Msg>>,
-    inbox: Mutex<(Receiver<Msg>, HashMap<(usize, u32), Vec<Vec<u8>>>)>,
+    inbox: Mutex<(Receiver<Msg>, Pending)>,
 }
 
 impl LocalComm {

@@ -166,12 +166,12 @@ fn split(tree: &KdTree, bx: IBox, first: usize, n: usize, step: i64, boxes: &mut
             acc += c;
             let frac = if total > 0.0 { acc / total } else { (i + 1) as f64 / hist.len() as f64 };
             let score = (frac - target).abs();
-            if best.map_or(true, |b| score < b.2 - 1e-12) {
+            if best.is_none_or(|b| score < b.2 - 1e-12) {
                 best = Some((a, bx.lo[a] + (i as i64 + 1) * step, score));
             }
         }
         // Prefer the longest axis unless another is clearly better balanced.
-        if best.map_or(false, |b| b.2 < 0.02) {
+        if best.is_some_and(|b| b.2 < 0.02) {
             break;
         }
     }
@@ -188,8 +188,8 @@ fn split(tree: &KdTree, bx: IBox, first: usize, n: usize, step: i64, boxes: &mut
             // A single root cell cannot be split: the other ranks get nothing.
             boxes[first] = bx;
             let mut node = RankNode::Leaf { rank: first };
-            for r in first + 1..first + n {
-                boxes[r] = IBox::new(bx.lo, bx.lo);
+            for (r, slot) in (first + 1..first + n).zip(&mut boxes[first + 1..first + n]) {
+                *slot = IBox::new(bx.lo, bx.lo);
                 node = RankNode::Split {
                     axis: 0,
                     pos: tree.lattice.plane(0, bx.lo[0]),

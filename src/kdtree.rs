@@ -120,7 +120,7 @@ impl<'a> Builder<'a> {
                         if p > bx.lo[a] && p < bx.hi[a] {
                             let f = (p - bx.lo[a]) as f64 / bx.extent(a) as f64;
                             let score = (f - 0.5).abs();
-                            if best.map_or(true, |b| score < b.2) {
+                            if best.is_none_or(|b| score < b.2) {
                                 best = Some((a, p, score));
                             }
                         }

@@ -159,11 +159,15 @@ pub struct Keyframe {
 impl Keyframe {
     fn view(&self) -> Result<View> {
         let f = self.focus - self.position;
+        // Not `== 0.0`: a NaN length (a NaN position or focus) must be refused too.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(f.length() > 0.0) {
             return Err(Error::invalid(format!("keyframe at t = {}: position equals focus", self.t)));
         }
         let f = f.normalize();
         let u = self.up - self.up.dot(f) * f;
+        // Not `<=`: a NaN up vector must be refused too.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(u.length() > 1e-9 * self.up.length()) {
             return Err(Error::invalid(format!("keyframe at t = {}: up is parallel to the view", self.t)));
         }
@@ -185,7 +189,8 @@ pub fn check_path(keys: &[Keyframe]) -> Result<()> {
         return Err(Error::invalid("a camera path needs at least two keyframes"));
     }
     for w in keys.windows(2) {
-        if !(w[1].t > w[0].t) || !w[0].t.is_finite() || !w[1].t.is_finite() {
+        // NaN times fail `is_finite`, so `<=` needs no NaN care here.
+        if w[1].t <= w[0].t || !w[0].t.is_finite() || !w[1].t.is_finite() {
             return Err(Error::invalid(format!("keyframe times must increase: {} then {}", w[0].t, w[1].t)));
         }
     }

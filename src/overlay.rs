@@ -17,8 +17,8 @@ fn put(img: &mut RgbaImage, x: usize, y: usize, rgb: [f64; 3], scale: f64) {
         return;
     }
     let i = (y * img.width + x) * 4;
-    for c in 0..3 {
-        img.data[i + c] = (rgb[c] * scale) as f32;
+    for (d, v) in img.data[i..i + 3].iter_mut().zip(rgb) {
+        *d = (v * scale) as f32;
     }
     img.data[i + 3] = 1.0;
 }

@@ -100,12 +100,15 @@ struct BoxInfo {
     cells: IBox,
 }
 
+/// Interior (ghost-free) values of a component, by (grid id, component index).
+type InteriorCache = HashMap<(usize, usize), Arc<Vec<f64>>>;
+
 struct ChomboSource {
     path: PathBuf,
     file: Mutex<hdf5::File>,
     comps: Vec<String>,
     boxes: Vec<BoxInfo>,
-    cache: Mutex<HashMap<(usize, usize), Arc<Vec<f64>>>>,
+    cache: Mutex<InteriorCache>,
     bytes: ByteCounter,
 }
 

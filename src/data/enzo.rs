@@ -64,7 +64,7 @@ impl FieldSource for EnzoSource {
             return Ok(v);
         }
         let (gid, file) = &self.grids[grid.key];
-        let err = |m: String| Error::read(&file, &grid.name, field, m);
+        let err = |m: String| Error::read(file, &grid.name, field, m);
         let mut files = self.files.lock().unwrap();
         if !files.contains_key(file) {
             if !file.exists() {

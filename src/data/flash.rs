@@ -154,8 +154,8 @@ pub fn open(path: &Path) -> Result<Dataset> {
     let mut dl = DVec3::splat(f64::INFINITY);
     let mut dr = DVec3::splat(f64::NEG_INFINITY);
     let mut root_block = DVec3::ZERO;
-    for b in 0..nb {
-        if levels[b] == 1 {
+    for (b, &level) in levels.iter().enumerate() {
+        if level == 1 {
             for a in 0..3 {
                 dl[a] = dl[a].min(bb(b, a, 0));
                 dr[a] = dr[a].max(bb(b, a, 1));
@@ -168,8 +168,8 @@ pub fn open(path: &Path) -> Result<Dataset> {
     }
     // Every block is as wide as a root block over 2^(level - 1): its level
     // and its bounding box must agree (the refinement lattice).
-    for b in 0..nb {
-        let f = (1u64 << (levels[b] - 1)) as f64;
+    for (b, &level) in levels.iter().enumerate() {
+        let f = (1u64 << (level - 1)) as f64;
         for a in 0..3 {
             let (w, want) = (bb(b, a, 1) - bb(b, a, 0), root_block[a] / f);
             if (w - want).abs() > 1e-6 * want {
@@ -177,9 +177,8 @@ pub fn open(path: &Path) -> Result<Dataset> {
                     path: path.to_path_buf(),
                     grid: format!("block{}", b + 1),
                     message: format!(
-                        "refine level {} makes it {want} wide on axis {a} (a root block over 2^{}), its bounding box {w}",
-                        levels[b],
-                        levels[b] - 1
+                        "refine level {level} makes it {want} wide on axis {a} (a root block over 2^{}), its bounding box {w}",
+                        level - 1
                     ),
                 });
             }
@@ -192,10 +191,10 @@ pub fn open(path: &Path) -> Result<Dataset> {
     let root = [nblk[0] * nxb as i64, nblk[1] * nyb as i64, nblk[2] * nzb as i64];
     let dims = [nxb, nyb, nzb];
     let mut grids = Vec::with_capacity(nb);
-    for b in 0..nb {
+    for (b, &level) in levels.iter().enumerate() {
         let le = DVec3::new(bb(b, 0, 0), bb(b, 1, 0), bb(b, 2, 0));
         let re = DVec3::new(bb(b, 0, 1), bb(b, 1, 1), bb(b, 2, 1));
-        grids.push((format!("block{}", b + 1), (levels[b] - 1) as u32, le, re, dims));
+        grids.push((format!("block{}", b + 1), (level - 1) as u32, le, re, dims));
     }
     let mut fields = names.clone();
     fields.sort_by_key(|f| (f != "dens", f.clone()));

@@ -12,12 +12,15 @@ use glam::DVec3;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
+/// (grid index, field) -> the path of its dataset inside the file.
+type DatasetOf = Box<dyn Fn(usize, &str) -> String + Send + Sync>;
+
 /// Field data of an HDF5 file: dataset paths per grid and field.
 struct H5Source {
     path: PathBuf,
     file: Mutex<hdf5::File>,
     /// `locate(grid_index, field)` -> dataset path inside the file.
-    dataset_of: Box<dyn Fn(usize, &str) -> String + Send + Sync>,
+    dataset_of: DatasetOf,
     bytes: ByteCounter,
     delivered: Delivered,
 }
@@ -243,7 +246,7 @@ pub fn open_plain_dataset(path: &Path, dataset: &str) -> Result<Dataset> {
             message: format!("dataset '{dataset}' has {} dimensions, a volume needs 3", shape.len()),
         });
     }
-    if shape.iter().any(|&n| n == 0) {
+    if shape.contains(&0) {
         return Err(Error::Format { path: path.to_path_buf(), message: format!("dataset '{dataset}' is empty") });
     }
     check_storage(path, dataset, &ds)?;

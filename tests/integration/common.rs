@@ -104,6 +104,9 @@ pub fn run_bounded(mut c: std::process::Command, limit_s: f64) -> Bounded {
     use std::os::unix::process::CommandExt;
     c.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).process_group(0);
     let t = std::time::Instant::now();
+    // The child is reaped by `wait4` below (for its own peak RSS), which
+    // clippy cannot see; `child.wait()` is only for the killed one.
+    #[allow(clippy::zombie_processes)]
     let mut child = c.spawn().expect("spawn (openmpi-bin is installed by jobs/test.sh)");
     let mut err = child.stderr.take().unwrap();
     let reader = std::thread::spawn(move || {
@@ -339,12 +342,11 @@ fn record_hashes(a: &[f64], b: &[f64]) {
     }
 }
 
-/// Write a `ytpeer-grids-v1` file: grids as (level, left, right, dims, values x-fastest).
-pub fn write_grid_file(
-    path: &std::path::Path,
-    root_dims: [i64; 3],
-    grids: &[(i64, [f64; 3], [f64; 3], [usize; 3], Vec<f64>)],
-) {
+/// One grid of a single-field file: (level, left, right, dims, values x-fastest).
+pub type GridSpec = (i64, [f64; 3], [f64; 3], [usize; 3], Vec<f64>);
+
+/// Write a `ytpeer-grids-v1` file of one field from its grids.
+pub fn write_grid_file(path: &std::path::Path, root_dims: [i64; 3], grids: &[GridSpec]) {
     let grids: Vec<GridPatch> = grids
         .iter()
         .map(|(l, le, re, d, v)| GridPatch { level: *l, left: *le, right: *re, dims: *d, values: vec![v.clone()] })
@@ -458,8 +460,7 @@ pub fn uniform_file(path: &std::path::Path, n: usize, f: &dyn Fn(f64, f64, f64) 
 pub fn nested_file(path: &std::path::Path, n: usize, f: &dyn Fn(f64, f64, f64) -> f64) {
     let mut grids = Vec::new();
     for (l, lo, hi) in [(0, 0.0, 1.0), (1, 0.25, 0.75), (2, 0.375, 0.625)] {
-        let m = if l == 0 { n } else { n };
-        grids.push((l as i64, [lo; 3], [hi; 3], [m; 3], sample_grid([lo; 3], [hi; 3], [m; 3], f)));
+        grids.push((l as i64, [lo; 3], [hi; 3], [n; 3], sample_grid([lo; 3], [hi; 3], [n; 3], f)));
     }
     write_grid_file(path, [n as i64; 3], &grids);
 }

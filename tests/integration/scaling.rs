@@ -300,8 +300,7 @@ fn predict_recovers_the_constants_of_synthetic_runs() {
     let t = &TRUTH;
     // Untiled images at P = 1..8, and tiled ones (tile 512) at P = 2, 4:
     // alpha, beta and gamma are then separable.
-    let mut i = 0;
-    for (p, th, img, tile) in [
+    for (i, (p, th, img, tile)) in [
         (1, 2, (256, 256), 2048),
         (2, 1, (256, 256), 2048),
         (2, 2, (512, 512), 2048),
@@ -309,9 +308,11 @@ fn predict_recovers_the_constants_of_synthetic_runs() {
         (8, 1, (1024, 1024), 2048),
         (2, 1, (1024, 1024), 512),
         (4, 2, (1536, 1024), 512),
-    ] {
+    ]
+    .into_iter()
+    .enumerate()
+    {
         model_run(&d.path().join(format!("c{i}.jsonl")), t, p, th, img, tile);
-        i += 1;
     }
     let (runs, files) = scaling::load_runs(&[d.path().to_path_buf()]).unwrap();
     assert_eq!((runs.len(), files.len()), (7, 7));

@@ -215,8 +215,11 @@ fn planck_matches_yt_in_its_compatible_mode_and_scatters_by_default() {
     assert!(ratio[2] < ratio[1] && ratio[1] < ratio[0], "blue must be attenuated most: {ratio:?}");
 }
 
+/// A field's value at (x, y, z).
+type FieldFn<'a> = dyn Fn(f64, f64, f64) -> f64 + 'a;
+
 /// A one-grid file of `n`^3 cells on the unit cube holding several fields.
-fn fields_file(path: &Path, n: usize, fields: &[(&str, &dyn Fn(f64, f64, f64) -> f64)]) {
+fn fields_file(path: &Path, n: usize, fields: &[(&str, &FieldFn<'_>)]) {
     brickcast::data::h5util::disable_file_locking();
     let f = hdf5::File::create(path).unwrap();
     let s = |v: &str| v.parse::<hdf5::types::VarLenUnicode>().unwrap();
@@ -323,12 +326,11 @@ fn planck_slab_gives_the_filtered_black_body_and_extinction_its_closed_form() {
         .build((3.0, 6.4), (0.0, 1.0))
         .unwrap();
     let ds = 1.0 / (4 * n) as f64;
-    for c in 0..3 {
+    for (c, &got) in img.iter().enumerate().take(3) {
         let e = mv.tables[c].eval(4.6).unwrap() * rho;
         let s = mv.tables[3 + c].eval(rho).unwrap() * rho;
         let (j, a) = (e * ds, (e + s) * ds);
         let expect = j * (1.0 - (1.0 - a).powi(4 * n as i32)) / a;
-        let got = img[c];
         eprintln!("extinction channel {c}: {got} vs {expect} (optical depth {})", e + s);
         assert!((got / expect - 1.0).abs() < 1e-5, "channel {c}: {got}, the closed form says {expect}");
     }

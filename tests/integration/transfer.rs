@@ -28,9 +28,9 @@ fn add_layers_reproduces_yt_tables() {
         let tf = parse_spec(spec, bounds, grey).unwrap();
         let yt = tables(&p);
         assert_eq!(tf.nbins, yt[0].len());
-        for c in 0..4 {
-            let peak = yt[c].iter().cloned().fold(0.0, f64::max);
-            for (i, (a, b)) in tf.tables[c].iter().zip(&yt[c]).enumerate() {
+        for (c, theirs) in yt.iter().enumerate() {
+            let peak = theirs.iter().cloned().fold(0.0, f64::max);
+            for (i, (a, b)) in tf.tables[c].iter().zip(theirs).enumerate() {
                 // Colours: colorous stores 8-bit colormaps (1/255); alpha exact.
                 let tol = if c == 3 { 1e-12 * peak.max(1.0) } else { 1.0 / 255.0 + 1e-12 };
                 assert!((a - b).abs() <= tol, "{name}: table {c} bin {i}: {a} vs yt {b}");
