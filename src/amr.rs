@@ -679,3 +679,22 @@ impl Dataset {
         Ok((lo, hi, min_pos))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unit(right: DVec3) -> Result<Hierarchy> {
+        let grids = vec![("g".to_string(), 0, DVec3::ZERO, DVec3::ONE, [2; 3])];
+        Hierarchy::new("t", DVec3::ZERO, right, [2; 3], vec![2], grids, vec!["density".into()])
+    }
+
+    #[test]
+    fn empty_inverted_and_nan_domains_are_refused() {
+        assert!(unit(DVec3::ONE).is_ok());
+        for right in [DVec3::new(1.0, 0.0, 1.0), DVec3::new(1.0, 1.0, -1.0), DVec3::new(1.0, f64::NAN, 1.0)] {
+            let e = unit(right).err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(e.contains("empty or inverted domain"), "{right}: {e}");
+        }
+    }
+}

@@ -191,6 +191,42 @@ mod tests {
         assert_eq!(parse_bytes("1.5G"), Some(3 << 29));
         assert_eq!(parse_bytes("-1"), None);
         assert_eq!(parse_bytes("x"), None);
+        assert_eq!(parse_bytes(" 3m "), Some(3 << 20));
+        assert_eq!(parse_bytes("4 k"), Some(4096));
+        for refused in ["0", "0K", "inf", "NaN", "", "G"] {
+            assert_eq!(parse_bytes(refused), None, "{refused:?}");
+        }
+    }
+
+    #[test]
+    fn image_estimates_match_the_module_doc() {
+        // Untiled 100 x 100: 2 x 24 per pixel, rank 0 adds 24 + 16 + 16 + 3.
+        assert_eq!(image_bytes(100, 100, 2048, 4, false), 480_000);
+        assert_eq!(image_bytes(100, 100, 2048, 4, true), 480_000 + 590_000);
+        // Tiled 10 x 10 in 4 x 4 tiles over 3 ranks: tile rows of 4, 4, 2
+        // rows give a rank at most 2 + 2 + 1 rows; 5 tiles of 24 x 16 bytes
+        // ahead, 24 per pixel of those rows, and rank 0's 6 x 10 x 4 strip.
+        assert_eq!(image_bytes(10, 10, 4, 3, false), 5 * 24 * 16 + 24 * 10 * 5);
+        assert_eq!(image_bytes(10, 10, 4, 3, true), 5 * 24 * 16 + 24 * 10 * 5 + 240);
+        assert_eq!(projection_image_bytes(10, 10, false), 1600);
+        assert_eq!(projection_image_bytes(10, 10, true), 1600 + 3100);
+    }
+
+    #[test]
+    fn region_cells_count_every_level_on_its_own_lattice() {
+        use glam::DVec3;
+        // Level 0: 4^3 on the unit cube; level 1: 4^3 on [0, 1/2]^3. The
+        // region x < 1/2 (fine units 0..4 of 8) holds 2 x 4 x 4 root cells
+        // and the whole refined grid.
+        let grids = vec![
+            ("root".to_string(), 0, DVec3::ZERO, DVec3::ONE, [4; 3]),
+            ("fine".to_string(), 1, DVec3::ZERO, DVec3::splat(0.5), [4; 3]),
+        ];
+        let h = Hierarchy::new("t", DVec3::ZERO, DVec3::ONE, [4; 3], vec![2], grids, vec!["density".into()]).unwrap();
+        assert_eq!(cells_in_region(&h, &IBox::new([0; 3], [4, 8, 8])), 32 + 64);
+        assert_eq!(cells_in_region(&h, &IBox::new([4, 0, 0], [8, 8, 8])), 32);
+        // Part of a root cell counts the whole cell (it is read whole).
+        assert_eq!(cells_in_region(&h, &IBox::new([7, 7, 7], [8, 8, 8])), 1);
     }
 
     #[test]

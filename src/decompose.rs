@@ -201,3 +201,66 @@ fn split(tree: &KdTree, bx: IBox, first: usize, n: usize, step: i64, boxes: &mut
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Unit cube; level 0 of `root^3` cells, and optionally level 1 on [0, 1/2]^3.
+    fn cube(root: i64, refined: bool) -> Hierarchy {
+        let n = root as usize;
+        let mut grids = vec![("root".to_string(), 0, DVec3::ZERO, DVec3::ONE, [n; 3])];
+        if refined {
+            grids.push(("fine".to_string(), 1, DVec3::ZERO, DVec3::splat(0.5), [n; 3]));
+        }
+        Hierarchy::new("cube", DVec3::ZERO, DVec3::ONE, [root; 3], vec![2], grids, vec!["density".into()]).unwrap()
+    }
+
+    #[test]
+    fn a_uniform_cube_is_halved_then_quartered() {
+        let d = Decomposition::new(&cube(8, false), 2);
+        assert_eq!(d.boxes, [IBox::new([0; 3], [4, 8, 8]), IBox::new([4, 0, 0], [8; 3])]);
+        assert_eq!(d.costs, [256.0, 256.0]);
+        assert_eq!(d.imbalance(), 1.0);
+        assert_eq!(d.visibility_order(DVec3::X), [0, 1]);
+        assert_eq!(d.visibility_order(-DVec3::X), [1, 0]);
+        // Four ranks: x at the middle, then each half along y (its longest axis).
+        let d = Decomposition::new(&cube(8, false), 4);
+        assert_eq!(
+            d.boxes,
+            [
+                IBox::new([0, 0, 0], [4, 4, 8]),
+                IBox::new([0, 4, 0], [4, 8, 8]),
+                IBox::new([4, 0, 0], [8, 4, 8]),
+                IBox::new([4, 4, 0], [8, 8, 8]),
+            ]
+        );
+        assert_eq!(d.visibility_order_from(DVec3::new(2.0, 0.9, 0.5)), [3, 2, 1, 0]);
+        assert_eq!(d.visibility_order_from(DVec3::new(-1.0, 0.1, 0.5)), [0, 1, 2, 3]);
+        assert_eq!(d.visibility_order_from(DVec3::new(0.1, 0.9, 0.5)), [1, 0, 3, 2]);
+        assert!((d.distance_to_splits(DVec3::new(0.4, 0.7, 0.1)) - 0.1).abs() < 1e-12);
+        assert_eq!(Decomposition::new(&cube(8, false), 1).distance_to_splits(DVec3::ZERO), f64::INFINITY);
+    }
+
+    #[test]
+    fn splits_follow_the_cost_of_refined_cells() {
+        // Level 1 (64 cells, density 1 per fine unit) on x < 4 of the 8^3
+        // fine lattice, level 0's 56 uncovered cells (1/8) elsewhere: slabs
+        // of 2 along x cost 44, 44, 16, 16, so the best cut is at x = 2
+        // (a share of 44/120 against 88/120 at x = 4).
+        let d = Decomposition::new(&cube(4, true), 2);
+        assert_eq!(d.boxes, [IBox::new([0; 3], [2, 8, 8]), IBox::new([2, 0, 0], [8; 3])]);
+        assert!((d.costs[0] - 44.0).abs() < 1e-9 && (d.costs[1] - 76.0).abs() < 1e-9, "{:?}", d.costs);
+        assert!((d.imbalance() - 76.0 / 60.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_single_root_cell_goes_to_the_first_rank() {
+        let d = Decomposition::new(&cube(1, false), 3);
+        let empty = IBox::new([0; 3], [0; 3]);
+        assert_eq!(d.boxes, [IBox::new([0; 3], [1; 3]), empty, empty]);
+        assert_eq!(d.costs, [1.0, 0.0, 0.0]);
+        assert_eq!(d.visibility_order(DVec3::X), [0, 1, 2]);
+        assert_eq!(d.visibility_order(-DVec3::X), [2, 1, 0]);
+    }
+}

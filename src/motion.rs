@@ -313,6 +313,61 @@ mod tests {
     }
 
     #[test]
+    fn zoom_at_the_focus_narrows_the_fov() {
+        let at = View { position: v().focus, ..v() };
+        let z = at.zoom(2.0);
+        assert_eq!((z.position, z.fov, z.width), (at.position, 30.0, 0.5));
+    }
+
+    #[test]
+    fn exponential_steps_scale_the_distance_by_equal_factors() {
+        // From distance 1.5 to 0.375 in 3 views: 1.5, 0.75, 0.375.
+        let target = DVec3::new(0.5, 0.125, 0.5);
+        let ex = v().move_to(target, 3, Spacing::Exponential);
+        assert!((ex[1].position - DVec3::new(0.5, -0.25, 0.5)).length() < 1e-12, "{:?}", ex[1].position);
+        assert_eq!(ex[2].position, target);
+        assert_eq!(v().move_to(target, 0, Spacing::Linear).len(), 1);
+    }
+
+    #[test]
+    fn catmull_rom_is_linear_on_evenly_spaced_points_and_smooth_otherwise() {
+        let x = |v: f64| DVec3::new(v, 0.0, 0.0);
+        assert_eq!(catmull_rom(x(0.0), x(1.0), x(2.0), x(3.0), 0.25), x(1.25));
+        // 1, 1, 2, 2: 1 + (s + 3 s^2 - 2 s^3) / 2 (a smoothstep from 1 to 2).
+        assert_eq!(catmull_rom(x(1.0), x(1.0), x(2.0), x(2.0), 0.25), x(1.203125));
+        assert_eq!(catmull_rom(x(1.0), x(1.0), x(2.0), x(2.0), 1.0), x(2.0));
+    }
+
+    #[test]
+    fn paths_with_nan_or_degenerate_keyframes_are_refused() {
+        let k = Keyframe {
+            t: 0.0,
+            position: DVec3::new(0.5, -1.0, 0.5),
+            focus: DVec3::splat(0.5),
+            up: DVec3::Z,
+            fov: 40.0,
+        };
+        let later = Keyframe { t: 1.0, ..k };
+        assert!(check_path(&[k, later]).is_ok());
+        let nan = f64::NAN;
+        let (times, focus, up, fov) = ("times must increase", "position equals focus", "up is parallel", "fov");
+        for (what, bad, why) in [
+            ("equal times", Keyframe { t: 0.0, ..k }, times),
+            ("NaN time", Keyframe { t: nan, ..k }, times),
+            ("infinite time", Keyframe { t: f64::INFINITY, ..k }, times),
+            ("position at the focus", Keyframe { position: k.focus, ..later }, focus),
+            ("NaN focus", Keyframe { focus: DVec3::new(nan, 0.5, 0.5), ..later }, focus),
+            ("up along the view", Keyframe { up: DVec3::Y, ..later }, up),
+            ("NaN up", Keyframe { up: DVec3::new(0.0, 0.0, nan), ..later }, up),
+            ("zero fov", Keyframe { fov: 0.0, ..later }, fov),
+            ("NaN fov", Keyframe { fov: nan, ..later }, fov),
+        ] {
+            let e = check_path(&[k, bad]).err().map(|e| e.to_string());
+            assert!(e.as_deref().is_some_and(|e| e.contains(why)), "{what}: {e:?}, expected '{why}'");
+        }
+    }
+
+    #[test]
     fn paths_pass_through_their_keyframes_and_turn_smoothly() {
         let k = |t: f64, p: DVec3| Keyframe { t, position: p, focus: DVec3::splat(0.5), up: DVec3::Z, fov: 40.0 + t };
         let keys =

@@ -505,3 +505,84 @@ pub fn write_scene(path: &Path, text: &str, inputs: &[PathBuf]) -> Result<()> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn echo_cuts_long_values_by_characters() {
+        let sixty = "é".repeat(60);
+        assert_eq!(echo(&sixty), sixty);
+        assert_eq!(echo(&format!("{sixty}x")), format!("{sixty}... (61 characters)"));
+    }
+
+    #[test]
+    fn keys_belong_to_their_tables() {
+        assert_eq!(section_of("fov"), Some("camera"));
+        assert_eq!(section_of("max_level"), Some("data"));
+        assert_eq!(section_of("tf"), Some("render"));
+        assert_eq!(section_of("keyframe"), Some("movie"));
+        assert_eq!(section_of("colorbar"), Some("annotate"));
+        assert_eq!(section_of("samples-per-cell"), None);
+        assert_eq!(section_of("nope"), None);
+    }
+
+    #[test]
+    fn lines_are_found_in_their_table_whatever_the_key_spelling() {
+        let text =
+            "[camera]\nwidth = 1\n\n[render]\n# width = 3\nsamples-per-cell = 4\nwidth=2\n[[movie.keyframe]]\nt = 0\n";
+        assert_eq!(line_of(text, "camera", "width"), 2);
+        assert_eq!(line_of(text, "render", "width"), 7);
+        assert_eq!(line_of(text, "render", "samples_per_cell"), 6);
+        assert_eq!(line_of(text, "movie.keyframe", "t"), 9);
+        assert_eq!(line_of(text, "data", "width"), 0);
+        assert_eq!(where_in(false, 0), "");
+        assert_eq!(where_in(true, 0), "");
+        assert_eq!(where_in(false, 7), " line 7");
+        assert_eq!(where_in(true, 7), " (its \"scene\" entry, line 7)");
+    }
+
+    #[test]
+    fn values_become_flag_text() {
+        let v = |s: &str| s.parse::<toml::Table>().unwrap().remove("k").unwrap();
+        assert_eq!(as_flag_value("field", &v("k = 'density'")), Ok("density".into()));
+        assert_eq!(as_flag_value("fov", &v("k = 3")), Ok("3".into()));
+        // Floats keep their point: "1.0", not "1" (an integer flag refuses 1.0).
+        assert_eq!(as_flag_value("width", &v("k = 1.0")), Ok("1.0".into()));
+        assert_eq!(as_flag_value("resolution", &v("k = [512, 256]")), Ok("512x256".into()));
+        assert_eq!(as_flag_value("center", &v("k = [1, 0.5, 2]")), Ok("1,0.5,2".into()));
+        assert_eq!(as_flag_value("bounds", &v("k = [1, 2]")), Ok("1,2".into()));
+        assert_eq!(
+            as_flag_value("no_ghost", &v("k = { a = 1 }")),
+            Err("expected a value for --no-ghost, found table".into())
+        );
+        assert_eq!(as_flag_value("center", &v("k = [1, 'a', 2]")), Err("expected a number, found string".into()));
+        assert_eq!(vec3(&v("k = [1, 2.5, -3]")), Some(DVec3::new(1.0, 2.5, -3.0)));
+        assert_eq!(vec3(&v("k = [1, 2]")), None);
+        assert_eq!(vec3(&v("k = [1, 2, 'z']")), None);
+        assert_eq!(vec3(&v("k = 1")), None);
+    }
+
+    #[test]
+    fn keyframe_tables_take_defaults_and_name_what_is_wrong() {
+        let movie = |s: &str| s.parse::<toml::Table>().unwrap()["movie"]["keyframe"].clone();
+        let k = keyframes(&movie(
+            "[[movie.keyframe]]\nt = 0\nposition = [0, -1, 0]\nfocus = [0, 0, 0]\n\
+             [[movie.keyframe]]\nt = 2.5\nposition = [1, 0, 0]\nfocus = [0, 0, 0]\nup = [0, 1, 0]\nfov = 30\n",
+        ))
+        .unwrap();
+        assert_eq!(k.len(), 2);
+        assert_eq!((k[0].t, k[0].position, k[0].up, k[0].fov), (0.0, DVec3::new(0.0, -1.0, 0.0), DVec3::Z, 60.0));
+        assert_eq!((k[1].t, k[1].up, k[1].fov), (2.5, DVec3::Y, 30.0));
+        let err = |s: &str| keyframes(&movie(&format!("[[movie.keyframe]]\n{s}\n"))).unwrap_err();
+        assert_eq!(err("t = 0\nfocus = [0, 0, 0]"), "keyframe 0: position is required");
+        assert_eq!(err("position = [0, 0, 1]\nfocus = [0, 0, 0]"), "keyframe 0: t (a number) is required");
+        assert_eq!(err("t = 0\nposition = [0, 1]\nfocus = [0, 0, 0]"), "keyframe 0: position must be three numbers");
+        assert_eq!(
+            err("t = 0\nposition = [0, 0, 1]\nfocus = [0, 0, 0]\nfov = 'wide'"),
+            "keyframe 0: fov must be a number"
+        );
+        assert!(err("t = 0\nzoom = 2").starts_with("keyframe 0: unknown key 'zoom'"));
+    }
+}
