@@ -166,12 +166,12 @@ fn split(tree: &KdTree, bx: IBox, first: usize, n: usize, step: i64, boxes: &mut
             acc += c;
             let frac = if total > 0.0 { acc / total } else { (i + 1) as f64 / hist.len() as f64 };
             let score = (frac - target).abs();
-            if best.map_or(true, |b| score < b.2 - 1e-12) {
+            if best.is_none_or(|b| score < b.2 - 1e-12) {
                 best = Some((a, bx.lo[a] + (i as i64 + 1) * step, score));
             }
         }
         // Prefer the longest axis unless another is clearly better balanced.
-        if best.map_or(false, |b| b.2 < 0.02) {
+        if best.is_some_and(|b| b.2 < 0.02) {
             break;
         }
     }
@@ -188,8 +188,8 @@ fn split(tree: &KdTree, bx: IBox, first: usize, n: usize, step: i64, boxes: &mut
             // A single root cell cannot be split: the other ranks get nothing.
             boxes[first] = bx;
             let mut node = RankNode::Leaf { rank: first };
-            for r in first + 1..first + n {
-                boxes[r] = IBox::new(bx.lo, bx.lo);
+            for (r, slot) in (first + 1..first + n).zip(&mut boxes[first + 1..first + n]) {
+                *slot = IBox::new(bx.lo, bx.lo);
                 node = RankNode::Split {
                     axis: 0,
                     pos: tree.lattice.plane(0, bx.lo[0]),
@@ -199,5 +199,68 @@ fn split(tree: &KdTree, bx: IBox, first: usize, n: usize, step: i64, boxes: &mut
             }
             node
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Unit cube; level 0 of `root^3` cells, and optionally level 1 on [0, 1/2]^3.
+    fn cube(root: i64, refined: bool) -> Hierarchy {
+        let n = root as usize;
+        let mut grids = vec![("root".to_string(), 0, DVec3::ZERO, DVec3::ONE, [n; 3])];
+        if refined {
+            grids.push(("fine".to_string(), 1, DVec3::ZERO, DVec3::splat(0.5), [n; 3]));
+        }
+        Hierarchy::new("cube", DVec3::ZERO, DVec3::ONE, [root; 3], vec![2], grids, vec!["density".into()]).unwrap()
+    }
+
+    #[test]
+    fn a_uniform_cube_is_halved_then_quartered() {
+        let d = Decomposition::new(&cube(8, false), 2);
+        assert_eq!(d.boxes, [IBox::new([0; 3], [4, 8, 8]), IBox::new([4, 0, 0], [8; 3])]);
+        assert_eq!(d.costs, [256.0, 256.0]);
+        assert_eq!(d.imbalance(), 1.0);
+        assert_eq!(d.visibility_order(DVec3::X), [0, 1]);
+        assert_eq!(d.visibility_order(-DVec3::X), [1, 0]);
+        // Four ranks: x at the middle, then each half along y (its longest axis).
+        let d = Decomposition::new(&cube(8, false), 4);
+        assert_eq!(
+            d.boxes,
+            [
+                IBox::new([0, 0, 0], [4, 4, 8]),
+                IBox::new([0, 4, 0], [4, 8, 8]),
+                IBox::new([4, 0, 0], [8, 4, 8]),
+                IBox::new([4, 4, 0], [8, 8, 8]),
+            ]
+        );
+        assert_eq!(d.visibility_order_from(DVec3::new(2.0, 0.9, 0.5)), [3, 2, 1, 0]);
+        assert_eq!(d.visibility_order_from(DVec3::new(-1.0, 0.1, 0.5)), [0, 1, 2, 3]);
+        assert_eq!(d.visibility_order_from(DVec3::new(0.1, 0.9, 0.5)), [1, 0, 3, 2]);
+        assert!((d.distance_to_splits(DVec3::new(0.4, 0.7, 0.1)) - 0.1).abs() < 1e-12);
+        assert_eq!(Decomposition::new(&cube(8, false), 1).distance_to_splits(DVec3::ZERO), f64::INFINITY);
+    }
+
+    #[test]
+    fn splits_follow_the_cost_of_refined_cells() {
+        // Level 1 (64 cells, density 1 per fine unit) on x < 4 of the 8^3
+        // fine lattice, level 0's 56 uncovered cells (1/8) elsewhere: slabs
+        // of 2 along x cost 44, 44, 16, 16, so the best cut is at x = 2
+        // (a share of 44/120 against 88/120 at x = 4).
+        let d = Decomposition::new(&cube(4, true), 2);
+        assert_eq!(d.boxes, [IBox::new([0; 3], [2, 8, 8]), IBox::new([2, 0, 0], [8; 3])]);
+        assert!((d.costs[0] - 44.0).abs() < 1e-9 && (d.costs[1] - 76.0).abs() < 1e-9, "{:?}", d.costs);
+        assert!((d.imbalance() - 76.0 / 60.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_single_root_cell_goes_to_the_first_rank() {
+        let d = Decomposition::new(&cube(1, false), 3);
+        let empty = IBox::new([0; 3], [0; 3]);
+        assert_eq!(d.boxes, [IBox::new([0; 3], [1; 3]), empty, empty]);
+        assert_eq!(d.costs, [1.0, 0.0, 0.0]);
+        assert_eq!(d.visibility_order(DVec3::X), [0, 1, 2]);
+        assert_eq!(d.visibility_order(-DVec3::X), [2, 1, 0]);
     }
 }

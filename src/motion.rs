@@ -159,11 +159,15 @@ pub struct Keyframe {
 impl Keyframe {
     fn view(&self) -> Result<View> {
         let f = self.focus - self.position;
+        // Not `== 0.0`: a NaN length (a NaN position or focus) must be refused too.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(f.length() > 0.0) {
             return Err(Error::invalid(format!("keyframe at t = {}: position equals focus", self.t)));
         }
         let f = f.normalize();
         let u = self.up - self.up.dot(f) * f;
+        // Not `<=`: a NaN up vector must be refused too.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(u.length() > 1e-9 * self.up.length()) {
             return Err(Error::invalid(format!("keyframe at t = {}: up is parallel to the view", self.t)));
         }
@@ -185,7 +189,8 @@ pub fn check_path(keys: &[Keyframe]) -> Result<()> {
         return Err(Error::invalid("a camera path needs at least two keyframes"));
     }
     for w in keys.windows(2) {
-        if !(w[1].t > w[0].t) || !w[0].t.is_finite() || !w[1].t.is_finite() {
+        // NaN times fail `is_finite`, so `<=` needs no NaN care here.
+        if w[1].t <= w[0].t || !w[0].t.is_finite() || !w[1].t.is_finite() {
             return Err(Error::invalid(format!("keyframe times must increase: {} then {}", w[0].t, w[1].t)));
         }
     }
@@ -305,6 +310,61 @@ mod tests {
         let ex = v().move_to(target, 3, Spacing::Exponential);
         let d: Vec<f64> = ex.iter().map(|w| (w.position - w.focus).length()).collect();
         assert!((d[1] / d[0] - d[2] / d[1]).abs() < 1e-12, "{d:?}");
+    }
+
+    #[test]
+    fn zoom_at_the_focus_narrows_the_fov() {
+        let at = View { position: v().focus, ..v() };
+        let z = at.zoom(2.0);
+        assert_eq!((z.position, z.fov, z.width), (at.position, 30.0, 0.5));
+    }
+
+    #[test]
+    fn exponential_steps_scale_the_distance_by_equal_factors() {
+        // From distance 1.5 to 0.375 in 3 views: 1.5, 0.75, 0.375.
+        let target = DVec3::new(0.5, 0.125, 0.5);
+        let ex = v().move_to(target, 3, Spacing::Exponential);
+        assert!((ex[1].position - DVec3::new(0.5, -0.25, 0.5)).length() < 1e-12, "{:?}", ex[1].position);
+        assert_eq!(ex[2].position, target);
+        assert_eq!(v().move_to(target, 0, Spacing::Linear).len(), 1);
+    }
+
+    #[test]
+    fn catmull_rom_is_linear_on_evenly_spaced_points_and_smooth_otherwise() {
+        let x = |v: f64| DVec3::new(v, 0.0, 0.0);
+        assert_eq!(catmull_rom(x(0.0), x(1.0), x(2.0), x(3.0), 0.25), x(1.25));
+        // 1, 1, 2, 2: 1 + (s + 3 s^2 - 2 s^3) / 2 (a smoothstep from 1 to 2).
+        assert_eq!(catmull_rom(x(1.0), x(1.0), x(2.0), x(2.0), 0.25), x(1.203125));
+        assert_eq!(catmull_rom(x(1.0), x(1.0), x(2.0), x(2.0), 1.0), x(2.0));
+    }
+
+    #[test]
+    fn paths_with_nan_or_degenerate_keyframes_are_refused() {
+        let k = Keyframe {
+            t: 0.0,
+            position: DVec3::new(0.5, -1.0, 0.5),
+            focus: DVec3::splat(0.5),
+            up: DVec3::Z,
+            fov: 40.0,
+        };
+        let later = Keyframe { t: 1.0, ..k };
+        assert!(check_path(&[k, later]).is_ok());
+        let nan = f64::NAN;
+        let (times, focus, up, fov) = ("times must increase", "position equals focus", "up is parallel", "fov");
+        for (what, bad, why) in [
+            ("equal times", Keyframe { t: 0.0, ..k }, times),
+            ("NaN time", Keyframe { t: nan, ..k }, times),
+            ("infinite time", Keyframe { t: f64::INFINITY, ..k }, times),
+            ("position at the focus", Keyframe { position: k.focus, ..later }, focus),
+            ("NaN focus", Keyframe { focus: DVec3::new(nan, 0.5, 0.5), ..later }, focus),
+            ("up along the view", Keyframe { up: DVec3::Y, ..later }, up),
+            ("NaN up", Keyframe { up: DVec3::new(0.0, 0.0, nan), ..later }, up),
+            ("zero fov", Keyframe { fov: 0.0, ..later }, fov),
+            ("NaN fov", Keyframe { fov: nan, ..later }, fov),
+        ] {
+            let e = check_path(&[k, bad]).err().map(|e| e.to_string());
+            assert!(e.as_deref().is_some_and(|e| e.contains(why)), "{what}: {e:?}, expected '{why}'");
+        }
     }
 
     #[test]
