@@ -130,3 +130,100 @@ pub(super) fn tree(
     }
     Ok((rows_all, img))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::composite::plan::tests::orders;
+
+    /// An image, symbolically: the ranks it holds, front to back. "Over"
+    /// of two is their concatenation (front first).
+    type Symbolic = Vec<usize>;
+
+    /// The schedule run on symbolic images: each rank starts with itself;
+    /// checks every merge on the way and returns what each rank holds at
+    /// the end (`None` once it has sent).
+    fn simulate(order: &[usize]) -> Vec<Option<Symbolic>> {
+        let p = order.len();
+        let pos = |rank: usize| order.iter().position(|&r| r == rank).unwrap();
+        let mut held: Vec<Option<Symbolic>> = (0..p).map(|r| Some(vec![r])).collect();
+        let mut sent = vec![0usize; p];
+        for (i, round) in tree_schedule(order).iter().enumerate() {
+            let mut busy = vec![false; p];
+            for m in &round.merges {
+                for r in [m.front, m.back] {
+                    assert!(!busy[r], "P={p} round {i}: rank {r} in two merges");
+                    busy[r] = true;
+                }
+                assert!(pos(m.front) < pos(m.back), "P={p} round {i}: {m:?} has the back rank in front");
+                assert_eq!(round.role(m.front), Role::Front { back: m.back });
+                assert_eq!(round.role(m.back), Role::Back { front: m.front });
+                let back = held[m.back].take().unwrap_or_else(|| panic!("P={p} round {i}: rank {} sent twice", m.back));
+                sent[m.back] += 1;
+                let front =
+                    held[m.front].as_mut().unwrap_or_else(|| panic!("P={p}: {} receives after sending", m.front));
+                // The two images are adjacent blocks of the order, the
+                // front one first: then over(front, back) is their
+                // concatenation's blend.
+                let (last, first) = (*front.last().unwrap(), back[0]);
+                assert_eq!(pos(last) + 1, pos(first), "P={p} round {i}: {m:?} merges blocks that are not adjacent");
+                front.extend(back);
+            }
+            for r in 0..p {
+                if !busy[r] {
+                    assert_eq!(round.role(r), Role::Idle);
+                }
+            }
+        }
+        // No rank sends twice, every rank but the front-most sends once.
+        for (r, &n) in sent.iter().enumerate() {
+            assert_eq!(n, usize::from(r != order[0]), "P={p}: rank {r} sent {n} times");
+        }
+        held
+    }
+
+    #[test]
+    fn tree_schedules_for_one_to_nine_ranks_blend_everything_once_in_order() {
+        for p in 1..=9 {
+            for order in orders(p) {
+                let rounds = tree_schedule(&order);
+                // ceil(log2 P) rounds, none for one rank.
+                assert_eq!(rounds.len(), p.next_power_of_two().trailing_zeros() as usize, "P={p}");
+                let held = simulate(&order);
+                // The front-most rank ends with every image, each once,
+                // in the order of a sequential front-to-back fold; the
+                // others with nothing.
+                let fold = order.iter().fold(Symbolic::new(), |mut acc, &r| {
+                    acc.push(r);
+                    acc
+                });
+                for (r, h) in held.iter().enumerate() {
+                    if r == order[0] {
+                        assert_eq!(h.as_ref(), Some(&fold), "P={p} order {order:?}");
+                    } else {
+                        assert_eq!(*h, None, "P={p}: rank {r} kept an image");
+                    }
+                }
+            }
+        }
+        for p in [16, 17, 31, 64, 100] {
+            simulate(&(0..p).rev().collect::<Vec<_>>());
+        }
+    }
+
+    #[test]
+    fn tree_schedule_is_yts_pairing() {
+        let m = |front, back| Merge { front, back };
+        let r = |merges: Vec<Merge>| Round { merges };
+        assert_eq!(tree_schedule(&[3]), vec![]);
+        assert_eq!(tree_schedule(&[1, 0]), vec![r(vec![m(1, 0)])]);
+        // Five ranks, order 4 2 0 1 3: pairs at distance 1, 2, then 4.
+        assert_eq!(
+            tree_schedule(&[4, 2, 0, 1, 3]),
+            vec![r(vec![m(4, 2), m(0, 1)]), r(vec![m(4, 0)]), r(vec![m(4, 3)])]
+        );
+        let last = &tree_schedule(&[4, 2, 0, 1, 3])[2];
+        assert_eq!(last.role(3), Role::Back { front: 4 });
+        assert_eq!(last.role(2), Role::Idle);
+    }
+}
