@@ -11,7 +11,7 @@ pub fn factors(p: usize) -> Vec<usize> {
     let mut n = p.max(1);
     let mut f = 2;
     while n > 1 {
-        while n % f == 0 {
+        while n.is_multiple_of(f) {
             out.push(f);
             n /= f;
         }
@@ -82,7 +82,7 @@ pub(super) mod tests {
     use super::*;
 
     fn is_prime(n: usize) -> bool {
-        n >= 2 && (2..n).take_while(|f| f * f <= n).all(|f| n % f != 0)
+        n >= 2 && (2..n).take_while(|f| f * f <= n).all(|f| !n.is_multiple_of(f))
     }
 
     /// Orders of the ranks to try: front to back, back to front, and a
@@ -214,9 +214,9 @@ pub(super) mod tests {
             rows = next;
         }
         let fold: Vec<usize> = (0..p).collect();
-        for q in 0..p {
+        for (q, rows) in rows.iter().enumerate() {
             for row in plan.piece(q, plan.factors.len()) {
-                assert_eq!(rows[q][row], fold, "P={p}: row {row} blended out of order");
+                assert_eq!(rows[row], fold, "P={p}: row {row} blended out of order");
             }
         }
     }

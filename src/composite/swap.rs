@@ -164,7 +164,6 @@ fn blend_band(img: PartialImage, mut parts: Vec<Option<PartialImage>>, d: usize,
     let Some(j) = dest else {
         // The general case: own band first, the others over and under it.
         let mut acc = clip(&img, keep);
-        drop(own);
         drop(img);
         for e in (0..d).rev() {
             acc = over(parts[e].take().unwrap(), &acc);

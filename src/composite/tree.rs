@@ -169,10 +169,8 @@ mod tests {
                 assert_eq!(pos(last) + 1, pos(first), "P={p} round {i}: {m:?} merges blocks that are not adjacent");
                 front.extend(back);
             }
-            for r in 0..p {
-                if !busy[r] {
-                    assert_eq!(round.role(r), Role::Idle);
-                }
+            for (r, _) in busy.iter().enumerate().filter(|(_, &b)| !b) {
+                assert_eq!(round.role(r), Role::Idle, "P={p} round {i}: rank {r} is in no merge");
             }
         }
         // No rank sends twice, every rank but the front-most sends once.
