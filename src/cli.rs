@@ -4,6 +4,7 @@
 use crate::error::{Error, Result};
 use crate::pipeline::{CameraSettings, DataSettings, LensKind, ProjectSettings, RenderSettings, Stereo, StereoMode};
 use crate::raycast::PathUnit;
+use crate::scaling;
 use crate::volume::Scaling;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use glam::DVec3;
@@ -69,10 +70,10 @@ pub struct ScalingPredictArgs {
     #[arg(long, required = true, num_args = 1..)]
     pub calibrate: Vec<PathBuf>,
     /// Rank counts to predict, comma-separated.
-    #[arg(long, default_value = "1,8,64,512,4096", allow_hyphen_values = true)]
+    #[arg(long, default_value = scaling::DEFAULT_RANKS, allow_hyphen_values = true)]
     pub ranks: String,
     /// Images to predict: N (N x N) or WxH, comma-separated.
-    #[arg(long, default_value = "2048,16384", allow_hyphen_values = true)]
+    #[arg(long, default_value = scaling::DEFAULT_RESOLUTION, allow_hyphen_values = true)]
     pub resolution: String,
     /// Threads per rank (default: the calibration runs' most common).
     #[arg(long, allow_negative_numbers = true)]
@@ -82,7 +83,7 @@ pub struct ScalingPredictArgs {
     #[arg(long, allow_negative_numbers = true)]
     pub bricks: Option<u64>,
     /// Tile size of the predicted renders (as render --tile-size).
-    #[arg(long, default_value_t = 2048, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = scaling::DEFAULT_TILE_SIZE, allow_negative_numbers = true)]
     pub tile_size: usize,
     /// The dataset to calibrate on, when the runs are of several.
     #[arg(long)]
@@ -91,6 +92,37 @@ pub struct ScalingPredictArgs {
     /// instead of fitting it.
     #[arg(long, allow_negative_numbers = true)]
     pub alpha: Option<f64>,
+}
+
+// The scaling module takes its own options: clap stays here.
+impl From<&ScalingArgs> for scaling::Action {
+    fn from(a: &ScalingArgs) -> Self {
+        match &a.action {
+            ScalingAction::Report(r) => scaling::Action::Report(r.into()),
+            ScalingAction::Predict(p) => scaling::Action::Predict(p.into()),
+        }
+    }
+}
+
+impl From<&ScalingReportArgs> for scaling::ReportOptions {
+    fn from(a: &ScalingReportArgs) -> Self {
+        scaling::ReportOptions { results: a.results.clone(), output: a.output.clone() }
+    }
+}
+
+impl From<&ScalingPredictArgs> for scaling::PredictOptions {
+    fn from(a: &ScalingPredictArgs) -> Self {
+        scaling::PredictOptions {
+            calibrate: a.calibrate.clone(),
+            ranks: a.ranks.clone(),
+            resolution: a.resolution.clone(),
+            threads: a.threads,
+            bricks: a.bricks,
+            tile_size: a.tile_size,
+            dataset: a.dataset.clone(),
+            alpha: a.alpha,
+        }
+    }
 }
 
 #[derive(Args, Debug, Clone)]

@@ -156,6 +156,16 @@ fn run(
     Ok(())
 }
 
+/// `brickcast scaling ...`, which reads metrics files only (no MPI, no
+/// thread pool): its error is one line and exit status 1.
+fn scaling(args: &brickcast::cli::ScalingArgs) {
+    if let Err(e) = brickcast::scaling::run(&args.into()) {
+        brickcast::output::plan::temps::remove_all();
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
 /// Report `line` (rank 0 only under MPI: every rank fails alike) and end
 /// the job: the MPI abort when there are other ranks.
 fn fail(comm: &dyn Comm, line: &str, code: i32) -> ! {
@@ -277,12 +287,7 @@ fn main() {
     brickcast::output::plan::temps::install_signal_handlers();
     // Scaling studies read metrics files only: no MPI, no thread pool.
     if let Command::Scaling(a) = &cli.command {
-        if let Err(e) = brickcast::scaling::run(a) {
-            brickcast::output::plan::temps::remove_all();
-            eprintln!("error: {e}");
-            std::process::exit(1);
-        }
-        return;
+        return scaling(a);
     }
     // Collective reads need MPI even for one process started without a
     // launcher (an MPI singleton).
