@@ -93,3 +93,90 @@ pub(super) fn fit_proportional(x: &[f64], y: &[f64]) -> Option<f64> {
     let rows: Vec<Vec<f64>> = x.iter().map(|&v| vec![v]).collect();
     least_squares(&rows, y, &rel_weights(y)).map(|c| c[0])
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(got: &[f64], want: &[f64], tol: f64) {
+        assert_eq!(got.len(), want.len(), "{got:?} vs {want:?}");
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() <= tol * w.abs().max(1.0), "{got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn exact_points_on_a_line_give_its_coefficients() {
+        // y = 3 + 2 x, unit and uneven weights alike.
+        let xs = [0.5, 1.0, 2.0, 7.0, 11.0];
+        let x: Vec<Vec<f64>> = xs.iter().map(|&v| vec![1.0, v]).collect();
+        let y: Vec<f64> = xs.iter().map(|&v| 3.0 + 2.0 * v).collect();
+        close(&least_squares(&x, &y, &[1.0; 5]).unwrap(), &[3.0, 2.0], 1e-12);
+        close(&least_squares(&x, &y, &rel_weights(&y)).unwrap(), &[3.0, 2.0], 1e-12);
+    }
+
+    #[test]
+    fn exact_data_of_the_composite_model_gives_its_constants() {
+        // The composite's three columns (rounds, swap bytes, gather bytes)
+        // over columns of very different scales, as Model::calibrate fits them.
+        let (alpha, beta, gamma) = (2e-3, 1.5e-9, 4e-9);
+        let runs = [(2, 1 << 18, 1), (4, 1 << 20, 1), (8, 1 << 24, 4), (16, 1 << 22, 1), (4, 1 << 24, 4)];
+        let rows: Vec<Vec<f64>> = runs
+            .iter()
+            .map(|&(p, n, tiles)| {
+                let (p, n) = (p as f64, n as f64);
+                let swap = 24.0 * n * (1.0 - 1.0 / p);
+                vec![p.log2() * tiles as f64, swap, if tiles > 1 { 0.0 } else { swap }]
+            })
+            .collect();
+        let y: Vec<f64> = rows.iter().map(|r| alpha * r[0] + beta * r[1] + gamma * r[2]).collect();
+        close(&least_squares(&rows, &y, &rel_weights(&y)).unwrap(), &[alpha, beta, gamma], 1e-9);
+        close(&least_squares_nonneg(&rows, &y, &rel_weights(&y)).unwrap(), &[alpha, beta, gamma], 1e-9);
+    }
+
+    #[test]
+    fn inconsistent_data_gives_the_least_squares_answer() {
+        // (0, 0), (1, 1), (2, 1): the line 1/6 + x/2 (worked by hand).
+        let x = vec![vec![1.0, 0.0], vec![1.0, 1.0], vec![1.0, 2.0]];
+        close(&least_squares(&x, &[0.0, 1.0, 1.0], &[1.0; 3]).unwrap(), &[1.0 / 6.0, 0.5], 1e-12);
+        // A constant with weights 1 and 2 on 1 and 3: the weights count
+        // squared, (1 + 4 x 3) / (1 + 4) = 2.6.
+        let c = vec![vec![1.0], vec![1.0]];
+        close(&least_squares(&c, &[1.0, 3.0], &[1.0, 2.0]).unwrap(), &[2.6], 1e-12);
+    }
+
+    #[test]
+    fn dependent_columns_or_too_few_rows_give_none() {
+        let dep = vec![vec![1.0, 2.0], vec![2.0, 4.0], vec![3.0, 6.0]];
+        assert!(least_squares(&dep, &[1.0, 2.0, 3.0], &[1.0; 3]).is_none());
+        let short = vec![vec![1.0, 2.0, 3.0], vec![1.0, 0.0, 1.0]];
+        assert!(least_squares(&short, &[1.0, 2.0], &[1.0; 2]).is_none());
+        let zero = vec![vec![1.0, 0.0], vec![2.0, 0.0], vec![3.0, 0.0]];
+        assert!(least_squares(&zero, &[1.0, 2.0, 3.0], &[1.0; 3]).is_none());
+        assert!(least_squares(&[], &[], &[]).is_none());
+    }
+
+    #[test]
+    fn a_negative_coefficient_is_fixed_at_zero_and_the_rest_refitted() {
+        // y = 2 x - 1 at x = 1, 2, 3: unconstrained (-1, 2); with the
+        // intercept at 0, y = c x with c = sum x y / sum x^2 = 22 / 14.
+        let x: Vec<Vec<f64>> = [1.0, 2.0, 3.0].iter().map(|&v| vec![1.0, v]).collect();
+        let y = [1.0, 3.0, 5.0];
+        close(&least_squares(&x, &y, &[1.0; 3]).unwrap(), &[-1.0, 2.0], 1e-12);
+        close(&least_squares_nonneg(&x, &y, &[1.0; 3]).unwrap(), &[0.0, 22.0 / 14.0], 1e-12);
+        // Every coefficient negative: all fixed at 0.
+        let neg: Vec<Vec<f64>> = [1.0, 2.0, 3.0].iter().map(|&v| vec![v]).collect();
+        close(&least_squares_nonneg(&neg, &[-1.0, -2.0, -3.0], &[1.0; 3]).unwrap(), &[0.0], 0.0);
+    }
+
+    #[test]
+    fn the_proportional_fit_is_relative() {
+        close(&[fit_proportional(&[1.0, 10.0, 1000.0], &[0.5, 5.0, 500.0]).unwrap()], &[0.5], 1e-12);
+        // Relative errors: y = 1.1 x at x = 1 and 0.9 x at x = 100 weigh
+        // alike. With r = x / y, sum (c r - 1)^2 is least at sum r / sum r^2
+        // (0.980...; an absolute fit gives about 0.9).
+        let c = fit_proportional(&[1.0, 100.0], &[1.1, 90.0]).unwrap();
+        let r = [1.0 / 1.1, 1.0 / 0.9];
+        close(&[c], &[(r[0] + r[1]) / (r[0] * r[0] + r[1] * r[1])], 1e-12);
+    }
+}

@@ -422,3 +422,88 @@ impl Model {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::super::records::Record;
+    use super::super::{COMPOSITE, TOTAL};
+    use super::*;
+
+    /// A run of `ranks` x `threads` on `image`, every rank's phases the
+    /// model's own times (constants below), `data` bytes read in all.
+    fn run(ranks: usize, threads: usize, image: (usize, usize), data: f64) -> Run {
+        let (rate, alpha, beta, gamma, c_b, w0, c_w, load) = (2e7, 1e-3, 2e-9, 5e-9, 3e-9, 0.02, 4e-8, 0.25);
+        let n = image.0 as f64 * image.1 as f64;
+        let tiles = tiles_of(image, 2048);
+        let mut phases = [0.0; 6];
+        phases[LOAD] = load;
+        phases[BUILD] = c_b * data / ranks as f64;
+        phases[RENDER] = n / (ranks * threads) as f64 / rate;
+        phases[COMPOSITE] = if ranks > 1 {
+            alpha * rounds(ranks, tiles) + beta * swap_bytes(ranks, n) + gamma * gather_bytes(ranks, n, tiles > 1)
+        } else {
+            0.0
+        };
+        phases[WRITE] = w0 + c_w * n;
+        phases[TOTAL] = phases[..TOTAL].iter().sum();
+        let recs = (0..ranks)
+            .map(|rank| Record {
+                line: rank + 1,
+                command: "render".into(),
+                dataset: "sim".into(),
+                rank,
+                ranks,
+                threads,
+                image,
+                tile_size: 2048,
+                phases,
+                bytes_sent: 0.0,
+                bytes_read: data / ranks as f64,
+                peak_rss: 0.0,
+                bricks: 64.0 / ranks as f64,
+                mpi: ranks > 1,
+                node_cores: None,
+                ranks_per_node: None,
+                nodes: None,
+            })
+            .collect();
+        Run { file: "m.jsonl".into(), recs }
+    }
+
+    #[test]
+    fn runs_that_follow_the_model_give_back_its_constants() {
+        let d = 1e9;
+        // Tiled and untiled runs at 2+ ranks, two image sizes or more.
+        let runs = [
+            run(1, 2, (1024, 1024), d),
+            run(2, 1, (1024, 1024), d),
+            run(4, 2, (2048, 1536), d),
+            run(8, 1, (4096, 4096), d),
+            run(4, 4, (6144, 2048), d),
+            run(16, 1, (1024, 768), d),
+        ];
+        assert!(runs.iter().any(|r| r.tiles() > 1) && runs.iter().any(|r| r.ranks() > 1 && r.tiles() == 1));
+        let m = Model::calibrate(&runs, None).unwrap();
+        let near = |got: f64, want: f64, what: &str| {
+            assert!((got / want - 1.0).abs() < 1e-6, "{what}: {got:e}, not {want:e} ({m:?})");
+        };
+        near(m.rate, 2e7, "rate");
+        near(m.alpha, 1e-3, "alpha");
+        near(m.beta, 2e-9, "beta");
+        near(m.gamma, 5e-9, "gamma");
+        near(m.build, 3e-9, "c_b");
+        near(m.write_fixed, 0.02, "w0");
+        near(m.write, 4e-8, "c_w");
+        near(m.load, 0.25, "load");
+        assert!(m.other.abs() < 1e-12, "other {}", m.other);
+        assert!(m.composite_fit.starts_with("alpha, beta, gamma fitted"), "{}", m.composite_fit);
+        assert_eq!((m.data_bytes, m.bricks, m.threads, m.runs), (d, 64.0, 1, 6));
+        assert!(m.memory.is_none());
+        // It predicts the runs it was fitted to.
+        for r in &runs {
+            let p = m.predict(&Case::of(r));
+            near(p.total, r.total(), "total");
+            near(p.render, r.phase(RENDER), "render");
+        }
+    }
+}

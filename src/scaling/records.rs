@@ -423,3 +423,120 @@ pub fn load_runs(inputs: &[PathBuf]) -> Result<(Vec<Run>, Vec<PathBuf>)> {
     }
     Ok((runs, files))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    /// A good record of rank `rank` of `ranks`, with `edit` applied.
+    fn line(rank: usize, ranks: usize, edit: impl FnOnce(&mut serde_json::Map<String, Value>)) -> String {
+        let mut v = json!({
+            "command": "render",
+            "dataset": "/data/sim/plt0100",
+            "rank": rank,
+            "ranks": ranks,
+            "threads": 4,
+            "image": [640, 480],
+            "tile_size": 256,
+            "mpi": "MPI 3.1, Open MPI v4.1.4",
+            "phases_s": {"load": 0.5, "read+build": 1.5, "render": 2.0, "composite": 0.25, "write": 0.125, "total": 4.5},
+            "bytes_sent": 1000,
+            "bytes_read": 2.5e6,
+            "peak_rss_bytes": 3e8,
+            "bricks": 12,
+            "node_cores": 16,
+            "ranks_per_node": 2,
+            "nodes": null,
+            "git_revision": "ignored",
+        });
+        edit(v.as_object_mut().unwrap());
+        v.to_string()
+    }
+
+    fn good(rank: usize, ranks: usize) -> String {
+        line(rank, ranks, |_| {})
+    }
+
+    #[test]
+    fn a_good_record_gives_every_field() {
+        let r = parse_record(&good(1, 2), 7).unwrap();
+        assert_eq!((r.line, r.command.as_str(), r.dataset.as_str()), (7, "render", "/data/sim/plt0100"));
+        assert_eq!((r.rank, r.ranks, r.threads, r.image, r.tile_size), (1, 2, 4, (640, 480), 256));
+        assert_eq!(r.phases, [0.5, 1.5, 2.0, 0.25, 0.125, 4.5]);
+        assert_eq!((r.bytes_sent, r.bytes_read, r.peak_rss, r.bricks), (1000.0, 2.5e6, 3e8, 12.0));
+        assert!(r.mpi);
+        assert_eq!((r.node_cores, r.ranks_per_node, r.nodes), (Some(16), Some(2), None));
+    }
+
+    #[test]
+    fn optional_fields_take_their_defaults() {
+        let text = line(0, 1, |o| {
+            for k in ["command", "dataset", "tile_size", "mpi", "bytes_sent", "bytes_read", "node_cores"] {
+                o.remove(k);
+            }
+            o.insert("peak_rss_bytes".into(), Value::Null);
+            o.insert("phases_s".into(), json!({"render": 1.0, "total": 2.0}));
+        });
+        let r = parse_record(&text, 1).unwrap();
+        assert_eq!((r.command.as_str(), r.dataset.as_str(), r.tile_size), ("", "", 2048));
+        assert_eq!(r.phases, [0.0, 0.0, 1.0, 0.0, 0.0, 2.0]);
+        assert_eq!((r.bytes_sent, r.bytes_read, r.peak_rss), (0.0, 0.0, 0.0));
+        // Without `mpi`: MPI when there are several ranks.
+        assert!(!r.mpi);
+        assert!(parse_record(&line(0, 2, |o| drop(o.remove("mpi"))), 1).unwrap().mpi);
+        assert!(!parse_record(&line(0, 1, |o| drop(o.insert("mpi".into(), json!("single process")))), 1).unwrap().mpi);
+        assert_eq!(r.node_cores, None);
+    }
+
+    #[test]
+    fn bad_records_are_refused_with_the_reason() {
+        let set = |k: &'static str, v: Value| move |o: &mut serde_json::Map<String, Value>| drop(o.insert(k.into(), v));
+        let cases: Vec<(String, &str)> = vec![
+            ("{\"rank\": 0,".into(), "malformed JSON"),
+            ("[1, 2]".into(), "not a JSON object"),
+            (line(0, 1, |o| drop(o.remove("threads"))), "no field 'threads'"),
+            (line(0, 1, set("threads", json!(0))), "field 'threads' is 0"),
+            (line(0, 1, set("threads", json!(-2))), "field 'threads' is not a non-negative integer"),
+            (line(0, 1, set("ranks", json!(0))), "field 'ranks' is 0"),
+            (line(2, 2, |_| {}), "field 'rank' is 2, not below 'ranks' (2)"),
+            (line(0, 1, set("image", json!([640]))), "field 'image' is missing or not [width, height]"),
+            (line(0, 1, set("image", json!([0, 480]))), "field 'image' is not [width, height] in positive pixels"),
+            (line(0, 1, set("tile_size", json!(0))), "field 'tile_size' is not a positive integer"),
+            (line(0, 1, set("phases_s", json!(3))), "no object 'phases_s'"),
+            (line(0, 1, set("phases_s", json!({"render": 1.0}))), "no field 'phases_s.total'"),
+            (line(0, 1, set("phases_s", json!({"total": 0.0}))), "not a timed run"),
+            (
+                line(0, 1, set("phases_s", json!({"render": -1.0, "total": 1.0}))),
+                "'phases_s.render' is not a non-negative",
+            ),
+            (line(0, 1, set("bytes_read", json!("many"))), "field 'bytes_read' is not a non-negative finite number"),
+            (line(0, 1, set("dataset", json!(5))), "field 'dataset' is not a string"),
+            (line(0, 1, set("node_cores", json!(0))), "field 'node_cores' is not an integer from 1 to"),
+        ];
+        for (text, want) in cases {
+            match parse_record(&text, 1) {
+                Ok(r) => panic!("accepted {text}: {r:?}"),
+                Err(e) => assert!(e.contains(want), "{text}: '{e}' does not say '{want}'"),
+            }
+        }
+    }
+
+    #[test]
+    fn a_file_splits_into_runs_where_they_end() {
+        let recs = |lines: &[String]| -> Vec<Record> {
+            lines.iter().enumerate().map(|(i, l)| parse_record(l, i + 1).unwrap()).collect()
+        };
+        let path = Path::new("m.jsonl");
+        // Two 2-rank runs back to back (ranks out of order), then a 1-rank one.
+        let lines = [good(1, 2), good(0, 2), good(0, 2), good(1, 2), good(0, 1)];
+        let runs = runs_of_file(path, recs(&lines)).unwrap();
+        let shape: Vec<(usize, Vec<usize>, usize)> =
+            runs.iter().map(|r| (r.ranks(), r.recs.iter().map(|x| x.rank).collect(), r.first_line())).collect();
+        assert_eq!(shape, vec![(2, vec![0, 1], 1), (2, vec![0, 1], 3), (1, vec![0], 5)]);
+        // A rank that repeats before the run is complete: incomplete run.
+        let lines = [good(0, 3), good(1, 3), good(1, 3), good(2, 3)];
+        let e = runs_of_file(path, recs(&lines)).unwrap_err().to_string();
+        assert!(e.contains("m.jsonl:1-2: a run of 3 ranks with records of 2 only (ranks 0,1)"), "{e}");
+    }
+}
