@@ -178,11 +178,8 @@ pub fn predict_text(a: &PredictOptions) -> Result<String> {
     let _ = writeln!(s, "  c_w   = {:.10e} s per pixel   write = w0 + c_w N", m.write);
     let _ = writeln!(s, "  w0    = {:.10e} s (0 unless the runs have two image sizes or more)", m.write_fixed);
     let _ = writeln!(s, "  load  = {:.10e} s, other = {:.10e} s (means of the runs)", m.load, m.other);
-    match m.memory {
-        Some((m0, k)) => {
-            let _ = writeln!(s, "  M0    = {:.10e} bytes fixed per rank, k = {:.10e} x data per rank", m0, k);
-        }
-        None => {}
+    if let Some((m0, k)) = m.memory {
+        let _ = writeln!(s, "  M0    = {:.10e} bytes fixed per rank, k = {:.10e} x data per rank", m0, k);
     }
     let _ = writeln!(s, "          [{}]", m.memory_fit);
     let _ = writeln!(

@@ -91,10 +91,13 @@ pub struct CellCache<'a> {
 
 static NEXT_CACHE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
+/// A chunk remembered by a thread: (cache id, key, data, box).
+type LastChunk = Option<(u64, ChunkKey, Arc<Vec<f64>>, IBox)>;
+
 thread_local! {
-    /// The chunk this thread read last: (cache id, key, data, box). Lookups
-    /// are local, so most skip the shared map and its lock.
-    static LAST_CHUNK: RefCell<Option<(u64, ChunkKey, Arc<Vec<f64>>, IBox)>> = const { RefCell::new(None) };
+    /// The chunk this thread read last. Lookups are local, so most skip the
+    /// shared map and its lock.
+    static LAST_CHUNK: RefCell<LastChunk> = const { RefCell::new(None) };
 }
 
 impl<'a> CellCache<'a> {
@@ -475,14 +478,11 @@ impl<'a> CellCache<'a> {
                     if !dom.contains(c) {
                         continue;
                     }
-                    match self.data_level(level, c) {
-                        Some(l) => {
-                            any = true;
-                            min_level = min_level.min(l);
-                            cells[nc] = c;
-                            nc += 1;
-                        }
-                        None => {}
+                    if let Some(l) = self.data_level(level, c) {
+                        any = true;
+                        min_level = min_level.min(l);
+                        cells[nc] = c;
+                        nc += 1;
                     }
                 }
             }

@@ -172,6 +172,9 @@ fn fill_brick_with<T: Copy + Into<f64>>(
         let mut sums: Vec<f64> = Vec::with_capacity(n[0] as usize + 1);
         for vz in b.cells.lo[2]..=b.cells.hi[2] {
             for vy in b.cells.lo[1]..=b.cells.hi[1] {
+                // The cells vy - 1 and vz - 1 are inside the domain (written
+                // as the cells are indexed, not as `vy > lo`).
+                #[allow(clippy::int_plus_one)]
                 let row_inside = vy - 1 >= dom.lo[1] && vy < dom.hi[1] && vz - 1 >= dom.lo[2] && vz < dom.hi[2];
                 // Vertices whose 8 cells are all inside the domain: [a, e].
                 let (a, e) = if row_inside {
