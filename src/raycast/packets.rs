@@ -18,7 +18,10 @@
 //! take (non-finite values, or no AVX-512) are summed ray by ray with the
 //! same per-brick code as the ray-by-ray walk, over the same intervals.
 
-use super::{brick_sums, dominant_axis, project_row, ProjRow, ProjSimd, TILE_ROWS};
+use super::project::{brick_sums, project_row, ProjRow};
+use super::simd::ProjSimd;
+use super::slabs::dominant_axis;
+use super::walk::TILE_ROWS;
 use crate::camera::{Lens, PixelRect, Ray};
 use glam::DVec3;
 use rayon::prelude::*;
@@ -345,7 +348,7 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::super::avx512::{add_piece, piece, Side};
+    use super::super::slabs::avx512::{add_piece, piece, Side};
     use super::{Beam, Rays};
     use std::arch::x86_64::*;
 

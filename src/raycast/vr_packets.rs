@@ -20,8 +20,9 @@
 //! image is the same to the bit (`tests/integration/invariance.rs`).
 //! Empty-space skipping and early termination are per lane, as per ray.
 
+use super::emission::{avx512_vr, Acc, Batch, RowJob};
 use super::packets::{Bins, SUB_COLS};
-use super::{avx512_vr, march_init, Acc, Batch, Coverage, RowJob, TILE_ROWS};
+use super::walk::{march_init, Coverage, TILE_ROWS};
 use crate::camera::Ray;
 use crate::image::Pixel;
 use crate::kdtree::{KdTree, Node};
@@ -108,7 +109,7 @@ pub(super) unsafe fn tile<const GREY: bool>(
             let image_row = rect.y0 + t * TILE_ROWS + rr;
             let row = &mut rows[rr * w..(rr + 1) * w];
             if !same {
-                super::render_row::<2, GREY>(job, image_row, c0, &mut row[c0..c1], bt, counts);
+                super::emission::render_row::<2, GREY>(job, image_row, c0, &mut row[c0..c1], bt, counts);
                 continue;
             }
             for x in (c0..c1).step_by(8) {
