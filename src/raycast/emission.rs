@@ -7,13 +7,12 @@
 use super::simd::{render_simd, Simd};
 #[cfg(target_arch = "x86_64")]
 use super::vr_packets;
-use super::walk::{corners, march_while, range8, tile_segments, BrickGeometry, Coverage, TILE_ROWS};
+use super::walk::{corners, range8, tile_segments, Coverage, RayWalk, TILE_ROWS};
 use super::{PathUnit, RenderOptions, RenderStats, KERNEL_COUNTS, ROWS_RENDERED};
 use crate::camera::{Lens, PixelRect};
 use crate::image::{PartialImage, Pixel};
 use crate::transfer::TfLookup;
 use crate::volume::Volume;
-use glam::DVec3;
 use rayon::prelude::*;
 
 /// [`render`], also reporting what its kernel did into `stats`.
@@ -294,7 +293,8 @@ pub(super) fn render_row<const L: u8, const GREY: bool>(
     // kept in memory.)
     let (mut sampled, mut skipped_cells, mut skipped_bricks) = (0u64, 0u64, 0u64);
     for (c, px) in row.iter_mut().enumerate() {
-        let ray = lens.ray(image_row, rect.x0 + col0 + c);
+        let w = RayWalk::new(&volume.tree, lens, image_row, rect.x0 + col0 + c);
+        let ray = &w.ray;
         let inv_unit = match opt.path_unit {
             PathUnit::Code => 1.0,
             PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
@@ -304,22 +304,19 @@ pub(super) fn render_row<const L: u8, const GREY: bool>(
         }
         let mut ev = 0;
         let mut acc = Acc::START;
-        let inv_d = DVec3::ONE / ray.dir;
-        let tree = &volume.tree;
-        let mut go = true;
         bt.n = 0;
-        tree.traverse_while(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
-            let cov = k.coverage.as_ref().map_or(Coverage::Full, |c| c[b]);
-            if cov == Coverage::Empty {
-                skipped_bricks += 1;
-                return true;
-            }
-            let info = &tree.bricks[b];
-            let data = &volume.data[b];
-            let geo = BrickGeometry::new(tree, info, ray.origin, ray.dir);
-            march_while(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+        let mut go = w.walk(
+            |b, _, _| {
+                let cov = k.coverage.as_ref().map_or(Coverage::Full, |c| c[b]);
+                if cov == Coverage::Empty {
+                    skipped_bricks += 1;
+                    return None;
+                }
+                Some((cov, &volume.data[b], w.geometry(b)))
+            },
+            |&(cov, data, ref geo), _, cell, ta, tb| {
                 let base = cell[0] + geo.sx * cell[1] + geo.sy * cell[2];
-                let corners = corners(data, &geo, base);
+                let corners = corners(data, geo, base);
                 if cov == Coverage::Partial {
                     let (lo, hi) = range8(&corners.map(f64::from));
                     if hi < k.support.0 || lo > k.support.1 {
@@ -347,12 +344,11 @@ pub(super) fn render_row<const L: u8, const GREY: bool>(
                 bt.t0[j] = ta;
                 bt.n += 1;
                 if bt.n == BATCH {
-                    go = flush::<L, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
+                    return flush::<L, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
                 }
-                go
-            });
-            go
-        });
+                true
+            },
+        );
         if go {
             go = flush::<L, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
         }

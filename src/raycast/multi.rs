@@ -4,7 +4,7 @@
 //! early termination ([`MultiWork`]). Portable code.
 
 use super::emission::{go_ray, pos, Acc};
-use super::walk::{corners, crossing, march_while, range8, BrickGeometry, Coverage, Crossing};
+use super::walk::{corners, crossing, range8, BrickGeometry, Coverage, Crossing, RayWalk};
 use super::{PathUnit, RenderOptions, KERNEL_COUNTS, ROWS_RENDERED};
 use crate::camera::{Lens, PixelRect};
 use crate::image::PartialImage;
@@ -259,8 +259,11 @@ pub fn render_multi(
             acc: Acc::START,
         };
         let mut cell_ranges = vec![(0.0, 0.0); nf];
+        // (The walk's brick step counts apart from its cell step.)
+        let mut skipped_bricks = 0u64;
         for (c, px) in row.iter_mut().enumerate() {
-            let ray = lens.ray(image_row, rect.x0 + c);
+            let w = RayWalk::new(&first.tree, lens, image_row, rect.x0 + c);
+            let ray = &w.ray;
             let inv_unit = match opt.path_unit {
                 PathUnit::Code => 1.0,
                 PathUnit::Depth => 1.0 / (ray.t_max - ray.t_min),
@@ -273,22 +276,20 @@ pub fn render_multi(
             }
             st.ev = 0;
             st.acc = Acc::START;
-            let mut go = true;
-            let inv_d = DVec3::ONE / ray.dir;
-            let tree = &first.tree;
-            tree.traverse_while(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
-                let cov = work.coverage.as_ref().map_or(Coverage::Full, |c| c[b]);
-                if cov == Coverage::Empty {
-                    counts[2] += 1;
-                    return true;
-                }
-                let info = &tree.bricks[b];
-                let geo = BrickGeometry::new(tree, info, ray.origin, ray.dir);
-                march_while(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+            let mut go = w.walk(
+                |b, _, _| {
+                    let cov = work.coverage.as_ref().map_or(Coverage::Full, |c| c[b]);
+                    if cov == Coverage::Empty {
+                        skipped_bricks += 1;
+                        return None;
+                    }
+                    Some((cov, w.geometry(b)))
+                },
+                |&(cov, ref geo), b, cell, ta, tb| {
                     if cov == Coverage::Partial {
                         let base = cell[0] + geo.sx * cell[1] + geo.sy * cell[2];
                         for &f in &work.fields {
-                            cell_ranges[f] = range8(&corners(&fields[f].data[b], &geo, base).map(f64::from));
+                            cell_ranges[f] = range8(&corners(&fields[f].data[b], geo, base).map(f64::from));
                         }
                         if work.tests.iter().all(|t| t.dead(&|f| cell_ranges[f])) {
                             counts[1] += 1;
@@ -296,18 +297,17 @@ pub fn render_multi(
                         }
                     }
                     for f in fields {
-                        st.crossings.push(crossing(&f.data[b], &geo, cell, ta, tb, inv_ns, inv_unit));
+                        st.crossings.push(crossing(&f.data[b], geo, cell, ta, tb, inv_ns, inv_unit));
                     }
                     if light.is_some() {
-                        st.lit.push(cell_frame(&first.data[b], &geo, cell, ta, tb, inv_ns));
+                        st.lit.push(cell_frame(&first.data[b], geo, cell, ta, tb, inv_ns));
                     }
                     if st.crossings.len() == MULTI_CHUNK * nf {
-                        go = st.composite(tf, light, ns, grey, work.t_stop, &mut counts[0]);
+                        return st.composite(tf, light, ns, grey, work.t_stop, &mut counts[0]);
                     }
-                    go
-                });
-                go
-            });
+                    true
+                },
+            );
             if go {
                 go = st.composite(tf, light, ns, grey, work.t_stop, &mut counts[0]);
             }
@@ -319,6 +319,7 @@ pub fn render_multi(
             }
             *px = st.acc.pixel();
         }
+        counts[2] += skipped_bricks;
         for (a, n) in KERNEL_COUNTS.iter().zip(counts) {
             a.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
         }

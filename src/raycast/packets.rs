@@ -21,7 +21,7 @@
 use super::project::{brick_sums, project_row, ProjRow};
 use super::simd::ProjSimd;
 use super::slabs::dominant_axis;
-use super::walk::TILE_ROWS;
+use super::walk::{RayWalk, TILE_ROWS};
 use crate::camera::{Lens, PixelRect, Ray};
 use glam::DVec3;
 use rayon::prelude::*;
@@ -336,7 +336,8 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
                     if t1 > t0 {
                         let ray =
                             Ray { origin: DVec3::from_array(o), dir: plan.d, t_min: rays.t0[i], t_max: rays.t1[i] };
-                        let (bn, bd) = brick_sums::<L>(job, job.walk, plan.counted, b, &ray, plan.inv_d, t0, t1);
+                        let ray = RayWalk { tree: &job.field.tree, ray, inv_d: plan.inv_d };
+                        let (bn, bd) = brick_sums::<L>(job, job.walk, plan.counted, b, &ray, t0, t1);
                         px[x][0] += bn;
                         px[x][1] += bd;
                     }

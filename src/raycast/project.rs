@@ -6,11 +6,10 @@
 
 use super::simd::{proj_simd, ProjSimd};
 use super::slabs::{brick_slabs, slab_sum};
-use super::walk::{crossing, march, tile_segments, BrickGeometry, TILE_ROWS};
+use super::walk::{crossing, tile_segments, RayWalk, TILE_ROWS};
 use super::{packets, ProjectMethod, ProjectOptions};
 use crate::camera::{Lens, PixelRect};
 use crate::volume::Volume;
-use glam::DVec3;
 use rayon::prelude::*;
 
 /// [`project`] with a method and optional interpolation: per pixel
@@ -36,8 +35,7 @@ pub fn project_with(
     }
     out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
         for (c, px) in row.iter_mut().enumerate() {
-            let ray = lens.ray(rect.y0 + r, rect.x0 + c);
-            let inv_d = DVec3::ONE / ray.dir;
+            let walk = RayWalk::new(&field.tree, lens, rect.y0 + r, rect.x0 + c);
             let (mut num, mut den) = (0.0f64, 0.0f64);
             let mut ext: Option<f64> = None;
             let mut take = |f: f64, w: f64, dl: f64| {
@@ -53,21 +51,22 @@ pub fn project_with(
                     ProjectMethod::Min => ext = Some(ext.map_or(f, |e| e.min(f))),
                 }
             };
-            field.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
+            for (b, t0, t1) in walk.bricks() {
                 let info = &field.tree.bricks[b];
                 let fd = &field.data[b];
                 let wd = weight.map(|w| &w.data[b]);
                 let n = [0, 1, 2].map(|a| info.cells.extent(a) as usize);
                 match po.interpolate {
-                    None => march(&field.tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                    None => walk.cells(b, t0, t1, |cell, ta, tb| {
                         let i = cell[0] + n[0] * (cell[1] + n[1] * cell[2]);
                         let w = wd.map_or(1.0, |w| w.cells[i] as f64);
                         take(fd.cells[i] as f64, w, tb - ta);
+                        true
                     }),
                     Some(ns) => {
-                        let geo = BrickGeometry::new(&field.tree, info, ray.origin, ray.dir);
+                        let geo = walk.geometry(b);
                         let inv_ns = 1.0 / ns as f64;
-                        march(&field.tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+                        walk.cells(b, t0, t1, |cell, ta, tb| {
                             let xf = crossing(fd, &geo, cell, ta, tb, inv_ns, 1.0);
                             let xw = wd.map(|w| crossing(w, &geo, cell, ta, tb, inv_ns, 1.0));
                             let (mut v, mut d1, mut d2, d3) = (xf.a[0], xf.a[1], xf.a[2], xf.a[3]);
@@ -84,10 +83,11 @@ pub fn project_with(
                                     a[2] += a[3];
                                 }
                             }
-                        });
+                            true
+                        })
                     }
-                }
-            });
+                };
+            }
             *px = match po.method {
                 ProjectMethod::Integrate => [num, den],
                 _ => ext.map_or([0.0, 0.0], |e| [e, 1.0]),
@@ -114,7 +114,7 @@ fn project_cells(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect:
 #[doc(hidden)]
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
 pub enum Walk {
-    /// Cell by cell ([`march`]): the reference, and the path for bricks
+    /// Cell by cell ([`RayWalk::cells`]): the reference, and the path for bricks
     /// with non-finite values (and for weighted projections without
     /// AVX-512).
     Cells,
@@ -219,11 +219,10 @@ pub(super) fn project_row<const L: u8>(job: &ProjRow, r: usize, col0: usize, row
     let ProjRow { field, lens, rect, .. } = *job;
     let counted = job.counted();
     for (c, px) in row.iter_mut().enumerate() {
-        let ray = lens.ray(rect.y0 + r, rect.x0 + col0 + c);
-        let inv_d = DVec3::ONE / ray.dir;
+        let ray = RayWalk::new(&field.tree, lens, rect.y0 + r, rect.x0 + col0 + c);
         let (mut num, mut den) = (0.0f64, 0.0f64);
-        for (b, t0, t1) in field.tree.bricks_along(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max) {
-            let (bn, bd) = brick_sums::<L>(job, job.walk, counted, b, &ray, inv_d, t0, t1);
+        for (b, t0, t1) in ray.bricks() {
+            let (bn, bd) = brick_sums::<L>(job, job.walk, counted, b, &ray, t0, t1);
             num += bn;
             den += bd;
         }
@@ -240,16 +239,15 @@ impl ProjRow<'_> {
 }
 
 /// One ray's `(sum f w dl, sum w dl)` over `[t0, t1]` in brick `b`, by
-/// `walk` (`Cells` or `Slabs`); `counted`: [`ProjRow::counted`].
+/// `walk` (`Cells` or `Slabs`); `counted`: [`ProjRow::counted`]; `ray`
+/// walks the field's kd-tree.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 pub(super) fn brick_sums<const L: u8>(
     job: &ProjRow,
     walk: Walk,
     counted: bool,
     b: usize,
-    ray: &crate::camera::Ray,
-    inv_d: DVec3,
+    ray: &RayWalk,
     t0: f64,
     t1: f64,
 ) -> (f64, f64) {
@@ -262,27 +260,34 @@ pub(super) fn brick_sums<const L: u8>(
     let (mut bn, mut bd) = (0.0f64, 0.0f64);
     match job.weight.map(|w| &w.data[b]) {
         None if counted && f.nonfinite == 0 => {
-            let slabs = (walk == Walk::Slabs).then(|| brick_slabs(tree, info, ray, inv_d, &job.widths, t0, t1));
+            let slabs =
+                (walk == Walk::Slabs).then(|| brick_slabs(tree, info, &ray.ray, ray.inv_d, &job.widths, t0, t1));
             match slabs.flatten() {
                 Some(sl) => {
                     bn += slab_sum::<L>(&sl, cells);
                     bd += t1 - t0;
                 }
-                None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-                    let dl = tb - ta;
-                    bn += cells[cell[0] + n0 * (cell[1] + n1 * cell[2])] as f64 * dl;
-                    bd += dl;
-                }),
+                None => {
+                    ray.cells(b, t0, t1, |cell, ta, tb| {
+                        let dl = tb - ta;
+                        bn += cells[cell[0] + n0 * (cell[1] + n1 * cell[2])] as f64 * dl;
+                        bd += dl;
+                        true
+                    });
+                }
             }
         }
-        None => march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
-            let v = cells[cell[0] + n0 * (cell[1] + n1 * cell[2])];
-            if v.is_finite() {
-                let dl = tb - ta;
-                bn += v as f64 * dl;
-                bd += dl;
-            }
-        }),
+        None => {
+            ray.cells(b, t0, t1, |cell, ta, tb| {
+                let v = cells[cell[0] + n0 * (cell[1] + n1 * cell[2])];
+                if v.is_finite() {
+                    let dl = tb - ta;
+                    bn += v as f64 * dl;
+                    bd += dl;
+                }
+                true
+            });
+        }
         Some(w) => {
             let wc = &w.cells[..];
             // The slab walk where neither brick has a non-finite
@@ -296,12 +301,12 @@ pub(super) fn brick_sums<const L: u8>(
                 && wc.len() == cells.len()
                 && cells.len() <= i32::MAX as usize
             {
-                if let Some(sl) = brick_slabs(tree, info, ray, inv_d, &job.widths, t0, t1) {
+                if let Some(sl) = brick_slabs(tree, info, &ray.ray, ray.inv_d, &job.widths, t0, t1) {
                     // SAFETY: L = 2 only in the AVX-512 instance (`proj_simd`).
                     return unsafe { super::slabs::avx512::slab_lanes_weighted(&sl, cells, wc) };
                 }
             }
-            march(tree, info, ray.origin, ray.dir, inv_d, t0, t1, |cell, ta, tb| {
+            ray.cells(b, t0, t1, |cell, ta, tb| {
                 let i = cell[0] + n0 * (cell[1] + n1 * cell[2]);
                 let (v, wv) = (cells[i], wc[i]);
                 if v.is_finite() && wv.is_finite() {
@@ -309,7 +314,8 @@ pub(super) fn brick_sums<const L: u8>(
                     bn += v as f64 * wdl;
                     bd += wdl;
                 }
-            })
+                true
+            });
         }
     }
     (bn, bd)

@@ -1,11 +1,11 @@
 //! The brick-and-cell walk: a ray visits the kd-tree's bricks front to
-//! back and, in each, the cells it crosses ([`march`]), every cell plane's
+//! back and, in each, the cells it crosses ([`RayWalk`]), every cell plane's
 //! crossing computed from the global lattice; the geometry of a crossing
 //! ([`BrickGeometry`], [`crossing`]); and the order rays are taken in
 //! (tiles of neighbouring rays, [`tile_segments`]).
 
-use crate::camera::{Lens, PixelRect};
-use crate::kdtree::{BrickInfo, KdTree};
+use crate::camera::{Lens, PixelRect, Ray};
+use crate::kdtree::{BrickInfo, BricksAlong, KdTree};
 use crate::volume::{BrickData, Volume};
 use glam::DVec3;
 use rayon::prelude::*;
@@ -71,27 +71,75 @@ pub(super) struct Crossing {
     pub(super) t0: f64,
 }
 
-/// Step through the cells of one brick for `t` in `[ta, tb]`, calling
-/// `visit(local cell index, t0, t1)` for every crossing, front to back.
-#[inline]
-#[allow(clippy::too_many_arguments)]
-pub(super) fn march(
-    tree: &KdTree,
-    b: &BrickInfo,
-    o: DVec3,
-    d: DVec3,
-    inv_d: DVec3,
-    ta: f64,
-    tb: f64,
-    mut visit: impl FnMut([usize; 3], f64, f64),
-) {
-    march_while(tree, b, o, d, inv_d, ta, tb, |c, t0, t1| {
-        visit(c, t0, t1);
-        true
-    })
+/// One ray's brick-and-cell walk, the one every integrator plugs into (the
+/// emission kernel, the multivariate one, the projections, the crossing
+/// count): the bricks of `tree` the ray crosses, front to back, with the
+/// ray's parameter interval in each ([`RayWalk::bricks`]), and in a brick
+/// the cells it crosses ([`RayWalk::cells`]); [`RayWalk::walk`] is both.
+#[derive(Clone, Copy)]
+pub(super) struct RayWalk<'a> {
+    pub(super) tree: &'a KdTree,
+    pub(super) ray: Ray,
+    /// `1 / ray.dir`.
+    pub(super) inv_d: DVec3,
 }
 
-/// [`march`] until `visit` returns false.
+impl<'a> RayWalk<'a> {
+    /// The walk of the ray through pixel `(row, col)` of `lens`.
+    #[inline(always)]
+    pub(super) fn new(tree: &'a KdTree, lens: &dyn Lens, row: usize, col: usize) -> Self {
+        let ray = lens.ray(row, col);
+        RayWalk { tree, ray, inv_d: DVec3::ONE / ray.dir }
+    }
+
+    /// The bricks the ray crosses in `[t_min, t_max]`, front to back, with
+    /// the parameter interval in each (an iterator, so the caller's
+    /// per-brick work is its own code, compiled with its instruction set).
+    #[inline(always)]
+    pub(super) fn bricks(&self) -> BricksAlong<'a> {
+        let r = &self.ray;
+        self.tree.bricks_along(r.origin, r.dir, self.inv_d, r.t_min, r.t_max)
+    }
+
+    /// What the ray needs of brick `b` to sample its cells' vertex values.
+    #[inline(always)]
+    pub(super) fn geometry(&self, b: usize) -> BrickGeometry {
+        BrickGeometry::new(self.tree, &self.tree.bricks[b], self.ray.origin, self.ray.dir)
+    }
+
+    /// The cells of brick `b` the ray crosses in `[t0, t1]`, front to back:
+    /// `visit(local cell index, ta, tb)` per crossing until it returns
+    /// false (then false: the ray was stopped).
+    #[inline(always)]
+    pub(super) fn cells(&self, b: usize, t0: f64, t1: f64, visit: impl FnMut([usize; 3], f64, f64) -> bool) -> bool {
+        let r = &self.ray;
+        march_while(self.tree, &self.tree.bricks[b], r.origin, r.dir, self.inv_d, t0, t1, visit)
+    }
+
+    /// The whole walk: per brick `b` crossed in `[t0, t1]`, `enter(b, t0,
+    /// t1)` gives what its cells need (`None`: the brick is skipped), then
+    /// `visit(that, b, cell, ta, tb)` per cell crossing, until it returns
+    /// false (then false: the ray was stopped).
+    #[inline(always)]
+    pub(super) fn walk<S>(
+        &self,
+        mut enter: impl FnMut(usize, f64, f64) -> Option<S>,
+        mut visit: impl FnMut(&S, usize, [usize; 3], f64, f64) -> bool,
+    ) -> bool {
+        for (b, t0, t1) in self.bricks() {
+            if let Some(s) = enter(b, t0, t1) {
+                if !self.cells(b, t0, t1, |cell, ta, tb| visit(&s, b, cell, ta, tb)) {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+}
+
+/// Step through the cells of one brick for `t` in `[ta, tb]`, calling
+/// `visit(local cell index, t0, t1)` for every crossing, front to back,
+/// until it returns false (then false).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(super) fn march_while(
@@ -103,7 +151,7 @@ pub(super) fn march_while(
     ta: f64,
     tb: f64,
     mut visit: impl FnMut([usize; 3], f64, f64) -> bool,
-) {
+) -> bool {
     let f = tree.fine_per_cell[b.level as usize];
     let lat = &tree.lattice;
     let n = [0, 1, 2].map(|a| b.cells.extent(a));
@@ -113,16 +161,16 @@ pub(super) fn march_while(
     loop {
         let t1 = fmin(fmin(t_next[0], t_next[1]), fmin(t_next[2], tb));
         if t1 > t && !visit([idx[0] as usize, idx[1] as usize, idx[2] as usize], t, t1) {
-            return;
+            return false;
         }
         if t1 >= tb {
-            break;
+            return true;
         }
         for a in 0..3 {
             if t_next[a] == t1 {
                 idx[a] += step[a];
                 if idx[a] < 0 || idx[a] >= n[a] {
-                    return;
+                    return true;
                 }
                 t_next[a] = if step[a] > 0 {
                     (plane(a, idx[a] + 1) - o[a]) * inv_d[a]
@@ -269,11 +317,13 @@ pub fn count_crossings(volume: &Volume, lens: &dyn Lens, rect: PixelRect) -> u64
         .map(|r| {
             let mut n = 0u64;
             for c in 0..rect.w {
-                let ray = lens.ray(rect.y0 + r, rect.x0 + c);
-                let inv_d = DVec3::ONE / ray.dir;
-                volume.tree.traverse(ray.origin, ray.dir, inv_d, ray.t_min, ray.t_max, |b, t0, t1| {
-                    march(&volume.tree, &volume.tree.bricks[b], ray.origin, ray.dir, inv_d, t0, t1, |_, _, _| n += 1);
-                });
+                RayWalk::new(&volume.tree, lens, rect.y0 + r, rect.x0 + c).walk(
+                    |_, _, _| Some(()),
+                    |_, _, _, _, _| {
+                        n += 1;
+                        true
+                    },
+                );
             }
             n
         })
