@@ -62,11 +62,7 @@ fn main() {
     let march_s = t.elapsed().as_secs_f64();
     let lookup = tf.lookup();
     let opts = RenderOptions {
-        simd: match std::env::var("BRICKCAST_SIMD").as_deref() {
-            Ok("baseline") => raycast::SimdChoice::Portable,
-            Ok("avx2") => raycast::SimdChoice::Avx2,
-            _ => raycast::SimdChoice::Auto,
-        },
+        simd: raycast::SimdChoice::from_env().unwrap().resolve(),
         // BENCH_RENDER_PACKETS=0: ray by ray (the packets' side-by-side).
         packets: std::env::var("BENCH_RENDER_PACKETS").map(|v| v != "0").unwrap_or(true),
         ..RenderOptions::new(ns, PathUnit::Depth)
@@ -150,6 +146,7 @@ fn main() {
 /// cycles per cell crossing.
 fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
     use brickcast::raycast::Walk;
+    let simd = raycast::SimdChoice::from_env().unwrap().resolve();
     let n: usize = std::env::var("BENCH_PROJ_N").ok().and_then(|v| v.parse().ok()).unwrap_or(2048);
     if n == 0 {
         return;
@@ -186,7 +183,7 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
         let mut img = Vec::new();
         for _ in 0..3 {
             let c = cpu_seconds();
-            img = pool1.install(|| raycast::project_cells_walk(&vol, None, &cam, rect, walk, false));
+            img = pool1.install(|| raycast::project_cells_walk(&vol, None, &cam, rect, walk, simd));
             best = best.min(cpu_seconds() - c);
         }
         println!(
@@ -207,7 +204,7 @@ fn project_bench(ds: &brickcast::amr::Dataset, pool1: &rayon::ThreadPool) {
             let mut img = Vec::new();
             for _ in 0..3 {
                 let t = Instant::now();
-                img = pool.install(|| raycast::project_cells_walk(&vol, None, &cam, rect, walk, false));
+                img = pool.install(|| raycast::project_cells_walk(&vol, None, &cam, rect, walk, simd));
                 best = best.min(t.elapsed().as_secs_f64());
             }
             (best, img)

@@ -793,6 +793,8 @@ impl RenderArgs {
             },
             skip_empty: !self.no_skip_empty,
             early_termination: (!self.no_early_termination).then_some(self.termination),
+            // (The CLI's `BRICKCAST_SIMD` replaces it: `main`.)
+            simd: crate::raycast::Simd::detect(),
             output: self.output.clone(),
             raw: self.raw.clone(),
             tf_plot: self.tf_plot.clone(),
@@ -861,6 +863,8 @@ impl ProjectArgs {
                 } else {
                     None
                 },
+                // (The CLI's `BRICKCAST_SIMD` replaces it: `main`.)
+                simd: crate::raycast::Simd::detect(),
             },
         })
     }

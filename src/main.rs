@@ -63,21 +63,24 @@ fn run(
 ) -> anyhow::Result<()> {
     // Every flag is validated first: nothing, not even the thread pool, is
     // built from an unchecked value.
-    brickcast::raycast::check_simd_env().map_err(usage)?;
+    let simd = brickcast::raycast::SimdChoice::from_env().map_err(usage)?.resolve();
     let (job, threads_req) = match &cli.command {
         Command::Render(a) => {
             let mut s = a.settings().map_err(usage)?;
+            s.simd = simd;
             s.metadata.command = "render".into();
             s.metadata.scene = scene_text.clone();
             (Job::Render(s), a.data.threads)
         }
         Command::Project(a) => {
             let mut s = a.settings().map_err(usage)?;
+            s.options.simd = simd;
             s.metadata.scene = scene_text.clone();
             (Job::Project(s), a.data.threads)
         }
         Command::Movie(a) => {
             let (mut r, mut m) = a.settings().map_err(usage)?;
+            r.simd = simd;
             r.metadata.command = "movie".into();
             r.metadata.scene = scene_text.clone();
             if let Some(sc) = scene {

@@ -309,6 +309,8 @@ pub struct RenderSettings {
     pub skip_empty: bool,
     /// Early termination's threshold (`None`: `--no-early-termination`).
     pub early_termination: Option<f64>,
+    /// The sampling kernel's instructions (the CLI's: `BRICKCAST_SIMD`).
+    pub simd: raycast::Simd,
     pub output: Option<PathBuf>,
     pub raw: Option<PathBuf>,
     /// The transfer function over the field's histogram (`--tf-plot`).
@@ -1229,6 +1231,7 @@ fn render_frames(
     let opts = RenderOptions {
         skip_empty: s.skip_empty,
         early_termination: s.early_termination,
+        simd: s.simd,
         ..RenderOptions::new(s.samples_per_cell, s.path_unit)
     };
     let pixel_bytes = std::mem::size_of::<crate::image::Pixel>() as u64;
@@ -1259,9 +1262,12 @@ fn render_frames(
         });
         fault::enter("render", me)?;
         let show = me == 0 && cams.len() == 1 && tel.frames == 0;
-        let part = tel.time("render", || {
-            crate::progress::rows(show, rect.h, || raycast::render_shaded(sh, cam, &opts, rect, lines.as_ref()))
+        let (part, counts) = tel.time("render", || {
+            crate::progress::rows(show, rect.h, |rows| {
+                raycast::render_shaded(sh, cam, &opts, rect, lines.as_ref(), Some(rows))
+            })
         })?;
+        tel.kernel += counts;
         tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * pixel_bytes);
         let full_img = tel.time("composite", || -> Result<_> {
             let wire = composite::Wire { grey: sh.grey(), ..Default::default() };
@@ -1349,6 +1355,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     let opts = RenderOptions {
         skip_empty: s.skip_empty,
         early_termination: s.early_termination,
+        simd: s.simd,
         ..RenderOptions::new(s.samples_per_cell, s.path_unit)
     };
     if me == 0 {
@@ -1423,11 +1430,15 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         // thread's wait for a tile, "composite" its time compositing (wall).
         const AHEAD: usize = 2;
         let render_ns = std::sync::atomic::AtomicU64::new(0);
+        let tile_counts = std::sync::Mutex::new(raycast::KernelCounts::default());
         let render_tile = |i: usize| {
             let t = std::time::Instant::now();
-            let r = raycast::render_shaded(&sh, &cam, &opts, rect.intersect(&tiles[i]), None);
+            let r = raycast::render_shaded(&sh, &cam, &opts, rect.intersect(&tiles[i]), None, None);
             render_ns.fetch_add(t.elapsed().as_nanos() as u64, std::sync::atomic::Ordering::Relaxed);
-            r
+            r.map(|(img, counts)| {
+                *tile_counts.lock().unwrap() += counts;
+                img
+            })
         };
         let (wait0, comp0) = (crate::comm::wait_seconds(), tel.get("composite"));
         let stop = std::sync::atomic::AtomicBool::new(false);
@@ -1478,6 +1489,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             drop(rx);
             r
         })?;
+        tel.kernel += tile_counts.into_inner().unwrap();
         // Tiled phases: "render" is the tiles' render time (in the helper
         // thread, overlapped), "composite" the compositing work, "wait" the
         // main thread's waits for its renderer and for peers.
@@ -1520,16 +1532,15 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tel.bytes_read = ds.source.bytes_read();
     tel.os_bytes_read = crate::telemetry::os_bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
-    tel.kernel = crate::raycast::kernel_counts();
-    tel.samples = tel.kernel[0] * s.samples_per_cell as u64;
+    tel.samples = tel.kernel.sampled * s.samples_per_cell as u64;
     tracing::info!(
         "rank {}: kernel sampled {} cell crossings ({} samples); skipped as empty {} cell crossings and {} brick visits; {} rays stopped early",
         comm.rank(),
-        tel.kernel[0],
+        tel.kernel.sampled,
         tel.samples,
-        tel.kernel[1],
-        tel.kernel[2],
-        tel.kernel[3]
+        tel.kernel.skipped_cells,
+        tel.kernel.skipped_bricks,
+        tel.kernel.stopped
     );
     write_metrics(comm, metrics, "render", &s.data, (nx, ny), tile, &tel)?;
     if let Some(img) = &image {
@@ -2160,10 +2171,10 @@ fn write_metrics(
     v.extend([peak_rss_bytes() as f64, rayon::current_num_threads() as f64]);
     v.extend([
         tel.samples as f64,
-        tel.kernel[0] as f64,
-        tel.kernel[1] as f64,
-        tel.kernel[2] as f64,
-        tel.kernel[3] as f64,
+        tel.kernel.sampled as f64,
+        tel.kernel.skipped_cells as f64,
+        tel.kernel.skipped_bricks as f64,
+        tel.kernel.stopped as f64,
     ]);
     v.push(tel.wait_s);
     // This rank's node: its cores, the ranks sharing it and the job's nodes

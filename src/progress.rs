@@ -61,16 +61,16 @@ impl Progress {
     }
 }
 
-/// Run `f` (a render of `rows` image rows) and, on the reporting rank, show
-/// its progress if it takes longer than a second: a bar on a terminal, a
-/// log line every 2 s otherwise (rows counted by
-/// [`crate::raycast::ROWS_RENDERED`]).
-pub fn rows<T: Send>(show: bool, rows: usize, f: impl FnOnce() -> T + Send) -> T {
-    use std::sync::atomic::{AtomicBool, Ordering};
+/// Run `f` (a render of `rows` image rows, which adds the rows it has done
+/// to the counter it is given) and, on the reporting rank, show its
+/// progress if it takes longer than a second: a bar on a terminal, a log
+/// line every 2 s otherwise.
+pub fn rows<T: Send>(show: bool, rows: usize, f: impl FnOnce(&std::sync::atomic::AtomicUsize) -> T + Send) -> T {
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+    let rendered = AtomicUsize::new(0);
     if !show || quiet() || rows < 2 {
-        return f();
+        return f(&rendered);
     }
-    let start = crate::raycast::ROWS_RENDERED.load(Ordering::Relaxed);
     let done = AtomicBool::new(false);
     std::thread::scope(|sc| {
         sc.spawn(|| {
@@ -81,7 +81,7 @@ pub fn rows<T: Send>(show: bool, rows: usize, f: impl FnOnce() -> T + Send) -> T
                 if t0.elapsed() < Duration::from_secs(1) {
                     continue;
                 }
-                let n = crate::raycast::ROWS_RENDERED.load(Ordering::Relaxed).saturating_sub(start).min(rows);
+                let n = rendered.load(Ordering::Relaxed).min(rows);
                 let bar = p.get_or_insert_with(|| Progress::new(rows as u64, "row", " rendered".into(), true));
                 if n < rows {
                     bar.done(n as u64);
@@ -91,7 +91,7 @@ pub fn rows<T: Send>(show: bool, rows: usize, f: impl FnOnce() -> T + Send) -> T
                 bar.done(rows as u64);
             }
         });
-        let r = f();
+        let r = f(&rendered);
         done.store(true, Ordering::Relaxed);
         r
     })

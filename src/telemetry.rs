@@ -21,9 +21,9 @@ pub struct Telemetry {
     pub builds: u64,
     /// Frames rendered (one per image, eye or movie frame).
     pub frames: u64,
-    /// The sampling kernel's counts ([`crate::raycast::kernel_counts`]):
-    /// crossings sampled, cells and bricks skipped as empty, rays stopped early.
-    pub kernel: [u64; 4],
+    /// What the sampling kernel did in this rank's renders (their
+    /// [`crate::raycast::KernelCounts`] added up).
+    pub kernel: crate::raycast::KernelCounts,
     /// Seconds the main thread waited for peers' messages (in "composite").
     pub wait_s: f64,
 }

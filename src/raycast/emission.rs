@@ -4,57 +4,57 @@
 //! ([`Kernel`]); its AVX2 ([`avx`]) and AVX-512 ([`avx512_vr`]) forms are
 //! beside it, and `vr_packets` takes plane-parallel views 8 rays at a time.
 
-use super::simd::{render_simd, Simd};
+use super::simd::RenderSimd;
 #[cfg(target_arch = "x86_64")]
 use super::vr_packets;
 use super::walk::{corners, range8, tile_segments, Coverage, RayWalk, TILE_ROWS};
-use super::{PathUnit, RenderOptions, RenderStats, KERNEL_COUNTS, ROWS_RENDERED};
+use super::{KernelCounts, PathUnit, RenderOptions};
 use crate::camera::{Lens, PixelRect};
 use crate::image::{PartialImage, Pixel};
 use crate::transfer::TfLookup;
 use crate::volume::Volume;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// [`render`], also reporting what its kernel did into `stats`.
+/// [`super::render_annotated`], also returning what its kernel did, and
+/// adding the image rows to `progress` as they are done (for a progress
+/// display).
 pub fn render_counted(
     volume: &Volume,
     lens: &dyn Lens,
     tf: &TfLookup,
     opt: &RenderOptions,
     rect: PixelRect,
-    stats: Option<&mut RenderStats>,
     lines: Option<&crate::annotate::LineSet>,
-) -> crate::error::Result<PartialImage> {
+    progress: Option<&AtomicUsize>,
+) -> crate::error::Result<(PartialImage, KernelCounts)> {
     let mut img = PartialImage::try_clear(rect)?;
     let lines = lines.filter(|l| !l.segments.is_empty());
     if rect.is_empty() || (volume.tree.bricks.is_empty() && lines.is_none()) {
-        return Ok(img);
+        return Ok((img, KernelCounts::default()));
     }
     let kernel = Kernel::new(volume, tf, opt);
-    let simd = render_simd(opt.simd);
-    let simd_rows = std::sync::atomic::AtomicUsize::new(0);
-    let portable_rows = std::sync::atomic::AtomicUsize::new(0);
-    let own_counts: [std::sync::atomic::AtomicU64; 4] = Default::default();
+    let simd = opt.simd.render;
     #[cfg(target_arch = "x86_64")]
-    let vr_plan = if simd == Simd::Avx512 && opt.packets && lines.is_none() {
+    let vr_plan = if simd == RenderSimd::Avx512 && opt.packets && lines.is_none() {
         vr_packets::VrPlan::new(&RowJob { volume, lens, tf, opt, rect, k: &kernel, lines })
     } else {
         None
     };
-    img.pixels.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
+    let counts = img.pixels.par_chunks_mut(rect.w * TILE_ROWS).enumerate().map(|(t, rows)| {
         let job = RowJob { volume, lens, tf, opt, rect, k: &kernel, lines };
-        let mut counts = [0u64; 4];
+        let mut counts = KernelCounts::default();
         let mut bt = Batch::new(kernel.ns);
         let nrows = rows.len() / rect.w;
         match simd {
             #[cfg(target_arch = "x86_64")]
-            Simd::Avx2Fma | Simd::Avx512 => simd_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
-            _ => portable_rows.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed),
+            RenderSimd::Avx2Fma | RenderSimd::Avx512 => counts.simd_rows += nrows as u64,
+            _ => counts.portable_rows += nrows as u64,
         };
         #[cfg(target_arch = "x86_64")]
         let packed = vr_plan.as_ref().map(|plan| {
-            // SAFETY: a plan is made only for the AVX-512 kernel, after the
-            // CPU check in `render_simd`.
+            // SAFETY: a plan is made only for the AVX-512 kernel, which
+            // `SimdChoice::resolve` chose after checking the CPU.
             unsafe {
                 if tf.grey {
                     vr_packets::tile::<true>(plan, &job, t, rows, &mut bt, &mut counts)
@@ -70,17 +70,25 @@ pub fn render_counted(
                 let (image_row, bt, counts) = (rect.y0 + r, &mut bt, &mut counts);
                 match (simd, tf.grey) {
                     #[cfg(target_arch = "x86_64")]
-                    // SAFETY: Avx2Fma only after the CPU check in `simd_level`.
-                    (Simd::Avx2Fma, true) => unsafe { render_row_avx2::<true>(&job, image_row, c0, seg, bt, counts) },
+                    // SAFETY: Avx2Fma only where `SimdChoice::resolve`
+                    // found the CPU has it.
+                    (RenderSimd::Avx2Fma, true) => unsafe {
+                        render_row_avx2::<true>(&job, image_row, c0, seg, bt, counts)
+                    },
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: as above.
-                    (Simd::Avx2Fma, false) => unsafe { render_row_avx2::<false>(&job, image_row, c0, seg, bt, counts) },
+                    (RenderSimd::Avx2Fma, false) => unsafe {
+                        render_row_avx2::<false>(&job, image_row, c0, seg, bt, counts)
+                    },
                     #[cfg(target_arch = "x86_64")]
-                    // SAFETY: Avx512 only after the CPU check in `render_simd`.
-                    (Simd::Avx512, true) => unsafe { render_row_avx512::<true>(&job, image_row, c0, seg, bt, counts) },
+                    // SAFETY: Avx512 only where `SimdChoice::resolve` found
+                    // the CPU has it.
+                    (RenderSimd::Avx512, true) => unsafe {
+                        render_row_avx512::<true>(&job, image_row, c0, seg, bt, counts)
+                    },
                     #[cfg(target_arch = "x86_64")]
                     // SAFETY: as above.
-                    (Simd::Avx512, false) => unsafe {
+                    (RenderSimd::Avx512, false) => unsafe {
                         render_row_avx512::<false>(&job, image_row, c0, seg, bt, counts)
                     },
                     (_, true) => render_row::<0, true>(&job, image_row, c0, seg, bt, counts),
@@ -88,19 +96,13 @@ pub fn render_counted(
                 }
             });
         }
-        for ((a, o), n) in KERNEL_COUNTS.iter().zip(&own_counts).zip(counts) {
-            a.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
-            o.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+        if let Some(p) = progress {
+            p.fetch_add(nrows, Ordering::Relaxed);
         }
-        ROWS_RENDERED.fetch_add(nrows, std::sync::atomic::Ordering::Relaxed);
+        counts
     });
-    if let Some(st) = stats {
-        *st = RenderStats {
-            rows: [simd_rows.into_inner(), portable_rows.into_inner()],
-            counts: own_counts.map(|c| c.into_inner()),
-        };
-    }
-    Ok(img)
+    let counts = counts.reduce(KernelCounts::default, |a, b| a + b);
+    Ok((img, counts))
 }
 
 pub(super) struct RowJob<'a> {
@@ -216,7 +218,7 @@ unsafe fn render_row_avx2<const GREY: bool>(
     col0: usize,
     row: &mut [Pixel],
     bt: &mut Batch,
-    counts: &mut [u64; 4],
+    counts: &mut KernelCounts,
 ) {
     render_row::<1, GREY>(job, image_row, col0, row, bt, counts)
 }
@@ -229,7 +231,7 @@ unsafe fn render_row_avx512<const GREY: bool>(
     col0: usize,
     row: &mut [Pixel],
     bt: &mut Batch,
-    counts: &mut [u64; 4],
+    counts: &mut KernelCounts,
 ) {
     render_row::<2, GREY>(job, image_row, col0, row, bt, counts)
 }
@@ -285,7 +287,7 @@ pub(super) fn render_row<const L: u8, const GREY: bool>(
     col0: usize,
     row: &mut [Pixel],
     bt: &mut Batch,
-    counts: &mut [u64; 4],
+    counts: &mut KernelCounts,
 ) {
     let RowJob { volume, lens, tf, opt, rect, k, lines } = *job;
     let mut events: Vec<(f64, f64, [f64; 3])> = Vec::new();
@@ -353,22 +355,22 @@ pub(super) fn render_row<const L: u8, const GREY: bool>(
             go = flush::<L, GREY>(&mut acc, bt, k, tf, &events, &mut ev);
         }
         if !go {
-            counts[3] += 1;
+            counts.stopped += 1;
         }
         for e in &events[ev..] {
             acc.line(e.1, e.2, GREY);
         }
         *px = acc.pixel();
     }
-    counts[0] += sampled;
-    counts[1] += skipped_cells;
-    counts[2] += skipped_bricks;
+    counts.sampled += sampled;
+    counts.skipped_cells += skipped_cells;
+    counts.skipped_bricks += skipped_bricks;
 }
 
 /// Prepare the batch's crossings, then composite them in order (annotation
 /// lines go in at their depth); false once the ray is opaque (the rest is
 /// dropped). `L`: the kernel (0 portable, 1 AVX2+FMA, 2 AVX-512), never
-/// above what `render_simd` found on this CPU.
+/// above what `SimdChoice::resolve` found on this CPU.
 #[inline(always)]
 fn flush<const L: u8, const GREY: bool>(
     acc: &mut Acc,
@@ -388,8 +390,8 @@ fn flush<const L: u8, const GREY: bool>(
     };
     #[cfg(target_arch = "x86_64")]
     if L == 2 {
-        // SAFETY: L is 2 only in the AVX-512 instance, which runs after the
-        // CPU check in `render_simd`.
+        // SAFETY: L is 2 only in the AVX-512 instance, which runs only where
+        // `SimdChoice::resolve` found the CPU has AVX-512.
         unsafe {
             if k.zero_inside {
                 avx512_vr::prepare_batch::<true>(bt, k)
@@ -411,8 +413,8 @@ fn flush<const L: u8, const GREY: bool>(
     }
     #[cfg(target_arch = "x86_64")]
     if L == 1 {
-        // SAFETY: L is 1 only in the AVX2+FMA instance, which runs after the
-        // CPU check in `simd_level`.
+        // SAFETY: L is 1 only in the AVX2+FMA instance, which runs only
+        // where `SimdChoice::resolve` found the CPU has AVX2 and FMA.
         unsafe {
             if k.zero_inside {
                 avx::prepare_batch::<true>(bt, k)

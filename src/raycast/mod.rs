@@ -34,6 +34,7 @@ use crate::camera::{Lens, PixelRect};
 use crate::image::PartialImage;
 use crate::transfer::TfLookup;
 use crate::volume::Volume;
+use std::sync::atomic::AtomicUsize;
 
 mod emission;
 mod multi;
@@ -48,7 +49,7 @@ mod walk;
 pub use emission::render_counted;
 pub use multi::{render_multi, Light};
 pub use project::{project_cells_walk, project_with, Walk};
-pub use simd::{check_simd_env, kernel_name, projection_kernel_name, SimdChoice};
+pub use simd::{check_simd_env, kernel_name, projection_kernel_name, Simd, SimdChoice};
 pub use walk::count_crossings;
 
 /// Unit of the path length `ds` in the opacity update.
@@ -65,9 +66,9 @@ pub enum PathUnit {
 pub struct RenderOptions {
     pub samples_per_cell: usize,
     pub path_unit: PathUnit,
-    /// Which sampling kernel may run: the widest this CPU has (default), at
-    /// most AVX2, or the portable one (they differ by rounding only).
-    pub simd: SimdChoice,
+    /// Which sampling kernel runs: a [`SimdChoice`] resolved on this CPU
+    /// (default: the widest it has; the kernels differ by rounding only).
+    pub simd: Simd,
     /// Plane-parallel views with the AVX-512 kernel: 8 rays at a time
     /// through each brick (`raycast/vr_packets.rs`; the same image to the
     /// bit). False: ray by ray.
@@ -88,13 +89,14 @@ impl RenderOptions {
     /// agreement of 1e-6 (see [`RenderOptions::early_termination`]).
     pub const DEFAULT_TERMINATION: f64 = 1e-7;
 
-    /// Samples per cell and path unit, with empty-space skipping and early
-    /// termination on (their defaults).
+    /// Samples per cell and path unit, with empty-space skipping, early
+    /// termination and the 8-ray packets on, and the widest kernel this CPU
+    /// has (their defaults).
     pub fn new(samples_per_cell: usize, path_unit: PathUnit) -> Self {
         RenderOptions {
             samples_per_cell,
             path_unit,
-            simd: SimdChoice::Auto,
+            simd: Simd::detect(),
             packets: true,
             skip_empty: true,
             early_termination: Some(Self::DEFAULT_TERMINATION),
@@ -102,20 +104,43 @@ impl RenderOptions {
     }
 }
 
-/// Rows rendered by this process so far (all renders): what progress
-/// reports watch.
-pub static ROWS_RENDERED: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+/// What one render's kernel did, counted per row (so it costs nothing per
+/// sample) and returned by the render ([`render_counted`],
+/// [`render_shaded`], [`render_multi`]): that render's alone.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct KernelCounts {
+    /// Cell crossings prepared for sampling (a ray that stops may leave up
+    /// to 7 of its last batch unused).
+    pub sampled: u64,
+    /// Cell crossings skipped as empty.
+    pub skipped_cells: u64,
+    /// Ray-brick visits skipped as empty (their crossings are not counted).
+    pub skipped_bricks: u64,
+    /// Rays stopped early.
+    pub stopped: u64,
+    /// Image rows rendered by a SIMD kernel.
+    pub simd_rows: u64,
+    /// Image rows rendered by the portable kernel.
+    pub portable_rows: u64,
+}
 
-/// What the sampling kernel did in this process so far (all renders):
-/// cell crossings prepared for sampling (a ray that stops may leave up to 7
-/// of its last batch unused), cell crossings skipped as empty, ray-brick
-/// visits skipped as empty (their crossings are not counted), rays stopped
-/// early. Counted per row, so they cost nothing per sample.
-pub static KERNEL_COUNTS: [std::sync::atomic::AtomicU64; 4] = [const { std::sync::atomic::AtomicU64::new(0) }; 4];
+impl std::ops::AddAssign for KernelCounts {
+    fn add_assign(&mut self, o: KernelCounts) {
+        self.sampled += o.sampled;
+        self.skipped_cells += o.skipped_cells;
+        self.skipped_bricks += o.skipped_bricks;
+        self.stopped += o.stopped;
+        self.simd_rows += o.simd_rows;
+        self.portable_rows += o.portable_rows;
+    }
+}
 
-/// [`KERNEL_COUNTS`] as numbers.
-pub fn kernel_counts() -> [u64; 4] {
-    KERNEL_COUNTS.each_ref().map(|c| c.load(std::sync::atomic::Ordering::Relaxed))
+impl std::ops::Add for KernelCounts {
+    type Output = KernelCounts;
+    fn add(mut self, o: KernelCounts) -> KernelCounts {
+        self += o;
+        self
+    }
 }
 
 /// Render the volume's bricks into a partial image over `rect`.
@@ -126,7 +151,7 @@ pub fn render(
     opt: &RenderOptions,
     rect: PixelRect,
 ) -> crate::error::Result<PartialImage> {
-    render_counted(volume, lens, tf, opt, rect, None, None)
+    Ok(render_counted(volume, lens, tf, opt, rect, None, None)?.0)
 }
 
 /// [`render`] with annotation lines composited at their depth
@@ -139,17 +164,7 @@ pub fn render_annotated(
     rect: PixelRect,
     lines: Option<&crate::annotate::LineSet>,
 ) -> crate::error::Result<PartialImage> {
-    render_counted(volume, lens, tf, opt, rect, None, lines)
-}
-
-/// What one render's kernel did (what the kernel tests assert; the
-/// process-wide [`KERNEL_COUNTS`] also add other renders).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct RenderStats {
-    /// Rows rendered by a SIMD kernel and by the portable one.
-    pub rows: [usize; 2],
-    /// As [`KERNEL_COUNTS`], for this render alone.
-    pub counts: [u64; 4],
+    Ok(render_counted(volume, lens, tf, opt, rect, lines, None)?.0)
 }
 
 /// What the ray caster shades with: one field through a colour transfer
@@ -176,17 +191,22 @@ impl Shading<'_> {
     }
 }
 
-/// Render with either kind of [`Shading`].
+/// Render with either kind of [`Shading`]: the image and what the kernel
+/// did; the image rows are added to `progress` as they are done (for a
+/// progress display).
 pub fn render_shaded(
     sh: &Shading,
     lens: &dyn Lens,
     opt: &RenderOptions,
     rect: PixelRect,
     lines: Option<&crate::annotate::LineSet>,
-) -> crate::error::Result<PartialImage> {
+    progress: Option<&AtomicUsize>,
+) -> crate::error::Result<(PartialImage, KernelCounts)> {
     match sh {
-        Shading::Color { volume, tf } => render_counted(volume, lens, tf, opt, rect, None, lines),
-        Shading::Multi { fields, tf, light } => render_multi(fields, lens, tf, light.as_ref(), opt, rect, lines),
+        Shading::Color { volume, tf } => render_counted(volume, lens, tf, opt, rect, lines, progress),
+        Shading::Multi { fields, tf, light } => {
+            render_multi(fields, lens, tf, light.as_ref(), opt, rect, lines, progress)
+        }
     }
 }
 
@@ -210,11 +230,15 @@ pub struct ProjectOptions {
     /// samples per cell crossing (midpoint rule, the volume needs
     /// vertices); `None`: the exact integral of the piecewise-constant cells.
     pub interpolate: Option<usize>,
+    /// The instructions the exact projection runs with (default: the
+    /// widest this CPU has; they differ by rounding only).
+    pub simd: Simd,
 }
 
+/// Integrate the cells, with the widest instructions this CPU has.
 impl Default for ProjectOptions {
     fn default() -> Self {
-        ProjectOptions { method: ProjectMethod::Integrate, interpolate: None }
+        ProjectOptions { method: ProjectMethod::Integrate, interpolate: None, simd: Simd::detect() }
     }
 }
 

@@ -5,12 +5,13 @@
 
 use super::emission::{go_ray, pos, Acc};
 use super::walk::{corners, crossing, range8, BrickGeometry, Coverage, Crossing, RayWalk};
-use super::{PathUnit, RenderOptions, KERNEL_COUNTS, ROWS_RENDERED};
+use super::{KernelCounts, PathUnit, RenderOptions};
 use crate::camera::{Lens, PixelRect};
 use crate::image::PartialImage;
 use crate::volume::{BrickData, Volume};
 use glam::DVec3;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Gradient lighting (no shadows): emission is shaded by the angle between
 /// the first field's gradient and the light.
@@ -219,7 +220,12 @@ const MULTI_CHUNK: usize = 16;
 /// single-field path's; per crossing every field's interpolant is a cubic
 /// along the ray, and every sample evaluates the tables. Empty-space
 /// skipping and early termination as [`MultiWork`] states. Portable code
-/// (no SIMD path): bit-identical for any thread count.
+/// (no SIMD path): bit-identical for any thread count. Returns the image
+/// and what the kernel did; adds the image rows to `progress` as they are
+/// done (for a progress display).
+// (The function's three parts, `fields`, `tf` and `light`, are what
+// `Shading::Multi` holds; then the arguments of every render.)
+#[allow(clippy::too_many_arguments)]
 pub fn render_multi(
     fields: &[&Volume],
     lens: &dyn Lens,
@@ -228,7 +234,8 @@ pub fn render_multi(
     opt: &RenderOptions,
     rect: PixelRect,
     lines: Option<&crate::annotate::LineSet>,
-) -> crate::error::Result<PartialImage> {
+    progress: Option<&AtomicUsize>,
+) -> crate::error::Result<(PartialImage, KernelCounts)> {
     let mut img = PartialImage::try_clear(rect)?;
     let lines = lines.filter(|l| !l.segments.is_empty());
     let Some(first) = fields.first() else {
@@ -238,16 +245,17 @@ pub fn render_multi(
         return Err(crate::error::Error::invalid("multivariate render: the fields' bricks differ"));
     }
     if rect.is_empty() || (first.tree.bricks.is_empty() && lines.is_none()) {
-        return Ok(img);
+        return Ok((img, KernelCounts::default()));
     }
     let work = MultiWork::new(fields, tf, light, opt);
     let ns = opt.samples_per_cell.max(1);
     let inv_ns = 1.0 / ns as f64;
     let nf = fields.len();
     let grey = tf.grey_opacity;
-    img.pixels.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
+    let counts = img.pixels.par_chunks_mut(rect.w).enumerate().map(|(r, row)| {
         let image_row = rect.y0 + r;
-        let mut counts = [0u64; 4];
+        // (Portable code only.)
+        let mut counts = KernelCounts { portable_rows: 1, ..KernelCounts::default() };
         let mut st = MultiRay {
             crossings: Vec::with_capacity(MULTI_CHUNK * nf),
             lit: Vec::new(),
@@ -259,8 +267,6 @@ pub fn render_multi(
             acc: Acc::START,
         };
         let mut cell_ranges = vec![(0.0, 0.0); nf];
-        // (The walk's brick step counts apart from its cell step.)
-        let mut skipped_bricks = 0u64;
         for (c, px) in row.iter_mut().enumerate() {
             let w = RayWalk::new(&first.tree, lens, image_row, rect.x0 + c);
             let ray = &w.ray;
@@ -280,7 +286,7 @@ pub fn render_multi(
                 |b, _, _| {
                     let cov = work.coverage.as_ref().map_or(Coverage::Full, |c| c[b]);
                     if cov == Coverage::Empty {
-                        skipped_bricks += 1;
+                        counts.skipped_bricks += 1;
                         return None;
                     }
                     Some((cov, w.geometry(b)))
@@ -292,7 +298,7 @@ pub fn render_multi(
                             cell_ranges[f] = range8(&corners(&fields[f].data[b], geo, base).map(f64::from));
                         }
                         if work.tests.iter().all(|t| t.dead(&|f| cell_ranges[f])) {
-                            counts[1] += 1;
+                            counts.skipped_cells += 1;
                             return true;
                         }
                     }
@@ -303,29 +309,29 @@ pub fn render_multi(
                         st.lit.push(cell_frame(&first.data[b], geo, cell, ta, tb, inv_ns));
                     }
                     if st.crossings.len() == MULTI_CHUNK * nf {
-                        return st.composite(tf, light, ns, grey, work.t_stop, &mut counts[0]);
+                        return st.composite(tf, light, ns, grey, work.t_stop, &mut counts.sampled);
                     }
                     true
                 },
             );
             if go {
-                go = st.composite(tf, light, ns, grey, work.t_stop, &mut counts[0]);
+                go = st.composite(tf, light, ns, grey, work.t_stop, &mut counts.sampled);
             }
             if !go {
-                counts[3] += 1;
+                counts.stopped += 1;
             }
             for ev in &st.events[st.ev..] {
                 st.acc.line(ev.1, ev.2, grey);
             }
             *px = st.acc.pixel();
         }
-        counts[2] += skipped_bricks;
-        for (a, n) in KERNEL_COUNTS.iter().zip(counts) {
-            a.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
+        if let Some(p) = progress {
+            p.fetch_add(1, Ordering::Relaxed);
         }
-        ROWS_RENDERED.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        counts
     });
-    Ok(img)
+    let counts = counts.reduce(KernelCounts::default, |a, b| a + b);
+    Ok((img, counts))
 }
 
 /// One multivariate ray's state: the crossings recorded and not yet

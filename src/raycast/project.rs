@@ -4,7 +4,7 @@
 //! by cell or slab by slab ([`super::slabs`]), and takes plane-parallel
 //! views brick by brick (`packets`).
 
-use super::simd::{proj_simd, ProjSimd};
+use super::simd::{ProjSimd, Simd};
 use super::slabs::{brick_slabs, slab_sum};
 use super::walk::{crossing, tile_segments, RayWalk, TILE_ROWS};
 use super::{packets, ProjectMethod, ProjectOptions};
@@ -30,7 +30,7 @@ pub fn project_with(
         return out;
     }
     if po.method == ProjectMethod::Integrate && po.interpolate.is_none() {
-        project_cells(field, weight, lens, rect, &mut out);
+        project_cells(field, weight, lens, rect, &mut out, po.simd.project);
         return out;
     }
     out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
@@ -100,14 +100,21 @@ pub fn project_with(
 /// The exact line integral of the cells (the default projection): per
 /// crossing `f w dl` and `w dl`; a brick with no non-finite value (counted
 /// when it was built) is summed without per-cell tests.
-fn project_cells(field: &Volume, weight: Option<&Volume>, lens: &dyn Lens, rect: PixelRect, out: &mut [[f64; 2]]) {
+fn project_cells(
+    field: &Volume,
+    weight: Option<&Volume>,
+    lens: &dyn Lens,
+    rect: PixelRect,
+    out: &mut [[f64; 2]],
+    simd: ProjSimd,
+) {
     // Plane-parallel views go brick by brick (8 rays per AVX-512
     // instruction; without AVX-512 each ray through a brick by the cell
     // walk, still faster than walking the tree per ray); other lenses ray
     // by ray, by the slab walk with AVX-512 (8 slabs per instruction) and
     // else by the cell walk, the slab walk's scalar form being slower
     // (docs/performance.md).
-    project_cells_by(field, weight, lens, rect, out, Walk::Packets, proj_simd())
+    project_cells_by(field, weight, lens, rect, out, Walk::Packets, simd)
 }
 
 /// How the exact projection walks a brick.
@@ -128,9 +135,8 @@ pub enum Walk {
     Packets,
 }
 
-/// The exact projection with a chosen walk, compiled for this CPU or
-/// (`portable`) not (for the benchmark's side-by-side figure and the tests
-/// that compare the walks).
+/// The exact projection with a chosen walk and instructions (for the
+/// benchmark's side-by-side figure and the tests that compare the walks).
 #[doc(hidden)]
 pub fn project_cells_walk(
     field: &Volume,
@@ -138,12 +144,11 @@ pub fn project_cells_walk(
     lens: &dyn Lens,
     rect: PixelRect,
     walk: Walk,
-    portable: bool,
+    simd: Simd,
 ) -> Vec<[f64; 2]> {
     let mut out = vec![[0.0f64; 2]; rect.area()];
     if !rect.is_empty() {
-        let simd = if portable { ProjSimd::Baseline } else { proj_simd() };
-        project_cells_by(field, weight, lens, rect, &mut out, walk, simd);
+        project_cells_by(field, weight, lens, rect, &mut out, walk, simd.project);
     }
     out
 }
@@ -180,7 +185,8 @@ fn project_cells_by(
     out.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
         tile_segments(rows, rect.w, t, |r, c0, seg| match simd {
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `proj_simd` checked that the CPU has these instructions.
+            // SAFETY: `SimdChoice::resolve` checked that the CPU has these
+            // instructions.
             ProjSimd::Avx512 => unsafe { project_row_avx512(&job, r, c0, seg) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above.
@@ -302,7 +308,8 @@ pub(super) fn brick_sums<const L: u8>(
                 && cells.len() <= i32::MAX as usize
             {
                 if let Some(sl) = brick_slabs(tree, info, &ray.ray, ray.inv_d, &job.widths, t0, t1) {
-                    // SAFETY: L = 2 only in the AVX-512 instance (`proj_simd`).
+                    // SAFETY: L = 2 only in the AVX-512 instance
+                    // (`SimdChoice::resolve` checked the CPU).
                     return unsafe { super::slabs::avx512::slab_lanes_weighted(&sl, cells, wc) };
                 }
             }

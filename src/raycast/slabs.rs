@@ -173,7 +173,8 @@ fn slab_piece(s: &Slabs, cells: &[f32], za: f64, zb: f64) -> f64 {
 pub(super) fn slab_sum<const L: u8>(s: &Slabs, cells: &[f32]) -> f64 {
     #[cfg(target_arch = "x86_64")]
     if L == 2 && cells.len() <= i32::MAX as usize {
-        // SAFETY: L = 2 only in the AVX-512 instance (`proj_simd`).
+        // SAFETY: L = 2 only in the AVX-512 instance (`SimdChoice::resolve`
+        // checked the CPU).
         return unsafe { avx512::slab_lanes(s, cells) };
     }
     let Some((ze, zx)) = s.full else {

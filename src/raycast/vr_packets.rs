@@ -23,6 +23,7 @@
 use super::emission::{avx512_vr, Acc, Batch, RowJob};
 use super::packets::{Bins, SUB_COLS};
 use super::walk::{march_init, Coverage, TILE_ROWS};
+use super::KernelCounts;
 use crate::camera::Ray;
 use crate::image::Pixel;
 use crate::kdtree::{KdTree, Node};
@@ -85,7 +86,7 @@ pub(super) unsafe fn tile<const GREY: bool>(
     t: usize,
     rows: &mut [Pixel],
     bt: &mut Batch,
-    counts: &mut [u64; 4],
+    counts: &mut KernelCounts,
 ) {
     let rect = job.rect;
     let w = rect.w;
@@ -132,7 +133,7 @@ unsafe fn packet<const GREY: bool>(
     k: usize,
     out: &mut [Pixel],
     bt: &mut Batch,
-    counts: &mut [u64; 4],
+    counts: &mut KernelCounts,
 ) {
     let (kern, tf, tree) = (job.k, job.tf, &job.volume.tree);
     let lat = &tree.lattice;
@@ -322,10 +323,10 @@ unsafe fn packet<const GREY: bool>(
             t = t1;
         }
     }
-    counts[0] += sampled as u64;
-    counts[1] += skipped_cells as u64;
-    counts[2] += skipped_bricks as u64;
-    counts[3] += stopped.count_ones() as u64;
+    counts.sampled += sampled as u64;
+    counts.skipped_cells += skipped_cells as u64;
+    counts.skipped_bricks += skipped_bricks as u64;
+    counts.stopped += stopped.count_ones() as u64;
     let (mut cs, mut ts) = ([0.0f64; 32], [0.0f64; 32]);
     for i in 0..4 {
         _mm512_storeu_pd(cs.as_mut_ptr().add(8 * i), ct[i]);

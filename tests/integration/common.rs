@@ -257,8 +257,15 @@ pub fn project_settings(dataset: &str, cam: CameraSettings) -> brickcast::pipeli
         colorbar: false,
         tile_size: 2048,
         cmap: "viridis".into(),
-        options: Default::default(),
+        options: brickcast::raycast::ProjectOptions { simd: simd(), ..Default::default() },
     }
+}
+
+/// The kernels `BRICKCAST_SIMD` asks for, read as the CLI reads it (the
+/// library never does), so the variable steers the in-process renders and
+/// projections as it steers the binary's.
+pub fn simd() -> brickcast::raycast::Simd {
+    brickcast::raycast::SimdChoice::from_env().expect("BRICKCAST_SIMD").resolve()
 }
 
 pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
@@ -277,6 +284,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         path_unit: PathUnit::Code,
         skip_empty: true,
         early_termination: Some(brickcast::raycast::RenderOptions::DEFAULT_TERMINATION),
+        simd: simd(),
         output: None,
         raw: None,
         tf_plot: None,

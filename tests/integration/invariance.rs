@@ -152,9 +152,10 @@ fn simd_and_portable_kernels_agree() {
         cpu_has || allow_portable,
         "this CPU lacks AVX2+FMA, so the SIMD kernel cannot be tested (set BRICKCAST_ALLOW_PORTABLE=1 to accept)"
     );
-    let fast_opt = RenderOptions::new(5, PathUnit::Code);
-    let port_opt = RenderOptions { simd: raycast::SimdChoice::Portable, ..fast_opt.clone() };
-    let avx2_opt = RenderOptions { simd: raycast::SimdChoice::Avx2, ..fast_opt.clone() };
+    let env = raycast::SimdChoice::from_env().unwrap();
+    let fast_opt = RenderOptions { simd: env.resolve(), ..RenderOptions::new(5, PathUnit::Code) };
+    let port_opt = RenderOptions { simd: raycast::SimdChoice::Portable.resolve(), ..fast_opt.clone() };
+    let avx2_opt = RenderOptions { simd: env.min(raycast::SimdChoice::Avx2).resolve(), ..fast_opt.clone() };
     let has_512 = std::arch::is_x86_feature_detected!("avx512f");
     if cpu_has && std::env::var("BRICKCAST_SIMD").is_err() {
         assert_eq!(raycast::kernel_name(&fast_opt), if has_512 { "avx512" } else { "avx2+fma" });
@@ -164,10 +165,10 @@ fn simd_and_portable_kernels_agree() {
     for grey in [false, true] {
         let tf = brickcast::pipeline::default_tf((-3.5, 2.1), grey).unwrap().lookup();
         let rect = brickcast::camera::PixelRect::full(80, 64);
-        let (mut fast_st, mut port_st) = (raycast::RenderStats::default(), raycast::RenderStats::default());
-        let fast = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, Some(&mut fast_st), None).unwrap();
-        let port = raycast::render_counted(&vol, &cam, &tf, &port_opt, rect, Some(&mut port_st), None).unwrap();
-        let (fast_rows, port_rows) = (fast_st.rows, port_st.rows);
+        let (fast, fast_st) = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, None, None).unwrap();
+        let (port, port_st) = raycast::render_counted(&vol, &cam, &tf, &port_opt, rect, None, None).unwrap();
+        let rows = |st: raycast::KernelCounts| [st.simd_rows, st.portable_rows];
+        let (fast_rows, port_rows) = (rows(fast_st), rows(port_st));
         assert_eq!(port_rows, [0, 64], "the portable render ran the portable kernel on every row");
         if raycast::kernel_name(&fast_opt) != "portable" {
             assert_eq!(fast_rows, [64, 0], "the default render ran a SIMD kernel on every row");

@@ -20,10 +20,10 @@ fn cell_volume(spec: &str, brick: i64) -> Volume {
 }
 
 fn compare(spec: &str, brick: i64, n: usize) {
-    if raycast::projection_kernel_name() != "avx512" {
+    if raycast::projection_kernel_name(simd()) != "avx512" {
         note_skip(&format!(
             "{spec}: the projection runs with {} here, where the slab walk and the packets are the cell walk: they were compared with themselves",
-            raycast::projection_kernel_name()
+            raycast::projection_kernel_name(simd())
         ));
     }
     let vol = cell_volume(spec, brick);
@@ -33,7 +33,7 @@ fn compare(spec: &str, brick: i64, n: usize) {
     for (k, &(normal, north, center, width, depth)) in walk_views().iter().enumerate() {
         let cam = PlaneParallel::new(center, normal, north, (width, width), depth, n, n).unwrap();
         let rect = PixelRect::full(n, n);
-        let cells = raycast::project_cells_walk(&vol, None, &cam, rect, Walk::Cells, false);
+        let cells = raycast::project_cells_walk(&vol, None, &cam, rect, Walk::Cells, simd());
         let peak = cells.iter().map(|p| p[0].abs()).fold(0.0, f64::max);
         let len = cells.iter().map(|p| p[1]).fold(0.0, f64::max);
         assert!(peak > 0.0 && len > 0.0, "{spec} view {k}: an empty projection tests nothing");
@@ -41,14 +41,14 @@ fn compare(spec: &str, brick: i64, n: usize) {
         assert!(hit > n * n / 10, "{spec} view {k}: only {hit} of {} rays meet the data", n * n);
         // Weighted (the AVX-512 slab lanes gather both fields; elsewhere
         // both walks are the cell walk).
-        let wc = raycast::project_cells_walk(&vol, Some(&wvol), &cam, rect, Walk::Cells, false);
+        let wc = raycast::project_cells_walk(&vol, Some(&wvol), &cam, rect, Walk::Cells, simd());
         let (wpeak, wlen) = wc.iter().fold((0.0f64, 0.0f64), |m, p| (m.0.max(p[0].abs()), m.1.max(p[1].abs())));
         assert!(
             wpeak > 0.0 && wlen > 0.0 && wc.iter().zip(&cells).any(|(a, b)| a[0] != b[0]),
             "{spec} view {k}: the weight changes nothing"
         );
         for walk in [Walk::Slabs, Walk::Packets] {
-            let ws = raycast::project_cells_walk(&vol, Some(&wvol), &cam, rect, walk, false);
+            let ws = raycast::project_cells_walk(&vol, Some(&wvol), &cam, rect, walk, simd());
             for (i, (a, b)) in wc.iter().zip(&ws).enumerate() {
                 assert!(
                     (a[0] - b[0]).abs() <= 1e-12 * wpeak && (a[1] - b[1]).abs() <= 1e-12 * wlen,
@@ -59,7 +59,8 @@ fn compare(spec: &str, brick: i64, n: usize) {
         for (walk, portable) in
             [(Walk::Slabs, false), (Walk::Slabs, true), (Walk::Packets, false), (Walk::Packets, true)]
         {
-            let other = raycast::project_cells_walk(&vol, None, &cam, rect, walk, portable);
+            let kernels = if portable { raycast::Simd::PORTABLE } else { simd() };
+            let other = raycast::project_cells_walk(&vol, None, &cam, rect, walk, kernels);
             for (i, (a, b)) in cells.iter().zip(&other).enumerate() {
                 let (dn, dd) = ((a[0] - b[0]).abs(), (a[1] - b[1]).abs());
                 assert!(
@@ -71,7 +72,7 @@ fn compare(spec: &str, brick: i64, n: usize) {
         // A rectangle off the corner (as a rank's footprint or a tile is):
         // the same sums as the full image's pixels there.
         let sub = PixelRect { x0: n / 5, y0: n / 3, w: n / 2 + 3, h: n / 2 - 1 };
-        let part = raycast::project_cells_walk(&vol, None, &cam, sub, Walk::Packets, false);
+        let part = raycast::project_cells_walk(&vol, None, &cam, sub, Walk::Packets, simd());
         for (i, p) in part.iter().enumerate() {
             let (r, c) = (sub.y0 + i / sub.w, sub.x0 + i % sub.w);
             let a = cells[r * n + c];
@@ -97,7 +98,7 @@ fn packet_projection_is_bit_identical_for_any_thread_count() {
     let rect = PixelRect::full(n, n);
     let run = |threads: usize| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        pool.install(|| raycast::project_cells_walk(&vol, None, &cam, rect, Walk::Packets, false))
+        pool.install(|| raycast::project_cells_walk(&vol, None, &cam, rect, Walk::Packets, simd()))
     };
     let (one, three) = (run(1), run(3));
     assert!(one.iter().any(|p| p[1] > 0.0));

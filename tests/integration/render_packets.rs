@@ -26,7 +26,7 @@ fn bits(p: &brickcast::image::Pixel) -> [u32; 6] {
 /// rays stopped), so the caller can check the features were exercised.
 fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: Option<f64>) -> [u64; 3] {
     let Some(path) = shared_path(rel) else { return [1; 3] };
-    if raycast::kernel_name(&RenderOptions::new(7, PathUnit::Code)) != "avx512" {
+    if raycast::kernel_name(&RenderOptions { simd: simd(), ..RenderOptions::new(7, PathUnit::Code) }) != "avx512" {
         note_skip(&format!(
             "{rel}: the AVX-512 kernel does not run here (no AVX-512, or BRICKCAST_SIMD caps it): packets were not compared with ray by ray"
         ));
@@ -48,8 +48,7 @@ fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: 
                         ..RenderOptions::new(7, unit)
                     };
                     let off = RenderOptions { packets: false, ..on.clone() };
-                    let mut st = raycast::RenderStats::default();
-                    let a = raycast::render_counted(&vol, &cam, &tf, &on, rect, Some(&mut st), None).unwrap();
+                    let (a, st) = raycast::render_counted(&vol, &cam, &tf, &on, rect, None, None).unwrap();
                     let b = raycast::render(&vol, &cam, &tf, &off, rect).unwrap();
                     lit += b.pixels.iter().filter(|p| p.c.iter().any(|&c| c > 0.0)).count();
                     for (i, (pa, pb)) in a.pixels.iter().zip(&b.pixels).enumerate() {
@@ -60,8 +59,8 @@ fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: 
                         );
                     }
                     // The packets' own counts (this render's alone).
-                    for (s, j) in seen.iter_mut().zip(1..4) {
-                        *s += st.counts[j];
+                    for (s, n) in seen.iter_mut().zip([st.skipped_cells, st.skipped_bricks, st.stopped]) {
+                        *s += n;
                     }
                 }
             }
