@@ -101,10 +101,10 @@ pub(super) fn write_metrics(
     v.extend([peak_rss_bytes() as f64, rayon::current_num_threads() as f64]);
     v.extend([
         tel.samples as f64,
-        tel.kernel[0] as f64,
-        tel.kernel[1] as f64,
-        tel.kernel[2] as f64,
-        tel.kernel[3] as f64,
+        tel.kernel.sampled as f64,
+        tel.kernel.skipped_cells as f64,
+        tel.kernel.skipped_bricks as f64,
+        tel.kernel.stopped as f64,
     ]);
     v.push(tel.wait_s);
     // This rank's node: its cores, the ranks sharing it and the job's nodes

@@ -132,9 +132,7 @@ fn absorb(run: &mut Telemetry, frame: &Telemetry) {
     run.bytes_sent += frame.bytes_sent;
     run.wait_s += frame.wait_s;
     run.peak_image_bytes = run.peak_image_bytes.max(frame.peak_image_bytes);
-    for (a, b) in run.kernel.iter_mut().zip(frame.kernel) {
-        *a += b;
-    }
+    run.kernel += frame.kernel;
     run.samples += frame.samples;
     run.bricks = frame.bricks;
     run.cells = frame.cells;

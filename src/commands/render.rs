@@ -36,6 +36,7 @@ impl RenderSettings {
             path_unit: self.path_unit,
             skip_empty: self.skip_empty,
             early_termination: self.early_termination,
+            simd: self.simd,
             light: self.light,
             annotations: self.annotations.clone(),
             sigma_clip: self.sigma_clip,
@@ -393,11 +394,11 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
     tracing::info!(
         "rank {}: kernel sampled {} cell crossings ({} samples); skipped as empty {} cell crossings and {} brick visits; {} rays stopped early",
         comm.rank(),
-        tel.kernel[0],
+        tel.kernel.sampled,
         tel.samples,
-        tel.kernel[1],
-        tel.kernel[2],
-        tel.kernel[3]
+        tel.kernel.skipped_cells,
+        tel.kernel.skipped_bricks,
+        tel.kernel.stopped
     );
     write_metrics(comm, metrics, "render", &s.data, (nx, ny), tile, &tel)?;
     if let Some(img) = &image {

@@ -33,6 +33,9 @@ pub struct FrameOptions {
     pub skip_empty: bool,
     /// Stop a ray once its transmittance is below this (`None`: never).
     pub early_termination: Option<f64>,
+    /// The sampling kernel's instructions, resolved once by the caller
+    /// (default: the widest this CPU has).
+    pub simd: crate::raycast::Simd,
     /// Gradient lighting.
     pub light: Option<LightSettings>,
     /// Lines drawn into the volume (domain box, grids, axes).
@@ -65,6 +68,7 @@ impl Default for FrameOptions {
             path_unit: PathUnit::Code,
             skip_empty: true,
             early_termination: Some(RenderOptions::DEFAULT_TERMINATION),
+            simd: crate::raycast::Simd::detect(),
             light: None,
             annotations: Annotations::default(),
             sigma_clip: None,
@@ -84,6 +88,7 @@ impl FrameOptions {
         RenderOptions {
             skip_empty: self.skip_empty,
             early_termination: self.early_termination,
+            simd: self.simd,
             ..RenderOptions::new(self.samples_per_cell, self.path_unit)
         }
     }

@@ -15,7 +15,7 @@ use crate::error::{Error, Result};
 use crate::fault;
 use crate::image::{PartialImage, Pixel, RgbaImage};
 use crate::kdtree::KdTree;
-use crate::raycast::{self, PathUnit, Shading};
+use crate::raycast::{self, KernelCounts, PathUnit, Shading};
 use crate::scene::{Resolved, Scene};
 use crate::telemetry::Telemetry;
 use crate::transfer::TransferFunction;
@@ -38,7 +38,7 @@ impl Scene<'_> {
     /// movie resolves it once for all its frames).
     pub fn render_resolved(&self, r: &Resolved, cam: &Camera, opts: &FrameOptions) -> Result<Frame> {
         let comm = self.comm();
-        let before = (self.dataset().source.bytes_read(), crate::telemetry::os_bytes_read(), raycast::kernel_counts());
+        let before = (self.dataset().source.bytes_read(), crate::telemetry::os_bytes_read());
         let mut tel = Telemetry::default();
         let (nx, ny) = cam.resolution();
         let tile = opts.tile_size.max(1);
@@ -69,9 +69,7 @@ impl Scene<'_> {
         tel.peak_image_bytes = tel.peak_image_bytes.max(stats.peak_pixels as u64 * PIXEL_BYTES);
         tel.bytes_read = self.dataset().source.bytes_read() - before.0;
         tel.os_bytes_read = crate::telemetry::os_bytes_read().saturating_sub(before.1);
-        let after = raycast::kernel_counts();
-        tel.kernel = [0, 1, 2, 3].map(|i| after[i] - before.2[i]);
-        tel.samples = tel.kernel[0] * opts.samples_per_cell as u64;
+        tel.samples = tel.kernel.sampled * opts.samples_per_cell as u64;
         Ok(Frame {
             width: nx,
             height: ny,
@@ -190,15 +188,16 @@ fn render_untiled(
     let show = me == 0 && opts.progress;
     let tiles = [full];
     let schedule = Schedule { tiles: &tiles, ahead: 0, pool: None, progress: false, rank: me };
-    let integrate = |t: PixelRect| -> Result<PartialImage> {
+    let integrate = |t: PixelRect| -> Result<(PartialImage, KernelCounts)> {
         let r = rect.intersect(&t);
-        crate::progress::rows(show, r.h, || raycast::render_shaded(sh, cam, &ro, r, lines.as_ref()))
+        crate::progress::rows(show, r.h, |rows| raycast::render_shaded(sh, cam, &ro, r, lines.as_ref(), Some(rows)))
     };
     let mut out = None;
     tiles::run(
         &schedule,
         &integrate,
-        |_, part, tel| {
+        |_, (part, counts), tel| {
+            tel.kernel += counts;
             tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * PIXEL_BYTES);
             let img = tel.time("composite", || -> Result<_> {
                 let wire = composite::Wire { grey: sh.grey(), ..Default::default() };
@@ -241,15 +240,16 @@ fn render_tiled(
     const AHEAD: usize = 2;
     let schedule =
         Schedule { tiles: &tiles, ahead: AHEAD, pool: opts.pool.as_deref(), progress: me == 0 && opts.progress, rank: me };
-    let integrate = |t: PixelRect| -> Result<PartialImage> {
-        raycast::render_shaded(sh, cam, &ro, rect.intersect(&t), None)
+    let integrate = |t: PixelRect| -> Result<(PartialImage, KernelCounts)> {
+        raycast::render_shaded(sh, cam, &ro, rect.intersect(&t), None, None)
     };
     let mut pieces = Vec::new();
     let mut owned = 0u64;
     tiles::run(
         &schedule,
         &integrate,
-        |i, part, tel| {
+        |i, (part, counts), tel| {
+            tel.kernel += counts;
             let trect = tiles[i];
             let mut tstats = composite::Stats::default();
             let composited = tel.time("composite", || {

@@ -18,7 +18,10 @@
 //! take (non-finite values, or no AVX-512) are summed ray by ray with the
 //! same per-brick code as the ray-by-ray walk, over the same intervals.
 
-use super::{brick_sums, dominant_axis, project_row, ProjRow, ProjSimd, TILE_ROWS};
+use super::project::{brick_sums, project_row, ProjRow};
+use super::simd::ProjSimd;
+use super::slabs::dominant_axis;
+use super::walk::{RayWalk, TILE_ROWS};
 use crate::camera::{Lens, PixelRect, Ray};
 use glam::DVec3;
 use rayon::prelude::*;
@@ -207,7 +210,7 @@ pub(super) fn project(job: &ProjRow, out: &mut [[f64; 2]], simd: ProjSimd) -> bo
     let plan = Plan { job, d, inv_d, counted, beams, feet, bins, ntx };
     out.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(ty, rows)| match simd {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: `proj_simd` checked that the CPU has these instructions.
+        // SAFETY: `SimdChoice::resolve` checked that the CPU has these instructions.
         ProjSimd::Avx512 => unsafe { tile_row_avx512(&plan, ty, rows) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
@@ -333,7 +336,8 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
                     if t1 > t0 {
                         let ray =
                             Ray { origin: DVec3::from_array(o), dir: plan.d, t_min: rays.t0[i], t_max: rays.t1[i] };
-                        let (bn, bd) = brick_sums::<L>(job, job.walk, plan.counted, b, &ray, plan.inv_d, t0, t1);
+                        let ray = RayWalk { tree: &job.field.tree, ray, inv_d: plan.inv_d };
+                        let (bn, bd) = brick_sums::<L>(job, job.walk, plan.counted, b, &ray, t0, t1);
                         px[x][0] += bn;
                         px[x][1] += bd;
                     }
@@ -345,7 +349,7 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::super::avx512::{add_piece, piece, Side};
+    use super::super::slabs::avx512::{add_piece, piece, Side};
     use super::{Beam, Rays};
     use std::arch::x86_64::*;
 

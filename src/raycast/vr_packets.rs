@@ -20,8 +20,10 @@
 //! image is the same to the bit (`tests/integration/invariance.rs`).
 //! Empty-space skipping and early termination are per lane, as per ray.
 
+use super::emission::{avx512_vr, Acc, Batch, RowJob};
 use super::packets::{Bins, SUB_COLS};
-use super::{avx512_vr, march_init, Acc, Batch, Coverage, RowJob, TILE_ROWS};
+use super::walk::{march_init, Coverage, TILE_ROWS};
+use super::KernelCounts;
 use crate::camera::Ray;
 use crate::image::Pixel;
 use crate::kdtree::{KdTree, Node};
@@ -84,7 +86,7 @@ pub(super) unsafe fn tile<const GREY: bool>(
     t: usize,
     rows: &mut [Pixel],
     bt: &mut Batch,
-    counts: &mut [u64; 4],
+    counts: &mut KernelCounts,
 ) {
     let rect = job.rect;
     let w = rect.w;
@@ -108,7 +110,7 @@ pub(super) unsafe fn tile<const GREY: bool>(
             let image_row = rect.y0 + t * TILE_ROWS + rr;
             let row = &mut rows[rr * w..(rr + 1) * w];
             if !same {
-                super::render_row::<2, GREY>(job, image_row, c0, &mut row[c0..c1], bt, counts);
+                super::emission::render_row::<2, GREY>(job, image_row, c0, &mut row[c0..c1], bt, counts);
                 continue;
             }
             for x in (c0..c1).step_by(8) {
@@ -131,7 +133,7 @@ unsafe fn packet<const GREY: bool>(
     k: usize,
     out: &mut [Pixel],
     bt: &mut Batch,
-    counts: &mut [u64; 4],
+    counts: &mut KernelCounts,
 ) {
     let (kern, tf, tree) = (job.k, job.tf, &job.volume.tree);
     let lat = &tree.lattice;
@@ -321,10 +323,10 @@ unsafe fn packet<const GREY: bool>(
             t = t1;
         }
     }
-    counts[0] += sampled as u64;
-    counts[1] += skipped_cells as u64;
-    counts[2] += skipped_bricks as u64;
-    counts[3] += stopped.count_ones() as u64;
+    counts.sampled += sampled as u64;
+    counts.skipped_cells += skipped_cells as u64;
+    counts.skipped_bricks += skipped_bricks as u64;
+    counts.stopped += stopped.count_ones() as u64;
     let (mut cs, mut ts) = ([0.0f64; 32], [0.0f64; 32]);
     for i in 0..4 {
         _mm512_storeu_pd(cs.as_mut_ptr().add(8 * i), ct[i]);

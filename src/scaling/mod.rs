@@ -135,7 +135,7 @@ pub fn run(action: &Action) -> Result<()> {
 
 fn run_report(a: &ReportOptions) -> Result<()> {
     let (an, written) = report(&a.results, &a.output)?;
-    if !crate::progress::quiet() {
+    {
         for n in &an.notes {
             eprintln!("note: {n}");
         }

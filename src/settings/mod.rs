@@ -126,6 +126,8 @@ pub struct RenderSettings {
     pub skip_empty: bool,
     /// Early termination's threshold (`None`: `--no-early-termination`).
     pub early_termination: Option<f64>,
+    /// The sampling kernel's instructions (the CLI's: `BRICKCAST_SIMD`).
+    pub simd: raycast::Simd,
     pub output: Option<PathBuf>,
     pub raw: Option<PathBuf>,
     /// The transfer function over the field's histogram (`--tf-plot`).
