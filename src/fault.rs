@@ -16,9 +16,14 @@
 //! set.
 
 use crate::error::{Error, Result};
-use std::sync::{Mutex, OnceLock};
+use std::cell::RefCell;
+use std::sync::OnceLock;
 
-static PHASE: Mutex<String> = Mutex::new(String::new());
+thread_local! {
+    /// The phase of the render running on this thread: each render context
+    /// (the thread that calls the library) has its own.
+    static PHASE: RefCell<String> = const { RefCell::new(String::new()) };
+}
 
 #[derive(Debug, Clone, PartialEq, Eq)]
 struct Injection {
@@ -55,18 +60,19 @@ fn injection() -> Option<&'static Injection> {
     .as_ref()
 }
 
-/// The phase this process entered last (empty before the first).
+/// The phase this thread entered last (empty before the first).
 pub fn current() -> String {
-    PHASE.lock().map(|p| p.clone()).unwrap_or_default()
+    PHASE.with(|p| p.borrow().clone())
 }
 
 /// Enter `phase` on `rank`; fails (or stalls) here when the injection names
 /// this phase and rank.
 pub fn enter(phase: &str, rank: usize) -> Result<()> {
-    if let Ok(mut p) = PHASE.lock() {
+    PHASE.with(|p| {
+        let mut p = p.borrow_mut();
         p.clear();
         p.push_str(phase);
-    }
+    });
     let Some(inj) = injection() else { return Ok(()) };
     let matches = inj.phase == phase || (inj.phase == "composite" && phase.starts_with("composite."));
     if !matches || inj.rank != rank {

@@ -12,8 +12,8 @@
 //! command line's, so flags given beside `--scene` override its values
 //! (a switch set in the file cannot be unset by a flag).
 //!
-//! The scene value itself is the library's [`crate::pipeline::RenderSettings`]
-//! (plus [`crate::pipeline::MovieSettings`]): a file is only one way to
+//! The scene value itself is the library's [`crate::settings::RenderSettings`]
+//! (plus [`crate::settings::MovieSettings`]): a file is only one way to
 //! build it.
 
 use crate::error::{Error, Result};
