@@ -181,7 +181,6 @@ impl LineSet {
         }
         let ray = lens.ray(row, col);
         // Not `<=`: a NaN interval must also end here.
-        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(ray.t_max > ray.t_min) {
             return;
         }
@@ -201,7 +200,6 @@ impl LineSet {
             }
             let px = lens.pixel_size(t);
             // Not `<= 0.0`: a NaN pixel size must also be skipped.
-            #[allow(clippy::neg_cmp_op_on_partial_ord)]
             if !(px > 0.0) {
                 continue;
             }

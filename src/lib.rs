@@ -15,6 +15,12 @@
 //! - [`output`] writes frames; [`commands`] are the CLI's five commands, each
 //!   a thin client of the above, driven by validated [`settings`].
 
+// `!(a > b)` is not `a <= b` when either is NaN: the numeric checks here
+// are written negated on purpose, so that a NaN fails them. Clippy's
+// `neg_cmp_op_on_partial_ord` would have them rewritten into comparisons
+// that let NaN through; it is allowed once, for the whole crate.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod amr;
 pub mod annotate;
 pub mod budget;

@@ -160,14 +160,12 @@ impl Keyframe {
     fn view(&self) -> Result<View> {
         let f = self.focus - self.position;
         // Not `== 0.0`: a NaN length (a NaN position or focus) must be refused too.
-        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(f.length() > 0.0) {
             return Err(Error::invalid(format!("keyframe at t = {}: position equals focus", self.t)));
         }
         let f = f.normalize();
         let u = self.up - self.up.dot(f) * f;
         // Not `<=`: a NaN up vector must be refused too.
-        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         if !(u.length() > 1e-9 * self.up.length()) {
             return Err(Error::invalid(format!("keyframe at t = {}: up is parallel to the view", self.t)));
         }

@@ -347,16 +347,16 @@ mod tests {
         std::fs::write(&input, b"x").unwrap();
         let png = d.path().join("a.png");
         let npy = d.path().join("a.npy");
-        let ok = OutputPlan::new(&[("-o", &png, Kind::Png), ("--raw", &npy, Kind::Npy)], &[input.clone()], 7).unwrap();
+        let ok = OutputPlan::new(&[("-o", &png, Kind::Png), ("--raw", &npy, Kind::Npy)], std::slice::from_ref(&input), 7).unwrap();
         assert_eq!(ok.targets[0].tmp, d.path().join(".a.png.partial-7"));
-        let e = OutputPlan::new(&[("-o", &input, Kind::Png)], &[input.clone()], 1).unwrap_err().to_string();
+        let e = OutputPlan::new(&[("-o", &input, Kind::Png)], std::slice::from_ref(&input), 1).unwrap_err().to_string();
         assert!(e.contains("output path is an input file"), "{e}");
         let e = OutputPlan::new(&[("-o", &d.path().join("x.jpg"), Kind::Png)], &[], 1).unwrap_err().to_string();
         assert!(e.contains("must end in .png"), "{e}");
         // Same file as input through a hard link with the right extension.
         let link = d.path().join("link.png");
         std::fs::hard_link(&input, &link).unwrap();
-        let e = OutputPlan::new(&[("-o", &link, Kind::Png)], &[input.clone()], 1).unwrap_err().to_string();
+        let e = OutputPlan::new(&[("-o", &link, Kind::Png)], std::slice::from_ref(&input), 1).unwrap_err().to_string();
         assert!(e.contains("output path is an input file"), "{e}");
         let e =
             OutputPlan::new(&[("-o", &png, Kind::Png), ("--raw", &png, Kind::Npy)], &[], 1).unwrap_err().to_string();

@@ -143,9 +143,9 @@ impl ColorTransferFunction {
     /// `max(table, h_c * exp(-(x - location)^2 / width))`.
     pub fn add_gaussian(&mut self, location: f64, width: f64, height: [f64; 4]) {
         let x = self.x();
-        for c in 0..4 {
-            for (y, &xi) in self.tables[c].iter_mut().zip(&x) {
-                let v = height[c] * (-((xi - location).powi(2)) / width).exp();
+        for (table, h) in self.tables.iter_mut().zip(height) {
+            for (y, &xi) in table.iter_mut().zip(&x) {
+                let v = h * (-((xi - location).powi(2)) / width).exp();
                 *y = y.max(v).max(0.0);
             }
         }
@@ -154,9 +154,9 @@ impl ColorTransferFunction {
     /// `add_step(start, stop, value)`: `max(table, value_c)` where start <= x <= stop.
     pub fn add_step(&mut self, start: f64, stop: f64, value: [f64; 4]) {
         let x = self.x();
-        for c in 0..4 {
-            for (y, &xi) in self.tables[c].iter_mut().zip(&x) {
-                let v = if xi >= start && xi <= stop { value[c] } else { 0.0 };
+        for (table, val) in self.tables.iter_mut().zip(value) {
+            for (y, &xi) in table.iter_mut().zip(&x) {
+                let v = if xi >= start && xi <= stop { val } else { 0.0 };
                 *y = y.max(v).max(0.0);
             }
         }
@@ -245,7 +245,7 @@ impl ColorTransferFunction {
     #[inline]
     pub fn eval_table(&self, c: usize, x: f64) -> f64 {
         let (x0, x1) = self.x_bounds;
-        if !(x0 < x && x < x1) || !x.is_normal() {
+        if !(x0 < x && x < x1 && x.is_normal()) {
             return 0.0;
         }
         let dbin = (x1 - x0) / (self.nbins - 1) as f64;

@@ -119,7 +119,7 @@ impl FieldTable {
     #[inline]
     pub fn eval(&self, x: f64) -> Option<f64> {
         let (x0, x1) = self.x_bounds;
-        if !(x0 < x && x < x1) || !x.is_normal() {
+        if !(x0 < x && x < x1 && x.is_normal()) {
             return None;
         }
         let n = self.y.len();
