@@ -562,9 +562,9 @@ impl Acc {
     /// follows: `C += T a rgb`, `T *= 1 - a`.
     #[inline]
     pub(super) fn line(&mut self, a: f64, rgb: [f64; 3], grey: bool) {
-        for ch in 0..3 {
+        for (ch, &v) in rgb.iter().enumerate() {
             let t = if grey { self.t[0] } else { self.t[ch] };
-            self.c[ch] += t * a * rgb[ch];
+            self.c[ch] += t * a * v;
         }
         for ch in 0..4 {
             self.t[ch] *= 1.0 - a;

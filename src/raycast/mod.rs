@@ -17,15 +17,15 @@
 //! in a fixed order, so the image is bit-identical for any thread count.
 //!
 //! The modules, one concept each:
-//! - [`walk`]: the brick-and-cell walk every integrator plugs into (the
+//! - `walk`: the brick-and-cell walk every integrator plugs into (the
 //!   kd-tree's bricks front to back, the cells of each), the cell
 //!   crossings' geometry, and the order rays are taken in (tiles);
-//! - [`simd`]: which instruction set the kernels run with, chosen once;
-//! - [`emission`]: the single-field emission/absorption kernel (its AVX2
+//! - `simd`: which instruction set the kernels run with, chosen once;
+//! - `emission`: the single-field emission/absorption kernel (its AVX2
 //!   and AVX-512 forms beside it), and `vr_packets` its 8-ray packets;
-//! - [`multi`]: multivariate transfer functions and gradient lighting;
-//! - [`project`]: projections (line integrals, maxima and minima), with
-//!   [`slabs`] the slab walk of the exact projection (its AVX-512 form
+//! - `multi`: multivariate transfer functions and gradient lighting;
+//! - `project`: projections (line integrals, maxima and minima), with
+//!   `slabs` the slab walk of the exact projection (its AVX-512 form
 //!   beside it) and `packets` its plane-parallel packets.
 //!
 //! This module holds the options and the public entry points.

@@ -334,6 +334,11 @@ pub fn render_multi(
     Ok((img, counts))
 }
 
+/// A lit crossing's frame ([`cell_frame`]): field 0's corner values, the
+/// fractional coordinates of its first sample and their step, and the
+/// inverse cell widths.
+type CellFrame = ([f64; 8], [f64; 3], [f64; 3], [f64; 3]);
+
 /// One multivariate ray's state: the crossings recorded and not yet
 /// composited (every field's per crossing), the lit frames, the annotation
 /// events and the accumulator.
@@ -341,7 +346,7 @@ struct MultiRay {
     crossings: Vec<Crossing>,
     /// Lit renders: per crossing, field 0's corners, the fractional
     /// coordinates of sample 0 and their step, and the inverse cell widths.
-    lit: Vec<([f64; 8], [f64; 3], [f64; 3], [f64; 3])>,
+    lit: Vec<CellFrame>,
     events: Vec<(f64, f64, [f64; 3])>,
     ev: usize,
     dvs: Vec<f64>,
@@ -394,15 +399,15 @@ impl MultiRay {
                     continue;
                 }
                 if tf.emission_only {
-                    for ch in 0..3 {
-                        acc.c[ch] += e[ch] * ds;
+                    for (c, &ec) in acc.c.iter_mut().zip(&e[..3]) {
+                        *c += ec * ds;
                     }
                     continue;
                 }
                 if grey {
                     let w = acc.t[0] * ds;
-                    for ch in 0..3 {
-                        acc.c[ch] += w * e[ch];
+                    for (c, &ec) in acc.c.iter_mut().zip(&e[..3]) {
+                        *c += w * ec;
                     }
                     let a = pos(1.0 - e[3] * ds);
                     for ch in 0..4 {
@@ -438,31 +443,31 @@ fn lit_sample(acc: &mut Acc, e: &[f64; 6], ds: f64, dot: f64, l: &Light, grey: b
     if l.yt {
         if grey {
             let b = pos(1.0 - ds * (e[0] + e[1] + e[2]));
-            for c in 0..3 {
-                acc.c[c] += acc.t[0] * (1.0 - b) * e[c] * shade(c);
+            for (c, &ec) in e[..3].iter().enumerate() {
+                acc.c[c] += acc.t[0] * (1.0 - b) * ec * shade(c);
             }
             for c in 0..4 {
                 acc.t[c] *= b;
             }
         } else {
-            for c in 0..3 {
-                let b = pos(1.0 - ds * e[c]);
-                acc.c[c] += acc.t[c] * (1.0 - b) * e[c] * shade(c);
+            for (c, &ec) in e[..3].iter().enumerate() {
+                let b = pos(1.0 - ds * ec);
+                acc.c[c] += acc.t[c] * (1.0 - b) * ec * shade(c);
                 acc.t[c] *= b;
             }
         }
     } else if grey {
         let w = acc.t[0] * ds;
-        for c in 0..3 {
-            acc.c[c] += w * e[c] * pos(shade(c));
+        for (c, &ec) in e[..3].iter().enumerate() {
+            acc.c[c] += w * ec * pos(shade(c));
         }
         let a = pos(1.0 - e[3] * ds);
         for c in 0..4 {
             acc.t[c] *= a;
         }
     } else {
-        for c in 0..3 {
-            let j = e[c] * ds;
+        for (c, &ec) in e[..3].iter().enumerate() {
+            let j = ec * ds;
             acc.c[c] += acc.t[c] * j * pos(shade(c));
             acc.t[c] *= pos(1.0 - j);
         }
@@ -473,14 +478,7 @@ fn lit_sample(acc: &mut Acc, e: &[f64; 6], ds: f64, dot: f64, l: &Light, grey: b
 /// crossing's first sample and their step per sample, and the inverse cell
 /// widths (for lighting; the same sample positions as [`crossing`]).
 #[inline]
-fn cell_frame(
-    data: &BrickData,
-    g: &BrickGeometry,
-    cell: [usize; 3],
-    t0: f64,
-    t1: f64,
-    inv_ns: f64,
-) -> ([f64; 8], [f64; 3], [f64; 3], [f64; 3]) {
+fn cell_frame(data: &BrickData, g: &BrickGeometry, cell: [usize; 3], t0: f64, t1: f64, inv_ns: f64) -> CellFrame {
     let base = cell[0] + g.sx * cell[1] + g.sy * cell[2];
     let v = &data.verts[base..base + g.sy + g.sx + 2];
     let (sx, sy) = (g.sx, g.sy);

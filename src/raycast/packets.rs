@@ -246,6 +246,10 @@ unsafe fn tile_row_avx2(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
     tile_row::<1>(plan, ty, rows)
 }
 
+/// A packet's two halves (lanes 0-3 and 4-7): their first rays in the
+/// sub-tile, their pixel counts and their pixels.
+type Packet<'a> = ([usize; 2], [usize; 2], [&'a mut [[f64; 2]]; 2]);
+
 /// One task: rows `ty * TILE_ROWS..` of the rectangle (`rows`), sub-tile
 /// by sub-tile.
 #[inline(always)]
@@ -308,7 +312,7 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
                         let k = (xb - x).min(wide);
                         // Lanes 0-3 and 4-7: the next 4 pixels of this row,
                         // or the same 4 of the row below.
-                        let (lanes, k2, out): ([usize; 2], [usize; 2], [&mut [[f64; 2]]; 2]) = if tall == 2 {
+                        let (lanes, k2, out): Packet = if tall == 2 {
                             let (k1, down) = if two { (k, &mut below[x..x + k]) } else { (0, &mut [][..]) };
                             ([at + x, at + SUB_COLS + x], [k, k1], [&mut px[x..x + k], down])
                         } else {
@@ -329,7 +333,7 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
                 let rr = y - ty * TILE_ROWS;
                 let px = &mut rows[rr * w..(rr + 1) * w];
                 let at = rr * SUB_COLS - c0;
-                for x in xa..xb {
+                for (x, p) in (xa..xb).zip(&mut px[xa..xb]) {
                     let i = at + x;
                     let o = [rays.o[0][i], rays.o[1][i], rays.o[2][i]];
                     let (t0, t1) = beam.clip(o, rays.t0[i], rays.t1[i]);
@@ -338,8 +342,8 @@ fn tile_row<const L: u8>(plan: &Plan, ty: usize, rows: &mut [[f64; 2]]) {
                             Ray { origin: DVec3::from_array(o), dir: plan.d, t_min: rays.t0[i], t_max: rays.t1[i] };
                         let ray = RayWalk { tree: &job.field.tree, ray, inv_d: plan.inv_d };
                         let (bn, bd) = brick_sums::<L>(job, job.walk, plan.counted, b, &ray, t0, t1);
-                        px[x][0] += bn;
-                        px[x][1] += bd;
+                        p[0] += bn;
+                        p[1] += bd;
                     }
                 }
             }
@@ -400,14 +404,14 @@ mod avx512 {
         let (mut t0, mut t1) = (ld(&rays.t0), ld(&rays.t1));
         let mut live = valid;
         // The clip of `Beam::clip`, per lane.
-        for a in 0..3 {
+        for (a, &oa) in o.iter().enumerate() {
             let (lo, hi) = (set(bm.lo[a]), set(bm.hi[a]));
             if bm.dir[a] == 0.0 {
-                live &= _mm512_cmp_pd_mask::<_CMP_GE_OQ>(o[a], lo) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(o[a], hi);
+                live &= _mm512_cmp_pd_mask::<_CMP_GE_OQ>(oa, lo) & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(oa, hi);
             } else {
                 let inv_d = set(bm.inv_d[a]);
-                let ta = _mm512_mul_pd(_mm512_sub_pd(lo, o[a]), inv_d);
-                let tb = _mm512_mul_pd(_mm512_sub_pd(hi, o[a]), inv_d);
+                let ta = _mm512_mul_pd(_mm512_sub_pd(lo, oa), inv_d);
+                let tb = _mm512_mul_pd(_mm512_sub_pd(hi, oa), inv_d);
                 t0 = _mm512_max_pd(t0, _mm512_min_pd(ta, tb));
                 t1 = _mm512_min_pd(t1, _mm512_max_pd(ta, tb));
             }

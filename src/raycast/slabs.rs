@@ -124,6 +124,9 @@ fn slab_side(dir: f64, top: i64, xe: f64, xx: f64, inv: f64) -> (i64, i64, f64) 
         (xe as i64, xe as i64)
     };
     let (ie, ix) = (ie.max(0).min(top), ix.max(0).min(top));
+    // (Not `clamp`: `max` then `min` take a NaN to 0, as this walk has
+    // always done; `clamp` would keep it.)
+    #[allow(clippy::manual_clamp)]
     let f = ((ie.max(ix) as f64 - xe) * inv).max(0.0).min(1.0);
     (ie, ix, if ie == ix { 1.0 } else { f })
 }
