@@ -199,12 +199,113 @@ impl Lens for PlaneParallel {
     }
 }
 
-/// Which central lens.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum CentralKind {
+/// Which lens a camera uses: the plane-parallel camera ([`PlaneParallel`])
+/// or one of the central lenses ([`Central`]). Each lens's defaults and
+/// checks are here: its name, default field of view and the fovs it can
+/// make, the image shapes it makes, and the flags that belong to it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum LensKind {
+    #[default]
+    PlaneParallel,
     Perspective,
     Fisheye,
     Spherical,
+}
+
+/// Which lens flags a camera was given (for [`LensKind::check_flags`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LensFlags {
+    pub position: bool,
+    pub fov: bool,
+    pub near: bool,
+    pub far: bool,
+    pub yt_lens: bool,
+    /// Stereo eyes (a non-zero eye offset).
+    pub stereo: bool,
+}
+
+impl LensKind {
+    /// Every lens, in the order `--lens` lists them.
+    pub const ALL: [LensKind; 4] =
+        [LensKind::PlaneParallel, LensKind::Perspective, LensKind::Fisheye, LensKind::Spherical];
+
+    /// The lens's name (`--lens NAME`, scene files).
+    pub fn name(self) -> &'static str {
+        match self {
+            LensKind::PlaneParallel => "plane-parallel",
+            LensKind::Perspective => "perspective",
+            LensKind::Fisheye => "fisheye",
+            LensKind::Spherical => "spherical",
+        }
+    }
+
+    /// Whether every ray starts at one eye ([`Central`]).
+    pub fn is_central(self) -> bool {
+        self != LensKind::PlaneParallel
+    }
+
+    /// The field of view (degrees) without `--fov`: perspective 60
+    /// (horizontal), fisheye 180 (the disc); the spherical lens always
+    /// covers the sphere, and keeps 60 only as the fov a movie's views
+    /// start from. The plane-parallel camera has none.
+    pub fn default_fov(self) -> Option<f64> {
+        match self {
+            LensKind::PlaneParallel => None,
+            LensKind::Perspective | LensKind::Spherical => Some(60.0),
+            LensKind::Fisheye => Some(180.0),
+        }
+    }
+
+    /// A field of view (degrees) the lens can make: perspective (0, 180),
+    /// fisheye (0, 360] (the spherical and plane-parallel lenses take any).
+    pub fn check_fov(self, fov_deg: f64) -> Result<()> {
+        match self {
+            LensKind::Perspective if !(fov_deg > 0.0 && fov_deg < 180.0) => {
+                Err(Error::invalid(format!("--fov {fov_deg}: a perspective fov must lie in (0, 180) degrees")))
+            }
+            LensKind::Fisheye if !(fov_deg > 0.0 && fov_deg <= 360.0) => {
+                Err(Error::invalid(format!("--fov {fov_deg}: a fisheye fov must lie in (0, 360] degrees")))
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// The image (columns, rows) the lens makes of `--resolution nx x ny`:
+    /// the fisheye's is square, and the spherical lens makes N x N/2 of one
+    /// number N (2:1, unless with yt's rays, which take the shape given).
+    pub fn image_size(self, (nx, ny): (usize, usize), yt_lens: bool) -> Result<(usize, usize)> {
+        match self {
+            LensKind::Fisheye if nx != ny => {
+                Err(Error::invalid(format!("--lens fisheye makes a square image: --resolution {nx}x{ny}")))
+            }
+            LensKind::Spherical if nx == ny && !yt_lens => Ok((nx, (nx / 2).max(1))),
+            _ => Ok((nx, ny)),
+        }
+    }
+
+    /// Refuse the flags that do not belong to this lens: the plane-parallel
+    /// camera has no eye, fov, clipping distances, yt lens or stereo
+    /// (each central lens takes them; the fisheye refuses stereo in
+    /// [`Central::set_eye_offset`]).
+    pub fn check_flags(self, f: LensFlags) -> Result<()> {
+        if self != LensKind::PlaneParallel {
+            return Ok(());
+        }
+        if f.position || f.fov || f.near || f.far {
+            return Err(Error::invalid(
+                "--position, --fov, --near and --far belong to --lens perspective, fisheye or spherical",
+            ));
+        }
+        if f.yt_lens {
+            return Err(Error::invalid("--yt-lens belongs to --lens perspective, fisheye or spherical"));
+        }
+        if f.stereo {
+            return Err(Error::invalid(
+                "--stereo needs --lens perspective or spherical (yt's plane-parallel pair: see docs/cameras.md)",
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Sound rays (the default) or yt 4.4.3's rays.
@@ -221,10 +322,14 @@ pub enum Compat {
     },
 }
 
+/// Why a [`Central`] never has the plane-parallel kind.
+const PLANE_IS_NOT_CENTRAL: &str = "Central::new refuses LensKind::PlaneParallel";
+
 /// A lens whose rays start at one eye point (see the module doc).
 #[derive(Clone, Debug)]
 pub struct Central {
-    pub kind: CentralKind,
+    /// A central lens (never [`LensKind::PlaneParallel`]: see [`Central::new`]).
+    pub kind: LensKind,
     pub eye: DVec3,
     pub forward: DVec3,
     pub up: DVec3,
@@ -264,26 +369,13 @@ pub fn basis(forward: DVec3, north: DVec3) -> Result<(DVec3, DVec3, DVec3)> {
     Ok((f, up, f.cross(up).normalize()))
 }
 
-/// A field of view (degrees) the lens can make: perspective (0, 180),
-/// fisheye (0, 360] (spherical has none).
-pub fn check_fov(kind: CentralKind, fov_deg: f64) -> Result<()> {
-    match kind {
-        CentralKind::Perspective if !(fov_deg > 0.0 && fov_deg < 180.0) => {
-            Err(Error::invalid(format!("--fov {fov_deg}: a perspective fov must lie in (0, 180) degrees")))
-        }
-        CentralKind::Fisheye if !(fov_deg > 0.0 && fov_deg <= 360.0) => {
-            Err(Error::invalid(format!("--fov {fov_deg}: a fisheye fov must lie in (0, 360] degrees")))
-        }
-        _ => Ok(()),
-    }
-}
-
 impl Central {
     /// A central lens; `fov_deg` in degrees (perspective: (0, 180);
-    /// fisheye: (0, 360]).
+    /// fisheye: (0, 360]). `kind` must be a central one (not
+    /// [`LensKind::PlaneParallel`]: that is [`PlaneParallel::new`]).
     #[allow(clippy::too_many_arguments)]
     pub fn new(
-        kind: CentralKind,
+        kind: LensKind,
         eye: DVec3,
         forward: DVec3,
         north: DVec3,
@@ -293,11 +385,14 @@ impl Central {
         nx: usize,
         ny: usize,
     ) -> Result<Self> {
+        if !kind.is_central() {
+            return Err(Error::invalid("a plane-parallel camera is not a central lens: see PlaneParallel::new"));
+        }
         let (forward, up, right) = basis(forward, north)?;
         if !eye.is_finite() {
             return Err(Error::invalid("the eye position must be finite"));
         }
-        check_fov(kind, fov_deg)?;
+        kind.check_fov(fov_deg)?;
         if !(near >= 0.0 && far > near) || near.is_nan() {
             return Err(Error::invalid(format!("--near {near} and --far {far}: need 0 <= near < far")));
         }
@@ -326,18 +421,18 @@ impl Central {
         let (nx, ny) = (self.nx as f64, self.ny as f64);
         let (rf, cf) = (row as f64, col as f64);
         match (self.kind, self.compat) {
-            (CentralKind::Perspective, Compat::Sound) => {
+            (LensKind::Perspective, Compat::Sound) => {
                 let t = (self.fov / 2.0).tan();
                 let x = (2.0 * (cf + 0.5) / nx - 1.0) * t;
                 let y = (1.0 - 2.0 * (rf + 0.5) / ny) * t * ny / nx;
                 Some((f + x * r + y * u).normalize())
             }
-            (CentralKind::Perspective, Compat::Yt { length, width }) => {
+            (LensKind::Perspective, Compat::Yt { length, width }) => {
                 let a = |k: f64, n: f64| if n > 1.0 { k / (n - 1.0) } else { 0.5 };
                 let v = width.0 * (a(cf, nx) - 0.5) * r + width.1 * (0.5 - a(rf, ny)) * u + length * f;
                 Some(v.normalize())
             }
-            (CentralKind::Fisheye, c) => {
+            (LensKind::Fisheye, c) => {
                 let n = self.nx as f64;
                 let (x, y) = match c {
                     Compat::Sound => (2.0 * (cf + 0.5) / n - 1.0, 1.0 - 2.0 * (rf + 0.5) / n),
@@ -352,10 +447,11 @@ impl Central {
                 let (ex, ey) = if rho > 0.0 { (x / rho, y / rho) } else { (0.0, 0.0) };
                 Some((theta.sin() * (ex * r + ey * u) + theta.cos() * f).normalize())
             }
-            (CentralKind::Spherical, c) => {
+            (LensKind::Spherical, c) => {
                 let (psi, phi) = self.angles(row, col, c);
                 Some(phi.cos() * psi.cos() * f + phi.cos() * psi.sin() * r + phi.sin() * u)
             }
+            (LensKind::PlaneParallel, _) => unreachable!("{PLANE_IS_NOT_CENTRAL}"),
         }
     }
 
@@ -371,10 +467,29 @@ impl Central {
         }
     }
 
+    /// Move the eye for one stereo eye, `offset` along `right` (negative:
+    /// the left eye): the perspective eye shifts (parallel axes), the
+    /// spherical lens makes omni-directional stereo ([`Central::ods`]; with
+    /// yt's rays, yt's sign); the fisheye has no stereo.
+    pub fn set_eye_offset(&mut self, offset: f64) -> Result<()> {
+        match (self.kind, self.compat) {
+            (LensKind::Perspective, _) => self.eye += offset * self.right,
+            // yt's left image has the offset +d (its s = +1).
+            (LensKind::Spherical, Compat::Yt { .. }) => self.ods = -offset,
+            (LensKind::Spherical, Compat::Sound) => self.ods = offset,
+            (LensKind::Fisheye, _) if offset != 0.0 => {
+                return Err(Error::invalid("--stereo needs --lens perspective or spherical, not fisheye"))
+            }
+            (LensKind::Fisheye, _) => {}
+            (LensKind::PlaneParallel, _) => unreachable!("{PLANE_IS_NOT_CENTRAL}"),
+        }
+        Ok(())
+    }
+
     /// The origin of pixel (row, col)'s ray: the eye, or for
     /// omni-directional stereo the eye offset along its longitude's tangent.
     pub fn origin(&self, row: usize, col: usize) -> DVec3 {
-        if self.ods == 0.0 || self.kind != CentralKind::Spherical {
+        if self.ods == 0.0 || self.kind != LensKind::Spherical {
             return self.eye;
         }
         let (psi, _) = self.angles(row, col, self.compat);
@@ -404,11 +519,11 @@ impl Lens for Central {
             };
         };
         match (self.kind, self.compat) {
-            (CentralKind::Perspective, Compat::Sound) => {
+            (LensKind::Perspective, Compat::Sound) => {
                 let c = dir.dot(self.forward);
                 Ray { origin, dir, t_min: self.near / c, t_max: self.far / c }
             }
-            (CentralKind::Perspective, Compat::Yt { length, width }) => {
+            (LensKind::Perspective, Compat::Yt { length, width }) => {
                 let (nx, ny) = (self.nx as f64, self.ny as f64);
                 let a = |k: usize, n: f64| if n > 1.0 { k as f64 / (n - 1.0) } else { 0.5 };
                 let v = width.0 * (a(col, nx) - 0.5) * self.right
@@ -423,7 +538,7 @@ impl Lens for Central {
 
     fn footprint(&self, lo: DVec3, hi: DVec3) -> PixelRect {
         let full = PixelRect::full(self.nx, self.ny);
-        if self.kind != CentralKind::Perspective || self.ods != 0.0 {
+        if self.kind != LensKind::Perspective || self.ods != 0.0 {
             return full;
         }
         // Pinhole projection of the box's corners, when all lie in front of
@@ -477,10 +592,11 @@ impl Lens for Central {
         let n = self.nx as f64;
         t.max(0.0)
             * match (self.kind, self.compat) {
-                (CentralKind::Perspective, Compat::Sound) => 2.0 * (self.fov / 2.0).tan() / n,
-                (CentralKind::Perspective, Compat::Yt { length, width }) => width.0 / length / (n - 1.0).max(1.0),
-                (CentralKind::Fisheye, _) => self.fov / n,
-                (CentralKind::Spherical, _) => 2.0 * std::f64::consts::PI / n,
+                (LensKind::Perspective, Compat::Sound) => 2.0 * (self.fov / 2.0).tan() / n,
+                (LensKind::Perspective, Compat::Yt { length, width }) => width.0 / length / (n - 1.0).max(1.0),
+                (LensKind::Fisheye, _) => self.fov / n,
+                (LensKind::Spherical, _) => 2.0 * std::f64::consts::PI / n,
+                (LensKind::PlaneParallel, _) => unreachable!("{PLANE_IS_NOT_CENTRAL}"),
             }
     }
 }

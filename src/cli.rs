@@ -1,10 +1,13 @@
 //! Command-line interface: raw arguments are parsed once (clap) and turned
 //! into validated pipeline settings; nothing else reads the arguments.
 
+use crate::camera::LensKind;
+use crate::composite::Strategy;
 use crate::error::{Error, Result};
-use crate::settings::{CameraSettings, DataSettings, LensKind, ProjectSettings, RenderSettings, Stereo, StereoMode};
 use crate::raycast::PathUnit;
+use crate::settings::{CameraSettings, DataSettings, IoMode, ProjectSettings, RenderSettings, Stereo, StereoMode};
 use crate::volume::Scaling;
+use clap::builder::PossibleValue;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use glam::DVec3;
 use std::path::PathBuf;
@@ -93,21 +96,19 @@ pub struct ScalingPredictArgs {
     pub alpha: Option<f64>,
 }
 
+// The shared groups' help texts are render's; `tf` words its own.
 #[derive(Args, Debug, Clone)]
+#[command(
+    mut_arg("log", |a| a.help("log10 scaling (default: when the field is positive over two decades or more)")),
+    mut_arg("linear", |a| a.help(None::<&str>)),
+    mut_arg("bounds", |a| a.help("Histogram and transfer-function bounds LO,HI (in log10 with --log)")),
+    mut_arg("tf", |a| a.help("The transfer function to plot (the render's --tf syntax)")),
+)]
 pub struct TfArgs {
     #[command(flatten)]
     pub data: DataArgs,
-    /// log10 scaling (default: when the field is positive over two decades or more).
-    #[arg(long, conflicts_with = "linear")]
-    pub log: bool,
-    #[arg(long)]
-    pub linear: bool,
-    /// Histogram and transfer-function bounds LO,HI (in log10 with --log).
-    #[arg(long, allow_hyphen_values = true)]
-    pub bounds: Option<String>,
-    /// The transfer function to plot (the render's --tf syntax).
-    #[arg(long)]
-    pub tf: Option<String>,
+    #[command(flatten)]
+    pub transfer: TfFlags,
     /// Grey opacity (for the default transfer function's alphas).
     #[arg(long)]
     pub grey_opacity: bool,
@@ -130,21 +131,15 @@ impl TfArgs {
         if !(1..=1_000_000).contains(&self.bins) {
             return Err(Error::invalid(format!("--bins {}: must be from 1 to 1000000", self.bins)));
         }
-        let bounds = parse_bounds(self.bounds.as_deref())?;
-        if let Some(spec) = &self.tf {
+        let bounds = self.transfer.bounds()?;
+        if let Some(spec) = &self.transfer.tf {
             crate::transfer::parse_spec(spec, bounds.unwrap_or((0.0, 1.0)), self.grey_opacity)?;
         }
         Ok(crate::settings::TfSettings {
             data: self.data.settings()?,
-            scaling: if self.log {
-                Some(Scaling::Log10)
-            } else if self.linear {
-                Some(Scaling::Linear)
-            } else {
-                None
-            },
+            scaling: self.transfer.scaling(),
             bounds,
-            tf: self.tf.clone(),
+            tf: self.transfer.tf.clone(),
             grey_opacity: self.grey_opacity,
             bins: self.bins,
             weight: self.weight.parse()?,
@@ -182,8 +177,8 @@ pub struct DataArgs {
     pub threads: Option<usize>,
     /// How ranks read: independent (each on its own) or collective
     /// (parallel HDF5 / MPI-IO, ranks sharing a file read it together).
-    #[arg(long, default_value = "independent")]
-    pub io: String,
+    #[arg(long, default_value = "independent", value_parser = SettingParser::<IoMode>::default())]
+    pub io: IoMode,
     /// Metrics: one JSON record per rank (phase times, bytes read by our
     /// count and the OS's, bytes sent, peak RSS, P, threads, image and
     /// tile size, dataset, git revision, MPI library), one line each.
@@ -216,8 +211,8 @@ pub struct CameraArgs {
     pub resolution: String,
     /// Lens: plane-parallel (orthographic), perspective (pinhole), fisheye
     /// (equidistant, dome master) or spherical (equirectangular all-sky).
-    #[arg(long, value_enum, default_value_t = LensArg::PlaneParallel)]
-    pub lens: LensArg,
+    #[arg(long, value_enum, default_value_t = LensKind::PlaneParallel)]
+    pub lens: LensKind,
     /// Eye X,Y,Z of a central lens; it looks at --center (default:
     /// perspective backs off along -normal until the default width fills
     /// the fov; fisheye and spherical sit at the centre, looking along
@@ -242,28 +237,10 @@ pub struct CameraArgs {
     pub yt_lens: bool,
 }
 
-#[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
-pub enum LensArg {
-    PlaneParallel,
-    Perspective,
-    Fisheye,
-    Spherical,
-}
-
-#[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
-pub enum PathUnitArg {
-    /// Code length.
-    Code,
-    /// Fractions of the slab depth (yt's convention).
-    Depth,
-}
-
-#[derive(Args, Debug)]
-pub struct RenderArgs {
-    #[command(flatten)]
-    pub data: DataArgs,
-    #[command(flatten)]
-    pub camera: CameraArgs,
+/// The transfer-function flags of `render` (and `movie`) and `tf`: the
+/// field's scaling, the bounds and the transfer function.
+#[derive(Args, Debug, Clone)]
+pub struct TfFlags {
     /// Render log10 of the field (default when the field is positive).
     #[arg(long, conflicts_with = "linear")]
     pub log: bool,
@@ -276,6 +253,187 @@ pub struct RenderArgs {
     /// Transfer function, e.g. "layers n=8 cmap=viridis; gaussian x=-1 w=0.01 rgba=1/1/1/5".
     #[arg(long)]
     pub tf: Option<String>,
+}
+
+impl TfFlags {
+    /// `--log`, `--linear`, or `None`: from the data.
+    pub fn scaling(&self) -> Option<Scaling> {
+        if self.log {
+            Some(Scaling::Log10)
+        } else if self.linear {
+            Some(Scaling::Linear)
+        } else {
+            None
+        }
+    }
+
+    /// `--bounds`, checked ([`parse_bounds`]).
+    pub fn bounds(&self) -> Result<Option<(f64, f64)>> {
+        parse_bounds(self.bounds.as_deref())
+    }
+}
+
+/// Samples per cell crossing: `render`, `movie` and `project --interpolate`.
+#[derive(Args, Debug, Clone)]
+pub struct SamplingArgs {
+    /// Samples per cell crossing.
+    #[arg(long, default_value_t = 5)]
+    pub samples_per_cell: usize,
+}
+
+impl SamplingArgs {
+    /// `--samples-per-cell`, checked ([`check_samples_per_cell`]).
+    pub fn samples_per_cell(&self) -> Result<usize> {
+        check_samples_per_cell(self.samples_per_cell)
+    }
+}
+
+/// The tile size of `render`, `movie` and `project`.
+#[derive(Args, Debug, Clone)]
+pub struct TileArgs {
+    /// Images larger than N x N pixels are rendered, composited and written in N x N tiles.
+    #[arg(long, default_value_t = 2048)]
+    pub tile_size: usize,
+}
+
+impl TileArgs {
+    /// `--tile-size`, checked ([`check_tile_size`]).
+    pub fn tile_size(&self) -> Result<usize> {
+        check_tile_size(self.tile_size)
+    }
+}
+
+/// The image files of `render` (and `movie`) and `project`.
+#[derive(Args, Debug, Clone)]
+pub struct ImageOutputArgs {
+    /// Output PNG.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Raw float32 [H][W][4] RGBA .npy.
+    #[arg(long)]
+    pub raw: Option<PathBuf>,
+}
+
+/// A scene file read by `render` (and `movie`) and `project`.
+#[derive(Args, Debug, Clone)]
+pub struct SceneArgs {
+    /// Read the settings from a TOML scene file (docs/scene.md); flags given
+    /// beside it override its values.
+    #[arg(long)]
+    pub scene: Option<PathBuf>,
+    /// Write none of the --scene file's outputs (-o, --raw, --exr, ...):
+    /// only those named on the command line. A --metadata sidecar's
+    /// outputs are never replayed.
+    #[arg(long)]
+    pub no_scene_outputs: bool,
+}
+
+/// `--tile-size N`: from 1 to [`crate::budget::MAX_IMAGE_SIDE`].
+pub fn check_tile_size(n: usize) -> Result<usize> {
+    let max = crate::budget::MAX_IMAGE_SIDE;
+    if !(1..=max).contains(&n) {
+        return Err(Error::invalid(format!("--tile-size {n}: must be from 1 to {max}")));
+    }
+    Ok(n)
+}
+
+/// `--samples-per-cell N`: from 1 to [`crate::budget::MAX_SAMPLES_PER_CELL`].
+pub fn check_samples_per_cell(n: usize) -> Result<usize> {
+    let max = crate::budget::MAX_SAMPLES_PER_CELL;
+    if !(1..=max).contains(&n) {
+        return Err(Error::invalid(format!("--samples-per-cell {n}: must be from 1 to {max}")));
+    }
+    Ok(n)
+}
+
+// The domain enums as flag values (clap stays in the CLI): each value's
+// name, and its help where `--help` lists one.
+
+impl ValueEnum for LensKind {
+    fn value_variants<'a>() -> &'a [Self] {
+        &LensKind::ALL
+    }
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        Some(PossibleValue::new(self.name()))
+    }
+}
+
+impl ValueEnum for StereoMode {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[StereoMode::Pair, StereoMode::SideBySide, StereoMode::TopBottom]
+    }
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        Some(PossibleValue::new(match self {
+            StereoMode::Pair => "pair",
+            StereoMode::SideBySide => "side-by-side",
+            StereoMode::TopBottom => "top-bottom",
+        }))
+    }
+}
+
+impl ValueEnum for PathUnit {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[PathUnit::Code, PathUnit::Depth]
+    }
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        Some(match self {
+            PathUnit::Code => PossibleValue::new("code").help("Code length"),
+            PathUnit::Depth => PossibleValue::new("depth").help("Fractions of the slab depth (yt's convention)"),
+        })
+    }
+}
+
+impl ValueEnum for Strategy {
+    fn value_variants<'a>() -> &'a [Self] {
+        &[Strategy::BinarySwap, Strategy::Tree]
+    }
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        Some(match self {
+            Strategy::BinarySwap => PossibleValue::new("binary-swap")
+                .help("Binary swap (radix-k for non-powers of two): each rank ends with 1/P of the image"),
+            Strategy::Tree => {
+                PossibleValue::new("tree").help("Tree reduction (yt's scheme): full images travel up a binary tree")
+            }
+        })
+    }
+}
+
+/// A flag parsed by its settings type's `FromStr` (`--io`), refusing a bad
+/// value with that type's own message, as the settings checks do (not
+/// clap's "invalid value ... for ...").
+#[derive(Clone, Debug)]
+struct SettingParser<T>(std::marker::PhantomData<T>);
+
+impl<T> Default for SettingParser<T> {
+    fn default() -> Self {
+        SettingParser(std::marker::PhantomData)
+    }
+}
+
+impl<T> clap::builder::TypedValueParser for SettingParser<T>
+where
+    T: std::str::FromStr<Err = Error> + Clone + Send + Sync + 'static,
+{
+    type Value = T;
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        _arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> std::result::Result<T, clap::Error> {
+        let text = value.to_str().ok_or_else(|| clap::Error::new(clap::error::ErrorKind::InvalidUtf8).with_cmd(cmd))?;
+        text.parse().map_err(|e: Error| clap::Error::raw(clap::error::ErrorKind::InvalidValue, e))
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    #[command(flatten)]
+    pub data: DataArgs,
+    #[command(flatten)]
+    pub camera: CameraArgs,
+    #[command(flatten)]
+    pub transfer: TfFlags,
     /// A multivariate transfer function from a TOML file (fields, tables,
     /// weights, channel links: docs/transfer-functions.md).
     #[arg(long, conflicts_with = "tf")]
@@ -296,12 +454,11 @@ pub struct RenderArgs {
     /// yt 4.4.3's lighting model (finite differences, emission quadratic in the table).
     #[arg(long)]
     pub yt_light: bool,
-    /// Samples per cell crossing.
-    #[arg(long, default_value_t = 5)]
-    pub samples_per_cell: usize,
+    #[command(flatten)]
+    pub sampling: SamplingArgs,
     /// Unit of the path length in the opacity update.
-    #[arg(long, value_enum, default_value_t = PathUnitArg::Code)]
-    pub path_unit: PathUnitArg,
+    #[arg(long, value_enum, default_value_t = PathUnit::Code)]
+    pub path_unit: PathUnit,
     /// Sample every brick and cell, also those whose values the transfer
     /// function maps to nothing (empty-space skipping is exact; this is for
     /// measuring it).
@@ -315,12 +472,8 @@ pub struct RenderArgs {
     /// most EPS per channel and rank.
     #[arg(long, default_value_t = crate::raycast::RenderOptions::DEFAULT_TERMINATION, allow_negative_numbers = true)]
     pub termination: f64,
-    /// Output PNG.
-    #[arg(short, long)]
-    pub output: Option<PathBuf>,
-    /// Raw float32 [H][W][4] RGBA .npy.
-    #[arg(long)]
-    pub raw: Option<PathBuf>,
+    #[command(flatten)]
+    pub outputs: ImageOutputArgs,
     /// Also plot the transfer function over the field's histogram (PNG), as `brickcast tf` does.
     #[arg(long)]
     pub tf_plot: Option<PathBuf>,
@@ -340,12 +493,11 @@ pub struct RenderArgs {
     /// Write a 16-bit PNG.
     #[arg(long)]
     pub png16: bool,
-    /// Images larger than N x N pixels are rendered, composited and written in N x N tiles.
-    #[arg(long, default_value_t = 2048)]
-    pub tile_size: usize,
+    #[command(flatten)]
+    pub tiles: TileArgs,
     /// Compositing across ranks.
-    #[arg(long, value_enum, default_value_t = CompositeArg::BinarySwap)]
-    pub composite: CompositeArg,
+    #[arg(long, value_enum, default_value_t = Strategy::BinarySwap)]
+    pub composite: Strategy,
     /// Draw the domain box into the volume (at its depth: gas in front hides it).
     #[arg(long)]
     pub draw_domain: bool,
@@ -364,15 +516,8 @@ pub struct RenderArgs {
     /// Opacity of the drawn lines.
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub line_alpha: f64,
-    /// Read the settings from a TOML scene file (docs/scene.md); flags given
-    /// beside it override its values.
-    #[arg(long)]
-    pub scene: Option<PathBuf>,
-    /// Write none of the --scene file's outputs (-o, --raw, --exr, ...):
-    /// only those named on the command line. A --metadata sidecar's
-    /// outputs are never replayed.
-    #[arg(long)]
-    pub no_scene_outputs: bool,
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// Write the scene these flags describe as TOML (docs/scene.md); with
     /// no -o/--raw, only that.
     #[arg(long)]
@@ -381,7 +526,7 @@ pub struct RenderArgs {
     /// image (side-by-side, top-bottom). Perspective: parallel eyes;
     /// spherical: omni-directional stereo.
     #[arg(long, value_enum)]
-    pub stereo: Option<StereoArg>,
+    pub stereo: Option<StereoMode>,
     /// Distance between the stereo eyes (code length; default: the view
     /// width / 200).
     #[arg(long, requires = "stereo", allow_negative_numbers = true)]
@@ -458,22 +603,21 @@ impl MovieArgs {
     }
 }
 
-#[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
-pub enum StereoArg {
-    Pair,
-    SideBySide,
-    TopBottom,
-}
-
-#[derive(Copy, Clone, Debug, ValueEnum, PartialEq, Eq)]
-pub enum CompositeArg {
-    /// Binary swap (radix-k for non-powers of two): each rank ends with 1/P of the image.
-    BinarySwap,
-    /// Tree reduction (yt's scheme): full images travel up a binary tree.
-    Tree,
-}
-
+// The shared groups' help texts are render's; `project` words its own.
 #[derive(Args, Debug)]
+#[command(
+    mut_arg("output", |a| a.help("Output PNG (log colormap)")),
+    mut_arg("raw", |a| a.help("Raw float32 [H][W] .npy")),
+    mut_arg("samples_per_cell", |a| a.help("Samples per cell crossing with --interpolate")),
+    mut_arg("tile_size", |a| a.help("Images larger than TILE^2 pixels are projected tile by tile and never held whole")),
+    mut_arg("scene", |a| a.help(
+        "Read the settings from a TOML scene file ([data], [camera], [project], [output] tables; docs/scene.md); \
+         flags given beside it override its values"
+    )),
+    mut_arg("no_scene_outputs", |a| a.help(
+        "Write none of the --scene file's outputs (-o, --raw, --fits, ...): only those named on the command line"
+    )),
+)]
 pub struct ProjectArgs {
     #[command(flatten)]
     pub data: DataArgs,
@@ -482,12 +626,8 @@ pub struct ProjectArgs {
     /// Weight field: the result is sum(f w dl) / sum(w dl).
     #[arg(long)]
     pub weight: Option<String>,
-    /// Output PNG (log colormap).
-    #[arg(short, long)]
-    pub output: Option<PathBuf>,
-    /// Raw float32 [H][W] .npy.
-    #[arg(long)]
-    pub raw: Option<PathBuf>,
+    #[command(flatten)]
+    pub outputs: ImageOutputArgs,
     /// Colormap of the PNG.
     #[arg(long, default_value = "viridis")]
     pub cmap: String,
@@ -498,26 +638,18 @@ pub struct ProjectArgs {
     /// --samples-per-cell) instead of the piecewise-constant cells.
     #[arg(long)]
     pub interpolate: bool,
-    /// Samples per cell crossing with --interpolate.
-    #[arg(long, default_value_t = 5)]
-    pub samples_per_cell: usize,
+    #[command(flatten)]
+    pub sampling: SamplingArgs,
     /// FITS float64 image with the field, units, view and a WCS in the header.
     #[arg(long)]
     pub fits: Option<PathBuf>,
     /// A colorbar on the PNG, labelled in the projected quantity's values and units.
     #[arg(long)]
     pub colorbar: bool,
-    /// Images larger than TILE^2 pixels are projected tile by tile and never held whole.
-    #[arg(long, default_value_t = 2048)]
-    pub tile_size: usize,
-    /// Read the settings from a TOML scene file ([data], [camera], [project],
-    /// [output] tables; docs/scene.md); flags given beside it override its values.
-    #[arg(long)]
-    pub scene: Option<PathBuf>,
-    /// Write none of the --scene file's outputs (-o, --raw, --fits, ...):
-    /// only those named on the command line.
-    #[arg(long)]
-    pub no_scene_outputs: bool,
+    #[command(flatten)]
+    pub tiles: TileArgs,
+    #[command(flatten)]
+    pub scene: SceneArgs,
     /// A JSON sidecar of the run's metadata (as `render --metadata`).
     #[arg(long)]
     pub metadata: Option<PathBuf>,
@@ -611,7 +743,7 @@ impl DataArgs {
             brick_size: self.brick_size.unwrap_or(BRICK_SIZE),
             format: self.format.as_deref().map(str::parse).transpose()?,
             scene_file: None,
-            io: self.io.parse()?,
+            io: self.io,
             metrics: self.metrics.clone(),
             quiet: self.quiet,
         })
@@ -658,10 +790,8 @@ impl CameraArgs {
         // What can be checked without the dataset, checked here (so a
         // dumped scene is a valid one); the rest when the camera is resolved.
         let fov = self.fov.map(|f| finite("fov", f)).transpose()?;
-        match (self.lens, fov) {
-            (LensArg::Perspective, Some(f)) => crate::camera::check_fov(crate::camera::CentralKind::Perspective, f)?,
-            (LensArg::Fisheye, Some(f)) => crate::camera::check_fov(crate::camera::CentralKind::Fisheye, f)?,
-            _ => {}
+        if let Some(f) = fov {
+            self.lens.check_fov(f)?;
         }
         let near = self.near.map(|f| finite("near", f)).transpose()?;
         let far = self.far.map(|f| finite("far", f)).transpose()?;
@@ -679,12 +809,7 @@ impl CameraArgs {
             width,
             depth: self.depth,
             resolution: parse_resolution(&self.resolution)?,
-            lens: match self.lens {
-                LensArg::PlaneParallel => LensKind::PlaneParallel,
-                LensArg::Perspective => LensKind::Perspective,
-                LensArg::Fisheye => LensKind::Fisheye,
-                LensArg::Spherical => LensKind::Spherical,
-            },
+            lens: self.lens,
             position: self.position.as_deref().map(|c| parse_vec("position", c)).transpose()?,
             fov,
             near,
@@ -697,26 +822,18 @@ impl CameraArgs {
 
 impl RenderArgs {
     pub fn settings(&self) -> Result<RenderSettings> {
-        use crate::budget::{MAX_IMAGE_SIDE, MAX_SAMPLES_PER_CELL};
         if !(self.sigma_clip > 0.0 && self.sigma_clip.is_finite()) {
             return Err(Error::invalid(format!("--sigma-clip {}: must be a finite positive number", self.sigma_clip)));
         }
-        if !(1..=MAX_IMAGE_SIDE).contains(&self.tile_size) {
-            return Err(Error::invalid(format!("--tile-size {}: must be from 1 to {MAX_IMAGE_SIDE}", self.tile_size)));
-        }
-        if !(1..=MAX_SAMPLES_PER_CELL).contains(&self.samples_per_cell) {
-            return Err(Error::invalid(format!(
-                "--samples-per-cell {}: must be from 1 to {MAX_SAMPLES_PER_CELL}",
-                self.samples_per_cell
-            )));
-        }
+        let tile_size = self.tiles.tile_size()?;
+        let samples_per_cell = self.sampling.samples_per_cell()?;
         if !(self.termination > 0.0 && self.termination < 1.0) {
             return Err(Error::invalid(format!("--termination {}: must be above 0 and below 1", self.termination)));
         }
-        let bounds = parse_bounds(self.bounds.as_deref())?;
+        let bounds = self.transfer.bounds()?;
         // The transfer function's syntax and tables, before any data is read
         // (its final bounds come from the data).
-        if let Some(spec) = &self.tf {
+        if let Some(spec) = &self.transfer.tf {
             match (crate::transfer::multi::PlanckSpec::parse(spec), crate::transfer::multi::ProjectionSpec::parse(spec))
             {
                 (Some(p), _) => {
@@ -738,7 +855,7 @@ impl RenderArgs {
             return Err(Error::invalid(format!("--line-alpha {}: must be in [0, 1]", self.line_alpha)));
         }
         let mut data = self.data.settings()?;
-        data.scene_file = self.scene.clone();
+        data.scene_file = self.scene.scene.clone();
         Ok(RenderSettings {
             annotations: crate::annotate::Annotations {
                 domain: self.draw_domain,
@@ -752,26 +869,16 @@ impl RenderArgs {
             camera: self.camera.settings()?,
             stereo: self
                 .stereo
-                .map(|m| -> Result<Stereo> {
+                .map(|mode| -> Result<Stereo> {
                     Ok(Stereo {
-                        mode: match m {
-                            StereoArg::Pair => StereoMode::Pair,
-                            StereoArg::SideBySide => StereoMode::SideBySide,
-                            StereoArg::TopBottom => StereoMode::TopBottom,
-                        },
+                        mode,
                         separation: self.eye_separation.map(|d| finite("eye-separation", d)).transpose()?,
                     })
                 })
                 .transpose()?,
-            scaling: if self.log {
-                Some(Scaling::Log10)
-            } else if self.linear {
-                Some(Scaling::Linear)
-            } else {
-                None
-            },
+            scaling: self.transfer.scaling(),
             bounds,
-            tf: self.tf.clone(),
+            tf: self.transfer.tf.clone(),
             tf_file: self.tf_file.clone(),
             grey_opacity: self.grey_opacity,
             light: if self.light || self.yt_light {
@@ -787,25 +894,19 @@ impl RenderArgs {
             } else {
                 None
             },
-            samples_per_cell: self.samples_per_cell,
-            path_unit: match self.path_unit {
-                PathUnitArg::Code => PathUnit::Code,
-                PathUnitArg::Depth => PathUnit::Depth,
-            },
+            samples_per_cell,
+            path_unit: self.path_unit,
             skip_empty: !self.no_skip_empty,
             early_termination: (!self.no_early_termination).then_some(self.termination),
-            output: self.output.clone(),
-            raw: self.raw.clone(),
+            output: self.outputs.output.clone(),
+            raw: self.outputs.raw.clone(),
             tf_plot: self.tf_plot.clone(),
             exr: self.exr.clone(),
             metadata: crate::output::metadata::Metadata { sidecar: self.metadata.clone(), ..Default::default() },
             sigma_clip: if self.display_max { None } else { Some(self.sigma_clip) },
             png16: self.png16,
-            tile_size: self.tile_size,
-            composite: match self.composite {
-                CompositeArg::BinarySwap => crate::composite::Strategy::BinarySwap,
-                CompositeArg::Tree => crate::composite::Strategy::Tree,
-            },
+            tile_size,
+            composite: self.composite,
         })
     }
 }
@@ -818,13 +919,13 @@ impl ProjectArgs {
             data.brick_size = crate::budget::PROJECT_BRICK_SIZE;
         }
         // The scene file is an input: no output may replace it.
-        data.scene_file = self.scene.clone();
+        data.scene_file = self.scene.scene.clone();
         Ok(ProjectSettings {
             data,
             camera: self.camera.settings()?,
             weight: self.weight.clone(),
-            output: self.output.clone(),
-            raw: self.raw.clone(),
+            output: self.outputs.output.clone(),
+            raw: self.outputs.raw.clone(),
             fits: self.fits.clone(),
             metadata: crate::output::metadata::Metadata {
                 command: "project".into(),
@@ -832,16 +933,7 @@ impl ProjectArgs {
                 ..Default::default()
             },
             colorbar: self.colorbar,
-            tile_size: {
-                if !(1..=crate::budget::MAX_IMAGE_SIDE).contains(&self.tile_size) {
-                    return Err(Error::invalid(format!(
-                        "--tile-size {}: must be from 1 to {}",
-                        self.tile_size,
-                        crate::budget::MAX_IMAGE_SIDE
-                    )));
-                }
-                self.tile_size
-            },
+            tile_size: self.tiles.tile_size()?,
             cmap: self.cmap.clone(),
             options: crate::raycast::ProjectOptions {
                 method: match self.method.as_str() {
@@ -850,18 +942,7 @@ impl ProjectArgs {
                     "min" => crate::raycast::ProjectMethod::Min,
                     m => return Err(Error::invalid(format!("--method '{m}': expected integrate, max or min"))),
                 },
-                interpolate: if self.interpolate {
-                    if !(1..=crate::budget::MAX_SAMPLES_PER_CELL).contains(&self.samples_per_cell) {
-                        return Err(Error::invalid(format!(
-                            "--samples-per-cell {}: must be from 1 to {}",
-                            self.samples_per_cell,
-                            crate::budget::MAX_SAMPLES_PER_CELL
-                        )));
-                    }
-                    Some(self.samples_per_cell)
-                } else {
-                    None
-                },
+                interpolate: if self.interpolate { Some(self.sampling.samples_per_cell()?) } else { None },
             },
         })
     }

@@ -292,10 +292,10 @@ fn main() {
     // Collective reads need MPI even for one process started without a
     // launcher (an MPI singleton).
     let collective = match &cli.command {
-        Command::Render(a) => a.data.io == "collective",
-        Command::Movie(a) => a.render.data.io == "collective",
-        Command::Project(a) => a.data.io == "collective",
-        Command::Tf(a) => a.data.io == "collective",
+        Command::Render(a) => a.data.io == settings::IoMode::Collective,
+        Command::Movie(a) => a.render.data.io == settings::IoMode::Collective,
+        Command::Project(a) => a.data.io == settings::IoMode::Collective,
+        Command::Tf(a) => a.data.io == settings::IoMode::Collective,
         Command::Info(_) | Command::Scaling(_) => false,
     };
     // Open MPI 4.1's own MPI-IO (OMPIO) returned wrong values in a

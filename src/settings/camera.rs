@@ -3,19 +3,9 @@
 //! [`Camera`]. The lens formulas themselves live in [`crate::camera`].
 
 use crate::amr::Hierarchy;
-use crate::camera::{Camera, PlaneParallel};
+use crate::camera::{Camera, LensFlags, LensKind, PlaneParallel};
 use crate::error::{Error, Result};
 use glam::DVec3;
-
-/// Which lens a camera uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum LensKind {
-    #[default]
-    PlaneParallel,
-    Perspective,
-    Fisheye,
-    Spherical,
-}
 
 /// Camera settings; `None` means "from the dataset" (see [`CameraSettings::resolve`]).
 #[derive(Clone, Debug)]
@@ -75,37 +65,23 @@ impl CameraSettings {
     /// centre. They look at `center` (default: the domain centre) when a
     /// position is given, else along `normal`.
     pub fn resolve(&self, h: &Hierarchy) -> Result<Camera> {
-        use crate::camera::{Central, CentralKind, Compat};
-        let kind = match self.lens {
-            LensKind::PlaneParallel => {
-                if self.position.is_some() || self.fov.is_some() || self.near.is_some() || self.far.is_some() {
-                    return Err(Error::invalid(
-                        "--position, --fov, --near and --far belong to --lens perspective, fisheye or spherical",
-                    ));
-                }
-                if self.yt_lens {
-                    return Err(Error::invalid("--yt-lens belongs to --lens perspective, fisheye or spherical"));
-                }
-                if self.eye_offset != 0.0 {
-                    return Err(Error::invalid(
-                        "--stereo needs --lens perspective or spherical (yt's plane-parallel pair: see docs/cameras.md)",
-                    ));
-                }
-                return Ok(Camera::PlaneParallel(self.resolve_plane(h)?));
-            }
-            LensKind::Perspective => CentralKind::Perspective,
-            LensKind::Fisheye => CentralKind::Fisheye,
-            LensKind::Spherical => CentralKind::Spherical,
+        use crate::camera::{Central, Compat};
+        let kind = self.lens;
+        kind.check_flags(LensFlags {
+            position: self.position.is_some(),
+            fov: self.fov.is_some(),
+            near: self.near.is_some(),
+            far: self.far.is_some(),
+            yt_lens: self.yt_lens,
+            stereo: self.eye_offset != 0.0,
+        })?;
+        // The lens without a field of view is the plane-parallel camera.
+        let Some(default_fov) = kind.default_fov() else {
+            return Ok(Camera::PlaneParallel(self.resolve_plane(h)?));
         };
-        let (nx, mut ny) = self.resolution;
-        if kind == CentralKind::Fisheye && nx != ny {
-            return Err(Error::invalid(format!("--lens fisheye makes a square image: --resolution {nx}x{ny}")));
-        }
-        if kind == CentralKind::Spherical && nx == ny && !self.yt_lens {
-            ny = (nx / 2).max(1); // 2:1 from one number
-        }
-        let fov = self.fov.unwrap_or(if kind == CentralKind::Fisheye { 180.0 } else { 60.0 });
-        crate::camera::check_fov(kind, fov)?;
+        let (nx, ny) = kind.image_size(self.resolution, self.yt_lens)?;
+        let fov = self.fov.unwrap_or(default_fov);
+        kind.check_fov(fov)?;
         let center = self.center.unwrap_or(0.5 * (h.domain_left + h.domain_right));
         let (eye, forward) = match self.position {
             Some(p) if self.yt_lens => (p, self.normal),
@@ -120,7 +96,7 @@ impl CameraSettings {
                 }
                 (p, d)
             }
-            None if kind == CentralKind::Perspective && !self.yt_lens => {
+            None if kind == LensKind::Perspective && !self.yt_lens => {
                 let plane = self.resolve_plane(h)?;
                 let dist = 0.5 * plane.width.0 / (fov.to_radians() / 2.0).tan();
                 (plane.center - dist * plane.normal, plane.normal)
@@ -137,16 +113,7 @@ impl CameraSettings {
             let width = self.width.unwrap_or((1.0, 1.0));
             c.compat = Compat::Yt { length, width };
         }
-        match kind {
-            CentralKind::Perspective => c.eye += self.eye_offset * c.right,
-            // yt's left image has the offset +d (its s = +1).
-            CentralKind::Spherical if self.yt_lens => c.ods = -self.eye_offset,
-            CentralKind::Spherical => c.ods = self.eye_offset,
-            CentralKind::Fisheye if self.eye_offset != 0.0 => {
-                return Err(Error::invalid("--stereo needs --lens perspective or spherical, not fisheye"))
-            }
-            CentralKind::Fisheye => {}
-        }
+        c.set_eye_offset(self.eye_offset)?;
         Ok(Camera::Central(c))
     }
 
@@ -182,4 +149,3 @@ impl CameraSettings {
         PlaneParallel::new(center, self.normal, self.north, width, depth, nx, ny)
     }
 }
-

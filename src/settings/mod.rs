@@ -5,7 +5,8 @@
 mod camera;
 mod movie;
 
-pub use camera::{CameraSettings, LensKind};
+pub use crate::camera::LensKind;
+pub use camera::CameraSettings;
 pub use movie::{ffmpeg_limit, frame_path, movie_cameras, MovieSettings};
 
 use crate::camera::Camera;
@@ -163,7 +164,6 @@ pub struct ProjectSettings {
     /// Method (integrate, max, min) and interpolation.
     pub options: raycast::ProjectOptions,
 }
-
 
 /// The transfer-function helper (`brickcast tf`).
 #[derive(Clone, Debug)]

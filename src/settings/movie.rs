@@ -164,8 +164,8 @@ pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Re
         crate::motion::check_path(&m.keyframes)?;
         if let Camera::Central(c) = &base {
             for k in &m.keyframes {
-                if crate::camera::check_fov(c.kind, k.fov).is_err() {
-                    let range = if c.kind == crate::camera::CentralKind::Fisheye { "(0, 360]" } else { "(0, 180)" };
+                if c.kind.check_fov(k.fov).is_err() {
+                    let range = if c.kind == LensKind::Fisheye { "(0, 360]" } else { "(0, 180)" };
                     return Err(Error::invalid(format!(
                         "keyframe at t = {}: fov {} must lie in {range} degrees",
                         k.t, k.fov
