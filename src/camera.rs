@@ -646,3 +646,113 @@ impl Lens for Camera {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn each_lens_has_its_name_and_default_fov() {
+        let names: Vec<&str> = LensKind::ALL.iter().map(|k| k.name()).collect();
+        assert_eq!(names, ["plane-parallel", "perspective", "fisheye", "spherical"]);
+        assert_eq!(LensKind::default(), LensKind::PlaneParallel);
+        assert_eq!(LensKind::PlaneParallel.default_fov(), None);
+        assert_eq!(LensKind::Perspective.default_fov(), Some(60.0));
+        assert_eq!(LensKind::Fisheye.default_fov(), Some(180.0));
+        assert_eq!(LensKind::Spherical.default_fov(), Some(60.0));
+        let central: Vec<bool> = LensKind::ALL.iter().map(|k| k.is_central()).collect();
+        assert_eq!(central, [false, true, true, true]);
+    }
+
+    #[test]
+    fn fovs_are_checked_at_the_edges_of_each_lens_range() {
+        let ok = |k: LensKind, f: f64| k.check_fov(f).is_ok();
+        let p = LensKind::Perspective;
+        assert!(ok(p, 1e-9) && ok(p, 179.999));
+        assert!(!ok(p, 0.0) && !ok(p, 180.0) && !ok(p, -1.0) && !ok(p, f64::NAN));
+        assert_eq!(
+            p.check_fov(180.0).unwrap_err().to_string(),
+            "invalid setting: --fov 180: a perspective fov must lie in (0, 180) degrees"
+        );
+        let f = LensKind::Fisheye;
+        assert!(ok(f, 1e-9) && ok(f, 180.0) && ok(f, 360.0));
+        assert!(!ok(f, 0.0) && !ok(f, 360.001) && !ok(f, f64::NAN));
+        assert_eq!(
+            f.check_fov(361.0).unwrap_err().to_string(),
+            "invalid setting: --fov 361: a fisheye fov must lie in (0, 360] degrees"
+        );
+        // The spherical lens covers the sphere whatever the fov (render warns).
+        assert!(ok(LensKind::Spherical, 400.0) && ok(LensKind::PlaneParallel, 400.0));
+    }
+
+    #[test]
+    fn fisheye_images_are_square_and_spherical_ones_two_to_one() {
+        let f = LensKind::Fisheye;
+        assert_eq!(f.image_size((64, 64), false).unwrap(), (64, 64));
+        assert_eq!(
+            f.image_size((64, 32), false).unwrap_err().to_string(),
+            "invalid setting: --lens fisheye makes a square image: --resolution 64x32"
+        );
+        let s = LensKind::Spherical;
+        assert_eq!(s.image_size((64, 64), false).unwrap(), (64, 32));
+        assert_eq!(s.image_size((1, 1), false).unwrap(), (1, 1));
+        assert_eq!(s.image_size((64, 48), false).unwrap(), (64, 48));
+        // yt's rays take the shape given.
+        assert_eq!(s.image_size((64, 64), true).unwrap(), (64, 64));
+        assert_eq!(LensKind::Perspective.image_size((64, 32), false).unwrap(), (64, 32));
+        assert_eq!(LensKind::PlaneParallel.image_size((64, 64), false).unwrap(), (64, 64));
+    }
+
+    #[test]
+    fn central_flags_belong_to_central_lenses() {
+        let all = LensFlags { position: true, fov: true, near: true, far: true, yt_lens: true, stereo: true };
+        for k in [LensKind::Perspective, LensKind::Fisheye, LensKind::Spherical] {
+            assert!(k.check_flags(all).is_ok(), "{k:?}");
+        }
+        let pp = |f: LensFlags| LensKind::PlaneParallel.check_flags(f).map_err(|e| e.to_string());
+        assert_eq!(pp(LensFlags::default()), Ok(()));
+        let central =
+            "invalid setting: --position, --fov, --near and --far belong to --lens perspective, fisheye or spherical";
+        for f in [
+            LensFlags { position: true, ..Default::default() },
+            LensFlags { fov: true, ..Default::default() },
+            LensFlags { near: true, ..Default::default() },
+            LensFlags { far: true, ..Default::default() },
+        ] {
+            assert_eq!(pp(f).unwrap_err(), central);
+        }
+        assert_eq!(
+            pp(LensFlags { yt_lens: true, ..Default::default() }).unwrap_err(),
+            "invalid setting: --yt-lens belongs to --lens perspective, fisheye or spherical"
+        );
+        assert_eq!(
+            pp(LensFlags { stereo: true, ..Default::default() }).unwrap_err(),
+            "invalid setting: --stereo needs --lens perspective or spherical (yt's plane-parallel pair: see docs/cameras.md)"
+        );
+    }
+
+    #[test]
+    fn stereo_eyes_move_by_lens() {
+        let lens =
+            |k: LensKind| Central::new(k, DVec3::ZERO, DVec3::X, DVec3::Z, 90.0, 0.0, f64::INFINITY, 8, 8).unwrap();
+        let mut p = lens(LensKind::Perspective);
+        p.set_eye_offset(-0.25).unwrap();
+        // right = forward x up = x x z = -y.
+        assert_eq!((p.eye, p.ods), (DVec3::new(0.0, 0.25, 0.0), 0.0));
+        let mut s = lens(LensKind::Spherical);
+        s.set_eye_offset(0.25).unwrap();
+        assert_eq!((s.eye, s.ods), (DVec3::ZERO, 0.25));
+        let mut y = lens(LensKind::Spherical);
+        y.compat = Compat::Yt { length: 1.0, width: (1.0, 1.0) };
+        y.set_eye_offset(0.25).unwrap();
+        assert_eq!(y.ods, -0.25);
+        let mut f = lens(LensKind::Fisheye);
+        assert!(f.set_eye_offset(0.0).is_ok());
+        assert_eq!(
+            f.set_eye_offset(0.25).unwrap_err().to_string(),
+            "invalid setting: --stereo needs --lens perspective or spherical, not fisheye"
+        );
+        let plane = Central::new(LensKind::PlaneParallel, DVec3::ZERO, DVec3::X, DVec3::Z, 90.0, 0.0, 1.0, 8, 8);
+        assert!(plane.is_err());
+    }
+}

@@ -149,3 +149,93 @@ impl CameraSettings {
         PlaneParallel::new(center, self.normal, self.north, width, depth, nx, ny)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Lens;
+
+    /// The unit cube, one grid.
+    fn cube() -> Hierarchy {
+        let grids = vec![("root".to_string(), 0, DVec3::ZERO, DVec3::ONE, [8; 3])];
+        Hierarchy::new("cube", DVec3::ZERO, DVec3::ONE, [8; 3], vec![2], grids, vec!["density".into()]).unwrap()
+    }
+
+    /// Looking along +x at the unit cube, z up: the default width is the
+    /// cube's face widened by 4%, 1.04.
+    fn along_x(lens: LensKind) -> CameraSettings {
+        CameraSettings { normal: DVec3::X, north: DVec3::Z, resolution: (64, 64), lens, ..Default::default() }
+    }
+
+    fn central(s: &CameraSettings) -> crate::camera::Central {
+        match s.resolve(&cube()).unwrap() {
+            Camera::Central(c) => c,
+            Camera::PlaneParallel(_) => panic!("{:?} made a plane-parallel camera", s.lens),
+        }
+    }
+
+    fn close(a: DVec3, b: DVec3) -> bool {
+        (a - b).length() < 1e-12
+    }
+
+    #[test]
+    fn the_default_plane_parallel_view_takes_in_the_domain() {
+        let Camera::PlaneParallel(p) = along_x(LensKind::PlaneParallel).resolve(&cube()).unwrap() else {
+            panic!("not plane-parallel")
+        };
+        assert_eq!(p.center, DVec3::splat(0.5));
+        assert!((p.width.0 - 1.04).abs() < 1e-12 && (p.width.1 - 1.04).abs() < 1e-12, "{:?}", p.width);
+        assert!((p.depth - 1.0).abs() < 1e-12, "{}", p.depth);
+        let s = CameraSettings { fov: Some(30.0), ..along_x(LensKind::PlaneParallel) };
+        assert_eq!(
+            s.resolve(&cube()).unwrap_err().to_string(),
+            "invalid setting: --position, --fov, --near and --far belong to --lens perspective, fisheye or spherical"
+        );
+    }
+
+    #[test]
+    fn the_default_perspective_eye_puts_the_default_width_in_the_fov() {
+        for fov in [None, Some(90.0), Some(30.0)] {
+            let c = central(&CameraSettings { fov, ..along_x(LensKind::Perspective) });
+            let deg = fov.unwrap_or(60.0);
+            assert!((c.fov - deg.to_radians()).abs() < 1e-15);
+            // 0.5 width / tan(fov/2) back from the centre, along -normal.
+            let dist = 0.5 * 1.04 / (deg.to_radians() / 2.0).tan();
+            assert!(close(c.eye, DVec3::new(0.5 - dist, 0.5, 0.5)), "fov {deg}: eye {:?}", c.eye);
+            assert!(close(c.forward, DVec3::X));
+            // The outer edge of the image (column -1/2) meets the focal plane at -width/2.
+            let t = (c.fov / 2.0).tan();
+            assert!((dist * t - 0.52).abs() < 1e-12);
+            assert_eq!(c.resolution(), (64, 64));
+        }
+        // 90 degrees: the eye is half a width back.
+        let c = central(&CameraSettings { fov: Some(90.0), ..along_x(LensKind::Perspective) });
+        assert!(close(c.eye, DVec3::new(0.5 - 0.52, 0.5, 0.5)), "{:?}", c.eye);
+    }
+
+    #[test]
+    fn fisheye_and_spherical_eyes_sit_at_the_centre() {
+        let f = central(&along_x(LensKind::Fisheye));
+        assert_eq!((f.eye, f.forward, f.resolution()), (DVec3::splat(0.5), DVec3::X, (64, 64)));
+        assert!((f.fov - std::f64::consts::PI).abs() < 1e-15);
+        let s = central(&along_x(LensKind::Spherical));
+        assert_eq!((s.eye, s.resolution()), (DVec3::splat(0.5), (64, 32)));
+        let bad = CameraSettings { resolution: (64, 32), ..along_x(LensKind::Fisheye) };
+        assert_eq!(
+            bad.resolve(&cube()).unwrap_err().to_string(),
+            "invalid setting: --lens fisheye makes a square image: --resolution 64x32"
+        );
+        // A position looks at the centre.
+        let p = central(&CameraSettings { position: Some(DVec3::new(0.5, 3.0, 0.5)), ..along_x(LensKind::Fisheye) });
+        assert!(close(p.forward, -DVec3::Y), "{:?}", p.forward);
+    }
+
+    #[test]
+    fn a_stereo_eye_moves_along_right() {
+        let c = central(&CameraSettings { fov: Some(90.0), eye_offset: 0.1, ..along_x(LensKind::Perspective) });
+        // right = x cross z = -y.
+        assert!(close(c.eye, DVec3::new(0.5 - 0.52, 0.4, 0.5)), "{:?}", c.eye);
+        let s = central(&CameraSettings { eye_offset: -0.1, ..along_x(LensKind::Spherical) });
+        assert_eq!(s.ods, -0.1);
+    }
+}
