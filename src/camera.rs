@@ -133,10 +133,10 @@ impl PlaneParallel {
         ny: usize,
     ) -> Result<Self> {
         let (n, up, right) = basis(normal, north)?;
-        if !(width.0 > 0.0 && width.1 > 0.0) || !width.0.is_finite() || !width.1.is_finite() {
+        if !(width.0 > 0.0 && width.1 > 0.0 && width.0.is_finite() && width.1.is_finite()) {
             return Err(Error::invalid(format!("width {width:?} must be positive")));
         }
-        if !(depth > 0.0) || !depth.is_finite() {
+        if !(depth > 0.0 && depth.is_finite()) {
             return Err(Error::invalid(format!("depth {depth} must be positive")));
         }
         if nx == 0 || ny == 0 {
@@ -353,7 +353,7 @@ pub struct Central {
 
 /// The view basis of a forward and a north vector: (forward, up, right).
 pub fn basis(forward: DVec3, north: DVec3) -> Result<(DVec3, DVec3, DVec3)> {
-    if !(forward.length() > 0.0) || !forward.is_finite() {
+    if !(forward.length() > 0.0 && forward.is_finite()) {
         return Err(Error::invalid("the view direction must be a non-zero finite vector"));
     }
     let f = forward.normalize();

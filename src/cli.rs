@@ -883,7 +883,8 @@ impl RenderArgs {
             grey_opacity: self.grey_opacity,
             light: if self.light || self.yt_light {
                 let dir = parse_vec("light-dir", &self.light_dir)?;
-                if !(dir.length() > 0.0) {
+                // Finite components (parse_vec): the length is never NaN.
+                if dir.length() <= 0.0 {
                     return Err(Error::invalid(format!("--light-dir {}: must be a non-zero vector", self.light_dir)));
                 }
                 let rgb = parse_vec("light-rgb", &self.light_rgb)?;
@@ -953,7 +954,8 @@ impl ProjectArgs {
 fn parse_bounds(b: Option<&str>) -> Result<Option<(f64, f64)>> {
     let Some(text) = b else { return Ok(None) };
     let (a, b) = parse_pair("bounds", text, false)?;
-    if !(b > a) {
+    // Both finite (parse_pair), so no NaN to refuse.
+    if b <= a {
         return Err(Error::invalid(format!("--bounds {text}: LO must be below HI")));
     }
     if !(b - a).is_finite() {

@@ -113,10 +113,8 @@ fn run(
         Job::Tf(s) => s.data.quiet,
         Job::Info(_) => false,
     };
-    if outputs.as_ref().is_some_and(|o| o.is_empty()) {
-        if !matches!(job, Job::Tf(_)) {
-            return Err(usage("nothing to write: give -o OUT.png and/or --raw OUT.npy"));
-        }
+    if outputs.as_ref().is_some_and(|o| o.is_empty()) && !matches!(job, Job::Tf(_)) {
+        return Err(usage("nothing to write: give -o OUT.png and/or --raw OUT.npy"));
     }
     let threads = threads_per_rank(threads_req, brickcast::budget::local_ranks());
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global()?;
