@@ -8,8 +8,8 @@
 
 use brickcast::camera::{Lens, PixelRect};
 use brickcast::kdtree::{self, KdTree};
-use brickcast::settings::CameraSettings;
 use brickcast::raycast::{self, PathUnit, RenderOptions};
+use brickcast::settings::CameraSettings;
 use brickcast::transfer::ColorTransferFunction;
 use brickcast::volume::{Contents, Scaling, Volume, VolumeOptions};
 use glam::DVec3;

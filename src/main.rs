@@ -4,8 +4,8 @@
 
 use brickcast::cli::{Cli, Command};
 use brickcast::comm::{Comm, MpiComm, SingleComm};
-use brickcast::{commands, settings};
 use brickcast::telemetry::Telemetry;
+use brickcast::{commands, settings};
 use clap::{CommandFactory, FromArgMatches};
 
 /// Exit status of a usage error: a flag, its value, a scene file or the

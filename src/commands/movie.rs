@@ -237,7 +237,14 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     }
     world.barrier()?;
     if let (Some(mp4), Some(pattern), 0) = (&mp4, &s.output, me) {
-        crate::output::mp4::make_mp4(pattern, mp4, m.fps, &inputs, m.mp4_timeout.unwrap_or_else(|| ffmpeg_limit(total)), !s.data.quiet)?;
+        crate::output::mp4::make_mp4(
+            pattern,
+            mp4,
+            m.fps,
+            &inputs,
+            m.mp4_timeout.unwrap_or_else(|| ffmpeg_limit(total)),
+            !s.data.quiet,
+        )?;
     }
     crate::output::plan::temps::set_incomplete(None);
     tel.bytes_read = scene.dataset().source.bytes_read();
@@ -245,4 +252,3 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(RenderOutcome { image: first, telemetry: tel, tf: resolved.color.clone() })
 }
-

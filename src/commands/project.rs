@@ -78,7 +78,8 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     };
     let scene = Scene::prepare_checked(ds.clone(), &req.fields(), comm, opts, &check)?;
     absorb_prepare(&mut tel, &scene);
-    let bad = scene.extrema(&field)?.nonfinite + weight.as_ref().map_or(Ok(0), |w| scene.extrema(w).map(|e| e.nonfinite))?;
+    let bad =
+        scene.extrema(&field)?.nonfinite + weight.as_ref().map_or(Ok(0), |w| scene.extrema(w).map(|e| e.nonfinite))?;
     if me == 0 && bad > 0 {
         tracing::warn!(
             "{} non-finite cell values (NaN, infinite or beyond float32) in '{field}'{}: those cells are left out of the line integrals",
@@ -87,9 +88,10 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
         );
     }
     // A tiled projection keeps its values beside the outputs.
-    let spill_dir = [&s.output, &s.fits, &s.raw].into_iter().flatten().next().map(|beside| {
-        beside.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_path_buf()
-    });
+    let spill_dir =
+        [&s.output, &s.fits, &s.raw].into_iter().flatten().next().map(|beside| {
+            beside.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_path_buf()
+        });
     let fo = FrameOptions { tile_size: tile, progress: !s.data.quiet, spill_dir, ..FrameOptions::default() };
     let frame = scene.project(&cam, &req, &fo)?;
     absorb(&mut tel, &frame.telemetry);
@@ -144,7 +146,15 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
                     }
                     if let Some(p) = &s.fits {
                         let h = fits_header(s, &ds, &field, weight.as_deref())?;
-                        crate::output::metadata::write_fits_streamed(outputs.tmp("--fits"), p, nx, ny, tile, &read_rows, &h)?;
+                        crate::output::metadata::write_fits_streamed(
+                            outputs.tmp("--fits"),
+                            p,
+                            nx,
+                            ny,
+                            tile,
+                            &read_rows,
+                            &h,
+                        )?;
                     }
                 }
                 drop(store);

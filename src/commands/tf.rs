@@ -166,4 +166,3 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
 /// Bins of the histogram over the data's own range that `tf`'s quantiles
 /// come from (their resolution: 1/4096 of the range).
 const QUANTILE_BINS: usize = 4096;
-

@@ -50,7 +50,10 @@ impl ProjectRequest {
             ..crate::scene::FieldRequest::scaled(&self.field, Scaling::Linear)
         }];
         if let Some(w) = &self.weight {
-            v.push(crate::scene::FieldRequest { values: self.values(), ..crate::scene::FieldRequest::scaled(w, Scaling::Linear) });
+            v.push(crate::scene::FieldRequest {
+                values: self.values(),
+                ..crate::scene::FieldRequest::scaled(w, Scaling::Linear)
+            });
         }
         v
     }
@@ -157,7 +160,9 @@ fn project_untiled(
     let full_rect = PixelRect::full(nx, ny);
     let tiles = [full_rect];
     let schedule = Schedule { tiles: &tiles, ahead: 0, pool: None, progress: false, rank: me };
-    let integrate = |t: PixelRect| -> Result<Vec<[f64; 2]>> { Ok(raycast::project_with(vols.0, vols.1, cam, rect.intersect(&t), po)) };
+    let integrate = |t: PixelRect| -> Result<Vec<[f64; 2]>> {
+        Ok(raycast::project_with(vols.0, vols.1, cam, rect.intersect(&t), po))
+    };
     let mut out = None;
     tiles::run(
         &schedule,
@@ -262,7 +267,9 @@ fn project_tiled(
     };
     let tiles = tiles::tile_rects(nx, ny, tile);
     let schedule = Schedule { tiles: &tiles, ahead: 0, pool: None, progress: me == 0 && opts.progress, rank: me };
-    let integrate = |t: PixelRect| -> Result<Vec<[f64; 2]>> { Ok(raycast::project_with(vols.0, vols.1, cam, rect.intersect(&t), po)) };
+    let integrate = |t: PixelRect| -> Result<Vec<[f64; 2]>> {
+        Ok(raycast::project_with(vols.0, vols.1, cam, rect.intersect(&t), po))
+    };
     let mut sent = 0u64;
     tiles::run(
         &schedule,

@@ -182,9 +182,8 @@ fn render_untiled(
         }
         .intersect(&full);
     }
-    let lines = (!segments.is_empty()).then(|| {
-        LineSet::new(segments.to_vec(), cam, rect, opts.annotations.width, opts.annotations.alpha, region)
-    });
+    let lines = (!segments.is_empty())
+        .then(|| LineSet::new(segments.to_vec(), cam, rect, opts.annotations.width, opts.annotations.alpha, region));
     let show = me == 0 && opts.progress;
     let tiles = [full];
     let schedule = Schedule { tiles: &tiles, ahead: 0, pool: None, progress: false, rank: me };
@@ -238,8 +237,13 @@ fn render_tiled(
     let tiles = tiles::tile_rects(nx, ny, tile);
     /// Tiles rendered ahead of the compositing.
     const AHEAD: usize = 2;
-    let schedule =
-        Schedule { tiles: &tiles, ahead: AHEAD, pool: opts.pool.as_deref(), progress: me == 0 && opts.progress, rank: me };
+    let schedule = Schedule {
+        tiles: &tiles,
+        ahead: AHEAD,
+        pool: opts.pool.as_deref(),
+        progress: me == 0 && opts.progress,
+        rank: me,
+    };
     let integrate = |t: PixelRect| -> Result<(PartialImage, KernelCounts)> {
         raycast::render_shaded(sh, cam, &ro, rect.intersect(&t), None, None)
     };

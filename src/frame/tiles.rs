@@ -16,7 +16,12 @@ pub(crate) fn tile_rects(nx: usize, ny: usize, tile: usize) -> Vec<PixelRect> {
     (0..ny)
         .step_by(tile)
         .flat_map(|ty| {
-            (0..nx).step_by(tile).map(move |tx| PixelRect { x0: tx, y0: ty, w: tile.min(nx - tx), h: tile.min(ny - ty) })
+            (0..nx).step_by(tile).map(move |tx| PixelRect {
+                x0: tx,
+                y0: ty,
+                w: tile.min(nx - tx),
+                h: tile.min(ny - ty),
+            })
         })
         .collect()
 }
@@ -147,10 +152,15 @@ mod tests {
             let s = Schedule { tiles: &tiles, ahead, pool: None, progress: false, rank: 0 };
             let mut got = Vec::new();
             let mut tel = Telemetry::default();
-            run(&s, &|r: PixelRect| Ok(r.x0 * 100 + r.y0), |i, p, _| {
-                got.push((i, p));
-                Ok(())
-            }, &mut tel)
+            run(
+                &s,
+                &|r: PixelRect| Ok(r.x0 * 100 + r.y0),
+                |i, p, _| {
+                    got.push((i, p));
+                    Ok(())
+                },
+                &mut tel,
+            )
             .unwrap();
             let want: Vec<(usize, usize)> = tiles.iter().enumerate().map(|(i, r)| (i, r.x0 * 100 + r.y0)).collect();
             assert_eq!(got, want, "ahead {ahead}");

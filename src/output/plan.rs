@@ -347,7 +347,9 @@ mod tests {
         std::fs::write(&input, b"x").unwrap();
         let png = d.path().join("a.png");
         let npy = d.path().join("a.npy");
-        let ok = OutputPlan::new(&[("-o", &png, Kind::Png), ("--raw", &npy, Kind::Npy)], std::slice::from_ref(&input), 7).unwrap();
+        let ok =
+            OutputPlan::new(&[("-o", &png, Kind::Png), ("--raw", &npy, Kind::Npy)], std::slice::from_ref(&input), 7)
+                .unwrap();
         assert_eq!(ok.targets[0].tmp, d.path().join(".a.png.partial-7"));
         let e = OutputPlan::new(&[("-o", &input, Kind::Png)], std::slice::from_ref(&input), 1).unwrap_err().to_string();
         assert!(e.contains("output path is an input file"), "{e}");

@@ -332,7 +332,9 @@ impl<'c> Scene<'c> {
         for name in distinct {
             let mine: Vec<&FieldRequest> =
                 reqs.iter().zip(&names).filter(|(_, n)| *n == name).map(|(r, _)| r).collect();
-            let cache = tel.time("read+build", || read::field_cache(comm, &ds, opts.io, opts.brick_size, &self.dec, name, &self.tree))?;
+            let cache = tel.time("read+build", || {
+                read::field_cache(comm, &ds, opts.io, opts.brick_size, &self.dec, name, &self.tree)
+            })?;
             let known = self.extrema_of(name).is_some();
             // The extrema decide default scalings and histogram bounds: when
             // they are needed first, a probe of the cells' statistics comes

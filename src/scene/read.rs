@@ -124,4 +124,3 @@ pub(super) fn decompose_within_budget(
     check(crate::budget::cells_in_region(h, &dec.boxes[comm.rank()]))?;
     Ok(dec)
 }
-

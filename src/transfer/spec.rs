@@ -47,7 +47,13 @@ impl Default for TransferFunction {
 impl TransferFunction {
     /// `--tf` text on `field` (`None`: the scene's first field).
     pub fn color(spec: &str) -> TransferFunction {
-        TransferFunction::Color { field: None, scaling: None, spec: Some(spec.to_string()), bounds: None, grey_opacity: false }
+        TransferFunction::Color {
+            field: None,
+            scaling: None,
+            spec: Some(spec.to_string()),
+            bounds: None,
+            grey_opacity: false,
+        }
     }
 
     /// Parse what a render was given, once: `--tf` text (`tf`), a

@@ -2,10 +2,10 @@
 //! test skips (loudly) when it is absent, npy reading and image comparison.
 
 use brickcast::comm::SingleComm;
-use brickcast::image::RgbaImage;
 use brickcast::commands;
-use brickcast::settings::{CameraSettings, DataSettings, RenderSettings};
+use brickcast::image::RgbaImage;
 use brickcast::raycast::PathUnit;
+use brickcast::settings::{CameraSettings, DataSettings, RenderSettings};
 use brickcast::volume::Scaling;
 use glam::DVec3;
 use std::path::PathBuf;

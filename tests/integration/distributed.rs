@@ -3,8 +3,8 @@
 
 use crate::common::*;
 use brickcast::comm::LocalComm;
-use brickcast::composite::{band, Plan, Strategy};
 use brickcast::commands;
+use brickcast::composite::{band, Plan, Strategy};
 use glam::DVec3;
 use std::process::Command;
 

@@ -143,9 +143,10 @@ fn two_scenes_render_side_by_side_as_they_do_alone() {
             ("temperature", TransferFunction::color("layers n=3 w=0.01 cmap=magma"), LensKind::Perspective)
         };
         let scene = Scene::prepare(ds.clone(), &[field], &comm, PrepareOptions::default()).unwrap();
-        let cam = CameraSettings { lens, resolution: (72, 60), normal: DVec3::new(0.3, 1.0, 0.5), ..Default::default() }
-            .resolve(&ds.hierarchy)
-            .unwrap();
+        let cam =
+            CameraSettings { lens, resolution: (72, 60), normal: DVec3::new(0.3, 1.0, 0.5), ..Default::default() }
+                .resolve(&ds.hierarchy)
+                .unwrap();
         let mut last = Vec::new();
         for _ in 0..3 {
             last = rgba_bits(&scene.render(&cam, &tf, &FrameOptions::default()).unwrap());

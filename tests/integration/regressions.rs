@@ -6,7 +6,7 @@
 use crate::common::*;
 use brickcast::comm::SingleComm;
 use brickcast::commands;
-use brickcast::settings::{CameraSettings};
+use brickcast::settings::CameraSettings;
 use glam::DVec3;
 use std::path::{Path, PathBuf};
 
