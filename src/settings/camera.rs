@@ -88,7 +88,6 @@ impl CameraSettings {
             Some(p) => {
                 let d = center - p;
                 // A NaN position (from a library caller) is refused here too.
-                #[allow(clippy::neg_cmp_op_on_partial_ord)]
                 if !(d.length() > 1e-12 * (h.domain_right - h.domain_left).length()) {
                     return Err(Error::invalid(format!(
                         "--position {:?} is at the focus --center {:?}: the eye needs a direction to look in",
