@@ -43,3 +43,28 @@ impl Error {
         Error::Read { path: path.to_path_buf(), grid: grid.to_string(), field: field.to_string(), message }
     }
 }
+
+/// How much of a value a message echoes.
+const ECHO_CHARS: usize = 60;
+
+/// `s` cut to [`ECHO_CHARS`] characters, for a message that quotes a
+/// value as given (a flag's, or a scene file's).
+pub fn echo(s: &str) -> String {
+    if s.chars().count() <= ECHO_CHARS {
+        s.to_string()
+    } else {
+        format!("{}... ({} characters)", s.chars().take(ECHO_CHARS).collect::<String>(), s.chars().count())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn echo_cuts_long_values_by_characters() {
+        let sixty = "é".repeat(60);
+        assert_eq!(echo(&sixty), sixty);
+        assert_eq!(echo(&format!("{sixty}x")), format!("{sixty}... (61 characters)"));
+    }
+}

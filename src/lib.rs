@@ -44,7 +44,6 @@ pub mod progress;
 pub mod raycast;
 pub mod scaling;
 pub mod scene;
-pub mod scene_file;
 pub mod settings;
 pub mod telemetry;
 pub mod tfhelper;

@@ -2,7 +2,7 @@
 //! command, report errors with their chain and exit non-zero (aborting the
 //! MPI job when running under MPI, so no rank is left waiting).
 
-use brickcast::cli::{Cli, Command};
+use brickcast::cli::{scene_file, Cli, Command};
 use brickcast::comm::{Comm, MpiComm, SingleComm};
 use brickcast::telemetry::Telemetry;
 use brickcast::{commands, settings};
@@ -58,7 +58,7 @@ enum Job<'a> {
 fn run(
     cli: &Cli,
     comm: &dyn Comm,
-    scene: Option<&brickcast::scene_file::SceneFile>,
+    scene: Option<&scene_file::SceneFile>,
     scene_text: Option<String>,
 ) -> anyhow::Result<()> {
     // Every flag is validated first: nothing, not even the thread pool, is
@@ -225,8 +225,8 @@ fn main() {
             .mut_subcommand("movie", |c| c.args_override_self(true))
             .mut_subcommand("project", |c| c.args_override_self(true))
     };
-    let brickcast::scene_file::Expanded { argv, dump_argv, scene } =
-        match brickcast::scene_file::expand(std::env::args().collect(), &command()) {
+    let scene_file::Expanded { argv, dump_argv, scene } =
+        match scene_file::expand(std::env::args().collect(), &command()) {
             Ok(x) => x,
             Err(e) => {
                 eprintln!("error: {e}");
@@ -275,13 +275,7 @@ fn main() {
         Ok(c) => c,
         Err(e) => e.exit(),
     };
-    let quiet = match &cli.command {
-        Command::Render(a) => a.data.quiet,
-        Command::Movie(a) => a.render.data.quiet,
-        Command::Project(a) => a.data.quiet,
-        Command::Tf(a) => a.data.quiet,
-        Command::Info(_) | Command::Scaling(_) => false,
-    };
+    let quiet = cli.command.data().is_some_and(|d| d.quiet);
     let default_level = if quiet { "warn" } else { "info" };
     tracing_subscriber::fmt()
         .with_env_filter(
@@ -297,13 +291,7 @@ fn main() {
     }
     // Collective reads need MPI even for one process started without a
     // launcher (an MPI singleton).
-    let collective = match &cli.command {
-        Command::Render(a) => a.data.io == settings::IoMode::Collective,
-        Command::Movie(a) => a.render.data.io == settings::IoMode::Collective,
-        Command::Project(a) => a.data.io == settings::IoMode::Collective,
-        Command::Tf(a) => a.data.io == settings::IoMode::Collective,
-        Command::Info(_) | Command::Scaling(_) => false,
-    };
+    let collective = cli.command.data().is_some_and(|d| d.io == settings::IoMode::Collective);
     // Open MPI 4.1's own MPI-IO (OMPIO) returned wrong values in a
     // collective read of small Enzo grids at 3 ranks (docs/performance.md);
     // ROMIO, the two-phase implementation the big sites run, is right.
@@ -355,9 +343,9 @@ fn main() {
                 inputs.push(brickcast::data::split_spec(&data.dataset).0.into());
             }
             let cmd = command();
-            let text = brickcast::scene_file::dump(sub, cmd.find_subcommand(name).expect("subcommand"), &keyframes);
+            let text = scene_file::dump(sub, cmd.find_subcommand(name).expect("subcommand"), &keyframes);
             if comm.rank() == 0 {
-                if let Err(e) = brickcast::scene_file::write_scene(&path, &text, &inputs) {
+                if let Err(e) = scene_file::write_scene(&path, &text, &inputs) {
                     fail(comm.as_ref(), &format!("error: {e}"), 1);
                 }
             }
@@ -372,7 +360,7 @@ fn main() {
         (Command::Render(_) | Command::Movie(_) | Command::Project(_), Some((name, sub))) => {
             let cmd = command();
             let keyframes = scene.as_ref().map(|s| s.keyframes.clone()).unwrap_or_default();
-            cmd.find_subcommand(name).map(|c| brickcast::scene_file::dump(sub, c, &keyframes))
+            cmd.find_subcommand(name).map(|c| scene_file::dump(sub, c, &keyframes))
         }
         _ => None,
     };

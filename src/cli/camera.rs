@@ -57,7 +57,7 @@ pub struct CameraArgs {
 }
 
 fn parse_resolution(s: &str) -> Result<(usize, usize)> {
-    let e = crate::scene_file::echo(s);
+    let e = crate::error::echo(s);
     let bad = || Error::invalid(format!("--resolution '{e}': expected N or WxH with positive integers"));
     let (w, h) = match s.split_once(['x', 'X']) {
         Some((a, b)) => (a.trim().parse::<usize>().map_err(|_| bad())?, b.trim().parse::<usize>().map_err(|_| bad())?),

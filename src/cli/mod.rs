@@ -8,8 +8,9 @@
 //! `data` (the dataset and how it is read), `camera` (the view) and
 //! `groups` (transfer function, sampling, tiles, image outputs, scene
 //! files); `values` makes the domain enums clap values and `parse` reads
-//! numbers and vectors from flag text. This module tree and `main.rs` are
-//! the only users of `clap`.
+//! numbers and vectors from flag text. [`scene_file`] reads and writes TOML
+//! scene files, whose keys are these flags. This module tree and `main.rs`
+//! are the only users of `clap`.
 
 mod camera;
 mod data;
@@ -20,6 +21,7 @@ mod parse;
 mod project;
 mod render;
 mod scaling;
+pub mod scene_file;
 mod tf;
 mod values;
 
@@ -62,6 +64,20 @@ pub enum Command {
     /// summary of the runs) and `predict` (a cost model calibrated on the
     /// runs, extrapolated to other rank counts and images; docs/tuning.md).
     Scaling(ScalingArgs),
+}
+
+impl Command {
+    /// The dataset group of a command that reads data: `None` for `info`
+    /// (a dataset name only) and `scaling` (metrics files).
+    pub fn data(&self) -> Option<&DataArgs> {
+        match self {
+            Command::Render(a) => Some(&a.data),
+            Command::Movie(a) => Some(&a.render.data),
+            Command::Project(a) => Some(&a.data),
+            Command::Tf(a) => Some(&a.data),
+            Command::Info(_) | Command::Scaling(_) => None,
+        }
+    }
 }
 
 #[cfg(test)]

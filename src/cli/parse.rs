@@ -6,7 +6,7 @@ use glam::DVec3;
 
 /// `X,Y,Z`: three finite numbers.
 pub(super) fn parse_vec(name: &str, s: &str) -> Result<DVec3> {
-    let e = crate::scene_file::echo(s);
+    let e = crate::error::echo(s);
     let v: Vec<f64> = s
         .split(',')
         .map(|x| x.trim().parse::<f64>())
@@ -20,7 +20,7 @@ pub(super) fn parse_vec(name: &str, s: &str) -> Result<DVec3> {
 
 /// `A` or `A,B` (`single` allows the one-number form, meaning `A,A`), finite.
 pub(super) fn parse_pair(name: &str, s: &str, single: bool) -> Result<(f64, f64)> {
-    let e = crate::scene_file::echo(s);
+    let e = crate::error::echo(s);
     let form = if single { "W or W,H" } else { "LO,HI" };
     let v: Vec<f64> = s
         .split(',')

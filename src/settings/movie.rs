@@ -98,7 +98,7 @@ pub fn frame_path(pattern: &Path, i: usize) -> Result<PathBuf> {
         _ => {
             return Err(Error::invalid(format!(
                 "{}: the frame number's width {width_digits} is too large (at most {MAX_FRAME_WIDTH} digits)",
-                crate::scene_file::echo(&s)
+                crate::error::echo(&s)
             )))
         }
     };

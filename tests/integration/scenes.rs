@@ -276,8 +276,8 @@ fn every_example_in_docs_scene_md_is_a_valid_scene() {
         let body = block.split("```").next().unwrap();
         let p = dir.path().join(format!("ex{i}.toml"));
         std::fs::write(&p, body).unwrap();
-        let s =
-            brickcast::scene_file::SceneFile::load(&p, movie).unwrap_or_else(|e| panic!("example {i}: {e}\n{body}"));
+        let s = brickcast::cli::scene_file::SceneFile::load(&p, movie)
+            .unwrap_or_else(|e| panic!("example {i}: {e}\n{body}"));
         assert!(!s.args.is_empty() || !s.keyframes.is_empty(), "example {i} says nothing");
         n += 1;
     }

@@ -103,18 +103,8 @@ const MAX_SCENE_BYTES: u64 = 1 << 20;
 const MAX_LINE_BYTES: usize = 64 << 10;
 
 /// Longest value of a key (a string, or the numbers of an array, as text)
-/// a scene may hold, and how much of a refused one a message echoes.
+/// a scene may hold (messages echo values cut short: [`crate::error::echo`]).
 const MAX_VALUE_CHARS: usize = 64 << 10;
-const ECHO_CHARS: usize = 60;
-
-/// `s` cut to [`ECHO_CHARS`] characters for a message.
-pub fn echo(s: &str) -> String {
-    if s.chars().count() <= ECHO_CHARS {
-        s.to_string()
-    } else {
-        format!("{}... ({} characters)", s.chars().take(ECHO_CHARS).collect::<String>(), s.chars().count())
-    }
-}
 
 fn section_of(key: &str) -> Option<&'static str> {
     SECTIONS.iter().find(|(_, keys)| keys.contains(&key)).map(|(s, _)| *s)
@@ -509,13 +499,6 @@ pub fn write_scene(path: &Path, text: &str, inputs: &[PathBuf]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn echo_cuts_long_values_by_characters() {
-        let sixty = "é".repeat(60);
-        assert_eq!(echo(&sixty), sixty);
-        assert_eq!(echo(&format!("{sixty}x")), format!("{sixty}... (61 characters)"));
-    }
 
     #[test]
     fn keys_belong_to_their_tables() {
