@@ -22,7 +22,7 @@ pub use tf::{tf_helper, TfOutcome};
 
 use crate::amr::Dataset;
 use crate::comm::Comm;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::fault;
 use crate::output::plan::{Kind, OutputPlan};
 use crate::settings::DataSettings;
@@ -53,20 +53,8 @@ fn open_dataset(comm: &dyn Comm, d: &DataSettings, tel: &mut Telemetry) -> Resul
         ds.hierarchy.resolve_field(f)?;
     }
     let field = ds.hierarchy.resolve_field(list.first().map(String::as_str).unwrap_or(&ds.hierarchy.fields[0]))?;
-    if d.io == crate::settings::IoMode::Collective {
-        if comm.mpi().is_none() {
-            return Err(Error::invalid(
-                "--io collective needs the MPI world: start under mpirun or srun (one rank is fine), without --frame-groups",
-            ));
-        }
-        let g = &ds.hierarchy.grids[0];
-        if ds.source.request(g, &field, &g.cells).is_none() {
-            return Err(Error::invalid(format!(
-                "--io collective: dataset '{}' is not read through HDF5 hyperslabs; use --io independent",
-                d.dataset
-            )));
-        }
-    }
+    // Before the outputs are validated, as every check of the settings.
+    crate::scene::check_io(&ds, comm, d.io, &field, &d.dataset)?;
     Ok((ds, field))
 }
 

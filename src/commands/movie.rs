@@ -4,7 +4,7 @@
 //! `--frame-groups G` splits the ranks into G groups that each render
 //! every G-th frame.
 
-use super::render::{absorb_prepare, ineffective_settings, report_scene, write_png_of, RenderOutcome};
+use super::render::{absorb_prepare, ineffective_settings, report_scene, PngStyle, RenderOutcome};
 use super::{absorb, input_files, open_dataset, warn_if_empty, Outputs};
 use crate::camera::Lens;
 use crate::comm::Comm;
@@ -207,7 +207,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
             if let Some(img) = imgs.first() {
                 if let Some(p) = &s.output {
                     let dest = frame_path(p, i)?;
-                    write_png_of(outputs.tmp("-o"), &dest, img, s, &frame)?;
+                    PngStyle::of(s, &frame).write(outputs.tmp("-o"), &dest, img)?;
                     let mut rec = crate::output::metadata::record(
                         &s.metadata,
                         &s.data.dataset,

@@ -225,26 +225,46 @@ pub(super) fn report_scene(scene: &Scene, r: &Resolved, s: &RenderSettings, tf: 
     Ok(())
 }
 
-/// Write the PNG of `img`: at the lines' display scale when lines are
-/// drawn (else `--sigma-clip`/max), with the colorbar overlay when asked.
-pub(super) fn write_png_of(tmp: &Path, dest: &Path, img: &RgbaImage, s: &RenderSettings, frame: &Frame) -> Result<()> {
-    let line_scale = frame.line_scale;
-    let k = line_scale.unwrap_or_else(|| output::display_scale(img, s.sigma_clip));
-    let Some(tf) = frame.color_tf.as_ref().filter(|_| s.annotations.colorbar) else {
-        return match line_scale {
-            Some(k) => output::write_png_file_scaled(tmp, dest, img, k, s.png16),
-            None => output::write_png_file(tmp, dest, img, s.sigma_clip, s.png16),
+/// What the PNG writer needs of a render's settings and its (first)
+/// frame: the display scale (the lines', when lines are drawn; else
+/// `--sigma-clip` or the maximum), the bit depth, and the colorbar when
+/// one is asked for.
+pub(super) struct PngStyle {
+    line_scale: Option<f64>,
+    sigma_clip: Option<f64>,
+    png16: bool,
+    /// The colorbar's transfer function and title.
+    colorbar: Option<(ColorTransferFunction, String)>,
+}
+
+impl PngStyle {
+    pub(super) fn of(s: &RenderSettings, frame: &Frame) -> PngStyle {
+        let colorbar = frame.color_tf.as_ref().filter(|_| s.annotations.colorbar).map(|tf| {
+            let field = &frame.field;
+            let title = match frame.scaling {
+                Scaling::Log10 => format!("log10 {field} (code units)"),
+                Scaling::Linear => format!("{field} (code units)"),
+            };
+            (tf.clone(), title)
+        });
+        PngStyle { line_scale: frame.line_scale, sigma_clip: s.sigma_clip, png16: s.png16, colorbar }
+    }
+
+    /// Write the PNG of `img` (`tmp`, named `dest` in messages), with the
+    /// colorbar overlay when asked.
+    pub(super) fn write(&self, tmp: &Path, dest: &Path, img: &RgbaImage) -> Result<()> {
+        let Some((tf, title)) = &self.colorbar else {
+            return match self.line_scale {
+                Some(k) => output::write_png_file_scaled(tmp, dest, img, k, self.png16),
+                None => output::write_png_file(tmp, dest, img, self.sigma_clip, self.png16),
+            };
         };
-    };
-    let k = if k > 0.0 && k.is_finite() { k } else { 1.0 };
-    let mut shown = img.clone();
-    let field = &frame.field;
-    let title = match frame.scaling {
-        Scaling::Log10 => format!("log10 {field} (code units)"),
-        Scaling::Linear => format!("{field} (code units)"),
-    };
-    crate::overlay::colorbar(&mut shown, tf, &title, k);
-    output::write_png_file_scaled(tmp, dest, &shown, k, s.png16)
+        let k = self.line_scale.unwrap_or_else(|| output::display_scale(img, self.sigma_clip));
+        let k = if k > 0.0 && k.is_finite() { k } else { 1.0 };
+        let mut shown = img.clone();
+        crate::overlay::colorbar(&mut shown, tf, title, k);
+        output::write_png_file_scaled(tmp, dest, &shown, k, self.png16)
+    }
 }
 
 /// Volume render: open, check the outputs, prepare the scene, render each
@@ -317,20 +337,10 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             absorb(&mut tel, &f.telemetry);
             frames.push(f);
         }
+        // The PNGs' scale and colorbar are the first eye's.
+        let style = PngStyle::of(s, &frames[0]);
         // What is written: the image, each eye's, or the eyes side by side
         // or one above the other.
-        let proto = &frames[0];
-        let meta = Frame {
-            width: proto.width,
-            height: proto.height,
-            grey: proto.grey,
-            pixels: FramePixels::Image(None),
-            telemetry: Telemetry::default(),
-            color_tf: proto.color_tf.clone(),
-            field: proto.field.clone(),
-            scaling: proto.scaling,
-            line_scale: proto.line_scale,
-        };
         let mut imgs: Vec<RgbaImage> = frames.into_iter().filter_map(Frame::into_image).collect();
         let written: Vec<(&'static str, &'static str, RgbaImage)> = match s.stereo.map(|st| st.mode) {
             _ if imgs.is_empty() => Vec::new(),
@@ -347,7 +357,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
             let mut pngs = Vec::new();
             for (png_flag, raw_flag, img) in &written {
                 if let Some(p) = &s.output {
-                    write_png_of(outputs.tmp(png_flag), p, img, s, &meta)?;
+                    style.write(outputs.tmp(png_flag), p, img)?;
                     pngs.push(*png_flag);
                 }
                 if let Some(p) = &s.raw {

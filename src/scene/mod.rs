@@ -26,6 +26,7 @@ mod read;
 mod shading;
 
 pub use crate::frame::{Frame, FrameOptions, FramePixels, ProjectRequest};
+pub(crate) use read::check_io;
 pub use shading::Resolved;
 
 use crate::amr::{Dataset, Hierarchy};
@@ -235,7 +236,7 @@ impl<'c> Scene<'c> {
         for f in &fields {
             ds.hierarchy.resolve_field(&f.name)?;
         }
-        read::check_io(&ds, comm, options.io, &ds.hierarchy.resolve_field(&fields[0].name)?)?;
+        read::check_io(&ds, comm, options.io, &ds.hierarchy.resolve_field(&fields[0].name)?, &ds.hierarchy.name)?;
         let per_cell = crate::budget::VOLUME_BYTES_PER_CELL * fields.len() as u64;
         let no_image = |_: usize| 0u64;
         let image: &dyn Fn(usize) -> u64 = match &options.image_bytes {

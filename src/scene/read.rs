@@ -9,23 +9,33 @@ use crate::error::{Error, Result};
 use crate::kdtree::KdTree;
 use crate::settings::IoMode;
 
-/// Refuse `--io collective` where it cannot work, before anything is read.
-pub(super) fn check_io(ds: &Dataset, comm: &dyn Comm, io: IoMode, field: &str) -> Result<()> {
+/// Refuse `--io collective` where it cannot work, before anything is read:
+/// outside the MPI world, or for a dataset whose `field` is not read through
+/// HDF5 hyperslabs. `dataset` names it in the message as the caller knows it
+/// (the CLI: as given on the command line). The one check: the commands run
+/// it before the outputs are validated, [`Scene::prepare`](super::Scene::prepare)
+/// before it decomposes.
+pub(crate) fn check_io(ds: &Dataset, comm: &dyn Comm, io: IoMode, field: &str, dataset: &str) -> Result<()> {
     if io == IoMode::Collective {
         if comm.mpi().is_none() {
-            return Err(Error::invalid(
-                "--io collective needs the MPI world: start under mpirun or srun (one rank is fine), without --frame-groups",
-            ));
+            return Err(needs_the_world());
         }
         let g = &ds.hierarchy.grids[0];
         if ds.source.request(g, field, &g.cells).is_none() {
             return Err(Error::invalid(format!(
-                "--io collective: dataset '{}' is not read through HDF5 hyperslabs; use --io independent",
-                ds.hierarchy.name
+                "--io collective: dataset '{dataset}' is not read through HDF5 hyperslabs; use --io independent"
             )));
         }
     }
     Ok(())
+}
+
+/// `--io collective` without the MPI world (one process started without a
+/// launcher, or a movie's frame group).
+fn needs_the_world() -> Error {
+    Error::invalid(
+        "--io collective needs the MPI world: start under mpirun or srun (one rank is fine), without --frame-groups",
+    )
 }
 
 /// The cell cache of `field` for this rank's `tree`. Under `--io
@@ -47,9 +57,7 @@ pub(super) fn field_cache<'a>(
     if io != IoMode::Collective {
         return Ok(cache);
     }
-    let world = comm.mpi().ok_or_else(|| {
-        Error::invalid("--io collective needs the MPI world: start under mpirun or srun (one rank is fine), without --frame-groups")
-    })?;
+    let world = comm.mpi().ok_or_else(needs_the_world)?;
     let me = comm.rank();
     let h = &ds.hierarchy;
     let mut plans = Vec::with_capacity(comm.size());
