@@ -24,6 +24,7 @@ use crate::amr::Dataset;
 use crate::comm::Comm;
 use crate::error::Result;
 use crate::fault;
+use crate::output::metadata::Metadata;
 use crate::output::plan::{Kind, OutputPlan};
 use crate::settings::DataSettings;
 use crate::telemetry::Telemetry;
@@ -75,16 +76,39 @@ fn input_files(ds: &Dataset, d: &DataSettings, tf: &[PathBuf]) -> Vec<PathBuf> {
 /// temporary files are removed on drop unless committed.
 struct Outputs {
     plan: OutputPlan,
+    /// The destinations, in the order the run listed them.
+    dests: Vec<PathBuf>,
     committed: bool,
 }
 
 impl Outputs {
     fn of(comm: &dyn Comm, list: &[(&'static str, PathBuf, Kind)], inputs: &[PathBuf]) -> Result<Outputs> {
         let list: Vec<(&'static str, &Path, Kind)> = list.iter().map(|(f, p, k)| (*f, p.as_path(), *k)).collect();
-        Ok(Outputs { plan: OutputPlan::agreed(comm, &list, inputs)?, committed: false })
+        let dests = list.iter().map(|o| o.1.to_path_buf()).collect();
+        Ok(Outputs { plan: OutputPlan::agreed(comm, &list, inputs)?, dests, committed: false })
     }
     fn tmp(&self, flag: &str) -> &Path {
         self.plan.tmp(flag).expect("validated output")
+    }
+    /// Record the run in the text chunks of its PNGs (the outputs of the
+    /// flags `pngs`) and in its `--metadata` sidecar: rank 0, with the
+    /// timings so far and every destination.
+    fn write_metadata(
+        &self,
+        comm: &dyn Comm,
+        meta: &Metadata,
+        dataset: &str,
+        field: &str,
+        tel: &Telemetry,
+        pngs: &[&str],
+    ) -> Result<()> {
+        if comm.rank() != 0 {
+            return Ok(());
+        }
+        let threads = rayon::current_num_threads();
+        let rec = crate::output::metadata::record(meta, dataset, field, comm.size(), threads, &tel.phases, &self.dests);
+        let pngs: Vec<&Path> = pngs.iter().filter_map(|f| self.plan.tmp(f)).collect();
+        crate::output::metadata::emit(&rec, &pngs, self.plan.tmp("--metadata"))
     }
     /// Every rank enters the write phase's end; once all have, rank 0 moves
     /// every finished file into place.

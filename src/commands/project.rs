@@ -118,7 +118,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
                         crate::output::metadata::write_fits_file(outputs.tmp("--fits"), p, img, &h)?;
                     }
                 }
-                write_project_metadata(comm, &outputs, s, &field, &tel_so_far)?;
+                outputs.write_metadata(comm, &s.metadata, &s.data.dataset, &field, &tel_so_far, &["-o"])?;
                 outputs.commit(comm)
             })?;
             image
@@ -158,7 +158,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
                     }
                 }
                 drop(store);
-                write_project_metadata(comm, &outputs, s, &field, &tel_so_far)?;
+                outputs.write_metadata(comm, &s.metadata, &s.data.dataset, &field, &tel_so_far, &["-o"])?;
                 outputs.commit(comm)
             })?;
             None
@@ -173,33 +173,6 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
         warn_if_empty("the projection", &img.data, 1);
     }
     Ok(ProjectOutcome { image, telemetry: tel })
-}
-
-/// A projection's metadata: the PNG's text chunks and the `--metadata`
-/// sidecar (rank 0).
-fn write_project_metadata(
-    comm: &dyn Comm,
-    outputs: &Outputs,
-    s: &ProjectSettings,
-    field: &str,
-    tel: &Telemetry,
-) -> Result<()> {
-    if comm.rank() != 0 {
-        return Ok(());
-    }
-    let dests: Vec<PathBuf> =
-        [&s.output, &s.raw, &s.fits, &s.metadata.sidecar].into_iter().flatten().cloned().collect();
-    let rec = crate::output::metadata::record(
-        &s.metadata,
-        &s.data.dataset,
-        field,
-        comm.size(),
-        rayon::current_num_threads(),
-        &tel.phases,
-        &dests,
-    );
-    let pngs: Vec<&Path> = outputs.plan.tmp("-o").into_iter().collect();
-    crate::output::metadata::emit(&rec, &pngs, outputs.plan.tmp("--metadata"))
 }
 
 /// The FITS header of a projection.

@@ -370,7 +370,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
                 }
             }
             write_tf_plot(comm, &scene, &resolved, &outputs, s)?;
-            write_metadata(comm, &outputs, s, &field, &tel_so_far, &pngs)?;
+            outputs.write_metadata(comm, &s.metadata, &s.data.dataset, &field, &tel_so_far, &pngs)?;
             outputs.commit(comm)
         })?;
         written.into_iter().next().map(|w| w.2)
@@ -393,7 +393,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
                 output::distributed::write_rgba_npy(comm, outputs.tmp("--raw"), p, &share)?;
             }
             write_tf_plot(comm, &scene, &resolved, &outputs, s)?;
-            write_metadata(comm, &outputs, s, &field, &tel_so_far, &["-o"])?;
+            outputs.write_metadata(comm, &s.metadata, &s.data.dataset, &field, &tel_so_far, &["-o"])?;
             outputs.commit(comm)
         })?;
         None
@@ -441,31 +441,4 @@ fn write_tf_plot(comm: &dyn Comm, scene: &Scene, r: &Resolved, outputs: &Outputs
         crate::tfhelper::plot(outputs.tmp("--tf-plot"), h, tf, &r.field)?;
     }
     Ok(())
-}
-
-/// Record the run in its PNGs' text chunks and the `--metadata` sidecar
-/// (rank 0; the timings so far).
-fn write_metadata(
-    comm: &dyn Comm,
-    outputs: &Outputs,
-    s: &RenderSettings,
-    field: &str,
-    tel: &Telemetry,
-    pngs: &[&'static str],
-) -> Result<()> {
-    if comm.rank() != 0 {
-        return Ok(());
-    }
-    let dests: Vec<PathBuf> = render_outputs(s).into_iter().map(|o| o.1).collect();
-    let rec = crate::output::metadata::record(
-        &s.metadata,
-        &s.data.dataset,
-        field,
-        comm.size(),
-        rayon::current_num_threads(),
-        &tel.phases,
-        &dests,
-    );
-    let pngs: Vec<&Path> = pngs.iter().filter_map(|f| outputs.plan.tmp(f)).collect();
-    crate::output::metadata::emit(&rec, &pngs, outputs.plan.tmp("--metadata"))
 }

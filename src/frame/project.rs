@@ -85,12 +85,12 @@ impl Scene<'_> {
         let (lo_b, hi_b) = super::render::region_bounds(&fv.tree);
         let rect = cam.footprint(lo_b, hi_b);
         let tile = opts.tile_size.max(1);
+        let integrand = Integrand { vols: (fv, wv), cam, rect, po, weighted: req.weight.is_some() };
         let pixels = if nx * ny > tile * tile {
             let dir = opts.spill_dir.clone().unwrap_or_else(std::env::temp_dir);
-            let store = project_tiled(comm, (fv, wv), cam, rect, po, req.weight.is_some(), tile, &dir, opts, &mut tel)?;
-            FramePixels::Store(store)
+            FramePixels::Store(project_tiled(comm, &integrand, tile, &dir, opts, &mut tel)?)
         } else {
-            FramePixels::Values(project_untiled(comm, (fv, wv), cam, rect, po, req.weight.is_some(), &mut tel)?)
+            FramePixels::Values(project_untiled(comm, &integrand, &mut tel)?)
         };
         tel.frames = 1;
         tel.bricks = fv.tree.bricks.len();
@@ -145,28 +145,39 @@ fn projection_value(a: f64, n: f64, weighted: bool) -> f64 {
     }
 }
 
-/// A projection of at most `tile_size`^2 pixels, on rank 0.
-fn project_untiled(
-    comm: &dyn Comm,
-    vols: (&Volume, Option<&Volume>),
-    cam: &Camera,
+/// What a projection integrates on this rank, tiled or not: the field's
+/// (and weight's) volume, the camera, the rank's footprint on the image,
+/// and the method.
+#[derive(Clone, Copy)]
+struct Integrand<'a> {
+    vols: (&'a Volume, Option<&'a Volume>),
+    cam: &'a Camera,
+    /// This rank's footprint on the image.
     rect: PixelRect,
     po: ProjectOptions,
+    /// `sum f w dl / sum w dl`.
     weighted: bool,
-    tel: &mut Telemetry,
-) -> Result<Option<ScalarImage>> {
+}
+
+impl Integrand<'_> {
+    /// This rank's `(a, n)` of each pixel of its footprint on the tile `t`.
+    fn sums(&self, t: PixelRect) -> Result<Vec<[f64; 2]>> {
+        Ok(raycast::project_with(self.vols.0, self.vols.1, self.cam, self.rect.intersect(&t), self.po))
+    }
+}
+
+/// A projection of at most `tile_size`^2 pixels, on rank 0.
+fn project_untiled(comm: &dyn Comm, p: &Integrand, tel: &mut Telemetry) -> Result<Option<ScalarImage>> {
+    let Integrand { cam, rect, po, weighted, .. } = *p;
     let me = comm.rank();
     let (nx, ny) = cam.resolution();
     let full_rect = PixelRect::full(nx, ny);
     let tiles = [full_rect];
     let schedule = Schedule { tiles: &tiles, ahead: 0, pool: None, progress: false, rank: me };
-    let integrate = |t: PixelRect| -> Result<Vec<[f64; 2]>> {
-        Ok(raycast::project_with(vols.0, vols.1, cam, rect.intersect(&t), po))
-    };
     let mut out = None;
     tiles::run(
         &schedule,
-        &integrate,
+        &|t| p.sums(t),
         |_, sums, tel| {
             fault::enter("gather", me)?;
             // Rank 0 starts from its own sums (no copy when they cover the
@@ -232,20 +243,16 @@ fn project_untiled(
 /// A projection larger than `tile`^2: tile by tile, every rank projects
 /// its footprint on the tile and rank 0 combines one tile at a time and
 /// writes its rows into a store of float64 values (a file in `dir`).
-#[allow(clippy::too_many_arguments)]
 fn project_tiled(
     comm: &dyn Comm,
-    vols: (&Volume, Option<&Volume>),
-    cam: &Camera,
-    rect: PixelRect,
-    po: ProjectOptions,
-    weighted: bool,
+    p: &Integrand,
     tile: usize,
     dir: &Path,
     opts: &FrameOptions,
     tel: &mut Telemetry,
 ) -> Result<Option<ValueStore>> {
     use std::os::unix::fs::FileExt;
+    let Integrand { cam, rect, po, weighted, .. } = *p;
     let me = comm.rank();
     let (nx, ny) = cam.resolution();
     let io = |p: &Path, e: std::io::Error| Error::Io { path: p.to_path_buf(), message: e.to_string() };
@@ -267,13 +274,10 @@ fn project_tiled(
     };
     let tiles = tiles::tile_rects(nx, ny, tile);
     let schedule = Schedule { tiles: &tiles, ahead: 0, pool: None, progress: me == 0 && opts.progress, rank: me };
-    let integrate = |t: PixelRect| -> Result<Vec<[f64; 2]>> {
-        Ok(raycast::project_with(vols.0, vols.1, cam, rect.intersect(&t), po))
-    };
     let mut sent = 0u64;
     tiles::run(
         &schedule,
-        &integrate,
+        &|t| p.sums(t),
         |k, sums, tel| {
             let trect = tiles[k];
             let r = rect.intersect(&trect);

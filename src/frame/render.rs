@@ -52,15 +52,13 @@ impl Scene<'_> {
         let sh = r.shading(cam);
         let vol = r.volume();
         let mut stats = composite::Stats::default();
+        let pass = Pass { comm, sh: &sh, cam, order: &order, opts };
         let (pixels, line_scale) = if tiled {
-            let bands = render_tiled(comm, &sh, cam, &order, opts, &mut tel, &mut stats)?;
-            (FramePixels::Bands(bands), None)
+            (FramePixels::Bands(pass.tiled(&mut tel, &mut stats)?), None)
         } else {
-            let (segments, line_scale) =
-                annotation_lines(comm, self.hierarchy(), &sh, cam, &order, opts, &mut tel, &mut stats)?;
+            let (segments, line_scale) = pass.annotation_lines(self.hierarchy(), &mut tel, &mut stats)?;
             let region = Some(line_region(self.hierarchy(), vol));
-            let img = render_untiled(comm, &sh, cam, &order, &segments, region, opts, &mut tel, &mut stats)?;
-            (FramePixels::Image(img), line_scale)
+            (FramePixels::Image(pass.untiled(&segments, region, &mut tel, &mut stats)?), line_scale)
         };
         tel.frames = 1;
         tel.bricks = vol.tree.bricks.len();
@@ -111,173 +109,188 @@ pub(crate) fn rank_order(dec: &Decomposition, cam: &Camera, unit: PathUnit) -> R
     })
 }
 
-/// The annotation lines of this rank and the display scale they are drawn
-/// at. The lines must show at full brightness over gas of any brightness,
-/// so the frame is first rendered without them; its display scale
-/// (`sigma_clip` or the maximum, as the PNG uses) becomes the lines'
-/// radiance, unless `opts.line_scale` gives it. `None` without annotations.
-#[allow(clippy::too_many_arguments)]
-fn annotation_lines(
-    comm: &dyn Comm,
-    h: &Hierarchy,
-    sh: &Shading,
-    cam: &Camera,
-    order: &[usize],
-    opts: &FrameOptions,
-    tel: &mut Telemetry,
-    stats: &mut composite::Stats,
-) -> Result<(Vec<Segment>, Option<f64>)> {
-    if !opts.annotations.any() {
-        return Ok((Vec::new(), None));
-    }
-    let k = match opts.line_scale {
-        Some(k) => k,
-        None => {
-            let gas = render_untiled(comm, sh, cam, order, &[], None, opts, tel, stats)?;
-            let mut k = [gas.as_ref().map(|g| crate::output::display_scale(g, opts.sigma_clip)).unwrap_or(0.0)];
-            comm.allreduce(&mut k, ReduceOp::Max)?;
-            if k[0] > 0.0 && k[0].is_finite() {
-                k[0]
-            } else {
-                1.0
-            }
-        }
-    };
-    let mut segs = crate::annotate::segments(h, &opts.annotations);
-    for sg in &mut segs {
-        sg.rgb = sg.rgb.map(|c| c * k);
-    }
-    Ok((segs, Some(k)))
+/// What every pass over one frame shares: the ranks, the shading, the
+/// camera, the ranks' visibility order and the frame's options.
+struct Pass<'a> {
+    comm: &'a dyn Comm,
+    sh: &'a Shading<'a>,
+    cam: &'a Camera,
+    order: &'a [usize],
+    opts: &'a FrameOptions,
 }
 
-/// Render one frame of at most `tile_size`^2 pixels: the rank's bricks,
-/// composited in `order`, gathered to rank 0 (the others get `None`).
-#[allow(clippy::too_many_arguments)]
-fn render_untiled(
-    comm: &dyn Comm,
-    sh: &Shading,
-    cam: &Camera,
-    order: &[usize],
-    segments: &[Segment],
-    region: Option<(DVec3, DVec3, [bool; 3])>,
-    opts: &FrameOptions,
-    tel: &mut Telemetry,
-    stats: &mut composite::Stats,
-) -> Result<Option<RgbaImage>> {
-    let me = comm.rank();
-    let (nx, ny) = cam.resolution();
-    let full = PixelRect::full(nx, ny);
-    let (lo_b, hi_b) = region_bounds(&sh.volume().tree);
-    let ro = opts.render_options();
-    let mut rect = cam.footprint(lo_b, hi_b);
-    if !segments.is_empty() {
-        // A line on the region's edge covers pixels up to half its width
-        // (+ the filter's half pixel) beyond the region's footprint.
-        let g = (opts.annotations.width / 2.0).ceil() as usize + 2;
-        rect = PixelRect {
-            x0: rect.x0.saturating_sub(g),
-            y0: rect.y0.saturating_sub(g),
-            w: rect.w + 2 * g,
-            h: rect.h + 2 * g,
-        }
-        .intersect(&full);
+impl Pass<'_> {
+    /// The wire form of this frame's partial images: grey opacity's pixels
+    /// may travel with one transmittance.
+    fn wire(&self) -> composite::Wire {
+        composite::Wire { grey: self.sh.grey(), ..Default::default() }
     }
-    let lines = (!segments.is_empty())
-        .then(|| LineSet::new(segments.to_vec(), cam, rect, opts.annotations.width, opts.annotations.alpha, region));
-    let show = me == 0 && opts.progress;
-    let tiles = [full];
-    let schedule = Schedule { tiles: &tiles, ahead: 0, pool: None, progress: false, rank: me };
-    let integrate = |t: PixelRect| -> Result<(PartialImage, KernelCounts)> {
-        let r = rect.intersect(&t);
-        crate::progress::rows(show, r.h, |rows| raycast::render_shaded(sh, cam, &ro, r, lines.as_ref(), Some(rows)))
-    };
-    let mut out = None;
-    tiles::run(
-        &schedule,
-        &integrate,
-        |_, (part, counts), tel| {
-            tel.kernel += counts;
-            tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * PIXEL_BYTES);
-            let img = tel.time("composite", || -> Result<_> {
-                let wire = composite::Wire { grey: sh.grey(), ..Default::default() };
-                let (_rows, piece) = composite::composite_with(comm, part, full, order, opts.composite, wire, stats)?;
-                fault::enter("gather", me)?;
-                composite::gather_to_root(comm, &piece, full, wire, stats)
-            })?;
-            if let Some(p) = img {
-                // The gathered image, its RGBA copy and the writers' buffers.
-                tel.peak_image_bytes = tel.peak_image_bytes.max(nx as u64 * ny as u64 * (PIXEL_BYTES + 16 + 16 + 3));
-                out = Some(RgbaImage::from_partial(&p, nx, ny, sh.grey()));
-            }
-            Ok(())
-        },
-        tel,
-    )?;
-    Ok(out)
-}
 
-/// Render an image of more than `tile_size`^2 pixels tile by tile: each
-/// tile is composited over the ranks as soon as it is rendered, and this
-/// rank keeps its bands of each (no rank holds the image).
-fn render_tiled(
-    comm: &dyn Comm,
-    sh: &Shading,
-    cam: &Camera,
-    order: &[usize],
-    opts: &FrameOptions,
-    tel: &mut Telemetry,
-    stats: &mut composite::Stats,
-) -> Result<Vec<PartialImage>> {
-    let me = comm.rank();
-    let (nx, ny) = cam.resolution();
-    let tile = opts.tile_size.max(1);
-    let (lo_b, hi_b) = region_bounds(&sh.volume().tree);
-    let rect = cam.footprint(lo_b, hi_b);
-    let ro = opts.render_options();
-    let tiles = tiles::tile_rects(nx, ny, tile);
-    /// Tiles rendered ahead of the compositing.
-    const AHEAD: usize = 2;
-    let schedule = Schedule {
-        tiles: &tiles,
-        ahead: AHEAD,
-        pool: opts.pool.as_deref(),
-        progress: me == 0 && opts.progress,
-        rank: me,
-    };
-    let integrate = |t: PixelRect| -> Result<(PartialImage, KernelCounts)> {
-        raycast::render_shaded(sh, cam, &ro, rect.intersect(&t), None, None)
-    };
-    let mut pieces = Vec::new();
-    let mut owned = 0u64;
-    tiles::run(
-        &schedule,
-        &integrate,
-        |i, (part, counts), tel| {
-            tel.kernel += counts;
-            let trect = tiles[i];
-            let mut tstats = composite::Stats::default();
-            let composited = tel.time("composite", || {
-                let wire = composite::Wire { grey: sh.grey(), ..Default::default() };
-                composite::composite_with(comm, part, trect, order, opts.composite, wire, &mut tstats)
-            });
-            let (rows, piece) = composited?;
-            // This rank owns every pixel of its rows of the tile, drawn or
-            // not, so the written image has no holes (tiled == untiled).
-            let band = PixelRect { x0: trect.x0, y0: rows.start, w: trect.w, h: rows.len() };
-            let piece = if band.is_empty() { piece } else { piece.crop(band) };
-            stats.bytes_sent += tstats.bytes_sent;
-            owned += piece.pixels.len() as u64 * PIXEL_BYTES;
-            // Tiles in flight: up to AHEAD rendered and waiting, one being
-            // rendered, besides the one compositing (in tstats).
-            let ahead = (AHEAD as u64 + 1) * (tile * tile) as u64 * PIXEL_BYTES;
-            tel.peak_image_bytes = tel.peak_image_bytes.max(tstats.peak_pixels as u64 * PIXEL_BYTES + owned + ahead);
-            pieces.push(piece);
-            Ok(())
-        },
-        tel,
-    )?;
-    fault::enter("gather", me)?;
-    Ok(pieces)
+    /// Composite this rank's `part` of the pixels `rect` over the ranks, in
+    /// visibility order: the rows this rank ends with, and their pixels.
+    fn composite(
+        &self,
+        part: PartialImage,
+        rect: PixelRect,
+        stats: &mut composite::Stats,
+    ) -> Result<(std::ops::Range<usize>, PartialImage)> {
+        composite::composite_with(self.comm, part, rect, self.order, self.opts.composite, self.wire(), stats)
+    }
+
+    /// The annotation lines of this rank and the display scale they are
+    /// drawn at. The lines must show at full brightness over gas of any
+    /// brightness, so the frame is first rendered without them; its display
+    /// scale (`sigma_clip` or the maximum, as the PNG uses) becomes the
+    /// lines' radiance, unless `opts.line_scale` gives it. `None` without
+    /// annotations.
+    fn annotation_lines(
+        &self,
+        h: &Hierarchy,
+        tel: &mut Telemetry,
+        stats: &mut composite::Stats,
+    ) -> Result<(Vec<Segment>, Option<f64>)> {
+        let opts = self.opts;
+        if !opts.annotations.any() {
+            return Ok((Vec::new(), None));
+        }
+        let k = match opts.line_scale {
+            Some(k) => k,
+            None => {
+                let gas = self.untiled(&[], None, tel, stats)?;
+                let mut k = [gas.as_ref().map(|g| crate::output::display_scale(g, opts.sigma_clip)).unwrap_or(0.0)];
+                self.comm.allreduce(&mut k, ReduceOp::Max)?;
+                if k[0] > 0.0 && k[0].is_finite() {
+                    k[0]
+                } else {
+                    1.0
+                }
+            }
+        };
+        let mut segs = crate::annotate::segments(h, &opts.annotations);
+        for sg in &mut segs {
+            sg.rgb = sg.rgb.map(|c| c * k);
+        }
+        Ok((segs, Some(k)))
+    }
+
+    /// Render one frame of at most `tile_size`^2 pixels: the rank's bricks,
+    /// composited in visibility order, gathered to rank 0 (the others get
+    /// `None`).
+    fn untiled(
+        &self,
+        segments: &[Segment],
+        region: Option<(DVec3, DVec3, [bool; 3])>,
+        tel: &mut Telemetry,
+        stats: &mut composite::Stats,
+    ) -> Result<Option<RgbaImage>> {
+        let (comm, sh, cam, opts) = (self.comm, self.sh, self.cam, self.opts);
+        let me = comm.rank();
+        let (nx, ny) = cam.resolution();
+        let full = PixelRect::full(nx, ny);
+        let (lo_b, hi_b) = region_bounds(&sh.volume().tree);
+        let ro = opts.render_options();
+        let mut rect = cam.footprint(lo_b, hi_b);
+        if !segments.is_empty() {
+            // A line on the region's edge covers pixels up to half its width
+            // (+ the filter's half pixel) beyond the region's footprint.
+            let g = (opts.annotations.width / 2.0).ceil() as usize + 2;
+            rect = PixelRect {
+                x0: rect.x0.saturating_sub(g),
+                y0: rect.y0.saturating_sub(g),
+                w: rect.w + 2 * g,
+                h: rect.h + 2 * g,
+            }
+            .intersect(&full);
+        }
+        let lines = (!segments.is_empty()).then(|| {
+            LineSet::new(segments.to_vec(), cam, rect, opts.annotations.width, opts.annotations.alpha, region)
+        });
+        let show = me == 0 && opts.progress;
+        let tiles = [full];
+        let schedule = Schedule { tiles: &tiles, ahead: 0, pool: None, progress: false, rank: me };
+        let integrate = |t: PixelRect| -> Result<(PartialImage, KernelCounts)> {
+            let r = rect.intersect(&t);
+            crate::progress::rows(show, r.h, |rows| raycast::render_shaded(sh, cam, &ro, r, lines.as_ref(), Some(rows)))
+        };
+        let mut out = None;
+        tiles::run(
+            &schedule,
+            &integrate,
+            |_, (part, counts), tel| {
+                tel.kernel += counts;
+                tel.peak_image_bytes = tel.peak_image_bytes.max(part.pixels.len() as u64 * PIXEL_BYTES);
+                let img = tel.time("composite", || -> Result<_> {
+                    let (_rows, piece) = self.composite(part, full, stats)?;
+                    fault::enter("gather", me)?;
+                    composite::gather_to_root(comm, &piece, full, self.wire(), stats)
+                })?;
+                if let Some(p) = img {
+                    // The gathered image, its RGBA copy and the writers' buffers.
+                    tel.peak_image_bytes =
+                        tel.peak_image_bytes.max(nx as u64 * ny as u64 * (PIXEL_BYTES + 16 + 16 + 3));
+                    out = Some(RgbaImage::from_partial(&p, nx, ny, sh.grey()));
+                }
+                Ok(())
+            },
+            tel,
+        )?;
+        Ok(out)
+    }
+
+    /// Render an image of more than `tile_size`^2 pixels tile by tile: each
+    /// tile is composited over the ranks as soon as it is rendered, and this
+    /// rank keeps its bands of each (no rank holds the image).
+    fn tiled(&self, tel: &mut Telemetry, stats: &mut composite::Stats) -> Result<Vec<PartialImage>> {
+        let (sh, cam, opts) = (self.sh, self.cam, self.opts);
+        let me = self.comm.rank();
+        let (nx, ny) = cam.resolution();
+        let tile = opts.tile_size.max(1);
+        let (lo_b, hi_b) = region_bounds(&sh.volume().tree);
+        let rect = cam.footprint(lo_b, hi_b);
+        let ro = opts.render_options();
+        let tiles = tiles::tile_rects(nx, ny, tile);
+        /// Tiles rendered ahead of the compositing.
+        const AHEAD: usize = 2;
+        let schedule = Schedule {
+            tiles: &tiles,
+            ahead: AHEAD,
+            pool: opts.pool.as_deref(),
+            progress: me == 0 && opts.progress,
+            rank: me,
+        };
+        let integrate = |t: PixelRect| -> Result<(PartialImage, KernelCounts)> {
+            raycast::render_shaded(sh, cam, &ro, rect.intersect(&t), None, None)
+        };
+        let mut pieces = Vec::new();
+        let mut owned = 0u64;
+        tiles::run(
+            &schedule,
+            &integrate,
+            |i, (part, counts), tel| {
+                tel.kernel += counts;
+                let trect = tiles[i];
+                let mut tstats = composite::Stats::default();
+                let composited = tel.time("composite", || self.composite(part, trect, &mut tstats));
+                let (rows, piece) = composited?;
+                // This rank owns every pixel of its rows of the tile, drawn or
+                // not, so the written image has no holes (tiled == untiled).
+                let band = PixelRect { x0: trect.x0, y0: rows.start, w: trect.w, h: rows.len() };
+                let piece = if band.is_empty() { piece } else { piece.crop(band) };
+                stats.bytes_sent += tstats.bytes_sent;
+                owned += piece.pixels.len() as u64 * PIXEL_BYTES;
+                // Tiles in flight: up to AHEAD rendered and waiting, one being
+                // rendered, besides the one compositing (in tstats).
+                let ahead = (AHEAD as u64 + 1) * (tile * tile) as u64 * PIXEL_BYTES;
+                tel.peak_image_bytes =
+                    tel.peak_image_bytes.max(tstats.peak_pixels as u64 * PIXEL_BYTES + owned + ahead);
+                pieces.push(piece);
+                Ok(())
+            },
+            tel,
+        )?;
+        fault::enter("gather", me)?;
+        Ok(pieces)
+    }
 }
 
 /// The box whose line events this rank composites: its region, half-open,
