@@ -197,7 +197,17 @@ impl Frame {
         }
     }
 
-    /// Whether this rank holds the whole image or values.
+    /// Whether this rank holds the whole frame in memory: true on rank 0
+    /// of an untiled render or projection (then [`Frame::image`] or
+    /// [`Frame::values`] gives it), false on the other ranks, and false on
+    /// every rank for a tiled frame, whose pixels stay distributed
+    /// ([`FramePixels::Bands`]) or on rank 0's disk ([`FramePixels::Store`]).
+    ///
+    /// It is for a front end that hands the image to its caller on rank 0
+    /// and `None` on the others (the Python module, where every rank runs
+    /// the same script): it asks this instead of matching on the pixels.
+    /// The test `library::only_rank_0_holds_an_untiled_frame` covers each
+    /// case at two ranks.
     pub fn on_this_rank(&self) -> bool {
         matches!(&self.pixels, FramePixels::Image(Some(_)) | FramePixels::Values(Some(_)))
     }

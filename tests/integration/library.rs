@@ -173,6 +173,41 @@ fn two_scenes_render_side_by_side_as_they_do_alone() {
 }
 
 #[test]
+fn only_rank_0_holds_an_untiled_frame() {
+    // Frame::on_this_rank, which a front end asks to hand rank 0 the image
+    // and the other ranks None: at two ranks (threads), an untiled render
+    // or projection is on rank 0 only; a tiled one on no rank (bands, or a
+    // file on rank 0).
+    let ds = Arc::new(Dataset::open("demo").unwrap());
+    let cam = CameraSettings { resolution: (40, 32), ..Default::default() }.resolve(&ds.hierarchy).unwrap();
+    let req = ProjectRequest::new("density");
+    let held = |f: &brickcast::frame::Frame| (f.on_this_rank(), f.image().is_some() || f.values().is_some());
+    let per_rank = brickcast::comm::LocalComm::run(2, |comm| {
+        let mut fields = vec![FieldRequest::new("density")];
+        fields.extend(req.fields());
+        let scene = Scene::prepare(ds.clone(), &fields, comm, PrepareOptions::default()).unwrap();
+        let untiled = FrameOptions::default();
+        let tiled = FrameOptions { tile_size: 16, ..FrameOptions::default() };
+        let tf = TransferFunction::default();
+        [
+            held(&scene.render(&cam, &tf, &untiled).unwrap()),
+            held(&scene.render(&cam, &tf, &tiled).unwrap()),
+            held(&scene.project(&cam, &req, &untiled).unwrap()),
+            held(&scene.project(&cam, &req, &tiled).unwrap()),
+        ]
+    });
+    let what = ["an untiled render", "a tiled render", "an untiled projection", "a tiled projection"];
+    for (i, w) in what.iter().enumerate() {
+        let on_0 = i % 2 == 0;
+        assert_eq!(per_rank[0][i], (on_0, on_0), "{w} on rank 0: (on_this_rank, holds pixels)");
+        assert_eq!(per_rank[1][i], (false, false), "{w} on rank 1: (on_this_rank, holds pixels)");
+    }
+    // One process is rank 0.
+    let scene = Scene::prepare(ds.clone(), &["density"], &SingleComm, PrepareOptions::default()).unwrap();
+    assert!(scene.render(&cam, &TransferFunction::default(), &FrameOptions::default()).unwrap().on_this_rank());
+}
+
+#[test]
 fn the_library_example_runs_and_reads_nothing_after_preparing() {
     // The example of docs/examples/library.rs, built by `cargo test`.
     let exe = std::env::current_exe().unwrap();
