@@ -132,44 +132,81 @@ fn the_cli_render_is_the_library_render() {
 
 #[test]
 fn two_scenes_render_side_by_side_as_they_do_alone() {
-    // Two scenes in one process, rendered at the same time from two
-    // threads: each image equals its solo render bit for bit.
-    let job = |which: usize| -> Vec<u32> {
+    // Two scenes in one process (different field, transfer function, lens
+    // and view), rendered at the same time from two threads: each render's
+    // image and its own kernel counts equal its solo render's, bit for bit
+    // and count for count. Process-wide state on the render path shows in
+    // one or the other: counters shared between the renders (the old
+    // KERNEL_COUNTS, reset by a render and read back at its end) mix the
+    // two scenes' counts though every image is right.
+    use brickcast::raycast::KernelCounts;
+    use std::time::Instant;
+    type Renders = Vec<(Vec<u32>, KernelCounts, (Instant, Instant))>;
+    const RENDERS: usize = 6;
+    let job = |which: usize, start: Option<&std::sync::Barrier>| -> Renders {
         let ds = Arc::new(Dataset::open("demo").unwrap());
         let comm = SingleComm;
-        let (field, tf, lens) = if which == 0 {
-            ("density", TransferFunction::default(), LensKind::PlaneParallel)
+        let (field, tf, lens, normal) = if which == 0 {
+            ("density", TransferFunction::default(), LensKind::PlaneParallel, DVec3::new(0.3, 1.0, 0.5))
         } else {
-            ("temperature", TransferFunction::color("layers n=3 w=0.01 cmap=magma"), LensKind::Perspective)
+            let tf = TransferFunction::color("layers n=3 w=0.01 cmap=magma");
+            ("temperature", tf, LensKind::Perspective, DVec3::new(1.0, -0.4, 0.2))
         };
         let scene = Scene::prepare(ds.clone(), &[field], &comm, PrepareOptions::default()).unwrap();
         let cam =
-            CameraSettings { lens, resolution: (72, 60), normal: DVec3::new(0.3, 1.0, 0.5), ..Default::default() }
-                .resolve(&ds.hierarchy)
-                .unwrap();
-        let mut last = Vec::new();
-        for _ in 0..3 {
-            last = rgba_bits(&scene.render(&cam, &tf, &FrameOptions::default()).unwrap());
+            CameraSettings { lens, resolution: (72, 60), normal, ..Default::default() }.resolve(&ds.hierarchy).unwrap();
+        // Both threads start rendering together, once both are prepared.
+        if let Some(b) = start {
+            b.wait();
         }
-        last
-    };
-    let solo = [job(0), job(1)];
-    assert_ne!(solo[0], solo[1]);
-    let start = std::sync::Barrier::new(2);
-    let both: Vec<Vec<u32>> = std::thread::scope(|sc| {
-        let hs: Vec<_> = (0..2)
-            .map(|w| {
-                let start = &start;
-                sc.spawn(move || {
-                    start.wait();
-                    job(w)
-                })
+        (0..RENDERS)
+            .map(|_| {
+                let t0 = Instant::now();
+                let f = scene.render(&cam, &tf, &FrameOptions::default()).unwrap();
+                (rgba_bits(&f), f.telemetry.kernel, (t0, Instant::now()))
             })
-            .collect();
-        hs.into_iter().map(|h| h.join().unwrap()).collect()
-    });
-    assert!(both[0] == solo[0], "scene 0 rendered beside scene 1 differs from its solo render");
-    assert!(both[1] == solo[1], "scene 1 rendered beside scene 0 differs from its solo render");
+            .collect()
+    };
+    let solo = [job(0, None), job(1, None)];
+    assert_ne!(solo[0][0].0, solo[1][0].0, "the two scenes render the same image");
+    assert_ne!(solo[0][0].1, solo[1][0].1, "the two scenes' counts cannot tell them apart");
+    for (w, s) in solo.iter().enumerate() {
+        assert!(s[0].1.sampled > 0, "scene {w} sampled nothing: {:?}", s[0].1);
+        for r in s {
+            assert!(r.0 == s[0].0 && r.1 == s[0].1, "scene {w}'s solo renders differ from each other");
+        }
+    }
+    // A comparison of renders that never ran at the same time says
+    // nothing: on a loaded machine one thread may run alone, so try again.
+    for attempt in 1..=5 {
+        let start = std::sync::Barrier::new(2);
+        let both: Vec<Renders> = std::thread::scope(|sc| {
+            let (job, start) = (&job, &start);
+            let hs: Vec<_> = (0..2).map(|w| sc.spawn(move || job(w, Some(start)))).collect();
+            hs.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        for (w, renders) in both.iter().enumerate() {
+            for (i, r) in renders.iter().enumerate() {
+                assert!(
+                    r.0 == solo[w][0].0,
+                    "scene {w}, render {i}, beside scene {}: the image differs from its solo render",
+                    1 - w
+                );
+                assert_eq!(
+                    r.1,
+                    solo[w][0].1,
+                    "scene {w}, render {i}, beside scene {}: the kernel counts differ from its solo render's",
+                    1 - w
+                );
+            }
+        }
+        let overlapped = both[0].iter().any(|a| both[1].iter().any(|b| a.2 .0 < b.2 .1 && b.2 .0 < a.2 .1));
+        if overlapped {
+            return;
+        }
+        eprintln!("attempt {attempt}: the two threads' renders did not overlap; again");
+    }
+    panic!("in 5 attempts the two threads never rendered at the same time: nothing was compared side by side");
 }
 
 #[test]
