@@ -196,6 +196,21 @@ fn fail(comm: &dyn Comm, line: &str, code: i32) -> ! {
     std::process::exit(code)
 }
 
+/// Refuse the command line or its scene file: print `line` and exit
+/// [`USAGE`]. This is found before MPI starts, so under a launcher every
+/// rank finds it alike: MPI starts, and rank 0 alone prints it and ends the
+/// job ([`fail`]), as with an error in the settings; every rank exits
+/// non-zero.
+fn refuse(line: &str) -> ! {
+    if MpiComm::launched_by_mpi() {
+        if let Ok(comm) = MpiComm::init() {
+            fail(&comm, line, USAGE);
+        }
+    }
+    eprintln!("{line}");
+    std::process::exit(USAGE)
+}
+
 fn main() {
     brickcast::data::h5util::disable_file_locking();
 
@@ -228,10 +243,7 @@ fn main() {
     let scene_file::Expanded { argv, dump_argv, scene } =
         match scene_file::expand(std::env::args().collect(), &command()) {
             Ok(x) => x,
-            Err(e) => {
-                eprintln!("error: {e}");
-                std::process::exit(USAGE);
-            }
+            Err(e) => refuse(&format!("error: {e}")),
         };
     let matches = match command().try_get_matches_from(&argv) {
         Ok(m) => m,
@@ -267,8 +279,7 @@ fn main() {
                     None => "tip: give a value that starts with '-' after '=', as in --normal=-1,0,0".to_string(),
                 };
             }
-            eprintln!("{}", scene.as_ref().map_or(line.clone(), |sc| sc.explain(&line)));
-            std::process::exit(USAGE);
+            refuse(&scene.as_ref().map_or(line.clone(), |sc| sc.explain(&line)));
         }
     };
     let cli = match Cli::from_arg_matches(&matches) {

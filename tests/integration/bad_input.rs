@@ -248,6 +248,46 @@ fn numeric_flags_reject_nonsense() {
     refused(&fx, 2, &args, &[], "--io collective needs the MPI world, and --frame-groups splits it");
 }
 
+/// A command line or scene file the parser refuses, before MPI starts: the
+/// same one line (`error: ...`) and exit status 2 in one process and under
+/// MPI, where rank 0 alone prints it and every rank stops; nothing written.
+fn refused_by_the_parser(fx: &Fixture, args: &[&str], needle: &str) {
+    let before = snapshot(fx.dir.path());
+    let mut lines = Vec::new();
+    for ranks in [0, 2, 3] {
+        let what = format!("-np {ranks} {args:?}");
+        let run = run_bounded(brickcast_cmd(ranks, args), 60.0);
+        assert_eq!(run.code, Some(2), "{what}: exit {:?}: {}", run.code, run.stderr);
+        assert!(!run.stderr.contains("panicked"), "{what} panicked: {}", run.stderr);
+        assert!(!run.stderr.contains("stopped by SIGTERM"), "{what}: {}", run.stderr);
+        let errors: Vec<&str> = run.stderr.lines().filter(|l| l.starts_with("error")).collect();
+        assert_eq!(errors.len(), 1, "{what}: one error line, also under MPI; got {errors:?}");
+        assert!(errors[0].contains(needle), "{what}: the message should say '{needle}', got: {}", errors[0]);
+        lines.push(errors[0].to_string());
+    }
+    assert!(lines.iter().all(|l| *l == lines[0]), "{args:?}: the line differs under MPI: {lines:?}");
+    assert!(snapshot(fx.dir.path()) == before, "{args:?}: a file was created, changed or removed");
+}
+
+#[test]
+fn errors_the_parser_finds_print_once_under_mpi() {
+    // A bad --io value is a flag value clap refuses (with the settings'
+    // message), found on every rank before MPI starts: rank 0 alone says so.
+    let fx = Fixture::new();
+    let scene = fx.p("bad.toml");
+    std::fs::write(&scene, "[camera]\nbogus = 1\n").unwrap();
+    let (u, o, sc) = (fx.u.display().to_string(), fx.s("o.png"), scene.display().to_string());
+    let cases: &[(&[&str], &str)] = &[
+        (&["--io", "bogus"], "error: invalid setting: --io 'bogus': expected independent or collective"),
+        (&["--lens", "bogus"], "error: invalid value 'bogus' for '--lens <LENS>'"),
+        (&["--no-such-flag"], "error: unexpected argument '--no-such-flag' found"),
+        (&["--scene", &sc], "line 2: unknown key 'camera.bogus'"),
+    ];
+    for (extra, needle) in cases {
+        refused_by_the_parser(&fx, &[&["render", &u, "-o", &o][..], extra].concat(), needle);
+    }
+}
+
 #[test]
 fn transfer_function_specs_name_the_bad_key() {
     let fx = Fixture::new();
