@@ -233,7 +233,9 @@ impl Comm for LocalComm {
 
 /// MPI through rsmpi. Create once, on the main thread.
 pub struct MpiComm {
-    _universe: mpi::environment::Universe,
+    /// `None`: MPI was initialised by another library (mpi4py), which
+    /// finalises it.
+    _universe: Option<mpi::environment::Universe>,
     world: mpi::topology::SimpleCommunicator,
     threading: mpi::Threading,
 }
@@ -247,7 +249,40 @@ impl MpiComm {
             return Err(Error::Comm(format!("MPI granted thread level {threading:?}, brickcast needs Funneled")));
         }
         let world = universe.world();
-        Ok(MpiComm { _universe: universe, world, threading })
+        Ok(MpiComm { _universe: Some(universe), world, threading })
+    }
+
+    /// Use an MPI that another library (mpi4py) initialised: its world,
+    /// which it keeps and finalises.
+    pub fn adopt() -> Result<MpiComm> {
+        if !Self::is_initialized() {
+            return Err(Error::Comm("MPI is not initialised: nothing to adopt".into()));
+        }
+        let threading = mpi::environment::threading_support();
+        if threading < mpi::Threading::Funneled {
+            return Err(Error::Comm(format!(
+                "MPI was initialised with thread level {threading:?}; brickcast needs Funneled or above \
+                 (mpi4py's default is Multiple)"
+            )));
+        }
+        Ok(MpiComm { _universe: None, world: mpi::topology::SimpleCommunicator::world(), threading })
+    }
+
+    /// Whether MPI is initialised (and not finalised) in this process.
+    pub fn is_initialized() -> bool {
+        mpi::environment::is_initialized() && !mpi::environment::is_finalized()
+    }
+
+    /// Finalise MPI now, for a communicator that is never dropped (the
+    /// Python module's, at interpreter exit). Nothing may use MPI after.
+    pub fn finalize() {
+        if Self::is_initialized() {
+            // SAFETY: MPI is initialised and not finalised; the caller
+            // promises no MPI call follows.
+            unsafe {
+                mpi::ffi::MPI_Finalize();
+            }
+        }
     }
 
     /// Is this process started by an MPI launcher (mpirun, mpiexec, srun)?

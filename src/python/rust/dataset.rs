@@ -1,0 +1,109 @@
+//! `_brickcast.Dataset`: an opened dataset's metadata (domain, fields,
+//! grids) and field extrema on demand. Opening reads no field data.
+
+use crate::errors::IntoPy;
+use brickcast::Dataset;
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use pyo3::prelude::*;
+use std::sync::Arc;
+
+#[pyclass(name = "Dataset", module = "brickcast._brickcast", frozen)]
+pub struct PyDataset {
+    pub(crate) inner: Arc<Dataset>,
+}
+
+#[pymethods]
+impl PyDataset {
+    /// Open `path` (a file or directory of a supported format, `FILE:FIELD`,
+    /// or `demo`); `format` forces the frontend.
+    #[new]
+    #[pyo3(signature = (path, format=None))]
+    fn new(py: Python<'_>, path: &str, format: Option<&str>) -> PyResult<Self> {
+        let path = path.to_string();
+        let format = match format {
+            Some(f) => Some(f.parse::<brickcast::data::Format>().py_err()?),
+            None => None,
+        };
+        let ds = py.detach(move || match format {
+            Some(f) => Dataset::open_as(&path, f),
+            None => Dataset::open(&path),
+        });
+        Ok(PyDataset { inner: Arc::new(ds.py_err()?) })
+    }
+
+    /// The dataset's name (its path, or `demo`).
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.hierarchy.name.clone()
+    }
+
+    /// The fields it holds, as the file names them.
+    #[getter]
+    fn fields(&self) -> Vec<String> {
+        self.inner.fields().to_vec()
+    }
+
+    /// The file's name of `field` (case-insensitive and alias match).
+    fn resolve_field(&self, field: &str) -> PyResult<String> {
+        self.inner.hierarchy.resolve_field(field).py_err()
+    }
+
+    /// Domain corners in code length.
+    #[getter]
+    fn domain_left_edge<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.hierarchy.domain_left.to_array())
+    }
+
+    #[getter]
+    fn domain_right_edge<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, &self.inner.hierarchy.domain_right.to_array())
+    }
+
+    /// Cells of level 0 across the domain.
+    #[getter]
+    fn domain_dimensions(&self) -> [i64; 3] {
+        self.inner.hierarchy.root_dims
+    }
+
+    /// The refinement levels (the finest is `max_level`).
+    #[getter]
+    fn max_level(&self) -> u32 {
+        self.inner.hierarchy.max_level()
+    }
+
+    /// The grids: `(levels (n,), left edges (n, 3), right edges (n, 3))`.
+    #[allow(clippy::type_complexity)]
+    fn grids<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyArray1<u32>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+        let g = &self.inner.hierarchy.grids;
+        let levels: Vec<u32> = g.iter().map(|g| g.level).collect();
+        let left: Vec<f64> = g.iter().flat_map(|g| g.left_edge.to_array()).collect();
+        let right: Vec<f64> = g.iter().flat_map(|g| g.right_edge.to_array()).collect();
+        Ok((
+            PyArray1::from_vec(py, levels),
+            PyArray1::from_vec(py, left).reshape([g.len(), 3])?,
+            PyArray1::from_vec(py, right).reshape([g.len(), 3])?,
+        ))
+    }
+
+    /// `(min, max, smallest positive)` of `field` over the cells no finer
+    /// grid covers, in the file's units. Reads every grid.
+    fn extrema(&self, py: Python<'_>, field: &str) -> PyResult<(f64, f64, f64)> {
+        let f = self.inner.hierarchy.resolve_field(field).py_err()?;
+        let ds = self.inner.clone();
+        py.detach(move || ds.field_extrema(&f)).py_err()
+    }
+
+    /// Notes the frontend gives (units, code version, ...).
+    #[getter]
+    fn notes(&self) -> Vec<(String, String)> {
+        self.inner.hierarchy.notes.clone()
+    }
+
+    fn __repr__(&self) -> String {
+        let h = &self.inner.hierarchy;
+        format!("<brickcast Dataset {} ({} grids, {} levels)>", h.name, h.grids.len(), h.max_level() + 1)
+    }
+}

@@ -1,0 +1,108 @@
+//! Image helpers of the seed API: yt's 8-bit PNG bytes written the way
+//! every brickcast output is (validated path, temporary file, rename), and
+//! yt's line drawing (`lines`: a Bresenham walk blending one RGBA colour
+//! per segment into an `[x][y][4]` float image).
+
+use crate::errors::{invalid, IntoPy};
+use numpy::{PyUntypedArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyReadwriteArray3};
+use pyo3::prelude::*;
+use std::path::Path;
+
+/// Write `rgba` (`(height, width, 4)` bytes) as an 8-bit RGBA PNG at
+/// `path`: it appears only complete, and its directory must exist.
+#[pyfunction]
+pub fn write_png8(py: Python<'_>, path: &str, rgba: PyReadonlyArray3<'_, u8>) -> PyResult<()> {
+    let shape = rgba.shape().to_vec();
+    if shape[2] != 4 {
+        return Err(invalid(format!("write_png8 {path}: needs (height, width, 4) bytes, got {shape:?}")));
+    }
+    let (h, w) = (shape[0], shape[1]);
+    let data = rgba.as_array().iter().copied().collect::<Vec<u8>>();
+    let path = Path::new(path).to_path_buf();
+    py.detach(move || {
+        brickcast::output::write_atomically(&path, |tmp| {
+            let img = image::RgbaImage::from_raw(w as u32, h as u32, data)
+                .ok_or_else(|| brickcast::Error::invalid("image size does not match its data"))?;
+            img.save_with_format(tmp, image::ImageFormat::Png)
+                .map_err(|e| brickcast::Error::Io { path: path.clone(), message: e.to_string() })
+        })
+    })
+    .py_err()
+}
+
+/// yt's `lines(image, xs, ys, colors, points_per_color, thick, flip)`:
+/// for each pair of points `(xs[2k], ys[2k])`-`(xs[2k+1], ys[2k+1])`, walk
+/// the Bresenham line and blend `colors[k / points_per_color]` (RGBA) into
+/// the pixels at least `thick` from the border, `alpha' = a + A (1 - a)`,
+/// `c' = ((1 - a) C alpha' + a c) / alpha'`; `flip` draws row `ny - y`.
+/// Lines are walked into the image from outside and stop where they leave
+/// it in their direction of motion.
+#[pyfunction]
+#[pyo3(signature = (image, xs, ys, colors, points_per_color=1, thick=1, flip=false))]
+#[allow(clippy::too_many_arguments)]
+pub fn draw_lines(
+    mut image: PyReadwriteArray3<'_, f64>,
+    xs: PyReadonlyArray1<'_, i64>,
+    ys: PyReadonlyArray1<'_, i64>,
+    colors: PyReadonlyArray2<'_, f64>,
+    points_per_color: usize,
+    thick: i64,
+    flip: bool,
+) -> PyResult<()> {
+    let (xs, ys) = (xs.as_array(), ys.as_array());
+    let colors = colors.as_array();
+    if xs.len() != ys.len() || xs.len() % 2 != 0 {
+        return Err(invalid(format!("draw_lines: {} x and {} y values (pairs needed)", xs.len(), ys.len())));
+    }
+    if colors.shape()[1] != 4 || points_per_color == 0 {
+        return Err(invalid("draw_lines: colors must be (n, 4), points_per_color at least 1"));
+    }
+    let mut img = image.as_array_mut();
+    let (nx, ny) = (img.shape()[0] as i64, img.shape()[1] as i64);
+    if img.shape()[2] < 4 {
+        return Err(invalid("draw_lines: the image needs 4 channels"));
+    }
+    for j in (0..xs.len()).step_by(2) {
+        let k = j / points_per_color;
+        if k >= colors.shape()[0] {
+            return Err(invalid(format!("draw_lines: no colour for segment {}", j / 2)));
+        }
+        let col = [colors[[k, 0]], colors[[k, 1]], colors[[k, 2]], colors[[k, 3]]];
+        let (mut x0, mut y0, x1, y1) = (xs[j], ys[j], xs[j + 1], ys[j + 1]);
+        let (dx, dy) = ((x1 - x0).abs(), (y1 - y0).abs());
+        let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
+        let mut err = dx - dy;
+        loop {
+            if (x0 < thick && sx == -1)
+                || (x0 >= nx - thick + 1 && sx == 1)
+                || (y0 < thick && sy == -1)
+                || (y0 >= ny - thick + 1 && sy == 1)
+            {
+                break;
+            }
+            if x0 >= thick && x0 < nx - thick && y0 >= thick && y0 < ny - thick {
+                let (x, y) = (x0 as usize, if flip { (ny - y0) as usize } else { y0 as usize });
+                let a = col[3];
+                let a_new = a + img[[x, y, 3]] * (1.0 - a);
+                img[[x, y, 3]] = a_new;
+                for c in 0..3 {
+                    let inv = if a_new != 0.0 { 1.0 / a_new } else { 0.0 };
+                    img[[x, y, c]] = ((1.0 - a) * img[[x, y, c]] * a_new + a * col[c]) * inv;
+                }
+            }
+            if x0 == x1 && y0 == y1 {
+                break;
+            }
+            let e2 = 2 * err;
+            if e2 > -dy {
+                err -= dy;
+                x0 += sx;
+            }
+            if e2 < dx {
+                err += dx;
+                y0 += sy;
+            }
+        }
+    }
+    Ok(())
+}

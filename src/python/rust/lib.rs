@@ -1,0 +1,35 @@
+//! `brickcast._brickcast`: the Python extension module, a thin layer over
+//! the library's public API (`Dataset`, `Scene`, `ColorTransferFunction`,
+//! colormaps). The Python package (`src/python/brickcast/`) builds yt's
+//! seed API and the native API on it.
+//!
+//! One concept per file: [`comm`] (the process's communicator: MPI under a
+//! launcher, one rank otherwise), [`errors`] (brickcast errors as Python
+//! exceptions), [`image`] (yt's PNG bytes and line drawing), [`dataset`], [`scene`] (prepare once, render many) and
+//! [`tf`] (transfer functions and colormaps).
+
+use pyo3::prelude::*;
+
+mod comm;
+mod dataset;
+mod errors;
+mod image;
+mod scene;
+mod tf;
+
+#[pymodule]
+fn _brickcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<dataset::PyDataset>()?;
+    m.add_class::<scene::PyScene>()?;
+    m.add_class::<tf::PyColorTransferFunction>()?;
+    m.add_function(wrap_pyfunction!(tf::colormap_names, m)?)?;
+    m.add_function(wrap_pyfunction!(tf::colormap, m)?)?;
+    m.add_function(wrap_pyfunction!(image::write_png8, m)?)?;
+    m.add_function(wrap_pyfunction!(image::draw_lines, m)?)?;
+    m.add_function(wrap_pyfunction!(comm::rank, m)?)?;
+    m.add_function(wrap_pyfunction!(comm::size, m)?)?;
+    m.add_function(wrap_pyfunction!(comm::finalize, m)?)?;
+    m.add_function(wrap_pyfunction!(comm::describe, m)?)?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}
