@@ -196,6 +196,12 @@ class Dataset:
             sc.add_fields(names, logs)
         return sc, names, logs
 
+    def scene(self, fields=("density",), log_fields=None, no_ghost=False):
+        """The native API: a :class:`brickcast.Scene` of ``fields``, prepared
+        now (this rank's data read and its bricks built, once)."""
+        names = [self._field_name(f) for f in fields]
+        return _brickcast.Scene(self._ds, names, log_fields, no_ghost=no_ghost)
+
     def camera(self, *args, **kwargs):
         """yt's old ``ds.camera(center, normal_vector, width, resolution, tf, ...)``."""
         return Camera(*args, ds=self, **kwargs)
