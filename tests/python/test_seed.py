@@ -86,8 +86,10 @@ def test_a_second_snapshot_reads_nothing(enzo):
     before = rchar()
     first = np.asarray(cam.snapshot())
     read_first = rchar() - before
-    # The first snapshot reads the density of every grid once (one rank).
-    assert 0.9 * read_extrema <= read_first <= 1.5 * read_extrema, (read_first, read_extrema)
+    # The first snapshot reads the density once (one rank): its leaf cells
+    # and the ghost-free vertex stencils, at most every grid whole (measured
+    # 0.63 of the extrema's read, which reads every grid whole).
+    assert 0.3 * read_extrema <= read_first <= 1.2 * read_extrema, (read_first, read_extrema)
     tf2 = brickcast.ColorTransferFunction((lo, hi))
     tf2.map_to_colormap(lo, hi, scale=0.5, colormap="plasma")
     cam.transfer_function = tf2
@@ -213,3 +215,36 @@ def test_the_native_scene_renders_many_without_reading():
     assert a.shape == (32, 48, 4) and a.dtype == np.float32 and a.max() > 0 and b.max() > 0
     assert t1["bytes_read"] == 0 and t2["bytes_read"] == 0
     assert sc.telemetry()["builds"] == 1
+
+
+def test_field_names_and_units_are_yts(enzo):
+    """extrema in yt's units: Enzo's density in g/cm**3 (the parameter
+    file's cosmology), temperature in K, Density in code units; values
+    measured with yt 4.4.3 (17 digits)."""
+    ds = brickcast.load(enzo)
+    cases = {
+        "density": (3.0864077594816619e-31, 2.5695658584214862e-26, "g/cm**3"),
+        ("gas", "density"): (3.0864077594816619e-31, 2.5695658584214862e-26, "g/cm**3"),
+        "temperature": (1.0, 13222486.0, "K"),
+        "Density": (0.012364131398499012, 1029.3665771484375, "code"),
+    }
+    for field, (lo, hi, units) in cases.items():
+        mi, ma = ds.all_data().quantities.extrema(field)
+        assert abs(mi / lo - 1) < 1e-12 and abs(ma / hi - 1) < 1e-12, (field, mi, ma)
+        assert mi.units == units, (field, mi.units)
+    # Lengths: 0.3 of the domain in yt's conversions.
+    w = ds.quan(0.3, "unitary")
+    assert ds._code_length(w) == pytest.approx(0.3, rel=1e-15)
+    assert ds._code_length(ds.quan(1.9666869277340069e25, "cm")) == pytest.approx(0.3, rel=1e-14)
+    assert ds._code_length(ds.quan(6.3735982653140963, "Mpc")) == pytest.approx(0.3, rel=1e-14)
+    assert ds._code_length(ds.quan(6373.5982653140954, "kpc")) == pytest.approx(0.3, rel=1e-14)
+    with pytest.raises(brickcast.InputError):
+        ds.quan(1.0, "furlong")
+
+
+def test_non_cosmological_enzo_units():
+    path = shared("data/enzo_collapse3spheres_amr/DD0000/DD0000")
+    ds = brickcast.load(path)
+    mi, ma = ds.all_data().quantities.extrema("density")
+    # yt 4.4.3: 1.6730000000000004e-20 .. 2.5095000000000008e-18 g/cm**3.
+    assert abs(mi / 1.6730000000000004e-20 - 1) < 1e-12 and abs(ma / 2.5095000000000008e-18 - 1) < 1e-12

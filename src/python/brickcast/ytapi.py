@@ -28,9 +28,7 @@ import numpy as np
 
 from . import _brickcast
 from .errors import InputError
-
-_LENGTH_UNITS = ("code_length", "unitary")
-
+from .units import Units
 
 class Quantity(float):
     """A number with a unit (yt's ``unyt`` quantity, for what the seed uses)."""
@@ -116,6 +114,7 @@ class Dataset:
         self._ds = _brickcast.Dataset(str(path), format)
         self._scenes = {}
         self._extrema_cache = {}
+        self.units = Units(self._ds.notes, self._ds.fields)
 
     # -- metadata -----------------------------------------------------------
     @property
@@ -149,38 +148,44 @@ class Dataset:
     def __repr__(self):
         return repr(self._ds)
 
+    def _field(self, field):
+        """``(file field, factor, units)``: yt's aliases (Enzo's ``density``
+        is ``Density`` in g/cm**3) or the file's own field."""
+        alias, factor, units = self.units.field(field)
+        if alias is not None:
+            return alias, factor, units
+        name = field[-1] if isinstance(field, tuple) else field
+        return self._ds.resolve_field(str(name)), 1.0, "code"
+
     def _field_name(self, field):
-        if isinstance(field, tuple):
-            field = field[-1]
-        return self._ds.resolve_field(str(field))
+        return self._field(field)[0]
 
     def _extrema(self, field):
-        name = self._field_name(field)
-        if name not in self._extrema_cache:
+        name, factor, units = self._field(field)
+        key = (name, factor)
+        if key not in self._extrema_cache:
             lo, hi, pos = self._ds.extrema(name)
-            self._extrema_cache[name] = (Quantity(lo, "code"), Quantity(hi, "code"), pos)
-        return self._extrema_cache[name]
+            self._extrema_cache[key] = (Quantity(lo * factor, units), Quantity(hi * factor, units), pos * factor)
+        return self._extrema_cache[key]
 
     def all_data(self):
         return _AllData(self)
 
     def quan(self, value, units="code_length"):
-        """A length: ``unitary`` is the domain's largest width."""
-        return Quantity(value, units)
+        """A length (``unitary``: the domain's largest width; ``code_length``,
+        ``cm``, ``m``, ``km``, ``au``, ``pc``, ``kpc``, ``Mpc``)."""
+        q = Quantity(value, units)
+        self._code_length(q)  # refuses an unknown unit now
+        return q
 
     def _code_length(self, q, what="width"):
         """A length in code units."""
         if isinstance(q, tuple) and len(q) == 2 and isinstance(q[1], str):
-            q = self.quan(q[0], q[1])
+            q = Quantity(q[0], q[1])
         units = getattr(q, "units", "code_length")
-        if units in ("code_length", "dimensionless", None):
-            return float(q)
         if units == "unitary":
             return float(q) * float(np.max(self.domain_width))
-        raise InputError(
-            f"{what} {float(q)} {units}: this dataset's physical length unit is not known to brickcast; "
-            f"give it in {' or '.join(_LENGTH_UNITS)}"
-        )
+        return self.units.length_in_code(float(q), units)
 
     # -- prepared scenes ----------------------------------------------------
     def _scene(self, fields, log_fields, no_ghost):
@@ -312,7 +317,8 @@ class Camera:
         self.width = tuple(ds._code_length(w) for w in width)
         self.transfer_function = transfer_function
         self.fields = list(fields) if fields is not None else ["density"]
-        self.log_fields = list(log_fields) if log_fields is not None else None
+        # yt's default: each field's take_log (True for density, temperature, ...).
+        self.log_fields = list(log_fields) if log_fields is not None else [True] * len(self.fields)
         self.sub_samples = int(sub_samples)
         self.no_ghost = bool(no_ghost)
         self.use_light = bool(use_light)
@@ -339,6 +345,16 @@ class Camera:
         if not isinstance(tf, _brickcast.ColorTransferFunction):
             raise InputError(f"Camera: transfer function {type(tf).__name__} is not supported yet")
         sc, names, logs = self.ds._scene(self.fields, self.log_fields, self.no_ghost)
+        _, factor, _ = self.ds._field(self.fields[0])
+        if factor != 1.0:
+            # The bricks hold the file's values; the TF is over yt's units.
+            lo, hi = tf.x_bounds
+            log = logs[0] if logs[0] is not None else True
+            if log:
+                shift = np.log10(factor)
+                tf = tf.with_bounds((lo - shift, hi - shift))
+            else:
+                tf = tf.with_bounds((lo / factor, hi / factor))
         nx, ny = self.resolution
         w = self.width
         light = None

@@ -52,6 +52,15 @@ impl PyColorTransferFunction {
         self.inner.grey_opacity = v;
     }
 
+    /// A copy over other bounds, the same tables (a field's values in other
+    /// units: the tables placed on the converted values).
+    fn with_bounds(&self, x_bounds: (f64, f64)) -> PyResult<Self> {
+        let mut tf = ColorTransferFunction::new(x_bounds, self.inner.nbins, self.inner.grey_opacity).py_err()?;
+        tf.tables = self.inner.tables.clone();
+        tf.color_scale = self.inner.color_scale;
+        Ok(PyColorTransferFunction { inner: tf })
+    }
+
     /// The bin centres `linspace(lo, hi, nbins)`.
     #[getter]
     fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
