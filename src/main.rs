@@ -173,6 +173,20 @@ fn scaling(args: &brickcast::cli::ScalingArgs) {
     }
 }
 
+/// `list` in place of a colormap name (`project --cmap list`, `cmap=list`
+/// in a `--tf` operation): print every name instead of running.
+fn lists_colormaps(command: &Command) -> bool {
+    use brickcast::transfer::{colormap::LIST, spec_lists_colormaps};
+    let tf = |spec: &Option<String>| spec.as_deref().is_some_and(spec_lists_colormaps);
+    match command {
+        Command::Project(a) => a.cmap == LIST,
+        Command::Render(a) => tf(&a.transfer.tf),
+        Command::Movie(a) => tf(&a.render.transfer.tf),
+        Command::Tf(a) => tf(&a.transfer.tf),
+        Command::Info(_) | Command::Scaling(_) => false,
+    }
+}
+
 /// Report `line` (rank 0 only under MPI: every rank fails alike) and end
 /// the job: the MPI abort when there are other ranks.
 fn fail(comm: &dyn Comm, line: &str, code: i32) -> ! {
@@ -324,6 +338,12 @@ fn main() {
     };
     // Every log line of the main thread names its rank (`rank{r=N}:`).
     let _rank_span = tracing::info_span!("rank", r = comm.rank()).entered();
+    if lists_colormaps(&cli.command) {
+        if comm.rank() == 0 {
+            print!("{}", brickcast::transfer::colormap::listing());
+        }
+        return;
+    }
     // --dump-scene: the settings as a scene file, before anything else,
     // written by rank 0 (every rank checks the settings alike).
     // The dump keeps the scene file's outputs that this run leaves out.

@@ -342,11 +342,12 @@ pub(super) fn plot_hybrid(tmp: &Path, h: &Hybrid) -> Result<()> {
     let vals: Vec<f64> = h.cells.iter().flatten().flatten().cloned().collect();
     let (lo, hi) = (vals.iter().cloned().fold(f64::MAX, f64::min), vals.iter().cloned().fold(0.0, f64::max));
     let best = lo;
+    let viridis = crate::transfer::Colormap::by_name("viridis")?;
     let shade = |t: f64| {
         let u = if hi > lo { (t.ln() - lo.ln()) / (hi.ln() - lo.ln()) } else { 0.0 };
         // Fast is bright (yellow), slow dark (purple).
-        let c = colorous::VIRIDIS.eval_continuous(1.0 - u);
-        RGBColor(c.r, c.g, c.b)
+        let c = viridis.rgb(1.0 - u).map(|x| (255.0 * x).round() as u8);
+        RGBColor(c[0], c[1], c[2])
     };
     {
         let root = BitMapBackend::with_buffer(&mut buf, (pw, ph)).into_drawing_area();

@@ -11,7 +11,6 @@
 
 pub mod colormap;
 pub mod johnson;
-pub mod luts;
 pub mod multi;
 pub mod spec;
 
@@ -163,11 +162,21 @@ impl ColorTransferFunction {
     }
 
     /// `sample_colormap(v, w, alpha, colormap, col_bounds)`: a Gaussian of the
-    /// colormap's colour at `v` (relative to `col_bounds`, default the TF bounds).
-    pub fn sample_colormap(&mut self, v: f64, w: f64, alpha: f64, cmap: &Colormap, col_bounds: Option<(f64, f64)>) {
+    /// colormap's colour at `v` (relative to `col_bounds`, default the TF
+    /// bounds) as matplotlib gives it (`cmap(rel)`: outside [0, 1] the
+    /// under/over colour, NaN the bad one), of height `alpha`, or the
+    /// colour's own alpha when `None` (yt's `alpha=None`).
+    pub fn sample_colormap(
+        &mut self,
+        v: f64,
+        w: f64,
+        alpha: Option<f64>,
+        cmap: &Colormap,
+        col_bounds: Option<(f64, f64)>,
+    ) {
         let (a, b) = col_bounds.unwrap_or(self.x_bounds);
-        let rgb = cmap.rgb(self.color_scale.rel(v, a, b));
-        self.add_gaussian(v, w, [rgb[0], rgb[1], rgb[2], alpha]);
+        let c = cmap.rgba(self.color_scale.rel(v, a, b));
+        self.add_gaussian(v, w, [c[0], c[1], c[2], alpha.unwrap_or(c[3])]);
     }
 
     /// `add_layers(N, w, mi, ma, alpha, colormap, col_bounds)` with yt's defaults:
@@ -203,13 +212,14 @@ impl ColorTransferFunction {
         };
         for (k, a) in alpha.iter().enumerate() {
             let v = if n == 1 { mi } else { mi + (ma - mi) * k as f64 / (n - 1) as f64 };
-            self.sample_colormap(v, w, *a, cmap, col_bounds);
+            self.sample_colormap(v, w, Some(*a), cmap, col_bounds);
         }
         Ok(())
     }
 
     /// `map_to_colormap(mi, ma, scale, colormap)`: replace the bins between
-    /// `mi` and `ma` by the colormap, alpha = `scale` x the colormap's alpha (1).
+    /// `mi` and `ma` by the colormap at numpy's `linspace(0, 1, n)` (`k * (1 /
+    /// (n - 1))`, the last exactly 1), alpha = `scale` x the colour's alpha.
     pub fn map_to_colormap(&mut self, mi: f64, ma: f64, scale: f64, cmap: &Colormap) {
         let (x0, x1) = self.x_bounds;
         let nb = self.nbins as f64;
@@ -225,17 +235,19 @@ impl ColorTransferFunction {
                 ColorScale::Linear => {
                     if n == 1 {
                         0.0
+                    } else if k == n - 1 {
+                        1.0
                     } else {
-                        k as f64 / (n - 1) as f64
+                        k as f64 * (1.0 / (n - 1) as f64)
                     }
                 }
                 ColorScale::Log => self.color_scale.rel(x[i], x[rel0], x[rel1 - 1]),
             };
-            let c = cmap.rgb(t);
+            let c = cmap.rgba(t);
             self.tables[0][i] = c[0];
             self.tables[1][i] = c[1];
             self.tables[2][i] = c[2];
-            self.tables[3][i] = scale;
+            self.tables[3][i] = scale * c[3];
         }
     }
 
@@ -373,7 +385,8 @@ fn logspace(a: f64, b: f64, n: usize) -> Vec<f64> {
 /// Parse a `--tf` specification into a transfer function over `bounds`.
 ///
 /// Operations are separated by `;`, each `NAME key=value ...`:
-/// * `layers n=8 [w=0.01] [mi=..] [ma=..] [alpha=a1/a2/..] [cmap=viridis] [col_lo=.. col_hi=..]`
+/// * `layers n=8 [w=0.01] [mi=..] [ma=..] [alpha=a1/a2/..] [cmap=NAME] [col_lo=.. col_hi=..]`
+///   (any name of [`colormap::names`], default yt's `gist_stern`; quoted when it has spaces)
 /// * `gaussian x=.. w=.. rgba=r/g/b/a`
 /// * `step lo=.. hi=.. rgba=r/g/b/a`
 /// * `colormap lo=.. hi=.. [scale=1] [cmap=..]` (yt's `map_to_colormap`)
@@ -415,7 +428,8 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
             tf = ColorTransferFunction::from_json_file(std::path::Path::new(path), grey_opacity)?;
             continue;
         }
-        let mut words = op.split_whitespace();
+        let words = op_words(op)?;
+        let mut words = words.iter().map(String::as_str);
         let name = words.next().unwrap_or("");
         if name.starts_with("nbins") {
             continue;
@@ -556,8 +570,8 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
                     Some(a) if a < 0.0 => {
                         return Err(Error::invalid(format!("--tf: alpha={a} in '{op}' must not be negative")))
                     }
-                    // alpha omitted: the colormap's own alpha (1 for every map here).
-                    a => a.unwrap_or(1.0),
+                    // alpha omitted: the colour's own alpha (yt's alpha=None).
+                    a => a,
                 };
                 tf.sample_colormap(need("v")?, positive("w", Some(need("w")?))?.unwrap(), alpha, &cmap, col)
             }
@@ -579,6 +593,47 @@ pub fn parse_spec(spec: &str, bounds: (f64, f64), grey_opacity: bool) -> Result<
         }
     }
     Ok(tf)
+}
+
+/// The words of one `--tf` operation: split at whitespace, except inside
+/// `'...'` or `"..."` (the quotes dropped), so that a colormap name with
+/// spaces can be given: `cmap='Rainbow + white'`.
+fn op_words(op: &str) -> Result<Vec<String>> {
+    let (mut words, mut word, mut open, mut quote) = (Vec::new(), String::new(), false, None);
+    for ch in op.chars() {
+        match quote {
+            Some(q) if ch == q => quote = None,
+            Some(_) => word.push(ch),
+            None if ch == '\'' || ch == '"' => {
+                quote = Some(ch);
+                open = true;
+            }
+            None if ch.is_whitespace() => {
+                if open {
+                    words.push(std::mem::take(&mut word));
+                    open = false;
+                }
+            }
+            None => {
+                word.push(ch);
+                open = true;
+            }
+        }
+    }
+    if quote.is_some() {
+        return Err(Error::invalid(format!("--tf: a quote is left open in '{op}'")));
+    }
+    if open {
+        words.push(word);
+    }
+    Ok(words)
+}
+
+/// Whether a `--tf` specification asks for the colormap names
+/// (`cmap=list` in one of its operations) instead of naming a colormap.
+pub fn spec_lists_colormaps(spec: &str) -> bool {
+    let list = format!("cmap={}", colormap::LIST);
+    spec.split(';').any(|op| op_words(op).is_ok_and(|w| w.contains(&list)))
 }
 
 /// The files a `--tf` specification reads (`table file=PATH`).

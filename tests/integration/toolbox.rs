@@ -43,7 +43,7 @@ fn old_camera_args(n: usize) -> Vec<String> {
 }
 
 /// Render with the CLI on `ranks` and return the raw RGBA (rows, cols, 4).
-fn render_raw(args: &[String], ranks: usize) -> (Vec<usize>, Vec<f64>) {
+pub(crate) fn render_raw(args: &[String], ranks: usize) -> (Vec<usize>, Vec<f64>) {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("o.npy");
     let mut a: Vec<String> = args.to_vec();
@@ -55,7 +55,7 @@ fn render_raw(args: &[String], ranks: usize) -> (Vec<usize>, Vec<f64>) {
 }
 
 /// yt's old-camera array `O` (nx, ny, 4) in the standard view: S[r, c] = O[c, r].
-fn old_standard(shape: &[usize], v: &[f64]) -> Vec<f64> {
+pub(crate) fn old_standard(shape: &[usize], v: &[f64]) -> Vec<f64> {
     let (nx, ny) = (shape[0], shape[1]);
     let mut out = vec![0.0; nx * ny * 4];
     for r in 0..ny {

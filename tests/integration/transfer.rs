@@ -31,8 +31,8 @@ fn add_layers_reproduces_yt_tables() {
         for (c, theirs) in yt.iter().enumerate() {
             let peak = theirs.iter().cloned().fold(0.0, f64::max);
             for (i, (a, b)) in tf.tables[c].iter().zip(theirs).enumerate() {
-                // Colours: colorous stores 8-bit colormaps (1/255); alpha exact.
-                let tol = if c == 3 { 1e-12 * peak.max(1.0) } else { 1.0 / 255.0 + 1e-12 };
+                // matplotlib's own colour tables: colours and alpha to rounding.
+                let tol = 1e-12 * peak.max(1.0);
                 assert!((a - b).abs() <= tol, "{name}: table {c} bin {i}: {a} vs yt {b}");
             }
         }
@@ -64,8 +64,8 @@ fn building_blocks_follow_yt_semantics() {
     assert_eq!(m.tables[3][127], 0.0);
     assert_eq!(m.tables[3][128], 3.0);
     assert!(m.tables[0][128] < 0.01 && m.tables[0][255] > 0.99);
-    // Colormaps: every advertised name resolves; reversed maps are reversed.
-    for n in brickcast::transfer::colormap::NAMES {
+    // Colormaps: every listed name resolves; reversed maps are reversed.
+    for n in brickcast::transfer::colormap::names() {
         Colormap::by_name(n).unwrap();
     }
     let (v, vr) = (Colormap::by_name("viridis").unwrap(), Colormap::by_name("viridis_r").unwrap());
