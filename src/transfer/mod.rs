@@ -180,8 +180,10 @@ impl ColorTransferFunction {
     }
 
     /// `add_layers(N, w, mi, ma, alpha, colormap, col_bounds)` with yt's defaults:
-    /// `mi`/`ma` a tenth of a layer inside the bounds, `w = 0.001 (ma - mi) / N`,
-    /// alpha `logspace(-3, 0, N)` (ones with grey opacity).
+    /// `mi`/`ma` a tenth of a layer inside the colour bounds (`col_bounds`,
+    /// else the TF's), `w = max(0.001 (ma - mi) / N, 1 / nbins)`, alpha
+    /// `logspace(-3, 0, N)` (ones with grey opacity), centres numpy's
+    /// `mgrid[mi:ma:N*1j]`.
     #[allow(clippy::too_many_arguments)]
     pub fn add_layers(
         &mut self,
@@ -196,10 +198,13 @@ impl ColorTransferFunction {
         if n == 0 {
             return Err(Error::invalid("add_layers needs at least one layer"));
         }
-        let dist = self.x_bounds.1 - self.x_bounds.0;
-        let mi = mi.unwrap_or(self.x_bounds.0 + dist / (10.0 * n as f64));
-        let ma = ma.unwrap_or(self.x_bounds.1 - dist / (10.0 * n as f64));
-        let w = w.unwrap_or(0.001 * (ma - mi) / n as f64);
+        // yt's defaults: a tenth of a layer inside the colour bounds (the
+        // TF's without col_bounds), w = max(0.001 (ma - mi) / N, 1 / nbins).
+        let (lo, hi) = col_bounds.unwrap_or(self.x_bounds);
+        let dist = hi - lo;
+        let mi = mi.unwrap_or(lo + dist / (10.0 * n as f64));
+        let ma = ma.unwrap_or(hi - dist / (10.0 * n as f64));
+        let w = w.unwrap_or_else(|| (0.001 * (ma - mi) / n as f64).max(1.0 / self.nbins as f64));
         let alpha = match alpha {
             Some(a) => {
                 if a.len() != n {
@@ -210,8 +215,10 @@ impl ColorTransferFunction {
             None if self.grey_opacity => vec![1.0; n],
             None => logspace(-3.0, 0.0, n),
         };
+        // numpy's mgrid[mi:ma:N*1j]: k * ((ma - mi) / (N - 1)) + mi.
+        let step = if n == 1 { 1.0 } else { (ma - mi) / (n - 1) as f64 };
         for (k, a) in alpha.iter().enumerate() {
-            let v = if n == 1 { mi } else { mi + (ma - mi) * k as f64 / (n - 1) as f64 };
+            let v = k as f64 * step + mi;
             self.sample_colormap(v, w, Some(*a), cmap, col_bounds);
         }
         Ok(())
@@ -375,11 +382,14 @@ impl TfLookup {
     }
 }
 
+/// numpy's `logspace(a, b, n)`: `10 ** linspace(a, b, n)`, whose points are
+/// `k * ((b - a) / (n - 1)) + a` and the last exactly `b`.
 fn logspace(a: f64, b: f64, n: usize) -> Vec<f64> {
     if n == 1 {
         return vec![10f64.powf(a)];
     }
-    (0..n).map(|k| 10f64.powf(a + (b - a) * k as f64 / (n - 1) as f64)).collect()
+    let step = (b - a) / (n - 1) as f64;
+    (0..n).map(|k| 10f64.powf(if k == n - 1 { b } else { k as f64 * step + a })).collect()
 }
 
 /// Parse a `--tf` specification into a transfer function over `bounds`.

@@ -117,7 +117,7 @@ impl PyColorTransferFunction {
         col_bounds: Option<(f64, f64)>,
     ) -> PyResult<()> {
         let c = cmap(colormap)?;
-        self.inner.sample_colormap(v, w, alpha.unwrap_or(1.0), &c, col_bounds);
+        self.inner.sample_colormap(v, w, alpha, &c, col_bounds);
         Ok(())
     }
 
@@ -171,10 +171,11 @@ fn channel_index(channel: &str) -> PyResult<usize> {
         .ok_or_else(|| invalid(format!("unknown table '{channel}' (red, green, blue or alpha)")))
 }
 
-/// Every colormap name brickcast knows (each also with `_r`).
+/// Every colormap name brickcast knows: matplotlib's registry as yt 4.4.3
+/// has it (with each `_r`), and cmyt's maps.
 #[pyfunction]
 pub fn colormap_names() -> Vec<&'static str> {
-    brickcast::transfer::colormap::NAMES.to_vec()
+    brickcast::transfer::colormap::names().collect()
 }
 
 /// `colormap(name, x)`: RGBA of colormap `name` at each `x`, as
@@ -183,9 +184,6 @@ pub fn colormap_names() -> Vec<&'static str> {
 pub fn colormap<'py>(py: Python<'py>, name: &str, x: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let c = cmap(name)?;
     let x = x.as_slice()?;
-    let v: Vec<f64> = x.iter().flat_map(|&t| {
-        let [r, g, b] = c.rgb(t);
-        [r, g, b, 1.0]
-    }).collect();
+    let v: Vec<f64> = x.iter().flat_map(|&t| c.rgba(t)).collect();
     PyArray1::from_vec(py, v).reshape([x.len(), 4])
 }
