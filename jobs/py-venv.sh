@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Make the Python venv of the colormap generator and checks (and of yt's
+# Make the Python venv of the colormap generator and checks, of the Python
+# package's tests (maturin, pytest, mpi4py) and of yt's
 # tutorial reference): target/pyvenv, with the pins of
 # jobs/python-requirements.txt (the versions yt's references were made
 # with). Idempotent: when the venv already holds exactly those pins it
