@@ -316,7 +316,13 @@ pub fn open(path: &Path) -> Result<Dataset> {
     h.notes.push(("periodic".into(), periodic.to_string()));
     let mut keys: Vec<&String> = p
         .keys()
-        .filter(|k| !k.contains('[') && (k.ends_with("Units") || k.starts_with("Cosmology") || *k == "InitialTime" || *k == "ComovingCoordinates"))
+        .filter(|k| {
+            !k.contains('[')
+                && (k.ends_with("Units")
+                    || k.starts_with("Cosmology")
+                    || *k == "InitialTime"
+                    || *k == "ComovingCoordinates")
+        })
         .collect();
     keys.sort();
     for k in keys {

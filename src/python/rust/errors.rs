@@ -11,9 +11,11 @@ use pyo3::prelude::*;
 fn class_name(e: &Error) -> &'static str {
     match e {
         Error::Invalid(_) | Error::UnknownField { .. } => "InputError",
-        Error::MissingFile { .. } | Error::Format { .. } | Error::Grid { .. } | Error::Read { .. } | Error::Io { .. } => {
-            "FileError"
-        }
+        Error::MissingFile { .. }
+        | Error::Format { .. }
+        | Error::Grid { .. }
+        | Error::Read { .. }
+        | Error::Io { .. } => "FileError",
         Error::Comm(_) | Error::Message(_) => "RenderError",
     }
 }

@@ -4,7 +4,7 @@
 //! per segment into an `[x][y][4]` float image).
 
 use crate::errors::{invalid, IntoPy};
-use numpy::{PyUntypedArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyReadwriteArray3};
+use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3, PyReadwriteArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use std::path::Path;
 
@@ -74,9 +74,9 @@ pub fn draw_lines(
         let mut err = dx - dy;
         loop {
             if (x0 < thick && sx == -1)
-                || (x0 >= nx - thick + 1 && sx == 1)
+                || (x0 > nx - thick && sx == 1)
                 || (y0 < thick && sy == -1)
-                || (y0 >= ny - thick + 1 && sy == 1)
+                || (y0 > ny - thick && sy == 1)
             {
                 break;
             }

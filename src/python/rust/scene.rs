@@ -32,6 +32,9 @@ impl<T> SameThread<T> {
     }
 }
 
+/// A frame's telemetry, as Python sees it (`bytes_read`, `samples`, ...).
+type Telemetry = HashMap<&'static str, f64>;
+
 #[pyclass(name = "Scene", module = "brickcast._brickcast", unsendable)]
 pub struct PyScene {
     inner: Scene<'static>,
@@ -97,7 +100,12 @@ impl PyScene {
 
     /// Add fields (building only what the scene lacks).
     #[pyo3(signature = (fields, log_fields=None))]
-    fn add_fields(&mut self, py: Python<'_>, fields: Vec<String>, log_fields: Option<Vec<Option<bool>>>) -> PyResult<()> {
+    fn add_fields(
+        &mut self,
+        py: Python<'_>,
+        fields: Vec<String>,
+        log_fields: Option<Vec<Option<bool>>>,
+    ) -> PyResult<()> {
         let logs = log_fields.unwrap_or_else(|| vec![None; fields.len()]);
         let reqs: Vec<FieldRequest> = fields
             .iter()
@@ -166,7 +174,7 @@ impl PyScene {
         domain: bool,
         grids: Option<u32>,
         line_alpha: Option<f64>,
-    ) -> PyResult<(Option<Bound<'py, PyArray3<f32>>>, HashMap<&'static str, f64>)> {
+    ) -> PyResult<(Option<Bound<'py, PyArray3<f32>>>, Telemetry)> {
         let settings = CameraSettings {
             center: center.map(vec3),
             normal: vec3(normal),
@@ -192,7 +200,8 @@ impl PyScene {
         if !(1..=max).contains(&sub_samples) {
             return Err(invalid(format!("sub_samples {sub_samples}: must be from 1 to {max}")));
         }
-        let mut opts = FrameOptions { samples_per_cell: sub_samples, path_unit, early_termination, ..Default::default() };
+        let mut opts =
+            FrameOptions { samples_per_cell: sub_samples, path_unit, early_termination, ..Default::default() };
         opts.light = light.map(|(dir, rgb)| LightSettings { dir: vec3(dir), rgb, yt: yt_light });
         opts.annotations.domain = domain;
         opts.annotations.grids = grids;

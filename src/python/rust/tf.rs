@@ -18,7 +18,8 @@ fn cmap(name: &str) -> PyResult<Colormap> {
 }
 
 fn rgba4(v: Vec<f64>, what: &str) -> PyResult<[f64; 4]> {
-    <[f64; 4]>::try_from(v.as_slice()).map_err(|_| invalid(format!("{what}: needs 4 values (r, g, b, alpha), got {}", v.len())))
+    <[f64; 4]>::try_from(v.as_slice())
+        .map_err(|_| invalid(format!("{what}: needs 4 values (r, g, b, alpha), got {}", v.len())))
 }
 
 const CHANNELS: [&str; 4] = ["red", "green", "blue", "alpha"];
@@ -152,7 +153,8 @@ impl PyColorTransferFunction {
     /// an `(n, 4)` array.
     fn evaluate<'py>(&self, py: Python<'py>, x: PyReadonlyArray1<'_, f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let x = x.as_slice()?;
-        let v: Vec<f64> = x.iter().flat_map(|&x| (0..4).map(move |c| (c, x))).map(|(c, x)| self.inner.eval_table(c, x)).collect();
+        let v: Vec<f64> =
+            x.iter().flat_map(|&x| (0..4).map(move |c| (c, x))).map(|(c, x)| self.inner.eval_table(c, x)).collect();
         PyArray1::from_vec(py, v).reshape([x.len(), 4])
     }
 
