@@ -6,9 +6,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 source jobs/ensure-deps.sh
-brickcast_ensure_deps
+brickcast_ensure_deps python3-venv
 brickcast_mpi_env
 cargo build --release --bins
+# The pinned matplotlib, cmyt and yt that colormaps::* checks every colormap
+# against (target/pyvenv; quick when it is there already).
+if ! bash jobs/py-venv.sh >/dev/null; then
+  echo "warning: jobs/py-venv.sh could not make target/pyvenv (PyPI?): colormaps::* skips (fails under BRICKCAST_REQUIRE_SHARED=1)" >&2
+fi
 export BRICKCAST_SKIP_LOG="$PWD/target/test-skips.log"
 rm -f "$BRICKCAST_SKIP_LOG"
 rc=0

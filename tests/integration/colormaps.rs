@@ -51,7 +51,7 @@ fn every_colormap_matches_matplotlib() {
     assert!(missing.is_empty() && extra.is_empty(), "names missing: {missing:?}; not in the registry: {extra:?}");
     assert!(registry.len() > 350, "{} names: the registry is not yt's?", registry.len());
 
-    let (mut checked, mut worst, mut failures) = (0usize, 0.0f64, Vec::new());
+    let (mut checked, mut differing, mut worst, mut failures) = (0usize, 0usize, 0.0f64, Vec::new());
     for m in maps {
         let name = m["name"].as_str().unwrap();
         let cmap = Colormap::by_name(name).unwrap();
@@ -61,18 +61,24 @@ fn every_colormap_matches_matplotlib() {
         for r in start..start + m["count"].as_u64().unwrap() as usize {
             let x = rows[[r, 0]];
             let got = cmap.rgba(x);
-            let err = (0..4).map(|k| (got[k] - rows[[r, k + 1]]).abs()).fold(0.0, f64::max);
+            let diffs = [0, 1, 2, 3].map(|k| (got[k] - rows[[r, k + 1]]).abs());
             checked += 1;
-            // NaN differences count as failures (`!(err <= tol)`).
-            worst = if err.is_nan() { f64::NAN } else { worst.max(err) };
-            if !(err <= 1e-12) && failures.len() < 8 {
-                let want = [rows[[r, 1]], rows[[r, 2]], rows[[r, 3]], rows[[r, 4]]];
-                failures.push(format!("{name} at {x:e}: ours {got:?}, matplotlib {want:?}"));
+            worst = diffs.iter().fold(worst, |m, &d| m.max(d));
+            if diffs.iter().any(|d| d.is_nan() || *d > 1e-12) {
+                differing += 1;
+                if failures.len() < 8 {
+                    let want = [rows[[r, 1]], rows[[r, 2]], rows[[r, 3]], rows[[r, 4]]];
+                    failures.push(format!("{name} at {x:e}: ours {got:?}, matplotlib {want:?}"));
+                }
             }
         }
     }
     eprintln!("{} maps, {checked} points: max |difference| {worst:e}", maps.len());
-    assert!(failures.is_empty(), "colours differ from matplotlib's by more than 1e-12:\n{}", failures.join("\n"));
+    assert!(
+        differing == 0,
+        "{differing} of {checked} colours differ from matplotlib's by more than 1e-12 (or are NaN), e.g.\n{}",
+        failures.join("\n")
+    );
     assert_eq!(checked, rows.nrows());
 }
 

@@ -75,7 +75,7 @@ fn seed_tutorial_rdbu_r_matches_yt() {
     let want = old_standard(&shape, &v);
     let errs = max_rel_to_peak(&got, &want, 4);
     eprintln!("seed tutorial (RdBu_r, DD0018): max |difference| per channel relative to its peak {errs:?}");
-    assert!(want.iter().skip(0).step_by(4).fold(0.0f64, |m, &x| m.max(x)) > 1e-3, "the reference is dark");
+    assert!(want.iter().step_by(4).fold(0.0f64, |m, &x| m.max(x)) > 1e-3, "the reference's red is dark");
     for (ch, e) in errs.iter().enumerate() {
         assert!(*e <= 1e-5, "channel {ch} differs from yt's by {e:.3e} of its peak (tolerance 1e-5)");
     }
