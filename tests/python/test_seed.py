@@ -184,6 +184,12 @@ def test_errors_are_python_exceptions_and_the_interpreter_lives(tmp_path):
     cam = ds.camera([0.5, 0.5, 0.5], [1.0, 1.0, 1.0], 0.5, 16, tf, fields=["no_such_field"])
     with pytest.raises(brickcast.Error):
         cam.snapshot()
+    for n in (1, 0, 2.5, (16,)):
+        with pytest.raises(brickcast.InputError):
+            ds.camera([0.5, 0.5, 0.5], [1.0, 1.0, 1.0], 0.5, n, tf)
+    with pytest.raises(brickcast.InputError) as e:
+        ds.camera([0.5, 0.5, 0.5], [1.0, 1.0, 1.0], 0.5, 100000, tf, fields=["density"]).snapshot()
+    assert "100000x100000" in str(e.value)
     # Still usable after the errors.
     mi, ma = ds.all_data().quantities.extrema("density")
     tf = brickcast.ColorTransferFunction((np.log10(mi), np.log10(ma)))

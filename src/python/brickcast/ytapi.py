@@ -309,6 +309,8 @@ class Camera:
         self.center = np.asarray(center, dtype=np.float64).reshape(3)
         if not isinstance(resolution, (tuple, list, np.ndarray)):
             resolution = (resolution, resolution)
+        if len(resolution) != 2 or not all(isinstance(r, (int, np.integer)) and r >= 2 for r in resolution):
+            raise InputError(f"resolution {resolution!r}: needs whole numbers of at least 2 (yt's pixels span W/(N-1))")
         self.resolution = (int(resolution[0]), int(resolution[1]))
         if isinstance(width, tuple) and len(width) == 2 and isinstance(width[1], str):
             width = ds.quan(width[0], width[1])

@@ -57,6 +57,10 @@ pub fn draw_lines(
     if colors.shape()[1] != 4 || points_per_color == 0 {
         return Err(invalid("draw_lines: colors must be (n, 4), points_per_color at least 1"));
     }
+    if thick < 1 {
+        // Row ny - y of a flipped line must stay inside the image.
+        return Err(invalid(format!("draw_lines: thick {thick}: must be at least 1")));
+    }
     let mut img = image.as_array_mut();
     let (nx, ny) = (img.shape()[0] as i64, img.shape()[1] as i64);
     if img.shape()[2] < 4 {

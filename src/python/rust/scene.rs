@@ -6,7 +6,7 @@
 use crate::dataset::PyDataset;
 use crate::errors::{invalid, IntoPy};
 use crate::tf::PyColorTransferFunction;
-use brickcast::camera::LensKind;
+use brickcast::camera::{Lens, LensKind};
 use brickcast::raycast::PathUnit;
 use brickcast::scene::{FieldRequest, FrameOptions, PrepareOptions, Scene};
 use brickcast::settings::{CameraSettings, LightSettings};
@@ -191,6 +191,16 @@ impl PyScene {
             eye_offset,
         };
         let cam = settings.resolve(self.inner.hierarchy()).py_err()?;
+        let (nx, ny) = cam.resolution();
+        let tile = FrameOptions::default().tile_size;
+        if nx as u64 * ny as u64 > (tile * tile) as u64 {
+            // A larger frame stays distributed in tiles (FramePixels::Bands),
+            // which this module cannot hand back as one array yet.
+            return Err(invalid(format!(
+                "resolution {nx}x{ny}: over {tile}x{tile} pixels, which brickcast keeps distributed in tiles; \
+                 the Python module returns whole images only (use `brickcast render --tile-size` for larger ones)"
+            )));
+        }
         let path_unit = match path_unit {
             "code" => PathUnit::Code,
             "depth" => PathUnit::Depth,
