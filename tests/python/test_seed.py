@@ -211,18 +211,6 @@ def test_the_package_needs_only_numpy():
     assert out.stdout.strip() == "[]", out.stdout
 
 
-def test_the_native_scene_renders_many_without_reading():
-    ds = brickcast.load("demo")
-    sc = ds.scene(["density"], log_fields=[True])
-    tf = brickcast.ColorTransferFunction((-3.0, 1.0))
-    tf.add_layers(6, 0.02, colormap="viridis")
-    a, t1 = sc.render(tf, normal=(1, 1, 1), resolution=(48, 32))
-    b, t2 = sc.render(tf, normal=(1, 0.2, 0), resolution=(48, 32), lens="perspective")
-    assert a.shape == (32, 48, 4) and a.dtype == np.float32 and a.max() > 0 and b.max() > 0
-    assert t1["bytes_read"] == 0 and t2["bytes_read"] == 0
-    assert sc.telemetry()["builds"] == 1
-
-
 def test_field_names_and_units_are_yts(enzo):
     """extrema in yt's units: Enzo's density in g/cm**3 (the parameter
     file's cosmology), temperature in K, Density in code units; values

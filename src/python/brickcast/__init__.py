@@ -17,8 +17,17 @@ import atexit as _atexit
 
 from . import _preload  # noqa: F401  (MPI's symbols before the extension)
 from . import _brickcast
-from ._brickcast import Scene, colormap, colormap_names
+from ._brickcast import MultiVariate, colormap, colormap_names
 from .errors import Error, FileError, InputError, RenderError
+from .native import Image, Projection, Scene, View
+from .projection import off_axis_projection
+from .transfer import (
+    MultiVariateTransferFunction,
+    PlanckTransferFunction,
+    ProjectionTransferFunction,
+    TransferFunction,
+    TransferFunctionHelper,
+)
 from .ytapi import Camera, ColorTransferFunction, Dataset, ImageArray, Quantity, load
 
 __version__ = _brickcast.__version__
@@ -42,14 +51,24 @@ __all__ = [
     "Dataset",
     "Error",
     "FileError",
+    "Image",
     "ImageArray",
     "InputError",
+    "MultiVariate",
+    "MultiVariateTransferFunction",
+    "PlanckTransferFunction",
+    "Projection",
+    "ProjectionTransferFunction",
     "Quantity",
     "RenderError",
     "Scene",
+    "TransferFunction",
+    "TransferFunctionHelper",
+    "View",
     "colormap",
     "colormap_names",
     "load",
+    "off_axis_projection",
     "rank",
     "size",
 ]

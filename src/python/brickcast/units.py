@@ -101,3 +101,10 @@ class Units:
                 "give lengths in code_length or unitary"
             )
         return float(value) * (_LENGTHS_CM[units] / self.code_length_cm)
+
+    def take_log(self, field):
+        """yt's ``take_log`` of a field: False for velocities, momenta,
+        magnetic fields, potentials and other signed fields, True else."""
+        name = (field[-1] if isinstance(field, tuple) else str(field)).lower()
+        signed = ("velocity", "momentum", "magnetic", "potential", "vorticity", "divergence", "x-", "y-", "z-")
+        return not any(s in name for s in signed)

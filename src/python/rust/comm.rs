@@ -87,3 +87,18 @@ pub fn finalize() {
         }
     }
 }
+
+/// End the whole MPI job with exit status `code` (MPI_Abort on the world),
+/// after flushing this process's output: what an uncaught exception on
+/// one rank does under MPI (`brickcast/__init__.py`), so the other ranks
+/// do not wait forever in a collective. Without MPI, exits the process.
+#[pyfunction]
+pub fn abort(code: i32) {
+    use std::io::Write;
+    let _ = std::io::stdout().flush();
+    let _ = std::io::stderr().flush();
+    match HELD.get() {
+        Some(h) if h.mpi.is_some() && !FINALIZED.load(Ordering::SeqCst) => h.comm.abort(code),
+        _ => std::process::exit(code),
+    }
+}

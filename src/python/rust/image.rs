@@ -110,3 +110,122 @@ pub fn draw_lines(
     }
     Ok(())
 }
+
+/// The `(height, width, 4)` float32 array as the library's image.
+fn rgba_image(rgba: &PyReadonlyArray3<'_, f32>, what: &str) -> PyResult<brickcast::image::RgbaImage> {
+    let shape = rgba.shape().to_vec();
+    if shape[2] != 4 || shape[0] == 0 || shape[1] == 0 {
+        return Err(invalid(format!("{what}: needs a (height, width, 4) image, got {shape:?}")));
+    }
+    let data = rgba.as_array().iter().copied().collect::<Vec<f32>>();
+    Ok(brickcast::image::RgbaImage { width: shape[1], height: shape[0], data })
+}
+
+/// Write a render (`(height, width, 4)` float32, row 0 at the top) as
+/// `brickcast render` writes it: `kind` "png" (opaque on black, scaled by
+/// `scale` or else yt's max(rgb * alpha) or the sigma clip; 16-bit with
+/// `bits16`) or "exr" (the raw float values). The file appears only
+/// complete; its directory must exist.
+#[pyfunction]
+#[pyo3(signature = (path, rgba, kind, sigma_clip=None, scale=None, bits16=false))]
+pub fn write_rgba(
+    py: Python<'_>,
+    path: &str,
+    rgba: PyReadonlyArray3<'_, f32>,
+    kind: &str,
+    sigma_clip: Option<f64>,
+    scale: Option<f64>,
+    bits16: bool,
+) -> PyResult<()> {
+    let img = rgba_image(&rgba, path)?;
+    let path = Path::new(path).to_path_buf();
+    let kind = kind.to_string();
+    py.detach(move || {
+        brickcast::output::write_atomically(&path, |tmp| match kind.as_str() {
+            "png" => match scale {
+                Some(s) => brickcast::output::write_png_file_scaled(tmp, &path, &img, s, bits16),
+                None => brickcast::output::write_png_file(tmp, &path, &img, sigma_clip, bits16),
+            },
+            "exr" => brickcast::output::metadata::write_exr_file(tmp, &path, &img),
+            other => Err(brickcast::Error::invalid(format!("{}: unknown image kind '{other}'", path.display()))),
+        })
+    })
+    .py_err()
+}
+
+/// Write a projection (`(height, width)` float64, row 0 at the top) as
+/// `brickcast project` does: `kind` "fits" (float64, row 1 at the bottom,
+/// the view and units in the header: `header` holds `field`, `weight`,
+/// `method`, `units`, `center`, `normal`, `north`, `width`, `depth`,
+/// `dataset`) or "png" (through `cmap`, log-scaled when the positive
+/// values span over a decade).
+#[pyfunction]
+#[pyo3(signature = (path, values, kind, header=None, cmap="inferno"))]
+pub fn write_values(
+    py: Python<'_>,
+    path: &str,
+    values: PyReadonlyArray2<'_, f64>,
+    kind: &str,
+    header: Option<&Bound<'_, pyo3::types::PyDict>>,
+    cmap: &str,
+) -> PyResult<()> {
+    let shape = values.shape().to_vec();
+    if shape[0] == 0 || shape[1] == 0 {
+        return Err(invalid(format!("{path}: an empty image")));
+    }
+    let img = brickcast::image::ScalarImage {
+        width: shape[1],
+        height: shape[0],
+        data: values.as_array().iter().copied().collect(),
+    };
+    let get = |k: &str| -> PyResult<Option<Bound<'_, PyAny>>> {
+        match header {
+            Some(h) => h.get_item(k),
+            None => Ok(None),
+        }
+    };
+    let text = |k: &str, d: &str| -> PyResult<String> {
+        Ok(match get(k)? {
+            Some(v) if !v.is_none() => v.str()?.to_string(),
+            _ => d.to_string(),
+        })
+    };
+    let v3 = |k: &str| -> PyResult<[f64; 3]> {
+        Ok(match get(k)? {
+            Some(v) if !v.is_none() => v.extract()?,
+            _ => [0.0; 3],
+        })
+    };
+    let h = brickcast::output::metadata::FitsHeaderOwned {
+        field: text("field", "")?,
+        weight: match get("weight")? {
+            Some(v) if !v.is_none() => Some(v.str()?.to_string()),
+            _ => None,
+        },
+        method: text("method", "integrate")?,
+        units: text("units", "")?,
+        center: v3("center")?,
+        normal: v3("normal")?,
+        north: v3("north")?,
+        width: match get("width")? {
+            Some(v) if !v.is_none() => v.extract()?,
+            _ => (0.0, 0.0),
+        },
+        depth: match get("depth")? {
+            Some(v) if !v.is_none() => v.extract()?,
+            _ => 0.0,
+        },
+        dataset: text("dataset", "")?,
+    };
+    let c = brickcast::transfer::Colormap::by_name(cmap).py_err()?;
+    let path = Path::new(path).to_path_buf();
+    let kind = kind.to_string();
+    py.detach(move || {
+        brickcast::output::write_atomically(&path, |tmp| match kind.as_str() {
+            "fits" => brickcast::output::metadata::write_fits_file(tmp, &path, &img, &h),
+            "png" => brickcast::output::write_scalar_png_file(tmp, &path, &img, &c),
+            other => Err(brickcast::Error::invalid(format!("{}: unknown image kind '{other}'", path.display()))),
+        })
+    })
+    .py_err()
+}

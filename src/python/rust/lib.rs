@@ -5,8 +5,10 @@
 //!
 //! One concept per file: [`comm`] (the process's communicator: MPI under a
 //! launcher, one rank otherwise), [`errors`] (brickcast errors as Python
-//! exceptions), [`image`] (yt's PNG bytes and line drawing), [`dataset`], [`scene`] (prepare once, render many) and
-//! [`tf`] (transfer functions and colormaps).
+//! exceptions), [`image`] (yt's PNG bytes, line drawing, brickcast's PNG, EXR and FITS
+//! writers), [`dataset`], [`scene`] (prepare once, render many), [`view`]
+//! (a camera of any lens), [`tf`] (colour transfer functions and
+//! colormaps) and [`multi`] (multivariate, Planck and projection ones).
 
 use pyo3::prelude::*;
 
@@ -14,18 +16,25 @@ mod comm;
 mod dataset;
 mod errors;
 mod image;
+mod multi;
 mod scene;
 mod tf;
+mod view;
 
 #[pymodule]
 fn _brickcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<dataset::PyDataset>()?;
     m.add_class::<scene::PyScene>()?;
     m.add_class::<tf::PyColorTransferFunction>()?;
+    m.add_class::<multi::PyMultiVariate>()?;
+    m.add_class::<view::PyView>()?;
     m.add_function(wrap_pyfunction!(tf::colormap_names, m)?)?;
     m.add_function(wrap_pyfunction!(tf::colormap, m)?)?;
     m.add_function(wrap_pyfunction!(image::write_png8, m)?)?;
     m.add_function(wrap_pyfunction!(image::draw_lines, m)?)?;
+    m.add_function(wrap_pyfunction!(image::write_rgba, m)?)?;
+    m.add_function(wrap_pyfunction!(image::write_values, m)?)?;
+    m.add_function(wrap_pyfunction!(comm::abort, m)?)?;
     m.add_function(wrap_pyfunction!(comm::rank, m)?)?;
     m.add_function(wrap_pyfunction!(comm::size, m)?)?;
     m.add_function(wrap_pyfunction!(comm::finalize, m)?)?;

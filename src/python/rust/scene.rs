@@ -5,15 +5,17 @@
 
 use crate::dataset::PyDataset;
 use crate::errors::{invalid, IntoPy};
+use crate::multi::PyMultiVariate;
 use crate::tf::PyColorTransferFunction;
-use brickcast::camera::{Lens, LensKind};
-use brickcast::raycast::PathUnit;
-use brickcast::scene::{FieldRequest, FrameOptions, PrepareOptions, Scene};
-use brickcast::settings::{CameraSettings, LightSettings};
+use crate::view::PyView;
+use brickcast::camera::Lens;
+use brickcast::raycast::{PathUnit, ProjectMethod, ProjectOptions};
+use brickcast::scene::{FieldRequest, FrameOptions, PrepareOptions, ProjectRequest, Scene};
+use brickcast::settings::LightSettings;
 use brickcast::transfer::TransferFunction;
 use brickcast::volume::Scaling;
 use glam::DVec3;
-use numpy::{PyArray1, PyArray3, PyArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::prelude::*;
 use std::collections::HashMap;
 
@@ -44,15 +46,37 @@ fn scaling(log: Option<bool>) -> Option<Scaling> {
     log.map(|l| if l { Scaling::Log10 } else { Scaling::Linear })
 }
 
-fn lens_kind(name: &str) -> PyResult<LensKind> {
-    LensKind::ALL.into_iter().find(|k| k.name() == name).ok_or_else(|| {
-        let names: Vec<&str> = LensKind::ALL.iter().map(|k| k.name()).collect();
-        invalid(format!("unknown lens '{name}' (one of {})", names.join(", ")))
-    })
-}
-
 fn vec3(v: [f64; 3]) -> DVec3 {
     DVec3::from_array(v)
+}
+
+/// A frame's telemetry as a dict.
+fn telemetry(t: &brickcast::telemetry::Telemetry) -> Telemetry {
+    HashMap::from([
+        ("bytes_read", t.bytes_read as f64),
+        ("samples", t.samples as f64),
+        ("builds", t.builds as f64),
+    ])
+}
+
+impl PyScene {
+    /// `view` (default: the default `View`) resolved against the dataset,
+    /// and refused when its image is larger than this module returns.
+    fn camera(&self, view: Option<PyRef<'_, PyView>>) -> PyResult<brickcast::camera::Camera> {
+        let settings = view.map(|v| v.inner.clone()).unwrap_or_default();
+        let cam = settings.resolve(self.inner.hierarchy()).py_err()?;
+        let (nx, ny) = cam.resolution();
+        let tile = FrameOptions::default().tile_size;
+        if nx as u64 * ny as u64 > (tile * tile) as u64 {
+            // A larger frame stays distributed in tiles (FramePixels::Bands),
+            // which this module cannot hand back as one array yet.
+            return Err(invalid(format!(
+                "resolution {nx}x{ny}: over {tile}x{tile} pixels, which brickcast keeps distributed in tiles; \
+                 the Python module returns whole images only (use `brickcast render --tile-size` for larger ones)"
+            )));
+        }
+        Ok(cam)
+    }
 }
 
 #[pymethods]
@@ -136,36 +160,29 @@ impl PyScene {
         HashMap::from([("builds", t.builds), ("bytes_read", t.bytes_read), ("bricks", t.bricks as u64)])
     }
 
-    /// Render with a colour transfer function on `field` (default the
-    /// first prepared field; `log` its scaling, default the prepared
-    /// one's). Returns the float32 RGBA image `(height, width, 4)` on rank
-    /// 0 and None on the other ranks, and the frame's telemetry.
+    /// Render `view` (a `View`; None: the default one) through `tf`: a
+    /// `ColorTransferFunction` on `field` (default the first prepared
+    /// field; `log` its scaling, default the prepared one's), a
+    /// `MultiVariate` (its own fields), or `brickcast render --tf` text
+    /// (`bounds` and `grey_opacity` then apply). Fields the scene lacks are
+    /// built first (a read); otherwise nothing is read. Returns the float32
+    /// RGBA image `(height, width, 4)` on rank 0 and None on the other
+    /// ranks, and the frame's telemetry.
     #[pyo3(signature = (
-        tf, *, field=None, log=None, center=None, normal=[1.0, 1.0, 1.0], north=[0.0, 0.0, 1.0],
-        width=None, depth=None, resolution=(512, 512), lens="plane-parallel", fov=None, position=None,
-        near=None, far=None, yt_lens=false, eye_offset=0.0, sub_samples=5, path_unit="code",
-        light=None, yt_light=false, early_termination=None, domain=false, grids=None, line_alpha=None
+        tf, view=None, *, field=None, log=None, bounds=None, grey_opacity=false, sub_samples=5,
+        path_unit="code", light=None, yt_light=false, early_termination=None, domain=false, grids=None,
+        line_alpha=None
     ))]
     #[allow(clippy::too_many_arguments)]
     fn render<'py>(
-        &self,
+        &mut self,
         py: Python<'py>,
-        tf: &PyColorTransferFunction,
+        tf: Option<&Bound<'py, PyAny>>,
+        view: Option<PyRef<'py, PyView>>,
         field: Option<String>,
         log: Option<bool>,
-        center: Option<[f64; 3]>,
-        normal: [f64; 3],
-        north: [f64; 3],
-        width: Option<(f64, f64)>,
-        depth: Option<f64>,
-        resolution: (usize, usize),
-        lens: &str,
-        fov: Option<f64>,
-        position: Option<[f64; 3]>,
-        near: Option<f64>,
-        far: Option<f64>,
-        yt_lens: bool,
-        eye_offset: f64,
+        bounds: Option<(f64, f64)>,
+        grey_opacity: bool,
         sub_samples: usize,
         path_unit: &str,
         light: Option<([f64; 3], [f64; 3])>,
@@ -175,32 +192,7 @@ impl PyScene {
         grids: Option<u32>,
         line_alpha: Option<f64>,
     ) -> PyResult<(Option<Bound<'py, PyArray3<f32>>>, Telemetry)> {
-        let settings = CameraSettings {
-            center: center.map(vec3),
-            normal: vec3(normal),
-            north: vec3(north),
-            width,
-            depth,
-            resolution,
-            lens: lens_kind(lens)?,
-            position: position.map(vec3),
-            fov,
-            near,
-            far,
-            yt_lens,
-            eye_offset,
-        };
-        let cam = settings.resolve(self.inner.hierarchy()).py_err()?;
-        let (nx, ny) = cam.resolution();
-        let tile = FrameOptions::default().tile_size;
-        if nx as u64 * ny as u64 > (tile * tile) as u64 {
-            // A larger frame stays distributed in tiles (FramePixels::Bands),
-            // which this module cannot hand back as one array yet.
-            return Err(invalid(format!(
-                "resolution {nx}x{ny}: over {tile}x{tile} pixels, which brickcast keeps distributed in tiles; \
-                 the Python module returns whole images only (use `brickcast render --tile-size` for larger ones)"
-            )));
-        }
+        let cam = self.camera(view)?;
         let path_unit = match path_unit {
             "code" => PathUnit::Code,
             "depth" => PathUnit::Depth,
@@ -218,26 +210,110 @@ impl PyScene {
         if let Some(a) = line_alpha {
             opts.annotations.alpha = a;
         }
-        let tf = TransferFunction::Table { field, scaling: scaling(log), tf: tf.inner.clone() };
-        let job = SameThread((&self.inner, cam, tf, opts));
+        let tf = match tf {
+            None => {
+                let fields: Vec<String> = field.into_iter().collect();
+                TransferFunction::parse(None, None, &fields, scaling(log), bounds, grey_opacity).py_err()?
+            }
+            Some(tf) => {
+                if let Ok(t) = tf.cast::<PyColorTransferFunction>() {
+                    TransferFunction::Table { field, scaling: scaling(log), tf: t.borrow().inner.clone() }
+                } else if let Ok(m) = tf.cast::<PyMultiVariate>() {
+                    TransferFunction::MultiVariate(m.get().inner.clone())
+                } else if let Ok(spec) = tf.extract::<String>() {
+                    let fields: Vec<String> = field.into_iter().collect();
+                    TransferFunction::parse(Some(&spec), None, &fields, scaling(log), bounds, grey_opacity).py_err()?
+                } else {
+                    return Err(invalid(format!(
+                        "tf: a ColorTransferFunction, a MultiVariate, --tf text or None, not {}",
+                        tf.get_type().name()?
+                    )));
+                }
+            }
+        };
+        let job = SameThread((&mut self.inner, cam, tf, opts));
         let frame = py
             .detach(move || {
                 let (scene, cam, tf, opts) = job.get();
-                SameThread(scene.render(&cam, &tf, &opts))
+                SameThread(scene.add_fields_for(&tf).and_then(|_| scene.render(&cam, &tf, &opts)))
             })
             .0
             .py_err()?;
-        let tel = HashMap::from([
-            ("bytes_read", frame.telemetry.bytes_read as f64),
-            ("samples", frame.telemetry.samples as f64),
-            ("builds", frame.telemetry.builds as f64),
-        ]);
+        let tel = telemetry(&frame.telemetry);
         let (w, h) = (frame.width, frame.height);
         let image = match frame.into_image() {
             Some(img) => Some(PyArray1::from_vec(py, img.data).reshape([h, w, 4])?),
             None => None,
         };
         Ok((image, tel))
+    }
+
+    /// Project `field` through `view` (None: the default one): `method`
+    /// "integrate" (the exact line integral of the cells, or with
+    /// `weight` the weighted mean along the ray), "max" or "min";
+    /// `interpolate=n` integrates the trilinear interpolant at n samples
+    /// per cell instead. Builds the cell bricks it needs (a read the first
+    /// time). Returns the float64 image `(height, width)` on rank 0 (None
+    /// elsewhere) and the telemetry.
+    #[pyo3(signature = (field, view=None, *, weight=None, method="integrate", interpolate=None))]
+    fn project<'py>(
+        &mut self,
+        py: Python<'py>,
+        field: String,
+        view: Option<PyRef<'py, PyView>>,
+        weight: Option<String>,
+        method: &str,
+        interpolate: Option<usize>,
+    ) -> PyResult<(Option<Bound<'py, PyArray2<f64>>>, Telemetry)> {
+        let cam = self.camera(view)?;
+        let method = match method {
+            "integrate" => ProjectMethod::Integrate,
+            "max" | "mip" => ProjectMethod::Max,
+            "min" => ProjectMethod::Min,
+            other => return Err(invalid(format!("unknown projection method '{other}' (integrate, max or min)"))),
+        };
+        let max = brickcast::budget::MAX_SAMPLES_PER_CELL;
+        if let Some(n) = interpolate {
+            if !(1..=max).contains(&n) {
+                return Err(invalid(format!("interpolate {n}: samples per cell must be from 1 to {max}")));
+            }
+        }
+        let field = self.inner.hierarchy().resolve_field(&field).py_err()?;
+        let weight = weight.map(|w| self.inner.hierarchy().resolve_field(&w)).transpose().py_err()?;
+        let req = ProjectRequest {
+            field,
+            weight,
+            options: ProjectOptions { method, interpolate, ..ProjectOptions::default() },
+        };
+        let job = SameThread((&mut self.inner, cam, req));
+        let frame = py
+            .detach(move || {
+                let (scene, cam, req) = job.get();
+                SameThread(
+                    scene.add_fields(&req.fields()).and_then(|_| scene.project(&cam, &req, &FrameOptions::default())),
+                )
+            })
+            .0
+            .py_err()?;
+        let tel = telemetry(&frame.telemetry);
+        let (w, h) = (frame.width, frame.height);
+        let image = match frame.into_values() {
+            Some(img) => Some(PyArray1::from_vec(py, img.data).reshape([h, w])?),
+            None => None,
+        };
+        Ok((image, tel))
+    }
+
+    /// The prepared fields (file names), in preparation order.
+    #[getter]
+    fn fields(&self) -> Vec<String> {
+        let mut v: Vec<String> = Vec::new();
+        for b in self.inner.bricks() {
+            if !v.contains(&b.name) {
+                v.push(b.name.clone());
+            }
+        }
+        v
     }
 
     /// This rank and the number of ranks.

@@ -1,0 +1,191 @@
+"""The native API: prepare a dataset once, render and project it from any
+view and transfer function, reading nothing again.
+
+::
+
+    ds = brickcast.load(path)
+    sc = ds.scene(["Density"])                     # reads this rank's data, builds its bricks
+    view = brickcast.View(normal=(1, 1, 1), resolution=(512, 512))
+    img = sc.render(view, "layers n=8 cmap=viridis")   # an Image on rank 0, None elsewhere
+    img.write_png("a.png"); img.save("a.exr")
+    p = sc.project(view, "Density")                # exact line integrals: a Projection
+    p.save("p.fits")
+
+Fields and values are the file's, as for ``brickcast render`` (yt's names,
+such as Enzo's ``density``, mean the file's field). An :class:`Image` is a
+float32 ``(height, width, 4)`` numpy array over the library's own buffer
+(no copy), row 0 at the top, with the frame's ``telemetry`` and its
+``view``.
+"""
+
+import os
+import tempfile
+
+import numpy as np
+
+from . import _brickcast
+from .errors import FileError, InputError
+
+View = _brickcast.View
+
+
+def _check_output(path, dataset):
+    """Refuse to write over the dataset a picture was made from."""
+    path = os.fspath(path)
+    if dataset and os.path.exists(path) and os.path.exists(dataset) and os.path.samefile(path, dataset):
+        raise FileError(f"{path}: is the dataset this image was made from; not overwritten")
+    return path
+
+
+class _Picture(np.ndarray):
+    """What Image and Projection share: metadata that follows views of the array."""
+
+    _meta = ("telemetry", "view", "dataset", "header")
+
+    def __array_finalize__(self, obj):
+        for k in self._meta:
+            setattr(self, k, getattr(obj, k, None))
+
+    def _repr_png_(self):
+        """PNG bytes (Jupyter's display)."""
+        with tempfile.TemporaryDirectory() as d:
+            p = os.path.join(d, "image.png")
+            self.write_png(p)
+            with open(p, "rb") as f:
+                return f.read()
+
+    def save(self, filename):
+        """Write by extension: ``.npy`` (the values as they are), ``.png``,
+        and ``.exr`` (renders) or ``.fits`` (projections)."""
+        filename = _check_output(filename, self.dataset)
+        ext = os.path.splitext(filename)[1].lower()
+        if ext == ".npy":
+            d = os.path.dirname(os.path.abspath(filename))
+            if not os.path.isdir(d):
+                raise FileError(f"{filename}: directory {d} does not exist")
+            # Written beside, then renamed: the file appears only complete.
+            fd, tmp = tempfile.mkstemp(dir=d, suffix=".npy.part")
+            try:
+                with os.fdopen(fd, "wb") as f:
+                    np.save(f, np.asarray(self))
+                os.replace(tmp, filename)
+            except BaseException:
+                if os.path.exists(tmp):
+                    os.unlink(tmp)
+                raise
+        elif ext == ".png":
+            self.write_png(filename)
+        else:
+            self._save_other(filename, ext)
+
+
+class Image(_Picture):
+    """A render: float32 ``(height, width, 4)`` RGBA, row 0 at the top."""
+
+    def write_png(self, filename, sigma_clip=None, scale=None, bits16=False):
+        """brickcast's PNG: opaque RGB on black, scaled by ``scale`` or by
+        yt's ``max(rgb * alpha)`` (or ``mean + sigma_clip std`` of the
+        non-zero values); 16 bits a channel with ``bits16``."""
+        filename = _check_output(filename, self.dataset)
+        _brickcast.write_rgba(filename, np.ascontiguousarray(self, dtype=np.float32), "png", sigma_clip, scale, bits16)
+
+    def _save_other(self, filename, ext):
+        if ext == ".exr":
+            _brickcast.write_rgba(filename, np.ascontiguousarray(self, dtype=np.float32), "exr")
+        else:
+            raise InputError(f"{filename}: an Image saves as .npy, .png or .exr")
+
+
+class Projection(_Picture):
+    """A projection: float64 ``(height, width)``, row 0 at the top;
+    ``header`` says what it is (field, weight, method, view, units)."""
+
+    def write_png(self, filename, cmap="inferno"):
+        """Through ``cmap``, log-scaled when the positive values span over a decade."""
+        filename = _check_output(filename, self.dataset)
+        _brickcast.write_values(filename, np.ascontiguousarray(self, dtype=np.float64), "png", self.header, cmap)
+
+    def _save_other(self, filename, ext):
+        if ext in (".fits", ".fit"):
+            _brickcast.write_values(filename, np.ascontiguousarray(self, dtype=np.float64), "fits", self.header)
+        else:
+            raise InputError(f"{filename}: a Projection saves as .npy, .png or .fits")
+
+
+class Scene:
+    """A dataset prepared once (collective under MPI): this rank's part of
+    ``fields`` read and its bricks built. ``no_ghost=True`` is yt's per-grid
+    vertex centring; the default, False, gives seamless bricks."""
+
+    def __init__(self, dataset, fields, log_fields=None, no_ghost=False, brick_size=None):
+        self.dataset = dataset
+        self._path = getattr(dataset, "_path", None)
+        self._sc = _brickcast.Scene(dataset._ds, list(fields), log_fields, no_ghost=no_ghost, brick_size=brick_size)
+
+    def render(self, view=None, tf=None, **options):
+        """An :class:`Image` of ``view`` (a :class:`View`; None: the
+        default) through ``tf``: a ``ColorTransferFunction`` (with
+        ``field=`` and ``log=`` options), a ``MultiVariate``, ``brickcast
+        render --tf`` text (``bounds=``, ``grey_opacity=``), or None (the
+        default layers). Options: ``sub_samples`` (5), ``path_unit``,
+        ``light=(dir, rgb)``, ``early_termination``, ``domain``, ``grids``,
+        ``line_alpha``. None on ranks other than 0."""
+        if view is not None and not isinstance(view, View):
+            raise InputError(f"render: view must be a brickcast.View, not {type(view).__name__}")
+        arr, tel = self._sc.render(tf, view, **options)
+        if arr is None:
+            return None
+        img = arr.view(Image)
+        img.telemetry, img.view, img.dataset = tel, view, self._path
+        return img
+
+    def project(self, view=None, field=None, weight=None, method="integrate", interpolate=None):
+        """A :class:`Projection` of ``field`` (default the first prepared
+        one) through ``view``: the exact line integral of the cells
+        (``weight``: the weighted mean along the ray), ``method="max"`` or
+        ``"min"``, or with ``interpolate=n`` the integral of the trilinear
+        interpolant at n samples per cell. None on ranks other than 0."""
+        if view is not None and not isinstance(view, View):
+            raise InputError(f"project: view must be a brickcast.View, not {type(view).__name__}")
+        if field is None:
+            field = self.fields[0]
+        arr, tel = self._sc.project(field, view, weight=weight, method=method, interpolate=interpolate)
+        if arr is None:
+            return None
+        p = arr.view(Projection)
+        v = view if view is not None else View()
+        p.telemetry, p.view, p.dataset = tel, view, self._path
+        p.header = {
+            "field": field,
+            "weight": weight,
+            "method": method,
+            "units": "",
+            "center": v.center,
+            "normal": v.normal,
+            "north": v.north,
+            "width": v.width,
+            "depth": v.depth,
+            "dataset": self._path or "",
+        }
+        return p
+
+    @property
+    def fields(self):
+        return list(self._sc.fields)
+
+    def add_fields(self, fields, log_fields=None):
+        """Build the fields the scene lacks (a read); the rest are kept."""
+        self._sc.add_fields(list(fields), log_fields)
+
+    def extrema(self, field):
+        """``(min, max, smallest positive)`` of a prepared field, over all ranks."""
+        return self._sc.extrema(field)
+
+    def telemetry(self):
+        """What preparing did: ``builds``, ``bytes_read`` (this rank), ``bricks``."""
+        return self._sc.telemetry()
+
+    @property
+    def rank(self):
+        """``(rank, number of ranks)``."""
+        return self._sc.rank
