@@ -18,6 +18,7 @@ import atexit as _atexit
 from . import _preload  # noqa: F401  (MPI's symbols before the extension)
 from . import _brickcast
 from ._brickcast import MultiVariate, colormap, colormap_names
+from .cameras import FisheyeCamera, PerspectiveCamera, SphericalCamera, StereoPairCamera, StereoSphericalCamera
 from .errors import Error, FileError, InputError, RenderError
 from .native import Image, Projection, Scene, View
 from .projection import off_axis_projection
@@ -51,17 +52,22 @@ __all__ = [
     "Dataset",
     "Error",
     "FileError",
+    "FisheyeCamera",
     "Image",
     "ImageArray",
     "InputError",
     "MultiVariate",
     "MultiVariateTransferFunction",
+    "PerspectiveCamera",
     "PlanckTransferFunction",
     "Projection",
     "ProjectionTransferFunction",
     "Quantity",
     "RenderError",
     "Scene",
+    "SphericalCamera",
+    "StereoPairCamera",
+    "StereoSphericalCamera",
     "TransferFunction",
     "TransferFunctionHelper",
     "View",

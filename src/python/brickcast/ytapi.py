@@ -28,6 +28,7 @@ import numpy as np
 
 from . import _brickcast
 from .errors import InputError
+from .transfer import native_tf
 from .units import Units
 
 class Quantity(float):
@@ -111,6 +112,7 @@ class Dataset:
     """A loaded dataset (``brickcast.load``)."""
 
     def __init__(self, path, format=None):
+        self._path = str(path)
         self._ds = _brickcast.Dataset(str(path), format)
         self._scenes = {}
         self._extrema_cache = {}
@@ -178,6 +180,14 @@ class Dataset:
         self._code_length(q)  # refuses an unknown unit now
         return q
 
+    def arr(self, value, units="code_length"):
+        """yt's ``ds.arr`` for lengths: a float64 numpy array of ``value``
+        in code lengths (the units of ``quan``)."""
+        a = np.array(value, dtype=np.float64)
+        if units == "unitary":
+            return a * float(np.max(self.domain_width))
+        return a * self.units.length_in_code(1.0, units)
+
     def _code_length(self, q, what="width"):
         """A length in code units."""
         if isinstance(q, tuple) and len(q) == 2 and isinstance(q[1], str):
@@ -201,11 +211,13 @@ class Dataset:
             sc.add_fields(names, logs)
         return sc, names, logs
 
-    def scene(self, fields=("density",), log_fields=None, no_ghost=False):
+    def scene(self, fields=("density",), log_fields=None, no_ghost=False, brick_size=None):
         """The native API: a :class:`brickcast.Scene` of ``fields``, prepared
         now (this rank's data read and its bricks built, once)."""
+        from .native import Scene
+
         names = [self._field_name(f) for f in fields]
-        return _brickcast.Scene(self._ds, names, log_fields, no_ghost=no_ghost)
+        return Scene(self, names, log_fields, no_ghost=no_ghost, brick_size=brick_size)
 
     def camera(self, *args, **kwargs):
         """yt's old ``ds.camera(center, normal_vector, width, resolution, tf, ...)``."""
@@ -320,7 +332,7 @@ class Camera:
         self.transfer_function = transfer_function
         self.fields = list(fields) if fields is not None else ["density"]
         # yt's default: each field's take_log (True for density, temperature, ...).
-        self.log_fields = list(log_fields) if log_fields is not None else [True] * len(self.fields)
+        self.log_fields = list(log_fields) if log_fields is not None else [ds.units.take_log(f) for f in self.fields]
         self.sub_samples = int(sub_samples)
         self.no_ghost = bool(no_ghost)
         self.use_light = bool(use_light)
@@ -339,60 +351,74 @@ class Camera:
             # rotate()'s default axis: the first north, kept.
             self.rotation_vector = north
 
-    def _render(self):
-        """The standard-convention image S (rows top down): a float32 array."""
-        tf = self.transfer_function
-        if tf is None:
-            raise InputError("Camera: no transfer_function")
-        if not isinstance(tf, _brickcast.ColorTransferFunction):
-            raise InputError(f"Camera: transfer function {type(tf).__name__} is not supported yet")
-        sc, names, logs = self.ds._scene(self.fields, self.log_fields, self.no_ghost)
-        _, factor, _ = self.ds._field(self.fields[0])
-        if factor != 1.0:
-            # The bricks hold the file's values; the TF is over yt's units.
-            lo, hi = tf.x_bounds
-            log = logs[0] if logs[0] is not None else True
-            if log:
-                shift = np.log10(factor)
-                tf = tf.with_bounds((lo - shift, hi - shift))
-            else:
-                tf = tf.with_bounds((lo / factor, hi / factor))
+    def _view(self):
+        """The library's view of this camera: plane-parallel, the eye on the
+        ``+normal_vector`` side (so the view looks along ``-normal_vector``),
+        yt's pixel spacing ``W/(N-1)`` as a plane of ``W N/(N-1)``."""
         nx, ny = self.resolution
         w = self.width
-        light = None
-        if self.use_light:
-            d = self.light_dir if self.light_dir is not None else (1.0, 1.0, 1.0)
-            rgba = self.light_rgba if self.light_rgba is not None else (1.0, 1.0, 1.0, 1.0)
-            light = (tuple(float(x) for x in d), tuple(float(x) for x in rgba[:3]))
-        img, tel = sc.render(
-            tf,
-            field=names[0],
-            log=logs[0],
+        return _brickcast.View(
             center=tuple(self.center),
             normal=tuple(-self.normal_vector),
             north=tuple(self.north_vector),
             width=(w[0] * nx / (nx - 1), w[1] * ny / (ny - 1)),
             depth=w[2],
             resolution=(nx, ny),
+        )
+
+    def _light(self):
+        """``Scene.render``'s ``light``: yt's ``(light_dir, light_rgba[:3])``
+        in yt's camera frame, or None without ``use_light``."""
+        if not self.use_light:
+            return None
+        d = self.light_dir if self.light_dir is not None else (1.0, 1.0, 1.0)
+        rgba = self.light_rgba if self.light_rgba is not None else (1.0, 1.0, 1.0, 1.0)
+        return (tuple(float(x) for x in d), tuple(float(x) for x in rgba[:3]))
+
+    def _render(self, view=None):
+        """The standard-convention image S (rows top down) of ``view``
+        (default ``self._view()``): a float32 array on rank 0, None on the
+        other ranks."""
+        if self.transfer_function is None:
+            raise InputError("Camera: no transfer_function")
+        if view is None:
+            view = self._view()
+        light = self._light()
+        sc, names, logs = self.ds._scene(self.fields, self.log_fields, self.no_ghost)
+        tf, tf_options = native_tf(self.transfer_function, self.ds, self.fields, names, logs, sc)
+        img, tel = sc.render(
+            tf,
+            view,
             sub_samples=self.sub_samples,
             path_unit="depth",
             light=light,
             yt_light=True,
+            **tf_options,
         )
         self._last_telemetry = tel
         return img
 
+    def _to_yt(self, s):
+        """yt's array of the standard image ``s``: ``[i_east, j_north, channel]``
+        (mapping ``old``: ``O[a, b] = S[b, a]``)."""
+        return s.swapaxes(0, 1)
+
+    def _finish(self, o, fn, transparent):
+        """yt's float64 ``ImageArray`` of ``o`` (yt's index order), written
+        as yt's PNG to ``fn`` when given."""
+        im = ImageArray(np.ascontiguousarray(o, dtype=np.float64))
+        if fn is not None:
+            im.write_png(fn, background=None if transparent else "black")
+        return im
+
     def snapshot(self, fn=None, clip_ratio=None, double_check=False, num_threads=0, transparent=False):
         """Render: yt's float64 array ``[i_east, j_north, channel]`` (rank 0;
-        None on other ranks), written as a PNG to ``fn`` when given."""
+        None on other ranks), written as a PNG to ``fn`` when given (yt
+        accepts ``clip_ratio`` here and ignores it)."""
         s = self._render()
         if s is None:
             return None
-        im = ImageArray(np.ascontiguousarray(s.swapaxes(0, 1), dtype=np.float64))
-        if fn is not None:
-            # yt accepts clip_ratio here and ignores it.
-            im.write_png(fn, background=None if transparent else "black")
-        return im
+        return self._finish(self._to_yt(s), fn, transparent)
 
     # -- lines drawn on a finished image (yt's draw_domain, draw_grids) -----
     def _project_to_plane(self, pos, res):
