@@ -25,6 +25,9 @@ pub enum Error {
     Comm(String),
     #[error("{0}")]
     Message(String),
+    /// The frame was asked to stop ([`crate::interrupt`]).
+    #[error("interrupted")]
+    Interrupted,
     #[error("{path}: {message}")]
     Io { path: PathBuf, message: String },
 }

@@ -36,6 +36,7 @@ pub mod error;
 pub mod fault;
 pub mod frame;
 pub mod image;
+pub mod interrupt;
 pub mod kdtree;
 pub mod motion;
 pub mod output;

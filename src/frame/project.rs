@@ -92,6 +92,8 @@ impl Scene<'_> {
         } else {
             FramePixels::Values(project_untiled(comm, &integrand, &mut tel)?)
         };
+        // A stop asked for during the frame left rows undone.
+        crate::interrupt::check()?;
         tel.frames = 1;
         tel.bricks = fv.tree.bricks.len();
         tel.cells = fv.tree.num_cells();

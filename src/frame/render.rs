@@ -60,6 +60,8 @@ impl Scene<'_> {
             let region = Some(line_region(self.hierarchy(), vol));
             (FramePixels::Image(pass.untiled(&segments, region, &mut tel, &mut stats)?), line_scale)
         };
+        // A stop asked for during the frame left rows undone.
+        crate::interrupt::check()?;
         tel.frames = 1;
         tel.bricks = vol.tree.bricks.len();
         tel.cells = vol.tree.num_cells();

@@ -42,6 +42,9 @@ pub fn render_counted(
         None
     };
     let counts = img.pixels.par_chunks_mut(rect.w * TILE_ROWS).enumerate().map(|(t, rows)| {
+        if crate::interrupt::requested() {
+            return KernelCounts::default();
+        }
         let job = RowJob { volume, lens, tf, opt, rect, k: &kernel, lines };
         let mut counts = KernelCounts::default();
         let mut bt = Batch::new(kernel.ns);

@@ -253,6 +253,9 @@ pub fn render_multi(
     let nf = fields.len();
     let grey = tf.grey_opacity;
     let counts = img.pixels.par_chunks_mut(rect.w).enumerate().map(|(r, row)| {
+        if crate::interrupt::requested() {
+            return KernelCounts::default();
+        }
         let image_row = rect.y0 + r;
         // (Portable code only.)
         let mut counts = KernelCounts { portable_rows: 1, ..KernelCounts::default() };

@@ -209,6 +209,7 @@ pub(super) fn project(job: &ProjRow, out: &mut [[f64; 2]], simd: ProjSimd) -> bo
     let Bins { bins, feet, ntx } = Bins::new(tree, job.lens, rect, 0..tree.bricks.len());
     let plan = Plan { job, d, inv_d, counted, beams, feet, bins, ntx };
     out.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(ty, rows)| match simd {
+        _ if crate::interrupt::requested() => {}
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `SimdChoice::resolve` checked that the CPU has these instructions.
         ProjSimd::Avx512 => unsafe { tile_row_avx512(&plan, ty, rows) },

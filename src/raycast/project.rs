@@ -34,6 +34,9 @@ pub fn project_with(
         return out;
     }
     out.par_chunks_mut(rect.w).enumerate().for_each(|(r, row)| {
+        if crate::interrupt::requested() {
+            return;
+        }
         for (c, px) in row.iter_mut().enumerate() {
             let walk = RayWalk::new(&field.tree, lens, rect.y0 + r, rect.x0 + c);
             let (mut num, mut den) = (0.0f64, 0.0f64);
@@ -183,6 +186,9 @@ fn project_cells_by(
     }
     let job = ProjRow { field, weight, lens, rect, walk, widths };
     out.par_chunks_mut(rect.w * TILE_ROWS).enumerate().for_each(|(t, rows)| {
+        if crate::interrupt::requested() {
+            return;
+        }
         tile_segments(rows, rect.w, t, |r, c0, seg| match simd {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `SimdChoice::resolve` checked that the CPU has these

@@ -112,11 +112,15 @@ class Dataset:
     """A loaded dataset (``brickcast.load``)."""
 
     def __init__(self, path, format=None):
-        self._path = str(path)
-        self._ds = _brickcast.Dataset(str(path), format)
+        inner = _brickcast.Dataset(str(path), format)
+        self._init_from(inner, str(path), Units(inner.notes, inner.fields))
+
+    def _init_from(self, inner, path, units):
+        self._path = path
+        self._ds = inner
         self._scenes = {}
         self._extrema_cache = {}
-        self.units = Units(self._ds.notes, self._ds.fields)
+        self.units = units
 
     # -- metadata -----------------------------------------------------------
     @property

@@ -31,6 +31,45 @@ impl PyDataset {
         Ok(PyDataset { inner: Arc::new(ds.py_err()?) })
     }
 
+    /// A dataset held elsewhere (yt's, for `brickcast.from_yt`): its
+    /// hierarchy from `grids` (each `(name, level, left_edge, right_edge,
+    /// dims)`, its index the key given to `reader`) over the domain, and its
+    /// cells read by `reader(grid, field, lo, hi)` (grid-local cells
+    /// `lo..hi`, end exclusive; a float64 array, x fastest), called only
+    /// for the grids this rank needs.
+    #[staticmethod]
+    #[pyo3(signature = (name, domain_left_edge, domain_right_edge, domain_dimensions, refine_by, grids, fields, reader, notes=None))]
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    fn from_grids(
+        name: String,
+        domain_left_edge: [f64; 3],
+        domain_right_edge: [f64; 3],
+        domain_dimensions: [i64; 3],
+        refine_by: Vec<i64>,
+        grids: Vec<(String, u32, [f64; 3], [f64; 3], [usize; 3])>,
+        fields: Vec<String>,
+        reader: Py<PyAny>,
+        notes: Option<Vec<(String, String)>>,
+    ) -> PyResult<Self> {
+        let grids = grids
+            .into_iter()
+            .map(|(n, l, le, re, d)| (n, l, glam::DVec3::from_array(le), glam::DVec3::from_array(re), d))
+            .collect();
+        let mut h = brickcast::amr::Hierarchy::new(
+            name.clone(),
+            glam::DVec3::from_array(domain_left_edge),
+            glam::DVec3::from_array(domain_right_edge),
+            domain_dimensions,
+            refine_by,
+            grids,
+            fields,
+        )
+        .py_err()?;
+        h.notes.extend(notes.unwrap_or_default());
+        let source = crate::source::PySource { reader, name, bytes: Default::default() };
+        Ok(PyDataset { inner: Arc::new(Dataset { hierarchy: h, source: Box::new(source) }) })
+    }
+
     /// The dataset's name (its path, or `demo`).
     #[getter]
     fn name(&self) -> String {

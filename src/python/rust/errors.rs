@@ -16,7 +16,7 @@ fn class_name(e: &Error) -> &'static str {
         | Error::Grid { .. }
         | Error::Read { .. }
         | Error::Io { .. } => "FileError",
-        Error::Comm(_) | Error::Message(_) => "RenderError",
+        Error::Comm(_) | Error::Message(_) | Error::Interrupted => "RenderError",
     }
 }
 

@@ -18,6 +18,7 @@ mod errors;
 mod image;
 mod multi;
 mod scene;
+mod source;
 mod tf;
 mod view;
 

@@ -20,10 +20,13 @@ use pyo3::prelude::*;
 use std::collections::HashMap;
 
 /// Moves a value across `Python::detach`, which runs its closure on this
-/// same thread: the communicator inside a `Scene` never changes threads.
+/// same thread: the communicator inside a `Scene` never changes threads
+/// under MPI ([`run_frame`] moves a frame to another thread only without
+/// MPI).
 struct SameThread<T>(T);
 // SAFETY: `Python::detach` calls the closure on the calling thread and
-// returns before anything else touches the value.
+// returns before anything else touches the value; `run_frame` moves one
+// to a scoped thread only when the communicator is `SingleComm`.
 unsafe impl<T> Send for SameThread<T> {}
 
 impl<T> SameThread<T> {
@@ -31,6 +34,49 @@ impl<T> SameThread<T> {
     /// not its fields).
     fn get(self) -> T {
         self.0
+    }
+}
+
+/// Run `job` (a frame: `SameThread` around the scene and its settings)
+/// with the GIL released, so that Ctrl-C stops it: without MPI the frame
+/// runs on a scoped thread while this one waits, running Python's signal
+/// handlers every 20 ms; a KeyboardInterrupt (or any exception a handler
+/// raises) asks the frame to stop ([`brickcast::interrupt`]), which it does
+/// within a block of rows, and is raised once the frame has ended. Under
+/// MPI the frame stays on this thread (the communicator's), and Ctrl-C is
+/// the launcher's: it ends the job.
+fn run_frame<T, F>(py: Python<'_>, mpi: bool, job: SameThread<F>) -> PyResult<T>
+where
+    F: FnOnce() -> T,
+{
+    if mpi {
+        return Ok(py.detach(move || SameThread((job.get())())).0);
+    }
+    brickcast::interrupt::clear();
+    let (out, raised) = std::thread::scope(|s| {
+        // SAFETY (of moving the job to this thread): without MPI the scene's
+        // communicator is `SingleComm`, which has no thread affinity, and
+        // this thread touches nothing of the job until it is joined.
+        let h = s.spawn(move || SameThread((job.get())()));
+        let mut raised = None;
+        while !h.is_finished() {
+            py.detach(|| std::thread::sleep(std::time::Duration::from_millis(20)));
+            if raised.is_none() {
+                if let Err(e) = py.check_signals() {
+                    brickcast::interrupt::request();
+                    raised = Some(e);
+                }
+            }
+        }
+        (h.join(), raised)
+    });
+    brickcast::interrupt::clear();
+    if let Some(e) = raised {
+        return Err(e);
+    }
+    match out {
+        Ok(v) => Ok(v.0),
+        Err(p) => std::panic::resume_unwind(p),
     }
 }
 
@@ -231,14 +277,14 @@ impl PyScene {
                 }
             }
         };
-        let job = SameThread((&mut self.inner, cam, tf, opts));
-        let frame = py
-            .detach(move || {
-                let (scene, cam, tf, opts) = job.get();
-                SameThread(scene.add_fields_for(&tf).and_then(|_| scene.render(&cam, &tf, &opts)))
-            })
-            .0
-            .py_err()?;
+        let mpi = self.inner.comm().mpi().is_some();
+        let scene = &mut self.inner;
+        let frame = run_frame(
+            py,
+            mpi,
+            SameThread(move || scene.add_fields_for(&tf).and_then(|_| scene.render(&cam, &tf, &opts))),
+        )?
+        .py_err()?;
         let tel = telemetry(&frame.telemetry);
         let (w, h) = (frame.width, frame.height);
         let image = match frame.into_image() {
@@ -285,16 +331,16 @@ impl PyScene {
             weight,
             options: ProjectOptions { method, interpolate, ..ProjectOptions::default() },
         };
-        let job = SameThread((&mut self.inner, cam, req));
-        let frame = py
-            .detach(move || {
-                let (scene, cam, req) = job.get();
-                SameThread(
-                    scene.add_fields(&req.fields()).and_then(|_| scene.project(&cam, &req, &FrameOptions::default())),
-                )
-            })
-            .0
-            .py_err()?;
+        let mpi = self.inner.comm().mpi().is_some();
+        let scene = &mut self.inner;
+        let frame = run_frame(
+            py,
+            mpi,
+            SameThread(move || {
+                scene.add_fields(&req.fields()).and_then(|_| scene.project(&cam, &req, &FrameOptions::default()))
+            }),
+        )?
+        .py_err()?;
         let tel = telemetry(&frame.telemetry);
         let (w, h) = (frame.width, frame.height);
         let image = match frame.into_values() {
