@@ -7,7 +7,7 @@ mod movie;
 
 pub use crate::camera::LensKind;
 pub use camera::CameraSettings;
-pub use movie::{ffmpeg_limit, frame_path, movie_cameras, MovieSettings};
+pub use movie::{ffmpeg_limit, frame_path, movie_cameras, movie_views, MovieSettings};
 
 use crate::camera::Camera;
 use crate::composite::Strategy;

@@ -156,9 +156,15 @@ fn view_settings(view: &crate::motion::View, c: &CameraSettings, base: &Camera) 
 
 /// The camera of every frame of movie `m` of scene `s`.
 pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Result<Vec<Camera>> {
+    movie_views(&s.camera, m, h)
+}
+
+/// [`movie_cameras`] from the first frame's camera settings alone (the
+/// Python module's `Scene.movie`).
+pub fn movie_views(camera: &CameraSettings, m: &MovieSettings, h: &Hierarchy) -> Result<Vec<Camera>> {
     m.check()?;
-    let base = s.camera.resolve(h)?;
-    let v0 = initial_view(&base, &s.camera, h);
+    let base = camera.resolve(h)?;
+    let v0 = initial_view(&base, camera, h);
     let n = m.frames;
     if !m.keyframes.is_empty() {
         crate::motion::check_path(&m.keyframes)?;
@@ -191,7 +197,7 @@ pub fn movie_cameras(s: &RenderSettings, m: &MovieSettings, h: &Hierarchy) -> Re
             if let Some(o) = m.orbit {
                 v = v.orbit(o / n as f64 * i as f64, None);
             }
-            view_settings(&v, &s.camera, &base).resolve(h)
+            view_settings(&v, camera, &base).resolve(h)
         })
         .collect()
 }

@@ -22,8 +22,8 @@ installed at import when a launcher started the process or MPI is already
 running (mpi4py imported first: its MPI is aborted too); import never
 initialises MPI. Errors of brickcast's collective calls are raised on
 every rank alike, so they end the job the same way unless caught. In one
-process, or a world of one, nothing changes. ``python -m mpi4py`` catches
-the script's exception itself and aborts as well.
+process, or a world of one, nothing changes. Under ``python -m mpi4py``
+the job ends the same way (that runner also aborts).
 ``sys.exit()`` on one rank is a normal exit: that rank waits in
 ``MPI_Finalize`` for the others, so if they wait for it in a collective the
 job hangs; call :func:`abort` to end the whole job from one rank.
@@ -38,7 +38,7 @@ from ._brickcast import MultiVariate, colormap, colormap_names
 from .cameras import FisheyeCamera, PerspectiveCamera, SphericalCamera, StereoPairCamera, StereoSphericalCamera
 from .errors import Error, FileError, InputError, RenderError
 from .fromyt import from_yt
-from .native import Image, Projection, Scene, View
+from .native import Image, Keyframe, Movie, Projection, Scene, View
 from .projection import off_axis_projection
 from .transfer import (
     MultiVariateTransferFunction,
@@ -78,6 +78,8 @@ __all__ = [
     "Image",
     "ImageArray",
     "InputError",
+    "Keyframe",
+    "Movie",
     "MultiVariate",
     "MultiVariateTransferFunction",
     "PerspectiveCamera",

@@ -9,7 +9,8 @@ more than one prints its traceback with every line prefixed ``[rank R]``
 (through the previous hook, so a custom hook still runs) and then calls
 ``MPI_Abort`` on the world, which ends every rank; ``mpirun`` then exits
 non-zero. This is what ``python -m mpi4py script.py`` does for the same
-case; under it the script's exception never reaches ``sys.excepthook``.
+case (with the same statuses: 130 for ``KeyboardInterrupt``, 1 otherwise);
+its runner re-raises the exception, so under it this hook aborts first.
 
 Nothing here initialises MPI: whether MPI is running is asked of the MPI
 library itself (``MPI_Initialized``, callable at any time), so a rank that
@@ -148,7 +149,8 @@ def _excepthook(etype, value, tb):
         try:
             _previous(etype, value, tb)
             if end is not None:
-                print(f"uncaught {etype.__name__} on rank {rank} of {size}: ending the MPI job (MPI_Abort)", file=sys.stderr)
+                what = f"uncaught {etype.__name__} on rank {rank} of {size}"
+                print(f"{what}: ending the MPI job (MPI_Abort)", file=sys.stderr)
         finally:
             sys.stderr.flush()
             sys.stderr = stderr

@@ -169,6 +169,24 @@ class Scene:
         }
         return p
 
+    def movie(self, view=None, tf=None, frames=36, orbit=None, zoom=None, keyframes=None, **options):
+        """A :class:`Movie` of ``frames`` views from ``view``: an ``orbit``
+        (degrees over the movie about the view's up axis through its focus;
+        360 loops without repeating a frame), a ``zoom`` (the last frame
+        zoomed by this factor) and/or a keyframed path (``keyframes``:
+        :class:`Keyframe` s or ``(t, position, focus, up, fov)`` tuples;
+        Catmull-Rom positions and focuses, slerped orientations), as
+        ``brickcast movie`` makes them. ``tf`` and ``options`` are
+        :meth:`render`'s. Frames are rendered as the movie is iterated
+        (collective under MPI: iterate it on every rank)."""
+        if view is not None and not isinstance(view, View):
+            raise InputError(f"movie: view must be a brickcast.View, not {type(view).__name__}")
+        keys = None
+        if keyframes is not None:
+            keys = [tuple(k) if not isinstance(k, Keyframe) else k.astuple() for k in keyframes]
+        m = self._sc.movie(tf, view, frames=int(frames), orbit=orbit, zoom=zoom, keyframes=keys, **options)
+        return Movie(m, self._path)
+
     @property
     def fields(self):
         return list(self._sc.fields)
@@ -189,3 +207,67 @@ class Scene:
     def rank(self):
         """``(rank, number of ranks)``."""
         return self._sc.rank
+
+
+class Keyframe:
+    """A camera pose at time ``t`` on a movie's path: the eye at
+    ``position`` looking at ``focus`` with ``up`` towards the top, and a
+    field of view ``fov`` (degrees; central lenses)."""
+
+    def __init__(self, t, position, focus, up=(0.0, 0.0, 1.0), fov=60.0):
+        self.t, self.fov = float(t), float(fov)
+        self.position, self.focus, self.up = (tuple(float(x) for x in v) for v in (position, focus, up))
+
+    def astuple(self):
+        return (self.t, self.position, self.focus, self.up, self.fov)
+
+    def __repr__(self):
+        return f"Keyframe(t={self.t}, position={self.position}, focus={self.focus}, up={self.up}, fov={self.fov})"
+
+
+class Movie:
+    """A movie's frames: iterate for :class:`Image` s (None on ranks other
+    than 0), one rendered per step; or :meth:`save` them all."""
+
+    def __init__(self, inner, dataset):
+        self._m, self._dataset = inner, dataset
+
+    def __len__(self):
+        return len(self._m)
+
+    def __iter__(self):
+        for arr, tel in self._m:
+            if arr is None:
+                yield None
+                continue
+            img = arr.view(Image)
+            img.telemetry, img.dataset = tel, self._dataset
+            yield img
+
+    def save(self, png, raw=None, mp4=None, fps=30.0, scale=None):
+        """Render every frame and write it as ``png % i`` (a pattern such
+        as ``frames/frame_%04d.png``; its directory must exist) and, with
+        ``raw``, ``raw % i`` (.npy); then, with ``mp4``, encode the PNGs
+        with ffmpeg (False when ffmpeg is not on the PATH: the command is
+        printed). ``scale``: one display scale for every frame (default:
+        each frame's own, as ``brickcast movie``). Returns the number of
+        frames written (0 on ranks other than 0)."""
+        for pattern in (png, raw):
+            if pattern is not None:
+                try:
+                    pattern % 0
+                except TypeError:
+                    raise InputError(f"{pattern}: needs one frame number pattern such as frame_%04d.png") from None
+        if mp4 is not None and not (0 < float(fps) <= 1000):
+            raise InputError(f"fps {fps}: must be in (0, 1000]")
+        n = 0
+        for i, img in enumerate(self):
+            if img is None:
+                continue
+            img.write_png(png % i, scale=scale)
+            if raw is not None:
+                img.save(raw % i)
+            n += 1
+        if mp4 is not None and n:
+            _brickcast.make_mp4(png, mp4, float(fps))
+        return n

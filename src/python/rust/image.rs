@@ -229,3 +229,22 @@ pub fn write_values(
     })
     .py_err()
 }
+
+/// Encode the PNG frames matching `pattern` (`frame_%04d.png`) into
+/// `mp4` with ffmpeg (H.264, yuv420p), as `brickcast movie` does, within
+/// `timeout` seconds, through a temporary file renamed into place. Returns
+/// False (printing the ffmpeg command) when ffmpeg is not on the PATH.
+#[pyfunction]
+#[pyo3(signature = (pattern, mp4, fps=30.0, timeout=None))]
+pub fn make_mp4(py: Python<'_>, pattern: &str, mp4: &str, fps: f64, timeout: Option<f64>) -> PyResult<bool> {
+    if !(fps > 0.0 && fps <= 1000.0) {
+        return Err(invalid(format!("fps {fps}: must be in (0, 1000]")));
+    }
+    let found = std::env::var_os("PATH")
+        .map(|p| std::env::split_paths(&p).any(|d| d.join("ffmpeg").is_file()))
+        .unwrap_or(false);
+    let limit = std::time::Duration::from_secs_f64(timeout.unwrap_or(600.0).clamp(1.0, 86400.0));
+    let (pattern, mp4) = (Path::new(pattern).to_path_buf(), Path::new(mp4).to_path_buf());
+    py.detach(move || brickcast::output::mp4::make_mp4(&pattern, &mp4, fps, &[], limit, false)).py_err()?;
+    Ok(found)
+}

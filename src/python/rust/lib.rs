@@ -26,6 +26,7 @@ mod view;
 fn _brickcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<dataset::PyDataset>()?;
     m.add_class::<scene::PyScene>()?;
+    m.add_class::<scene::PyMovie>()?;
     m.add_class::<tf::PyColorTransferFunction>()?;
     m.add_class::<multi::PyMultiVariate>()?;
     m.add_class::<view::PyView>()?;
@@ -35,6 +36,7 @@ fn _brickcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(image::draw_lines, m)?)?;
     m.add_function(wrap_pyfunction!(image::write_rgba, m)?)?;
     m.add_function(wrap_pyfunction!(image::write_values, m)?)?;
+    m.add_function(wrap_pyfunction!(image::make_mp4, m)?)?;
     m.add_function(wrap_pyfunction!(comm::abort, m)?)?;
     m.add_function(wrap_pyfunction!(comm::rank, m)?)?;
     m.add_function(wrap_pyfunction!(comm::size, m)?)?;

@@ -110,8 +110,12 @@ impl PyMultiVariate {
     }
 
     fn __repr__(&self) -> String {
-        let names: Vec<String> =
-            self.inner.fields.iter().map(|f| if f.log { format!("log10 {}", f.name) } else { f.name.clone() }).collect();
+        let names: Vec<String> = self
+            .inner
+            .fields
+            .iter()
+            .map(|f| if f.log { format!("log10 {}", f.name) } else { f.name.clone() })
+            .collect();
         format!(
             "<brickcast MultiVariate fields=[{}] tables={} channels={:?} grey_opacity={}>",
             names.join(", "),

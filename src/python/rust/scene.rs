@@ -8,10 +8,11 @@ use crate::errors::{invalid, IntoPy};
 use crate::multi::PyMultiVariate;
 use crate::tf::PyColorTransferFunction;
 use crate::view::PyView;
+use brickcast::camera::Camera;
 use brickcast::camera::Lens;
 use brickcast::raycast::{PathUnit, ProjectMethod, ProjectOptions};
 use brickcast::scene::{FieldRequest, FrameOptions, PrepareOptions, ProjectRequest, Scene};
-use brickcast::settings::LightSettings;
+use brickcast::settings::{movie_views, LightSettings, MovieSettings};
 use brickcast::transfer::TransferFunction;
 use brickcast::volume::Scaling;
 use glam::DVec3;
@@ -96,32 +97,158 @@ fn vec3(v: [f64; 3]) -> DVec3 {
     DVec3::from_array(v)
 }
 
+/// The frame options of `render` and `movie`.
+fn frame_options(
+    sub_samples: usize,
+    path_unit: &str,
+    light: Option<([f64; 3], [f64; 3])>,
+    yt_light: bool,
+    early_termination: Option<f64>,
+    (domain, grids, line_alpha): (bool, Option<u32>, Option<f64>),
+) -> PyResult<FrameOptions> {
+    let path_unit = match path_unit {
+        "code" => PathUnit::Code,
+        "depth" => PathUnit::Depth,
+        other => return Err(invalid(format!("unknown path_unit '{other}' (code or depth)"))),
+    };
+    let max = brickcast::budget::MAX_SAMPLES_PER_CELL;
+    if !(1..=max).contains(&sub_samples) {
+        return Err(invalid(format!("sub_samples {sub_samples}: must be from 1 to {max}")));
+    }
+    let mut opts = FrameOptions { samples_per_cell: sub_samples, path_unit, early_termination, ..Default::default() };
+    opts.light = light.map(|(dir, rgb)| LightSettings { dir: vec3(dir), rgb, yt: yt_light });
+    opts.annotations.domain = domain;
+    opts.annotations.grids = grids;
+    if let Some(a) = line_alpha {
+        opts.annotations.alpha = a;
+    }
+    Ok(opts)
+}
+
+/// The library's transfer function for `render`'s `tf` argument.
+fn transfer_function(
+    tf: Option<&Bound<'_, PyAny>>,
+    field: Option<String>,
+    log: Option<bool>,
+    bounds: Option<(f64, f64)>,
+    grey_opacity: bool,
+) -> PyResult<TransferFunction> {
+    let tf = match tf {
+        None => {
+            let fields: Vec<String> = field.into_iter().collect();
+            TransferFunction::parse(None, None, &fields, scaling(log), bounds, grey_opacity).py_err()?
+        }
+        Some(tf) => {
+            if let Ok(t) = tf.cast::<PyColorTransferFunction>() {
+                TransferFunction::Table { field, scaling: scaling(log), tf: t.borrow().inner.clone() }
+            } else if let Ok(m) = tf.cast::<PyMultiVariate>() {
+                TransferFunction::MultiVariate(m.get().inner.clone())
+            } else if let Ok(spec) = tf.extract::<String>() {
+                let fields: Vec<String> = field.into_iter().collect();
+                TransferFunction::parse(Some(&spec), None, &fields, scaling(log), bounds, grey_opacity).py_err()?
+            } else {
+                return Err(invalid(format!(
+                    "tf: a ColorTransferFunction, a MultiVariate, --tf text or None, not {}",
+                    tf.get_type().name()?
+                )));
+            }
+        }
+    };
+    Ok(tf)
+}
+
 /// A frame's telemetry as a dict.
 fn telemetry(t: &brickcast::telemetry::Telemetry) -> Telemetry {
-    HashMap::from([
-        ("bytes_read", t.bytes_read as f64),
-        ("samples", t.samples as f64),
-        ("builds", t.builds as f64),
-    ])
+    HashMap::from([("bytes_read", t.bytes_read as f64), ("samples", t.samples as f64), ("builds", t.builds as f64)])
 }
 
 impl PyScene {
     /// `view` (default: the default `View`) resolved against the dataset,
     /// and refused when its image is larger than this module returns.
-    fn camera(&self, view: Option<PyRef<'_, PyView>>) -> PyResult<brickcast::camera::Camera> {
+    fn camera(&self, view: Option<PyRef<'_, PyView>>) -> PyResult<Camera> {
         let settings = view.map(|v| v.inner.clone()).unwrap_or_default();
         let cam = settings.resolve(self.inner.hierarchy()).py_err()?;
-        let (nx, ny) = cam.resolution();
-        let tile = FrameOptions::default().tile_size;
-        if nx as u64 * ny as u64 > (tile * tile) as u64 {
-            // A larger frame stays distributed in tiles (FramePixels::Bands),
-            // which this module cannot hand back as one array yet.
-            return Err(invalid(format!(
-                "resolution {nx}x{ny}: over {tile}x{tile} pixels, which brickcast keeps distributed in tiles; \
-                 the Python module returns whole images only (use `brickcast render --tile-size` for larger ones)"
-            )));
-        }
+        check_size(&cam)?;
         Ok(cam)
+    }
+
+    /// Render one frame (building the fields `tf` needs first): the image
+    /// on rank 0, the telemetry, and the lines' display scale.
+    #[allow(clippy::type_complexity)]
+    fn frame<'py>(
+        &mut self,
+        py: Python<'py>,
+        cam: Camera,
+        tf: &TransferFunction,
+        opts: &FrameOptions,
+    ) -> PyResult<(Option<Bound<'py, PyArray3<f32>>>, Telemetry, Option<f64>)> {
+        let mpi = self.inner.comm().mpi().is_some();
+        let scene = &mut self.inner;
+        let frame = run_frame(
+            py,
+            mpi,
+            SameThread(move || scene.add_fields_for(tf).and_then(|_| scene.render(&cam, tf, opts))),
+        )?
+        .py_err()?;
+        let tel = telemetry(&frame.telemetry);
+        let line_scale = frame.line_scale;
+        let (w, h) = (frame.width, frame.height);
+        let image = match frame.into_image() {
+            Some(img) => Some(PyArray1::from_vec(py, img.data).reshape([h, w, 4])?),
+            None => None,
+        };
+        Ok((image, tel, line_scale))
+    }
+}
+
+/// Refuse a frame larger than this module returns whole.
+fn check_size(cam: &Camera) -> PyResult<()> {
+    let (nx, ny) = cam.resolution();
+    let tile = FrameOptions::default().tile_size;
+    if nx as u64 * ny as u64 > (tile * tile) as u64 {
+        // A larger frame stays distributed in tiles (FramePixels::Bands),
+        // which this module cannot hand back as one array yet.
+        return Err(invalid(format!(
+            "resolution {nx}x{ny}: over {tile}x{tile} pixels, which brickcast keeps distributed in tiles; \
+             the Python module returns whole images only (use `brickcast render --tile-size` for larger ones)"
+        )));
+    }
+    Ok(())
+}
+
+/// A movie's frames, rendered one per step (`Scene.movie`).
+#[pyclass(name = "Movie", module = "brickcast._brickcast", unsendable)]
+pub struct PyMovie {
+    scene: Py<PyScene>,
+    cams: Vec<Camera>,
+    tf: TransferFunction,
+    opts: FrameOptions,
+    next: usize,
+}
+
+#[pymethods]
+impl PyMovie {
+    fn __len__(&self) -> usize {
+        self.cams.len()
+    }
+
+    fn __iter__(slf: PyRef<'_, Self>) -> PyRef<'_, Self> {
+        slf
+    }
+
+    /// The next frame: `(image or None, telemetry)`.
+    #[allow(clippy::type_complexity)]
+    fn __next__<'py>(&mut self, py: Python<'py>) -> PyResult<Option<(Option<Bound<'py, PyArray3<f32>>>, Telemetry)>> {
+        let Some(cam) = self.cams.get(self.next).cloned() else {
+            return Ok(None);
+        };
+        let mut scene = self.scene.bind(py).try_borrow_mut()?;
+        let (image, tel, line_scale) = scene.frame(py, cam, &self.tf, &self.opts)?;
+        if self.next == 0 {
+            self.opts.line_scale = line_scale;
+        }
+        self.next += 1;
+        Ok(Some((image, tel)))
     }
 }
 
@@ -239,59 +366,71 @@ impl PyScene {
         line_alpha: Option<f64>,
     ) -> PyResult<(Option<Bound<'py, PyArray3<f32>>>, Telemetry)> {
         let cam = self.camera(view)?;
-        let path_unit = match path_unit {
-            "code" => PathUnit::Code,
-            "depth" => PathUnit::Depth,
-            other => return Err(invalid(format!("unknown path_unit '{other}' (code or depth)"))),
-        };
-        let max = brickcast::budget::MAX_SAMPLES_PER_CELL;
-        if !(1..=max).contains(&sub_samples) {
-            return Err(invalid(format!("sub_samples {sub_samples}: must be from 1 to {max}")));
-        }
-        let mut opts =
-            FrameOptions { samples_per_cell: sub_samples, path_unit, early_termination, ..Default::default() };
-        opts.light = light.map(|(dir, rgb)| LightSettings { dir: vec3(dir), rgb, yt: yt_light });
-        opts.annotations.domain = domain;
-        opts.annotations.grids = grids;
-        if let Some(a) = line_alpha {
-            opts.annotations.alpha = a;
-        }
-        let tf = match tf {
-            None => {
-                let fields: Vec<String> = field.into_iter().collect();
-                TransferFunction::parse(None, None, &fields, scaling(log), bounds, grey_opacity).py_err()?
-            }
-            Some(tf) => {
-                if let Ok(t) = tf.cast::<PyColorTransferFunction>() {
-                    TransferFunction::Table { field, scaling: scaling(log), tf: t.borrow().inner.clone() }
-                } else if let Ok(m) = tf.cast::<PyMultiVariate>() {
-                    TransferFunction::MultiVariate(m.get().inner.clone())
-                } else if let Ok(spec) = tf.extract::<String>() {
-                    let fields: Vec<String> = field.into_iter().collect();
-                    TransferFunction::parse(Some(&spec), None, &fields, scaling(log), bounds, grey_opacity).py_err()?
-                } else {
-                    return Err(invalid(format!(
-                        "tf: a ColorTransferFunction, a MultiVariate, --tf text or None, not {}",
-                        tf.get_type().name()?
-                    )));
-                }
-            }
-        };
-        let mpi = self.inner.comm().mpi().is_some();
-        let scene = &mut self.inner;
-        let frame = run_frame(
-            py,
-            mpi,
-            SameThread(move || scene.add_fields_for(&tf).and_then(|_| scene.render(&cam, &tf, &opts))),
-        )?
-        .py_err()?;
-        let tel = telemetry(&frame.telemetry);
-        let (w, h) = (frame.width, frame.height);
-        let image = match frame.into_image() {
-            Some(img) => Some(PyArray1::from_vec(py, img.data).reshape([h, w, 4])?),
-            None => None,
-        };
+        let opts =
+            frame_options(sub_samples, path_unit, light, yt_light, early_termination, (domain, grids, line_alpha))?;
+        let tf = transfer_function(tf, field, log, bounds, grey_opacity)?;
+        let (image, tel, _) = self.frame(py, cam, &tf, &opts)?;
         Ok((image, tel))
+    }
+
+    /// The frames of a movie (collective under MPI): from `view` (None:
+    /// the default), `frames` of them along an `orbit` (degrees over the
+    /// movie, about the view's up axis through its focus), a `zoom` (the
+    /// last frame zoomed by this factor) and/or a keyframed path
+    /// (`keyframes`: `(t, position, focus, up, fov)` each; Catmull-Rom
+    /// positions, slerped orientations), as `brickcast movie` makes them.
+    /// `tf` and the options are `render`'s. Returns an iterator of
+    /// `(image or None, telemetry)`, one frame rendered per step; lines are
+    /// scaled as in the first frame throughout.
+    #[pyo3(signature = (
+        tf, view=None, *, frames, orbit=None, zoom=None, keyframes=None, field=None, log=None, bounds=None,
+        grey_opacity=false, sub_samples=5, path_unit="code", light=None, yt_light=false, early_termination=None,
+        domain=false, grids=None, line_alpha=None
+    ))]
+    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    fn movie(
+        slf: &Bound<'_, Self>,
+        tf: Option<&Bound<'_, PyAny>>,
+        view: Option<PyRef<'_, PyView>>,
+        frames: usize,
+        orbit: Option<f64>,
+        zoom: Option<f64>,
+        keyframes: Option<Vec<(f64, [f64; 3], [f64; 3], [f64; 3], f64)>>,
+        field: Option<String>,
+        log: Option<bool>,
+        bounds: Option<(f64, f64)>,
+        grey_opacity: bool,
+        sub_samples: usize,
+        path_unit: &str,
+        light: Option<([f64; 3], [f64; 3])>,
+        yt_light: bool,
+        early_termination: Option<f64>,
+        domain: bool,
+        grids: Option<u32>,
+        line_alpha: Option<f64>,
+    ) -> PyResult<PyMovie> {
+        let opts =
+            frame_options(sub_samples, path_unit, light, yt_light, early_termination, (domain, grids, line_alpha))?;
+        let tf = transfer_function(tf, field, log, bounds, grey_opacity)?;
+        let keyframes = keyframes
+            .unwrap_or_default()
+            .into_iter()
+            .map(|(t, p, f, u, fov)| brickcast::motion::Keyframe {
+                t,
+                position: vec3(p),
+                focus: vec3(f),
+                up: vec3(u),
+                fov,
+            })
+            .collect();
+        let m = MovieSettings { frames, orbit, zoom, keyframes, fps: 30.0, ..Default::default() };
+        let settings = view.map(|v| v.inner.clone()).unwrap_or_default();
+        let me = slf.borrow();
+        let cams = movie_views(&settings, &m, me.inner.hierarchy()).py_err()?;
+        for c in &cams {
+            check_size(c)?;
+        }
+        Ok(PyMovie { scene: slf.clone().unbind(), cams, tf, opts, next: 0 })
     }
 
     /// Project `field` through `view` (None: the default one): `method`

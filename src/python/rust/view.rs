@@ -63,7 +63,9 @@ impl PyView {
             None => None,
             Some(w) => Some(match w.extract::<f64>() {
                 Ok(x) => (x, x),
-                Err(_) => w.extract::<(f64, f64)>().map_err(|_| invalid("width: a number or (horizontal, vertical)"))?,
+                Err(_) => {
+                    w.extract::<(f64, f64)>().map_err(|_| invalid("width: a number or (horizontal, vertical)"))?
+                }
             }),
         };
         let resolution = match resolution {
