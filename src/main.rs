@@ -6,7 +6,7 @@ use brickcast::cli::{scene_file, Cli, Command};
 use brickcast::comm::{Comm, MpiComm, SingleComm};
 use brickcast::telemetry::Telemetry;
 use brickcast::{commands, settings};
-use clap::{CommandFactory, FromArgMatches};
+use clap::FromArgMatches;
 
 /// Exit status of a usage error: a flag, its value, a scene file or the
 /// environment refused before anything is opened (docs/usage.md). Every
@@ -228,32 +228,7 @@ fn refuse(line: &str) -> ! {
 fn main() {
     brickcast::data::h5util::disable_file_locking();
 
-    // --scene: the file's flags go in front of the command line's, which
-    // override them (args_override_self).
-    // Every option that takes a value takes a negative number after a
-    // space too (`--width -1` reaches the range check, which names it).
-    let command = || {
-        let negatives = |c: clap::Command| {
-            c.mut_args(|a| {
-                if a.get_long().is_some()
-                    && a.get_num_args().is_none_or(|n| n.takes_values())
-                    && !matches!(
-                        a.get_action(),
-                        clap::ArgAction::SetTrue | clap::ArgAction::Help | clap::ArgAction::Version
-                    )
-                {
-                    a.allow_negative_numbers(true)
-                } else {
-                    a
-                }
-            })
-        };
-        Cli::command()
-            .mut_subcommands(negatives)
-            .mut_subcommand("render", |c| c.args_override_self(true))
-            .mut_subcommand("movie", |c| c.args_override_self(true))
-            .mut_subcommand("project", |c| c.args_override_self(true))
-    };
+    let command = brickcast::cli::command;
     let scene_file::Expanded { argv, dump_argv, scene } =
         match scene_file::expand(std::env::args().collect(), &command()) {
             Ok(x) => x,

@@ -66,6 +66,86 @@ pub enum Command {
     Scaling(ScalingArgs),
 }
 
+/// The CLI's command definition as `brickcast` parses its arguments:
+/// every option that takes a value takes a negative number after a space
+/// too (`--width -1` reaches the range check, which names it), and a flag
+/// given again overrides itself, so that the flags beside `--scene` (which
+/// follow the file's) override the file's.
+pub fn command() -> clap::Command {
+    use clap::CommandFactory;
+    let negatives = |c: clap::Command| {
+        c.mut_args(|a| {
+            if a.get_long().is_some()
+                && a.get_num_args().is_none_or(|n| n.takes_values())
+                && !matches!(
+                    a.get_action(),
+                    clap::ArgAction::SetTrue | clap::ArgAction::Help | clap::ArgAction::Version
+                )
+            {
+                a.allow_negative_numbers(true)
+            } else {
+                a
+            }
+        })
+    };
+    Cli::command()
+        .mut_subcommands(negatives)
+        .mut_subcommand("render", |c| c.args_override_self(true))
+        .mut_subcommand("movie", |c| c.args_override_self(true))
+        .mut_subcommand("project", |c| c.args_override_self(true))
+}
+
+/// What [`parse_settings`] makes of a `render` or `movie` command line.
+pub struct Parsed {
+    pub settings: crate::settings::RenderSettings,
+    /// A movie's (`None` for `render`).
+    pub movie: Option<crate::settings::MovieSettings>,
+    pub matches: clap::ArgMatches,
+    pub scene: Option<scene_file::SceneFile>,
+}
+
+/// Parse `argv` (`brickcast render|movie ...`, `--scene FILE` expanded) as
+/// `brickcast` does, into checked settings; a usage error is one line, as
+/// the CLI prints it (the Python module's scene files).
+pub fn parse_settings(argv: Vec<String>) -> crate::Result<Parsed> {
+    use clap::FromArgMatches;
+    let scene_file::Expanded { argv, scene, .. } = scene_file::expand(argv, &command())?;
+    let explain = |m: String| scene.as_ref().map_or(m.clone(), |sc| sc.explain(&m));
+    let matches = command().try_get_matches_from(&argv).map_err(|e| {
+        let text = e.render().to_string();
+        let line: Vec<&str> = text
+            .lines()
+            .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .collect();
+        crate::Error::invalid(explain(line.join(" ").trim_start_matches("error: ").to_string()))
+    })?;
+    let cli = Cli::from_arg_matches(&matches).map_err(|e| crate::Error::invalid(e.to_string()))?;
+    let (settings, movie) = match &cli.command {
+        Command::Render(a) => (a.settings(), None),
+        Command::Movie(a) => match a.settings() {
+            Ok((s, m)) => (Ok(s), Some(m)),
+            Err(e) => (Err(e), None),
+        },
+        _ => return Err(crate::Error::invalid("parse_settings: a render or movie command line")),
+    };
+    let mut settings = settings.map_err(|e| match e {
+        crate::Error::Invalid(m) => crate::Error::invalid(explain(m)),
+        other => other,
+    })?;
+    let mut movie = movie;
+    if let Some(sc) = &scene {
+        if let Some(m) = movie.as_mut() {
+            if m.keyframes.is_empty() {
+                m.keyframes = sc.keyframes.clone();
+            }
+        }
+        settings.data.scene_file.get_or_insert_with(|| sc.path.clone());
+    }
+    Ok(Parsed { settings, movie, matches, scene })
+}
+
 impl Command {
     /// The dataset group of a command that reads data: `None` for `info`
     /// (a dataset name only) and `scaling` (metrics files).

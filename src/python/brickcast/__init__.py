@@ -40,6 +40,7 @@ from .errors import Error, FileError, InputError, RenderError
 from .fromyt import from_yt
 from .native import Image, Keyframe, Movie, Projection, Scene, View
 from .projection import off_axis_projection
+from .scenefile import SceneSettings, dump_scene, read_scene
 from .transfer import (
     MultiVariateTransferFunction,
     PlanckTransferFunction,
@@ -89,6 +90,7 @@ __all__ = [
     "Quantity",
     "RenderError",
     "Scene",
+    "SceneSettings",
     "SphericalCamera",
     "StereoPairCamera",
     "StereoSphericalCamera",
@@ -98,9 +100,11 @@ __all__ = [
     "abort",
     "colormap",
     "colormap_names",
+    "dump_scene",
     "from_yt",
     "load",
     "off_axis_projection",
+    "read_scene",
     "rank",
     "size",
 ]

@@ -127,8 +127,9 @@ class Scene:
         default) through ``tf``: a ``ColorTransferFunction`` (with
         ``field=`` and ``log=`` options), a ``MultiVariate``, ``brickcast
         render --tf`` text (``bounds=``, ``grey_opacity=``), or None (the
-        default layers). Options: ``sub_samples`` (5), ``path_unit``,
-        ``light=(dir, rgb)``, ``early_termination``, ``domain``, ``grids``,
+        default layers). Options, with the CLI's defaults: ``sub_samples``
+        (5), ``path_unit`` ("code"), ``light=(dir, rgb)``, ``yt_light``,
+        ``early_termination`` (1e-7; None: off), ``domain``, ``grids``,
         ``line_alpha``. None on ranks other than 0."""
         if view is not None and not isinstance(view, View):
             raise InputError(f"render: view must be a brickcast.View, not {type(view).__name__}")

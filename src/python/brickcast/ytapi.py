@@ -397,6 +397,7 @@ class Camera:
             path_unit="depth",
             light=light,
             yt_light=True,
+            early_termination=None,  # yt's old Camera takes every sample
             **tf_options,
         )
         self._last_telemetry = tel

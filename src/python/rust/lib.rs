@@ -18,6 +18,7 @@ mod errors;
 mod image;
 mod multi;
 mod scene;
+mod scenefile;
 mod source;
 mod tf;
 mod view;
@@ -38,6 +39,8 @@ fn _brickcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(image::write_values, m)?)?;
     m.add_function(wrap_pyfunction!(image::make_mp4, m)?)?;
     m.add_function(wrap_pyfunction!(comm::abort, m)?)?;
+    m.add_function(wrap_pyfunction!(scenefile::read_scene, m)?)?;
+    m.add_function(wrap_pyfunction!(scenefile::dump_scene, m)?)?;
     m.add_function(wrap_pyfunction!(comm::rank, m)?)?;
     m.add_function(wrap_pyfunction!(comm::size, m)?)?;
     m.add_function(wrap_pyfunction!(comm::finalize, m)?)?;

@@ -76,6 +76,15 @@ impl PyMultiVariate {
         Ok(PyMultiVariate { inner })
     }
 
+    /// A multivariate transfer function file (TOML, `--tf-file`;
+    /// docs/transfer-functions.md).
+    #[staticmethod]
+    fn from_file(path: &str) -> PyResult<Self> {
+        let inner = MultiVariate::from_toml_file(std::path::Path::new(path)).py_err()?;
+        inner.validate().py_err()?;
+        Ok(PyMultiVariate { inner })
+    }
+
     /// The fields, `[(name, log10)]`.
     #[getter]
     fn fields(&self) -> Vec<(String, bool)> {

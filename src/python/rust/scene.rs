@@ -343,7 +343,7 @@ impl PyScene {
     /// ranks, and the frame's telemetry.
     #[pyo3(signature = (
         tf, view=None, *, field=None, log=None, bounds=None, grey_opacity=false, sub_samples=5,
-        path_unit="code", light=None, yt_light=false, early_termination=None, domain=false, grids=None,
+        path_unit="code", light=None, yt_light=false, early_termination=Some(brickcast::raycast::RenderOptions::DEFAULT_TERMINATION), domain=false, grids=None,
         line_alpha=None
     ))]
     #[allow(clippy::too_many_arguments)]
@@ -384,7 +384,7 @@ impl PyScene {
     /// scaled as in the first frame throughout.
     #[pyo3(signature = (
         tf, view=None, *, frames, orbit=None, zoom=None, keyframes=None, field=None, log=None, bounds=None,
-        grey_opacity=false, sub_samples=5, path_unit="code", light=None, yt_light=false, early_termination=None,
+        grey_opacity=false, sub_samples=5, path_unit="code", light=None, yt_light=false, early_termination=Some(brickcast::raycast::RenderOptions::DEFAULT_TERMINATION),
         domain=false, grids=None, line_alpha=None
     ))]
     #[allow(clippy::too_many_arguments, clippy::type_complexity)]
@@ -395,7 +395,7 @@ impl PyScene {
         frames: usize,
         orbit: Option<f64>,
         zoom: Option<f64>,
-        keyframes: Option<Vec<(f64, [f64; 3], [f64; 3], [f64; 3], f64)>>,
+        keyframes: Option<Vec<crate::scenefile::KeyframeTuple>>,
         field: Option<String>,
         log: Option<bool>,
         bounds: Option<(f64, f64)>,

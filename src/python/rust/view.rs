@@ -141,6 +141,21 @@ impl PyView {
     }
 
     #[getter]
+    fn near(&self) -> Option<f64> {
+        self.inner.near
+    }
+
+    #[getter]
+    fn far(&self) -> Option<f64> {
+        self.inner.far
+    }
+
+    #[getter]
+    fn yt_lens(&self) -> bool {
+        self.inner.yt_lens
+    }
+
+    #[getter]
     fn eye_offset(&self) -> f64 {
         self.inner.eye_offset
     }
@@ -148,14 +163,16 @@ impl PyView {
     fn __repr__(&self) -> String {
         let s = &self.inner;
         format!(
-            "<brickcast View lens={} center={:?} normal={:?} north={:?} width={:?} depth={:?} resolution={:?}>",
+            "<brickcast View lens={} center={:?} normal={:?} north={:?} width={:?} depth={:?} resolution={:?} fov={:?} position={:?}>",
             s.lens.name(),
             s.center.map(|c| c.to_array()),
             s.normal.to_array(),
             s.north.to_array(),
             s.width,
             s.depth,
-            s.resolution
+            s.resolution,
+            s.fov,
+            s.position.map(|c| c.to_array())
         )
     }
 }
