@@ -8,7 +8,9 @@ taken without writing a PNG (`fn=None`; the returned array is the same).
 Run in the venv of jobs/py-venv.sh, from the repository root:
     target/pyvenv/bin/python jobs/yt-tutorial-reference.py [SHARED]
 SHARED defaults to ../shared. Writes tests/reference/tutorial_DD0018.npy
-(the float image as float32, shape (256, 256, 4), yt's index order) and
+(the float image as float32, shape (256, 256, 4), yt's index order),
+tutorial_DD0018_domain.npy and tutorial_DD0018_grids.npy (the tutorial's
+`cam.draw_domain(im)` and `cam.draw_grids(im)`, float32) and
 tests/reference/tutorial_DD0018.json (every parameter, the camera yt made,
 yt's transfer-function tables, the versions, this command).
 """
@@ -65,6 +67,9 @@ arr = np.asarray(im, dtype=np.float64)
 OUT.mkdir(parents=True, exist_ok=True)
 npy = OUT / "tutorial_DD0018.npy"
 np.save(npy, arr.astype(np.float32))
+# The tutorial's line drawings, on the same image.
+np.save(OUT / "tutorial_DD0018_domain.npy", np.asarray(cam.draw_domain(im), dtype=np.float64).astype(np.float32))
+np.save(OUT / "tutorial_DD0018_grids.npy", np.asarray(cam.draw_grids(im), dtype=np.float64).astype(np.float32))
 east, up, normal = (np.asarray(v, dtype=np.float64).tolist() for v in cam.orienter.unit_vectors)
 
 
@@ -123,6 +128,10 @@ params = {
         "the +normal side)",
         "max_per_channel": [float(arr[..., k].max()) for k in range(arr.shape[-1])],
         "sha256": hashlib.sha256(npy.read_bytes()).hexdigest(),
+    },
+    "lines": {
+        "tutorial_DD0018_domain.npy": "cam.draw_domain(im) (alpha 0.3), float32",
+        "tutorial_DD0018_grids.npy": "cam.draw_grids(im) (alpha 0.3, cmyt.arbre, grids in yt's order: by data file, then id), float32",
     },
 }
 (OUT / "tutorial_DD0018.json").write_text(json.dumps(params, indent=1) + "\n")

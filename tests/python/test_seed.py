@@ -71,6 +71,29 @@ def test_draw_domain_matches_yt(enzo):
     assert not np.array_equal(nim, np.asarray(cam.draw_domain(np.zeros_like(nim) + 1e-3))), "lines drawn on the image"
 
 
+def test_draw_grids_matches_yt(enzo):
+    """draw_grids: every grid's box in yt's colours (cmyt.arbre by level)
+    and yt's order (by data file, then id: where lines cross, the same one
+    is on top), on yt's pixels: against yt's draw_grids of the tutorial."""
+    ref = np.load(REFERENCE / "tutorial_DD0018_grids.npy").astype(np.float64)
+    image = np.load(REFERENCE / "tutorial_DD0018.npy").astype(np.float64)
+    ds = brickcast.load(enzo)
+    mi, ma = ds.all_data().quantities.extrema("density")
+    tf = brickcast.ColorTransferFunction((np.log10(mi), np.log10(ma)))
+    cam = ds.camera(ds.domain_center, [1.0, 1.0, 1.0], ds.quan(0.3, "unitary"), 256, tf, fields=["density"], log_fields=[True])
+    # On yt's own image: only the lines can differ.
+    nim = np.asarray(cam.draw_grids(image))
+    assert nim.shape == ref.shape
+    lines = np.abs(ref - np.asarray(cam.draw_grids(image, alpha=0.0))).max(axis=2) > 1e-3
+    assert lines.sum() > 2000, "yt's image has grid lines"
+    diff = np.abs(nim - ref).max(axis=2)
+    assert diff.max() < 1e-6, f"{(diff > 1e-6).sum()} pixels differ from yt's, max {diff.max():.3e}"
+    # Through brickcast's own snapshot, to the float32 rounding of the image.
+    tf.add_layers(10, 0.01, colormap="RdBu_r")
+    own = np.asarray(cam.draw_grids(cam.snapshot()))
+    assert np.abs(own - ref).max() < 1e-4
+
+
 def test_a_second_snapshot_reads_nothing(enzo):
     """After the first snapshot prepared the bricks, another view and
     another transfer function read no data: the frame counts 0 bytes and

@@ -76,8 +76,8 @@ def orientation(normal_vector, north_vector=None):
         vectors = np.identity(3)
         t = np.cross(normal, vectors).sum(axis=1)
         ind = t.argmax()
+        # yt's arithmetic: north from the unnormalised east.
         east = np.cross(vectors[ind, :], normal).ravel()
-        east /= np.sqrt(np.dot(east, east))
         north = np.cross(normal, east).ravel()
     else:
         north = np.asarray(north_vector, dtype=np.float64).reshape(-1)
@@ -429,7 +429,8 @@ class Camera:
     def _project_to_plane(self, pos, res):
         e, u, n = self.unit_vectors
         w = self.width
-        origin = self.center - 0.5 * (w[0] * e + w[1] * u + w[2] * n)
+        # yt's arithmetic (width . unit_vectors), to the last bit.
+        origin = self.center - 0.5 * np.asarray(w, dtype=np.float64).dot(self.unit_vectors)
         d = np.asarray(pos, dtype=np.float64) - origin
         py = (res[0] * ((d @ u) / w[0])).astype("int64")
         px = (res[1] * ((d @ e) / w[1])).astype("int64")
@@ -451,9 +452,15 @@ class Camera:
 
     def draw_grids(self, im, alpha=0.3, cmap=None, min_level=None, max_level=None):
         """A copy of ``im`` (enhanced, on black) with every grid's edges,
-        coloured by level through ``cmap`` (yt's default ``cmyt.arbre``)."""
+        coloured by level through ``cmap`` (yt's default ``cmyt.arbre``),
+        drawn in yt's order (by data file, then as the hierarchy lists
+        them), so that where lines cross the same one is on top."""
         nim = _prepare_for_lines(im)
         levels, left, right = self.ds._ds.grids()
+        # yt draws the grids in its order: by data file, then as listed.
+        files = self.ds._ds.grid_files()
+        order = sorted(range(len(levels)), key=lambda i: (files[i][0] or "", files[i][1]))
+        levels, left, right = levels[order], left[order], right[order]
         keep = np.ones(len(levels), dtype=bool)
         if min_level is not None:
             keep &= levels >= min_level

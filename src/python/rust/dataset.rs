@@ -127,6 +127,21 @@ impl PyDataset {
         ))
     }
 
+    /// Each grid's `(file, key)`: the file its data lie in (None when the
+    /// source cannot say) and its index as its frontend read it; sorted,
+    /// this is yt's order of a dataset's grids (by file, then as listed).
+    fn grid_files(&self) -> Vec<(Option<String>, usize)> {
+        let h = &self.inner.hierarchy;
+        let field = h.fields.first().cloned().unwrap_or_default();
+        h.grids
+            .iter()
+            .map(|g| {
+                let file = self.inner.source.request(g, &field, &g.cells).map(|r| r.file.display().to_string());
+                (file, g.key)
+            })
+            .collect()
+    }
+
     /// `(min, max, smallest positive)` of `field` over the cells no finer
     /// grid covers, in the file's units. Reads every grid.
     fn extrema(&self, py: Python<'_>, field: &str) -> PyResult<(f64, f64, f64)> {
