@@ -29,23 +29,6 @@ fn usage(e: impl std::fmt::Display) -> anyhow::Error {
     anyhow::Error::new(Usage(e.to_string()))
 }
 
-fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
-    if let Some(n) = requested {
-        return n;
-    }
-    for var in ["SLURM_CPUS_PER_TASK", "OMP_NUM_THREADS"] {
-        if let Some(n) = std::env::var(var)
-            .ok()
-            .and_then(|v| v.parse::<usize>().ok())
-            .filter(|&n| n > 0 && n <= brickcast::budget::MAX_THREADS)
-        {
-            return n;
-        }
-    }
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    (cores / ranks_per_node.max(1)).max(1)
-}
-
 /// A command with its flags validated.
 enum Job<'a> {
     Info(&'a brickcast::cli::InfoArgs),
@@ -119,7 +102,7 @@ fn run(
     if outputs.as_ref().is_some_and(|o| o.is_empty()) && !matches!(job, Job::Tf(_)) {
         return Err(usage("nothing to write: give -o OUT.png and/or --raw OUT.npy"));
     }
-    let threads = threads_per_rank(threads_req, brickcast::budget::local_ranks());
+    let threads = brickcast::budget::threads_per_rank(threads_req, brickcast::budget::local_ranks());
     rayon::ThreadPoolBuilder::new().num_threads(threads).build_global()?;
     if comm.rank() == 0 {
         tracing::info!("{} rank(s) x {} thread(s); {}", comm.size(), threads, comm.describe());

@@ -39,6 +39,13 @@ def test_prepare_once_render_many_reads_nothing():
     assert read < 64 * 1024, f"rendering read {read} bytes"
     assert sc.telemetry()["builds"] == 1
     assert sc.fields == ["density"]
+    # A frame that must build a field first counts that read.
+    ds2 = brickcast.load(shared("reference/data/amr3.h5"))
+    sc2 = ds2.scene(["density"])
+    p = sc2.project(brickcast.View(resolution=16), "density")  # cell bricks: a read
+    assert p.telemetry["bytes_read"] > 0
+    assert sc2.project(brickcast.View(resolution=16), "density").telemetry["bytes_read"] == 0
+    assert a.camera is not None and a.view(np.ndarray).base is not None  # numpy's view still works
 
 
 def test_render_equals_the_seed_camera_and_tf_kinds_agree(enzo):
@@ -107,6 +114,9 @@ def test_images_save_and_show(tmp_path):
     p.save(tmp_path / "p.fits")
     fits = (tmp_path / "p.fits").read_bytes()
     assert fits.startswith(b"SIMPLE  =") and b"FIELD   = 'density" in fits
+    # The header holds the view as resolved (the dataset's default width).
+    assert p.header["width"][0] > 0 and p.header["depth"] > 0 and p.header["center"] is not None
+    assert b"WIDTHX  = 0." not in fits and b"BUNIT   = 'code units x code_length'" in fits
     assert len(fits) % 2880 == 0 and len(fits) >= 2880 + 40 * 24 * 8
     p.save(tmp_path / "p.npy")
     assert np.array_equal(np.load(tmp_path / "p.npy"), np.asarray(p))

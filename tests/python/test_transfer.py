@@ -1,4 +1,5 @@
-"""yt's multivariate, Planck and projection transfer functions from Python.
+"""yt's multivariate, Planck and projection transfer functions, sample_colormap
+and lighting from Python.
 
 The Planck and multivariate references of ``../shared/reference/yt-seed``
 are re-run from the yt calls recorded in their params files, with brickcast
@@ -41,7 +42,16 @@ def rel_errors(got, want):
     return [np.abs(got[..., c] - want[..., c]).max() / max(np.abs(want[..., c]).max(), 1e-300) for c in range(4)]
 
 
-@pytest.mark.parametrize("name", ["enzo_DD0018_planck_rgba", "enzo_DD0018_multivariate_rgba"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "enzo_DD0018_planck_rgba",
+        "enzo_DD0018_multivariate_rgba",
+        "amr3_light_rgba",
+        "amr3_lightgrey_rgba",
+        "amr3_samplecmap_rgba",
+    ],
+)
 def test_yt_calls_give_yts_image(name):
     ns, got, want = run_yt_calls(name)
     assert isinstance(got, np.ndarray) and got.dtype == np.float64 and got.shape == want.shape

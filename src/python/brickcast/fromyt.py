@@ -30,12 +30,26 @@ class _YtUnits(Units):
         if key in self._names:
             b = self._names[key]
             return b, 1.0, self._units.get(b, "")
-        return None, 1.0, "code"
+        if isinstance(key, tuple) or key not in self._names.values():
+            # Not a field given to from_yt: never another field of a
+            # similar name (in other units).
+            given = ", ".join(repr(k) for k in self._names if isinstance(k, tuple))
+            raise InputError(f"field {name!r}: not one of the fields from_yt was given ({given}); pass fields=[...]")
+        return key, 1.0, self._units.get(key, "")
 
 
 def _field_tuples(ds, fields):
     if fields is None:
-        return [tuple(f) for f in ds.field_list]
+        # The on-disk grid fields (particle fields have no cells to render).
+        out = []
+        for f in ds.field_list:
+            try:
+                if ds._get_field_info(f).sampling_type != "cell":
+                    continue
+            except Exception:
+                continue
+            out.append(tuple(f))
+        return out
     out = []
     for f in fields:
         try:

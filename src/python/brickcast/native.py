@@ -14,8 +14,8 @@ view and transfer function, reading nothing again.
 Fields and values are the file's, as for ``brickcast render`` (yt's names,
 such as Enzo's ``density``, mean the file's field). An :class:`Image` is a
 float32 ``(height, width, 4)`` numpy array over the library's own buffer
-(no copy), row 0 at the top, with the frame's ``telemetry`` and its
-``view``.
+(no copy), row 0 at the top, with the frame's ``telemetry`` and the
+``camera`` (the :class:`View`) it was made with.
 """
 
 import os
@@ -40,7 +40,7 @@ def _check_output(path, dataset):
 class _Picture(np.ndarray):
     """What Image and Projection share: metadata that follows views of the array."""
 
-    _meta = ("telemetry", "view", "dataset", "header")
+    _meta = ("telemetry", "camera", "dataset", "header")
 
     def __array_finalize__(self, obj):
         for k in self._meta:
@@ -137,7 +137,7 @@ class Scene:
         if arr is None:
             return None
         img = arr.view(Image)
-        img.telemetry, img.view, img.dataset = tel, view, self._path
+        img.telemetry, img.camera, img.dataset = tel, view, self._path
         return img
 
     def project(self, view=None, field=None, weight=None, method="integrate", interpolate=None):
@@ -150,24 +150,12 @@ class Scene:
             raise InputError(f"project: view must be a brickcast.View, not {type(view).__name__}")
         if field is None:
             field = self.fields[0]
-        arr, tel = self._sc.project(field, view, weight=weight, method=method, interpolate=interpolate)
+        arr, tel, header = self._sc.project(field, view, weight=weight, method=method, interpolate=interpolate)
         if arr is None:
             return None
         p = arr.view(Projection)
-        v = view if view is not None else View()
-        p.telemetry, p.view, p.dataset = tel, view, self._path
-        p.header = {
-            "field": field,
-            "weight": weight,
-            "method": method,
-            "units": "",
-            "center": v.center,
-            "normal": v.normal,
-            "north": v.north,
-            "width": v.width,
-            "depth": v.depth,
-            "dataset": self._path or "",
-        }
+        p.telemetry, p.camera, p.dataset = tel, view, self._path
+        p.header = dict(header, field=field, weight=weight, dataset=self._path or "")
         return p
 
     def movie(self, view=None, tf=None, frames=36, orbit=None, zoom=None, keyframes=None, **options):

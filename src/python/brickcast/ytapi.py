@@ -31,6 +31,11 @@ from .errors import InputError
 from .transfer import native_tf
 from .units import Units
 
+# The largest image the Python module returns whole (Scene.render's limit:
+# the library's default tile, 2048^2 pixels).
+MAX_WHOLE_IMAGE = 2048 * 2048
+
+
 class Quantity(float):
     """A number with a unit (yt's ``unyt`` quantity, for what the seed uses)."""
 
@@ -328,6 +333,13 @@ class Camera:
         if len(resolution) != 2 or not all(isinstance(r, (int, np.integer)) and r >= 2 for r in resolution):
             raise InputError(f"resolution {resolution!r}: needs whole numbers of at least 2 (yt's pixels span W/(N-1))")
         self.resolution = (int(resolution[0]), int(resolution[1]))
+        if self.resolution[0] * self.resolution[1] > MAX_WHOLE_IMAGE:
+            # Refused now, before any data is read (Scene.render's limit).
+            raise InputError(
+                f"resolution {self.resolution[0]}x{self.resolution[1]}: over 2048x2048 pixels, which brickcast keeps "
+                "distributed in tiles; the Python module returns whole images only "
+                "(use `brickcast render --tile-size` for larger ones)"
+            )
         if isinstance(width, tuple) and len(width) == 2 and isinstance(width[1], str):
             width = ds.quan(width[0], width[1])
         if not isinstance(width, (tuple, list, np.ndarray)):

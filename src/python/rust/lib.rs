@@ -25,6 +25,15 @@ mod view;
 
 #[pymodule]
 fn _brickcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // Rendering threads as the CLI has them: RAYON_NUM_THREADS if set, else
+    // SLURM_CPUS_PER_TASK or OMP_NUM_THREADS, else this node's cores shared
+    // among its ranks (several ranks of an MPI job on one node must not
+    // each take every core).
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let n = brickcast::budget::threads_per_rank(None, brickcast::budget::local_ranks());
+        // Already built (by the embedding program): keep it.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n).build_global();
+    }
     m.add_class::<dataset::PyDataset>()?;
     m.add_class::<scene::PyScene>()?;
     m.add_class::<scene::PyMovie>()?;

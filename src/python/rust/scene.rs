@@ -18,6 +18,7 @@ use brickcast::volume::Scaling;
 use glam::DVec3;
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 use std::collections::HashMap;
 
 /// Moves a value across `Python::detach`, which runs its closure on this
@@ -183,6 +184,7 @@ impl PyScene {
         opts: &FrameOptions,
     ) -> PyResult<(Option<Bound<'py, PyArray3<f32>>>, Telemetry, Option<f64>)> {
         let mpi = self.inner.comm().mpi().is_some();
+        let before = self.inner.dataset().source.bytes_read();
         let scene = &mut self.inner;
         let frame = run_frame(
             py,
@@ -190,7 +192,9 @@ impl PyScene {
             SameThread(move || scene.add_fields_for(tf).and_then(|_| scene.render(&cam, tf, opts))),
         )?
         .py_err()?;
-        let tel = telemetry(&frame.telemetry);
+        // What the frame read, building a field it lacked included.
+        let mut tel = telemetry(&frame.telemetry);
+        tel.insert("bytes_read", (self.inner.dataset().source.bytes_read() - before) as f64);
         let line_scale = frame.line_scale;
         let (w, h) = (frame.width, frame.height);
         let image = match frame.into_image() {
@@ -439,7 +443,8 @@ impl PyScene {
     /// `interpolate=n` integrates the trilinear interpolant at n samples
     /// per cell instead. Builds the cell bricks it needs (a read the first
     /// time). Returns the float64 image `(height, width)` on rank 0 (None
-    /// elsewhere) and the telemetry.
+    /// elsewhere), the telemetry, and what a FITS header records of it
+    /// (the view as resolved, the method, the units).
     #[pyo3(signature = (field, view=None, *, weight=None, method="integrate", interpolate=None))]
     fn project<'py>(
         &mut self,
@@ -449,8 +454,10 @@ impl PyScene {
         weight: Option<String>,
         method: &str,
         interpolate: Option<usize>,
-    ) -> PyResult<(Option<Bound<'py, PyArray2<f64>>>, Telemetry)> {
+    ) -> PyResult<(Option<Bound<'py, PyArray2<f64>>>, Telemetry, Bound<'py, PyDict>)> {
+        let settings = view.as_ref().map(|v| v.inner.clone()).unwrap_or_default();
         let cam = self.camera(view)?;
+        let method_name = method.to_string();
         let method = match method {
             "integrate" => ProjectMethod::Integrate,
             "max" | "mip" => ProjectMethod::Max,
@@ -470,7 +477,9 @@ impl PyScene {
             weight,
             options: ProjectOptions { method, interpolate, ..ProjectOptions::default() },
         };
+        let weighted = req.weight.is_some();
         let mpi = self.inner.comm().mpi().is_some();
+        let before = self.inner.dataset().source.bytes_read();
         let scene = &mut self.inner;
         let frame = run_frame(
             py,
@@ -480,13 +489,29 @@ impl PyScene {
             }),
         )?
         .py_err()?;
-        let tel = telemetry(&frame.telemetry);
+        let mut tel = telemetry(&frame.telemetry);
+        tel.insert("bytes_read", (self.inner.dataset().source.bytes_read() - before) as f64);
+        // The view as resolved (the dataset's defaults filled in), for a
+        // FITS header: what `brickcast project --fits` records.
+        let header = PyDict::new(py);
+        if let Ok(plane) = settings.resolve_plane(self.inner.hierarchy()) {
+            header.set_item("center", plane.center.to_array())?;
+            header.set_item("normal", plane.normal.to_array())?;
+            header.set_item("north", plane.up.to_array())?;
+            header.set_item("width", plane.width)?;
+            header.set_item("depth", plane.depth)?;
+        }
+        let interpolated = if interpolate.is_some() { " (trilinear)" } else { "" };
+        header.set_item("method", format!("{method_name}{interpolated}"))?;
+        let units =
+            if !weighted && method == ProjectMethod::Integrate { "code units x code_length" } else { "code units" };
+        header.set_item("units", units)?;
         let (w, h) = (frame.width, frame.height);
         let image = match frame.into_values() {
             Some(img) => Some(PyArray1::from_vec(py, img.data).reshape([h, w])?),
             None => None,
         };
-        Ok((image, tel))
+        Ok((image, tel, header))
     }
 
     /// The prepared fields (file names), in preparation order.
