@@ -180,6 +180,25 @@ pub fn check(what: &str, volume: u64, image: &dyn Fn(usize) -> u64, ranks: usize
     )))
 }
 
+/// Rayon threads for this rank: `requested` (`--threads`), else
+/// `SLURM_CPUS_PER_TASK` or `OMP_NUM_THREADS` (a whole number from 1 to
+/// [`MAX_THREADS`]), else the cores shared out among the node's
+/// `ranks_per_node` ranks (at least one).
+pub fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
+    if let Some(n) = requested {
+        return n;
+    }
+    for var in ["SLURM_CPUS_PER_TASK", "OMP_NUM_THREADS"] {
+        if let Some(n) =
+            std::env::var(var).ok().and_then(|v| v.parse::<usize>().ok()).filter(|&n| n > 0 && n <= MAX_THREADS)
+        {
+            return n;
+        }
+    }
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    (cores / ranks_per_node.max(1)).max(1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -236,23 +255,4 @@ mod tests {
         assert!(one > 9_600_000_000 && one < 11_000_000_000, "{one}");
         assert!(four < one / 3, "{four}");
     }
-}
-
-/// Rayon threads for this rank: `requested` (`--threads`), else
-/// `SLURM_CPUS_PER_TASK` or `OMP_NUM_THREADS` (a whole number from 1 to
-/// [`MAX_THREADS`]), else the cores shared out among the node's
-/// `ranks_per_node` ranks (at least one).
-pub fn threads_per_rank(requested: Option<usize>, ranks_per_node: usize) -> usize {
-    if let Some(n) = requested {
-        return n;
-    }
-    for var in ["SLURM_CPUS_PER_TASK", "OMP_NUM_THREADS"] {
-        if let Some(n) =
-            std::env::var(var).ok().and_then(|v| v.parse::<usize>().ok()).filter(|&n| n > 0 && n <= MAX_THREADS)
-        {
-            return n;
-        }
-    }
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    (cores / ranks_per_node.max(1)).max(1)
 }
