@@ -445,6 +445,7 @@ impl PyScene {
     /// time). Returns the float64 image `(height, width)` on rank 0 (None
     /// elsewhere), the telemetry, and what a FITS header records of it
     /// (the view as resolved, the method, the units).
+    #[allow(clippy::type_complexity)]
     #[pyo3(signature = (field, view=None, *, weight=None, method="integrate", interpolate=None))]
     fn project<'py>(
         &mut self,
