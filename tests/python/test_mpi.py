@@ -164,6 +164,47 @@ def test_native_api_under_mpirun_equals_the_cli(tmp_path, enzo):
         assert err < 1e-6, f"P={p}: {err:.2e} of the peak from the CLI's image"
 
 
+FROM_YT = r"""
+import sys, numpy as np
+import yt
+import brickcast
+yt.set_log_level(40)
+path, out = sys.argv[1], sys.argv[2]
+b = brickcast.from_yt(yt.load(path), fields=[("enzo", "Density")])
+sc = b.scene([("enzo", "Density")], log_fields=[True])
+img = sc.render(brickcast.View(normal=(1.0, 0.7, 0.4), resolution=(40, 32), width=0.9),
+                "layers n=6 cmap=viridis", bounds=(-1.0, 2.0))
+read = sc.telemetry()["bytes_read"]
+total = sum(np.prod(g.ActiveDimensions) for g in b.yt_ds.index.grids) * 8
+print(f"rank {brickcast.rank()} read {read} of {total}", flush=True)
+if brickcast.rank() == 0:
+    np.save(out, np.asarray(img))
+"""
+
+
+def test_from_yt_under_mpirun_reads_each_ranks_grids_and_equals_one_process(tmp_path, enzo):
+    """from_yt under ``mpirun -np 2``: every rank yt.loads the dataset,
+    reads through yt only the grids of its own bricks (less than the
+    whole), and the image is one process's."""
+    pytest.importorskip("yt")
+    script = tmp_path / "fromyt.py"
+    script.write_text(FROM_YT)
+    imgs = {}
+    for p in (0, 2):
+        out = tmp_path / f"fy{p}.npy"
+        res = launch([sys.executable, str(script), str(enzo), str(out)], p, timeout=300)
+        assert res.returncode == 0, f"P={p}: {res.stdout}\n{res.stderr}"
+        reads = [tuple(map(int, m)) for m in re.findall(r"read (\d+) of (\d+)", res.stdout)]
+        assert len(reads) == max(p, 1), res.stdout
+        if p == 2:
+            for read, total in reads:
+                assert 0 < read < total, f"a rank read {read} of {total} bytes: not its own part"
+        imgs[p] = np.load(out)
+    peak = imgs[0][..., :3].max()
+    assert peak > 0
+    assert np.abs(imgs[2] - imgs[0]).max() / peak < 1e-6
+
+
 # Rank 1 fails after MPI is up and a render has used every rank; the
 # others go on into a render that needs it.
 FAILING_RANK = r"""

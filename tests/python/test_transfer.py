@@ -129,3 +129,26 @@ def test_projection_tf_is_the_interpolants_line_integral(enzo):
         err = np.abs(mine - exact).max() / exact.max()
         assert exact.max() > 0
         assert err < 1e-6, f"channel {ch} ({field}): {err:.2e} of the peak off the line integral"
+
+
+def test_transfer_function_helper_is_yts(enzo):
+    """TransferFunctionHelper: the same bounds (yt's non-zero extrema in
+    g/cm**3), the 512-bin function and setup_default's tables as yt's."""
+    yt = pytest.importorskip("yt")
+    from yt.visualization.volume_rendering.transfer_function_helper import TransferFunctionHelper as YtTFH
+
+    yt.set_log_level(40)
+    mine = brickcast.TransferFunctionHelper(brickcast.load(enzo))
+    theirs = YtTFH(yt.load(str(enzo)))
+    for h in (mine, theirs):
+        h.set_field("density")
+        h.set_log(True)
+        h.set_bounds()
+        h.build_transfer_function()
+        h.setup_default()
+    assert mine.log and np.allclose(mine.bounds, [float(b) for b in theirs.bounds], rtol=1e-12, atol=0)
+    assert mine.tf.nbins == 512 and tuple(mine.tf.x_bounds) == pytest.approx(tuple(theirs.tf.x_bounds), rel=1e-12)
+    for c, name in enumerate(("red", "green", "blue", "alpha")):
+        want = np.asarray(theirs.tf.funcs[c].y)
+        got = mine.tf.table(name)
+        assert np.abs(got - want).max() <= 1e-9 * max(want.max(), 1e-300), f"{name} table"
