@@ -80,6 +80,12 @@ pub struct RenderArgs {
     /// Write a 16-bit PNG.
     #[arg(long)]
     pub png16: bool,
+    /// PNG: clip each channel to full brightness on its own, as yt's
+    /// write_png does (bright colours drift in hue). Default: hue-true, a
+    /// colour above 0.8 of the exposure is dimmed as a whole by a smooth
+    /// shoulder, keeping its hue (docs/usage.md).
+    #[arg(long)]
+    pub clip_channels: bool,
     #[command(flatten)]
     pub tiles: TileArgs,
     /// Compositing across ranks.
@@ -208,6 +214,7 @@ impl RenderArgs {
             metadata: crate::output::metadata::Metadata { sidecar: self.metadata.clone(), ..Default::default() },
             sigma_clip: if self.display_max { None } else { Some(self.sigma_clip) },
             png16: self.png16,
+            display: if self.clip_channels { crate::output::Display::Clip } else { crate::output::Display::Hue },
             tile_size,
             composite: self.composite,
         })

@@ -54,6 +54,7 @@ const SECTIONS: &[(&str, &[&str])] = &[
             "sigma_clip",
             "display_max",
             "png16",
+            "clip_channels",
             "tile_size",
             "mp4",
             "no_mp4",

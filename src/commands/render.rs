@@ -233,6 +233,7 @@ pub(super) struct PngStyle {
     line_scale: Option<f64>,
     sigma_clip: Option<f64>,
     png16: bool,
+    display: output::Display,
     /// The colorbar's transfer function and title.
     colorbar: Option<(ColorTransferFunction, String)>,
 }
@@ -247,7 +248,13 @@ impl PngStyle {
             };
             (tf.clone(), title)
         });
-        PngStyle { line_scale: frame.line_scale, sigma_clip: s.sigma_clip, png16: s.png16, colorbar }
+        PngStyle {
+            line_scale: frame.line_scale,
+            sigma_clip: s.sigma_clip,
+            png16: s.png16,
+            display: s.display,
+            colorbar,
+        }
     }
 
     /// Write the PNG of `img` (`tmp`, named `dest` in messages), with the
@@ -255,15 +262,15 @@ impl PngStyle {
     pub(super) fn write(&self, tmp: &Path, dest: &Path, img: &RgbaImage) -> Result<()> {
         let Some((tf, title)) = &self.colorbar else {
             return match self.line_scale {
-                Some(k) => output::write_png_file_scaled(tmp, dest, img, k, self.png16),
-                None => output::write_png_file(tmp, dest, img, self.sigma_clip, self.png16),
+                Some(k) => output::write_png_file_scaled(tmp, dest, img, k, self.png16, self.display),
+                None => output::write_png_file(tmp, dest, img, self.sigma_clip, self.png16, self.display),
             };
         };
         let k = self.line_scale.unwrap_or_else(|| output::display_scale(img, self.sigma_clip));
         let k = if k > 0.0 && k.is_finite() { k } else { 1.0 };
         let mut shown = img.clone();
         crate::overlay::colorbar(&mut shown, tf, title, k);
-        output::write_png_file_scaled(tmp, dest, &shown, k, self.png16)
+        output::write_png_file_scaled(tmp, dest, &shown, k, self.png16, self.display)
     }
 }
 
@@ -387,7 +394,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         tel.time("write", || -> Result<()> {
             if let Some(p) = &s.output {
                 let scale = share.display_scale(comm, s.sigma_clip)?;
-                output::distributed::write_png(comm, outputs.tmp("-o"), p, &share, scale, s.png16, tile)?;
+                output::distributed::write_png(comm, outputs.tmp("-o"), p, &share, scale, s.png16, s.display, tile)?;
             }
             if let Some(p) = &s.raw {
                 output::distributed::write_rgba_npy(comm, outputs.tmp("--raw"), p, &share)?;

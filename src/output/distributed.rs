@@ -144,6 +144,7 @@ const TAG_STRIP: u32 = 0x500;
 
 /// Stream a PNG to rank 0 one strip (rows `strip_h` high) at a time; rank 0
 /// writes `file` (the caller renames it into place).
+#[allow(clippy::too_many_arguments)]
 pub fn write_png(
     comm: &dyn Comm,
     file: &Path,
@@ -151,13 +152,13 @@ pub fn write_png(
     share: &Share,
     scale: f64,
     bits16: bool,
+    display: super::Display,
     strip_h: usize,
 ) -> Result<()> {
     let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
     let bpp = if bits16 { 6 } else { 3 };
     let (w, h) = (share.width, share.height);
-    let quant = |v: f32| -> [u8; 2] {
-        let x = (v as f64 * inv).clamp(0.0, 1.0);
+    let quant = |x: f64| -> [u8; 2] {
         if bits16 {
             ((x * 65535.0).round() as u16).to_be_bytes()
         } else {
@@ -180,8 +181,9 @@ pub fn write_png(
                 for col in r.x0..r.x0 + r.w {
                     let px = p.pixels[(row - p.rect.y0) * p.rect.w + (col - p.rect.x0)];
                     let a = share.alpha(px.t[0]);
-                    for ch in 0..3 {
-                        let q = quant(px.c[ch] * a);
+                    let rgb = display.map([0, 1, 2].map(|ch| (px.c[ch] * a) as f64 * inv));
+                    for x in rgb {
+                        let q = quant(x);
                         out.extend_from_slice(&q[..bpp / 3]);
                     }
                 }

@@ -55,36 +55,104 @@ pub fn display_scale(img: &RgbaImage, sigma_clip: Option<f64>) -> f64 {
     }
 }
 
+/// How a PNG shows colours brighter than its exposure (the display scale,
+/// shown as full brightness). All three channels are always divided by the
+/// same exposure.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Display {
+    /// Hue-true (the default): a colour whose largest channel `m` (in
+    /// units of the exposure) is above the knee `K = 0.8` is scaled as a
+    /// whole by `f(m) / m`, with the shoulder
+    /// `f(m) = K + (1 - K) (1 - exp(-(m - K) / (1 - K)))`: continuous with
+    /// slope 1 at the knee, increasing towards 1 (which it reaches in floating
+    /// point near m = 7.8). The channels keep their
+    /// ratios, so hue and saturation are the render's; only brightness is
+    /// compressed above `K`.
+    #[default]
+    Hue,
+    /// Each channel clipped to [0, 1] on its own (yt's `write_png`): a
+    /// bright colour drifts towards white or another hue.
+    Clip,
+}
+
+/// The knee of [`Display::Hue`]'s shoulder.
+pub const DISPLAY_KNEE: f64 = 0.8;
+
+impl Display {
+    /// The displayed colour in [0, 1] of `rgb` (already divided by the
+    /// exposure). Negative and NaN channels show as 0.
+    #[inline]
+    pub fn map(self, rgb: [f64; 3]) -> [f64; 3] {
+        // `x > 0.0` is false for NaN: such a channel shows as 0.
+        let v = rgb.map(|x| if x > 0.0 { x } else { 0.0 });
+        match self {
+            Display::Clip => v.map(|x| x.min(1.0)),
+            Display::Hue => {
+                let m = v[0].max(v[1]).max(v[2]);
+                if m <= DISPLAY_KNEE {
+                    return v;
+                }
+                if !m.is_finite() {
+                    return v.map(|x| if x.is_infinite() { 1.0 } else { 0.0 });
+                }
+                let k = DISPLAY_KNEE;
+                let f = k + (1.0 - k) * (1.0 - (-(m - k) / (1.0 - k)).exp());
+                let s = f / m;
+                v.map(|x| (x * s).min(1.0))
+            }
+        }
+    }
+}
+
 /// Write an RGBA render as an opaque RGB PNG on black (via a temporary file).
 pub fn write_png(path: &Path, img: &RgbaImage, sigma_clip: Option<f64>, bits16: bool) -> Result<()> {
-    write_atomically(path, |tmp| write_png_file(tmp, path, img, sigma_clip, bits16))
+    write_atomically(path, |tmp| write_png_file(tmp, path, img, sigma_clip, bits16, Display::Hue))
 }
 
 /// [`write_png`] straight to `file` (`path` names the destination in messages).
-pub fn write_png_file(file: &Path, path: &Path, img: &RgbaImage, sigma_clip: Option<f64>, bits16: bool) -> Result<()> {
-    write_png_file_scaled(file, path, img, display_scale(img, sigma_clip), bits16)
+pub fn write_png_file(
+    file: &Path,
+    path: &Path,
+    img: &RgbaImage,
+    sigma_clip: Option<f64>,
+    bits16: bool,
+    display: Display,
+) -> Result<()> {
+    write_png_file_scaled(file, path, img, display_scale(img, sigma_clip), bits16, display)
+}
+
+/// The displayed colour in [0, 1] of a pixel `p` (RGBA) at exposure `1 / inv`.
+#[inline]
+fn shown(p: &[f32], inv: f64, display: Display) -> [f64; 3] {
+    display.map([0, 1, 2].map(|c| (p[c] * p[3]) as f64 * inv))
 }
 
 /// [`write_png_file`] with a given display scale (the value shown as full
 /// brightness), e.g. the gas's scale when lines are drawn over it.
-pub fn write_png_file_scaled(file: &Path, path: &Path, img: &RgbaImage, scale: f64, bits16: bool) -> Result<()> {
+pub fn write_png_file_scaled(
+    file: &Path,
+    path: &Path,
+    img: &RgbaImage,
+    scale: f64,
+    bits16: bool,
+    display: Display,
+) -> Result<()> {
     let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
     let io = |e: image::ImageError| Error::Io { path: path.to_path_buf(), message: e.to_string() };
     let tmp = file;
     {
         let (w, h) = (img.width as u32, img.height as u32);
-        let norm = |p: &[f32], c: usize| ((p[c] * p[3]) as f64 * inv).clamp(0.0, 1.0);
         if bits16 {
             let buf: Vec<u16> = img
                 .data
                 .chunks_exact(4)
-                .flat_map(|p| (0..3).map(move |c| (norm(p, c) * 65535.0).round() as u16))
+                .flat_map(|p| shown(p, inv, display).map(|x| (x * 65535.0).round() as u16))
                 .collect();
             let ib = image::ImageBuffer::<image::Rgb<u16>, _>::from_raw(w, h, buf).expect("buffer size");
             save_png(tmp, path, |w| ib.write_to(w, image::ImageFormat::Png).map_err(io))
         } else {
             let buf: Vec<u8> =
-                img.data.chunks_exact(4).flat_map(|p| (0..3).map(move |c| (norm(p, c) * 255.0) as u8)).collect();
+                img.data.chunks_exact(4).flat_map(|p| shown(p, inv, display).map(|x| (x * 255.0) as u8)).collect();
             let ib = image::ImageBuffer::<image::Rgb<u8>, _>::from_raw(w, h, buf).expect("buffer size");
             save_png(tmp, path, |w| ib.write_to(w, image::ImageFormat::Png).map_err(io))
         }

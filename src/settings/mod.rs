@@ -139,6 +139,8 @@ pub struct RenderSettings {
     pub metadata: crate::output::metadata::Metadata,
     pub sigma_clip: Option<f64>,
     pub png16: bool,
+    /// How the PNG shows colours above its exposure (hue-true by default).
+    pub display: crate::output::Display,
     pub composite: Strategy,
     /// Images of more than `tile_size^2` pixels are rendered and composited
     /// in tiles of `tile_size^2`, and written without a gather.

@@ -297,6 +297,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         metadata: Default::default(),
         sigma_clip: None,
         png16: false,
+        display: brickcast::output::Display::Hue,
         composite: brickcast::composite::Strategy::BinarySwap,
         tile_size: 2048,
     }

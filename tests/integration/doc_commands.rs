@@ -73,6 +73,27 @@ struct Exclusion {
 /// The one list of documented commands that are not run, with why.
 const EXCLUDED: &[Exclusion] = &[
     Exclusion {
+        file: "docs/python.md",
+        pat: Pat::Prefix("target/brickcast-venv/bin/pip install ."),
+        count: 1,
+        reason: "builds the wheel with maturin (a nested cargo build of the repository, minutes); jobs/test.sh \
+                 installs the package the same way into target/pyvenv and tests/python runs it",
+    },
+    Exclusion {
+        file: "docs/python.md",
+        pat: Pat::Prefix("target/pyvenv/bin/python bench/from_yt.py"),
+        count: 2,
+        reason: "a benchmark (yt's renders take seconds a round), and jobs/test.sh installs the package into \
+                 target/pyvenv only after cargo test",
+    },
+    Exclusion {
+        file: "docs/python.md",
+        pat: Pat::Exact("mpirun -np 4 target/pyvenv/bin/python script.py"),
+        count: 1,
+        reason: "script.py is the example above it, saved by the reader; tests/python/test_mpi.py runs such \
+                 scripts under mpirun -np 1 to 3",
+    },
+    Exclusion {
         file: "README.md",
         pat: Pat::Exact("bash jobs/demo.sh"),
         count: 1,

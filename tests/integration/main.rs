@@ -9,6 +9,7 @@ mod cli;
 mod colormaps;
 mod common;
 mod datasets;
+mod display;
 mod distributed;
 mod doc_commands;
 mod faults;

@@ -11,7 +11,10 @@ import time
 from conftest import shared
 
 SCRIPT = r"""
-import sys, time, numpy as np, brickcast
+import signal, sys, time, numpy as np, brickcast
+# Python's own Ctrl-C handler, as at an interactive prompt (a shell starts
+# background jobs with SIGINT ignored, and Python then keeps it ignored).
+signal.signal(signal.SIGINT, signal.default_int_handler)
 ds = brickcast.load(sys.argv[1])
 sc = ds.scene(["density"])
 small = brickcast.View(resolution=(64, 64))

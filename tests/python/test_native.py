@@ -108,6 +108,13 @@ def test_images_save_and_show(tmp_path):
     png = (tmp_path / "a.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and struct.unpack(">II", png[16:24]) == (40, 24)
     assert (tmp_path / "a.exr").read_bytes()[:4] == b"\x76\x2f\x31\x01"  # OpenEXR's magic
+    # Hue-true by default; yt's per-channel clip on request (a low
+    # exposure puts many pixels above it, so the two differ).
+    im.write_png(tmp_path / "clip.png", scale=float(im[..., :3].max()) / 8, display="clip")
+    im.write_png(tmp_path / "hue.png", scale=float(im[..., :3].max()) / 8)
+    assert (tmp_path / "clip.png").read_bytes() != (tmp_path / "hue.png").read_bytes()
+    with pytest.raises(brickcast.InputError, match="display"):
+        im.write_png(tmp_path / "x.png", display="bogus")
     shown = im._repr_png_()
     assert shown[:8] == b"\x89PNG\r\n\x1a\n" and struct.unpack(">II", shown[16:24]) == (40, 24)
     p = sc.project(view, "density")

@@ -82,12 +82,16 @@ class _Picture(np.ndarray):
 class Image(_Picture):
     """A render: float32 ``(height, width, 4)`` RGBA, row 0 at the top."""
 
-    def write_png(self, filename, sigma_clip=None, scale=None, bits16=False):
+    def write_png(self, filename, sigma_clip=None, scale=None, bits16=False, display="hue"):
         """brickcast's PNG: opaque RGB on black, scaled by ``scale`` or by
         yt's ``max(rgb * alpha)`` (or ``mean + sigma_clip std`` of the
-        non-zero values); 16 bits a channel with ``bits16``."""
+        non-zero values); 16 bits a channel with ``bits16``. ``display``
+        "hue" (the default) dims a colour above 0.8 of the exposure as a
+        whole, keeping its hue; "clip" clips each channel (yt's)."""
         filename = _check_output(filename, self.dataset)
-        _brickcast.write_rgba(filename, np.ascontiguousarray(self, dtype=np.float32), "png", sigma_clip, scale, bits16)
+        _brickcast.write_rgba(
+            filename, np.ascontiguousarray(self, dtype=np.float32), "png", sigma_clip, scale, bits16, display
+        )
 
     def _save_other(self, filename, ext):
         if ext == ".exr":

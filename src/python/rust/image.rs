@@ -124,10 +124,12 @@ fn rgba_image(rgba: &PyReadonlyArray3<'_, f32>, what: &str) -> PyResult<brickcas
 /// Write a render (`(height, width, 4)` float32, row 0 at the top) as
 /// `brickcast render` writes it: `kind` "png" (opaque on black, scaled by
 /// `scale` or else yt's max(rgb * alpha) or the sigma clip; 16-bit with
-/// `bits16`) or "exr" (the raw float values). The file appears only
+/// `bits16`; `display` "hue" keeps each colour's hue above the exposure,
+/// "clip" clips each channel as yt does) or "exr" (the raw float values). The file appears only
 /// complete; its directory must exist.
 #[pyfunction]
-#[pyo3(signature = (path, rgba, kind, sigma_clip=None, scale=None, bits16=false))]
+#[pyo3(signature = (path, rgba, kind, sigma_clip=None, scale=None, bits16=false, display="hue"))]
+#[allow(clippy::too_many_arguments)]
 pub fn write_rgba(
     py: Python<'_>,
     path: &str,
@@ -136,15 +138,21 @@ pub fn write_rgba(
     sigma_clip: Option<f64>,
     scale: Option<f64>,
     bits16: bool,
+    display: &str,
 ) -> PyResult<()> {
+    let display = match display {
+        "hue" => brickcast::output::Display::Hue,
+        "clip" => brickcast::output::Display::Clip,
+        other => return Err(invalid(format!("display '{other}': hue (the default) or clip (each channel, as yt)"))),
+    };
     let img = rgba_image(&rgba, path)?;
     let path = Path::new(path).to_path_buf();
     let kind = kind.to_string();
     py.detach(move || {
         brickcast::output::write_atomically(&path, |tmp| match kind.as_str() {
             "png" => match scale {
-                Some(s) => brickcast::output::write_png_file_scaled(tmp, &path, &img, s, bits16),
-                None => brickcast::output::write_png_file(tmp, &path, &img, sigma_clip, bits16),
+                Some(s) => brickcast::output::write_png_file_scaled(tmp, &path, &img, s, bits16, display),
+                None => brickcast::output::write_png_file(tmp, &path, &img, sigma_clip, bits16, display),
             },
             "exr" => brickcast::output::metadata::write_exr_file(tmp, &path, &img),
             other => Err(brickcast::Error::invalid(format!("{}: unknown image kind '{other}'", path.display()))),
