@@ -118,10 +118,12 @@ impl CameraSettings {
         Ok(Camera::Central(c))
     }
 
-    /// The plane-parallel view. Defaults: the centre of the domain, and a
-    /// width, height and depth that take in the whole domain from this
-    /// direction (its projection onto the image plane, widened to square
-    /// pixels; its extent along the normal).
+    /// The plane-parallel view. Defaults: the centre of the domain (or the
+    /// dataset's focus), a width and height that take in the whole domain
+    /// from this direction (its projection onto the image plane, widened
+    /// to square pixels), and a depth that takes in the whole domain from
+    /// *any* direction ([`orbit_safe_depth`]), so that turning the view
+    /// (an orbit movie) never crops it.
     pub fn resolve_plane(&self, h: &Hierarchy) -> Result<PlaneParallel> {
         let (nx, ny) = self.resolution;
         if let (Some((fc, fw)), None, None) = (h.focus, self.center, self.width) {
@@ -131,7 +133,7 @@ impl CameraSettings {
                 self.normal,
                 self.north,
                 (fw, fw / aspect),
-                self.depth.unwrap_or(fw),
+                self.depth.unwrap_or_else(|| orbit_safe_depth(h, fc)),
                 nx,
                 ny,
             );
@@ -146,9 +148,22 @@ impl CameraSettings {
         // A small margin so the silhouette does not touch the frame.
         let w = 1.04 * wh.max(wv * aspect);
         let width = self.width.unwrap_or((w, w / aspect));
-        let depth = self.depth.unwrap_or(if self.width.is_some() { width.0 } else { 2.0 * reach(probe.normal) });
+        let depth = self.depth.unwrap_or_else(|| orbit_safe_depth(h, center));
         PlaneParallel::new(center, self.normal, self.north, width, depth, nx, ny)
     }
+}
+
+/// The default slab depth about `center`: twice the distance to the
+/// domain's farthest corner, so the slab holds the whole domain whatever
+/// the view direction.
+pub fn orbit_safe_depth(h: &Hierarchy, center: DVec3) -> f64 {
+    let (lo, hi) = (h.domain_left, h.domain_right);
+    let far = DVec3::new(
+        (center.x - lo.x).abs().max((hi.x - center.x).abs()),
+        (center.y - lo.y).abs().max((hi.y - center.y).abs()),
+        (center.z - lo.z).abs().max((hi.z - center.z).abs()),
+    );
+    2.0 * far.length()
 }
 
 #[cfg(test)]
@@ -186,12 +201,43 @@ mod tests {
         };
         assert_eq!(p.center, DVec3::splat(0.5));
         assert!((p.width.0 - 1.04).abs() < 1e-12 && (p.width.1 - 1.04).abs() < 1e-12, "{:?}", p.width);
-        assert!((p.depth - 1.0).abs() < 1e-12, "{}", p.depth);
+        // The depth takes in the cube from any direction: its diagonal.
+        assert!((p.depth - 3f64.sqrt()).abs() < 1e-12, "{}", p.depth);
         let s = CameraSettings { fov: Some(30.0), ..along_x(LensKind::PlaneParallel) };
         assert_eq!(
             s.resolve(&cube()).unwrap_err().to_string(),
             "invalid setting: --position, --fov, --near and --far belong to --lens perspective, fisheye or spherical"
         );
+    }
+
+    /// An orbit's views (any normal, a given width, an off-centre centre)
+    /// all keep every corner of the domain inside the default slab, and
+    /// the depth does not change as the view turns.
+    #[test]
+    fn the_default_depth_never_crops_the_domain_in_an_orbit() {
+        let h = cube();
+        for center in [None, Some(DVec3::new(0.2, 0.7, 0.4))] {
+            let mut depths = Vec::new();
+            for k in 0..36 {
+                let a = (k as f64 * 10.0).to_radians();
+                let normal = DVec3::new(a.cos(), a.sin(), 0.3 * (2.0 * a).sin());
+                for width in [None, Some((0.3, 0.3))] {
+                    let s = CameraSettings { normal, north: DVec3::Z, center, width, ..Default::default() };
+                    let p = s.resolve_plane(&h).unwrap();
+                    depths.push(p.depth);
+                    for i in 0..8 {
+                        let corner = DVec3::new((i & 1) as f64, ((i >> 1) & 1) as f64, ((i >> 2) & 1) as f64);
+                        let d = (corner - p.center).dot(p.normal).abs();
+                        assert!(
+                            d <= 0.5 * p.depth + 1e-12,
+                            "normal {normal}: corner {corner} at {d} outside depth {}",
+                            p.depth
+                        );
+                    }
+                }
+            }
+            assert!(depths.iter().all(|&d| d == depths[0]), "the depth changes with the view: {depths:?}");
+        }
     }
 
     #[test]
