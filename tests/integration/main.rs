@@ -12,6 +12,7 @@ mod datasets;
 mod display;
 mod distributed;
 mod doc_commands;
+mod doc_images;
 mod faults;
 mod fuzz;
 mod invariance;
