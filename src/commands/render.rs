@@ -29,6 +29,15 @@ pub struct RenderOutcome {
 }
 
 impl RenderSettings {
+    /// Whether the PNG takes an exposure per channel: a projection transfer
+    /// function (`--tf projection`) integrates a different field in each
+    /// channel, in its own units, so one exposure for all three would leave
+    /// the fainter ones black.
+    pub fn per_channel_exposure(&self) -> bool {
+        self.tf_file.is_none()
+            && self.tf.as_deref().is_some_and(|t| crate::transfer::multi::ProjectionSpec::parse(t).is_some())
+    }
+
     /// The frame options these settings ask for.
     pub fn frame_options(&self) -> FrameOptions {
         FrameOptions {
@@ -234,6 +243,8 @@ pub(super) struct PngStyle {
     sigma_clip: Option<f64>,
     png16: bool,
     display: output::Display,
+    /// An exposure per channel (a projection transfer function).
+    per_channel: bool,
     /// The colorbar's transfer function and title.
     colorbar: Option<(ColorTransferFunction, String)>,
 }
@@ -253,6 +264,7 @@ impl PngStyle {
             sigma_clip: s.sigma_clip,
             png16: s.png16,
             display: s.display,
+            per_channel: s.per_channel_exposure(),
             colorbar,
         }
     }
@@ -263,7 +275,10 @@ impl PngStyle {
         let Some((tf, title)) = &self.colorbar else {
             return match self.line_scale {
                 Some(k) => output::write_png_file_scaled(tmp, dest, img, k, self.png16, self.display),
-                None => output::write_png_file(tmp, dest, img, self.sigma_clip, self.png16, self.display),
+                None => {
+                    let k = output::display_scales(img, self.sigma_clip, self.per_channel);
+                    output::write_png_file_scales(tmp, dest, img, k, self.png16, self.display)
+                }
             };
         };
         let k = self.line_scale.unwrap_or_else(|| output::display_scale(img, self.sigma_clip));
@@ -393,8 +408,8 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         let tel_so_far = tel.clone();
         tel.time("write", || -> Result<()> {
             if let Some(p) = &s.output {
-                let scale = share.display_scale(comm, s.sigma_clip)?;
-                output::distributed::write_png(comm, outputs.tmp("-o"), p, &share, scale, s.png16, s.display, tile)?;
+                let scales = share.display_scales(comm, s.sigma_clip, s.per_channel_exposure())?;
+                output::distributed::write_png(comm, outputs.tmp("-o"), p, &share, scales, s.png16, s.display, tile)?;
             }
             if let Some(p) = &s.raw {
                 output::distributed::write_rgba_npy(comm, outputs.tmp("--raw"), p, &share)?;

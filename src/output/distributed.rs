@@ -35,37 +35,45 @@ impl Share<'_> {
 
     /// The display scale over all ranks (see [`crate::output::display_scale`]).
     pub fn display_scale(&self, comm: &dyn Comm, sigma_clip: Option<f64>) -> Result<f64> {
-        let (mut mx, mut n, mut sum, mut sum2) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        Ok(self.display_scales(comm, sigma_clip, false)?[0])
+    }
+
+    /// [`Share::display_scale`] of each channel on its own when
+    /// `per_channel` (else the one scale, three times).
+    pub fn display_scales(&self, comm: &dyn Comm, sigma_clip: Option<f64>, per_channel: bool) -> Result<[f64; 3]> {
+        // Per group (a channel, or all three): max, n, sum, sum of squares.
+        let groups = if per_channel { 3 } else { 1 };
+        let (mut mx, mut st) = (vec![0.0f64; groups], vec![0.0f64; 3 * groups]);
         for p in self.pieces {
             for px in &p.pixels {
                 let a = self.alpha(px.t[0]);
                 for ch in 0..3 {
+                    let g = if per_channel { ch } else { 0 };
                     let v = (px.c[ch] * a) as f64;
-                    mx = mx.max(v);
+                    mx[g] = mx[g].max(v);
                     if v > 0.0 {
-                        n += 1.0;
-                        sum += v;
-                        sum2 += v * v;
+                        st[3 * g] += 1.0;
+                        st[3 * g + 1] += v;
+                        st[3 * g + 2] += v * v;
                     }
                 }
             }
         }
-        let mut m = [mx];
-        comm.allreduce(&mut m, ReduceOp::Max)?;
-        let mut s = [n, sum, sum2];
-        comm.allreduce(&mut s, ReduceOp::Sum)?;
-        Ok(match sigma_clip {
-            None => m[0],
+        comm.allreduce(&mut mx, ReduceOp::Max)?;
+        comm.allreduce(&mut st, ReduceOp::Sum)?;
+        let scale = |g: usize| match sigma_clip {
+            None => mx[g],
             Some(k) => {
-                if s[0] == 0.0 {
+                if st[3 * g] == 0.0 {
                     0.0
                 } else {
-                    let mean = s[1] / s[0];
-                    let var = (s[2] / s[0] - mean * mean).max(0.0);
+                    let mean = st[3 * g + 1] / st[3 * g];
+                    let var = (st[3 * g + 2] / st[3 * g] - mean * mean).max(0.0);
                     mean + k * var.sqrt()
                 }
             }
-        })
+        };
+        Ok(std::array::from_fn(|c| scale(if per_channel { c } else { 0 })))
     }
 }
 
@@ -150,12 +158,12 @@ pub fn write_png(
     file: &Path,
     path: &Path,
     share: &Share,
-    scale: f64,
+    scales: [f64; 3],
     bits16: bool,
     display: super::Display,
     strip_h: usize,
 ) -> Result<()> {
-    let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
+    let inv = scales.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
     let bpp = if bits16 { 6 } else { 3 };
     let (w, h) = (share.width, share.height);
     let quant = |x: f64| -> [u8; 2] {
@@ -181,7 +189,7 @@ pub fn write_png(
                 for col in r.x0..r.x0 + r.w {
                     let px = p.pixels[(row - p.rect.y0) * p.rect.w + (col - p.rect.x0)];
                     let a = share.alpha(px.t[0]);
-                    let rgb = display.map([0, 1, 2].map(|ch| (px.c[ch] * a) as f64 * inv));
+                    let rgb = display.map([0, 1, 2].map(|ch| (px.c[ch] * a) as f64 * inv[ch]));
                     for x in rgb {
                         let q = quant(x);
                         out.extend_from_slice(&q[..bpp / 3]);

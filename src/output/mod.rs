@@ -121,10 +121,34 @@ pub fn write_png_file(
     write_png_file_scaled(file, path, img, display_scale(img, sigma_clip), bits16, display)
 }
 
-/// The displayed colour in [0, 1] of a pixel `p` (RGBA) at exposure `1 / inv`.
+/// The displayed colour in [0, 1] of a pixel `p` (RGBA) at exposures `1 / inv`.
 #[inline]
-fn shown(p: &[f32], inv: f64, display: Display) -> [f64; 3] {
-    display.map([0, 1, 2].map(|c| (p[c] * p[3]) as f64 * inv))
+fn shown(p: &[f32], inv: [f64; 3], display: Display) -> [f64; 3] {
+    display.map([0, 1, 2].map(|c| (p[c] * p[3]) as f64 * inv[c]))
+}
+
+/// [`display_scale`] of each channel on its own (`per_channel`: a
+/// projection transfer function's channels integrate different fields),
+/// or the one scale of all three.
+pub fn display_scales(img: &RgbaImage, sigma_clip: Option<f64>, per_channel: bool) -> [f64; 3] {
+    if !per_channel {
+        return [display_scale(img, sigma_clip); 3];
+    }
+    std::array::from_fn(|c| {
+        let vals = img.data.chunks_exact(4).map(|p| p[c] * p[3]);
+        match sigma_clip {
+            None => vals.fold(0.0f64, |m, v| m.max(v as f64)),
+            Some(s) => {
+                let nz: Vec<f64> = vals.filter(|&v| v > 0.0).map(|v| v as f64).collect();
+                if nz.is_empty() {
+                    return 0.0;
+                }
+                let mean = nz.iter().sum::<f64>() / nz.len() as f64;
+                let var = nz.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / nz.len() as f64;
+                mean + s * var.sqrt()
+            }
+        }
+    })
 }
 
 /// [`write_png_file`] with a given display scale (the value shown as full
@@ -137,7 +161,19 @@ pub fn write_png_file_scaled(
     bits16: bool,
     display: Display,
 ) -> Result<()> {
-    let inv = if scale > 0.0 { 1.0 / scale } else { 0.0 };
+    write_png_file_scales(file, path, img, [scale; 3], bits16, display)
+}
+
+/// [`write_png_file_scaled`] with a scale per channel.
+pub fn write_png_file_scales(
+    file: &Path,
+    path: &Path,
+    img: &RgbaImage,
+    scales: [f64; 3],
+    bits16: bool,
+    display: Display,
+) -> Result<()> {
+    let inv = scales.map(|s| if s > 0.0 { 1.0 / s } else { 0.0 });
     let io = |e: image::ImageError| Error::Io { path: path.to_path_buf(), message: e.to_string() };
     let tmp = file;
     {

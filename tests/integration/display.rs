@@ -160,3 +160,47 @@ fn a_cli_render_keeps_the_raw_hues_and_clip_channels_does_not() {
     assert!(worst[0] < 1.0, "the default PNG shifted a hue by {:.3} degrees", worst[0]);
     assert!(worst[1] > 5.0, "--clip-channels shifted hues by only {:.1} degrees", worst[1]);
 }
+
+/// A projection transfer function integrates a different field in each
+/// channel: its PNG takes an exposure per channel, so density (red) shows
+/// beside temperature (blue), whose integral is 1e5 times larger; tiled
+/// and untiled renders show the same.
+#[test]
+fn a_projection_tf_png_shows_every_channel() {
+    let Some(e) = shared_path("data/enzo_tiny_cosmology_DD0018/DD0018/DD0018") else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let mut pngs = Vec::new();
+    for tile in ["2048", "48"] {
+        let png = dir.path().join(format!("p{tile}.png"));
+        let raw = dir.path().join(format!("p{tile}.npy"));
+        let args = [
+            "render",
+            e.to_str().unwrap(),
+            "--tf",
+            "projection R=Density B=Temperature",
+            "--resolution",
+            "128",
+            "--png16",
+            "--tile-size",
+            tile,
+            "-q",
+            "-o",
+            png.to_str().unwrap(),
+            "--raw",
+            raw.to_str().unwrap(),
+        ];
+        let run = run_bounded(brickcast_cmd(0, &args), 120.0);
+        assert_eq!(run.code, Some(0), "{}", run.stderr);
+        let (_, v) = read_npy(&raw);
+        let peak = |c: usize| v.chunks_exact(4).map(|p| p[c]).fold(0.0f64, f64::max);
+        assert!(peak(2) > 1e3 * peak(0), "the channels are not far apart in the raw image: {} {}", peak(0), peak(2));
+        let (_, _, px) = png16(&png);
+        let shown = |c: usize| px.iter().map(|p| p[c]).fold(0.0f64, f64::max);
+        eprintln!("tile {tile}: brightest red {:.3}, blue {:.3}", shown(0), shown(2));
+        assert!(shown(0) > 0.5 && shown(2) > 0.5, "a channel is dark: red {} blue {}", shown(0), shown(2));
+        assert_eq!(px.iter().map(|p| p[1]).fold(0.0f64, f64::max), 0.0, "no field in green");
+        pngs.push(px);
+    }
+    let worst = pngs[0].iter().zip(&pngs[1]).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs())).fold(0.0, f64::max);
+    assert!(worst <= 2.0 / 65535.0, "tiled and untiled PNGs differ by {worst}");
+}
