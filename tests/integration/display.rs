@@ -201,6 +201,7 @@ fn a_projection_tf_png_shows_every_channel() {
         assert_eq!(px.iter().map(|p| p[1]).fold(0.0f64, f64::max), 0.0, "no field in green");
         pngs.push(px);
     }
-    let worst = pngs[0].iter().zip(&pngs[1]).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs())).fold(0.0, f64::max);
+    let worst =
+        pngs[0].iter().zip(&pngs[1]).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs())).fold(0.0, f64::max);
     assert!(worst <= 2.0 / 65535.0, "tiled and untiled PNGs differ by {worst}");
 }
