@@ -364,7 +364,8 @@ fn the_colorbar_shows_the_transfer_function_on_the_png_only() {
         "only the bar, its labels and its title change"
     );
     // Along the bar's centre column, bottom to top, the colour tables of
-    // the transfer function (black between the layers).
+    // the transfer function (black between the layers), through the PNG's
+    // display mapping like every pixel of the image.
     let tf = {
         let mut t = brickcast::transfer::parse_spec("layers n=5 cmap=viridis", (-3.0, 2.0), false).unwrap();
         t.grey_opacity = false;
@@ -377,7 +378,9 @@ fn the_colorbar_shows_the_transfer_function_on_the_png_only() {
     for yy in (2..bar_h - 2).step_by(3) {
         let t = 1.0 - (yy as f64 + 0.5) / bar_h as f64;
         let v = -3.0 + 5.0 * t;
-        let want = [0, 1, 2].map(|c| (tf.eval_table(c, v).clamp(0.0, 1.0) * 255.0) as i32);
+        // Shown as the image's own colours are (the PNG's hue-true display).
+        let rgb = [0, 1, 2].map(|c| tf.eval_table(c, v).clamp(0.0, 1.0));
+        let want = brickcast::output::Display::Hue.map(rgb).map(|x| (x * 255.0) as i32);
         let got = pb.get_pixel(x, (y0 + yy) as u32).0.map(|c| c as i32);
         for c in 0..3 {
             assert!((got[c] - want[c]).abs() <= 2, "bar at {v:.3}: {got:?}, table {want:?}");

@@ -50,6 +50,28 @@ fn every_linked_image_exists() {
         missing.len(),
         missing.join("\n")
     );
+    // Committed, not only present here (`*.png` is ignored elsewhere): in
+    // a git checkout, every linked image is tracked.
+    let root = std::path::Path::new(REPO);
+    if root.join(".git").exists() {
+        let untracked: Vec<String> = links
+            .iter()
+            .map(|(doc, link)| doc.parent().unwrap().join(link))
+            .filter(|p| {
+                let rel = p.strip_prefix(root).unwrap_or(p);
+                !std::process::Command::new("git")
+                    .args(["ls-files", "--error-unmatch"])
+                    .arg(rel)
+                    .current_dir(root)
+                    .stdout(std::process::Stdio::null())
+                    .stderr(std::process::Stdio::null())
+                    .status()
+                    .is_ok_and(|s| s.success())
+            })
+            .map(|p| p.display().to_string())
+            .collect();
+        assert!(untracked.is_empty(), "linked image(s) not committed (git add -f):\n{}", untracked.join("\n"));
+    }
     // And the gallery script makes every docs/images picture but the
     // scaling plots (brickcast scaling report's).
     let script = std::fs::read_to_string(std::path::Path::new(REPO).join("jobs/gallery.sh")).unwrap();
