@@ -230,14 +230,7 @@ fn main() {
                 e.exit()
             }
             // One line: the error and clap's tip, without the usage block.
-            let text = e.render().to_string();
-            let parts: Vec<&str> = text
-                .lines()
-                .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
-                .map(str::trim)
-                .filter(|l| !l.is_empty())
-                .collect();
-            let mut line = parts.join(" ");
+            let mut line = brickcast::cli::one_line(&e);
             // clap's tip for a value starting with '-' ("use '-- -1'") is
             // for positional arguments; an option takes it after '='.
             if let Some(i) = line.find("tip: to pass '") {

@@ -95,6 +95,19 @@ pub fn command() -> clap::Command {
         .mut_subcommand("project", |c| c.args_override_self(true))
 }
 
+/// A clap error as one line: the error and clap's tip, without the usage
+/// block (what `brickcast` prints for a usage error).
+pub fn one_line(e: &clap::Error) -> String {
+    let text = e.render().to_string();
+    let parts: Vec<&str> = text
+        .lines()
+        .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect();
+    parts.join(" ")
+}
+
 /// What [`parse_settings`] makes of a `render` or `movie` command line.
 pub struct Parsed {
     pub settings: crate::settings::RenderSettings,
@@ -111,16 +124,9 @@ pub fn parse_settings(argv: Vec<String>) -> crate::Result<Parsed> {
     use clap::FromArgMatches;
     let scene_file::Expanded { argv, scene, .. } = scene_file::expand(argv, &command())?;
     let explain = |m: String| scene.as_ref().map_or(m.clone(), |sc| sc.explain(&m));
-    let matches = command().try_get_matches_from(&argv).map_err(|e| {
-        let text = e.render().to_string();
-        let line: Vec<&str> = text
-            .lines()
-            .take_while(|l| !l.starts_with("Usage:") && !l.starts_with("For more information"))
-            .map(str::trim)
-            .filter(|l| !l.is_empty())
-            .collect();
-        crate::Error::invalid(explain(line.join(" ").trim_start_matches("error: ").to_string()))
-    })?;
+    let matches = command()
+        .try_get_matches_from(&argv)
+        .map_err(|e| crate::Error::invalid(explain(one_line(&e).trim_start_matches("error: ").to_string())))?;
     let cli = Cli::from_arg_matches(&matches).map_err(|e| crate::Error::invalid(e.to_string()))?;
     let (settings, movie) = match &cli.command {
         Command::Render(a) => (a.settings(), None),

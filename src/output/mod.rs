@@ -40,7 +40,12 @@ pub fn write_atomically(path: &Path, write: impl FnOnce(&Path) -> Result<()>) ->
 /// Display scale of an RGBA render: yt's `max(rgb * alpha)`, or with a sigma
 /// clip `mean + sigma * std` of the non-zero values.
 pub fn display_scale(img: &RgbaImage, sigma_clip: Option<f64>) -> f64 {
-    let vals = img.data.chunks_exact(4).flat_map(|p| [p[0] * p[3], p[1] * p[3], p[2] * p[3]]);
+    scale_of(img.data.chunks_exact(4).flat_map(|p| [p[0] * p[3], p[1] * p[3], p[2] * p[3]]), sigma_clip)
+}
+
+/// The display scale of `vals`: their maximum, or `mean + sigma * std` of
+/// the positive ones.
+fn scale_of(vals: impl Iterator<Item = f32>, sigma_clip: Option<f64>) -> f64 {
     match sigma_clip {
         None => vals.fold(0.0f64, |m, v| m.max(v as f64)),
         Some(s) => {
@@ -134,21 +139,7 @@ pub fn display_scales(img: &RgbaImage, sigma_clip: Option<f64>, per_channel: boo
     if !per_channel {
         return [display_scale(img, sigma_clip); 3];
     }
-    std::array::from_fn(|c| {
-        let vals = img.data.chunks_exact(4).map(|p| p[c] * p[3]);
-        match sigma_clip {
-            None => vals.fold(0.0f64, |m, v| m.max(v as f64)),
-            Some(s) => {
-                let nz: Vec<f64> = vals.filter(|&v| v > 0.0).map(|v| v as f64).collect();
-                if nz.is_empty() {
-                    return 0.0;
-                }
-                let mean = nz.iter().sum::<f64>() / nz.len() as f64;
-                let var = nz.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / nz.len() as f64;
-                mean + s * var.sqrt()
-            }
-        }
-    })
+    std::array::from_fn(|c| scale_of(img.data.chunks_exact(4).map(|p| p[c] * p[3]), sigma_clip))
 }
 
 /// [`write_png_file`] with a given display scale (the value shown as full

@@ -34,3 +34,18 @@ def shared(rel):
 @pytest.fixture
 def enzo():
     return shared("data/enzo_tiny_cosmology_DD0018/DD0018/DD0018")
+
+
+CLI = ROOT / "target" / "release" / "brickcast"
+
+
+def cli(*args):
+    """Run ``brickcast ARGS...`` (the release binary jobs/test.sh builds
+    first); fail on a non-zero exit, with its stderr."""
+    import subprocess
+
+    if not CLI.exists():
+        pytest.fail(f"{CLI} not built (jobs/test.sh builds it first)")
+    r = subprocess.run([str(CLI), *map(str, args)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return r

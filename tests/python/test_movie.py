@@ -2,26 +2,13 @@
 (orbit, zoom, keyframed path), bit for bit, from one prepared scene that
 reads nothing again; Movie.save writes them (and an MP4 with ffmpeg)."""
 
-import os
-import pathlib
 import shutil
-import subprocess
 
 import numpy as np
 import pytest
 
 import brickcast
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-CLI = ROOT / "target" / "release" / "brickcast"
-
-
-def cli(*args):
-    if not CLI.exists():
-        pytest.fail(f"{CLI} not built (jobs/test.sh builds it first)")
-    r = subprocess.run([str(CLI), *map(str, args)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    return r
+from conftest import cli
 
 
 def cli_frames(tmp, n, *args):

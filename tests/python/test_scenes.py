@@ -2,25 +2,11 @@
 --scene` renders bit for bit as Scene.render did; read_scene parses a
 file as the CLI does (a movie's keyframes too) and renders it the same."""
 
-import pathlib
-import subprocess
-
 import numpy as np
 import pytest
 
 import brickcast
-from conftest import shared
-
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-CLI = ROOT / "target" / "release" / "brickcast"
-
-
-def cli(*args):
-    if not CLI.exists():
-        pytest.fail(f"{CLI} not built (jobs/test.sh builds it first)")
-    r = subprocess.run([str(CLI), *map(str, args)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    return r
+from conftest import cli, shared
 
 
 def test_dump_scene_renders_the_same_with_the_cli(tmp_path):
