@@ -22,7 +22,9 @@ pub struct CameraArgs {
     /// Image width W, or W,H (code length; default: the domain's largest extent).
     #[arg(long)]
     pub width: Option<String>,
-    /// Slab depth along the normal (default: the width).
+    /// Slab depth along the normal (default: twice the distance from the
+    /// centre to the domain's farthest corner, which takes in the whole
+    /// domain from any direction, so an orbit never crops it).
     #[arg(long)]
     pub depth: Option<f64>,
     /// N or WxH pixels (spherical: N gives N x N/2).

@@ -237,7 +237,8 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     }
     world.barrier()?;
     if let (Some(mp4), Some(pattern), 0) = (&mp4, &s.output, me) {
-        crate::output::mp4::make_mp4(
+        // Without ffmpeg the command is printed instead.
+        let _made = crate::output::mp4::make_mp4(
             pattern,
             mp4,
             m.fps,

@@ -7,7 +7,8 @@ use std::path::{Path, PathBuf};
 
 /// Encode the PNG frames matching `pattern` into `mp4` with ffmpeg (H.264,
 /// yuv420p, even sides), through a temporary file renamed into place; or,
-/// without ffmpeg on the PATH, print the command.
+/// without ffmpeg on the PATH, print the command. Returns whether it made
+/// the MP4.
 pub fn make_mp4(
     pattern: &Path,
     mp4: &Path,
@@ -15,7 +16,7 @@ pub fn make_mp4(
     inputs: &[PathBuf],
     limit: std::time::Duration,
     announce: bool,
-) -> Result<()> {
+) -> Result<bool> {
     let plan = crate::output::plan::OutputPlan::new(&[("--mp4", mp4, Kind::Mp4)], inputs, std::process::id() as u64)?;
     let tmp = plan.tmp("--mp4").expect("planned").to_path_buf();
     let args: Vec<String> = vec![
@@ -48,7 +49,7 @@ pub fn make_mp4(
                 .join(" "),
             mp4.display()
         );
-        return Ok(());
+        return Ok(false);
     }
     crate::output::plan::temps::register(&tmp);
     // ffmpeg gets a time limit: a stuck encoder must not hold the job.
@@ -78,7 +79,7 @@ pub fn make_mp4(
             if announce {
                 eprintln!("wrote {}", mp4.display());
             }
-            Ok(())
+            Ok(true)
         }
         Ok(s) => {
             plan.discard();

@@ -76,6 +76,11 @@ def test_save_writes_every_frame_and_an_mp4(tmp_path):
         assert not mp4.exists()
     with pytest.raises(brickcast.InputError, match="pattern"):
         sc.movie(frames=2).save(str(tmp_path / "nopattern.png"))
+    for t in (float("nan"), 0.0, -5.0, 1e9):
+        with pytest.raises(brickcast.InputError, match="timeout"):
+            brickcast._brickcast.make_mp4(str(tmp_path / "f_%03d.png"), str(tmp_path / "t.mp4"), 10.0, t)
+    with pytest.raises(brickcast.InputError, match="fps"):
+        movie.save(str(tmp_path / "g_%03d.png"), mp4=str(tmp_path / "g.mp4"), fps=float("nan"))
     for bad, match in (
         (dict(frames=0), "frames"),
         (dict(frames=3, zoom=-1.0), "zoom"),

@@ -253,6 +253,8 @@ class Movie:
                     raise InputError(f"{pattern}: needs one frame number pattern such as frame_%04d.png") from None
         if mp4 is not None and not (0 < float(fps) <= 1000):
             raise InputError(f"fps {fps}: must be in (0, 1000]")
+        if mp4 is not None:
+            mp4 = _check_output(mp4, self._dataset)
         n = 0
         for i, img in enumerate(self):
             if img is None:

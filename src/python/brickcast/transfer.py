@@ -170,7 +170,7 @@ class PlanckTransferFunction(MultiVariateTransferFunction):
         mv = _brickcast.MultiVariate.planck(
             "T", "rho", self.T_bounds, self.rho_bounds, (red, green, blue), float(anorm), self._extinction
         )
-        for i, (bounds, y, field, wf, wt) in enumerate(mv.tables):
+        for bounds, y, field, wf, wt in mv.tables:
             t = TransferFunction(bounds, len(y))
             t.y = np.asarray(y, dtype=np.float64)
             self.add_field_table(t, field, -1 if wf is None else wf, -1 if wt is None else wt)

@@ -248,11 +248,11 @@ pub fn make_mp4(py: Python<'_>, pattern: &str, mp4: &str, fps: f64, timeout: Opt
     if !(fps > 0.0 && fps <= 1000.0) {
         return Err(invalid(format!("fps {fps}: must be in (0, 1000]")));
     }
-    let found = std::env::var_os("PATH")
-        .map(|p| std::env::split_paths(&p).any(|d| d.join("ffmpeg").is_file()))
-        .unwrap_or(false);
-    let limit = std::time::Duration::from_secs_f64(timeout.unwrap_or(600.0).clamp(1.0, 86400.0));
+    let timeout = timeout.unwrap_or(600.0);
+    if !(timeout > 0.0 && timeout <= 86400.0) {
+        return Err(invalid(format!("timeout {timeout}: seconds in (0, 86400]")));
+    }
+    let limit = std::time::Duration::from_secs_f64(timeout);
     let (pattern, mp4) = (Path::new(pattern).to_path_buf(), Path::new(mp4).to_path_buf());
-    py.detach(move || brickcast::output::mp4::make_mp4(&pattern, &mp4, fps, &[], limit, false)).py_err()?;
-    Ok(found)
+    py.detach(move || brickcast::output::mp4::make_mp4(&pattern, &mp4, fps, &[], limit, false)).py_err()
 }
