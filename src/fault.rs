@@ -2,7 +2,7 @@
 //! boundaries.
 //!
 //! The pipeline calls [`enter`] when it starts a phase (open, metadata, read,
-//! build, render, composite round r, gather, write). The binary names that
+//! build, render, composite round r, gather, write, commit). The binary names that
 //! phase in its error line (`error on rank R of P (phase PHASE): ...`), so a
 //! user learns where a job died without a log level.
 //!

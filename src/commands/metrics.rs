@@ -97,6 +97,7 @@ pub(super) fn write_metrics(
     tel: &Telemetry,
 ) -> Result<()> {
     let Some(mut out) = out else { return Ok(()) };
+    out.begin(comm)?;
     let mut v = tel.to_vec();
     v.extend([peak_rss_bytes() as f64, rayon::current_num_threads() as f64]);
     v.extend([

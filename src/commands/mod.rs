@@ -4,7 +4,7 @@
 //! made and written out.
 //!
 //! Phases (as [`fault::enter`] names them): open, metadata, read, build,
-//! render, composite.R, gather, write. Outputs and resources are checked
+//! render, composite.R, gather, write, commit. Outputs and resources are checked
 //! after `metadata`, before any field data is read.
 
 mod info;
@@ -110,10 +110,21 @@ impl Outputs {
         let pngs: Vec<&Path> = pngs.iter().filter_map(|f| self.plan.tmp(f)).collect();
         crate::output::metadata::emit(&rec, &pngs, self.plan.tmp("--metadata"))
     }
-    /// Every rank enters the write phase's end; once all have, rank 0 moves
-    /// every finished file into place.
-    fn commit(&mut self, comm: &dyn Comm) -> Result<()> {
+    /// Every rank enters the write phase; no file is created until all
+    /// have. A rank that fails before the write (or as it enters it) then
+    /// leaves no temporary file behind on another rank: rank 0 waits here,
+    /// holding nothing, until the job is stopped.
+    fn begin(&self, comm: &dyn Comm) -> Result<()> {
         fault::enter("write", comm.rank())?;
+        comm.barrier()
+    }
+    /// Every rank reaches the write phase's end (every file is complete),
+    /// then enters the commit; once all have, rank 0 moves every finished
+    /// file into place. A rank that fails as it enters the commit removes
+    /// the complete temporaries itself (their names are every rank's).
+    fn commit(&mut self, comm: &dyn Comm) -> Result<()> {
+        comm.barrier()?;
+        fault::enter("commit", comm.rank())?;
         comm.barrier()?;
         if comm.rank() == 0 {
             self.plan.commit()?;

@@ -204,6 +204,7 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         line_scale = frame.line_scale;
         let imgs: Vec<&RgbaImage> = frame.image().into_iter().collect();
         tel.time("write", || -> Result<()> {
+            outputs.begin(comm)?;
             if let Some(img) = imgs.first() {
                 if let Some(p) = &s.output {
                     let dest = frame_path(p, i)?;

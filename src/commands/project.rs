@@ -99,6 +99,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
     let image = match frame.pixels {
         FramePixels::Values(image) => {
             tel.time("write", || -> Result<()> {
+                outputs.begin(comm)?;
                 if let Some(img) = &image {
                     if let Some(p) = &s.output {
                         let title = s.colorbar.then(|| projection_title(&field, weight.as_deref(), s.options));
@@ -125,6 +126,7 @@ pub fn project(comm: &dyn Comm, s: &ProjectSettings) -> Result<ProjectOutcome> {
         }
         FramePixels::Store(store) => {
             tel.time("write", || -> Result<()> {
+                outputs.begin(comm)?;
                 if let Some(st) = &store {
                     let read_rows = |r0: usize, n: usize| st.read_rows(nx, r0, n);
                     if let Some(p) = &s.raw {

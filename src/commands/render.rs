@@ -376,6 +376,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         };
         let tel_so_far = tel.clone();
         tel.time("write", || -> Result<()> {
+            outputs.begin(comm)?;
             let mut pngs = Vec::new();
             for (png_flag, raw_flag, img) in &written {
                 if let Some(p) = &s.output {
@@ -407,6 +408,7 @@ pub fn render(comm: &dyn Comm, s: &RenderSettings) -> Result<RenderOutcome> {
         }
         let tel_so_far = tel.clone();
         tel.time("write", || -> Result<()> {
+            outputs.begin(comm)?;
             if let Some(p) = &s.output {
                 let scales = share.display_scales(comm, s.sigma_clip, s.per_channel_exposure())?;
                 output::distributed::write_png(comm, outputs.tmp("-o"), p, &share, scales, s.png16, s.display, tile)?;

@@ -131,6 +131,7 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
         );
     }
     tel.time("write", || -> Result<()> {
+        outputs.begin(comm)?;
         if me == 0 {
             if let Some(p) = &s.output {
                 let tf = match &s.tf {

@@ -262,14 +262,7 @@ fn project_tiled(
         static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
         let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         let p = dir.join(format!(".brickcast-projection-{}-{n}.f64.partial", std::process::id()));
-        crate::output::plan::temps::register(&p);
-        let file = std::fs::OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(true)
-            .open(&p)
-            .map_err(|e| io(&p, e))?;
+        let file = crate::output::plan::temps::create(&p).map_err(|e| io(&p, e))?;
         Some(ValueStore { file, path: p, min_positive: f64::INFINITY, max: f64::NEG_INFINITY })
     } else {
         None

@@ -104,7 +104,7 @@ pub fn write_rgba_npy(comm: &dyn Comm, file: &Path, path: &Path, share: &Share) 
     let mut create_err = None;
     if comm.rank() == 0 {
         let r = (|| -> std::io::Result<()> {
-            let f = std::fs::File::create(&tmp)?;
+            let f = crate::output::plan::temps::create(&tmp)?;
             f.write_all_at(&npy_header(share.height, share.width), 0)?;
             f.set_len((NPY_HEADER + share.height * share.width * 16) as u64)?;
             Ok(())
@@ -209,7 +209,7 @@ pub fn write_png(
     let tmp = file;
     {
         let err = |e: String| Error::Io { path: path.to_path_buf(), message: e };
-        let mut f = std::io::BufWriter::new(std::fs::File::create(tmp).map_err(|e| err(e.to_string()))?);
+        let mut f = std::io::BufWriter::new(crate::output::plan::temps::create(tmp).map_err(|e| err(e.to_string()))?);
         let mut enc = png::Encoder::new(&mut f, w as u32, h as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(if bits16 { png::BitDepth::Sixteen } else { png::BitDepth::Eight });

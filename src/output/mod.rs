@@ -196,7 +196,7 @@ fn save_png(
 ) -> Result<()> {
     use std::io::Write;
     let io = |e: std::io::Error| Error::Io { path: path.to_path_buf(), message: e.to_string() };
-    let mut w = std::io::BufWriter::new(std::fs::File::create(file).map_err(io)?);
+    let mut w = std::io::BufWriter::new(plan::temps::create(file).map_err(io)?);
     encode(&mut w)?;
     w.flush().map_err(io)?;
     w.into_inner().map_err(|e| io(e.into_error()))?.sync_data().map_err(io)
@@ -319,7 +319,7 @@ fn write_npy<A: ndarray_npy::WritableElement, D: ndarray::Dimension>(
 ) -> Result<()> {
     use ndarray_npy::WriteNpyExt;
     let io = |e: String| Error::Io { path: path.to_path_buf(), message: e };
-    let f = std::fs::File::create(file).map_err(|e| io(e.to_string()))?;
+    let f = plan::temps::create(file).map_err(|e| io(e.to_string()))?;
     let mut w = std::io::BufWriter::new(f);
     arr.write_npy(&mut w).map_err(|e| io(e.to_string()))?;
     use std::io::Write;
@@ -377,7 +377,7 @@ pub fn write_scalar_npy_streamed(
 ) -> Result<()> {
     use std::io::Write;
     let io = |e: std::io::Error| Error::Io { path: path.to_path_buf(), message: e.to_string() };
-    let f = std::fs::File::create(file).map_err(io)?;
+    let f = plan::temps::create(file).map_err(io)?;
     let mut w = std::io::BufWriter::new(f);
     w.write_all(&npy_f32_header(ny, nx)).map_err(io)?;
     let mut r0 = 0;

@@ -179,11 +179,16 @@ impl OutputPlan {
             // Create (and remove) the temporary now: whatever the file system
             // will refuse (permissions, name length, read-only mounts) is
             // found before any data is read, not after the render.
-            match std::fs::OpenOptions::new().write(true).create(true).truncate(true).open(&tmp) {
-                Ok(_) => {
+            // Under the clean-up lock, so a signal cannot come between.
+            let probe = temps::while_locked(|_| {
+                let r = std::fs::OpenOptions::new().write(true).create(true).truncate(true).open(&tmp);
+                if r.is_ok() {
                     let _ = std::fs::remove_file(&tmp);
                 }
-                Err(e) => return Err(bad(flag, path, format!("cannot write beside it: {e}"))),
+                r
+            });
+            if let Err(e) = probe {
+                return Err(bad(flag, path, format!("cannot write beside it: {e}")));
             }
             targets.push(Target { flag, dest: path.to_path_buf(), tmp, kind });
         }
@@ -272,6 +277,18 @@ pub mod temps {
     /// launcher stopping the job) cleans up without a second message.
     pub fn mark_failing() {
         FAILING.store(true, std::sync::atomic::Ordering::SeqCst);
+    }
+
+    /// Create (or truncate) the temporary file `p`, readable and writable,
+    /// registered and holding the registry's lock: a termination signal
+    /// then either finds it and removes it, or ends the process before it
+    /// exists, never in between.
+    pub fn create(p: &Path) -> std::io::Result<std::fs::File> {
+        let mut g = TEMPS.lock().unwrap_or_else(|e| e.into_inner());
+        if !g.iter().any(|x| x == p) {
+            g.push(p.to_path_buf());
+        }
+        std::fs::OpenOptions::new().read(true).write(true).create(true).truncate(true).open(p)
     }
 
     pub fn register(p: &Path) {

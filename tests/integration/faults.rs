@@ -11,7 +11,9 @@
 use crate::common::*;
 use std::path::Path;
 
-const PHASES: [&str; 8] = ["open", "metadata", "read", "build", "render", "composite.0", "gather", "write"];
+// `write` is its start (no file exists yet); `commit` its end, when every
+// temporary is complete on disk and not yet renamed.
+const PHASES: [&str; 9] = ["open", "metadata", "read", "build", "render", "composite.0", "gather", "write", "commit"];
 const OLD: &[u8] = b"an output from an earlier run, which a failed run must leave as it was";
 
 struct Case<'a> {
@@ -64,6 +66,7 @@ fn one_process_fails_cleanly_at_every_phase() {
         check_case(&Case { ranks: 0, phase, rank: 0, tiled: false });
     }
     check_case(&Case { ranks: 0, phase: "write", rank: 0, tiled: true });
+    check_case(&Case { ranks: 0, phase: "commit", rank: 0, tiled: true });
 }
 
 fn matrix(ranks: usize, tiled: bool) {
@@ -148,6 +151,42 @@ fn wait_bounded(
     }
 }
 
+/// No rank creates a file before every rank has entered the write phase: a
+/// rank lost just before it (stalled, then killed, so no clean-up of its
+/// own runs) leaves rank 0 holding nothing the job's end could miss. (CI
+/// once found `.new.npy.partial-ID` left when rank 2 of 5 failed while rank
+/// 0 was still writing.)
+#[test]
+fn a_rank_lost_before_the_write_leaves_no_file() {
+    for (ranks, victim, tiled) in [(5usize, 2usize, false), (5, 4, false), (3, 2, true)] {
+        let dir = tempfile::tempdir().unwrap();
+        let old = dir.path().join("old.png");
+        std::fs::write(&old, OLD).unwrap();
+        let raw = dir.path().join("new.npy");
+        let (o, r) = (old.to_str().unwrap().to_string(), raw.to_str().unwrap().to_string());
+        let mut args = vec!["render", "demo", "--threads", "1", "--max-level", "2", "-o", &o, "--raw", &r];
+        args.extend(if tiled {
+            ["--resolution", "40x24", "--tile-size", "16"]
+        } else {
+            ["--resolution", "32", "--tile-size", "2048"]
+        });
+        let (child, t, pid) = start_stalled(dir.path(), ranks, "write", victim, &args);
+        // Time enough for rank 0 to write a 32-pixel image many times over.
+        std::thread::sleep(std::time::Duration::from_millis(1500));
+        let what = format!("P={ranks}, rank {victim} stalled at the write");
+        assert_eq!(
+            listing(dir.path()),
+            vec!["old.png".to_string()],
+            "{what}: a file was created before every rank was ready"
+        );
+        // SAFETY: killing the stalled rank this test started.
+        assert_eq!(unsafe { libc::kill(pid, libc::SIGKILL) }, 0);
+        let (st, _err) = wait_bounded(child, t, 60);
+        assert!(!st.success(), "{what}: must exit non-zero");
+        assert_nothing_changed(dir.path(), &what);
+    }
+}
+
 #[test]
 fn a_rank_killed_mid_render_ends_the_job() {
     for (ranks, victim) in [(2usize, 1usize), (3, 0), (3, 2)] {
@@ -175,8 +214,9 @@ fn a_rank_killed_mid_render_ends_the_job() {
 
 #[test]
 fn sigterm_or_sigint_during_the_write_leaves_no_partial_output() {
-    // The stall is at the end of the write phase: the temporary files are
-    // complete on disk and not yet renamed, the worst moment to be stopped.
+    // The stall is at the commit, the end of the write phase: the temporary
+    // files are complete on disk and not yet renamed, the worst moment to be
+    // stopped.
     for (ranks, sig, tiled) in
         [(0usize, libc::SIGTERM, false), (0, libc::SIGINT, false), (2, libc::SIGTERM, false), (3, libc::SIGTERM, true)]
     {
@@ -191,7 +231,7 @@ fn sigterm_or_sigint_during_the_write_leaves_no_partial_output() {
         } else {
             ["--resolution", "32", "--tile-size", "2048"]
         });
-        let (child, t, _pid) = start_stalled(dir.path(), ranks, "write", 0, &args);
+        let (child, t, _pid) = start_stalled(dir.path(), ranks, "commit", 0, &args);
         let names = listing(dir.path());
         assert!(names.iter().any(|n| n.contains(".partial-")), "the stall is meant to hold temporaries: {names:?}");
         // The launcher (mpirun) or the process itself, as a user's Ctrl-C or a scheduler would.
