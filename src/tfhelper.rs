@@ -133,6 +133,73 @@ pub fn histogram(vol: &Volume, scaling: Scaling, lo: f64, hi: f64, bins: usize, 
     h
 }
 
+/// This rank's histogram of the finest data from a vertex volume: each
+/// brick cell's value is the mean of its 8 vertices (scaled values, as the
+/// rays sample them), counted once per finest cell it covers. The weights
+/// are whole numbers, so the sum over ranks is exact in any order and the
+/// histogram is the same for any P (the bricks cover the finest data once).
+/// With `log`, of the means' log10 (a mean <= 0 has no value).
+pub fn vertex_histogram(vol: &Volume, lo: f64, hi: f64, bins: usize, log: bool) -> Histogram {
+    use rayon::prelude::*;
+    let tree = &vol.tree;
+    let inv = bins as f64 / (hi - lo);
+    let empty = || vec![0.0f64; bins + 2];
+    let counts = tree
+        .bricks
+        .par_iter()
+        .zip(&vol.data)
+        .fold(empty, |mut acc, (b, d)| {
+            let f = tree.fine_per_cell[b.level as usize] as f64;
+            let w = f * f * f;
+            let (nx, ny, nz) = (b.cells.extent(0) as usize, b.cells.extent(1) as usize, b.cells.extent(2) as usize);
+            let (sx, sy) = (nx + 1, (nx + 1) * (ny + 1));
+            if d.verts.len() < sy * (nz + 1) {
+                return acc;
+            }
+            for k in 0..nz {
+                for j in 0..ny {
+                    for i in 0..nx {
+                        let o = i + sx * j + sy * k;
+                        let m = [o, o + 1, o + sx, o + sx + 1, o + sy, o + sy + 1, o + sy + sx, o + sy + sx + 1]
+                            .iter()
+                            .map(|&q| d.verts[q] as f64)
+                            .sum::<f64>()
+                            / 8.0;
+                        let m = if !log {
+                            m
+                        } else if m > 0.0 {
+                            m.log10()
+                        } else {
+                            f64::NAN
+                        };
+                        if !m.is_finite() {
+                            acc[bins + 1] += w;
+                        } else if m < lo || m > hi {
+                            acc[bins] += w;
+                        } else {
+                            acc[(((m - lo) * inv) as usize).min(bins - 1)] += w;
+                        }
+                    }
+                }
+            }
+            acc
+        })
+        .reduce(empty, |mut a, b| {
+            a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+            a
+        });
+    Histogram {
+        lo,
+        hi,
+        scaling: if log { Scaling::Log10 } else { vol.options.scaling },
+        weight: Weight::Count,
+        bins: counts[..bins].to_vec(),
+        below: 0.0,
+        above: counts[bins],
+        invalid: counts[bins + 1],
+    }
+}
+
 /// A regular font for plots' text (the transfer-function plot, the scaling
 /// report): DejaVu Sans (Debian's fonts-dejavu-core, which the set-up
 /// installs), read once. Without it the plots have no text.

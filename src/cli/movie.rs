@@ -43,6 +43,13 @@ pub struct MovieArgs {
     /// frame); it is stopped after that and the run fails.
     #[arg(long)]
     pub mp4_timeout: Option<f64>,
+    /// Each frame's PNG by its own exposure. By default every frame has one
+    /// exposure, the largest of the frames' own (--sigma-clip or
+    /// --display-max, per channel for a projection transfer function), so a
+    /// zoom or an orbit does not flicker; the rendered frames wait on disk
+    /// beside the PNGs (16 bytes a pixel) until all are done.
+    #[arg(long)]
+    pub frame_exposure: bool,
 }
 
 impl MovieArgs {
@@ -72,6 +79,7 @@ impl MovieArgs {
                 Some(t) => return Err(Error::invalid(format!("--mp4-timeout {t}: must be in (0, 1e6] seconds"))),
                 None => None,
             },
+            frame_exposure: self.frame_exposure,
         };
         m.check()?;
         Ok((r, m))

@@ -163,6 +163,13 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
             }
         }
     }
+    // One exposure for every frame (the default; not for one --frame).
+    let one_exposure = s.output.is_some() && !m.frame_exposure && m.only_frame.is_none();
+    if one_exposure && comm.rank() == 0 {
+        if let Some(p) = &s.output {
+            Held::check_space(&frame_path(p, frames.first().copied().unwrap_or(0))?, frames.len(), nx, ny)?;
+        }
+    }
     let tf = s.transfer_function(&field)?;
     let reqs = s.field_requests(&tf, &field);
     let rank0 = comm.rank() == 0;
@@ -196,8 +203,13 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
         )))
     };
     incomplete(0);
+    // One exposure for the whole movie: the frames are rendered first, each
+    // kept on disk beside its PNG (rank 0 of its group), and the PNGs are
+    // written once every frame's own exposure is known.
+    let mut held: Vec<Held> = Vec::new();
     for (k, &i) in frames.iter().enumerate() {
-        let mut outputs = Outputs::of(comm, &frame_list(i)?, &inputs)?;
+        let list: Vec<_> = frame_list(i)?.into_iter().filter(|o| !(one_exposure && o.0 == "-o")).collect();
+        let mut outputs = Outputs::of(comm, &list, &inputs)?;
         let o = FrameOptions { line_scale, progress: k == 0 && fo.progress, ..fo.clone() };
         let frame = scene.render_resolved(&resolved, &cams[i], &o)?;
         absorb(&mut tel, &frame.telemetry);
@@ -208,18 +220,12 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
             if let Some(img) = imgs.first() {
                 if let Some(p) = &s.output {
                     let dest = frame_path(p, i)?;
-                    PngStyle::of(s, &frame).write(outputs.tmp("-o"), &dest, img)?;
-                    let mut rec = crate::output::metadata::record(
-                        &s.metadata,
-                        &s.data.dataset,
-                        &field,
-                        comm.size(),
-                        rayon::current_num_threads(),
-                        &[],
-                        std::slice::from_ref(&dest),
-                    );
-                    rec["frame"] = serde_json::json!(i);
-                    crate::output::metadata::emit(&rec, &[outputs.tmp("-o")], None)?;
+                    let style = PngStyle::of(s, &frame);
+                    if one_exposure {
+                        held.push(Held::keep(i, dest, style, img)?);
+                    } else {
+                        write_frame_png(s, comm, &style, outputs.tmp("-o"), &dest, img, i, &field)?;
+                    }
                 }
                 if let Some(p) = &s.raw {
                     output::write_rgba_npy_file(outputs.tmp("--raw"), &frame_path(p, i)?, img)?;
@@ -228,12 +234,43 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
             outputs.commit(comm)
         })?;
         progress.done(k as u64 + 1);
-        incomplete(k + 1);
+        if !one_exposure {
+            incomplete(k + 1);
+        }
         if let Some(img) = imgs.first() {
             warn_if_empty(&format!("frame {i}"), &img.data, 4);
         }
         if first.is_none() {
             first = frame.into_image();
+        }
+    }
+    if one_exposure {
+        // The largest of the frames' own exposures, per channel, over every
+        // frame group: the same for any P and grouping.
+        let mut k = [0.0f64; 3];
+        for h in &held {
+            k.iter_mut().zip(h.scales).for_each(|(a, b)| *a = a.max(b));
+        }
+        world.allreduce(&mut k, crate::comm::ReduceOp::Max)?;
+        if me == 0 && !s.data.quiet {
+            tracing::info!("one exposure for the movie's {total} frames: {:e}", k[0].max(k[1]).max(k[2]));
+        }
+        let mut held = held.into_iter();
+        for (k_done, &i) in frames.iter().enumerate() {
+            let list: Vec<_> = frame_list(i)?.into_iter().filter(|o| o.0 == "-o").collect();
+            let mut outputs = Outputs::of(comm, &list, &inputs)?;
+            tel.time("write", || -> Result<()> {
+                outputs.begin(comm)?;
+                if comm.rank() == 0 {
+                    let h = held.next().expect("a held frame for each of the group's frames");
+                    debug_assert_eq!(h.frame, i);
+                    let img = h.take(nx, ny)?;
+                    let style = h.style.with_scales(k);
+                    write_frame_png(s, comm, &style, outputs.tmp("-o"), &h.dest, &img, i, &field)?;
+                }
+                outputs.commit(comm)
+            })?;
+            incomplete(k_done + 1);
         }
     }
     world.barrier()?;
@@ -253,4 +290,96 @@ pub fn movie(world: &dyn Comm, s: &RenderSettings, m: &MovieSettings) -> Result<
     tel.os_bytes_read = crate::telemetry::os_bytes_read();
     tel.phases.push(("total", t_all.elapsed().as_secs_f64()));
     Ok(RenderOutcome { image: first, telemetry: tel, tf: resolved.color.clone() })
+}
+
+/// Write frame `i`'s PNG (`tmp`, for `dest`) in `style`, with the run's
+/// record in its text chunks.
+#[allow(clippy::too_many_arguments)]
+fn write_frame_png(
+    s: &RenderSettings,
+    comm: &dyn Comm,
+    style: &PngStyle,
+    tmp: &Path,
+    dest: &Path,
+    img: &RgbaImage,
+    i: usize,
+    field: &str,
+) -> Result<()> {
+    style.write(tmp, dest, img)?;
+    let mut rec = crate::output::metadata::record(
+        &s.metadata,
+        &s.data.dataset,
+        field,
+        comm.size(),
+        rayon::current_num_threads(),
+        &[],
+        std::slice::from_ref(&dest.to_path_buf()),
+    );
+    rec["frame"] = serde_json::json!(i);
+    crate::output::metadata::emit(&rec, &[tmp], None)
+}
+
+/// A rendered frame kept on disk until the movie's exposure is known: its
+/// float32 RGBA in a temporary file beside its PNG (removed by a failure or
+/// a signal like every temporary), with its own exposure and PNG style.
+struct Held {
+    frame: usize,
+    dest: PathBuf,
+    file: PathBuf,
+    style: PngStyle,
+    scales: [f64; 3],
+}
+
+impl Held {
+    fn spill_name(dest: &Path) -> PathBuf {
+        let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        dest.with_file_name(format!(".{name}.frame-{}", std::process::id()))
+    }
+
+    fn keep(frame: usize, dest: PathBuf, style: PngStyle, img: &RgbaImage) -> Result<Held> {
+        use std::io::Write;
+        let file = Self::spill_name(&dest);
+        let io = |e: std::io::Error| Error::Io { path: file.clone(), message: e.to_string() };
+        let mut f = std::io::BufWriter::new(crate::output::plan::temps::create(&file).map_err(io)?);
+        f.write_all(bytemuck::cast_slice(&img.data)).map_err(io)?;
+        f.into_inner().map_err(|e| io(e.into_error()))?.sync_data().map_err(io)?;
+        let scales = style.scales(img);
+        Ok(Held { frame, dest, file, style, scales })
+    }
+
+    /// The frame back, its file removed.
+    fn take(&self, width: usize, height: usize) -> Result<RgbaImage> {
+        let io = |e: std::io::Error| Error::Io { path: self.file.clone(), message: e.to_string() };
+        let bytes = std::fs::read(&self.file).map_err(io)?;
+        if bytes.len() != width * height * 16 {
+            return Err(Error::Io { path: self.file.clone(), message: "a held frame changed size".into() });
+        }
+        let data: Vec<f32> = bytemuck::pod_collect_to_vec(&bytes);
+        let _ = std::fs::remove_file(&self.file);
+        crate::output::plan::temps::unregister(&self.file);
+        Ok(RgbaImage { width, height, data })
+    }
+
+    /// Refuse, before anything is read, a movie whose held frames would not
+    /// fit on the frames' file system.
+    fn check_space(first: &Path, frames: usize, nx: usize, ny: usize) -> Result<()> {
+        let dir = first.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let need = (frames * nx * ny * 16) as u64;
+        let Ok(c) = std::ffi::CString::new(dir.as_os_str().as_encoded_bytes()) else { return Ok(()) };
+        // SAFETY: statvfs fills the zeroed struct from a valid C path.
+        let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+        if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+            return Ok(());
+        }
+        let free = st.f_bavail as u64 * st.f_frsize as u64;
+        if need > free {
+            return Err(Error::invalid(format!(
+                "{}: one exposure for the movie keeps its {frames} rendered frames beside the PNGs until all are done ({:.2} GB), and only {:.2} GB are free there: free space, or give --frame-exposure",
+                dir.display(),
+                need as f64 / 1e9,
+                free as f64 / 1e9
+            )));
+        }
+        Ok(())
+    }
 }

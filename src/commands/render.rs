@@ -194,6 +194,16 @@ pub(super) fn report_scene(scene: &Scene, r: &Resolved, s: &RenderSettings, tf: 
         TransferFunction::Color { .. } | TransferFunction::Table { .. } => {
             let field = &r.field;
             let ext = scene.extrema(field)?;
+            if let Some(bounds) = r.color.as_ref().map(|c| c.x_bounds).filter(|_| tf.wants_bulk()) {
+                if let Some((a, b)) = scene.known_bulk(field, r.scaling, bounds) {
+                    tracing::info!(
+                        "default transfer function: 8 inferno layers over [{a:.6}, {b:.6}]{}, where 99.8% of the volume of '{field}' lies; the table spans [{:.6}, {:.6}]",
+                        if r.scaling == Scaling::Log10 { " (log10)" } else { "" },
+                        bounds.0,
+                        bounds.1
+                    );
+                }
+            }
             if ext.nonfinite > 0 {
                 tracing::warn!(
                     "field '{field}' holds {} non-finite cell values (NaN or infinite): they are rendered as empty",
@@ -247,6 +257,8 @@ pub(super) struct PngStyle {
     per_channel: bool,
     /// The colorbar's transfer function and title.
     colorbar: Option<(ColorTransferFunction, String)>,
+    /// Exposures given (a movie's), instead of the image's own.
+    fixed: Option<[f64; 3]>,
 }
 
 impl PngStyle {
@@ -266,22 +278,40 @@ impl PngStyle {
             display: s.display,
             per_channel: s.per_channel_exposure(),
             colorbar,
+            fixed: None,
         }
+    }
+
+    /// The exposures (display scales) `write` gives `img`, per channel.
+    pub(super) fn scales(&self, img: &RgbaImage) -> [f64; 3] {
+        if let Some(k) = self.fixed {
+            return k;
+        }
+        match (self.line_scale, &self.colorbar) {
+            (Some(k), _) => [k; 3],
+            (None, Some(_)) => [output::display_scale(img, self.sigma_clip); 3],
+            (None, None) => output::display_scales(img, self.sigma_clip, self.per_channel),
+        }
+    }
+
+    /// This style with the exposures `k` (per channel; their largest where
+    /// one is used for all three). The lines' scale, when lines are drawn,
+    /// stays: it is the same for every frame already.
+    pub(super) fn with_scales(mut self, k: [f64; 3]) -> PngStyle {
+        if self.line_scale.is_none() {
+            let one = k[0].max(k[1]).max(k[2]);
+            self.fixed = Some(if self.per_channel && self.colorbar.is_none() { k } else { [one; 3] });
+        }
+        self
     }
 
     /// Write the PNG of `img` (`tmp`, named `dest` in messages), with the
     /// colorbar overlay when asked.
     pub(super) fn write(&self, tmp: &Path, dest: &Path, img: &RgbaImage) -> Result<()> {
         let Some((tf, title)) = &self.colorbar else {
-            return match self.line_scale {
-                Some(k) => output::write_png_file_scaled(tmp, dest, img, k, self.png16, self.display),
-                None => {
-                    let k = output::display_scales(img, self.sigma_clip, self.per_channel);
-                    output::write_png_file_scales(tmp, dest, img, k, self.png16, self.display)
-                }
-            };
+            return output::write_png_file_scales(tmp, dest, img, self.scales(img), self.png16, self.display);
         };
-        let k = self.line_scale.unwrap_or_else(|| output::display_scale(img, self.sigma_clip));
+        let k = self.scales(img)[0];
         let k = if k > 0.0 && k.is_finite() { k } else { 1.0 };
         let mut shown = img.clone();
         crate::overlay::colorbar(&mut shown, tf, title, k);

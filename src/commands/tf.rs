@@ -136,7 +136,9 @@ pub fn tf_helper(comm: &dyn Comm, s: &TfSettings) -> Result<TfOutcome> {
             if let Some(p) = &s.output {
                 let tf = match &s.tf {
                     Some(spec) => transfer::parse_spec(spec, (blo, bhi), s.grey_opacity)?,
-                    None => crate::transfer::default_tf((blo, bhi), s.grey_opacity)?,
+                    None => {
+                        crate::transfer::default_tf((blo, bhi), s.grey_opacity, s.bounds.is_none().then_some((q0, q1)))?
+                    }
                 };
                 let title = format!(
                     "{field} ({})",

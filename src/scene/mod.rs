@@ -195,6 +195,10 @@ pub struct Scene<'c> {
     tree: KdTree,
     bricks: Vec<Bricks>,
     extrema: Vec<(String, Extrema)>,
+    /// Each field's histogram of vertex-brick cell means ([`Scene::bulk_range`])
+    /// once made, by scaling, log10 or not, and bounds.
+    #[allow(clippy::type_complexity)]
+    bulk: std::sync::Mutex<Vec<(String, Scaling, bool, (f64, f64), Histogram)>>,
     /// The preparation's phases (read+build), builds and bytes read.
     telemetry: Telemetry,
 }
@@ -254,6 +258,7 @@ impl<'c> Scene<'c> {
             tree,
             bricks: Vec::new(),
             extrema: Vec::new(),
+            bulk: Default::default(),
             telemetry: Telemetry::default(),
         };
         scene.build(&fields)?;
@@ -481,11 +486,66 @@ impl<'c> Scene<'c> {
         self.extrema.iter().find(|(n, _)| n == resolved).map(|(_, e)| e)
     }
 
+    /// The bulk of `field`'s finest data in `scaling`: the range from its
+    /// 0.1 % to its 99.9 % volume quantile (the range `brickcast tf`
+    /// reports), from a histogram of 4096 bins over `bounds` of the vertex
+    /// bricks' cell means, each counted by the finest cells it covers. The
+    /// default layers lie in it. Exact whole-number sums over the ranks: the
+    /// same for any P. Collective (the first time for a field, scaling and
+    /// bounds): every rank calls it alike.
+    pub fn bulk_range(&self, field: &str, scaling: Scaling, bounds: (f64, f64)) -> Result<(f64, f64)> {
+        let h = self.vertex_histogram(field, scaling, false, bounds)?;
+        Ok(if h.bins.iter().sum::<f64>() > 0.0 { (h.quantile(0.001), h.quantile(0.999)) } else { bounds })
+    }
+
+    /// [`Scene::bulk_range`] if it was found already (not collective).
+    pub fn known_bulk(&self, field: &str, scaling: Scaling, bounds: (f64, f64)) -> Option<(f64, f64)> {
+        let name = self.ds.hierarchy.resolve_field(field).ok()?;
+        let cache = self.bulk.lock().unwrap_or_else(|e| e.into_inner());
+        let h = &cache.iter().find(|c| c.0 == name && c.1 == scaling && !c.2 && c.3 == bounds)?.4;
+        Some(if h.bins.iter().sum::<f64>() > 0.0 { (h.quantile(0.001), h.quantile(0.999)) } else { bounds })
+    }
+
+    /// The volume-weighted median of `field`'s positive finest data (from
+    /// a histogram of its log10, as [`Scene::bulk_range`]; `None` when it
+    /// has no positive value): the typical value of a field that spans
+    /// decades. Collective, as `bulk_range`.
+    pub fn typical_positive(&self, field: &str) -> Result<Option<f64>> {
+        let ext = self.extrema(field)?;
+        let (lo, hi) = ext.range(Scaling::Log10);
+        if !(lo.is_finite() && hi.is_finite()) {
+            return Ok(None);
+        }
+        let bounds = if hi > lo { (lo, hi) } else { (lo - 0.5, hi + 0.5) };
+        let h = self.vertex_histogram(field, Scaling::Linear, true, bounds)?;
+        Ok((h.bins.iter().sum::<f64>() > 0.0).then(|| 10f64.powf(h.quantile(0.5))))
+    }
+
+    /// The histogram of [`crate::tfhelper::vertex_histogram`] summed over
+    /// the ranks, once per field, scaling, log and bounds.
+    fn vertex_histogram(&self, field: &str, scaling: Scaling, log: bool, bounds: (f64, f64)) -> Result<Histogram> {
+        let name = self.ds.hierarchy.resolve_field(field)?;
+        let mut cache = self.bulk.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(c) = cache.iter().find(|c| c.0 == name && c.1 == scaling && c.2 == log && c.3 == bounds) {
+            return Ok(c.4.clone());
+        }
+        let vol = &self.bricks_of(&name, scaling, Values::Vertices)?.volume;
+        let mut h = crate::tfhelper::vertex_histogram(vol, bounds.0, bounds.1, BULK_BINS, log);
+        let mut v = h.to_vec();
+        self.comm.allreduce(&mut v, ReduceOp::Sum)?;
+        h.set_from_vec(&v);
+        cache.push((name, scaling, log, bounds, h.clone()));
+        Ok(h)
+    }
+
     /// What preparing the scene took: its phases, builds and bytes read.
     pub fn telemetry(&self) -> &Telemetry {
         &self.telemetry
     }
 }
+
+/// Bins of the histogram [`Scene::bulk_range`] takes its quantiles from.
+const BULK_BINS: usize = 4096;
 
 /// The extrema of a volume's cells over every rank of `comm`.
 fn reduce_extrema(comm: &dyn Comm, v: &Volume) -> Result<Extrema> {

@@ -79,7 +79,9 @@ impl Scene<'_> {
                 )));
             }
             let vol = &self.bricks_of(&field, scaling, Values::Vertices)?.volume;
-            let ctf = tf.color_table(bounds)?.expect("a single-field transfer function");
+            // The default layers lie in the bulk of the data.
+            let layers = if tf.wants_bulk() { Some(self.bulk_range(&field, scaling, bounds)?) } else { None };
+            let ctf = tf.color_table(bounds, layers)?.expect("a single-field transfer function");
             let tables = if light.is_some() {
                 // Lighting runs in the multivariate sampler: a colour transfer
                 // function is its four tables on one field (yt's own reading).
@@ -118,6 +120,22 @@ impl Scene<'_> {
                     (a.max(1.5), b)
                 });
                 let rb = p.rho_bounds.unwrap_or_else(|| widen(rho.min, rho.max));
+                let mut p = p.clone();
+                if p.anorm.is_none() {
+                    // From the data: optical depth 1 at the typical density
+                    // across the domain.
+                    let h = self.hierarchy();
+                    let length = (h.domain_right - h.domain_left).max_element();
+                    let typical = self.typical_positive(&p.density)?.unwrap_or(f64::NAN);
+                    let a = crate::transfer::multi::PlanckSpec::auto_anorm(typical, length);
+                    if self.comm().rank() == 0 {
+                        tracing::info!(
+                            "planck: anorm={a:e} (auto: optical depth 1 across the domain's {length} at the typical '{}' of {typical:e}, its volume median)",
+                            p.density
+                        );
+                    }
+                    p.anorm = Some(a);
+                }
                 p.build(tb, rb)?
             }
             TransferFunction::Projection(p) => {

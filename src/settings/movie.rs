@@ -35,6 +35,10 @@ pub struct MovieSettings {
     pub frame_groups: usize,
     /// Longest ffmpeg may take for the MP4 (`None`: 60 s + 1 s a frame).
     pub mp4_timeout: Option<std::time::Duration>,
+    /// Each frame's PNG by its own exposure (display scale). The default,
+    /// false, gives every frame one exposure: the largest of the frames'
+    /// own, found once all are rendered, so a movie does not flicker.
+    pub frame_exposure: bool,
 }
 
 /// The largest `--orbit`, degrees (a million: 2,778 turns).

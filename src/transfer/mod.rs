@@ -384,7 +384,7 @@ impl TfLookup {
 
 /// numpy's `logspace(a, b, n)`: `10 ** linspace(a, b, n)`, whose points are
 /// `k * ((b - a) / (n - 1)) + a` and the last exactly `b`.
-fn logspace(a: f64, b: f64, n: usize) -> Vec<f64> {
+pub(crate) fn logspace(a: f64, b: f64, n: usize) -> Vec<f64> {
     if n == 1 {
         return vec![10f64.powf(a)];
     }

@@ -158,27 +158,52 @@ impl TransferFunction {
         }
     }
 
-    /// The single-field colour transfer function over `bounds`.
-    pub(crate) fn color_table(&self, bounds: (f64, f64)) -> Result<Option<ColorTransferFunction>> {
+    /// Whether it is the default layers over the data's own range (no
+    /// `--tf`, no `--bounds`): those are placed by the data's bulk.
+    pub fn wants_bulk(&self) -> bool {
+        matches!(self, TransferFunction::Color { spec: None, bounds: None, .. })
+    }
+
+    /// The single-field colour transfer function over `bounds` (the default
+    /// layers over `layers`, when given).
+    pub(crate) fn color_table(
+        &self,
+        bounds: (f64, f64),
+        layers: Option<(f64, f64)>,
+    ) -> Result<Option<ColorTransferFunction>> {
         match self {
             TransferFunction::Color { spec: Some(s), grey_opacity, .. } => {
                 Ok(Some(super::parse_spec(s, bounds, *grey_opacity)?))
             }
-            TransferFunction::Color { spec: None, grey_opacity, .. } => Ok(Some(default_tf(bounds, *grey_opacity)?)),
+            TransferFunction::Color { spec: None, grey_opacity, .. } => {
+                Ok(Some(default_tf(bounds, *grey_opacity, layers)?))
+            }
             TransferFunction::Table { tf, .. } => Ok(Some(tf.clone())),
             _ => Ok(None),
         }
     }
 }
 
-/// Default transfer function: 8 Gaussian layers through `inferno`, widths
-/// scaled to the range, yt's logspace alphas.
-pub fn default_tf(bounds: (f64, f64), grey: bool) -> Result<ColorTransferFunction> {
+/// Default transfer function over `bounds`: 8 Gaussian layers through
+/// `inferno`, placed (and coloured) over `layers` when given (the bulk of
+/// the data: [`crate::scene::Scene::bulk_range`]) and over the bounds
+/// otherwise; widths scaled to that range. Their alphas rise from 0.01 to
+/// 1 (`logspace(-2, 0)`; yt's `add_layers` default starts at 0.001, which
+/// leaves the low values that fill most of the volume unseen beside the
+/// densest ones), or are all 1 with grey opacity.
+pub fn default_tf(bounds: (f64, f64), grey: bool, layers: Option<(f64, f64)>) -> Result<ColorTransferFunction> {
     let mut tf = ColorTransferFunction::new(bounds, 256, grey)?;
-    let range = bounds.1 - bounds.0;
+    // The layers' range, inside the bounds; a degenerate one falls back to
+    // the bounds.
+    let span = layers
+        .map(|(a, b)| (a.max(bounds.0), b.min(bounds.1)))
+        .filter(|(a, b)| a.is_finite() && b.is_finite() && b - a > 1e-6 * (bounds.1 - bounds.0))
+        .unwrap_or(bounds);
+    let range = span.1 - span.0;
     let n = 8;
     let w = (range / n as f64 * 0.2).powi(2);
-    tf.add_layers(n, Some(w), None, None, None, &Colormap::by_name("inferno")?, None)?;
+    let alpha = (!grey).then(|| super::logspace(-2.0, 0.0, n));
+    tf.add_layers(n, Some(w), None, None, alpha, &Colormap::by_name("inferno")?, Some(span))?;
     Ok(tf)
 }
 
@@ -246,9 +271,33 @@ mod tests {
 
     #[test]
     fn default_layers_are_eight_inferno_gaussians_over_the_bounds() {
-        let tf = default_tf((0.0, 8.0), false).unwrap();
-        let table = TransferFunction::default().color_table((0.0, 8.0)).unwrap().unwrap();
+        let tf = default_tf((0.0, 8.0), false, None).unwrap();
+        let table = TransferFunction::default().color_table((0.0, 8.0), None).unwrap().unwrap();
         assert_eq!(tf, table);
         assert_eq!(tf.x_bounds, (0.0, 8.0));
+        assert!(TransferFunction::default().wants_bulk());
+    }
+
+    #[test]
+    fn default_layers_lie_in_the_bulk_when_given() {
+        // The bulk [1, 3] of the range [0, 8]: no emission outside it beyond
+        // the Gaussians' tails, the table's bounds still the range.
+        let tf = default_tf((0.0, 8.0), false, Some((1.0, 3.0))).unwrap();
+        assert_eq!(tf.x_bounds, (0.0, 8.0));
+        let lk = tf.lookup();
+        let at = |x: f64| lk.kernel_eval(x).iter().map(|v| v.abs()).fold(0.0f64, f64::max);
+        let peak = (0..=800).map(|i| at(i as f64 / 100.0)).fold(0.0, f64::max);
+        assert!(peak > 0.0);
+        for i in 0..=800 {
+            let x = i as f64 / 100.0;
+            if !(0.8..=3.2).contains(&x) {
+                assert!(at(x) < 1e-6 * peak, "emission at {x}: {} of the peak", at(x) / peak);
+            }
+        }
+        // A bulk outside the bounds or empty falls back to the bounds.
+        assert_eq!(
+            default_tf((0.0, 8.0), false, Some((9.0, 9.5))).unwrap(),
+            default_tf((0.0, 8.0), false, None).unwrap()
+        );
     }
 }

@@ -163,7 +163,7 @@ fn simd_and_portable_kernels_agree() {
     }
     assert_eq!(raycast::kernel_name(&port_opt), "portable");
     for grey in [false, true] {
-        let tf = brickcast::transfer::default_tf((-3.5, 2.1), grey).unwrap().lookup();
+        let tf = brickcast::transfer::default_tf((-3.5, 2.1), grey, None).unwrap().lookup();
         let rect = brickcast::camera::PixelRect::full(80, 64);
         let (fast, fast_st) = raycast::render_counted(&vol, &cam, &tf, &fast_opt, rect, None, None).unwrap();
         let (port, port_st) = raycast::render_counted(&vol, &cam, &tf, &port_opt, rect, None, None).unwrap();

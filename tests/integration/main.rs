@@ -9,6 +9,7 @@ mod cli;
 mod colormaps;
 mod common;
 mod datasets;
+mod defaults;
 mod display;
 mod distributed;
 mod doc_commands;

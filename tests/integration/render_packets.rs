@@ -38,7 +38,7 @@ fn compare(rel: &str, bricks: &[i64], n: usize, range: (f64, f64), termination: 
         for ghost in [false, true] {
             let vol = vertex_volume(&path, brick, ghost);
             for grey in [false, true] {
-                let tf = brickcast::transfer::default_tf(range, grey).unwrap().lookup();
+                let tf = brickcast::transfer::default_tf(range, grey, None).unwrap().lookup();
                 for (k, &(normal, north, center, width, depth)) in walk_views().iter().enumerate() {
                     let unit = if k % 2 == 0 { PathUnit::Depth } else { PathUnit::Code };
                     let cam = PlaneParallel::new(center, normal, north, (width, width), depth, n, n + 3).unwrap();

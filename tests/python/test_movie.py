@@ -88,3 +88,39 @@ def test_save_writes_every_frame_and_an_mp4(tmp_path):
     ):
         with pytest.raises(brickcast.InputError, match=match):
             sc.movie(**bad)
+
+
+def _exposure(png, raw):
+    """The exposure an 8-bit PNG shows: raw rgb*alpha over the PNG value,
+    where the brightest channel is below the display's knee."""
+    from PIL import Image
+
+    p = np.asarray(Image.open(png).convert("RGB"), dtype=np.float64) / 255.0
+    v = raw[..., :3].astype(np.float64) * raw[..., 3:4]
+    m = p.max(-1)
+    c = p.argmax(-1)
+    sel = (m > 0.2) & (m < 0.75)
+    vv = np.take_along_axis(v, c[..., None], -1)[..., 0]
+    return float(np.median(vv[sel] / m[sel]))
+
+
+def test_save_gives_the_movie_one_exposure(tmp_path):
+    ds = brickcast.load("demo")
+    sc = ds.scene(["density"])
+    view = brickcast.View(normal=(1.0, 0.4, 0.2), north=(0, 0, 1), resolution=(48, 40), width=1.0)
+    one, own = tmp_path / "one", tmp_path / "own"
+    one.mkdir()
+    own.mkdir()
+    movie = sc.movie(view, "layers n=6 cmap=viridis", frames=5, zoom=3.0)
+    assert movie.save(str(one / "f_%02d.png"), raw=str(one / "f_%02d.npy")) == 5
+    movie = sc.movie(view, "layers n=6 cmap=viridis", frames=5, zoom=3.0)
+    assert movie.save(str(own / "f_%02d.png"), raw=str(own / "f_%02d.npy"), frame_exposure=True) == 5
+    # Nothing but the frames is left (the held frames' directory is gone).
+    assert sorted(p.name for p in one.iterdir()) == sorted([f"f_{i:02d}.png" for i in range(5)] + [f"f_{i:02d}.npy" for i in range(5)])
+    raws = [np.load(one / f"f_{i:02d}.npy") for i in range(5)]
+    k_one = [_exposure(one / f"f_{i:02d}.png", r) for i, r in enumerate(raws)]
+    k_own = [_exposure(own / f"f_{i:02d}.png", r) for i, r in enumerate(raws)]
+    assert max(k_own) / min(k_own) > 1.2, k_own
+    assert max(k_one) / min(k_one) < 1.02, k_one
+    most = max(brickcast._brickcast.display_scale(np.ascontiguousarray(r), None) for r in raws)
+    assert abs(k_one[0] / most - 1) < 0.02, (k_one, most)

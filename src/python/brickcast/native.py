@@ -237,14 +237,18 @@ class Movie:
             img.telemetry, img.dataset = tel, self._dataset
             yield img
 
-    def save(self, png, raw=None, mp4=None, fps=30.0, scale=None):
+    def save(self, png, raw=None, mp4=None, fps=30.0, scale=None, frame_exposure=False, sigma_clip=None):
         """Render every frame and write it as ``png % i`` (a pattern such
         as ``frames/frame_%04d.png``; its directory must exist) and, with
         ``raw``, ``raw % i`` (.npy); then, with ``mp4``, encode the PNGs
         with ffmpeg (False when ffmpeg is not on the PATH: the command is
-        printed). ``scale``: one display scale for every frame (default:
-        each frame's own, as ``brickcast movie``). Returns the number of
-        frames written (0 on ranks other than 0)."""
+        printed). Every frame has one exposure, as in ``brickcast movie``:
+        ``scale``, or else the largest of the frames' own (yt's
+        ``max(rgb * alpha)``, or ``mean + sigma_clip std``), so the movie
+        does not flicker; the rendered frames wait in a temporary directory
+        beside the PNGs until all are done. ``frame_exposure=True`` gives
+        each frame its own. Returns the number of frames written (0 on
+        ranks other than 0)."""
         for pattern in (png, raw):
             if pattern is not None:
                 try:
@@ -256,13 +260,34 @@ class Movie:
         if mp4 is not None:
             mp4 = _check_output(mp4, self._dataset)
         n = 0
-        for i, img in enumerate(self):
-            if img is None:
-                continue
-            img.write_png(png % i, scale=scale)
-            if raw is not None:
-                img.save(raw % i)
-            n += 1
+        if scale is not None or frame_exposure:
+            for i, img in enumerate(self):
+                if img is None:
+                    continue
+                img.write_png(png % i, sigma_clip=sigma_clip, scale=scale)
+                if raw is not None:
+                    img.save(raw % i)
+                n += 1
+        else:
+            import os
+            import tempfile
+
+            with tempfile.TemporaryDirectory(dir=os.path.dirname(os.path.abspath(png % 0)), prefix=".brickcast-movie-") as held:
+                k, frames = 0.0, []
+                for i, img in enumerate(self):
+                    if img is None:
+                        continue
+                    if raw is not None:
+                        img.save(raw % i)
+                    k = max(k, _brickcast.display_scale(np.ascontiguousarray(img, dtype=np.float32), sigma_clip))
+                    f = os.path.join(held, f"{i}.npy")
+                    np.save(f, np.asarray(img))
+                    frames.append((i, f, img.telemetry))
+                for i, f, tel in frames:
+                    img = np.load(f).view(Image)
+                    img.telemetry, img.dataset = tel, self._dataset
+                    img.write_png(png % i, scale=k if k > 0 else None, sigma_clip=sigma_clip)
+                    n += 1
         if mp4 is not None and n:
             _brickcast.make_mp4(png, mp4, float(fps))
         return n

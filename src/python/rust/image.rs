@@ -121,6 +121,15 @@ fn rgba_image(rgba: &PyReadonlyArray3<'_, f32>, what: &str) -> PyResult<brickcas
     Ok(brickcast::image::RgbaImage { width: shape[1], height: shape[0], data })
 }
 
+/// The exposure (display scale) `write_rgba` gives a render without a
+/// `scale`: yt's max(rgb * alpha), or the sigma clip.
+#[pyfunction]
+#[pyo3(signature = (rgba, sigma_clip=None))]
+pub fn display_scale(rgba: PyReadonlyArray3<'_, f32>, sigma_clip: Option<f64>) -> PyResult<f64> {
+    let img = rgba_image(&rgba, "display_scale")?;
+    Ok(brickcast::output::display_scale(&img, sigma_clip))
+}
+
 /// Write a render (`(height, width, 4)` float32, row 0 at the top) as
 /// `brickcast render` writes it: `kind` "png" (opaque on black, scaled by
 /// `scale` or else yt's max(rgb * alpha) or the sigma clip; 16-bit with

@@ -95,7 +95,9 @@ pub struct PlanckSpec {
     /// Density (linear); `None`: the data's range.
     pub rho_bounds: Option<(f64, f64)>,
     pub filters: [String; 3],
-    pub anorm: f64,
+    /// The scattering's scale; `None` (`anorm=auto`, the default): from the
+    /// data, [`PlanckSpec::auto_anorm`].
+    pub anorm: Option<f64>,
     pub scattering: Scattering,
     /// The spec names its fields (`T=` or `rho=`), so `--field` does not.
     pub fields_named: bool,
@@ -119,7 +121,7 @@ impl PlanckSpec {
             t_bounds: None,
             rho_bounds: None,
             filters: ["R".into(), "V".into(), "B".into()],
-            anorm: 1e6,
+            anorm: None,
             scattering: Scattering::Extinction,
             fields_named: false,
         };
@@ -153,12 +155,14 @@ impl PlanckSpec {
                     }
                     p.filters = [f[0].into(), f[1].into(), f[2].into()];
                 }
+                "anorm" if v == "auto" => p.anorm = None,
                 "anorm" => {
-                    p.anorm = v
-                        .parse()
-                        .ok()
-                        .filter(|a: &f64| a.is_finite() && *a >= 0.0)
-                        .ok_or_else(|| bad(format!("anorm={v}: expected a finite number >= 0")))?
+                    p.anorm = Some(
+                        v.parse()
+                            .ok()
+                            .filter(|a: &f64| a.is_finite() && *a >= 0.0)
+                            .ok_or_else(|| bad(format!("anorm={v}: expected a finite number >= 0, or auto")))?,
+                    )
                 }
                 "scattering" => {
                     p.scattering = match v {
@@ -189,12 +193,32 @@ impl PlanckSpec {
         ]
     }
 
-    /// The transfer function with these bounds.
+    /// The transfer function with these bounds (`anorm=auto` as yt's 1e6,
+    /// where no data chose it).
     pub fn build(&self, t_bounds: (f64, f64), rho_bounds: (f64, f64)) -> Result<MultiVariate> {
         let f = [self.filters[0].as_str(), self.filters[1].as_str(), self.filters[2].as_str()];
-        MultiVariate::planck(&self.temperature, &self.density, t_bounds, rho_bounds, f, self.anorm, self.scattering)
+        let anorm = self.anorm.unwrap_or(YT_ANORM);
+        MultiVariate::planck(&self.temperature, &self.density, t_bounds, rho_bounds, f, anorm, self.scattering)
+    }
+
+    /// `anorm=auto`: the scattering's optical depth is 1 for the bluest
+    /// channel through gas of the typical density (`rho_typical`, the
+    /// volume-weighted median) along `length` (the domain's largest width):
+    /// `1 / (rho_typical * length)`. Denser gas is opaque, thinner gas
+    /// clear, whatever the density's units (yt's 1e6 suits cgs densities of
+    /// about 1e-24 g/cm^3 and makes code densities opaque within a cell).
+    pub fn auto_anorm(rho_typical: f64, length: f64) -> f64 {
+        let a = 1.0 / (rho_typical * length);
+        if a.is_finite() && a > 0.0 {
+            a
+        } else {
+            YT_ANORM
+        }
     }
 }
+
+/// yt's default `anorm`.
+pub const YT_ANORM: f64 = 1e6;
 
 /// Bins of every Planck emission table (yt ignores its `nbins` argument).
 pub const PLANCK_BINS: usize = 256;
