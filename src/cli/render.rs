@@ -54,6 +54,12 @@ pub struct RenderArgs {
     /// Integrate every ray to its end, however opaque.
     #[arg(long)]
     pub no_early_termination: bool,
+    /// Pre-integrated segments (Engel et al. 2001): each sample takes the
+    /// transfer function's mean over the values its segment spans, so thin
+    /// layers are not missed between samples (a colour transfer function
+    /// without --light; a portable kernel, slower than the sampled one).
+    #[arg(long)]
+    pub preintegrate: bool,
     /// Early termination: stop a ray once every channel's transmittance is
     /// below EPS / max(1, largest colour value); what it leaves out is at
     /// most EPS per channel and rank.
@@ -205,6 +211,7 @@ impl RenderArgs {
             path_unit: self.path_unit,
             skip_empty: !self.no_skip_empty,
             early_termination: (!self.no_early_termination).then_some(self.termination),
+            preintegrate: self.preintegrate,
             // (The CLI's `BRICKCAST_SIMD` replaces it: `main`.)
             simd: crate::raycast::Simd::detect(),
             output: self.outputs.output.clone(),

@@ -61,7 +61,7 @@ const SECTIONS: &[(&str, &[&str])] = &[
             "mp4_timeout",
         ],
     ),
-    ("movie", &["frames", "orbit", "zoom", "fps", "frame_groups", "keyframe"]),
+    ("movie", &["frames", "orbit", "zoom", "fps", "frame_groups", "frame_exposure", "keyframe"]),
     (
         "render",
         &[
@@ -80,6 +80,7 @@ const SECTIONS: &[(&str, &[&str])] = &[
             "no_skip_empty",
             "no_early_termination",
             "termination",
+            "preintegrate",
             "composite",
         ],
     ),

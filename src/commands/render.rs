@@ -45,6 +45,7 @@ impl RenderSettings {
             path_unit: self.path_unit,
             skip_empty: self.skip_empty,
             early_termination: self.early_termination,
+            preintegrate: self.preintegrate,
             simd: self.simd,
             light: self.light,
             annotations: self.annotations.clone(),
@@ -77,6 +78,11 @@ impl RenderSettings {
             }
             other => other,
         };
+        if self.preintegrate && (!tf.is_single_field() || self.light.is_some()) {
+            return Err(Error::invalid(
+                "--preintegrate works with a colour transfer function (--tf layers, gaussian, step, sample, colormap, table) without --light for now",
+            ));
+        }
         if !tf.is_single_field() && self.tf_plot.is_some() {
             return Err(Error::invalid(
                 "--tf-plot plots a single-field transfer function: not with --tf-file, --tf planck or --tf projection",

@@ -33,6 +33,8 @@ pub struct FrameOptions {
     pub skip_empty: bool,
     /// Stop a ray once its transmittance is below this (`None`: never).
     pub early_termination: Option<f64>,
+    /// Pre-integrated segments (a colour transfer function without light).
+    pub preintegrate: bool,
     /// The sampling kernel's instructions, resolved once by the caller
     /// (default: the widest this CPU has).
     pub simd: crate::raycast::Simd,
@@ -68,6 +70,7 @@ impl Default for FrameOptions {
             path_unit: PathUnit::Code,
             skip_empty: true,
             early_termination: Some(RenderOptions::DEFAULT_TERMINATION),
+            preintegrate: false,
             simd: crate::raycast::Simd::detect(),
             light: None,
             annotations: Annotations::default(),
@@ -89,6 +92,7 @@ impl FrameOptions {
             skip_empty: self.skip_empty,
             early_termination: self.early_termination,
             simd: self.simd,
+            preintegrate: self.preintegrate,
             ..RenderOptions::new(self.samples_per_cell, self.path_unit)
         }
     }

@@ -43,6 +43,11 @@ impl Scene<'_> {
         let (nx, ny) = cam.resolution();
         let tile = opts.tile_size.max(1);
         let tiled = nx * ny > tile * tile;
+        if opts.preintegrate && r.multivariate().is_some() {
+            return Err(Error::invalid(
+                "--preintegrate works with a colour transfer function (--tf layers, gaussian, step, sample, colormap, table) without --light for now",
+            ));
+        }
         if tiled && opts.annotations.any() {
             return Err(Error::invalid(format!(
                 "--draw-domain/--draw-grids/--draw-axes render images of up to --tile-size^2 pixels ({nx}x{ny} is larger): raise --tile-size"

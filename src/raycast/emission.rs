@@ -28,6 +28,9 @@ pub fn render_counted(
     lines: Option<&crate::annotate::LineSet>,
     progress: Option<&AtomicUsize>,
 ) -> crate::error::Result<(PartialImage, KernelCounts)> {
+    if opt.preintegrate {
+        return super::preint::render_counted(volume, lens, tf, opt, rect, lines, progress);
+    }
     let mut img = PartialImage::try_clear(rect)?;
     let lines = lines.filter(|l| !l.segments.is_empty());
     if rect.is_empty() || (volume.tree.bricks.is_empty() && lines.is_none()) {

@@ -39,6 +39,7 @@ use std::sync::atomic::AtomicUsize;
 mod emission;
 mod multi;
 mod packets;
+mod preint;
 mod project;
 mod simd;
 mod slabs;
@@ -81,6 +82,10 @@ pub struct RenderOptions {
     /// ray leaves out is at most `eps` per channel while each sample's
     /// `j = e ds` stays below 1.
     pub early_termination: Option<f64>,
+    /// Pre-integrated segments for a colour transfer function
+    /// ([`preint`]): the table's mean over the values each segment spans
+    /// instead of its value at one point.
+    pub preintegrate: bool,
 }
 
 impl RenderOptions {
@@ -100,6 +105,7 @@ impl RenderOptions {
             packets: true,
             skip_empty: true,
             early_termination: Some(Self::DEFAULT_TERMINATION),
+            preintegrate: false,
         }
     }
 }

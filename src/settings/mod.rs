@@ -127,6 +127,8 @@ pub struct RenderSettings {
     pub skip_empty: bool,
     /// Early termination's threshold (`None`: `--no-early-termination`).
     pub early_termination: Option<f64>,
+    /// Pre-integrated segments (`--preintegrate`).
+    pub preintegrate: bool,
     /// The sampling kernel's instructions (the CLI's: `BRICKCAST_SIMD`).
     pub simd: raycast::Simd,
     pub output: Option<PathBuf>,

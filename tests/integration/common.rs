@@ -289,6 +289,7 @@ pub fn render_settings(dataset: &str, cam: CameraSettings) -> RenderSettings {
         path_unit: PathUnit::Code,
         skip_empty: true,
         early_termination: Some(brickcast::raycast::RenderOptions::DEFAULT_TERMINATION),
+        preintegrate: false,
         simd: simd(),
         output: None,
         raw: None,

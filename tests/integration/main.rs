@@ -23,6 +23,7 @@ mod library;
 mod measures;
 mod movies;
 mod orientation;
+mod preintegration;
 mod projection_walk;
 mod regressions;
 mod render_packets;

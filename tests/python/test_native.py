@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import brickcast
-from conftest import shared
+from conftest import cli, shared
 
 
 def rchar():
@@ -166,3 +166,19 @@ def test_bad_native_arguments_are_input_errors():
             bad()
     # The scene is still usable after the errors.
     assert sc.render(brickcast.View(resolution=8)).shape == (8, 8, 4)
+
+
+def test_preintegrate_equals_the_cli_and_is_refused_with_light(tmp_path):
+    ds = brickcast.load("demo")
+    sc = ds.scene(["density"])
+    view = brickcast.View(normal=(1.0, 0.3, 0.2), resolution=(40, 32))
+    tf = "layers n=6 w=0.002 cmap=viridis"
+    img = sc.render(view, tf, preintegrate=True)
+    out = tmp_path / "pre.npy"
+    cli("render", "demo", "--normal", "1,0.3,0.2", "--resolution", "40x32", "--tf", tf, "--preintegrate",
+        "--quiet", "--raw", out)
+    assert np.array_equal(np.asarray(img), np.load(out))
+    # Pre-integration changes the image (thin layers between samples).
+    assert not np.array_equal(np.asarray(img), np.asarray(sc.render(view, tf)))
+    with pytest.raises(brickcast.InputError, match="--preintegrate works with a colour transfer function"):
+        sc.render(view, tf, preintegrate=True, light=((1, 1, 1), (1, 1, 1)))

@@ -133,8 +133,10 @@ class Scene:
         render --tf`` text (``bounds=``, ``grey_opacity=``), or None (the
         default layers). Options, with the CLI's defaults: ``sub_samples``
         (5), ``path_unit`` ("code"), ``light=(dir, rgb)``, ``yt_light``,
-        ``early_termination`` (1e-7; None: off), ``domain``, ``grids``,
-        ``line_alpha``. None on ranks other than 0."""
+        ``early_termination`` (1e-7; None: off), ``preintegrate`` (False:
+        pre-integrated segments for a colour transfer function without
+        light), ``domain``, ``grids``, ``line_alpha``. None on ranks other
+        than 0."""
         if view is not None and not isinstance(view, View):
             raise InputError(f"render: view must be a brickcast.View, not {type(view).__name__}")
         arr, tel = self._sc.render(tf, view, **options)

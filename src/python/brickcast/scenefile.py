@@ -19,7 +19,7 @@ class SceneSettings:
     """A scene file's settings: ``dataset``, ``field``, ``log``, ``bounds``,
     ``tf`` (``--tf`` text) or ``tf_file``, ``grey_opacity``, ``no_ghost``,
     ``brick_size``, ``view`` (a :class:`View`), ``sub_samples``,
-    ``path_unit``, ``light``, ``early_termination``, the annotations, the
+    ``path_unit``, ``light``, ``early_termination``, ``preintegrate``, the annotations, the
     outputs (``output``, ``raw``, ``exr``) and, for a movie, ``movie``
     (``frames``, ``orbit``, ``zoom``, ``fps``, ``mp4``, ``keyframes``)."""
 
@@ -49,6 +49,7 @@ class SceneSettings:
             light=self.light,
             yt_light=self.yt_light,
             early_termination=self.early_termination,
+            preintegrate=self.preintegrate,
             domain=self.domain,
             grids=self.grids,
             line_alpha=self.line_alpha,
@@ -132,6 +133,7 @@ def dump_scene(
     sub_samples=5,
     path_unit="code",
     early_termination=1e-7,
+    preintegrate=False,
     frames=None,
     orbit=None,
     zoom=None,
@@ -188,6 +190,8 @@ def dump_scene(
         args += ["--no-early-termination"]
     elif early_termination != 1e-7:
         args += ["--termination", repr(float(early_termination))]
+    if preintegrate:
+        args += ["--preintegrate"]
     command = "render"
     keys = None
     if frames is not None:

@@ -105,6 +105,7 @@ fn frame_options(
     light: Option<([f64; 3], [f64; 3])>,
     yt_light: bool,
     early_termination: Option<f64>,
+    preintegrate: bool,
     (domain, grids, line_alpha): (bool, Option<u32>, Option<f64>),
 ) -> PyResult<FrameOptions> {
     let path_unit = match path_unit {
@@ -116,7 +117,13 @@ fn frame_options(
     if !(1..=max).contains(&sub_samples) {
         return Err(invalid(format!("sub_samples {sub_samples}: must be from 1 to {max}")));
     }
-    let mut opts = FrameOptions { samples_per_cell: sub_samples, path_unit, early_termination, ..Default::default() };
+    let mut opts = FrameOptions {
+        samples_per_cell: sub_samples,
+        path_unit,
+        early_termination,
+        preintegrate,
+        ..Default::default()
+    };
     opts.light = light.map(|(dir, rgb)| LightSettings { dir: vec3(dir), rgb, yt: yt_light });
     opts.annotations.domain = domain;
     opts.annotations.grids = grids;
@@ -347,7 +354,7 @@ impl PyScene {
     /// ranks, and the frame's telemetry.
     #[pyo3(signature = (
         tf, view=None, *, field=None, log=None, bounds=None, grey_opacity=false, sub_samples=5,
-        path_unit="code", light=None, yt_light=false, early_termination=Some(brickcast::raycast::RenderOptions::DEFAULT_TERMINATION), domain=false, grids=None,
+        path_unit="code", light=None, yt_light=false, early_termination=Some(brickcast::raycast::RenderOptions::DEFAULT_TERMINATION), preintegrate=false, domain=false, grids=None,
         line_alpha=None
     ))]
     #[allow(clippy::too_many_arguments)]
@@ -365,13 +372,21 @@ impl PyScene {
         light: Option<([f64; 3], [f64; 3])>,
         yt_light: bool,
         early_termination: Option<f64>,
+        preintegrate: bool,
         domain: bool,
         grids: Option<u32>,
         line_alpha: Option<f64>,
     ) -> PyResult<(Option<Bound<'py, PyArray3<f32>>>, Telemetry)> {
         let cam = self.camera(view)?;
-        let opts =
-            frame_options(sub_samples, path_unit, light, yt_light, early_termination, (domain, grids, line_alpha))?;
+        let opts = frame_options(
+            sub_samples,
+            path_unit,
+            light,
+            yt_light,
+            early_termination,
+            preintegrate,
+            (domain, grids, line_alpha),
+        )?;
         let tf = transfer_function(tf, field, log, bounds, grey_opacity)?;
         let (image, tel, _) = self.frame(py, cam, &tf, &opts)?;
         Ok((image, tel))
@@ -388,7 +403,7 @@ impl PyScene {
     /// scaled as in the first frame throughout.
     #[pyo3(signature = (
         tf, view=None, *, frames, orbit=None, zoom=None, keyframes=None, field=None, log=None, bounds=None,
-        grey_opacity=false, sub_samples=5, path_unit="code", light=None, yt_light=false, early_termination=Some(brickcast::raycast::RenderOptions::DEFAULT_TERMINATION),
+        grey_opacity=false, sub_samples=5, path_unit="code", light=None, yt_light=false, early_termination=Some(brickcast::raycast::RenderOptions::DEFAULT_TERMINATION), preintegrate=false,
         domain=false, grids=None, line_alpha=None
     ))]
     #[allow(clippy::too_many_arguments, clippy::type_complexity)]
@@ -409,12 +424,20 @@ impl PyScene {
         light: Option<([f64; 3], [f64; 3])>,
         yt_light: bool,
         early_termination: Option<f64>,
+        preintegrate: bool,
         domain: bool,
         grids: Option<u32>,
         line_alpha: Option<f64>,
     ) -> PyResult<PyMovie> {
-        let opts =
-            frame_options(sub_samples, path_unit, light, yt_light, early_termination, (domain, grids, line_alpha))?;
+        let opts = frame_options(
+            sub_samples,
+            path_unit,
+            light,
+            yt_light,
+            early_termination,
+            preintegrate,
+            (domain, grids, line_alpha),
+        )?;
         let tf = transfer_function(tf, field, log, bounds, grey_opacity)?;
         let keyframes = keyframes
             .unwrap_or_default()

@@ -60,6 +60,7 @@ pub fn read_scene<'py>(
     d.set_item("light", s.light.map(|l| (l.dir.to_array(), l.rgb)))?;
     d.set_item("yt_light", s.light.is_some_and(|l| l.yt))?;
     d.set_item("early_termination", s.early_termination)?;
+    d.set_item("preintegrate", s.preintegrate)?;
     d.set_item("domain", s.annotations.domain)?;
     d.set_item("grids", s.annotations.grids)?;
     d.set_item("line_alpha", s.annotations.alpha)?;
