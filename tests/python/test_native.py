@@ -182,3 +182,26 @@ def test_preintegrate_equals_the_cli_and_is_refused_with_light(tmp_path):
     assert not np.array_equal(np.asarray(img), np.asarray(sc.render(view, tf)))
     with pytest.raises(brickcast.InputError, match="--preintegrate works with a colour transfer function"):
         sc.render(view, tf, preintegrate=True, light=((1, 1, 1), (1, 1, 1)))
+
+
+def test_a_projection_tf_png_takes_an_exposure_per_channel_as_the_cli(enzo, tmp_path):
+    """DD0018's red (density) beside blue (temperature, 1e5 larger): one
+    shared exposure left red black; per channel, both show, as the CLI's."""
+    from PIL import Image as PILImage
+
+    ds = brickcast.load(enzo)
+    tf = "projection R=Density B=Temperature"
+    sc = ds.scene(["Density", "Temperature"], log_fields=[False, False])
+    view = brickcast.View(normal=(1, 0.5, 0.2), resolution=(48, 40), width=1.0)
+    img = sc.render(view, tf)
+    assert img.per_channel
+    mine, cli_png = tmp_path / "py.png", tmp_path / "cli.png"
+    img.write_png(str(mine))
+    cli("render", enzo, "--normal", "1,0.5,0.2", "--resolution", "48x40", "--width", "1", "--tf", tf,
+        "--display-max", "--quiet", "-o", cli_png)
+    a = np.asarray(PILImage.open(mine).convert("RGB"))
+    b = np.asarray(PILImage.open(cli_png).convert("RGB"))
+    assert np.array_equal(a, b)
+    assert a[..., 0].max() > 128 and a[..., 2].max() > 128, "a channel is dark"
+    # A colour render keeps one exposure.
+    assert not sc.render(view, "layers n=3", field="Density").per_channel

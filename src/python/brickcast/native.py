@@ -29,6 +29,13 @@ from .errors import FileError, InputError
 View = _brickcast.View
 
 
+def _per_channel(tf):
+    """Whether a render through ``tf`` takes an exposure per channel: ``--tf
+    projection`` text, each channel another field in its own units (the
+    CLI's rule)."""
+    return isinstance(tf, str) and tf.split()[:1] == ["projection"]
+
+
 def _check_output(path, dataset):
     """Refuse to write over the dataset a picture was made from."""
     path = os.fspath(path)
@@ -40,7 +47,7 @@ def _check_output(path, dataset):
 class _Picture(np.ndarray):
     """What Image and Projection share: metadata that follows views of the array."""
 
-    _meta = ("telemetry", "camera", "dataset", "header")
+    _meta = ("telemetry", "camera", "dataset", "header", "per_channel")
 
     def __array_finalize__(self, obj):
         for k in self._meta:
@@ -87,10 +94,17 @@ class Image(_Picture):
         yt's ``max(rgb * alpha)`` (or ``mean + sigma_clip std`` of the
         non-zero values); 16 bits a channel with ``bits16``. ``display``
         "hue" (the default) dims a colour above 0.8 of the exposure as a
-        whole, keeping its hue; "clip" clips each channel (yt's)."""
+        whole, keeping its hue; "clip" clips each channel (yt's). A render
+        through ``--tf projection`` text takes an exposure per channel (each
+        channel is another field), as ``brickcast render`` does; ``scale``
+        may then be three values."""
         filename = _check_output(filename, self.dataset)
+        scales = None
+        if scale is not None and np.ndim(scale) == 1:
+            scales, scale = tuple(float(s) for s in scale), None
         _brickcast.write_rgba(
-            filename, np.ascontiguousarray(self, dtype=np.float32), "png", sigma_clip, scale, bits16, display
+            filename, np.ascontiguousarray(self, dtype=np.float32), "png", sigma_clip, scale, bits16, display,
+            per_channel=bool(self.per_channel), scales=scales,
         )
 
     def _save_other(self, filename, ext):
@@ -144,6 +158,7 @@ class Scene:
             return None
         img = arr.view(Image)
         img.telemetry, img.camera, img.dataset = tel, view, self._path
+        img.per_channel = _per_channel(tf)
         return img
 
     def project(self, view=None, field=None, weight=None, method="integrate", interpolate=None):
@@ -180,7 +195,7 @@ class Scene:
         if keyframes is not None:
             keys = [tuple(k) if not isinstance(k, Keyframe) else k.astuple() for k in keyframes]
         m = self._sc.movie(tf, view, frames=int(frames), orbit=orbit, zoom=zoom, keyframes=keys, **options)
-        return Movie(m, self._path)
+        return Movie(m, self._path, _per_channel(tf))
 
     @property
     def fields(self):
@@ -224,8 +239,8 @@ class Movie:
     """A movie's frames: iterate for :class:`Image` s (None on ranks other
     than 0), one rendered per step; or :meth:`save` them all."""
 
-    def __init__(self, inner, dataset):
-        self._m, self._dataset = inner, dataset
+    def __init__(self, inner, dataset, per_channel=False):
+        self._m, self._dataset, self._per_channel = inner, dataset, per_channel
 
     def __len__(self):
         return len(self._m)
@@ -236,7 +251,7 @@ class Movie:
                 yield None
                 continue
             img = arr.view(Image)
-            img.telemetry, img.dataset = tel, self._dataset
+            img.telemetry, img.dataset, img.per_channel = tel, self._dataset, self._per_channel
             yield img
 
     def save(self, png, raw=None, mp4=None, fps=30.0, scale=None, frame_exposure=False, sigma_clip=None):
@@ -275,20 +290,25 @@ class Movie:
             import tempfile
 
             with tempfile.TemporaryDirectory(dir=os.path.dirname(os.path.abspath(png % 0)), prefix=".brickcast-movie-") as held:
-                k, frames = 0.0, []
+                k, frames = np.zeros(3), []
                 for i, img in enumerate(self):
                     if img is None:
                         continue
                     if raw is not None:
                         img.save(raw % i)
-                    k = max(k, _brickcast.display_scale(np.ascontiguousarray(img, dtype=np.float32), sigma_clip))
+                    a = np.ascontiguousarray(img, dtype=np.float32)
+                    if self._per_channel:
+                        k = np.maximum(k, _brickcast.display_scales(a, sigma_clip))
+                    else:
+                        k = np.maximum(k, _brickcast.display_scale(a, sigma_clip))
                     f = os.path.join(held, f"{i}.npy")
                     np.save(f, np.asarray(img))
                     frames.append((i, f, img.telemetry))
                 for i, f, tel in frames:
                     img = np.load(f).view(Image)
-                    img.telemetry, img.dataset = tel, self._dataset
-                    img.write_png(png % i, scale=k if k > 0 else None, sigma_clip=sigma_clip)
+                    img.telemetry, img.dataset, img.per_channel = tel, self._dataset, self._per_channel
+                    scale = tuple(k) if self._per_channel else (k[0] if k[0] > 0 else None)
+                    img.write_png(png % i, scale=scale, sigma_clip=sigma_clip)
                     n += 1
         if mp4 is not None and n:
             _brickcast.make_mp4(png, mp4, float(fps))

@@ -130,14 +130,25 @@ pub fn display_scale(rgba: PyReadonlyArray3<'_, f32>, sigma_clip: Option<f64>) -
     Ok(brickcast::output::display_scale(&img, sigma_clip))
 }
 
+/// The exposure of each channel on its own (a projection transfer
+/// function's render: each channel another field, in its own units).
+#[pyfunction]
+#[pyo3(signature = (rgba, sigma_clip=None))]
+pub fn display_scales(rgba: PyReadonlyArray3<'_, f32>, sigma_clip: Option<f64>) -> PyResult<[f64; 3]> {
+    let img = rgba_image(&rgba, "display_scales")?;
+    Ok(brickcast::output::display_scales(&img, sigma_clip, true))
+}
+
 /// Write a render (`(height, width, 4)` float32, row 0 at the top) as
 /// `brickcast render` writes it: `kind` "png" (opaque on black, scaled by
 /// `scale` or else yt's max(rgb * alpha) or the sigma clip; 16-bit with
 /// `bits16`; `display` "hue" keeps each colour's hue above the exposure,
 /// "clip" clips each channel as yt does) or "exr" (the raw float values). The file appears only
-/// complete; its directory must exist.
+/// complete; its directory must exist. `scales` (one per channel) replace
+/// `scale`; `per_channel` measures each channel's exposure on its own (a
+/// projection transfer function's render, as `brickcast render` does).
 #[pyfunction]
-#[pyo3(signature = (path, rgba, kind, sigma_clip=None, scale=None, bits16=false, display="hue"))]
+#[pyo3(signature = (path, rgba, kind, sigma_clip=None, scale=None, bits16=false, display="hue", per_channel=false, scales=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn write_rgba(
     py: Python<'_>,
@@ -148,6 +159,8 @@ pub fn write_rgba(
     scale: Option<f64>,
     bits16: bool,
     display: &str,
+    per_channel: bool,
+    scales: Option<[f64; 3]>,
 ) -> PyResult<()> {
     let display = match display {
         "hue" => brickcast::output::Display::Hue,
@@ -159,9 +172,14 @@ pub fn write_rgba(
     let kind = kind.to_string();
     py.detach(move || {
         brickcast::output::write_atomically(&path, |tmp| match kind.as_str() {
-            "png" => match scale {
-                Some(s) => brickcast::output::write_png_file_scaled(tmp, &path, &img, s, bits16, display),
-                None => brickcast::output::write_png_file(tmp, &path, &img, sigma_clip, bits16, display),
+            "png" => match (scales, scale) {
+                (Some(k), _) => brickcast::output::write_png_file_scales(tmp, &path, &img, k, bits16, display),
+                (None, Some(s)) => brickcast::output::write_png_file_scaled(tmp, &path, &img, s, bits16, display),
+                (None, None) if per_channel => {
+                    let k = brickcast::output::display_scales(&img, sigma_clip, true);
+                    brickcast::output::write_png_file_scales(tmp, &path, &img, k, bits16, display)
+                }
+                (None, None) => brickcast::output::write_png_file(tmp, &path, &img, sigma_clip, bits16, display),
             },
             "exr" => brickcast::output::metadata::write_exr_file(tmp, &path, &img),
             other => Err(brickcast::Error::invalid(format!("{}: unknown image kind '{other}'", path.display()))),

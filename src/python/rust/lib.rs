@@ -46,6 +46,7 @@ fn _brickcast(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(image::draw_lines, m)?)?;
     m.add_function(wrap_pyfunction!(image::write_rgba, m)?)?;
     m.add_function(wrap_pyfunction!(image::display_scale, m)?)?;
+    m.add_function(wrap_pyfunction!(image::display_scales, m)?)?;
     m.add_function(wrap_pyfunction!(image::write_values, m)?)?;
     m.add_function(wrap_pyfunction!(image::make_mp4, m)?)?;
     m.add_function(wrap_pyfunction!(comm::abort, m)?)?;
