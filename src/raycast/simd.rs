@@ -17,42 +17,70 @@ pub enum SimdChoice {
     Portable,
     /// At most AVX2+FMA (same bits as AVX-512: the same operations per lane).
     Avx2,
+    /// At most AVX-512 (the render's AVX-512F kernel, the projection's
+    /// AVX-512DQ one).
+    Avx512,
     /// The widest kernels this CPU has (AVX-512, else AVX2+FMA, else portable).
     #[default]
     Auto,
 }
 
+/// What `BRICKCAST_SIMD` may say.
+const SIMD_VALUES: &str = "auto, portable, avx2, avx512 or neon (or unset)";
+
 impl SimdChoice {
-    /// What `BRICKCAST_SIMD` asks for (unset, empty or `auto`: the widest
-    /// kernels this CPU has; `avx2`: no AVX-512; `baseline`: the portable
-    /// kernels), so a misspelt value is refused rather than silently taken
-    /// as `auto`. For a program to call once (the CLI does): the library
-    /// itself never reads the environment.
+    /// What `BRICKCAST_SIMD` asks for: unset, empty or `auto`, the widest
+    /// kernels this CPU has; `portable` (or `baseline`), the portable
+    /// kernels; `avx2`, the AVX2+FMA kernels; `avx512`, the AVX-512 ones.
+    /// A misspelt value is refused rather than silently taken as `auto`,
+    /// and so is a path this CPU lacks ([`SimdChoice::available`]), or
+    /// `neon` (no NEON kernels exist yet). For a program to call once (the
+    /// CLI does): the library itself never reads the environment.
     pub fn from_env() -> anyhow::Result<SimdChoice> {
-        match std::env::var("BRICKCAST_SIMD") {
-            Err(std::env::VarError::NotPresent) => Ok(SimdChoice::Auto),
+        let choice = match std::env::var("BRICKCAST_SIMD") {
+            Err(std::env::VarError::NotPresent) => SimdChoice::Auto,
             Ok(v) => match v.as_str() {
-                "" | "auto" => Ok(SimdChoice::Auto),
-                "avx2" => Ok(SimdChoice::Avx2),
-                "baseline" => Ok(SimdChoice::Portable),
-                _ => anyhow::bail!("BRICKCAST_SIMD '{v}': expected auto, avx2 or baseline (or unset)"),
+                "" | "auto" => SimdChoice::Auto,
+                "portable" | "baseline" => SimdChoice::Portable,
+                "avx2" => SimdChoice::Avx2,
+                "avx512" => SimdChoice::Avx512,
+                "neon" => anyhow::bail!(
+                    "BRICKCAST_SIMD 'neon': brickcast has no NEON kernels yet (on aarch64 the portable ones run); use auto or portable"
+                ),
+                _ => anyhow::bail!("BRICKCAST_SIMD '{v}': expected {SIMD_VALUES}"),
             },
-            Err(std::env::VarError::NotUnicode(v)) => {
-                anyhow::bail!("BRICKCAST_SIMD {v:?}: expected auto, avx2 or baseline (or unset)")
-            }
+            Err(std::env::VarError::NotUnicode(v)) => anyhow::bail!("BRICKCAST_SIMD {v:?}: expected {SIMD_VALUES}"),
+        };
+        choice.available()?;
+        Ok(choice)
+    }
+
+    /// Refuses a path this CPU cannot run, naming what it lacks:
+    /// `Avx2` without AVX2 and FMA, `Avx512` without AVX-512F and
+    /// AVX-512DQ (or AVX2 and FMA, which its kernels also use).
+    pub fn available(self) -> anyhow::Result<()> {
+        let lacks: Vec<&str> = match self {
+            SimdChoice::Portable | SimdChoice::Auto => Vec::new(),
+            SimdChoice::Avx2 => missing(&["avx2", "fma"]),
+            SimdChoice::Avx512 => missing(&["avx2", "fma", "avx512f", "avx512dq"]),
+        };
+        if lacks.is_empty() {
+            return Ok(());
         }
+        let name = if self == SimdChoice::Avx2 { "avx2" } else { "avx512" };
+        anyhow::bail!("BRICKCAST_SIMD '{name}': this CPU lacks {} (use auto, or portable)", lacks.join(", "))
     }
 
     /// The kernels this choice runs on this CPU (checked here, at run time;
     /// the result goes in the options, so no render or projection checks
     /// again): the render kernel AVX-512 where the CPU has AVX-512F, the
     /// exact projection's where it also has AVX-512DQ (both only for
-    /// [`SimdChoice::Auto`]), else AVX2 where the CPU has AVX2 and FMA
+    /// [`SimdChoice::Auto`] and [`SimdChoice::Avx512`]), else AVX2 where the CPU has AVX2 and FMA
     /// (not for [`SimdChoice::Portable`]), else the portable ones.
     pub fn resolve(self) -> Simd {
         #[cfg(target_arch = "x86_64")]
         if self != SimdChoice::Portable && is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
-            let wide = self == SimdChoice::Auto && is_x86_feature_detected!("avx512f");
+            let wide = self >= SimdChoice::Avx512 && is_x86_feature_detected!("avx512f");
             return Simd {
                 render: if wide { RenderSimd::Avx512 } else { RenderSimd::Avx2Fma },
                 project: if wide && is_x86_feature_detected!("avx512dq") { ProjSimd::Avx512 } else { ProjSimd::Avx2 },
@@ -60,6 +88,31 @@ impl SimdChoice {
         }
         Simd::PORTABLE
     }
+}
+
+/// The features of `names` this CPU lacks (every one off x86-64).
+fn missing(names: &[&'static str]) -> Vec<&'static str> {
+    names
+        .iter()
+        .copied()
+        .filter(|n| {
+            #[cfg(target_arch = "x86_64")]
+            {
+                !match *n {
+                    "avx2" => is_x86_feature_detected!("avx2"),
+                    "fma" => is_x86_feature_detected!("fma"),
+                    "avx512f" => is_x86_feature_detected!("avx512f"),
+                    "avx512dq" => is_x86_feature_detected!("avx512dq"),
+                    _ => false,
+                }
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            {
+                let _ = n;
+                true
+            }
+        })
+        .collect()
 }
 
 /// The kernels a render or a projection runs with: a [`SimdChoice`]

@@ -236,10 +236,28 @@ fn numeric_flags_reject_nonsense() {
     }
     refused(&fx, 2, &["render", &u, "-o", &o, "--north", "0,0,0"], &[], "must be a non-zero finite vector");
     // The kernel switch is checked like a flag, not taken as `auto`.
-    let needle = "BRICKCAST_SIMD 'avx3': expected auto, avx2 or baseline (or unset)";
+    let needle = "BRICKCAST_SIMD 'avx3': expected auto, portable, avx2, avx512 or neon (or unset)";
     refused(&fx, 0, &["render", &u, "-o", &o], &[("BRICKCAST_SIMD", "avx3")], needle);
     refused(&fx, 2, &["render", &u, "-o", &o], &[("BRICKCAST_SIMD", "avx3")], needle);
     refused(&fx, 0, &["project", &u, "-o", &o], &[("BRICKCAST_SIMD", "AVX2")], "BRICKCAST_SIMD 'AVX2'");
+    // A path this CPU lacks is refused, never quietly replaced.
+    refused(
+        &fx,
+        0,
+        &["render", &u, "-o", &o],
+        &[("BRICKCAST_SIMD", "neon")],
+        "BRICKCAST_SIMD 'neon': brickcast has no NEON kernels yet",
+    );
+    let avx512 = cfg!(target_arch = "x86_64") && brickcast::raycast::SimdChoice::Avx512.available().is_ok();
+    if !avx512 {
+        refused(
+            &fx,
+            2,
+            &["render", &u, "-o", &o],
+            &[("BRICKCAST_SIMD", "avx512")],
+            "BRICKCAST_SIMD 'avx512': this CPU lacks",
+        );
+    }
     // Collective reads need HDF5 hyperslabs and the whole MPI world.
     let needle = "--io collective: dataset 'demo' is not read through HDF5 hyperslabs; use --io independent";
     r(&fx, &["render", "demo", "-o", &o, "--io", "collective"], needle);

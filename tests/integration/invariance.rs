@@ -236,3 +236,45 @@ fn leaf_only_hierarchy_has_no_seam_either() {
     let stepn = |k: usize| (vn[k + 1] - vn[k]).abs();
     assert!(stepn(c) > 3.0 * stepn(c - 1).max(stepn(c + 1)), "no-ghost should show the face");
 }
+
+/// `BRICKCAST_SIMD` forces each path this CPU has (the debug line names the
+/// kernel that ran), AVX2 and AVX-512 give the same bits and the portable
+/// kernel the same image to 1e-6 of the peak; a path it lacks is refused
+/// (`bad_input::*`). Under `CI=true` a path this CPU lacks is listed.
+#[test]
+fn every_simd_path_this_cpu_has_can_be_forced() {
+    use brickcast::raycast::SimdChoice;
+    let dir = tempfile::tempdir().unwrap();
+    let mut images = Vec::new();
+    for (value, choice, kernel) in [
+        ("portable", SimdChoice::Portable, "portable"),
+        ("avx2", SimdChoice::Avx2, "avx2+fma"),
+        ("avx512", SimdChoice::Avx512, "avx512"),
+    ] {
+        if choice.available().is_err() {
+            note_skip(&format!("invariance::every_simd_path: this CPU has no {value} path"));
+            continue;
+        }
+        let raw = dir.path().join(format!("{value}.npy"));
+        let mut cmd = brickcast_cmd(0, &["render", "demo", "--resolution", "48x40", "--raw", raw.to_str().unwrap()]);
+        cmd.env("BRICKCAST_SIMD", value).env("BRICKCAST_LOG", "debug");
+        let out = output_bounded(cmd, 120.0);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{value}: {err}");
+        assert!(
+            err.contains(&format!("sampling kernel: {kernel}")),
+            "BRICKCAST_SIMD={value} ran another kernel: {err}"
+        );
+        images.push((value, read_npy(&raw).1));
+    }
+    let (_, portable) = &images[0];
+    for (value, img) in &images[1..] {
+        assert_same_image(value, &[40, 48, 4], img, &[40, 48, 4], portable, 1e-6);
+    }
+    if images.len() == 3 {
+        assert!(
+            images[1].1.iter().zip(&images[2].1).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "avx2 and avx512 differ"
+        );
+    }
+}
