@@ -28,13 +28,14 @@ pub fn render_counted(
     lines: Option<&crate::annotate::LineSet>,
     progress: Option<&AtomicUsize>,
 ) -> crate::error::Result<(PartialImage, KernelCounts)> {
-    if opt.preintegrate {
-        return super::preint::render_counted(volume, lens, tf, opt, rect, lines, progress);
-    }
     let mut img = PartialImage::try_clear(rect)?;
     let lines = lines.filter(|l| !l.segments.is_empty());
     if rect.is_empty() || (volume.tree.bricks.is_empty() && lines.is_none()) {
         return Ok((img, KernelCounts::default()));
+    }
+    if opt.preintegrate {
+        let counts = super::preint::render_rows(&mut img, volume, lens, tf, opt, lines, progress);
+        return Ok((img, counts));
     }
     let kernel = Kernel::new(volume, tf, opt);
     let simd = opt.simd.render;
@@ -176,29 +177,9 @@ impl Kernel {
                 lag[i * ns4 + k] = l;
             }
         }
-        let support = tf.support.unwrap_or((f64::INFINITY, f64::NEG_INFINITY));
-        let coverage = opt.skip_empty.then(|| {
-            volume
-                .vertex_ranges()
-                .iter()
-                .map(|&(lo, hi, nan)| {
-                    let (lo, hi) = (lo as f64, hi as f64);
-                    if nan {
-                        Coverage::Partial
-                    } else if hi < support.0 || lo > support.1 {
-                        Coverage::Empty
-                    } else if lo >= support.0 && hi <= support.1 {
-                        Coverage::Full
-                    } else {
-                        Coverage::Partial
-                    }
-                })
-                .collect()
-        });
-        let t_stop = match opt.early_termination {
-            Some(eps) if eps > 0.0 => eps / tf.max_rgb.max(1.0),
-            _ => 0.0,
-        };
+        let support = support(tf);
+        let coverage = opt.skip_empty.then(|| coverage(volume, support));
+        let t_stop = stop_threshold(opt, tf);
         Kernel {
             ns,
             inv_ns: 1.0 / ns as f64,
@@ -213,6 +194,40 @@ impl Kernel {
             t_stop,
             zero_inside: tf.x0 < 0.0 && 0.0 < tf.x1,
         }
+    }
+}
+
+/// The values whose samples can emit or absorb (empty where none can).
+pub(super) fn support(tf: &TfLookup) -> (f64, f64) {
+    tf.support.unwrap_or((f64::INFINITY, f64::NEG_INFINITY))
+}
+
+/// Per brick, whether its vertex values lie outside `support` (skipped),
+/// inside it, or across it (each cell checked).
+pub(super) fn coverage(volume: &Volume, support: (f64, f64)) -> Vec<Coverage> {
+    volume
+        .vertex_ranges()
+        .iter()
+        .map(|&(lo, hi, nan)| {
+            let (lo, hi) = (lo as f64, hi as f64);
+            if nan {
+                Coverage::Partial
+            } else if hi < support.0 || lo > support.1 {
+                Coverage::Empty
+            } else if lo >= support.0 && hi <= support.1 {
+                Coverage::Full
+            } else {
+                Coverage::Partial
+            }
+        })
+        .collect()
+}
+
+/// Early termination's transmittance threshold (0: never).
+pub(super) fn stop_threshold(opt: &RenderOptions, tf: &TfLookup) -> f64 {
+    match opt.early_termination {
+        Some(eps) if eps > 0.0 => eps / tf.max_rgb.max(1.0),
+        _ => 0.0,
     }
 }
 

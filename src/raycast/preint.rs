@@ -20,10 +20,10 @@
 //! (`--preintegrate`); the same image for any P and thread count, as every
 //! kernel.
 
-use super::emission::{go_ray, pos, Acc};
+use super::emission::{coverage, go_ray, pos, stop_threshold, support, Acc};
 use super::walk::{corners, range8, tile_segments, Coverage, RayWalk, TILE_ROWS};
 use super::{KernelCounts, PathUnit, RenderOptions};
-use crate::camera::{Lens, PixelRect};
+use crate::camera::Lens;
 use crate::image::PartialImage;
 use crate::transfer::{kernel_bin, KernelRow, TfLookup};
 use crate::volume::Volume;
@@ -66,44 +66,24 @@ impl Integrals {
     }
 }
 
-/// [`super::emission::render_counted`] with pre-integrated segments.
-pub fn render_counted(
+/// The rows of `img` with pre-integrated segments (what
+/// [`super::emission::render_counted`] runs with `opt.preintegrate`, once
+/// it has found the image non-empty).
+pub(super) fn render_rows(
+    img: &mut PartialImage,
     volume: &Volume,
     lens: &dyn Lens,
     tf: &TfLookup,
     opt: &RenderOptions,
-    rect: PixelRect,
     lines: Option<&crate::annotate::LineSet>,
     progress: Option<&AtomicUsize>,
-) -> crate::error::Result<(PartialImage, KernelCounts)> {
-    let mut img = PartialImage::try_clear(rect)?;
-    let lines = lines.filter(|l| !l.segments.is_empty());
-    if rect.is_empty() || (volume.tree.bricks.is_empty() && lines.is_none()) {
-        return Ok((img, KernelCounts::default()));
-    }
+) -> KernelCounts {
+    let rect = img.rect;
     let ints = Integrals::new(tf);
     let ns = opt.samples_per_cell.max(1);
-    let support = tf.support.unwrap_or((f64::INFINITY, f64::NEG_INFINITY));
-    let coverage: Option<Vec<Coverage>> = opt.skip_empty.then(|| {
-        volume
-            .vertex_ranges()
-            .iter()
-            .map(|&(lo, hi, nan)| {
-                let (lo, hi) = (lo as f64, hi as f64);
-                if nan {
-                    Coverage::Partial
-                } else if hi < support.0 || lo > support.1 {
-                    Coverage::Empty
-                } else {
-                    Coverage::Partial
-                }
-            })
-            .collect()
-    });
-    let t_stop = match opt.early_termination {
-        Some(eps) if eps > 0.0 => eps / tf.max_rgb.max(1.0),
-        _ => 0.0,
-    };
+    let support = support(tf);
+    let coverage: Option<Vec<Coverage>> = opt.skip_empty.then(|| coverage(volume, support));
+    let t_stop = stop_threshold(opt, tf);
     let (xs, xoff, top) = (tf.idbin, 1.0 - tf.x0 * tf.idbin, tf.nbins as f64);
     let counts = img.pixels.par_chunks_mut(rect.w * TILE_ROWS).enumerate().map(|(t, rows)| {
         let mut counts = KernelCounts::default();
@@ -194,8 +174,7 @@ pub fn render_counted(
         }
         counts
     });
-    let counts = counts.reduce(KernelCounts::default, |a, b| a + b);
-    Ok((img, counts))
+    counts.reduce(KernelCounts::default, |a, b| a + b)
 }
 
 #[inline(always)]

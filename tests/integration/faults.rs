@@ -151,6 +151,23 @@ fn wait_bounded(
     }
 }
 
+/// A fresh directory holding `old.png`, and a render's arguments writing
+/// `-o old.png --raw new.npy` there (tiled: 40x24 in tiles of 16).
+fn writing_job(tiled: bool) -> (tempfile::TempDir, Vec<String>) {
+    let dir = tempfile::tempdir().unwrap();
+    let old = dir.path().join("old.png");
+    std::fs::write(&old, OLD).unwrap();
+    let raw = dir.path().join("new.npy");
+    let (o, r) = (old.to_str().unwrap(), raw.to_str().unwrap());
+    let mut args = vec!["render", "demo", "--threads", "1", "--max-level", "2", "-o", o, "--raw", r];
+    args.extend(if tiled {
+        ["--resolution", "40x24", "--tile-size", "16"]
+    } else {
+        ["--resolution", "32", "--tile-size", "2048"]
+    });
+    (dir, args.into_iter().map(String::from).collect())
+}
+
 /// No rank creates a file before every rank has entered the write phase: a
 /// rank lost just before it (stalled, then killed, so no clean-up of its
 /// own runs) leaves rank 0 holding nothing the job's end could miss. (CI
@@ -159,17 +176,8 @@ fn wait_bounded(
 #[test]
 fn a_rank_lost_before_the_write_leaves_no_file() {
     for (ranks, victim, tiled) in [(5usize, 2usize, false), (5, 4, false), (3, 2, true)] {
-        let dir = tempfile::tempdir().unwrap();
-        let old = dir.path().join("old.png");
-        std::fs::write(&old, OLD).unwrap();
-        let raw = dir.path().join("new.npy");
-        let (o, r) = (old.to_str().unwrap().to_string(), raw.to_str().unwrap().to_string());
-        let mut args = vec!["render", "demo", "--threads", "1", "--max-level", "2", "-o", &o, "--raw", &r];
-        args.extend(if tiled {
-            ["--resolution", "40x24", "--tile-size", "16"]
-        } else {
-            ["--resolution", "32", "--tile-size", "2048"]
-        });
+        let (dir, args) = writing_job(tiled);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let (child, t, pid) = start_stalled(dir.path(), ranks, "write", victim, &args);
         // Time enough for rank 0 to write a 32-pixel image many times over.
         std::thread::sleep(std::time::Duration::from_millis(1500));
@@ -220,17 +228,8 @@ fn sigterm_or_sigint_during_the_write_leaves_no_partial_output() {
     for (ranks, sig, tiled) in
         [(0usize, libc::SIGTERM, false), (0, libc::SIGINT, false), (2, libc::SIGTERM, false), (3, libc::SIGTERM, true)]
     {
-        let dir = tempfile::tempdir().unwrap();
-        let old = dir.path().join("old.png");
-        std::fs::write(&old, OLD).unwrap();
-        let raw = dir.path().join("new.npy");
-        let (o, r) = (old.to_str().unwrap().to_string(), raw.to_str().unwrap().to_string());
-        let mut args = vec!["render", "demo", "--threads", "1", "--max-level", "2", "-o", &o, "--raw", &r];
-        args.extend(if tiled {
-            ["--resolution", "40x24", "--tile-size", "16"]
-        } else {
-            ["--resolution", "32", "--tile-size", "2048"]
-        });
+        let (dir, args) = writing_job(tiled);
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
         let (child, t, _pid) = start_stalled(dir.path(), ranks, "commit", 0, &args);
         let names = listing(dir.path());
         assert!(names.iter().any(|n| n.contains(".partial-")), "the stall is meant to hold temporaries: {names:?}");
