@@ -25,17 +25,8 @@ struct Case<'a> {
 
 /// Run one failing job in a fresh directory holding `old.png`; check every promise.
 fn check_case(c: &Case) {
-    let dir = tempfile::tempdir().unwrap();
-    let old = dir.path().join("old.png");
-    std::fs::write(&old, OLD).unwrap();
-    let raw = dir.path().join("new.npy");
-    let (o, r) = (old.to_str().unwrap(), raw.to_str().unwrap());
-    let mut args = vec!["render", "demo", "--threads", "1", "--max-level", "2", "-o", o, "--raw", r];
-    if c.tiled {
-        args.extend(["--resolution", "40x24", "--tile-size", "16"]);
-    } else {
-        args.extend(["--resolution", "32"]);
-    }
+    let (dir, args) = writing_job(c.tiled);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut cmd = brickcast_cmd(c.ranks, &args);
     cmd.env("BRICKCAST_FAIL_AT", format!("{}:{}", c.phase, c.rank));
     let what = format!("P={} rank {} phase {} tiled {}", c.ranks, c.rank, c.phase, c.tiled);
