@@ -22,6 +22,11 @@ TMP=$(mktemp -d)
 trap 'rm -rf "$TMP"' EXIT
 r() { echo "+ brickcast $*" >&2; "$B" "$@" -q; }
 
+# docs/gallery.md: the datasets at their defaults (the demo as jobs/demo.sh
+# renders it, on 2 ranks)
+mpirun -np 2 "$B" render demo --threads 1 --resolution 1024 -o "$OUT/demo.png" -q
+r render "$E" -o "$OUT/enzo_dd0018.png"
+
 # docs/cameras.md: the lenses (demo, `brickcast render demo -o OUT.png` plus the flags shown)
 r render demo --lens perspective --fov 60 -o "$OUT/lens-perspective.png"
 r render demo --lens fisheye --fov 180 --position 0.5,0.5,0.45 --center 0.5,0.5,0.9 --north 0,1,0 -o "$OUT/lens-fisheye.png"
@@ -44,6 +49,10 @@ r render "$E" --resolution 256 -o "$OUT/tf-enzo-planck.png" \
   --tf "planck T=Temperature rho=Density T_bounds=2,7.2 rho_bounds=-2,3.1 anorm=3"
 r render demo --resolution 256 -o "$OUT/tf-demo-planck.png" --tf "planck T=temperature rho=density anorm=1e3"
 r render "$E" --tf "projection R=Density B=Temperature" -o "$OUT/tf-enzo-projection.png"
+r render "$E" --resolution 256 --tf "planck T=Temperature rho=Density" -o "$OUT/tf-enzo-planck-default.png"
+# pre-integration: thin layers at 5 samples per cell, sampled and pre-integrated
+r render "$E" --resolution 256 --tf "layers n=6 w=0.002" -o "$TMP/sampled.png"
+r render "$E" --resolution 256 --tf "layers n=6 w=0.002" --preintegrate -o "$TMP/preint.png"
 r render demo -o "$TMP/demo.png" --tf-plot "$TMP/tf.png"
 r render demo --resolution 256 -o "$TMP/unlit.png"
 r render demo --light --light-dir 1,0.5,1 --resolution 256 -o "$TMP/lit.png"
@@ -71,5 +80,6 @@ def row(paths, dest, height=256):
 row([f"{tmp}/orbit/frame_{i:04d}.png" for i in range(0, 36, 6)], f"{out}/movie-orbit-strip.png", 192)
 row([f"{tmp}/demo.png", f"{tmp}/tf.png"], f"{out}/helper-demo-pair.png", 384)
 row([f"{tmp}/unlit.png", f"{tmp}/lit.png"], f"{out}/tf-demo-lit-pair.png", 256)
+row([f"{tmp}/sampled.png", f"{tmp}/preint.png"], f"{out}/preint-pair.png", 256)
 EOF
 echo "gallery: $(ls "$OUT"/*.png | wc -l) images in docs/images" >&2
