@@ -79,9 +79,7 @@ impl RenderSettings {
             other => other,
         };
         if self.preintegrate && (!tf.is_single_field() || self.light.is_some()) {
-            return Err(Error::invalid(
-                "--preintegrate works with a colour transfer function (--tf layers, gaussian, step, sample, colormap, table) without --light for now",
-            ));
+            return Err(Error::invalid(crate::raycast::PREINTEGRATE_SCOPE));
         }
         if !tf.is_single_field() && self.tf_plot.is_some() {
             return Err(Error::invalid(
@@ -300,13 +298,13 @@ impl PngStyle {
         }
     }
 
-    /// This style with the exposures `k` (per channel; their largest where
-    /// one is used for all three). The lines' scale, when lines are drawn,
-    /// stays: it is the same for every frame already.
+    /// This style with the exposures `k` (the per-channel largest of the
+    /// frames' own [`PngStyle::scales`], so one value three times unless
+    /// this style takes one per channel). The lines' scale, when lines are
+    /// drawn, stays: it is the same for every frame already.
     pub(super) fn with_scales(mut self, k: [f64; 3]) -> PngStyle {
         if self.line_scale.is_none() {
-            let one = k[0].max(k[1]).max(k[2]);
-            self.fixed = Some(if self.per_channel && self.colorbar.is_none() { k } else { [one; 3] });
+            self.fixed = Some(k);
         }
         self
     }

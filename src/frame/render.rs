@@ -44,9 +44,7 @@ impl Scene<'_> {
         let tile = opts.tile_size.max(1);
         let tiled = nx * ny > tile * tile;
         if opts.preintegrate && r.multivariate().is_some() {
-            return Err(Error::invalid(
-                "--preintegrate works with a colour transfer function (--tf layers, gaussian, step, sample, colormap, table) without --light for now",
-            ));
+            return Err(Error::invalid(crate::raycast::PREINTEGRATE_SCOPE));
         }
         if tiled && opts.annotations.any() {
             return Err(Error::invalid(format!(

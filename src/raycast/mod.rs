@@ -62,6 +62,10 @@ pub enum PathUnit {
     Depth,
 }
 
+/// Why pre-integration is refused where it does not apply (the CLI says so
+/// before anything is read, the library when a frame is asked for).
+pub const PREINTEGRATE_SCOPE: &str = "--preintegrate works with a colour transfer function (--tf layers, gaussian, step, sample, colormap, table) without --light for now";
+
 /// Options of the volume render integrator.
 #[derive(Clone, Debug)]
 pub struct RenderOptions {

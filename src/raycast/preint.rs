@@ -25,7 +25,7 @@ use super::walk::{corners, range8, tile_segments, Coverage, RayWalk, TILE_ROWS};
 use super::{KernelCounts, PathUnit, RenderOptions};
 use crate::camera::Lens;
 use crate::image::PartialImage;
-use crate::transfer::{kernel_bin, KernelRow, TfLookup};
+use crate::transfer::{kernel_bin, TfLookup};
 use crate::volume::Volume;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -35,34 +35,39 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 const TINY_SPAN: f64 = 1e-6;
 
 /// The integral of each lane of the kernel's table over the bin
-/// coordinate: `before[f]` is the integral of rows `0 .. f` (each over its
-/// bin, `w` from 0 to 1), so `E(f + w) = before[f] + q0 w + q1 w^2 / 2 + q2
-/// w^3 / 3` with row `f`'s quadratics.
+/// coordinate, a cubic per bin: `E(f + w) = b + w (q0 + w (q1 / 2 + w q2 /
+/// 3))` with row `f`'s quadratics `q` and `b` the integral of rows `0 ..
+/// f` (each over its bin, `w` from 0 to 1). Row `f` holds `[b, q0, q1 / 2,
+/// q2 / 3]` lane by lane, so a lookup divides nothing.
 pub(super) struct Integrals {
-    before: Vec<[f64; 4]>,
+    rows: Vec<[[f64; 4]; 4]>,
 }
 
 impl Integrals {
     pub(super) fn new(tf: &TfLookup) -> Integrals {
-        let mut before = Vec::with_capacity(tf.rows.len());
+        let mut rows = Vec::with_capacity(tf.rows.len());
         let mut acc = [0.0f64; 4];
         for r in &tf.rows {
-            before.push(acc);
+            let q: [[f64; 4]; 3] = [
+                std::array::from_fn(|c| r.0[c]),
+                std::array::from_fn(|c| r.0[4 + c] / 2.0),
+                std::array::from_fn(|c| r.0[8 + c] / 3.0),
+            ];
+            rows.push([acc, q[0], q[1], q[2]]);
             for (c, a) in acc.iter_mut().enumerate() {
-                *a += r.0[c] + r.0[4 + c] / 2.0 + r.0[8 + c] / 3.0;
+                *a += q[0][c] + q[1][c] + q[2][c];
             }
         }
-        Integrals { before }
+        Integrals { rows }
     }
 
     /// `E` at bin coordinate `x` (clamped as the kernel clamps: below the
     /// table the integral is 0, above it the whole table's).
     #[inline(always)]
-    fn at(&self, rows: &[KernelRow], x: f64, top: f64) -> [f64; 4] {
+    fn at(&self, x: f64, top: f64) -> [f64; 4] {
         let (f, w) = kernel_bin(x, false, top);
-        let i = f as usize;
-        let (r, b) = (&rows[i].0, &self.before[i]);
-        std::array::from_fn(|c| b[c] + w * (r[c] + w * (r[4 + c] / 2.0 + w * (r[8 + c] / 3.0))))
+        let [b, q0, q1, q2] = &self.rows[f as usize];
+        std::array::from_fn(|c| b[c] + w * (q0[c] + w * (q1[c] + w * q2[c])))
     }
 }
 
@@ -143,10 +148,10 @@ pub(super) fn render_rows(
                             lerp(lerp(c00, c10, f[1]), lerp(c01, c11, f[1]), f[2]) * xs + xoff
                         };
                         let mut xa = at(0);
-                        let mut ea = ints.at(&tf.rows, xa, top);
+                        let mut ea = ints.at(xa, top);
                         for k in 1..=ns {
                             let xb = at(k);
-                            let eb = ints.at(&tf.rows, xb, top);
+                            let eb = ints.at(xb, top);
                             let span = xb - xa;
                             let e: [f64; 4] = if span.abs() > TINY_SPAN {
                                 std::array::from_fn(|ch| (eb[ch] - ea[ch]) / span)
@@ -208,7 +213,7 @@ mod tests {
         for i in 1..600 {
             let x = 1.0 + (top - 1.0) * i as f64 / 600.0;
             let h = 1e-5;
-            let (a, b) = (ints.at(&lk.rows, x - h, top), ints.at(&lk.rows, x + h, top));
+            let (a, b) = (ints.at(x - h, top), ints.at(x + h, top));
             let (f, w) = kernel_bin(x, false, top);
             let want = lk.rows[f as usize].eval(w);
             for c in 0..4 {
@@ -217,7 +222,7 @@ mod tests {
             }
         }
         // Flat outside the table.
-        assert_eq!(ints.at(&lk.rows, -5.0, top), [0.0; 4]);
-        assert_eq!(ints.at(&lk.rows, top + 3.0, top), ints.at(&lk.rows, top, top));
+        assert_eq!(ints.at(-5.0, top), [0.0; 4]);
+        assert_eq!(ints.at(top + 3.0, top), ints.at(top, top));
     }
 }

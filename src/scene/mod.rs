@@ -494,16 +494,13 @@ impl<'c> Scene<'c> {
     /// same for any P. Collective (the first time for a field, scaling and
     /// bounds): every rank calls it alike.
     pub fn bulk_range(&self, field: &str, scaling: Scaling, bounds: (f64, f64)) -> Result<(f64, f64)> {
-        let h = self.vertex_histogram(field, scaling, false, bounds)?;
-        Ok(if h.bins.iter().sum::<f64>() > 0.0 { (h.quantile(0.001), h.quantile(0.999)) } else { bounds })
+        Ok(bulk_of(&self.vertex_histogram(field, scaling, false, bounds)?, bounds))
     }
 
     /// [`Scene::bulk_range`] if it was found already (not collective).
     pub fn known_bulk(&self, field: &str, scaling: Scaling, bounds: (f64, f64)) -> Option<(f64, f64)> {
         let name = self.ds.hierarchy.resolve_field(field).ok()?;
-        let cache = self.bulk.lock().unwrap_or_else(|e| e.into_inner());
-        let h = &cache.iter().find(|c| c.0 == name && c.1 == scaling && !c.2 && c.3 == bounds)?.4;
-        Some(if h.bins.iter().sum::<f64>() > 0.0 { (h.quantile(0.001), h.quantile(0.999)) } else { bounds })
+        Some(bulk_of(&self.cached_histogram(&name, scaling, false, bounds)?, bounds))
     }
 
     /// The volume-weighted median of `field`'s positive finest data (from
@@ -525,17 +522,22 @@ impl<'c> Scene<'c> {
     /// the ranks, once per field, scaling, log and bounds.
     fn vertex_histogram(&self, field: &str, scaling: Scaling, log: bool, bounds: (f64, f64)) -> Result<Histogram> {
         let name = self.ds.hierarchy.resolve_field(field)?;
-        let mut cache = self.bulk.lock().unwrap_or_else(|e| e.into_inner());
-        if let Some(c) = cache.iter().find(|c| c.0 == name && c.1 == scaling && c.2 == log && c.3 == bounds) {
-            return Ok(c.4.clone());
+        if let Some(h) = self.cached_histogram(&name, scaling, log, bounds) {
+            return Ok(h);
         }
         let vol = &self.bricks_of(&name, scaling, Values::Vertices)?.volume;
         let mut h = crate::tfhelper::vertex_histogram(vol, bounds.0, bounds.1, BULK_BINS, log);
         let mut v = h.to_vec();
         self.comm.allreduce(&mut v, ReduceOp::Sum)?;
         h.set_from_vec(&v);
-        cache.push((name, scaling, log, bounds, h.clone()));
+        self.bulk.lock().unwrap_or_else(|e| e.into_inner()).push((name, scaling, log, bounds, h.clone()));
         Ok(h)
+    }
+
+    /// The histogram [`Scene::vertex_histogram`] made already, if any.
+    fn cached_histogram(&self, name: &str, scaling: Scaling, log: bool, bounds: (f64, f64)) -> Option<Histogram> {
+        let cache = self.bulk.lock().unwrap_or_else(|e| e.into_inner());
+        cache.iter().find(|c| c.0 == name && c.1 == scaling && c.2 == log && c.3 == bounds).map(|c| c.4.clone())
     }
 
     /// What preparing the scene took: its phases, builds and bytes read.
@@ -546,6 +548,15 @@ impl<'c> Scene<'c> {
 
 /// Bins of the histogram [`Scene::bulk_range`] takes its quantiles from.
 const BULK_BINS: usize = 4096;
+
+/// The 0.1 % and 99.9 % quantiles of `h` (`bounds` when it is empty).
+fn bulk_of(h: &Histogram, bounds: (f64, f64)) -> (f64, f64) {
+    if h.bins.iter().sum::<f64>() > 0.0 {
+        (h.quantile(0.001), h.quantile(0.999))
+    } else {
+        bounds
+    }
+}
 
 /// The extrema of a volume's cells over every rank of `comm`.
 fn reduce_extrema(comm: &dyn Comm, v: &Volume) -> Result<Extrema> {
